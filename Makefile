@@ -1,0 +1,53 @@
+# rpt — the front door. `make help` lists the targets.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+# torch first and pinned: a CPU wheel lies on disk; an unpinned torch would pull a multi-GB CUDA build.
+TORCH   := torch==2.13.0
+
+.DEFAULT_GOAL := help
+.PHONY: help install test test-slow lint format typecheck demo render bench bench-env clean
+
+help: ## List the targets
+	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet $(TORCH)
+	$(BIN)/pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP) ## Create .venv and install rpt with its dev tools
+
+test: $(STAMP) ## Run the test suite (fast checks; creates .venv first)
+	$(BIN)/python -m pytest -m "not slow" -n 2 -q
+
+test-slow: $(STAMP) ## Run only the slow checks
+	$(BIN)/python -m pytest -m slow -q
+
+lint: $(STAMP) ## ruff lint + format check, mypy
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+format: $(STAMP) ## Apply ruff's fixes and formatting
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+demo: $(STAMP) ## Short end-to-end run on defaults (writes demo/)
+	@mkdir -p demo
+	$(BIN)/rpt render --scenario simple_fleet_2q2o --policy greedy --out demo/greedy.gif --seed 0 --force
+	$(BIN)/python experiments/baselines.py --episodes 200 --out demo/baselines.csv
+
+render: $(STAMP) ## Render a brake-circle episode to hemac.gif
+	$(BIN)/rpt render --policy brake-circle --out hemac.gif --force
+
+bench-env: $(STAMP) ## Env throughput: facade vs batched core (cycles/s)
+	$(BIN)/python experiments/bench/bench_env.py
+
+bench: bench-env ## Every benchmark
+
+clean: ## Remove caches and build leftovers (keeps .venv)
+	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo
+	find . -name __pycache__ -not -path './.venv/*' -prune -exec rm -rf {} +

@@ -1,0 +1,5 @@
+"""The project exception: its message names the bad value and the fix; the CLI prints it as one line."""
+
+
+class RptError(Exception):
+    """A user-facing error (bad input, missing file, refused operation)."""
