@@ -33,9 +33,7 @@ def _root(
 @app.command()
 def render(
     scenario: Annotated[str, typer.Option(help="Scenario preset.")] = "simple_fleet_2q2o",
-    policy: Annotated[
-        str, typer.Option(help="Scripted policy: random, brake-circle or greedy.")
-    ] = "brake-circle",
+    policy: Annotated[str, typer.Option(help="Scripted policy: random, brake-circle or greedy.")] = "brake-circle",
     out: Annotated[Path, typer.Option(help="Output GIF path.")] = Path("hemac.gif"),
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
     max_frames: Annotated[int, typer.Option(help="Stop after this many cycles.", min=1)] = 600,
@@ -59,17 +57,56 @@ def render(
     typer.echo(summary)
 
 
+@app.command()
+def train(
+    method: Annotated[str, typer.Option(help="ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME.")] = "ippo",
+    config: Annotated[Path | None, typer.Option(help="TOML file overriding experiments/paper.toml.")] = None,
+    scenario: Annotated[str | None, typer.Option(help="HeMAC scenario preset.")] = None,
+    env: Annotated[str | None, typer.Option(help="Any PettingZoo ParallelEnv factory, 'module:function'.")] = None,
+    timesteps: Annotated[
+        int | None, typer.Option(help="Env steps per trained policy (RPT: x pool size). Default 3,000,000.")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Run seed.")] = None,
+    num_envs: Annotated[int | None, typer.Option(help="Env copies stepped together.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<method>_seed<seed>).")] = None,
+    device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
+    checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
+    force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
+    progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+) -> None:
+    """Train a method and write a run folder (config, command, versions, episodes.csv, checkpoints, learners)."""
+    from rpt_cli.config import load_train_config
+    from rpt_cli.train import run
+
+    cfg = load_train_config(
+        config,
+        {
+            "method": method,
+            "scenario": scenario,
+            "env": env,
+            "timesteps": timesteps,
+            "seed": seed,
+            "num_envs": num_envs,
+            "out": out,
+            "device": device,
+            "checkpoint_every": checkpoint_every,
+            "force": force,
+        },
+    )
+    result = run(cfg, progress=progress)
+    typer.echo(
+        f"trained {cfg.method}: {result.env_steps:,} env steps, {result.episodes:,} episodes in "
+        f"{result.seconds:.1f} s -> {result.out}"
+    )
+
+
 def main() -> None:
     """Console entry point: project errors as one line on stderr, exit code 2."""
     try:
-        app(standalone_mode=False)
-    except RptError as exc:
-        if _DEBUG:
-            raise
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except ValueError as exc:
-        # Validation errors from the env and configs (ScenarioError is a ValueError).
+        # Typer's standalone mode reports usage errors itself (one message, exit code 2).
+        app()
+    except (RptError, ValueError) as exc:
+        # ValueError: validation errors from the env and configs (ScenarioError is one).
         if _DEBUG:
             raise
         typer.echo(f"error: {exc}", err=True)
@@ -77,20 +114,10 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
-    except Exception as exc:  # click's usage errors and anything unexpected
-        import click
-
-        if isinstance(exc, click.exceptions.Exit):
-            sys.exit(exc.exit_code)
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Abort):
-            typer.echo("aborted", err=True)
-            sys.exit(1)
+    except OSError as exc:
         if _DEBUG:
             raise
-        typer.echo(f"error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", err=True)
+        typer.echo(f"error: {exc.strerror or exc}: {exc.filename or ''} (run with --debug for the traceback)", err=True)
         sys.exit(1)
 
 

@@ -1,0 +1,150 @@
+"""Typed run configs and TOML loading. ``experiments/paper.toml`` holds the seed paper's protocol; a user file
+overrides any of its values, and the command line overrides the file."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
+
+PAPER_TOML = Path(__file__).resolve().parent.parent / "experiments" / "paper.toml"
+ALGO_SECTIONS: dict[str, type] = {"ppo": PPOConfig, "a2c": A2CConfig, "dqn": DQNConfig, "ddqn": DQNConfig}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything ``rpt train`` needs; the run folder records it resolved."""
+
+    method: str = "ippo"
+    """Training method: ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME."""
+    scenario: str = "simple_fleet_2q2o"
+    """HeMAC scenario preset (ignored when ``env`` is given)."""
+    env: str | None = None
+    """Any PettingZoo ParallelEnv factory as 'module:function', instead of HeMAC."""
+    timesteps: int = 3_000_000
+    """Env steps in which each trained policy acts; RPT runs pool-size x this many env steps."""
+    seed: int = 0
+    """Run seed: env copies, rotation and every learner derive their generators from it."""
+    num_envs: int = 16
+    """Env copies stepped together."""
+    out: Path = Path("runs/ippo")
+    """Run folder."""
+    device: str = "cpu"
+    """Torch device for the learners: auto, cpu or cuda."""
+    checkpoint_every: int = 250_000
+    """Save every learner each time this many env steps have passed (0: only at the end)."""
+    force: bool = False
+    """Allow writing into a run folder that already holds a finished run (its files are replaced)."""
+    hparams: dict[str, Any] = field(default_factory=dict)
+    """algo -> learner config object (PPOConfig, A2CConfig, DQNConfig)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.timesteps, int) or self.timesteps < 1:
+            raise RptError(f"timesteps must be a positive integer, got {self.timesteps!r}")
+        if not isinstance(self.num_envs, int) or not 1 <= self.num_envs <= 4096:
+            raise RptError(f"num_envs must be an integer in 1..4096, got {self.num_envs!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise RptError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
+            raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
+
+
+_TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {"hparams", "out", "force"}
+
+
+def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
+    cls = ALGO_SECTIONS[name]
+    base = cls(double=True) if name == "ddqn" else cls()
+    known = {f.name for f in dataclasses.fields(cls)}
+    for key in values:
+        if key not in known:
+            near = difflib.get_close_matches(key, sorted(known), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise RptError(f"{source}: unknown key '{key}' in [{name}]{hint}")
+    clean = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    try:
+        return dataclasses.replace(base, **clean)
+    except TypeError as exc:
+        raise RptError(f"{source}: bad value in [{name}]: {exc}") from None
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise RptError(f"config file {path} does not exist")
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise RptError(f"{path} is not valid TOML: {exc}") from None
+
+
+def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConfig:
+    """paper.toml, then the user file, then command-line overrides (None values are ignored)."""
+    data: dict[str, Any] = {"train": {}}
+    sections: dict[str, dict[str, Any]] = {}
+    for src in [PAPER_TOML, *([path] if path else [])]:
+        doc = read_toml(src)
+        for key, value in doc.items():
+            if key == "train":
+                if not isinstance(value, dict):
+                    raise RptError(f"{src}: [train] must be a table")
+                for k in value:
+                    if k not in _TRAIN_KEYS:
+                        near = difflib.get_close_matches(k, sorted(_TRAIN_KEYS), n=1)
+                        hint = f"; did you mean '{near[0]}'?" if near else ""
+                        raise RptError(f"{src}: unknown key '{k}' in [train]{hint}")
+                data["train"].update(value)
+            elif key in ALGO_SECTIONS:
+                sections.setdefault(key, {}).update(value)
+            elif key in ("eval", "sweep"):
+                continue
+            else:
+                near = difflib.get_close_matches(key, [*ALGO_SECTIONS, "train"], n=1)
+                hint = f"; did you mean '[{near[0]}]'?" if near else ""
+                raise RptError(f"{src}: unknown section [{key}]{hint}")
+    hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
+    train = dict(data["train"])
+    train.update({k: v for k, v in overrides.items() if v is not None})
+    if "out" not in train or train["out"] is None:
+        train["out"] = Path("runs") / f"{train.get('method', 'ippo').replace(':', '-')}_seed{train.get('seed', 0)}"
+    train["out"] = Path(train["out"])
+    try:
+        return TrainConfig(**train, hparams=hparams)
+    except TypeError as exc:
+        raise RptError(f"bad train config: {exc}") from None
+
+
+def config_to_toml(cfg: TrainConfig) -> str:
+    """The resolved config as TOML text (written into the run folder)."""
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str | Path):
+            return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, tuple | list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(v)
+
+    lines = ["[train]"]
+    for f in dataclasses.fields(cfg):
+        if f.name in ("hparams",):
+            continue
+        v = getattr(cfg, f.name)
+        if v is not None:
+            lines.append(f"{f.name} = {fmt(v)}")
+    for name, conf in cfg.hparams.items():
+        lines.append(f"\n[{name}]")
+        for f in dataclasses.fields(conf):
+            v = getattr(conf, f.name)
+            if v is not None:
+                lines.append(f"{f.name} = {fmt(v)}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,162 @@
+"""The rollout loop: N env copies, one batched forward per member per step over the rows it owns, transitions
+routed to the member that acted, and a new member drawn per slot at every episode start of every copy.
+
+A *stream* is one (copy, slot) pair, id ``copy * n_slots + slot``; on-policy learners use it to keep each
+stream's segments apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from rpt_cli.rotation import RotationScheduler
+from rpt_cli.team import Team
+from rpt_cli.vecenv import VecMultiAgentEnv
+
+
+@dataclass
+class EpisodeRecord:
+    """One finished episode of one copy."""
+
+    episode: int
+    copy: int
+    env_steps: int
+    length: int
+    team_return: float
+    slot_returns: list[float]
+    captures: int
+    end_reason: str
+    members: list[str]
+    agent_steps: dict[str, int]
+
+
+class RolloutLoop:
+    """Steps a vectorised env with a team. ``training``: members record transitions and update."""
+
+    def __init__(
+        self,
+        env: VecMultiAgentEnv,
+        team: Team,
+        scheduler: RotationScheduler,
+        seed: int,
+        training: bool = True,
+        deterministic: bool = False,
+    ) -> None:
+        self.env = env
+        self.team = team
+        self.scheduler = scheduler
+        self.training = training
+        self.deterministic = deterministic
+        self.n = env.num_envs
+        self.n_slots = len(env.slots)
+        self.obs = env.reset(seed)
+        self.assignment = scheduler.draw(self.n)
+        self.member_of = self._member_ids(self.assignment)
+        self._groups = self._group()
+        self.env_steps = 0
+        self.episodes = 0
+        self.ep_returns = np.zeros((self.n, self.n_slots))
+        self.ep_captures = np.zeros(self.n, np.int64)
+        self.ep_length = np.zeros(self.n, np.int64)
+        self._discrete = [isinstance(s, spaces.Discrete) for s in env.action_spaces]
+        self._streams = np.arange(self.n)[:, None] * self.n_slots + np.arange(self.n_slots)[None, :]
+
+    def _member_ids(self, assignment: np.ndarray) -> np.ndarray:
+        ids = np.zeros_like(assignment)
+        for k, pool in enumerate(self.team.pools):
+            ids[:, k] = np.asarray(pool)[assignment[:, k]]
+        return ids
+
+    def _group(self) -> list[tuple[int, list[tuple[int, np.ndarray]]]]:
+        """Per member: the (slot, copy indices) parts it plays now, in slot order."""
+        groups = []
+        for mid in range(len(self.team.members)):
+            parts = []
+            for k in range(self.n_slots):
+                idx = np.flatnonzero(self.member_of[:, k] == mid)
+                if idx.size:
+                    parts.append((k, idx))
+            if parts:
+                groups.append((mid, parts))
+        return groups
+
+    def _empty_actions(self) -> list[np.ndarray]:
+        out = []
+        for k, space in enumerate(self.env.action_spaces):
+            if self._discrete[k]:
+                out.append(np.zeros(self.n, np.int64))
+            else:
+                out.append(np.zeros((self.n, *space.shape), np.float32))  # type: ignore[misc]
+        return out
+
+    def step(self) -> list[EpisodeRecord]:
+        actions = self._empty_actions()
+        for mid, parts in self._groups:
+            policy = self.team.members[mid].policy
+            rows = (
+                np.concatenate([self.obs[k][idx] for k, idx in parts])
+                if len(parts) > 1
+                else self.obs[parts[0][0]][parts[0][1]]
+            )
+            if self.training:
+                streams = np.concatenate([self._streams[idx, k] for k, idx in parts])
+                acts = policy.act(rows, streams)
+            else:
+                acts = policy.predict(rows, deterministic=self.deterministic)
+            off = 0
+            for k, idx in parts:
+                actions[k][idx] = acts[off : off + idx.size]
+                off += idx.size
+        st = self.env.step(actions)
+        if self.training:
+            for mid, parts in self._groups:
+                policy = self.team.members[mid].policy
+                policy.record(
+                    np.concatenate([st.rewards[idx, k] for k, idx in parts]),
+                    np.concatenate([st.next_obs[k][idx] for k, idx in parts]),
+                    np.concatenate([st.terminated[idx] for _, idx in parts]),
+                    np.concatenate([st.truncated[idx] for _, idx in parts]),
+                )
+            for mid, _ in self._groups:
+                self.team.members[mid].policy.maybe_update()
+        self.env_steps += self.n
+        self.ep_returns += st.rewards
+        self.ep_captures += st.captures
+        self.ep_length += 1
+        self.obs = st.obs
+        done = st.terminated | st.truncated
+        records: list[EpisodeRecord] = []
+        if done.any():
+            ended = np.flatnonzero(done)
+            steps = {m.name: int(m.policy.agent_steps) for m in self.team.members if m.trained}
+            for i in ended:
+                records.append(
+                    EpisodeRecord(
+                        episode=self.episodes,
+                        copy=int(i),
+                        env_steps=self.env_steps,
+                        length=int(self.ep_length[i]),
+                        team_return=float(self.ep_returns[i].sum()),
+                        slot_returns=[float(x) for x in self.ep_returns[i]],
+                        captures=int(self.ep_captures[i]),
+                        end_reason=st.end_reason[i],
+                        members=[self.team.members[j].name for j in self.member_of[i]],
+                        agent_steps=steps,
+                    )
+                )
+                self.episodes += 1
+            self.ep_returns[ended] = 0.0
+            self.ep_captures[ended] = 0
+            self.ep_length[ended] = 0
+            fresh = self.scheduler.draw(ended.size)
+            self.assignment[ended] = fresh
+            self.member_of[ended] = self._member_ids(fresh)
+            self._groups = self._group()
+        return records
+
+    def state(self) -> dict[str, Any]:
+        return {"env_steps": self.env_steps, "episodes": self.episodes, "scheduler": self.scheduler.get_state()}

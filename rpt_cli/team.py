@@ -1,0 +1,230 @@
+"""Methods -> teams: which members exist, which slots each may play, and which member is each slot's target.
+
+| method       | pool of each slot                              | target policy |
+|--------------|------------------------------------------------|---------------|
+| ippo         | its own PPO                                    | that PPO      |
+| shared-ppo   | one PPO per role (both drones feed one learner) | the role's PPO |
+| rpt          | its own {PPO, A2C, DQN}, one drawn per episode | the slot's PPO |
+| ddqn         | its own Double DQN (the held-out ZSC partner)  | that DDQN     |
+| a2c, dqn     | its own A2C / DQN                              | that learner  |
+| scripted:X   | scripted policy X (random, brake-circle, greedy) | X           |
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+
+from envs.hemac.config import ScenarioConfig
+from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
+from rpt_cli.errors import RptError
+from rpt_cli.learners import Learner, make_learner
+from rpt_cli.vecenv import slot_role
+
+METHODS: tuple[str, ...] = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
+RPT_POOL: tuple[str, ...] = ("ppo", "a2c", "dqn")
+
+
+def check_method(method: str) -> str:
+    """The method name, or an error with the closest match."""
+    if method in METHODS:
+        return method
+    if method.startswith("scripted:"):
+        name = method.split(":", 1)[1]
+        if name in SCRIPTED_POLICIES:
+            return method
+        near = difflib.get_close_matches(name, SCRIPTED_POLICIES, n=1)
+        hint = f"did you mean 'scripted:{near[0]}'? " if near else ""
+        raise RptError(f"unknown scripted policy '{name}'; {hint}choices: {', '.join(SCRIPTED_POLICIES)}")
+    choices = [*METHODS, *(f"scripted:{s}" for s in SCRIPTED_POLICIES)]
+    near = difflib.get_close_matches(method, choices, n=1)
+    hint = f"did you mean '{near[0]}'? " if near else ""
+    raise RptError(f"unknown method '{method}'; {hint}choices: {', '.join(choices)}")
+
+
+class ScriptedMember:
+    """A scripted policy behind the Learner calls the loop makes (it never trains)."""
+
+    algo = "scripted"
+
+    def __init__(self, name: str, policy: Any, observation_space: spaces.Space[Any], action_space: spaces.Space[Any]):
+        self.name = name
+        self.policy = policy
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.agent_steps = 0
+        self.n_updates = 0
+        self._k = 0
+
+    def act(self, obs_rows: np.ndarray, stream_ids: np.ndarray) -> np.ndarray:
+        self._k = len(obs_rows)
+        return np.asarray(self.policy.act(obs_rows))
+
+    def record(self, rewards: Any, next_obs: Any, terminated: Any, truncated: Any) -> None:
+        self.agent_steps += self._k
+
+    def maybe_update(self) -> None:
+        return None
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        return np.asarray(self.policy.act(np.asarray(obs)))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps({"scripted": self.name}) + "\n")
+
+
+class RandomPolicy:
+    """Uniform actions for envs without scripted policies of their own."""
+
+    def __init__(self, space: spaces.Space[Any], seed: int) -> None:
+        self.space = space
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        k = len(obs)
+        if isinstance(self.space, spaces.Discrete):
+            return self.rng.integers(0, int(self.space.n), size=k)
+        assert isinstance(self.space, spaces.Box)
+        return self.rng.uniform(self.space.low, self.space.high, size=(k, *self.space.shape)).astype(np.float32)
+
+
+@dataclass
+class Member:
+    """One policy of the team: a learner or a scripted policy, with the slots it may play."""
+
+    name: str
+    algo: str
+    policy: Any
+    trained: bool
+    slots: list[int] = field(default_factory=list)
+
+
+@dataclass
+class Team:
+    method: str
+    slots: list[str]
+    members: list[Member]
+    pools: list[list[int]]
+    """Per slot: the member ids it may draw from."""
+    targets: list[int]
+    """Per slot: the member id of the slot's target policy (evaluated in self-play and ZSC)."""
+
+    @property
+    def trained_members(self) -> list[Member]:
+        return [m for m in self.members if m.trained]
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "slots": self.slots,
+            "members": [{"name": m.name, "algo": m.algo, "trained": m.trained, "slots": m.slots} for m in self.members],
+            "pools": [[self.members[i].name for i in pool] for pool in self.pools],
+            "targets": [self.members[i].name for i in self.targets],
+        }
+
+
+def member_seed(seed: int, index: int) -> int:
+    """Independent seed for member ``index`` of a run seeded ``seed``."""
+    return int(np.random.SeedSequence([seed, 1, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def build_team(
+    method: str,
+    slots: list[str],
+    observation_spaces: list[spaces.Space[Any]],
+    action_spaces: list[spaces.Space[Any]],
+    *,
+    seed: int,
+    hparams: dict[str, Any],
+    device: str = "cpu",
+    scenario: ScenarioConfig | None = None,
+) -> Team:
+    """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object."""
+    check_method(method)
+    members: list[Member] = []
+    pools: list[list[int]] = []
+    targets: list[int] = []
+
+    def learner(algo: str, name: str, k: int) -> Member:
+        policy: Learner = make_learner(
+            algo,
+            observation_spaces[k],
+            action_spaces[k],
+            seed=member_seed(seed, len(members)),
+            device=device,
+            config=hparams.get(algo),
+            slot=slots[k],
+        )
+        m = Member(name=name, algo=algo, policy=policy, trained=True)
+        members.append(m)
+        return m
+
+    if method == "shared-ppo":
+        by_role: dict[str, int] = {}
+        for k, slot in enumerate(slots):
+            role = slot_role(slot)
+            if role not in by_role:
+                learner("ppo", f"ppo_{role}", k)
+                by_role[role] = len(members) - 1
+            elif observation_spaces[k] != members[by_role[role]].policy.observation_space:
+                raise RptError(f"shared-ppo needs one observation space per role; slot {slot} differs")
+            pools.append([by_role[role]])
+            targets.append(by_role[role])
+    elif method == "rpt":
+        for k, slot in enumerate(slots):
+            pool = []
+            for algo in RPT_POOL:
+                learner(algo, f"{algo}_{slot}", k)
+                pool.append(len(members) - 1)
+            pools.append(pool)
+            targets.append(pool[0])
+    elif method.startswith("scripted:"):
+        name = method.split(":", 1)[1]
+        for k, slot in enumerate(slots):
+            if scenario is not None:
+                role = slot_role(slot)
+                index = int(slot.rsplit("_", 1)[1])
+                pol: Any = make_scripted(
+                    name, role, scenario, action_spaces[k], seed=member_seed(seed, k), slot_index=index
+                )
+            elif name == "random":
+                pol = RandomPolicy(action_spaces[k], member_seed(seed, k))
+            else:
+                raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
+            members.append(
+                Member(
+                    f"{name}_{slot}",
+                    "scripted",
+                    ScriptedMember(name, pol, observation_spaces[k], action_spaces[k]),
+                    False,
+                )
+            )
+            pools.append([len(members) - 1])
+            targets.append(len(members) - 1)
+    else:
+        algo = {"ippo": "ppo", "ddqn": "ddqn", "a2c": "a2c", "dqn": "dqn"}[method]
+        for k, slot in enumerate(slots):
+            learner(algo, f"{algo}_{slot}", k)
+            pools.append([len(members) - 1])
+            targets.append(len(members) - 1)
+    for k, pool in enumerate(pools):
+        for i in pool:
+            members[i].slots.append(k)
+    return Team(method, list(slots), members, pools, targets)
+
+
+def pool_size(team: Team) -> int:
+    """Members per slot (the budget multiplier of RPT's agent-timestep accounting)."""
+    return max(len(p) for p in team.pools)
+
+
+def assignment_names(team: Team, assignment: npt.NDArray[np.int64]) -> list[list[str]]:
+    """(N, n_slots) pool indices -> member names."""
+    return [[team.members[team.pools[k][j]].name for k, j in enumerate(row)] for row in assignment]

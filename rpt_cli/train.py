@@ -1,0 +1,251 @@
+"""``rpt train``: build the env and the method's team, run the rollout loop for the budget, and write a run folder
+that explains itself.
+
+Run folder::
+
+    config.toml     the resolved config (paper.toml + user file + flags)
+    command.txt     the command line
+    versions.json   python, packages, git revision, seed
+    team.json       slots, members, pools and target policies
+    episodes.csv    one row per finished episode (columns: see EPISODE_COLUMNS_DOC)
+    checkpoints/    step_<env steps>/<member>.zip every checkpoint_every env steps
+    learners/       <member>.zip at the end (SB3's format: stable_baselines3.PPO.load reads them)
+    DONE            written last; a folder without it is an unfinished run
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.hemac.config import ScenarioError, get_preset
+from rpt_cli.config import TrainConfig, config_to_toml
+from rpt_cli.errors import RptError
+from rpt_cli.rollout import EpisodeRecord, RolloutLoop
+from rpt_cli.rotation import RotationScheduler
+from rpt_cli.team import Team, build_team, check_method, pool_size
+from rpt_cli.vecenv import HeMACVecEnv, ParallelVecEnv, VecMultiAgentEnv, load_factory
+
+EPISODE_COLUMNS_DOC = """\
+episode            index of the episode in the run, in the order episodes finished
+copy               env copy that played it
+env_steps          env steps of the whole run when it finished (all copies)
+length             cycles in the episode
+team_return        sum of every agent's rewards over the episode
+captures           targets captured in the episode
+end_reason         why it ended (time_limit, drone_out_of_search_area, ...)
+member_<slot>      the pool member that played <slot> in this episode
+return_<slot>      <slot>'s own return
+agent_steps_<m>    transitions learner <m> had recorded when the episode finished
+"""
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    env_steps: int
+    episodes: int
+    seconds: float
+
+
+def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, Any]:
+    """The vectorised env of a config, and its HeMAC scenario (None for --env)."""
+    if cfg.env:
+        factory = load_factory(cfg.env)
+        return ParallelVecEnv(factory, cfg.num_envs), None
+    try:
+        scenario = get_preset(cfg.scenario)
+    except ScenarioError as exc:
+        raise RptError(str(exc)) from None
+    return HeMACVecEnv(scenario, cfg.num_envs), scenario
+
+
+def resolve_device(device: str) -> str:
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RptError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto")
+    return device
+
+
+def versions(cfg: TrainConfig) -> dict[str, Any]:
+    out: dict[str, Any] = {"python": platform.python_version(), "platform": platform.platform(), "seed": cfg.seed}
+    for pkg in ("rpt", "torch", "stable-baselines3", "numpy", "gymnasium", "pettingzoo", "numba"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=5
+        )
+        out["git_revision"] = rev.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        out["git_revision"] = None
+    return out
+
+
+def prepare_run_folder(out: Path, force: bool) -> None:
+    """Refuse to mix two runs: an existing run folder is only replaced with force."""
+    if out.exists() and not out.is_dir():
+        raise RptError(f"--out {out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
+            raise RptError(f"{out} already holds {state}; choose another --out or pass --force to replace it")
+        for child in ("episodes.csv", "checkpoints", "learners", "DONE", "team.json"):
+            p = out / child
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise RptError(f"cannot write to run folder {out}: {exc.strerror}") from None
+
+
+def episode_columns(team: Team) -> list[str]:
+    cols = ["episode", "copy", "env_steps", "length", "team_return", "captures", "end_reason"]
+    cols += [f"member_{s}" for s in team.slots]
+    cols += [f"return_{s}" for s in team.slots]
+    cols += [f"agent_steps_{m.name}" for m in team.trained_members]
+    return cols
+
+
+def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
+    row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6), rec.captures]
+    row.append(rec.end_reason)
+    row += rec.members
+    row += [round(r, 6) for r in rec.slot_returns]
+    row += [rec.agent_steps[m.name] for m in team.trained_members]
+    return row
+
+
+def save_team(team: Team, folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for m in team.members:
+        suffix = ".zip" if m.trained else ".json"
+        tmp = folder / f".{m.name}{suffix}.tmp"
+        m.policy.save(tmp)
+        # SB3's save appends .zip to names without it; find what it wrote.
+        written = tmp if tmp.exists() else tmp.with_name(tmp.name + ".zip")
+        os.replace(written, folder / f"{m.name}{suffix}")
+
+
+def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> TrainResult:
+    """Train ``cfg.method`` and write the run folder."""
+    check_method(cfg.method)
+    env, scenario = make_vec_env(cfg)
+    device = resolve_device(cfg.device)
+    team = build_team(
+        cfg.method,
+        env.slots,
+        env.observation_spaces,
+        env.action_spaces,
+        seed=cfg.seed,
+        hparams=cfg.hparams,
+        device=device,
+        scenario=scenario,
+    )
+    prepare_run_folder(cfg.out, cfg.force)
+    out = cfg.out
+    (out / "config.toml").write_text(config_to_toml(cfg))
+    (out / "command.txt").write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
+    (out / "versions.json").write_text(json.dumps(versions(cfg), indent=2) + "\n")
+    (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
+    (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
+
+    scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
+    loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
+    budget = cfg.timesteps * pool_size(team)
+    next_ckpt = cfg.checkpoint_every if cfg.checkpoint_every else budget + 1
+    recent: deque[float] = deque(maxlen=100)
+    t0 = time.perf_counter()
+    with open(out / "episodes.csv", "w", newline="") as fcsv, _Progress(progress, budget, team) as bar:
+        writer = csv.writer(fcsv)
+        writer.writerow(episode_columns(team))
+        while loop.env_steps < budget:
+            for rec in loop.step():
+                writer.writerow(episode_row(rec, team))
+                recent.append(rec.team_return)
+            if loop.env_steps >= next_ckpt:
+                fcsv.flush()
+                save_team(team, out / "checkpoints" / f"step_{loop.env_steps:010d}")
+                next_ckpt += cfg.checkpoint_every
+            bar.update(loop.env_steps, recent)
+        fcsv.flush()
+    save_team(team, out / "learners")
+    seconds = time.perf_counter() - t0
+    summary = {
+        "env_steps": loop.env_steps,
+        "episodes": loop.episodes,
+        "seconds": round(seconds, 3),
+        "agent_steps": {m.name: int(m.policy.agent_steps) for m in team.trained_members},
+        "updates": {m.name: int(m.policy.n_updates) for m in team.trained_members},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "DONE").write_text("")
+    return TrainResult(out, loop.env_steps, loop.episodes, seconds)
+
+
+class _Progress:
+    """A rich progress bar: env steps, per-learner agent steps, recent team return, ETA."""
+
+    def __init__(self, enabled: bool, total: int, team: Team) -> None:
+        self.enabled = enabled
+        self.total = total
+        self.team = team
+        self._last = 0.0
+
+    def __enter__(self) -> _Progress:
+        if self.enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+            self.progress = Progress(
+                TextColumn("[bold]train"),
+                BarColumn(),
+                TextColumn("{task.completed:,}/{task.total:,} env steps"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[info]}"),
+                transient=False,
+            )
+            self.progress.__enter__()
+            self.task = self.progress.add_task("train", total=self.total, info="")
+        return self
+
+    def update(self, steps: int, recent: deque[float]) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.5 and steps < self.total:
+            return
+        self._last = now
+        ret = f"return {np.mean(recent):.1f}" if recent else "return -"
+        learners = " ".join(f"{m.name}:{m.policy.agent_steps:,}" for m in self.team.trained_members[:4])
+        more = " …" if len(self.team.trained_members) > 4 else ""
+        self.progress.update(self.task, completed=min(steps, self.total), info=f"{ret} | {learners}{more}")
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self.progress.__exit__(None, None, None)

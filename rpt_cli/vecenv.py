@@ -1,0 +1,182 @@
+"""Vectorised multi-agent envs for the rollout loop: N copies, one array per slot.
+
+Two implementations share one small interface: :class:`HeMACVecEnv` over the batched core (one compiled call
+per step for all copies), and :class:`ParallelVecEnv` over N instances of any PettingZoo ParallelEnv given as
+``module:factory``. Episodes end for all agents of a copy at once; a copy auto-resets and continues its stream.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+
+from envs.hemac.config import ScenarioConfig
+from envs.hemac.core import HeMACCore, end_reason_name
+from rpt_cli.errors import RptError
+
+
+@dataclass
+class VecStep:
+    """One step of N copies; per-slot arrays are lists indexed like ``slots``."""
+
+    obs: list[np.ndarray]
+    """Observation per slot, (N, obs_dim): after the auto-reset for copies that ended."""
+    next_obs: list[np.ndarray]
+    """Observation per slot that follows the action: the final observation for copies that ended."""
+    rewards: np.ndarray
+    """(N, n_slots) float32."""
+    terminated: np.ndarray
+    """(N,) bool."""
+    truncated: np.ndarray
+    """(N,) bool."""
+    captures: np.ndarray
+    """(N,) targets captured this step (0 for envs without the notion)."""
+    end_reason: list[str]
+    """Per copy: '' while running, otherwise why the episode ended."""
+
+
+class VecMultiAgentEnv(Protocol):
+    slots: list[str]
+    num_envs: int
+    observation_spaces: list[spaces.Space[Any]]
+    action_spaces: list[spaces.Space[Any]]
+
+    def reset(self, seed: int) -> list[np.ndarray]: ...
+
+    def step(self, actions: list[np.ndarray]) -> VecStep: ...
+
+
+def slot_role(slot: str) -> str:
+    """The role of a slot: its name without the trailing index ('drone_1' -> 'drone')."""
+    head, _, tail = slot.rpartition("_")
+    return head if head and tail.isdigit() else slot
+
+
+class HeMACVecEnv:
+    """The batched HeMAC core behind the rollout loop's interface."""
+
+    def __init__(self, config: ScenarioConfig, num_envs: int) -> None:
+        self.config = config
+        self.core = HeMACCore(config, num_envs)
+        self.num_envs = num_envs
+        self.slots = list(config.agents)
+        no = config.n_observers
+        c = self.core
+        self.observation_spaces = [c.observer_observation_space] * no + [c.drone_observation_space] * config.n_drones
+        self.action_spaces = [c.observer_action_space] * no + [c.drone_action_space] * config.n_drones
+        self._no = no
+        self._oa = np.zeros((num_envs, no), np.int64)
+        shape = (num_envs, config.n_drones) if config.drone_discrete_actions else (num_envs, config.n_drones, 3)
+        self._da = np.zeros(shape)
+
+    def _split(self, oo: np.ndarray, od: np.ndarray) -> list[np.ndarray]:
+        return [oo[:, k] for k in range(self._no)] + [od[:, k] for k in range(self.config.n_drones)]
+
+    def reset(self, seed: int) -> list[np.ndarray]:
+        oo, od = self.core.reset(seeds=[seed + i for i in range(self.num_envs)])
+        return [o.copy() for o in self._split(oo, od)]
+
+    def step(self, actions: list[np.ndarray]) -> VecStep:
+        for k in range(self._no):
+            self._oa[:, k] = actions[k]
+        for k in range(self.config.n_drones):
+            self._da[:, k] = actions[self._no + k]
+        r = self.core.step(self._oa, self._da, auto_reset=True)
+        obs = [o.copy() for o in self._split(r.observer_obs, r.drone_obs)]
+        done = r.terminated | r.truncated
+        if done.any():
+            final = self._split(r.final_observer_obs, r.final_drone_obs)
+            next_obs = [np.where(done[:, None], f, o) for f, o in zip(final, obs, strict=True)]
+            reasons = [end_reason_name(int(m)) for m in r.end_reason]
+        else:
+            next_obs = obs
+            reasons = [""] * self.num_envs
+        return VecStep(
+            obs, next_obs, r.rewards, r.terminated.copy(), r.truncated.copy(), r.captures.sum(axis=1), reasons
+        )
+
+
+def load_factory(spec: str) -> Callable[[], Any]:
+    """'package.module:function' -> the function (it must return a PettingZoo ParallelEnv)."""
+    if ":" not in spec:
+        raise RptError(f"--env must look like 'module:factory', got '{spec}'")
+    mod_name, _, attr = spec.partition(":")
+    try:
+        module = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise RptError(f"cannot import module '{mod_name}' for --env: {exc}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise RptError(f"module '{mod_name}' has no callable '{attr}' for --env")
+    return factory  # type: ignore[no-any-return]
+
+
+class ParallelVecEnv:
+    """N copies of any PettingZoo ParallelEnv. Agents that leave before the episode ends are padded with zero
+    observations and rewards until the copy's episode ends (when no agent is left)."""
+
+    def __init__(self, factory: Callable[[], Any], num_envs: int) -> None:
+        self.envs = [factory() for _ in range(num_envs)]
+        self.num_envs = num_envs
+        first = self.envs[0]
+        self.slots = list(first.possible_agents)
+        self.observation_spaces = [first.observation_space(a) for a in self.slots]
+        self.action_spaces = [first.action_space(a) for a in self.slots]
+        for sp in self.observation_spaces:
+            if not isinstance(sp, spaces.Box) or len(sp.shape) != 1:
+                raise RptError(f"--env observation spaces must be flat Box spaces, got {sp}")
+        self._last: list[dict[str, np.ndarray]] = [{} for _ in range(num_envs)]
+
+    def _rows(self, per_env: list[dict[str, np.ndarray]]) -> list[np.ndarray]:
+        out = []
+        for k, a in enumerate(self.slots):
+            dim = self.observation_spaces[k].shape[0]  # type: ignore[index]
+            rows = np.zeros((self.num_envs, dim), np.float32)
+            for i, d in enumerate(per_env):
+                if a in d:
+                    rows[i] = d[a]
+            out.append(rows)
+        return out
+
+    def reset(self, seed: int) -> list[np.ndarray]:
+        for i, env in enumerate(self.envs):
+            obs, _ = env.reset(seed=seed + i)
+            self._last[i] = dict(obs)
+        return self._rows(self._last)
+
+    def step(self, actions: list[np.ndarray]) -> VecStep:
+        n = self.num_envs
+        rewards = np.zeros((n, len(self.slots)), np.float32)
+        term = np.zeros(n, bool)
+        trunc = np.zeros(n, bool)
+        finals: list[dict[str, np.ndarray]] = []
+        reasons = [""] * n
+        for i, env in enumerate(self.envs):
+            act = {a: _scalar(actions[k][i]) for k, a in enumerate(self.slots) if a in env.agents}
+            obs, rew, te, tr, _ = env.step(act)
+            for k, a in enumerate(self.slots):
+                rewards[i, k] = float(rew.get(a, 0.0))
+            self._last[i].update(obs)
+            finals.append(dict(self._last[i]))
+            if not env.agents:
+                term[i] = any(te.values())
+                trunc[i] = not term[i]
+                reasons[i] = "terminated" if term[i] else "truncated"
+                new, _ = env.reset()
+                self._last[i] = dict(new)
+        obs_rows = self._rows(self._last)
+        done = term | trunc
+        final_rows = self._rows(finals)
+        next_obs = [np.where(done[:, None], f, o) for f, o in zip(final_rows, obs_rows, strict=True)]
+        return VecStep(obs_rows, next_obs, rewards, term, trunc, np.zeros(n, np.int64), reasons)
+
+
+def _scalar(a: npt.NDArray[Any]) -> Any:
+    arr = np.asarray(a)
+    return int(arr) if arr.ndim == 0 and arr.dtype.kind in "iu" else arr
