@@ -43,6 +43,8 @@ class TrainConfig:
     """Allow writing into a run folder that already holds a finished run (its files are replaced)."""
     hparams: dict[str, Any] = field(default_factory=dict)
     """algo -> learner config object (PPOConfig, A2CConfig, DQNConfig)."""
+    scenario_overrides: dict[str, Any] = field(default_factory=dict)
+    """Scenario field values from the [scenario] table (e.g. drone_discrete_actions = false)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.timesteps, int) or self.timesteps < 1:
@@ -57,7 +59,7 @@ class TrainConfig:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
 
 
-_TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {"hparams", "out", "force"}
+_TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {"hparams", "out", "force", "scenario_overrides"}
 
 
 def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
@@ -90,6 +92,7 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
     """paper.toml, then the user file, then command-line overrides (None values are ignored)."""
     data: dict[str, Any] = {"train": {}}
     sections: dict[str, dict[str, Any]] = {}
+    scenario_overrides: dict[str, Any] = {}
     for src in [PAPER_TOML, *([path] if path else [])]:
         doc = read_toml(src)
         for key, value in doc.items():
@@ -102,12 +105,14 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                         hint = f"; did you mean '{near[0]}'?" if near else ""
                         raise RptError(f"{src}: unknown key '{k}' in [train]{hint}")
                 data["train"].update(value)
+            elif key == "scenario":
+                scenario_overrides.update(value)
             elif key in ALGO_SECTIONS:
                 sections.setdefault(key, {}).update(value)
             elif key in ("eval", "sweep"):
                 continue
             else:
-                near = difflib.get_close_matches(key, [*ALGO_SECTIONS, "train"], n=1)
+                near = difflib.get_close_matches(key, [*ALGO_SECTIONS, "train", "scenario"], n=1)
                 hint = f"; did you mean '[{near[0]}]'?" if near else ""
                 raise RptError(f"{src}: unknown section [{key}]{hint}")
     hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
@@ -117,7 +122,7 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
         train["out"] = Path("runs") / f"{train.get('method', 'ippo').replace(':', '-')}_seed{train.get('seed', 0)}"
     train["out"] = Path(train["out"])
     try:
-        return TrainConfig(**train, hparams=hparams)
+        return TrainConfig(**train, hparams=hparams, scenario_overrides=scenario_overrides)
     except TypeError as exc:
         raise RptError(f"bad train config: {exc}") from None
 
@@ -136,11 +141,14 @@ def config_to_toml(cfg: TrainConfig) -> str:
 
     lines = ["[train]"]
     for f in dataclasses.fields(cfg):
-        if f.name in ("hparams",):
+        if f.name in ("hparams", "scenario_overrides"):
             continue
         v = getattr(cfg, f.name)
         if v is not None:
             lines.append(f"{f.name} = {fmt(v)}")
+    if cfg.scenario_overrides:
+        lines.append("\n[scenario]")
+        lines += [f"{k} = {fmt(v)}" for k, v in cfg.scenario_overrides.items()]
     for name, conf in cfg.hparams.items():
         lines.append(f"\n[{name}]")
         for f in dataclasses.fields(conf):

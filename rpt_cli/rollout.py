@@ -85,12 +85,12 @@ class RolloutLoop:
         return groups
 
     def _empty_actions(self) -> list[np.ndarray]:
-        out = []
+        out: list[np.ndarray] = []
         for k, space in enumerate(self.env.action_spaces):
             if self._discrete[k]:
                 out.append(np.zeros(self.n, np.int64))
             else:
-                out.append(np.zeros((self.n, *space.shape), np.float32))  # type: ignore[misc]
+                out.append(np.zeros((self.n, *(space.shape or ())), dtype=np.float32))
         return out
 
     def step(self) -> list[EpisodeRecord]:

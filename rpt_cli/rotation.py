@@ -8,6 +8,7 @@ the whole assignment sequence is a function of the seed and of which copies star
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -32,5 +33,5 @@ class RotationScheduler:
     def get_state(self) -> dict[str, object]:
         return {"pool_sizes": self.pool_sizes.tolist(), "bit_generator": self.rng.bit_generator.state}
 
-    def set_state(self, state: dict[str, object]) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["bit_generator"]

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.hemac.config import ScenarioError, get_preset
+from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
@@ -67,10 +67,11 @@ def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, Any]:
         factory = load_factory(cfg.env)
         return ParallelVecEnv(factory, cfg.num_envs), None
     try:
-        scenario = get_preset(cfg.scenario)
+        scenario = make_config(cfg.scenario, **cfg.scenario_overrides)
     except ScenarioError as exc:
         raise RptError(str(exc)) from None
-    return HeMACVecEnv(scenario, cfg.num_envs), scenario
+    vec: VecMultiAgentEnv = HeMACVecEnv(scenario, cfg.num_envs)
+    return vec, scenario
 
 
 def resolve_device(device: str) -> str:

@@ -68,8 +68,10 @@ class HeMACVecEnv:
         self.slots = list(config.agents)
         no = config.n_observers
         c = self.core
-        self.observation_spaces = [c.observer_observation_space] * no + [c.drone_observation_space] * config.n_drones
-        self.action_spaces = [c.observer_action_space] * no + [c.drone_action_space] * config.n_drones
+        self.observation_spaces: list[spaces.Space[Any]] = [c.observer_observation_space] * no
+        self.observation_spaces += [c.drone_observation_space] * config.n_drones
+        self.action_spaces: list[spaces.Space[Any]] = [c.observer_action_space] * no
+        self.action_spaces += [c.drone_action_space] * config.n_drones
         self._no = no
         self._oa = np.zeros((num_envs, no), np.int64)
         shape = (num_envs, config.n_drones) if config.drone_discrete_actions else (num_envs, config.n_drones, 3)
@@ -114,7 +116,7 @@ def load_factory(spec: str) -> Callable[[], Any]:
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise RptError(f"module '{mod_name}' has no callable '{attr}' for --env")
-    return factory  # type: ignore[no-any-return]
+    return factory
 
 
 class ParallelVecEnv:
@@ -136,7 +138,7 @@ class ParallelVecEnv:
     def _rows(self, per_env: list[dict[str, np.ndarray]]) -> list[np.ndarray]:
         out = []
         for k, a in enumerate(self.slots):
-            dim = self.observation_spaces[k].shape[0]  # type: ignore[index]
+            dim = self.observation_spaces[k].shape[0]
             rows = np.zeros((self.num_envs, dim), np.float32)
             for i, d in enumerate(per_env):
                 if a in d:
@@ -159,7 +161,7 @@ class ParallelVecEnv:
         reasons = [""] * n
         for i, env in enumerate(self.envs):
             act = {a: _scalar(actions[k][i]) for k, a in enumerate(self.slots) if a in env.agents}
-            obs, rew, te, tr, _ = env.step(act)
+            obs, rew, te, _, _ = env.step(act)
             for k, a in enumerate(self.slots):
                 rewards[i, k] = float(rew.get(a, 0.0))
             self._last[i].update(obs)

@@ -258,6 +258,8 @@ class HeMACCore:
             fresh = ~use
             seed_arr[fresh] = entropy[fresh]
             use[fresh] = True
+            # Copies outside the mask get their entropy now too, so none is ever left on the zero state.
+            self.rng[~sel] = entropy[~sel]
             self._seeded = True
         # numba types jitted functions as Dispatcher, whose __call__ mypy sees as taking no arguments
         K.reset_many(  # type: ignore[call-arg]

@@ -1,0 +1,629 @@
+"""The ``Learner`` interface the rollout loop drives, and the machinery all rpt learners share.
+
+A learner wraps one SB3 algorithm object (PPO, A2C or DQN) and feeds it data that the rollout loop
+collects from many *streams* — one stream per (env copy, agent slot) — possibly only for some episodes
+(rotating policy training).  Per env step the loop calls::
+
+    actions = learner.act(obs_rows, stream_ids)    # (k, *obs_shape) raw observations, k >= 1
+    ...  env.step(...)  ...
+    learner.record(rewards, next_obs, terminated, truncated)   # length-k arrays, same row order
+    stats = learner.maybe_update()                  # dict of float metrics when an update ran, else None
+
+This module also holds:
+
+* ``GlobalRngStream``: each learner owns torch-CPU (and CUDA, on a CUDA device) and numpy-global RNG
+  states and swaps them in around the SB3 calls that draw random numbers, so a learner's randomness does not
+  depend on what other learners (or the caller) drew.
+* ``build_sb3_algorithm``: builds an SB3 algorithm without any environment.
+* ``SB3_PRIVATE_FIELDS``: every SB3 private name rpt relies on, with the reason; a test checks they exist.
+* Saving: ``save`` writes SB3's own ``.zip`` (``stable_baselines3.PPO.load`` etc. read it) plus three extra
+  entries SB3's loader ignores (it only reads ``data`` and ``*.pth``): ``rpt_learner.json`` (algorithm,
+  config, seed, slot), ``rpt_normalizer.json`` (the observation standardiser's statistics, readable by plain
+  SB3 users) and ``rpt_state.pkl`` (``get_state()``: RNG states, counters, pending buffers).  Like SB3's own
+  ``data`` entry this is a pickle: load checkpoints you trust.
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import copy
+import json
+import pickle
+import zipfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, ClassVar, Literal, NamedTuple, TypeVar, cast
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.save_util import load_from_zip_file
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
+
+AlgoName = Literal["ppo", "a2c", "dqn", "ddqn"]
+#: Algorithm names accepted by the factory, in the order error messages list them.
+ALGO_NAMES: tuple[str, ...] = ("ppo", "a2c", "dqn", "ddqn")
+
+ObsRows = npt.NDArray[np.float32]
+"""Observation rows ``(k, *obs_shape)``; row ``i`` belongs to stream ``stream_ids[i]``."""
+StreamIds = npt.NDArray[np.int64]
+"""One integer id per row: a (env copy, agent slot) pair, stable across the run."""
+ActionRows = npt.NDArray[Any]
+"""Actions for the env: int64 ``(k,)`` for Discrete, float32 ``(k, *action_shape)`` for Box."""
+UpdateStats = dict[str, float]
+"""Float metrics of the update(s) that ran in one ``maybe_update`` call."""
+LearnerState = dict[str, Any]
+"""Plain picklable learner state (see ``Learner.get_state``)."""
+
+META_ENTRY = "rpt_learner.json"
+NORMALIZER_ENTRY = "rpt_normalizer.json"
+STATE_ENTRY = "rpt_state.pkl"
+#: Bumped when the layout of ``get_state()`` changes incompatibly.
+STATE_FORMAT = 1
+
+
+class Sb3PrivateField(NamedTuple):
+    """One private SB3 name rpt touches; ``tests/test_learner_io.py`` fails if an SB3 upgrade drops it."""
+
+    name: str
+    kind: Literal["attribute", "method", "init-arg"]
+    algorithms: tuple[str, ...]
+    why: str
+
+
+SB3_PRIVATE_FIELDS: tuple[Sb3PrivateField, ...] = (
+    Sb3PrivateField(
+        "_init_setup_model",
+        "init-arg",
+        ("PPO", "A2C", "DQN"),
+        "construct the algorithm with env=None and fill its spaces before the networks are built "
+        "(the same route SB3's own load() takes)",
+    ),
+    Sb3PrivateField(
+        "_setup_model",
+        "method",
+        ("PPO", "A2C", "DQN"),
+        "builds policy, optimiser, schedules and buffers once the spaces are set",
+    ),
+    Sb3PrivateField(
+        "_current_progress_remaining",
+        "attribute",
+        ("PPO", "A2C"),
+        "train() evaluates the learning-rate and clip schedules at it; rpt learners have no total-step "
+        "horizon and use constant schedules, so it is pinned to 1.0 before each train()",
+    ),
+    Sb3PrivateField(
+        "_n_updates",
+        "attribute",
+        ("DQN",),
+        "rpt runs DQN gradient steps itself and bumps SB3's counter so saved zips and logs agree",
+    ),
+    Sb3PrivateField(
+        "_update_learning_rate",
+        "method",
+        ("DQN",),
+        "DoubleDQN.train() applies SB3's learning-rate schedule exactly as DQN.train() does",
+    ),
+    Sb3PrivateField(
+        "_vec_normalize_env",
+        "attribute",
+        ("DQN",),
+        "DoubleDQN.train() hands it to replay sampling exactly as DQN.train() does",
+    ),
+)
+
+
+def build_sb3_algorithm(
+    algo_cls: type[BaseAlgorithm],
+    observation_space: spaces.Space[Any],
+    action_space: spaces.Space[Any],
+    device: torch.device,
+    hyperparameters: dict[str, Any],
+) -> BaseAlgorithm:
+    """Build an SB3 algorithm with its networks and buffers but no environment.
+
+    SB3 accepts ``env=None`` only when network construction is deferred (``_init_setup_model=False``):
+    the spaces normally come from the env.  We set the public ``observation_space``/``action_space``/
+    ``n_envs`` attributes ourselves and then call ``_setup_model()`` — exactly what SB3's ``load()`` does —
+    so no env, wrapper or env seeding is involved.  ``seed=None`` keeps SB3 from reseeding the global
+    RNGs; the caller runs this inside the learner's own RNG context instead.
+    """
+    kwargs: dict[str, Any] = {
+        "policy": "MlpPolicy",
+        "env": None,
+        "device": device,
+        "seed": None,
+        "verbose": 0,
+        # Private SB3 init argument (see SB3_PRIVATE_FIELDS): defer building until the spaces are set.
+        "_init_setup_model": False,
+        **hyperparameters,
+    }
+    model = algo_cls(**kwargs)
+    model.observation_space = observation_space
+    model.action_space = action_space
+    model.n_envs = 1
+    # Private SB3 method (see SB3_PRIVATE_FIELDS): builds policy, optimiser and buffers from the spaces.
+    model._setup_model()
+    # No output formats: SB3's train() records metrics that rpt reads back from ``name_to_value``.
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def read_logger(model: BaseAlgorithm) -> UpdateStats:
+    """Return (and clear) the metrics SB3's ``train()`` recorded, without the ``train/`` prefix."""
+    logger = model.logger
+    stats = {key.split("/", 1)[-1]: float(value) for key, value in logger.name_to_value.items()}
+    # With no output formats dump() only clears the per-iteration dictionaries.
+    logger.dump()
+    return stats
+
+
+class GlobalRngStream:
+    """Private torch-CPU / CUDA / numpy-global RNG states that can be swapped in around SB3 calls.
+
+    SB3 samples actions from torch's global generator and minibatches from numpy's global one.  Inside
+    ``with stream.active(...)`` the global generators hold this stream's states; on exit the stream keeps
+    the advanced states and the caller's (outer) states are put back, so what one learner draws never
+    depends on what anyone else drew.  Nested ``active`` calls of one stream do not swap again.
+
+    Swapping numpy's legacy global state costs ~30 µs per get/set, so callers ask only for the generators
+    the wrapped call can draw from (``torch_rng``/``numpy_rng``).  The swap touches process-wide state:
+    drive learners from one thread.
+    """
+
+    def __init__(self, seed: int, device: torch.device) -> None:
+        # Same states SB3's set_random_seed(seed) would leave: torch.manual_seed(seed), np.random.seed(seed).
+        self._torch_cpu: torch.Tensor = torch.Generator().manual_seed(seed).get_state()
+        self._numpy: tuple[Any, ...] = np.random.RandomState(seed).get_state(legacy=True)  # type: ignore[assignment]
+        self._cuda_device = device if device.type == "cuda" else None
+        self._torch_cuda: torch.Tensor | None = None
+        if self._cuda_device is not None:
+            cuda_gen = torch.Generator(device=self._cuda_device)
+            cuda_gen.manual_seed(seed)
+            self._torch_cuda = cuda_gen.get_state()
+        self._torch_depth = 0
+        self._numpy_depth = 0
+
+    @contextlib.contextmanager
+    def active(self, *, torch_rng: bool = True, numpy_rng: bool = True) -> Iterator[None]:
+        """Run the body with this stream's states in torch's and/or numpy's global generators."""
+        swap_torch = torch_rng and self._torch_depth == 0
+        swap_numpy = numpy_rng and self._numpy_depth == 0
+        outer_torch = outer_cuda = None
+        outer_numpy = None
+        if swap_torch:
+            outer_torch = torch.get_rng_state()
+            torch.set_rng_state(self._torch_cpu)
+            if self._cuda_device is not None and self._torch_cuda is not None:
+                outer_cuda = torch.cuda.get_rng_state(self._cuda_device)
+                torch.cuda.set_rng_state(self._torch_cuda, self._cuda_device)
+        if swap_numpy:
+            # SB3 draws from numpy's legacy global generator, so that is the state to swap.
+            outer_numpy = np.random.get_state(legacy=True)  # noqa: NPY002
+            np.random.set_state(self._numpy)  # noqa: NPY002
+        self._torch_depth += int(torch_rng)
+        self._numpy_depth += int(numpy_rng)
+        try:
+            yield
+        finally:
+            self._torch_depth -= int(torch_rng)
+            self._numpy_depth -= int(numpy_rng)
+            if swap_torch and outer_torch is not None:
+                self._torch_cpu = torch.get_rng_state()
+                torch.set_rng_state(outer_torch)
+                if self._cuda_device is not None and outer_cuda is not None:
+                    self._torch_cuda = torch.cuda.get_rng_state(self._cuda_device)
+                    torch.cuda.set_rng_state(outer_cuda, self._cuda_device)
+            if swap_numpy and outer_numpy is not None:
+                self._numpy = np.random.get_state(legacy=True)  # type: ignore[assignment]  # noqa: NPY002
+                np.random.set_state(outer_numpy)  # noqa: NPY002
+
+    def get_state(self) -> dict[str, Any]:
+        """Plain copy: numpy uint8 arrays for torch states, numpy's legacy state tuple."""
+        self._require_idle("get_state")
+        return {
+            "torch_cpu": self._torch_cpu.numpy().copy(),
+            "torch_cuda": None if self._torch_cuda is None else self._torch_cuda.cpu().numpy().copy(),
+            "numpy": copy.deepcopy(self._numpy),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot."""
+        self._require_idle("set_state")
+        self._torch_cpu = torch.from_numpy(np.array(state["torch_cpu"], dtype=np.uint8))
+        cuda_state = state.get("torch_cuda")
+        if self._cuda_device is not None and cuda_state is not None:
+            self._torch_cuda = torch.from_numpy(np.array(cuda_state, dtype=np.uint8))
+        self._numpy = copy.deepcopy(tuple(state["numpy"]))
+
+    def _require_idle(self, what: str) -> None:
+        if self._torch_depth or self._numpy_depth:
+            raise RptError(f"RNG {what}() called while the learner's RNG states are swapped in")
+
+
+def derived_seed(seed: int, purpose: int) -> int:
+    """A 32-bit seed for a secondary generator, derived deterministically from the learner seed."""
+    return int(np.random.SeedSequence([seed, purpose]).generate_state(1, dtype=np.uint32)[0])
+
+
+_LEARNER_TYPES: dict[str, type[Learner]] = {}
+_L = TypeVar("_L", bound="type[Learner]")
+
+
+def register_learner(*algos: str) -> Callable[[_L], _L]:
+    """Class decorator: make ``Learner.load`` and the factory find a learner class by algorithm name."""
+
+    def decorate(cls: _L) -> _L:
+        for algo in algos:
+            _LEARNER_TYPES[algo] = cls
+        return cls
+
+    return decorate
+
+
+def learner_type(algo: str) -> type[Learner]:
+    """The learner class registered for ``algo`` (RptError when there is none)."""
+    try:
+        return _LEARNER_TYPES[algo]
+    except KeyError:
+        raise RptError(
+            f"no learner is registered for algorithm {algo!r}; known: {', '.join(sorted(_LEARNER_TYPES))}"
+        ) from None
+
+
+class Learner(abc.ABC):
+    """One trainable team member: an SB3 algorithm driven through ``act``/``record``/``maybe_update``.
+
+    Every count (rollout size, exploration, learning starts, update and target intervals) is in the
+    learner's *own* transitions (``agent_steps``), so playing only some episodes under rotation does not
+    distort any schedule.
+    """
+
+    #: Config dataclass accepted by the subclass (set by subclasses).
+    config_types: ClassVar[tuple[type, ...]] = ()
+
+    def __init__(
+        self,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        *,
+        seed: int,
+        device: str | torch.device = "cpu",
+        config: Any,
+        slot: str = "",
+    ) -> None:
+        self._slot = str(slot)
+        if not isinstance(config, self.config_types):
+            raise RptError(
+                f"{type(self).__name__} takes a {' or '.join(t.__name__ for t in self.config_types)}, "
+                f"got {type(config).__name__}"
+            )
+        self._algo = self._algo_for(config)
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= int(seed) < 2**32:
+            raise RptError(f"learner seed must be an integer in [0, 2**32); got {seed!r}")
+        self._seed = int(seed)
+        self._device = _resolve_device(device)
+        self._observation_space = _check_observation_space(observation_space, self._describe())
+        self._action_space = copy.deepcopy(action_space)
+        # cast: the isinstance check above would otherwise narrow the config to a bare object.
+        self._config: Any = cast(Any, config)
+        self._obs_shape: tuple[int, ...] = tuple(self._observation_space.shape)
+        self._scaler = RunningStandardScaler(self._obs_shape) if self._config.normalize_obs else None
+        self._rng = GlobalRngStream(self._seed, self._device)
+        # Evaluation draws (predict with deterministic=False) come from a separate stream so evaluating
+        # never shifts the training randomness.
+        self._eval_rng = GlobalRngStream(derived_seed(self._seed, 1), self._device)
+        self._agent_steps = 0
+        self._n_updates = 0
+        with self._rng.active():
+            self._model = self._build_model()
+
+    # ------------------------------------------------------------------ abstract interface
+
+    @classmethod
+    @abc.abstractmethod
+    def _algo_for(cls, config: Any) -> AlgoName:
+        """Algorithm name for a config (``"dqn"`` vs ``"ddqn"`` depends on ``config.double``)."""
+
+    @abc.abstractmethod
+    def _build_model(self) -> BaseAlgorithm:
+        """Build the wrapped SB3 algorithm (called inside the learner's RNG context)."""
+
+    @abc.abstractmethod
+    def act(self, obs_rows: npt.ArrayLike, stream_ids: npt.ArrayLike) -> ActionRows:
+        """Choose actions for ``k`` rows with one batched forward pass (training mode)."""
+
+    @abc.abstractmethod
+    def record(
+        self,
+        rewards: npt.ArrayLike,
+        next_obs: npt.ArrayLike,
+        terminated: npt.ArrayLike,
+        truncated: npt.ArrayLike,
+    ) -> None:
+        """Store the outcome of the last ``act``; ``next_obs`` is the true next (final) observation."""
+
+    @abc.abstractmethod
+    def maybe_update(self) -> UpdateStats | None:
+        """Run the update(s) now due; return their metrics, or None when nothing ran."""
+
+    @abc.abstractmethod
+    def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
+        """Evaluation actions: no storage, normaliser frozen, training RNG untouched."""
+
+    @abc.abstractmethod
+    def _extra_state(self) -> dict[str, Any]:
+        """Algorithm-specific part of ``get_state`` (pending buffers, extra counters and generators)."""
+
+    @abc.abstractmethod
+    def _restore_extra_state(self, state: LearnerState) -> None:
+        """Inverse of ``_extra_state``."""
+
+    @abc.abstractmethod
+    def _has_pending_act(self) -> bool:
+        """True between an ``act`` and its ``record``."""
+
+    @classmethod
+    @abc.abstractmethod
+    def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
+        """Rebuild the config dataclass saved in a checkpoint."""
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def algo(self) -> AlgoName:
+        """``"ppo"``, ``"a2c"``, ``"dqn"`` or ``"ddqn"``."""
+        return self._algo
+
+    @property
+    def agent_steps(self) -> int:
+        """Own transitions recorded so far (all streams together)."""
+        return self._agent_steps
+
+    @property
+    def n_updates(self) -> int:
+        """Update rounds run: one per rollout for PPO/A2C, one per due update interval for DQN."""
+        return self._n_updates
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return self._observation_space
+
+    @property
+    def action_space(self) -> spaces.Space[Any]:
+        return self._action_space
+
+    @property
+    def config(self) -> Any:
+        """The frozen config dataclass this learner was built with."""
+        return self._config
+
+    @property
+    def seed(self) -> int:
+        return self._seed
+
+    @property
+    def slot(self) -> str:
+        """Slot name used in messages (may be empty)."""
+        return self._slot
+
+    @property
+    def device(self) -> torch.device:
+        return self._device
+
+    @property
+    def model(self) -> BaseAlgorithm:
+        """The wrapped SB3 algorithm object (its policy holds the trained parameters)."""
+        return self._model
+
+    @property
+    def normalizer(self) -> RunningStandardScaler | None:
+        """The observation standardiser, or None when ``normalize_obs`` is off."""
+        return self._scaler
+
+    # ------------------------------------------------------------------ shared helpers
+
+    def _describe(self) -> str:
+        return f"{self._algo} learner" + (f" for slot {self._slot!r}" if self._slot else "")
+
+    def _check_obs_rows(self, obs_rows: npt.ArrayLike, what: str) -> npt.NDArray[np.float32]:
+        obs = np.asarray(obs_rows, dtype=np.float32)
+        if obs.ndim != len(self._obs_shape) + 1 or obs.shape[1:] != self._obs_shape or obs.shape[0] == 0:
+            raise RptError(
+                f"{self._describe()}: {what} has shape {obs.shape}; expected (k, "
+                f"{', '.join(map(str, self._obs_shape))}) with k >= 1 rows"
+            )
+        return obs
+
+    def _check_stream_ids(self, stream_ids: npt.ArrayLike, k: int) -> StreamIds:
+        ids = np.asarray(stream_ids)
+        if ids.shape != (k,) or not np.issubdtype(ids.dtype, np.integer):
+            raise RptError(
+                f"{self._describe()}: stream_ids must be {k} integers (one per observation row); "
+                f"got shape {ids.shape} dtype {ids.dtype}"
+            )
+        # Always a private copy: the ids are stored until the next update.
+        ids = ids.astype(np.int64, copy=True)
+        if k > 1 and np.unique(ids).size != k:
+            raise RptError(f"{self._describe()}: stream_ids repeat within one act() call: {ids.tolist()}")
+        return ids
+
+    def _check_vector(self, values: npt.ArrayLike, k: int, dtype: type, what: str) -> npt.NDArray[Any]:
+        # np.array copies, so later changes to the caller's buffers cannot reach stored data.
+        arr: npt.NDArray[Any] = np.array(values, dtype=dtype)
+        if arr.ndim == 0 and k == 1:
+            arr = arr.reshape(1)
+        if arr.shape != (k,):
+            raise RptError(
+                f"{self._describe()}: {what} must hold {k} values (one per row of the last act()); "
+                f"got shape {np.shape(values)}"
+            )
+        return arr
+
+    def _normalize_for_training(self, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Training-mode preprocessing: update the scaler with the rows, return a private normalised copy."""
+        if self._scaler is None:
+            return obs.copy()
+        return self._scaler.update_and_normalize(obs)
+
+    def _normalize_frozen(self, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Preprocessing with frozen statistics (evaluation, bootstrap values, replay next-observations)."""
+        if self._scaler is None:
+            return obs
+        return self._scaler.normalize(obs)
+
+    def _as_eval_obs(self, obs: npt.ArrayLike) -> tuple[npt.NDArray[np.float32], bool]:
+        """Accept one observation or a batch; return a batch and whether the input was a single one."""
+        arr = np.asarray(obs, dtype=np.float32)
+        single = arr.shape == self._obs_shape
+        if single:
+            arr = arr[None]
+        return self._check_obs_rows(arr, "predict() observations"), single
+
+    def _to_tensor(self, rows: npt.NDArray[np.float32]) -> torch.Tensor:
+        # as_tensor shares memory with the numpy rows on CPU (no copy).
+        return torch.as_tensor(rows, device=self._device)
+
+    # ------------------------------------------------------------------ state & checkpoints
+
+    def get_state(self) -> LearnerState:
+        """Everything beyond the SB3 parameters needed to resume bit-exactly, as plain picklable objects.
+
+        Holds the RNG states (train and eval streams), step counters, the scaler's statistics and the
+        algorithm's pending data (on-policy transitions not yet trained on / the SB3 replay buffer).
+        Refused between ``act`` and ``record``.
+        """
+        if self._has_pending_act():
+            raise RptError(f"{self._describe()}: get_state()/save() called between act() and record()")
+        return {
+            "format": STATE_FORMAT,
+            "algo": self._algo,
+            "rng": {"train": self._rng.get_state(), "eval": self._eval_rng.get_state()},
+            "counters": {"agent_steps": self._agent_steps, "n_updates": self._n_updates},
+            "scaler": None if self._scaler is None else tuple(self._scaler.get_state()),
+            **self._extra_state(),
+        }
+
+    def set_state(self, state: LearnerState) -> None:
+        """Restore a :meth:`get_state` snapshot taken from a learner of the same algorithm and spaces."""
+        if self._has_pending_act():
+            raise RptError(f"{self._describe()}: set_state() called between act() and record()")
+        if state.get("format") != STATE_FORMAT or state.get("algo") != self._algo:
+            raise RptError(
+                f"{self._describe()}: state has format {state.get('format')!r} for algo "
+                f"{state.get('algo')!r}; expected format {STATE_FORMAT} for {self._algo!r}"
+            )
+        self._rng.set_state(state["rng"]["train"])
+        self._eval_rng.set_state(state["rng"]["eval"])
+        self._agent_steps = int(state["counters"]["agent_steps"])
+        self._n_updates = int(state["counters"]["n_updates"])
+        scaler_state = state.get("scaler")
+        if (scaler_state is None) != (self._scaler is None):
+            raise RptError(
+                f"{self._describe()}: state {'lacks' if scaler_state is None else 'has'} normaliser "
+                f"statistics but this learner has normalize_obs={self._scaler is not None}"
+            )
+        if self._scaler is not None and scaler_state is not None:
+            self._scaler.set_state(ScalerState(*scaler_state))
+        self._restore_extra_state(state)
+
+    def save(self, path: str | Path) -> Path:
+        """Write SB3's ``.zip`` plus rpt's entries; returns the path written (``.zip`` added if missing)."""
+        state = self.get_state()
+        target = Path(path)
+        if target.suffix == "":
+            target = target.with_name(target.name + ".zip")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        # Public SB3 counter, so a plain SB3 user sees how much this model trained.
+        self._model.num_timesteps = self._agent_steps
+        self._model.save(target)
+        meta = {
+            "format": STATE_FORMAT,
+            "algo": self._algo,
+            "config_type": type(self._config).__name__,
+            "config": _jsonable(self._config),
+            "seed": self._seed,
+            "slot": self._slot,
+            "agent_steps": self._agent_steps,
+            "n_updates": self._n_updates,
+        }
+        with zipfile.ZipFile(target, mode="a", compression=zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr(META_ENTRY, json.dumps(meta, indent=2))
+            if self._scaler is not None:
+                archive.writestr(NORMALIZER_ENTRY, json.dumps(self._scaler.to_json(), indent=2))
+            archive.writestr(STATE_ENTRY, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+        return target
+
+    @classmethod
+    def load(cls, path: str | Path, device: str | torch.device = "cpu") -> Learner:
+        """Rebuild a learner saved by :meth:`save` (parameters, optimiser, normaliser, RNG, buffers)."""
+        target = Path(path)
+        if not target.exists() and target.suffix == "":
+            target = target.with_name(target.name + ".zip")
+        if not target.is_file():
+            raise RptError(f"learner checkpoint {str(path)!r} does not exist")
+        try:
+            with zipfile.ZipFile(target) as archive:
+                names = set(archive.namelist())
+                if META_ENTRY not in names or STATE_ENTRY not in names:
+                    raise RptError(
+                        f"{str(target)!r} is not an rpt learner checkpoint (no {META_ENTRY}); a plain SB3 "
+                        "zip loads with stable_baselines3.PPO.load / A2C.load / DQN.load"
+                    )
+                meta = json.loads(archive.read(META_ENTRY).decode())
+                state = pickle.loads(archive.read(STATE_ENTRY))
+        except zipfile.BadZipFile:
+            raise RptError(f"{str(target)!r} is not a zip file; expected a learner checkpoint") from None
+        algo = str(meta["algo"])
+        learner_cls = learner_type(algo)
+        if not issubclass(learner_cls, cls):
+            raise RptError(f"{str(target)!r} holds a {algo!r} learner, not a {cls.__name__}")
+        config = learner_cls._config_from_dict(algo, meta["config"])
+        data, params, _ = load_from_zip_file(target, device=_resolve_device(device))
+        if data is None:
+            raise RptError(f"{str(target)!r} lacks SB3's 'data' entry; the checkpoint is damaged")
+        learner = learner_cls(
+            data["observation_space"],
+            data["action_space"],
+            seed=int(meta["seed"]),
+            device=device,
+            config=config,
+            slot=str(meta.get("slot", "")),
+        )
+        learner._model.set_parameters(params, exact_match=True, device=learner._device)
+        learner.set_state(state)
+        return learner
+
+
+def _resolve_device(device: str | torch.device) -> torch.device:
+    if device == "auto":  # SB3's convention: the GPU when there is one
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise RptError(f"unknown torch device {device!r}; use 'auto', 'cpu' or 'cuda[:index]'") from err
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise RptError(f"device {device!r} requested but CUDA is not available here; use device='cpu'")
+    if dev.type not in ("cpu", "cuda"):
+        raise RptError(f"device {device!r} is not supported by rpt learners; use 'cpu' or 'cuda'")
+    return dev
+
+
+def _check_observation_space(space: spaces.Space[Any], who: str) -> spaces.Box:
+    if not isinstance(space, spaces.Box):
+        raise RptError(f"{who}: observations must be a gymnasium Box space; got {space}")
+    return copy.deepcopy(space)
+
+
+def _jsonable(config: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in config.__dataclass_fields__:
+        value = getattr(config, name)
+        out[name] = list(value) if isinstance(value, tuple) else value
+    return out

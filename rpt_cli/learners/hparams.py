@@ -1,0 +1,340 @@
+"""Hyperparameters of rpt's learners and the ``make_learner`` factory.
+
+Defaults are the paper's appendix values.  Where the paper's table is silent a comment on the field says
+what fills the gap:
+
+* DQN/DDQN gaps use skrl's DQN defaults (``DQN_DEFAULT_CONFIG`` in skrl's ``skrl/agents/torch/dqn/dqn.py``;
+  the DDQN agent shares them): batch size 64, final epsilon 0.05, epsilon decayed *exponentially*
+  ``final + (initial - final) * exp(-t / timesteps)``, update interval 1, gradient steps 1, target update
+  interval 10 with polyak 0.005 (soft update), MSE loss, no gradient clipping.
+* PPO/A2C gaps use SB3's own defaults for that algorithm (the wrapped implementation), e.g. ``vf_coef``,
+  ``normalize_advantage``, A2C's RMSprop optimiser.
+
+Paper values: PPO rollout 512, minibatch 64, 3 epochs, clip 0.2, GAE λ 0.95, max grad norm 0.4,
+entropy 0.015, lr 1e-4, γ 0.99, separate [256, 256] policy and value MLPs; A2C rollout 512 and
+minibatch 64; DQN lr 5e-5, γ 0.99, MLP [256, 256], replay 10,000, random actions for the first 1,024
+own steps, ε from 0.7 decaying over 600,000 own steps, learning from own step 16,000; observations
+standardised with a running standard scaler.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+from gymnasium import spaces
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners.base import ALGO_NAMES, Learner, learner_type
+
+EpsilonSchedule = Literal["exponential", "linear"]
+LossName = Literal["mse", "huber"]
+ExplorationMode = Literal["rpt", "sb3"]
+
+
+def _bad(cls: type, field: str, value: Any, rule: str) -> RptError:
+    return RptError(f"{cls.__name__}.{field}={value!r} is invalid: {rule}")
+
+
+def _check_positive_int(cfg: Any, field: str, minimum: int = 1) -> None:
+    value = getattr(cfg, field)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise _bad(type(cfg), field, value, f"use an integer >= {minimum}")
+
+
+def _check_real(cfg: Any, field: str, low: float, high: float, low_open: bool, high_open: bool) -> None:
+    value = getattr(cfg, field)
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if ok:
+        ok = (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
+    if not ok:
+        interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        raise _bad(type(cfg), field, value, f"use a number in {interval}")
+
+
+def _check_net_arch(cfg: Any) -> None:
+    arch = cfg.net_arch
+    if not isinstance(arch, tuple) or not all(isinstance(w, int) and not isinstance(w, bool) for w in arch):
+        raise _bad(type(cfg), "net_arch", arch, "use a tuple of layer widths, e.g. (256, 256)")
+    if any(w < 1 for w in arch):
+        raise _bad(type(cfg), "net_arch", arch, "every layer width must be >= 1")
+
+
+def _check_bool(cfg: Any, field: str) -> None:
+    if not isinstance(getattr(cfg, field), bool):
+        raise _bad(type(cfg), field, getattr(cfg, field), "use True or False")
+
+
+def _check_choice(cfg: Any, field: str, choices: tuple[str, ...]) -> None:
+    if getattr(cfg, field) not in choices:
+        raise _bad(type(cfg), field, getattr(cfg, field), f"use one of {', '.join(map(repr, choices))}")
+
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO member (clip objective), trained by SB3's ``PPO.train()`` on rotation-correct GAE data."""
+
+    n_steps: int = 512
+    """Rollout size: update once this many own transitions are held, summed over all streams (paper)."""
+    batch_size: int = 64
+    """Minibatch size of each gradient step (paper)."""
+    n_epochs: int = 3
+    """Passes over the rollout per update (paper)."""
+    learning_rate: float = 1e-4
+    """Adam learning rate, constant (paper)."""
+    gamma: float = 0.99
+    """Discount factor (paper)."""
+    gae_lambda: float = 0.95
+    """GAE λ (paper)."""
+    clip_range: float = 0.2
+    """PPO ratio clip ε (paper)."""
+    ent_coef: float = 0.015
+    """Entropy bonus coefficient (paper)."""
+    vf_coef: float = 0.5  # paper silent: SB3's PPO default
+    """Value-loss coefficient."""
+    max_grad_norm: float = 0.4
+    """Global gradient-norm clip (paper)."""
+    normalize_advantage: bool = True  # paper silent: SB3's PPO default
+    """Standardise advantages per minibatch."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden widths of the policy MLP and, separately, of the value MLP (paper)."""
+    normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
+    """Standardise observations with a running mean/variance before the nets."""
+
+    def __post_init__(self) -> None:
+        _check_positive_int(self, "n_steps", 2)
+        _check_positive_int(self, "batch_size", 2 if self.normalize_advantage else 1)
+        if self.batch_size > self.n_steps:
+            raise _bad(
+                PPOConfig,
+                "batch_size",
+                self.batch_size,
+                f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use batch_size <= n_steps",
+            )
+        _check_positive_int(self, "n_epochs")
+        _check_real(self, "learning_rate", 0.0, INF, True, True)
+        _check_real(self, "gamma", 0.0, 1.0, True, False)
+        _check_real(self, "gae_lambda", 0.0, 1.0, False, False)
+        _check_real(self, "clip_range", 0.0, INF, True, True)
+        _check_real(self, "ent_coef", 0.0, INF, False, True)
+        _check_real(self, "vf_coef", 0.0, INF, False, True)
+        _check_real(self, "max_grad_norm", 0.0, INF, True, True)
+        _check_bool(self, "normalize_advantage")
+        _check_bool(self, "normalize_obs")
+        _check_net_arch(self)
+
+
+@dataclass(frozen=True)
+class A2CConfig:
+    """A2C member, trained by SB3's ``A2C.train()`` (one gradient step per call)."""
+
+    n_steps: int = 512
+    """Rollout size: update once this many own transitions are held, summed over all streams (paper)."""
+    minibatch_size: int | None = 64
+    """Paper: 64 — one shuffled pass over the rollout, one A2C gradient step per 64 samples.
+    None: SB3's single full-batch step per rollout."""
+    learning_rate: float = 1e-4  # paper: A2C column
+    """Optimiser learning rate, constant."""
+    gamma: float = 0.99  # paper's discount for all members
+    """Discount factor."""
+    gae_lambda: float = 0.95  # paper: A2C column
+    """GAE λ."""
+    ent_coef: float = 0.015  # paper: A2C column (initial entropy coefficient; kept constant)
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5  # paper silent: SB3's A2C default
+    """Value-loss coefficient."""
+    max_grad_norm: float = 0.4  # paper: A2C column
+    """Global gradient-norm clip."""
+    use_rms_prop: bool = True  # paper silent: SB3's A2C default optimiser
+    """RMSprop (True) or Adam (False)."""
+    rms_prop_eps: float = 1e-5  # paper silent: SB3's A2C default
+    """RMSprop ε."""
+    normalize_advantage: bool = False  # paper silent: SB3's A2C default
+    """Standardise advantages per gradient step."""
+    net_arch: tuple[int, ...] = (256, 256)  # paper: MLP [256, 256]
+    """Hidden widths of the policy MLP and, separately, of the value MLP."""
+    normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
+    """Standardise observations with a running mean/variance before the nets."""
+
+    def __post_init__(self) -> None:
+        _check_positive_int(self, "n_steps", 1)
+        if self.minibatch_size is not None:
+            _check_positive_int(self, "minibatch_size", 1)
+            if self.minibatch_size > self.n_steps:
+                raise _bad(
+                    A2CConfig,
+                    "minibatch_size",
+                    self.minibatch_size,
+                    f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use minibatch_size "
+                    "<= n_steps or None for one full-batch step",
+                )
+        _check_real(self, "learning_rate", 0.0, INF, True, True)
+        _check_real(self, "gamma", 0.0, 1.0, True, False)
+        _check_real(self, "gae_lambda", 0.0, 1.0, False, False)
+        _check_real(self, "ent_coef", 0.0, INF, False, True)
+        _check_real(self, "vf_coef", 0.0, INF, False, True)
+        _check_real(self, "max_grad_norm", 0.0, INF, True, True)
+        _check_real(self, "rms_prop_eps", 0.0, INF, True, True)
+        _check_bool(self, "use_rms_prop")
+        _check_bool(self, "normalize_advantage")
+        _check_bool(self, "normalize_obs")
+        _check_net_arch(self)
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN member; ``double=True`` is DDQN.  All counts are in the learner's own transitions.
+
+    With ``n`` = own transitions recorded so far: the action for the next transition is uniformly random
+    while ``n < random_steps``, ε-greedy with ε(n) afterwards; after recording, an update round
+    (``gradient_steps`` steps) runs whenever ``n > learning_starts`` and ``n % update_interval == 0``, and
+    the target net is blended in (``tau``) whenever ``n > learning_starts`` and
+    ``n % target_update_interval == 0`` (before that step's gradient steps).  Those are SB3's phase
+    conventions; skrl tests the same intervals on a 0-based step, so with ``update_interval=1`` the update
+    times coincide and target updates fall one own step later than in skrl.
+    """
+
+    learning_rate: float = 5e-5
+    """Adam learning rate, constant (paper)."""
+    gamma: float = 0.99
+    """Discount factor (paper)."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden widths of the Q-network MLP (paper)."""
+    buffer_size: int = 10_000
+    """Replay capacity in transitions (paper)."""
+    random_steps: int = 1_024
+    """Own steps acted uniformly at random before ε-greedy starts (paper)."""
+    learning_starts: int = 16_000
+    """No update or target blend until more than this many own transitions are recorded (paper)."""
+    epsilon_initial: float = 0.7
+    """ε at own step 0 (paper)."""
+    epsilon_timesteps: int = 600_000
+    """Decay time of ε in own steps: the time constant of the exponential schedule (paper)."""
+    epsilon_final: float = 0.05  # paper silent: skrl default
+    """Value ε decays towards."""
+    epsilon_schedule: EpsilonSchedule = "exponential"  # paper silent: skrl's schedule shape
+    """'exponential': final + (initial-final)*exp(-n/timesteps); 'linear': reaches final at timesteps."""
+    batch_size: int = 64  # paper silent: skrl default
+    """Replay minibatch size."""
+    update_interval: int = 1  # paper silent: skrl default
+    """Own transitions between update rounds (SB3's train_freq)."""
+    gradient_steps: int = 1  # paper silent: skrl default
+    """Gradient steps per update round, each on a fresh minibatch."""
+    target_update_interval: int = 10  # paper silent: skrl default
+    """Own transitions between target-network blends."""
+    tau: float = 0.005  # paper silent: skrl's polyak default (soft update)
+    """Target blend factor: target <- tau * online + (1 - tau) * target; 1.0 is a hard copy."""
+    loss: LossName = "mse"  # paper silent: skrl's loss
+    """TD loss: 'mse' or 'huber' (SB3's smooth L1)."""
+    max_grad_norm: float | None = None  # paper silent: skrl's DQN does not clip
+    """Global gradient-norm clip, or None for none."""
+    double: bool = False
+    """Double DQN target: next action chosen by the online net, scored by the target net."""
+    exploration_mode: ExplorationMode = "rpt"  # our choice
+    """'rpt': per-row ε draws and random actions from the learner's own numpy Generator.  'sb3': SB3-
+    compatible draws — one np.random.rand() per act() call from the learner's numpy-global state deciding
+    for all rows, random actions from action_space.sample() of a copy seeded with the learner seed.  Only
+    for reproducing SB3's own DQN.learn() (equivalence tests)."""
+    normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
+    """Standardise observations with a running mean/variance before the net."""
+
+    def __post_init__(self) -> None:
+        _check_real(self, "learning_rate", 0.0, INF, True, True)
+        _check_real(self, "gamma", 0.0, 1.0, True, False)
+        _check_net_arch(self)
+        _check_positive_int(self, "buffer_size")
+        _check_positive_int(self, "random_steps", 0)
+        _check_positive_int(self, "learning_starts", 0)
+        _check_real(self, "epsilon_initial", 0.0, 1.0, False, False)
+        _check_real(self, "epsilon_final", 0.0, 1.0, False, False)
+        if self.epsilon_final > self.epsilon_initial:
+            raise _bad(
+                DQNConfig,
+                "epsilon_final",
+                self.epsilon_final,
+                f"must not exceed epsilon_initial={self.epsilon_initial}",
+            )
+        _check_positive_int(self, "epsilon_timesteps")
+        _check_choice(self, "epsilon_schedule", ("exponential", "linear"))
+        _check_positive_int(self, "batch_size")
+        if self.batch_size > self.buffer_size:
+            raise _bad(
+                DQNConfig,
+                "batch_size",
+                self.batch_size,
+                f"a minibatch cannot exceed the replay capacity (buffer_size={self.buffer_size})",
+            )
+        _check_positive_int(self, "update_interval")
+        _check_positive_int(self, "gradient_steps")
+        _check_positive_int(self, "target_update_interval")
+        _check_real(self, "tau", 0.0, 1.0, True, False)
+        _check_choice(self, "loss", ("mse", "huber"))
+        if self.max_grad_norm is not None:
+            _check_real(self, "max_grad_norm", 0.0, INF, True, True)
+        _check_bool(self, "double")
+        _check_choice(self, "exploration_mode", ("rpt", "sb3"))
+        _check_bool(self, "normalize_obs")
+
+
+def default_config(algo: str) -> PPOConfig | A2CConfig | DQNConfig:
+    """The paper's configuration for ``algo`` (``"ddqn"`` is ``DQNConfig(double=True)``)."""
+    key = _canonical_algo(algo)
+    if key == "ppo":
+        return PPOConfig()
+    if key == "a2c":
+        return A2CConfig()
+    return DQNConfig(double=key == "ddqn")
+
+
+def config_from_dict(config_type: type, data: dict[str, Any]) -> Any:
+    """Rebuild a config dataclass from its JSON form (lists back to tuples); unknown keys are refused."""
+    names = {f.name for f in dataclasses.fields(config_type)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise RptError(f"{config_type.__name__} has no field(s) {', '.join(unknown)}; the file is from another rpt")
+    values = {key: tuple(value) if isinstance(value, list) else value for key, value in data.items()}
+    return config_type(**values)
+
+
+def _canonical_algo(algo: str) -> str:
+    key = str(algo).strip().lower()
+    if key not in ALGO_NAMES:
+        close = difflib.get_close_matches(key, ALGO_NAMES, n=1, cutoff=0.4)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise RptError(f"unknown learner algorithm {algo!r}{hint} (known: {', '.join(ALGO_NAMES)})")
+    return key
+
+
+_CONFIG_FOR_ALGO: dict[str, type] = {"ppo": PPOConfig, "a2c": A2CConfig, "dqn": DQNConfig, "ddqn": DQNConfig}
+
+
+def make_learner(
+    algo: str,
+    observation_space: spaces.Space[Any],
+    action_space: spaces.Space[Any],
+    *,
+    seed: int,
+    device: str | torch.device = "cpu",
+    config: PPOConfig | A2CConfig | DQNConfig | None = None,
+    slot: str = "",
+) -> Learner:
+    """Build a learner for ``algo`` ("ppo", "a2c", "dqn", "ddqn") with the paper's defaults or ``config``.
+
+    ``slot`` names the agent slot in error messages (e.g. a DQN member on a Box action slot).
+    """
+    key = _canonical_algo(algo)
+    cfg = default_config(key) if config is None else config
+    expected = _CONFIG_FOR_ALGO[key]
+    if not isinstance(cfg, expected):
+        raise RptError(f"algo {key!r} takes a {expected.__name__}; got {type(cfg).__name__}")
+    if isinstance(cfg, DQNConfig) and cfg.double != (key == "ddqn"):
+        fix = "use algo 'ddqn'" if cfg.double else "use algo 'dqn' or DQNConfig(double=True)"
+        raise RptError(f"algo {key!r} was given DQNConfig(double={cfg.double}); {fix}")
+    return learner_type(key)(observation_space, action_space, seed=seed, device=device, config=cfg, slot=slot)

@@ -1,0 +1,465 @@
+"""DQN and Double DQN members: SB3's Q-networks, replay buffer and optimiser, rpt's own update step.
+
+The gradient step (:func:`dqn_gradient_step`) is ours so the loss (MSE/Huber), gradient clipping and the
+double-Q target are options; with ``double=False, loss="huber", max_grad_norm=10`` it performs exactly the
+operations of SB3's ``DQN.train()``.  :class:`DoubleDQN` is an SB3 ``DQN`` subclass whose ``train()`` uses
+the double-Q target, so a DDQN checkpoint is an ordinary SB3 DQN zip (``stable_baselines3.DQN.load``).
+
+Episode ends: the replay buffer stores ``done = terminated`` only, so truncated transitions are
+bootstrapped.  SB3 stores ``done = terminated or truncated`` together with a ``timeouts`` flag
+(``truncated and not terminated``) and samples ``done * (1 - timeout)``; rpt fills ``timeouts`` the same
+way, so the sampled value is ``terminated`` either way.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any, ClassVar, NamedTuple, cast
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.dqn.policies import DQNPolicy
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners.base import (
+    ActionRows,
+    AlgoName,
+    Learner,
+    LearnerState,
+    UpdateStats,
+    build_sb3_algorithm,
+    derived_seed,
+    register_learner,
+)
+from rpt_cli.learners.hparams import DQNConfig, EpsilonSchedule, LossName, config_from_dict
+
+_REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def epsilon_at(
+    step: int, *, initial: float, final: float, timesteps: int, schedule: EpsilonSchedule = "exponential"
+) -> float:
+    """ε for the action after ``step`` own transitions.
+
+    ``"exponential"`` (skrl's shape): ``final + (initial - final) * exp(-step / timesteps)``.
+    ``"linear"``: from ``initial`` at step 0 to ``final`` at ``timesteps``, constant afterwards.
+    """
+    if schedule == "exponential":
+        return final + (initial - final) * math.exp(-step / timesteps)
+    return initial + min(step / timesteps, 1.0) * (final - initial)
+
+
+def td_targets(
+    q_net: torch.nn.Module,
+    q_net_target: torch.nn.Module,
+    next_observations: torch.Tensor,
+    rewards: torch.Tensor,
+    dones: torch.Tensor,
+    discounts: torch.Tensor | float,
+    *,
+    double: bool,
+) -> torch.Tensor:
+    """One-step TD targets ``r + (1 - done) * γ * Q'`` with shape ``(batch, 1)``.
+
+    ``Q'`` is ``max_a Q_target(s', a)`` (DQN) or ``Q_target(s', argmax_a Q_online(s', a))`` (double DQN).
+    """
+    with torch.no_grad():
+        next_q_target = q_net_target(next_observations)
+        if double:
+            greedy = q_net(next_observations).argmax(dim=1, keepdim=True)
+            next_q = next_q_target.gather(1, greedy)
+        else:
+            next_q = next_q_target.max(dim=1).values.reshape(-1, 1)
+        # Same operation order as SB3's DQN.train(): ((1 - done) * gamma) * next_q.
+        return rewards + (1 - dones) * discounts * next_q
+
+
+def dqn_gradient_step(
+    policy: DQNPolicy,
+    batch: ReplayBufferSamples,
+    *,
+    gamma: float,
+    double: bool,
+    loss: LossName,
+    max_grad_norm: float | None,
+) -> float:
+    """One optimiser step of the online Q-network on ``batch``; returns the loss value."""
+    discounts: torch.Tensor | float = batch.discounts if batch.discounts is not None else gamma
+    target = td_targets(
+        policy.q_net, policy.q_net_target, batch.next_observations, batch.rewards, batch.dones, discounts, double=double
+    )
+    current = torch.gather(policy.q_net(batch.observations), dim=1, index=batch.actions.long())
+    value = F.smooth_l1_loss(current, target) if loss == "huber" else F.mse_loss(current, target)
+    policy.optimizer.zero_grad()
+    value.backward()
+    if max_grad_norm is not None:
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+    policy.optimizer.step()
+    return float(value.item())
+
+
+class DoubleDQN(DQN):
+    """SB3 DQN whose TD target picks the next action with the online net and scores it with the target net.
+
+    Usable on its own with SB3's ``learn()``; saved files load with ``stable_baselines3.DQN.load``.
+    Loss and clipping follow SB3's DQN (Huber, ``max_grad_norm``).
+    """
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        # Protected SB3 method (see SB3_PRIVATE_FIELDS): keeps SB3's learning-rate schedule semantics.
+        self._update_learning_rate(self.policy.optimizer)
+        buffer = cast(ReplayBuffer, self.replay_buffer)
+        losses = [
+            dqn_gradient_step(
+                self.policy,
+                # Protected SB3 field (see SB3_PRIVATE_FIELDS): observation normaliser of a VecNormalize env.
+                buffer.sample(batch_size, env=self._vec_normalize_env),
+                gamma=self.gamma,
+                double=True,
+                loss="huber",
+                max_grad_norm=self.max_grad_norm,
+            )
+            for _ in range(gradient_steps)
+        ]
+        # Protected SB3 counter (see SB3_PRIVATE_FIELDS), as DQN.train() keeps it.
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
+
+
+class _PendingAct(NamedTuple):
+    obs: npt.NDArray[np.float32]  # normalised rows as fed to the net
+    actions: npt.NDArray[np.int64]
+
+
+@register_learner("dqn", "ddqn")
+class OffPolicyLearner(Learner):
+    """DQN/DDQN member.  Exploration, learning starts, update and target intervals count own steps."""
+
+    config_types: ClassVar[tuple[type, ...]] = (DQNConfig,)
+    _model: DQN
+    _config: DQNConfig
+
+    def __init__(
+        self,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        *,
+        seed: int,
+        device: str | torch.device = "cpu",
+        config: DQNConfig,
+        slot: str = "",
+    ) -> None:
+        if not isinstance(action_space, spaces.Discrete):
+            where = f"slot {slot!r}" if slot else "this slot"
+            raise RptError(
+                f"DQN-family learners need a Discrete action space; {where} has {action_space}. "
+                "Use 'ppo' or 'a2c' for continuous actions."
+            )
+        if int(action_space.start) != 0:
+            raise RptError(
+                f"DQN learner{f' for slot {slot!r}' if slot else ''}: Discrete action spaces must start at 0; "
+                f"got {action_space} (shift the actions in the env wrapper)"
+            )
+        super().__init__(observation_space, action_space, seed=seed, device=device, config=config, slot=slot)
+        self._policy: DQNPolicy = self._model.policy
+        self._policy.set_training_mode(False)
+        self._buffer = cast(ReplayBuffer, self._model.replay_buffer)
+        self._n_actions = int(action_space.n)
+        self._pending: _PendingAct | None = None
+        # 'rpt' exploration: per-row ε draws and random actions from this learner-owned Generator.
+        self._explore_rng = np.random.default_rng(derived_seed(self._seed, 2))
+        self._eval_explore_rng = np.random.default_rng(derived_seed(self._seed, 3))
+        # 'sb3' exploration: random actions from a private action-space copy seeded like SB3 seeds its own.
+        self._sb3_space = copy.deepcopy(action_space)
+        self._sb3_space.seed(self._seed)
+        self._steps_processed = 0  # agent_steps already handled by maybe_update()
+        self._n_gradient_steps = 0
+        self._n_target_updates = 0
+
+    @classmethod
+    def _algo_for(cls, config: Any) -> AlgoName:
+        return "ddqn" if config.double else "dqn"
+
+    @classmethod
+    def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
+        return config_from_dict(DQNConfig, data)
+
+    def _build_model(self) -> BaseAlgorithm:
+        cfg = self._config
+        hyper: dict[str, Any] = {
+            "learning_rate": cfg.learning_rate,
+            "buffer_size": cfg.buffer_size,
+            "learning_starts": cfg.learning_starts,
+            "batch_size": cfg.batch_size,
+            "tau": cfg.tau,
+            "gamma": cfg.gamma,
+            "train_freq": cfg.update_interval,
+            "gradient_steps": cfg.gradient_steps,
+            "target_update_interval": cfg.target_update_interval,
+            "exploration_initial_eps": cfg.epsilon_initial,
+            "exploration_final_eps": cfg.epsilon_final,
+            # SB3 wants a number; infinity never clips (only matters if the zip is trained further by SB3).
+            "max_grad_norm": math.inf if cfg.max_grad_norm is None else cfg.max_grad_norm,
+            "policy_kwargs": {"net_arch": list(cfg.net_arch)},
+        }
+        algo_cls = DoubleDQN if cfg.double else DQN
+        return build_sb3_algorithm(algo_cls, self._observation_space, self._action_space, self._device, hyper)
+
+    # ------------------------------------------------------------------ loop interface
+
+    @property
+    def model(self) -> DQN:
+        """The wrapped SB3 DQN (or DoubleDQN) object."""
+        return self._model
+
+    @property
+    def epsilon(self) -> float:
+        """ε the next ε-greedy action would use (1.0 while the random phase lasts)."""
+        if self._agent_steps < self._config.random_steps:
+            return 1.0
+        return self._epsilon(self._agent_steps)
+
+    @property
+    def n_gradient_steps(self) -> int:
+        return self._n_gradient_steps
+
+    @property
+    def n_target_updates(self) -> int:
+        return self._n_target_updates
+
+    @property
+    def replay_buffer(self) -> ReplayBuffer:
+        """SB3 replay buffer (normalised observations, ``done = terminated``)."""
+        return self._buffer
+
+    def act(self, obs_rows: npt.ArrayLike, stream_ids: npt.ArrayLike) -> ActionRows:
+        if self._pending is not None:
+            raise RptError(f"{self._describe()}: act() called twice without record() in between")
+        obs = self._check_obs_rows(obs_rows, "act() observations")
+        k = obs.shape[0]
+        # Replay transitions are independent of streams; the ids are only checked for the shared contract.
+        self._check_stream_ids(stream_ids, k)
+        obs_n = self._normalize_for_training(obs)
+        cfg = self._config
+        step = self._agent_steps
+        if step < cfg.random_steps:
+            actions = self._random_actions(k)
+        elif cfg.exploration_mode == "rpt":
+            explore = self._explore_rng.random(size=(k,)) < self._epsilon(step)
+            actions = self._greedy(obs_n) if not explore.all() else np.empty(k, dtype=np.int64)
+            n_explore = int(explore.sum())
+            if n_explore:
+                actions[explore] = self._explore_rng.integers(self._n_actions, size=n_explore)
+        else:
+            # SB3-compatible: DQN.predict() draws one np.random.rand() for the whole batch.
+            with self._rng.active(torch_rng=False, numpy_rng=True):
+                draw = float(np.random.rand())  # noqa: NPY002
+            actions = self._random_actions(k) if draw < self._epsilon(step) else self._greedy(obs_n)
+        self._pending = _PendingAct(obs_n, actions)
+        return actions.copy()
+
+    def record(
+        self,
+        rewards: npt.ArrayLike,
+        next_obs: npt.ArrayLike,
+        terminated: npt.ArrayLike,
+        truncated: npt.ArrayLike,
+    ) -> None:
+        pending = self._pending
+        if pending is None:
+            raise RptError(f"{self._describe()}: record() called without a preceding act()")
+        k = pending.actions.shape[0]
+        rew = self._check_vector(rewards, k, np.float32, "rewards")
+        term = self._check_vector(terminated, k, np.bool_, "terminated")
+        trunc = self._check_vector(truncated, k, np.bool_, "truncated")
+        nxt = self._check_obs_rows(next_obs, "record() next_obs")
+        if nxt.shape[0] != k:
+            raise RptError(f"{self._describe()}: next_obs has {nxt.shape[0]} rows; the last act() had {k}")
+        self._store(
+            pending.obs,
+            self._normalize_frozen(nxt),
+            pending.actions,
+            rew,
+            term.astype(np.float32),
+            (trunc & ~term).astype(np.float32),
+        )
+        self._pending = None
+        self._agent_steps += k
+
+    def maybe_update(self) -> UpdateStats | None:
+        if self._pending is not None:
+            raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
+        cfg = self._config
+        previous, now = self._steps_processed, self._agent_steps
+        self._steps_processed = now
+        low = max(previous, cfg.learning_starts)
+        if now <= low:
+            return None
+        # Own-step counts in (low, now] at which a target blend / an update round is due.
+        blends = set(
+            range(
+                (low // cfg.target_update_interval + 1) * cfg.target_update_interval,
+                now + 1,
+                cfg.target_update_interval,
+            )
+        )
+        rounds = set(range((low // cfg.update_interval + 1) * cfg.update_interval, now + 1, cfg.update_interval))
+        if not blends and not rounds:
+            return None
+        losses: list[float] = []
+        n_rounds = 0
+        self._policy.set_training_mode(True)
+        # Replay sampling draws from numpy's global generator -> the learner's state.
+        with self._rng.active(torch_rng=True, numpy_rng=True):
+            for count in sorted(blends | rounds):
+                if count in blends:
+                    self._blend_target()
+                if count in rounds:
+                    n_rounds += 1
+                    for _ in range(cfg.gradient_steps):
+                        losses.append(
+                            dqn_gradient_step(
+                                self._policy,
+                                self._buffer.sample(cfg.batch_size),
+                                gamma=cfg.gamma,
+                                double=cfg.double,
+                                loss=cfg.loss,
+                                max_grad_norm=cfg.max_grad_norm,
+                            )
+                        )
+        self._policy.set_training_mode(False)
+        n_steps = len(losses)
+        self._n_gradient_steps += n_steps
+        self._n_updates += n_rounds
+        # Protected SB3 counter (see SB3_PRIVATE_FIELDS): keep the saved zip's update count truthful.
+        self._model._n_updates += n_steps
+        # Public SB3 attribute, so a plain SB3 user of the zip sees the ε in force.
+        self._model.exploration_rate = self.epsilon
+        stats: UpdateStats = {
+            "epsilon": self.epsilon,
+            "n_gradient_steps": float(n_steps),
+            "n_target_updates": float(self._n_target_updates),
+            "n_updates": float(self._n_updates),
+            "agent_steps": float(now),
+        }
+        if losses:
+            stats["loss"] = float(np.mean(losses))
+        return stats
+
+    def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
+        rows, single = self._as_eval_obs(obs)
+        actions = self._greedy(self._normalize_frozen(rows))
+        if not deterministic:
+            # ε-greedy at the current ε, from a generator used for evaluation only.
+            explore = self._eval_explore_rng.random(size=actions.shape) < self._epsilon(self._agent_steps)
+            actions[explore] = self._eval_explore_rng.integers(self._n_actions, size=int(explore.sum()))
+        return actions[0] if single else actions
+
+    # ------------------------------------------------------------------ internals
+
+    def _epsilon(self, step: int) -> float:
+        cfg = self._config
+        return epsilon_at(
+            step,
+            initial=cfg.epsilon_initial,
+            final=cfg.epsilon_final,
+            timesteps=cfg.epsilon_timesteps,
+            schedule=cfg.epsilon_schedule,
+        )
+
+    def _greedy(self, obs_n: npt.NDArray[np.float32]) -> npt.NDArray[np.int64]:
+        with torch.no_grad():
+            q_values = self._policy.q_net(self._to_tensor(obs_n))
+        return q_values.argmax(dim=1).cpu().numpy()
+
+    def _random_actions(self, k: int) -> npt.NDArray[np.int64]:
+        if self._config.exploration_mode == "rpt":
+            return self._explore_rng.integers(self._n_actions, size=k)
+        # SB3-compatible: one action_space.sample() per row, as SB3's warm-up and ε-branch do.
+        return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
+
+    def _blend_target(self) -> None:
+        polyak_update(self._policy.q_net.parameters(), self._policy.q_net_target.parameters(), self._config.tau)
+        # Running statistics (batch norm) are copied, not blended, as SB3 does; empty for MLPs.
+        polyak_update(self._model.batch_norm_stats, self._model.batch_norm_stats_target, 1.0)
+        self._n_target_updates += 1
+
+    def _store(
+        self,
+        obs: npt.NDArray[np.float32],
+        next_obs: npt.NDArray[np.float32],
+        actions: npt.NDArray[np.int64],
+        rewards: npt.NDArray[np.float32],
+        dones: npt.NDArray[np.float32],
+        timeouts: npt.NDArray[np.float32],
+    ) -> None:
+        """Write k rows into the SB3 replay buffer as k successive ``ReplayBuffer.add`` calls would."""
+        buf = self._buffer
+        size = buf.buffer_size
+        k = obs.shape[0]
+        skip = max(0, k - size)  # more rows than capacity: only the last `size` survive, as with add()
+        idx = (buf.pos + skip + np.arange(k - skip)) % size
+        rows = slice(skip, None)
+        buf.observations[idx, 0] = obs[rows]
+        buf.next_observations[idx, 0] = next_obs[rows]
+        buf.actions[idx, 0] = actions[rows].reshape(-1, buf.action_dim)
+        buf.rewards[idx, 0] = rewards[rows]
+        buf.dones[idx, 0] = dones[rows]
+        buf.timeouts[idx, 0] = timeouts[rows] if buf.handle_timeout_termination else 0.0
+        end = buf.pos + k
+        if end >= size:
+            buf.full = True
+        buf.pos = end % size
+
+    # ------------------------------------------------------------------ state
+
+    def _has_pending_act(self) -> bool:
+        return self._pending is not None
+
+    def _extra_state(self) -> dict[str, Any]:
+        buf = self._buffer
+        replay = {name: getattr(buf, name).copy() for name in _REPLAY_FIELDS}
+        replay.update(pos=int(buf.pos), full=bool(buf.full))
+        return {
+            "replay": replay,
+            "explore_rng": copy.deepcopy(self._explore_rng.bit_generator.state),
+            "eval_explore_rng": copy.deepcopy(self._eval_explore_rng.bit_generator.state),
+            "sb3_space_rng": copy.deepcopy(self._sb3_space.np_random.bit_generator.state),
+            "offpolicy_counters": {
+                "steps_processed": self._steps_processed,
+                "n_gradient_steps": self._n_gradient_steps,
+                "n_target_updates": self._n_target_updates,
+            },
+        }
+
+    def _restore_extra_state(self, state: LearnerState) -> None:
+        buf = self._buffer
+        replay = state["replay"]
+        for name in _REPLAY_FIELDS:
+            saved = np.asarray(replay[name])
+            if saved.shape != getattr(buf, name).shape:
+                raise RptError(
+                    f"{self._describe()}: saved replay field {name!r} has shape {saved.shape}, this learner's "
+                    f"buffer has {getattr(buf, name).shape} (different buffer_size or spaces)"
+                )
+            getattr(buf, name)[...] = saved
+        buf.pos = int(replay["pos"])
+        buf.full = bool(replay["full"])
+        self._explore_rng.bit_generator.state = copy.deepcopy(state["explore_rng"])
+        self._eval_explore_rng.bit_generator.state = copy.deepcopy(state["eval_explore_rng"])
+        self._sb3_space.np_random.bit_generator.state = copy.deepcopy(state["sb3_space_rng"])
+        counters = state["offpolicy_counters"]
+        self._steps_processed = int(counters["steps_processed"])
+        self._n_gradient_steps = int(counters["n_gradient_steps"])
+        self._n_target_updates = int(counters["n_target_updates"])

@@ -1,0 +1,448 @@
+"""PPO and A2C members with rotation-correct GAE, trained by SB3's own ``train()``.
+
+Data arrive as rows of many streams (one per env copy × agent slot), only for the episodes this member
+plays.  The learner keeps its own buffer of transitions in insertion order with their stream ids and
+updates once it holds ``n_steps`` transitions in total.  GAE(λ) then runs per stream along that stream's
+transitions; a segment ends
+
+* at termination — next value 0;
+* at truncation — bootstrapped from V(final observation), folded into the reward as
+  ``r + γ·V(final)`` at record time and then treated as an episode end (SB3's own arithmetic, so one
+  contiguous stream reproduces SB3's advantages bit for bit);
+* at the update cut — the stream's last transition is bootstrapped from V(next observation) computed with
+  the pre-update value net.
+
+Streams never leak into each other.  The result fills an SB3 ``RolloutBuffer`` (``n_envs=1``, one row per
+transition, insertion order) and the SB3 algorithm's ``train()`` does the optimisation.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, NamedTuple, cast
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from gymnasium import spaces
+from stable_baselines3 import A2C, PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners.base import (
+    ActionRows,
+    AlgoName,
+    Learner,
+    LearnerState,
+    StreamIds,
+    UpdateStats,
+    build_sb3_algorithm,
+    read_logger,
+    register_learner,
+)
+from rpt_cli.learners.hparams import A2CConfig, PPOConfig, config_from_dict
+
+Float32Array = npt.NDArray[np.float32]
+
+
+class GaeResult(NamedTuple):
+    """Per-transition GAE advantages and λ-returns (``advantages + values``), float32."""
+
+    advantages: Float32Array
+    returns: Float32Array
+
+
+def stream_successors(stream_ids: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """Index of the next transition of the same stream (insertion order), ``-1`` for each stream's last."""
+    ids = np.asarray(stream_ids, dtype=np.int64)
+    n = ids.shape[0]
+    succ = np.full(n, -1, dtype=np.int64)
+    if n > 1:
+        order = np.argsort(ids, kind="stable")  # stable: chronological order inside each stream
+        same = ids[order[1:]] == ids[order[:-1]]
+        succ[order[:-1][same]] = order[1:][same]
+    return succ
+
+
+def compute_rotation_gae(
+    stream_ids: npt.ArrayLike,
+    rewards: npt.ArrayLike,
+    values: npt.ArrayLike,
+    episode_ends: npt.ArrayLike,
+    bootstrap_values: npt.ArrayLike,
+    gamma: float,
+    gae_lambda: float,
+) -> GaeResult:
+    """GAE(λ) over interleaved, possibly non-contiguous transitions of several streams.
+
+    Arguments are aligned per transition, in insertion order:
+
+    * ``rewards`` — with any truncation bootstrap already folded in (``r + γ·V(final obs)``);
+    * ``values`` — V(s) from act time;
+    * ``episode_ends`` — terminated or truncated (no bootstrap through it);
+    * ``bootstrap_values`` — read only for a stream's last transition that is not an episode end (the
+      update cut): V(next obs) from the pre-update net.  Ignored elsewhere.
+
+    Arithmetic is float32 in the same operation order as SB3's
+    ``RolloutBuffer.compute_returns_and_advantage``, so a single contiguous stream gives identical bits.
+    The recursion runs backwards along each stream's chain, vectorised across streams.
+    """
+    ids = np.asarray(stream_ids, dtype=np.int64)
+    rew = np.asarray(rewards, dtype=np.float32)
+    val = np.asarray(values, dtype=np.float32)
+    ends = np.asarray(episode_ends, dtype=bool)
+    boot = np.asarray(bootstrap_values, dtype=np.float32)
+    n = ids.shape[0]
+    if not rew.shape == val.shape == ends.shape == boot.shape == (n,):
+        raise RptError(
+            "compute_rotation_gae needs equal-length 1-D arrays; got shapes "
+            f"ids {ids.shape}, rewards {rew.shape}, values {val.shape}, ends {ends.shape}, bootstrap {boot.shape}"
+        )
+    succ = stream_successors(ids)
+    has_succ = succ >= 0
+    next_values = np.where(has_succ, val[np.where(has_succ, succ, 0)], boot).astype(np.float32)
+    next_non_terminal = (~ends).astype(np.float32)
+    gamma32 = np.float32(gamma)
+    # SB3 multiplies the Python product gamma*lambda (float64) into float32 arrays: same rounding here.
+    gamma_lambda32 = np.float32(gamma * gae_lambda)
+    delta = (rew + (gamma32 * next_values) * next_non_terminal) - val
+    carry = gamma_lambda32 * next_non_terminal
+
+    # depth = how many later transitions the same stream has; depth-0 rows end their chain.
+    order = np.argsort(ids, kind="stable")
+    sorted_ids = ids[order]
+    is_last = np.ones(n, dtype=bool)
+    is_last[:-1] = sorted_ids[1:] != sorted_ids[:-1]
+    positions = np.arange(n)
+    chain_end = np.minimum.accumulate(np.where(is_last, positions, n)[::-1])[::-1]
+    depth = np.empty(n, dtype=np.int64)
+    depth[order] = chain_end - positions
+
+    advantages = np.zeros(n, dtype=np.float32)
+    by_depth = np.argsort(depth, kind="stable")
+    start = 0
+    for count in np.bincount(depth):
+        rows = by_depth[start : start + count]
+        start += count
+        nxt = succ[rows]
+        following = np.where(nxt >= 0, advantages[np.where(nxt >= 0, nxt, 0)], np.float32(0.0))
+        advantages[rows] = delta[rows] + carry[rows] * following
+    return GaeResult(advantages, advantages + val)
+
+
+class _PendingAct(NamedTuple):
+    stream_ids: StreamIds
+    obs: Float32Array  # normalised rows as fed to the net
+    actions: npt.NDArray[Any]  # raw policy samples (before clipping to the Box bounds)
+    values: Float32Array
+    log_probs: Float32Array
+
+
+class _Chunk(NamedTuple):
+    """The transitions of one act/record pair."""
+
+    stream_ids: StreamIds
+    obs: Float32Array
+    actions: npt.NDArray[Any]
+    values: Float32Array
+    log_probs: Float32Array
+    rewards: Float32Array  # truncation bootstrap folded in
+    episode_ends: npt.NDArray[np.bool_]  # terminated | truncated
+    next_obs: Float32Array  # raw true next observation (for the update-cut bootstrap)
+
+
+_CHUNK_FIELDS = _Chunk._fields
+
+
+@register_learner("ppo", "a2c")
+class OnPolicyLearner(Learner):
+    """PPO or A2C member (picked by the config type) over rotating, multi-stream data.
+
+    A2C with ``minibatch_size=m``: at each update the rollout is shuffled once (learner's numpy state) and
+    SB3's ``A2C.train()`` — a single gradient step on whatever its rollout buffer holds — is called once
+    per consecutive slice of ``m`` samples, each slice in a fresh ``RolloutBuffer``: one pass over the
+    rollout in ``ceil(n/m)`` steps.  ``minibatch_size=None`` is SB3's single full-batch step.
+    """
+
+    config_types: ClassVar[tuple[type, ...]] = (PPOConfig, A2CConfig)
+    _model: OnPolicyAlgorithm
+    _config: PPOConfig | A2CConfig
+
+    def __init__(
+        self,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        *,
+        seed: int,
+        device: str | torch.device = "cpu",
+        config: PPOConfig | A2CConfig,
+        slot: str = "",
+    ) -> None:
+        _check_action_space(action_space, config, slot)
+        super().__init__(observation_space, action_space, seed=seed, device=device, config=config, slot=slot)
+        self._policy: ActorCriticPolicy = self._model.policy
+        self._policy.set_training_mode(False)
+        self._discrete = isinstance(self._action_space, spaces.Discrete)
+        self._action_shape: tuple[int, ...] = tuple(self._action_space.shape or ())
+        self._pending: _PendingAct | None = None
+        self._chunks: list[_Chunk] = []
+        self._n_held = 0
+
+    @classmethod
+    def _algo_for(cls, config: Any) -> AlgoName:
+        return "ppo" if isinstance(config, PPOConfig) else "a2c"
+
+    @classmethod
+    def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
+        return config_from_dict(PPOConfig if algo == "ppo" else A2CConfig, data)
+
+    def _build_model(self) -> BaseAlgorithm:
+        cfg = self._config
+        arch = list(cfg.net_arch)
+        common: dict[str, Any] = {
+            "learning_rate": cfg.learning_rate,
+            "n_steps": cfg.n_steps,
+            "gamma": cfg.gamma,
+            "gae_lambda": cfg.gae_lambda,
+            "ent_coef": cfg.ent_coef,
+            "vf_coef": cfg.vf_coef,
+            "max_grad_norm": cfg.max_grad_norm,
+            "normalize_advantage": cfg.normalize_advantage,
+            # dict form = separate policy and value MLPs of these widths
+            "policy_kwargs": {"net_arch": {"pi": arch, "vf": list(arch)}},
+        }
+        if isinstance(cfg, PPOConfig):
+            extra = {"batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs, "clip_range": cfg.clip_range}
+            return build_sb3_algorithm(PPO, self._observation_space, self._action_space, self._device, common | extra)
+        extra = {"use_rms_prop": cfg.use_rms_prop, "rms_prop_eps": cfg.rms_prop_eps}
+        return build_sb3_algorithm(A2C, self._observation_space, self._action_space, self._device, common | extra)
+
+    # ------------------------------------------------------------------ loop interface
+
+    @property
+    def model(self) -> OnPolicyAlgorithm:
+        """The wrapped SB3 PPO/A2C object."""
+        return self._model
+
+    @property
+    def n_buffered(self) -> int:
+        """Transitions held for the next update."""
+        return self._n_held
+
+    def act(self, obs_rows: npt.ArrayLike, stream_ids: npt.ArrayLike) -> ActionRows:
+        if self._pending is not None:
+            raise RptError(f"{self._describe()}: act() called twice without record() in between")
+        obs = self._check_obs_rows(obs_rows, "act() observations")
+        ids = self._check_stream_ids(stream_ids, obs.shape[0])
+        obs_n = self._normalize_for_training(obs)
+        # One batched forward; SB3 samples the actions from torch's global generator -> learner's state.
+        with self._rng.active(torch_rng=True, numpy_rng=False), torch.no_grad():
+            actions_t, values_t, log_probs_t = self._policy(self._to_tensor(obs_n))
+        actions = actions_t.cpu().numpy()
+        self._pending = _PendingAct(ids, obs_n, actions, values_t.flatten().cpu().numpy(), log_probs_t.cpu().numpy())
+        return self._env_actions(actions)
+
+    def record(
+        self,
+        rewards: npt.ArrayLike,
+        next_obs: npt.ArrayLike,
+        terminated: npt.ArrayLike,
+        truncated: npt.ArrayLike,
+    ) -> None:
+        pending = self._pending
+        if pending is None:
+            raise RptError(f"{self._describe()}: record() called without a preceding act()")
+        k = pending.stream_ids.shape[0]
+        rew = self._check_vector(rewards, k, np.float32, "rewards")
+        term = self._check_vector(terminated, k, np.bool_, "terminated")
+        trunc = self._check_vector(truncated, k, np.bool_, "truncated")
+        nxt = np.array(self._check_obs_rows(next_obs, "record() next_obs"), dtype=np.float32)
+        if nxt.shape[0] != k:
+            raise RptError(f"{self._describe()}: next_obs has {nxt.shape[0]} rows; the last act() had {k}")
+        bootstrap = trunc & ~term
+        if bootstrap.any():
+            rows = np.flatnonzero(bootstrap)
+            with torch.no_grad():
+                final_values = self._policy.predict_values(self._to_tensor(self._normalize_frozen(nxt[rows])))
+            # SB3's arithmetic: reward += gamma * V(final obs), in float32 (torch scalar multiply).
+            rew[rows] = rew[rows] + (self._config.gamma * final_values.flatten()).cpu().numpy()
+        self._chunks.append(
+            _Chunk(
+                pending.stream_ids,
+                pending.obs,
+                pending.actions,
+                pending.values,
+                pending.log_probs,
+                rew,
+                term | trunc,
+                nxt,
+            )
+        )
+        self._pending = None
+        self._n_held += k
+        self._agent_steps += k
+
+    def maybe_update(self) -> UpdateStats | None:
+        if self._pending is not None:
+            raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
+        if self._n_held < self._config.n_steps:
+            return None
+        batch = self._concat()
+        self._chunks = []
+        self._n_held = 0
+        gae = self._advantages(batch)
+        with self._rng.active(torch_rng=True, numpy_rng=True):
+            stats = self._train(batch, gae)
+        self._policy.set_training_mode(False)
+        self._n_updates += 1
+        stats.update(n_samples=float(batch.stream_ids.shape[0]), agent_steps=float(self._agent_steps))
+        stats["n_updates"] = float(self._n_updates)
+        return stats
+
+    def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
+        rows, single = self._as_eval_obs(obs)
+        obs_t = self._to_tensor(self._normalize_frozen(rows))
+        with self._eval_rng.active(torch_rng=not deterministic, numpy_rng=False), torch.no_grad():
+            actions = self._policy.get_distribution(obs_t).get_actions(deterministic=deterministic)
+        out = self._env_actions(actions.reshape((-1, *self._action_shape)).cpu().numpy())
+        return out[0] if single else out
+
+    # ------------------------------------------------------------------ internals
+
+    def _env_actions(self, actions: npt.NDArray[Any]) -> ActionRows:
+        if self._discrete:
+            return actions.copy()
+        box = cast(spaces.Box, self._action_space)  # checked at construction
+        if self._policy.squash_output:
+            return self._policy.unscale_action(actions)
+        # Gaussian samples are unbounded: the env gets them clipped, the buffer keeps the raw sample.
+        return np.clip(actions, box.low, box.high)
+
+    def _concat(self) -> _Chunk:
+        return _Chunk._make(np.concatenate([getattr(c, f) for c in self._chunks]) for f in _CHUNK_FIELDS)
+
+    def _values_of(self, raw_obs: Float32Array) -> Float32Array:
+        with torch.no_grad():
+            values = self._policy.predict_values(self._to_tensor(self._normalize_frozen(raw_obs)))
+        return values.flatten().cpu().numpy()
+
+    def _advantages(self, batch: _Chunk) -> GaeResult:
+        succ = stream_successors(batch.stream_ids)
+        cut = (succ < 0) & ~batch.episode_ends
+        bootstrap = np.zeros(batch.stream_ids.shape[0], dtype=np.float32)
+        if cut.any():
+            # Pre-update value net: the update has not run yet.
+            bootstrap[cut] = self._values_of(batch.next_obs[cut])
+        return compute_rotation_gae(
+            batch.stream_ids,
+            batch.rewards,
+            batch.values,
+            batch.episode_ends,
+            bootstrap,
+            self._config.gamma,
+            self._config.gae_lambda,
+        )
+
+    def _rollout_buffer(self, batch: _Chunk, gae: GaeResult, rows: npt.NDArray[np.int64] | None) -> RolloutBuffer:
+        """An SB3 RolloutBuffer (n_envs=1) holding ``rows`` of the batch (all rows when None)."""
+        sel = slice(None) if rows is None else rows
+        n = batch.stream_ids.shape[0] if rows is None else rows.shape[0]
+        buffer = RolloutBuffer(
+            n,
+            self._observation_space,
+            self._action_space,
+            device=self._device,
+            gae_lambda=self._config.gae_lambda,
+            gamma=self._config.gamma,
+            n_envs=1,
+        )
+        starts = _episode_starts(batch.stream_ids, batch.episode_ends)
+        # Shapes (n, n_envs=1, ...) as RolloutBuffer.add() would have written them, row by row.
+        buffer.observations[:] = batch.obs[sel].reshape(buffer.observations.shape)
+        buffer.actions[:] = batch.actions[sel].reshape(buffer.actions.shape)
+        buffer.rewards[:] = batch.rewards[sel].reshape(n, 1)
+        buffer.episode_starts[:] = starts[sel].reshape(n, 1)
+        buffer.values[:] = batch.values[sel].reshape(n, 1)
+        buffer.log_probs[:] = batch.log_probs[sel].reshape(n, 1)
+        buffer.advantages[:] = gae.advantages[sel].reshape(n, 1)
+        buffer.returns[:] = gae.returns[sel].reshape(n, 1)
+        buffer.pos = n
+        buffer.full = True
+        return buffer
+
+    def _train(self, batch: _Chunk, gae: GaeResult) -> UpdateStats:
+        model = self._model
+        # Private SB3 field (see SB3_PRIVATE_FIELDS): constant schedules are evaluated at progress 1.0.
+        model._current_progress_remaining = 1.0
+        cfg = self._config
+        if isinstance(cfg, A2CConfig) and cfg.minibatch_size is not None:
+            n = batch.stream_ids.shape[0]
+            # Numpy's global generator holds the learner's state here (inside its RNG context).
+            order = np.random.permutation(n)  # noqa: NPY002
+            collected: list[UpdateStats] = []
+            for start in range(0, n, cfg.minibatch_size):
+                model.rollout_buffer = self._rollout_buffer(batch, gae, order[start : start + cfg.minibatch_size])
+                model.train()
+                collected.append(read_logger(model))
+            stats = {key: float(np.mean([s[key] for s in collected])) for key in collected[0]}
+            stats["n_gradient_steps"] = float(len(collected))
+            return stats
+        model.rollout_buffer = self._rollout_buffer(batch, gae, None)
+        model.train()
+        return read_logger(model)
+
+    # ------------------------------------------------------------------ state
+
+    def _has_pending_act(self) -> bool:
+        return self._pending is not None
+
+    def _extra_state(self) -> dict[str, Any]:
+        if self._chunks:
+            batch = self._concat()
+            rollout = {f: getattr(batch, f).copy() for f in _CHUNK_FIELDS}
+        else:
+            rollout = None
+        return {"rollout": rollout}
+
+    def _restore_extra_state(self, state: LearnerState) -> None:
+        rollout = state.get("rollout")
+        if rollout is None:
+            self._chunks, self._n_held = [], 0
+            return
+        chunk = _Chunk._make(np.array(rollout[f]) for f in _CHUNK_FIELDS)
+        if chunk.obs.shape[1:] != self._obs_shape:
+            raise RptError(
+                f"{self._describe()}: saved rollout observations have shape {chunk.obs.shape[1:]}, "
+                f"this learner expects {self._obs_shape}"
+            )
+        self._chunks = [chunk]
+        self._n_held = int(chunk.stream_ids.shape[0])
+
+
+def _episode_starts(stream_ids: StreamIds, episode_ends: npt.NDArray[np.bool_]) -> Float32Array:
+    """1.0 where a transition opens a segment in this batch: first of its stream, or after an episode end."""
+    n = stream_ids.shape[0]
+    succ = stream_successors(stream_ids)
+    starts = np.ones(n, dtype=np.float32)
+    has_succ = succ >= 0
+    starts[succ[has_succ]] = episode_ends[has_succ].astype(np.float32)
+    return starts
+
+
+def _check_action_space(action_space: spaces.Space[Any], config: Any, slot: str) -> None:
+    algo = "PPO" if isinstance(config, PPOConfig) else "A2C"
+    where = f" for slot {slot!r}" if slot else ""
+    if isinstance(action_space, spaces.Discrete):
+        if int(action_space.start) != 0:
+            raise RptError(
+                f"{algo} learner{where}: Discrete action spaces must start at 0; got {action_space} "
+                "(shift the actions in the env wrapper)"
+            )
+        return
+    if isinstance(action_space, spaces.Box):
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise RptError(f"{algo} learner{where}: Box actions need finite bounds; got {action_space}")
+        return
+    raise RptError(f"{algo} learner{where}: action space must be Discrete or Box; got {action_space}")

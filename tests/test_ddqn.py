@@ -1,0 +1,201 @@
+"""DQN/DDQN: hand-computed TD targets, SB3-exact gradient step, ε schedule and own-step accounting."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import DQN
+from stable_baselines3.common.logger import Logger
+
+from rpt_cli.learners import (
+    DoubleDQN,
+    DQNConfig,
+    OffPolicyLearner,
+    dqn_gradient_step,
+    epsilon_at,
+    make_learner,
+    td_targets,
+)
+
+
+def _linear(weight: list[list[float]], bias: list[float]) -> torch.nn.Linear:
+    layer = torch.nn.Linear(2, 3)
+    with torch.no_grad():
+        layer.weight.copy_(torch.tensor(weight))
+        layer.bias.copy_(torch.tensor(bias))
+    return layer
+
+
+def test_double_target_on_hand_computed_batch() -> None:
+    """Online Q(s') = W_on s', target Q(s') = W_t s' + b_t, γ = 0.5.
+
+    s'1 = [1, 0]: online [1, 0, .5] → argmax 0;  target [.5, 1, 2] → max 2, at online argmax .5
+    s'2 = [0, 1]: online [0, 1, .5] → argmax 1;  target [1.5, 0, 2] → max 2, at online argmax 0
+    s'3 = [0, 0]: online [0, 0, 0] → argmax 0;   target [.5, 0, 0] → max .5, at online argmax .5
+    rewards [1, -1, 0], dones [0, 1, 0]:
+      DDQN y = [1 + .5·.5, −1, 0 + .5·.5] = [1.25, −1, .25]
+      DQN  y = [1 + .5·2,  −1, 0 + .5·.5] = [2, −1, .25]  (differs only where the argmaxes differ)
+    """
+    online = _linear([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]], [0.0, 0.0, 0.0])
+    target = _linear([[0.0, 1.0], [1.0, 0.0], [2.0, 2.0]], [0.5, 0.0, 0.0])
+    next_obs = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    rewards = torch.tensor([[1.0], [-1.0], [0.0]])
+    dones = torch.tensor([[0.0], [1.0], [0.0]])
+    double = td_targets(online, target, next_obs, rewards, dones, 0.5, double=True)
+    vanilla = td_targets(online, target, next_obs, rewards, dones, 0.5, double=False)
+    torch.testing.assert_close(double, torch.tensor([[1.25], [-1.0], [0.25]]), rtol=0, atol=0)
+    torch.testing.assert_close(vanilla, torch.tensor([[2.0], [-1.0], [0.25]]), rtol=0, atol=0)
+
+
+def _sb3_dqn_with_data(seed: int, algo: type[DQN] = DQN) -> DQN:
+    model = algo(
+        "MlpPolicy",
+        "CartPole-v1",
+        learning_rate=1e-3,
+        buffer_size=200,
+        batch_size=16,
+        policy_kwargs={"net_arch": [16]},
+        seed=seed,
+        device="cpu",
+    )
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    rng = np.random.default_rng(seed)
+    assert model.replay_buffer is not None
+    for _ in range(100):
+        done = rng.random() < 0.2
+        model.replay_buffer.add(
+            rng.normal(size=(1, 4)).astype(np.float32),
+            rng.normal(size=(1, 4)).astype(np.float32),
+            rng.integers(0, 2, size=(1,)),
+            rng.normal(size=(1,)).astype(np.float32),
+            np.array([done]),
+            [{"TimeLimit.truncated": bool(done and rng.random() < 0.5)}],
+        )
+    # Make the target net differ from the online net so both targets are exercised.
+    with torch.no_grad():
+        for p in model.q_net_target.parameters():
+            p.add_(0.1)
+    return model
+
+
+def _state(model: DQN) -> dict[str, torch.Tensor]:
+    return model.policy.state_dict()
+
+
+def test_gradient_step_reproduces_sb3_dqn_train_exactly() -> None:
+    sb3 = _sb3_dqn_with_data(0)
+    ours = copy.deepcopy(sb3)
+    np.random.seed(11)  # noqa: NPY002 - SB3 samples from numpy's global generator
+    sb3.train(gradient_steps=3, batch_size=16)
+    np.random.seed(11)  # noqa: NPY002
+    assert ours.replay_buffer is not None
+    for _ in range(3):
+        batch = ours.replay_buffer.sample(16)
+        dqn_gradient_step(ours.policy, batch, gamma=ours.gamma, double=False, loss="huber", max_grad_norm=10.0)
+    for key, value in _state(sb3).items():
+        assert torch.equal(value, _state(ours)[key]), key
+
+
+def test_double_dqn_subclass_trains_with_the_double_target() -> None:
+    sb3 = _sb3_dqn_with_data(1, DoubleDQN)
+    ours = copy.deepcopy(sb3)
+    vanilla = copy.deepcopy(sb3)
+    np.random.seed(3)  # noqa: NPY002
+    sb3.train(gradient_steps=2, batch_size=16)
+    np.random.seed(3)  # noqa: NPY002
+    assert ours.replay_buffer is not None
+    for _ in range(2):
+        batch = ours.replay_buffer.sample(16)
+        dqn_gradient_step(ours.policy, batch, gamma=ours.gamma, double=True, loss="huber", max_grad_norm=10.0)
+    np.random.seed(3)  # noqa: NPY002
+    DQN.train(vanilla, gradient_steps=2, batch_size=16)
+    for key, value in _state(sb3).items():
+        assert torch.equal(value, _state(ours)[key]), key
+    assert any(not torch.equal(v, _state(vanilla)[k]) for k, v in _state(sb3).items())
+
+
+def test_epsilon_schedules() -> None:
+    # Paper / skrl: 0.05 + (0.7 - 0.05) * exp(-t / 600000)
+    paper = DQNConfig()
+    kw = {
+        "initial": paper.epsilon_initial,
+        "final": paper.epsilon_final,
+        "timesteps": paper.epsilon_timesteps,
+        "schedule": paper.epsilon_schedule,
+    }
+    assert epsilon_at(0, **kw) == pytest.approx(0.7)
+    assert epsilon_at(1_024, **kw) == pytest.approx(0.05 + 0.65 * math.exp(-1_024 / 600_000))
+    assert epsilon_at(600_000, **kw) == pytest.approx(0.05 + 0.65 / math.e)
+    assert epsilon_at(1_200_000, **kw) == pytest.approx(0.05 + 0.65 / math.e**2)
+    assert epsilon_at(60_000_000, **kw) == pytest.approx(0.05, abs=1e-12)
+    lin = {"initial": 1.0, "final": 0.05, "timesteps": 300, "schedule": "linear"}
+    assert [epsilon_at(t, **lin) for t in (0, 150, 300, 1_000)] == pytest.approx([1.0, 0.525, 0.05, 0.05])
+
+
+def _greedy_one_learner(random_steps: int, learning_starts: int, **extra: object) -> OffPolicyLearner:
+    cfg = DQNConfig(
+        random_steps=random_steps,
+        learning_starts=learning_starts,
+        epsilon_initial=0.0,
+        epsilon_final=0.0,
+        learning_rate=1e-9,
+        batch_size=4,
+        buffer_size=64,
+        net_arch=(),
+        normalize_obs=False,
+        **extra,  # type: ignore[arg-type]
+    )
+    learner = make_learner(
+        "dqn", gym.spaces.Box(-1.0, 1.0, (2,), np.float32), gym.spaces.Discrete(3), seed=4, config=cfg
+    )
+    assert isinstance(learner, OffPolicyLearner)
+    # net_arch=() makes the Q-network one Linear layer: bias it so the greedy action is always 1.
+    layer = learner.model.policy.q_net.q_net[0]
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.copy_(torch.tensor([0.0, 10.0, 0.0]))
+    return learner
+
+
+def test_random_phase_counts_own_steps_only() -> None:
+    learner = _greedy_one_learner(random_steps=6, learning_starts=1_000)
+    obs = np.zeros((2, 2), np.float32)
+    phases = []
+    for _ in range(6):
+        # Other members play in between (rotation); nothing reaches this learner then.
+        actions = learner.act(obs, [0, 1])
+        learner.record([0.0, 0.0], obs, [False, False], [False, False])
+        assert learner.maybe_update() is None
+        phases.append(actions.tolist())
+    random_part = np.array(phases[:3]).ravel()  # own steps 0..5 are random
+    assert set(random_part.tolist()) != {1}
+    assert phases[3:] == [[1, 1]] * 3  # own steps 6.. are greedy (ε = 0)
+    assert learner.agent_steps == 12
+
+
+def test_learning_starts_update_and_target_intervals_count_own_steps() -> None:
+    """k = 3 rows per record: counts 3, 6, 9, 12, 15, 18.  learning_starts 10, update every 2, target
+    blend every 4: rounds at counts 12, 14, 16, 18; blends at 12, 16."""
+    learner = _greedy_one_learner(random_steps=0, learning_starts=10, update_interval=2, target_update_interval=4)
+    obs = np.zeros((3, 2), np.float32)
+    seen = []
+    for _ in range(6):
+        learner.act(obs, [5, 6, 7])
+        learner.record([1.0, 0.0, 0.0], obs, [False, True, False], [False, False, False])
+        stats = learner.maybe_update()
+        seen.append((learner.agent_steps, learner.n_updates, learner.n_gradient_steps, learner.n_target_updates))
+        assert (stats is None) == (learner.agent_steps < 12)
+    assert seen == [(3, 0, 0, 0), (6, 0, 0, 0), (9, 0, 0, 0), (12, 1, 1, 1), (15, 2, 2, 1), (18, 4, 4, 2)]
+
+
+def test_dqn_family_refuses_box_actions() -> None:
+    from rpt_cli.errors import RptError
+
+    box = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    with pytest.raises(RptError, match=r"Discrete action space; slot 'drone_0' has Box"):
+        make_learner("ddqn", box, box, seed=0, slot="drone_0")

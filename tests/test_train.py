@@ -1,0 +1,140 @@
+"""`rpt train` end to end with tiny budgets: every method, determinism, step accounting, run folder, errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import stable_baselines3 as sb3
+
+from rpt_cli.config import load_train_config
+from rpt_cli.train import run
+
+
+def train(tmp_path: Path, method: str, timesteps: int = 1500, seed: int = 0, name: str | None = None, **kw):  # type: ignore[no-untyped-def]
+    out = tmp_path / (name or method.replace(":", "-"))
+    cfg = load_train_config(
+        None, {"method": method, "timesteps": timesteps, "num_envs": 4, "seed": seed, "out": out, **kw}
+    )
+    run(cfg, progress=False, command=f"rpt train --method {method}")
+    return out
+
+
+@pytest.mark.parametrize("method", ["ippo", "shared-ppo", "ddqn", "a2c", "dqn"])
+def test_methods_run_end_to_end(tmp_path: Path, method: str) -> None:
+    out = train(tmp_path, method, checkpoint_every=1000)
+    for f in ("config.toml", "command.txt", "versions.json", "team.json", "episodes.csv", "summary.json", "DONE"):
+        assert (out / f).is_file(), f
+    team = json.loads((out / "team.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_steps"] >= 1500
+    for m in team["members"]:
+        assert (out / "learners" / f"{m['name']}.zip").is_file()
+    assert list((out / "checkpoints").iterdir())
+    df = pd.read_csv(out / "episodes.csv")
+    assert len(df) > 0 and (df["length"] > 0).all()
+    # Per-learner accounting: each learner acted once per env step of every slot it plays.
+    slots_per_member = {m["name"]: len(m["slots"]) for m in team["members"]}
+    for name, steps in summary["agent_steps"].items():
+        assert steps == summary["env_steps"] * slots_per_member[name]
+
+
+def test_ppo_files_load_with_plain_sb3(tmp_path: Path) -> None:
+    out = train(tmp_path, "ippo")
+    model = sb3.PPO.load(out / "learners" / "ppo_drone_0.zip", device="cpu")
+    assert model.observation_space.shape == (13,)
+
+
+def test_rpt_every_member_plays_and_trains(tmp_path: Path) -> None:
+    out = train(tmp_path, "rpt", timesteps=1200)
+    team = json.loads((out / "team.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    df = pd.read_csv(out / "episodes.csv")
+    assert summary["env_steps"] >= 3 * 1200  # pool-size x timesteps
+    for slot, pool in zip(team["slots"], team["pools"], strict=True):
+        played = set(df[f"member_{slot}"])
+        assert played == set(pool), slot
+        # The slot's members together acted in every env step of that slot.
+        assert sum(summary["agent_steps"][m] for m in pool) == summary["env_steps"]
+    assert team["targets"] == [f"ppo_{s}" for s in team["slots"]]
+    # On-policy members updated (512-transition rollouts); DQN members collected their own steps.
+    for name, n in summary["updates"].items():
+        if name.startswith(("ppo", "a2c")):
+            assert n >= 1, name
+    assert all(summary["agent_steps"][m] > 0 for m in summary["agent_steps"])
+
+
+def test_two_runs_with_one_seed_write_identical_csv(tmp_path: Path) -> None:
+    a = train(tmp_path, "rpt", timesteps=900, seed=3, name="a")
+    b = train(tmp_path, "rpt", timesteps=900, seed=3, name="b")
+    c = train(tmp_path, "rpt", timesteps=900, seed=4, name="c")
+    assert (a / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
+    assert (a / "episodes.csv").read_bytes() != (c / "episodes.csv").read_bytes()
+
+
+def test_scripted_team_runs(tmp_path: Path) -> None:
+    out = train(tmp_path, "scripted:brake-circle", timesteps=1300)
+    df = pd.read_csv(out / "episodes.csv")
+    assert (df["length"] == 600).all()
+
+
+def test_generic_pettingzoo_env(tmp_path: Path) -> None:
+    out = train(tmp_path, "ippo", timesteps=600, env="envs.hemac.parallel:parallel_env")
+    assert len(pd.read_csv(out / "episodes.csv")) > 0
+
+
+def rpt(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rpt_cli.cli", *args], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_cli_train_and_errors(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = rpt("train", "--method", "ippo", "--timesteps", "300", "--num-envs", "2", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    before = (out / "episodes.csv").read_bytes()
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text("[ppo]\nlearning_rat = 0.1\n")
+    cases = [
+        (["--method", "ipo"], "did you mean 'ippo'"),
+        (["--method", "ippo", "--out", str(out)], "already holds a finished run"),
+        (["--scenario", "simple_fleet_9q9o"], "unknown scenario"),
+        (["--timesteps", "0"], "timesteps must be a positive integer"),
+        (["--config", str(tmp_path / "missing.toml")], "does not exist"),
+        (["--config", str(bad_toml)], "did you mean 'learning_rate'"),
+        (["--env", "nosuchmodule:make"], "cannot import module"),
+        (["--method", "dqn", "--env", "envs.hemac.parallel:parallel_env", "--num-envs", "1"], None),
+    ]
+    for args, needle in cases:
+        full = (
+            ["train", *args, "--no-progress", "--timesteps", "300"] if "--timesteps" not in args else ["train", *args]
+        )
+        if "--out" not in args:
+            full += ["--out", str(tmp_path / "x")]
+        r = rpt(*full)
+        if needle is None:
+            assert r.returncode == 0, r.stderr
+            continue
+        assert r.returncode == 2, (args, r.stderr)
+        assert needle in r.stderr, (args, r.stderr)
+        assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert (out / "episodes.csv").read_bytes() == before
+
+
+def test_dqn_on_continuous_actions_is_refused(tmp_path: Path) -> None:
+    r = rpt(
+        "train", "--method", "ddqn", "--timesteps", "100", "--out", str(tmp_path / "c"), "--no-progress",
+        "--config", str(_continuous_toml(tmp_path)),
+    )  # fmt: skip
+    assert r.returncode == 2 and "Discrete" in r.stderr and "Traceback" not in r.stderr
+
+
+def _continuous_toml(tmp_path: Path) -> Path:
+    p = tmp_path / "cont.toml"
+    p.write_text("[scenario]\ndrone_discrete_actions = false\n")
+    return p
