@@ -39,6 +39,7 @@ demo: $(STAMP) ## Short end-to-end run on defaults (writes demo/)
 	@mkdir -p demo
 	$(BIN)/rpt render --scenario simple_fleet_2q2o --policy greedy --out demo/greedy.gif --seed 0 --force
 	$(BIN)/python experiments/baselines.py --episodes 200 --out demo/baselines.csv
+	$(BIN)/rpt train --method ippo --timesteps 5000 --num-envs 8 --out demo/ippo --force --no-progress
 
 render: $(STAMP) ## Render a brake-circle episode to hemac.gif
 	$(BIN)/rpt render --policy brake-circle --out hemac.gif --force
