@@ -35,7 +35,7 @@ class ScalerState(NamedTuple):
 class RunningStandardScaler:
     """Running per-element standardiser with a parallel (Chan) mean/variance merge.
 
-    Starts from ``count = 0`` (mean 0, variance 1 as placeholders), so the first batch sets the
+    Starts from ``count = 0`` (mean 0, variance 1 as starting values), so the first batch sets the
     statistics to exactly that batch's mean and population variance.
     """
 
