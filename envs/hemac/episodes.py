@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from envs.hemac.config import ScenarioConfig, make_config
-from envs.hemac.core import HeMACCore
+from envs.hemac.core import HeMACCore, action_spaces
 from envs.hemac.scripted import ScriptedPolicy, make_scripted
 
 
@@ -33,7 +33,7 @@ def scripted_team(
     cfg: ScenarioConfig, observer_policy: str, drone_policy: str, seed: int = 0
 ) -> tuple[list[ScriptedPolicy], list[ScriptedPolicy]]:
     """One scripted policy per slot (its own generator per slot)."""
-    core_obs, core_drn = HeMACCore(cfg, 1).observer_action_space, HeMACCore(cfg, 1).drone_action_space
+    core_obs, core_drn = action_spaces(cfg)
     obs = [make_scripted(observer_policy, "observer", cfg, core_obs, seed=seed + 7919 * k, slot_index=k)
            for k in range(cfg.n_observers)]  # fmt: skip
     drn = [make_scripted(drone_policy, "drone", cfg, core_drn, seed=seed + 104729 * (k + 1), slot_index=k)

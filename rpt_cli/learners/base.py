@@ -441,6 +441,24 @@ class Learner(abc.ABC):
             )
         return obs
 
+    def _check_transitions(
+        self,
+        k: int,
+        rewards: npt.ArrayLike,
+        next_obs: npt.ArrayLike,
+        terminated: npt.ArrayLike,
+        truncated: npt.ArrayLike,
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+        """Validate record()'s arrays against the k rows of the last act(): (rewards, next_obs, terminated,
+        truncated)."""
+        rew = self._check_vector(rewards, k, np.float32, "rewards")
+        term = self._check_vector(terminated, k, np.bool_, "terminated")
+        trunc = self._check_vector(truncated, k, np.bool_, "truncated")
+        nxt = self._check_obs_rows(next_obs, "record() next_obs")
+        if nxt.shape[0] != k:
+            raise RptError(f"{self._describe()}: next_obs has {nxt.shape[0]} rows; the last act() had {k}")
+        return rew, nxt, term, trunc
+
     def _check_stream_ids(self, stream_ids: npt.ArrayLike, k: int) -> StreamIds:
         ids = np.asarray(stream_ids)
         if ids.shape != (k,) or not np.issubdtype(ids.dtype, np.integer):

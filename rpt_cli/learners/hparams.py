@@ -77,6 +77,19 @@ def _check_choice(cfg: Any, field: str, choices: tuple[str, ...]) -> None:
 INF = math.inf
 
 
+def _check_on_policy(cfg: Any) -> None:
+    """The fields PPOConfig and A2CConfig share."""
+    _check_real(cfg, "learning_rate", 0.0, INF, True, True)
+    _check_real(cfg, "gamma", 0.0, 1.0, True, False)
+    _check_real(cfg, "gae_lambda", 0.0, 1.0, False, False)
+    _check_real(cfg, "ent_coef", 0.0, INF, False, True)
+    _check_real(cfg, "vf_coef", 0.0, INF, False, True)
+    _check_real(cfg, "max_grad_norm", 0.0, INF, True, True)
+    _check_bool(cfg, "normalize_advantage")
+    _check_bool(cfg, "normalize_obs")
+    _check_net_arch(cfg)
+
+
 @dataclass(frozen=True)
 class PPOConfig:
     """PPO member (clip objective), trained by SB3's ``PPO.train()`` on rotation-correct GAE data."""
@@ -119,16 +132,8 @@ class PPOConfig:
                 f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use batch_size <= n_steps",
             )
         _check_positive_int(self, "n_epochs")
-        _check_real(self, "learning_rate", 0.0, INF, True, True)
-        _check_real(self, "gamma", 0.0, 1.0, True, False)
-        _check_real(self, "gae_lambda", 0.0, 1.0, False, False)
         _check_real(self, "clip_range", 0.0, INF, True, True)
-        _check_real(self, "ent_coef", 0.0, INF, False, True)
-        _check_real(self, "vf_coef", 0.0, INF, False, True)
-        _check_real(self, "max_grad_norm", 0.0, INF, True, True)
-        _check_bool(self, "normalize_advantage")
-        _check_bool(self, "normalize_obs")
-        _check_net_arch(self)
+        _check_on_policy(self)
 
 
 @dataclass(frozen=True)
@@ -175,17 +180,9 @@ class A2CConfig:
                     f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use minibatch_size "
                     "<= n_steps or None for one full-batch step",
                 )
-        _check_real(self, "learning_rate", 0.0, INF, True, True)
-        _check_real(self, "gamma", 0.0, 1.0, True, False)
-        _check_real(self, "gae_lambda", 0.0, 1.0, False, False)
-        _check_real(self, "ent_coef", 0.0, INF, False, True)
-        _check_real(self, "vf_coef", 0.0, INF, False, True)
-        _check_real(self, "max_grad_norm", 0.0, INF, True, True)
         _check_real(self, "rms_prop_eps", 0.0, INF, True, True)
         _check_bool(self, "use_rms_prop")
-        _check_bool(self, "normalize_advantage")
-        _check_bool(self, "normalize_obs")
-        _check_net_arch(self)
+        _check_on_policy(self)
 
 
 @dataclass(frozen=True)

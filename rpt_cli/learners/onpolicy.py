@@ -255,12 +255,8 @@ class OnPolicyLearner(Learner):
         if pending is None:
             raise RptError(f"{self._describe()}: record() called without a preceding act()")
         k = pending.stream_ids.shape[0]
-        rew = self._check_vector(rewards, k, np.float32, "rewards")
-        term = self._check_vector(terminated, k, np.bool_, "terminated")
-        trunc = self._check_vector(truncated, k, np.bool_, "truncated")
-        nxt = np.array(self._check_obs_rows(next_obs, "record() next_obs"), dtype=np.float32)
-        if nxt.shape[0] != k:
-            raise RptError(f"{self._describe()}: next_obs has {nxt.shape[0]} rows; the last act() had {k}")
+        rew, nxt, term, trunc = self._check_transitions(k, rewards, next_obs, terminated, truncated)
+        nxt = nxt.copy()  # kept in the rollout chunk: must not alias the caller's array
         bootstrap = trunc & ~term
         if bootstrap.any():
             rows = np.flatnonzero(bootstrap)
