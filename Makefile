@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format typecheck demo render bench bench-env clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -47,7 +47,10 @@ render: $(STAMP) ## Render a brake-circle episode to hemac.gif
 bench-env: $(STAMP) ## Env throughput: facade vs batched core (cycles/s)
 	$(BIN)/python experiments/bench/bench_env.py
 
-bench: bench-env ## Every benchmark
+bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, RPT, DDQN, peak memory
+	$(BIN)/python experiments/bench/bench_train.py
+
+bench: bench-env bench-train ## Every benchmark
 
 clean: ## Remove caches and build leftovers (keeps .venv)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo

@@ -31,12 +31,15 @@ class TrainConfig:
     """Env steps in which each trained policy acts; RPT runs pool-size x this many env steps."""
     seed: int = 0
     """Run seed: env copies, rotation and every learner derive their generators from it."""
-    num_envs: int = 16
+    num_envs: int = 64
     """Env copies stepped together."""
     out: Path = Path("runs/ippo")
     """Run folder."""
     device: str = "cpu"
     """Torch device for the learners: auto, cpu or cuda."""
+    torch_threads: int = 1
+    """Torch intra-op threads. 1 is fastest for these small networks (2 threads are slower per op, and far
+    slower when another process holds the other core)."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     force: bool = False
@@ -55,6 +58,8 @@ class TrainConfig:
             raise RptError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if not isinstance(self.torch_threads, int) or not 1 <= self.torch_threads <= 256:
+            raise RptError(f"torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
 

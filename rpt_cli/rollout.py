@@ -121,8 +121,7 @@ class RolloutLoop:
                     np.concatenate([st.terminated[idx] for _, idx in parts]),
                     np.concatenate([st.truncated[idx] for _, idx in parts]),
                 )
-            for mid, _ in self._groups:
-                self.team.members[mid].policy.maybe_update()
+            self._update()
         self.env_steps += self.n
         self.ep_returns += st.rewards
         self.ep_captures += st.captures
@@ -157,6 +156,10 @@ class RolloutLoop:
             self.member_of[ended] = self._member_ids(fresh)
             self._groups = self._group()
         return records
+
+    def _update(self) -> None:
+        for mid, _ in self._groups:
+            self.team.members[mid].policy.maybe_update()
 
     def state(self) -> dict[str, Any]:
         return {"env_steps": self.env_steps, "episodes": self.episodes, "scheduler": self.scheduler.get_state()}

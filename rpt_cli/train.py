@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
@@ -75,8 +76,6 @@ def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, Any]:
 
 
 def resolve_device(device: str) -> str:
-    import torch
-
     if device == "auto":
         return "cuda" if torch.cuda.is_available() else "cpu"
     if device == "cuda" and not torch.cuda.is_available():
@@ -176,6 +175,8 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
+    # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads).
+    torch.set_num_threads(cfg.torch_threads)
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     budget = cfg.timesteps * pool_size(team)
     next_ckpt = cfg.checkpoint_every if cfg.checkpoint_every else budget + 1

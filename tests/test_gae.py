@@ -130,7 +130,8 @@ def test_learner_buffer_holds_rotation_correct_gae(monkeypatch: pytest.MonkeyPat
     independent per-stream reference: rewards folded with γ·V(final obs) by the test itself, SB3's own
     GAE per stream, cut streams bootstrapped from V(next obs) of the pre-update net."""
     obs_space = gym.spaces.Box(-2.0, 2.0, (3,), np.float32)
-    cfg = PPOConfig(n_steps=24, batch_size=8, n_epochs=1, net_arch=(16,), normalize_obs=False)
+    # fast_update=False: this test inspects the RolloutBuffer handed to SB3's own train().
+    cfg = PPOConfig(n_steps=24, batch_size=8, n_epochs=1, net_arch=(16,), normalize_obs=False, fast_update=False)
     learner = make_learner("ppo", obs_space, gym.spaces.Discrete(2), seed=5, config=cfg)
     assert isinstance(learner, OnPolicyLearner)
     rng = np.random.default_rng(3)

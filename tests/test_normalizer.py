@@ -72,7 +72,8 @@ def test_state_round_trip_and_shape_check() -> None:
 
 def test_on_policy_buffer_stores_normalised_obs_and_predict_freezes_stats(monkeypatch: pytest.MonkeyPatch) -> None:
     space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
-    cfg = PPOConfig(n_steps=4, batch_size=2, n_epochs=1, net_arch=(8,))
+    # fast_update=False: the check reads the RolloutBuffer handed to SB3's own train().
+    cfg = PPOConfig(n_steps=4, batch_size=2, n_epochs=1, net_arch=(8,), fast_update=False)
     learner = make_learner("ppo", space, gym.spaces.Discrete(2), seed=0, config=cfg)
     scaler = learner.normalizer
     assert scaler is not None

@@ -108,6 +108,9 @@ class PPOConfig:
     """GAE λ (paper)."""
     clip_range: float = 0.2
     """PPO ratio clip ε (paper)."""
+    fast_update: bool = True  # ours: same arithmetic as SB3's PPO.train() with less per-step overhead
+    """Run the PPO update with rpt's own minibatch loop over SB3's policy and optimiser (Discrete actions;
+    bit-equal to ``PPO.train()``, tested); False calls ``PPO.train()`` itself."""
     ent_coef: float = 0.015
     """Entropy bonus coefficient (paper)."""
     vf_coef: float = 0.5  # paper silent: SB3's PPO default
@@ -133,6 +136,7 @@ class PPOConfig:
             )
         _check_positive_int(self, "n_epochs")
         _check_real(self, "clip_range", 0.0, INF, True, True)
+        _check_bool(self, "fast_update")
         _check_on_policy(self)
 
 

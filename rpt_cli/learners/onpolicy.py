@@ -18,6 +18,7 @@ transition, insertion order) and the SB3 algorithm's ``train()`` does the optimi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -281,21 +282,59 @@ class OnPolicyLearner(Learner):
         self._agent_steps += k
 
     def maybe_update(self) -> UpdateStats | None:
+        job = self.begin_update()
+        if job is not None:
+            return self.end_update(job())
         if self._pending is not None:
             raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
         if self._n_held < self._config.n_steps:
             return None
+        batch, gae = self._take_rollout()
+        with self._rng.active(torch_rng=True, numpy_rng=True):
+            stats = self._train(batch, gae)
+        stats.update(n_samples=float(batch.stream_ids.shape[0]))
+        return self.end_update(stats)
+
+    def begin_update(self) -> Callable[[], UpdateStats] | None:
+        """When a fast PPO update is due: take the rollout, compute GAE and draw the minibatch orders here (the
+        parts that touch global generator state), and return the rest — pure torch work on this learner's own
+        tensors, safe to run on another thread beside other learners' updates. Pass its result to
+        :meth:`end_update`. Returns None when no update is due or it must run through :meth:`maybe_update`
+        (SB3's own ``train()``: A2C, Box actions, ``fast_update=False``); running the job at once and
+        ending it is exactly what :meth:`maybe_update` does."""
+        cfg = self._config
+        if not (isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete)):
+            return None
+        if self._pending is not None:
+            raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
+        if self._n_held < cfg.n_steps:
+            return None
+        batch, gae = self._take_rollout()
+        n = batch.stream_ids.shape[0]
+        with self._rng.active(torch_rng=False, numpy_rng=True):
+            # The same draws RolloutBuffer.get makes in PPO.train(): one permutation per epoch.
+            orders = [np.random.permutation(n) for _ in range(cfg.n_epochs)]  # noqa: NPY002
+
+        def job() -> UpdateStats:
+            stats = self._ppo_update(batch, gae, cfg, orders)
+            stats["n_samples"] = float(n)
+            return stats
+
+        return job
+
+    def end_update(self, stats: UpdateStats) -> UpdateStats:
+        """Finish an update whose job ran (on any thread): counters and the stats the loop reports."""
+        self._policy.set_training_mode(False)
+        self._n_updates += 1
+        stats["agent_steps"] = float(self._agent_steps)
+        stats["n_updates"] = float(self._n_updates)
+        return stats
+
+    def _take_rollout(self) -> tuple[_Chunk, GaeResult]:
         batch = self._concat()
         self._chunks = []
         self._n_held = 0
-        gae = self._advantages(batch)
-        with self._rng.active(torch_rng=True, numpy_rng=True):
-            stats = self._train(batch, gae)
-        self._policy.set_training_mode(False)
-        self._n_updates += 1
-        stats.update(n_samples=float(batch.stream_ids.shape[0]), agent_steps=float(self._agent_steps))
-        stats["n_updates"] = float(self._n_updates)
-        return stats
+        return batch, self._advantages(batch)
 
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         rows, single = self._as_eval_obs(obs)
@@ -388,6 +427,76 @@ class OnPolicyLearner(Learner):
         model.rollout_buffer = self._rollout_buffer(batch, gae, None)
         model.train()
         return read_logger(model)
+
+    def _ppo_update(
+        self, batch: _Chunk, gae: GaeResult, cfg: PPOConfig, orders: list[npt.NDArray[np.int64]]
+    ) -> UpdateStats:
+        """PPO's clipped update with SB3's own arithmetic, op for op, but without SB3's per-minibatch overhead
+        (distribution objects with argument validation, buffer sample conversion, per-step logging syncs).
+
+        Mirrors ``PPO.train()`` for Discrete actions, constant schedules, no value clipping and no target KL:
+        the minibatch orders are the per-epoch permutations ``RolloutBuffer.get`` would draw (drawn beforehand,
+        in ``orders``), advantages normalised per minibatch, loss = policy + ent_coef * (-entropy) + vf_coef *
+        MSE, gradient-norm clip, the policy's Adam step. ``tests/test_learner_fast_update.py`` holds it bit-equal
+        to ``PPO.train()``.
+        """
+        policy = self._policy
+        policy.set_training_mode(True)
+        dev = self._device
+        n = batch.stream_ids.shape[0]
+        obs = torch.as_tensor(batch.obs, device=dev)
+        # RolloutBuffer stores actions as float32; PPO.train() casts them back with .long().
+        actions = torch.as_tensor(batch.actions.reshape(n).astype(np.float32), device=dev).long()
+        old_log_prob = torch.as_tensor(batch.log_probs.reshape(n), device=dev)
+        advantages_all = torch.as_tensor(gae.advantages.reshape(n), device=dev)
+        returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
+        min_real = torch.finfo(torch.float32).min
+        clip = cfg.clip_range
+        sums = torch.zeros(5, device=dev)
+        steps = 0
+        for order in orders:
+            for start in range(0, n, cfg.batch_size):
+                idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
+                features = policy.extract_features(obs[idx])
+                # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
+                pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
+                latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+                latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+                raw_logits = policy.action_net(latent_pi)
+                logits = raw_logits - raw_logits.logsumexp(dim=-1, keepdim=True)
+                act = actions[idx]
+                log_prob = logits.gather(-1, act.unsqueeze(-1)).squeeze(-1)
+                entropy = -(torch.clamp(logits, min=min_real) * torch.softmax(logits, dim=-1)).sum(-1)
+                values = policy.value_net(latent_vf).flatten()
+                advantages = advantages_all[idx]
+                if cfg.normalize_advantage and len(advantages) > 1:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+                ratio = torch.exp(log_prob - old_log_prob[idx])
+                policy_loss = -torch.min(advantages * ratio, advantages * torch.clamp(ratio, 1 - clip, 1 + clip)).mean()
+                value_loss = torch.nn.functional.mse_loss(returns_all[idx], values)
+                entropy_loss = -torch.mean(entropy)
+                loss = policy_loss + cfg.ent_coef * entropy_loss + cfg.vf_coef * value_loss
+                policy.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                policy.optimizer.step()
+                with torch.no_grad():
+                    log_ratio = log_prob - old_log_prob[idx]
+                    approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
+                    clip_fraction = torch.mean((torch.abs(ratio - 1) > clip).float())
+                    sums += torch.stack([policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction]).detach()
+                steps += 1
+        # Private SB3 field (see SB3_PRIVATE_FIELDS): PPO.train() counts epochs here.
+        self._model._n_updates += cfg.n_epochs
+        means = (sums / steps).tolist()
+        return {
+            "policy_gradient_loss": means[0],
+            "value_loss": means[1],
+            "entropy_loss": means[2],
+            "approx_kl": means[3],
+            "clip_fraction": means[4],
+            "n_gradient_steps": float(steps),
+        }
 
     # ------------------------------------------------------------------ state
 

@@ -1,0 +1,65 @@
+"""rpt's own PPO minibatch loop (``PPOConfig.fast_update``) is bit-equal to SB3's ``PPO.train()``.
+
+Two learners with one seed get the same rotating multi-stream data (with terminations, truncations and update
+cuts, normalised observations on); one trains with the fast loop, the other with SB3's ``train()``. After
+several rollouts every policy tensor and every Adam state tensor must be equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from rpt_cli.learners import PPOConfig, make_learner
+
+
+def drive(fast: bool, normalize_advantage: bool) -> torch.nn.Module:
+    cfg = PPOConfig(n_steps=48, batch_size=16, n_epochs=3, net_arch=(32, 32), normalize_advantage=normalize_advantage)
+    cfg = dataclasses.replace(cfg, fast_update=fast)
+    obs_space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)
+    learner = make_learner("ppo", obs_space, gym.spaces.Discrete(4), seed=11, config=cfg)
+    rng = np.random.default_rng(0)
+    updates = 0
+    for _ in range(200):
+        streams = np.flatnonzero(rng.random(6) < 0.6)
+        if streams.size == 0:
+            continue
+        obs = rng.normal(size=(streams.size, 5)).astype(np.float32) * 3
+        learner.act(obs, streams)
+        term = rng.random(streams.size) < 0.05
+        trunc = ~term & (rng.random(streams.size) < 0.05)
+        learner.record(rng.normal(size=streams.size), rng.normal(size=(streams.size, 5)), term, trunc)
+        if learner.maybe_update() is not None:
+            updates += 1
+    assert updates >= 4
+    return learner.model.policy  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize("normalize_advantage", [True, False])
+def test_fast_update_is_bit_equal_to_sb3_train(normalize_advantage: bool) -> None:
+    fast = drive(True, normalize_advantage)
+    slow = drive(False, normalize_advantage)
+    for (name, a), (_, b) in zip(fast.state_dict().items(), slow.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+    sa, sb = fast.optimizer.state_dict()["state"], slow.optimizer.state_dict()["state"]
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        for field in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(sa[k][field], sb[k][field]), (k, field)
+
+
+def test_fast_update_changes_the_policy() -> None:
+    # Guard against a loop that silently does nothing: the trained net differs from a fresh one.
+    cfg = PPOConfig(n_steps=48, batch_size=16, net_arch=(32, 32))
+    fresh = make_learner(
+        "ppo", gym.spaces.Box(-10.0, 10.0, (5,), np.float32), gym.spaces.Discrete(4), seed=11, config=cfg
+    )
+    trained = drive(True, True)
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(fresh.model.policy.state_dict().values(), trained.state_dict().values(), strict=True)
+    )
