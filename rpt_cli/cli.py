@@ -72,12 +72,23 @@ def train(
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
     checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
+    resume: Annotated[
+        bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
+    ] = False,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
     """Train a method and write a run folder (config, command, versions, episodes.csv, checkpoints, learners)."""
-    from rpt_cli.config import load_train_config
+    from rpt_cli.config import load_run_config, load_train_config
     from rpt_cli.train import run
 
+    if resume:
+        if out is None:
+            raise RptError("--resume needs --out DIR, the run folder to continue")
+        if force:
+            raise RptError("--resume continues a run and --force replaces it; pass one of them")
+        result = run(load_run_config(out), progress=progress)
+        typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
+        return
     cfg = load_train_config(
         config,
         {

@@ -44,6 +44,8 @@ class TrainConfig:
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     force: bool = False
     """Allow writing into a run folder that already holds a finished run (its files are replaced)."""
+    resume: bool = False
+    """Continue the unfinished run in ``out`` from its last checkpoint (its own config is used)."""
     hparams: dict[str, Any] = field(default_factory=dict)
     """algo -> learner config object (PPOConfig, A2CConfig, DQNConfig)."""
     scenario_overrides: dict[str, Any] = field(default_factory=dict)
@@ -64,7 +66,15 @@ class TrainConfig:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
 
 
-_TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {"hparams", "out", "force", "scenario_overrides"}
+_TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
+    "hparams",
+    "out",
+    "force",
+    "resume",
+    "scenario_overrides",
+}
+#: How a None value is written in a run's config.toml (TOML has no null).
+NONE = "none"
 
 
 def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
@@ -76,7 +86,7 @@ def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
             near = difflib.get_close_matches(key, sorted(known), n=1)
             hint = f"; did you mean '{near[0]}'?" if near else ""
             raise RptError(f"{source}: unknown key '{key}' in [{name}]{hint}")
-    clean = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    clean = {k: tuple(v) if isinstance(v, list) else (None if v == NONE else v) for k, v in values.items()}
     try:
         return dataclasses.replace(base, **clean)
     except TypeError as exc:
@@ -132,10 +142,30 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
         raise RptError(f"bad train config: {exc}") from None
 
 
+def load_run_config(out: Path) -> TrainConfig:
+    """The resolved config a run folder recorded (for --resume); nothing from paper.toml or flags."""
+    path = out / "config.toml"
+    if not path.is_file():
+        raise RptError(f"{out} holds no run to resume (no config.toml); start one with: rpt train --out {out}")
+    doc = read_toml(path)
+    train: dict[str, Any] = {k: (None if v == NONE else v) for k, v in doc.get("train", {}).items()}
+    for key in ("out", "force", "resume"):
+        train.pop(key, None)
+    hparams = {name: _section_config(name, doc[name], str(path)) for name in ALGO_SECTIONS if name in doc}
+    try:
+        return TrainConfig(
+            **train, out=out, resume=True, hparams=hparams, scenario_overrides=dict(doc.get("scenario", {}))
+        )
+    except TypeError as exc:
+        raise RptError(f"{path}: {exc}") from None
+
+
 def config_to_toml(cfg: TrainConfig) -> str:
     """The resolved config as TOML text (written into the run folder)."""
 
     def fmt(v: Any) -> str:
+        if v is None:
+            return f'"{NONE}"'
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, str | Path):
@@ -146,18 +176,14 @@ def config_to_toml(cfg: TrainConfig) -> str:
 
     lines = ["[train]"]
     for f in dataclasses.fields(cfg):
-        if f.name in ("hparams", "scenario_overrides"):
+        if f.name in ("hparams", "scenario_overrides", "resume"):
             continue
-        v = getattr(cfg, f.name)
-        if v is not None:
-            lines.append(f"{f.name} = {fmt(v)}")
+        lines.append(f"{f.name} = {fmt(getattr(cfg, f.name))}")
     if cfg.scenario_overrides:
         lines.append("\n[scenario]")
         lines += [f"{k} = {fmt(v)}" for k, v in cfg.scenario_overrides.items()]
     for name, conf in cfg.hparams.items():
         lines.append(f"\n[{name}]")
         for f in dataclasses.fields(conf):
-            v = getattr(conf, f.name)
-            if v is not None:
-                lines.append(f"{f.name} = {fmt(v)}")
+            lines.append(f"{f.name} = {fmt(getattr(conf, f.name))}")
     return "\n".join(lines) + "\n"

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from rpt_cli.errors import RptError
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.team import Team
 from rpt_cli.vecenv import VecMultiAgentEnv
@@ -161,5 +162,30 @@ class RolloutLoop:
         for mid, _ in self._groups:
             self.team.members[mid].policy.maybe_update()
 
-    def state(self) -> dict[str, Any]:
-        return {"env_steps": self.env_steps, "episodes": self.episodes, "scheduler": self.scheduler.get_state()}
+    def get_state(self) -> dict[str, Any]:
+        """The loop's own state (env copies, running episodes, assignment, scheduler); learners save theirs."""
+        get_env_state = getattr(self.env, "get_state", None)
+        if get_env_state is None:
+            raise RptError("this env cannot be checkpointed (only HeMAC runs support --resume)")
+        return {
+            "env": get_env_state(),
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "assignment": self.assignment.copy(),
+            "ep_returns": self.ep_returns.copy(),
+            "ep_captures": self.ep_captures.copy(),
+            "ep_length": self.ep_length.copy(),
+            "scheduler": self.scheduler.get_state(),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.obs = self.env.set_state(state["env"])  # type: ignore[attr-defined]
+        self.env_steps = int(state["env_steps"])
+        self.episodes = int(state["episodes"])
+        self.assignment = np.array(state["assignment"])
+        self.member_of = self._member_ids(self.assignment)
+        self._groups = self._group()
+        self.ep_returns = np.array(state["ep_returns"])
+        self.ep_captures = np.array(state["ep_captures"])
+        self.ep_length = np.array(state["ep_length"])
+        self.scheduler.set_state(state["scheduler"])

@@ -79,6 +79,13 @@ class ScriptedMember:
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps({"scripted": self.name}) + "\n")
 
+    def get_state(self) -> dict[str, Any]:
+        return {"agent_steps": self.agent_steps, "rng": self.policy.rng.bit_generator.state}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.agent_steps = int(state["agent_steps"])
+        self.policy.rng.bit_generator.state = state["rng"]
+
 
 class RandomPolicy:
     """Uniform actions for envs without scripted policies of their own."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import pickle
 import platform
 import shutil
 import subprocess
@@ -151,9 +152,73 @@ def save_team(team: Team, folder: Path) -> None:
         os.replace(written, folder / f"{m.name}{suffix}")
 
 
+CHECKPOINTS = "checkpoints"
+LOOP_STATE = "loop_state.pkl"
+
+
+def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
+    """checkpoints/step_<env steps>/: every member (with its optimiser, normaliser, RNG and buffers) and the
+    loop's state. Written into a temporary folder and renamed, so a checkpoint folder is always complete."""
+    final = out / CHECKPOINTS / f"step_{loop.env_steps:010d}"
+    tmp = out / CHECKPOINTS / f".tmp_step_{loop.env_steps:010d}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    save_team(team, tmp)
+    state = loop.get_state()
+    state["scripted"] = {m.name: m.policy.get_state() for m in team.members if not m.trained}
+    with open(tmp / LOOP_STATE, "wb") as f:
+        pickle.dump(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return final
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    folder = out / CHECKPOINTS
+    done = sorted(p for p in folder.glob("step_*") if (p / LOOP_STATE).is_file()) if folder.is_dir() else []
+    return done[-1] if done else None
+
+
+def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str) -> None:
+    from rpt_cli.learners import Learner
+
+    try:
+        with open(ckpt / LOOP_STATE, "rb") as f:
+            state = pickle.load(f)
+        for m in team.members:
+            if m.trained:
+                m.policy = Learner.load(ckpt / f"{m.name}.zip", device=device)
+            else:
+                m.policy.set_state(state["scripted"][m.name])
+        loop.set_state(state)
+    except (OSError, EOFError, pickle.UnpicklingError, KeyError, ValueError) as exc:
+        raise RptError(
+            f"checkpoint {ckpt} is damaged ({exc}); delete that folder to resume from the one before"
+        ) from None
+
+
+def _truncate_csv(path: Path, rows: int) -> None:
+    """Keep the header and the first ``rows`` episode rows (those the checkpoint knows about)."""
+    with open(path, newline="") as f:
+        lines = f.readlines()
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(lines[: rows + 1]))
+    os.replace(tmp, path)
+
+
 def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> TrainResult:
-    """Train ``cfg.method`` and write the run folder."""
+    """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
+    checkpoint so that the result is the one an uninterrupted run would have written."""
     check_method(cfg.method)
+    out = cfg.out
+    if cfg.resume:
+        if (out / "DONE").exists():
+            raise RptError(f"{out} holds a finished run; nothing to resume")
+        if cfg.env:
+            raise RptError("--resume works for HeMAC runs; runs on --env module:factory cannot be checkpointed")
     env, scenario = make_vec_env(cfg)
     device = resolve_device(cfg.device)
     team = build_team(
@@ -166,33 +231,47 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
         device=device,
         scenario=scenario,
     )
-    prepare_run_folder(cfg.out, cfg.force)
-    out = cfg.out
-    (out / "config.toml").write_text(config_to_toml(cfg))
-    (out / "command.txt").write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-    (out / "versions.json").write_text(json.dumps(versions(cfg), indent=2) + "\n")
-    (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
-    (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
+    if not cfg.resume:
+        prepare_run_folder(out, cfg.force)
+        (out / "config.toml").write_text(config_to_toml(cfg))
+        (out / "command.txt").write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
+        (out / "versions.json").write_text(json.dumps(versions(cfg), indent=2) + "\n")
+        (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
+        (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
+    else:
+        with open(out / "command.txt", "a") as f:
+            f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
     # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads).
     torch.set_num_threads(cfg.torch_threads)
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
+    ckpt = latest_checkpoint(out) if cfg.resume else None
+    if ckpt is not None:
+        restore_checkpoint(ckpt, team, loop, device)
+    csv_path = out / "episodes.csv"
+    if ckpt is not None and csv_path.is_file():
+        _truncate_csv(csv_path, loop.episodes)
     budget = cfg.timesteps * pool_size(team)
-    next_ckpt = cfg.checkpoint_every if cfg.checkpoint_every else budget + 1
+    every = cfg.checkpoint_every
+    next_ckpt = (loop.env_steps // every + 1) * every if every else budget + 1
     recent: deque[float] = deque(maxlen=100)
     t0 = time.perf_counter()
-    with open(out / "episodes.csv", "w", newline="") as fcsv, _Progress(progress, budget, team) as bar:
+    appending = ckpt is not None and csv_path.is_file()
+    with open(csv_path, "a" if appending else "w", newline="") as fcsv, _Progress(progress, budget, team) as bar:
         writer = csv.writer(fcsv)
-        writer.writerow(episode_columns(team))
+        if not appending:
+            writer.writerow(episode_columns(team))
+        bar.update(loop.env_steps, recent)
         while loop.env_steps < budget:
             for rec in loop.step():
                 writer.writerow(episode_row(rec, team))
                 recent.append(rec.team_return)
             if loop.env_steps >= next_ckpt:
                 fcsv.flush()
-                save_team(team, out / "checkpoints" / f"step_{loop.env_steps:010d}")
-                next_ckpt += cfg.checkpoint_every
+                os.fsync(fcsv.fileno())
+                write_checkpoint(out, team, loop)
+                next_ckpt += every
             bar.update(loop.env_steps, recent)
         fcsv.flush()
     save_team(team, out / "learners")
@@ -201,6 +280,7 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
         "env_steps": loop.env_steps,
         "episodes": loop.episodes,
         "seconds": round(seconds, 3),
+        "resumed_from": str(ckpt.name) if ckpt is not None else None,
         "agent_steps": {m.name: int(m.policy.agent_steps) for m in team.trained_members},
         "updates": {m.name: int(m.policy.n_updates) for m in team.trained_members},
     }

@@ -80,6 +80,14 @@ class HeMACVecEnv:
     def _split(self, oo: np.ndarray, od: np.ndarray) -> list[np.ndarray]:
         return [oo[:, k] for k in range(self._no)] + [od[:, k] for k in range(self.config.n_drones)]
 
+    def get_state(self) -> dict[str, Any]:
+        return self.core.get_state()
+
+    def set_state(self, state: dict[str, Any]) -> list[np.ndarray]:
+        """Restore the copies and return the current observations."""
+        self.core.set_state(state)
+        return [o.copy() for o in self._split(self.core._obs_o, self.core._obs_d)]
+
     def reset(self, seed: int) -> list[np.ndarray]:
         oo, od = self.core.reset(seeds=[seed + i for i in range(self.num_envs)])
         return [o.copy() for o in self._split(oo, od)]

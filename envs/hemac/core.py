@@ -325,6 +325,28 @@ class HeMACCore:
             self._final_d,
         )
 
+    _STATE_FIELDS = (
+        "rng", "base", "obstacles", "n_obstacles", "observer_pos", "observer_heading", "observer_estimate",
+        "observer_has_estimate", "drone_pos", "drone_vel", "drone_acc", "drone_charge", "drone_charging",
+        "target_pos", "target_heading", "comm", "frame", "observer_sees", "_obs_o", "_obs_d",
+    )  # fmt: skip
+
+    def get_state(self) -> dict[str, object]:
+        """Every array of every copy (generators included), for exact checkpoints."""
+        state: dict[str, object] = {name: getattr(self, name).copy() for name in self._STATE_FIELDS}
+        state["seeded"] = self._seeded
+        return state
+
+    def set_state(self, state: dict[str, object]) -> None:
+        """Restore :meth:`get_state`; shapes must match this core's scenario and copy count."""
+        for name in self._STATE_FIELDS:
+            value = np.asarray(state[name])
+            target = getattr(self, name)
+            if value.shape != target.shape:
+                raise ValueError(f"saved env state '{name}' has shape {value.shape}, this env has {target.shape}")
+            target[...] = value
+        self._seeded = bool(state["seeded"])
+
     def snapshot(self, i: int = 0) -> dict[str, object]:
         """Plain-Python copy of copy ``i``'s state, for rendering and tests."""
         no = int(self.n_obstacles[i])

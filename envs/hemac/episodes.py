@@ -7,13 +7,19 @@ the same seed meet exactly the same episodes (common random numbers).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from envs.hemac.config import ScenarioConfig, make_config
 from envs.hemac.core import HeMACCore, action_spaces
 from envs.hemac.scripted import ScriptedPolicy, make_scripted
+
+
+class Actor(Protocol):
+    """Anything that maps (k, obs_dim) observation rows of one slot to k actions."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
 
 
 class EpisodeStats(NamedTuple):
@@ -57,13 +63,13 @@ def run_scripted_episodes(
 
 def run_episodes(
     cfg: ScenarioConfig,
-    observers: Sequence[ScriptedPolicy],
-    drones: Sequence[ScriptedPolicy],
+    observers: Sequence[Actor],
+    drones: Sequence[Actor],
     episodes: int,
     seed: int = 0,
     num_envs: int = 64,
 ) -> EpisodeStats:
-    """Play ``episodes`` episodes, policy per slot, episode ``j`` seeded ``seed + j``."""
+    """Play ``episodes`` episodes, one actor per slot (scripted or learned), episode ``j`` seeded ``seed + j``."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     n = min(num_envs, episodes)

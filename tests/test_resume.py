@@ -1,0 +1,86 @@
+"""Exact resume: a run killed with SIGKILL at several points and resumed each time writes the same episodes.csv
+and ends with the same learner parameters as an uninterrupted run with the same seed."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rpt_cli.learners import Learner
+
+# Small DQN thresholds so that the DQN members of RPT replay and update within the budget.
+CONFIG = """
+[dqn]
+random_steps = 40
+learning_starts = 150
+buffer_size = 400
+"""
+ARGS = ["--method", "rpt", "--timesteps", "1500", "--num-envs", "4", "--checkpoint-every", "400", "--no-progress"]
+
+
+def rpt(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rpt_cli.cli", *args], capture_output=True, text=True, timeout=300, check=False
+    )
+
+
+def kill_after_checkpoint(out: Path, config: Path, n_checkpoints: int, extra_wait: float) -> None:
+    """Start (or resume) the run, SIGKILL it once it has written ``n_checkpoints`` checkpoints."""
+    args = ["--resume", "--out", str(out), "--no-progress"] if (out / "config.toml").exists() else [
+        *ARGS, "--config", str(config), "--out", str(out)
+    ]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "rpt_cli.cli", "train", *args])
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        done = [p for p in (out / "checkpoints").glob("step_*") if (p / "loop_state.pkl").exists()]
+        if len(done) >= n_checkpoints:
+            time.sleep(extra_wait)
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+def params(folder: Path) -> dict[str, dict[str, torch.Tensor]]:
+    return {p.stem: Learner.load(p).model.policy.state_dict() for p in sorted(folder.glob("*.zip"))}
+
+
+def test_killed_and_resumed_run_equals_uninterrupted_run(tmp_path: Path) -> None:
+    config = tmp_path / "small.toml"
+    config.write_text(CONFIG)
+    ref = tmp_path / "ref"
+    r = rpt("train", *ARGS, "--config", str(config), "--out", str(ref))
+    assert r.returncode == 0, r.stderr
+
+    out = tmp_path / "killed"
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 5):
+        kill_after_checkpoint(out, config, n, extra_wait=float(rng.uniform(0.0, 0.3)))
+        assert not (out / "DONE").exists()
+    r = rpt("train", "--resume", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "resumed_from" in (out / "summary.json").read_text()
+
+    assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()
+    got, want = params(out / "learners"), params(ref / "learners")
+    assert got.keys() == want.keys() and len(got) == 12
+    for name in want:
+        for key, tensor in want[name].items():
+            assert torch.equal(got[name][key], tensor), (name, key)
+
+
+def test_resume_errors(tmp_path: Path) -> None:
+    r = rpt("train", "--resume", "--out", str(tmp_path / "none"), "--no-progress")
+    assert r.returncode == 2 and "no run to resume" in r.stderr
+    done = tmp_path / "done"
+    assert rpt("train", "--timesteps", "100", "--num-envs", "2", "--out", str(done), "--no-progress").returncode == 0
+    r = rpt("train", "--resume", "--out", str(done), "--no-progress")
+    assert r.returncode == 2 and "finished run" in r.stderr
+    r = rpt("train", "--resume", "--no-progress")
+    assert r.returncode == 2 and "--resume needs --out" in r.stderr
