@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import tomllib
 from pathlib import Path
 
 import matplotlib
@@ -76,10 +77,11 @@ def main() -> None:
         ax.axhline(
             stats.team_return.mean(), ls="--", color=styles[name], label=f"{name} ({stats.team_return.mean():.0f})"
         )
-    ax.set_xlabel("env steps (= agent steps of each IPPO policy)")
+    ax.set_xlabel("env steps")
     ax.set_ylabel("team return")
     ax.set_ylim(-40, 320)
-    ax.set_title("IPPO on simple_fleet_2q2o, seed 0")
+    train = tomllib.loads((args.run / "config.toml").read_text())["train"]
+    ax.set_title(f"{train['method']} on {train['scenario']}, seed {train['seed']}")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(args.out / "curve.png", dpi=120)
