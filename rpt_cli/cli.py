@@ -71,6 +71,9 @@ def train(
     out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<method>_seed<seed>).")] = None,
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
     checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
+    learner_processes: Annotated[
+        int | None, typer.Option(help="Worker processes for the learners (0: in this process; 2 uses both cores).")
+    ] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
     resume: Annotated[
         bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
@@ -101,6 +104,7 @@ def train(
             "out": out,
             "device": device,
             "checkpoint_every": checkpoint_every,
+            "learner_processes": learner_processes,
             "force": force,
         },
     )

@@ -40,6 +40,9 @@ class TrainConfig:
     torch_threads: int = 1
     """Torch intra-op threads. 1 is fastest for these small networks (2 threads are slower per op, and far
     slower when another process holds the other core)."""
+    learner_processes: int = 0
+    """Worker processes hosting the learners (0: all in this process). With 2 on a 2-core machine, updates
+    that fall due together run side by side; results are identical either way."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     force: bool = False
@@ -62,6 +65,8 @@ class TrainConfig:
             raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if not isinstance(self.torch_threads, int) or not 1 <= self.torch_threads <= 256:
             raise RptError(f"torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
+        if not isinstance(self.learner_processes, int) or not 0 <= self.learner_processes <= 64:
+            raise RptError(f"learner_processes must be an integer in 0..64, got {self.learner_processes!r}")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
 

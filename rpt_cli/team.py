@@ -152,15 +152,18 @@ def build_team(
     hparams: dict[str, Any],
     device: str = "cpu",
     scenario: ScenarioConfig | None = None,
+    learner_pool: Any = None,
 ) -> Team:
-    """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object."""
+    """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object. With a
+    ``learner_pool`` (:class:`rpt_cli.learners.remote.LearnerPool`) the learners live in its worker processes."""
     check_method(method)
     members: list[Member] = []
     pools: list[list[int]] = []
     targets: list[int] = []
 
     def learner(algo: str, name: str, k: int) -> Member:
-        policy: Learner = make_learner(
+        make = make_learner if learner_pool is None else learner_pool.make
+        policy: Learner = make(
             algo,
             observation_spaces[k],
             action_spaces[k],

@@ -182,15 +182,16 @@ def latest_checkpoint(out: Path) -> Path | None:
     return done[-1] if done else None
 
 
-def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str) -> None:
+def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, pool: Any = None) -> None:
     from rpt_cli.learners import Learner
 
+    load = Learner.load if pool is None else pool.load
     try:
         with open(ckpt / LOOP_STATE, "rb") as f:
             state = pickle.load(f)
         for m in team.members:
             if m.trained:
-                m.policy = Learner.load(ckpt / f"{m.name}.zip", device=device)
+                m.policy = load(ckpt / f"{m.name}.zip", device=device)
             else:
                 m.policy.set_state(state["scripted"][m.name])
         loop.set_state(state)
@@ -219,8 +220,23 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
             raise RptError(f"{out} holds a finished run; nothing to resume")
         if cfg.env:
             raise RptError("--resume works for HeMAC runs; runs on --env module:factory cannot be checkpointed")
+    # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads). Set before any learner
+    # exists: the orthogonal weight initialisation's last bits depend on the thread count.
+    torch.set_num_threads(cfg.torch_threads)
     env, scenario = make_vec_env(cfg)
     device = resolve_device(cfg.device)
+    if cfg.learner_processes:
+        from rpt_cli.learners.remote import LearnerPool
+
+        with LearnerPool(cfg.learner_processes, cfg.torch_threads) as pool:
+            return _train(cfg, env, scenario, device, command, progress, pool)
+    return _train(cfg, env, scenario, device, command, progress, None)
+
+
+def _train(
+    cfg: TrainConfig, env: VecMultiAgentEnv, scenario: Any, device: str, command: str | None, progress: bool, pool: Any
+) -> TrainResult:
+    out = cfg.out
     team = build_team(
         cfg.method,
         env.slots,
@@ -230,6 +246,7 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
         hparams=cfg.hparams,
         device=device,
         scenario=scenario,
+        learner_pool=pool,
     )
     if not cfg.resume:
         prepare_run_folder(out, cfg.force)
@@ -243,12 +260,10 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
             f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
-    # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads).
-    torch.set_num_threads(cfg.torch_threads)
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
-        restore_checkpoint(ckpt, team, loop, device)
+        restore_checkpoint(ckpt, team, loop, device, pool)
     csv_path = out / "episodes.csv"
     if ckpt is not None and csv_path.is_file():
         _truncate_csv(csv_path, loop.episodes)

@@ -75,13 +75,20 @@ def naive_ippo(steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def rpt_run(method: str, steps: int, num_envs: int) -> float:
+def rpt_run(method: str, steps: int, num_envs: int, processes: int = 0) -> float:
     from rpt_cli.config import load_train_config
     from rpt_cli.train import run
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_train_config(
-            None, {"method": method, "timesteps": steps, "num_envs": num_envs, "out": Path(tmp) / "run"}
+            None,
+            {
+                "method": method,
+                "timesteps": steps,
+                "num_envs": num_envs,
+                "out": Path(tmp) / "run",
+                "learner_processes": processes,
+            },
         )
         t0 = time.perf_counter()
         result = run(cfg, progress=False)
@@ -93,9 +100,14 @@ def child(case: str, steps: int, num_envs: int) -> None:
         rate = naive_ippo(steps)
     else:
         # rpt counts --timesteps per trained policy: RPT runs pool-size (3) x that many env steps.
-        per_policy = steps // 3 if case == "rpt" else steps
-        rate = rpt_run(case, per_policy, num_envs)
+        method, _, procs = case.partition("@")
+        per_policy = steps // 3 if method == "rpt" else steps
+        rate = rpt_run(method, per_policy, num_envs, int(procs or 0))
+    # Peak RSS of this process; with learner processes, plus (number of workers x the largest worker's peak),
+    # an upper bound of their sum.
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    if "@" in case:
+        rss_mb += resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 * int(case.partition("@")[2])
     print(json.dumps({"case": case, "env_steps_per_s": rate, "peak_rss_mb": rss_mb}))
 
 
@@ -110,7 +122,7 @@ def main() -> None:
         child(args.case, args.naive_steps if args.case == "naive-ippo" else args.steps, args.num_envs)
         return
     rows = {}
-    for case in ("naive-ippo", "ippo", "rpt", "ddqn"):
+    for case in ("naive-ippo", "ippo", "ippo@2", "rpt", "rpt@2", "ddqn", "ddqn@2"):
         cmd = [sys.executable, __file__, "--case", case, "--steps", str(args.steps)]
         cmd += ["--naive-steps", str(args.naive_steps), "--num-envs", str(args.num_envs)]
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
@@ -120,12 +132,12 @@ def main() -> None:
           f"--num-envs {args.num_envs}, naive baseline {args.naive_steps} steps")  # fmt: skip
     print("| case | env steps/s | vs naive IPPO | peak RSS (MB) |")
     print("|---|---:|---:|---:|")
-    names = {
-        "naive-ippo": "naive IPPO (plain SB3, 1 copy via the facade)",
-        "ippo": f"rpt train --method ippo ({args.num_envs} copies)",
-        "rpt": f"rpt train --method rpt ({args.num_envs} copies)",
-        "ddqn": f"rpt train --method ddqn ({args.num_envs} copies)",
-    }
+    names = {"naive-ippo": "naive IPPO (plain SB3, 1 copy via the facade)"}
+    for case in rows:
+        method, _, procs = case.partition("@")
+        if method != "naive-ippo":
+            extra = f", --learner-processes {procs}" if procs else ""
+            names[case] = f"rpt train --method {method} ({args.num_envs} copies{extra})"
     for case, r in rows.items():
         rate = r["env_steps_per_s"]
         print(f"| {names[case]} | {rate:,.0f} | {rate / base:.2f}x | {r['peak_rss_mb']:,.0f} |")
