@@ -18,7 +18,6 @@ transition, insertion order) and the SB3 algorithm's ``train()`` does the optimi
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -282,52 +281,24 @@ class OnPolicyLearner(Learner):
         self._agent_steps += k
 
     def maybe_update(self) -> UpdateStats | None:
-        job = self.begin_update()
-        if job is not None:
-            return self.end_update(job())
         if self._pending is not None:
             raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
-        if self._n_held < self._config.n_steps:
-            return None
-        batch, gae = self._take_rollout()
-        with self._rng.active(torch_rng=True, numpy_rng=True):
-            stats = self._train(batch, gae)
-        stats.update(n_samples=float(batch.stream_ids.shape[0]))
-        return self.end_update(stats)
-
-    def begin_update(self) -> Callable[[], UpdateStats] | None:
-        """When a fast PPO update is due: take the rollout, compute GAE and draw the minibatch orders here (the
-        parts that touch global generator state), and return the rest — pure torch work on this learner's own
-        tensors, safe to run on another thread beside other learners' updates. Pass its result to
-        :meth:`end_update`. Returns None when no update is due or it must run through :meth:`maybe_update`
-        (SB3's own ``train()``: A2C, Box actions, ``fast_update=False``); running the job at once and
-        ending it is exactly what :meth:`maybe_update` does."""
         cfg = self._config
-        if not (isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete)):
-            return None
-        if self._pending is not None:
-            raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
         if self._n_held < cfg.n_steps:
             return None
         batch, gae = self._take_rollout()
         n = batch.stream_ids.shape[0]
-        with self._rng.active(torch_rng=False, numpy_rng=True):
-            # The same draws RolloutBuffer.get makes in PPO.train(): one permutation per epoch.
-            orders = [np.random.permutation(n) for _ in range(cfg.n_epochs)]  # noqa: NPY002
-
-        def job() -> UpdateStats:
+        if isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete):
+            with self._rng.active(torch_rng=False, numpy_rng=True):
+                # The same draws RolloutBuffer.get makes in PPO.train(): one permutation per epoch.
+                orders = [np.random.permutation(n) for _ in range(cfg.n_epochs)]  # noqa: NPY002
             stats = self._ppo_update(batch, gae, cfg, orders)
-            stats["n_samples"] = float(n)
-            return stats
-
-        return job
-
-    def end_update(self, stats: UpdateStats) -> UpdateStats:
-        """Finish an update whose job ran (on any thread): counters and the stats the loop reports."""
+        else:
+            with self._rng.active(torch_rng=True, numpy_rng=True):
+                stats = self._train(batch, gae)
         self._policy.set_training_mode(False)
         self._n_updates += 1
-        stats["agent_steps"] = float(self._agent_steps)
-        stats["n_updates"] = float(self._n_updates)
+        stats.update(n_samples=float(n), agent_steps=float(self._agent_steps), n_updates=float(self._n_updates))
         return stats
 
     def _take_rollout(self) -> tuple[_Chunk, GaeResult]:
