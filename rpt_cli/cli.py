@@ -72,7 +72,8 @@ def train(
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
     checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
     learner_processes: Annotated[
-        int | None, typer.Option(help="Worker processes for the learners (0: in this process; 2 uses both cores).")
+        int | None,
+        typer.Option(help="Worker processes for the learners: 0 in this process, 2 uses both cores, -1 auto."),
     ] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
     resume: Annotated[

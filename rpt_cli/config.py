@@ -40,9 +40,10 @@ class TrainConfig:
     torch_threads: int = 1
     """Torch intra-op threads. 1 is fastest for these small networks (2 threads are slower per op, and far
     slower when another process holds the other core)."""
-    learner_processes: int = 0
-    """Worker processes hosting the learners (0: all in this process). With 2 on a 2-core machine, updates
-    that fall due together run side by side; results are identical either way."""
+    learner_processes: int = -1
+    """Worker processes hosting the learners (0: all in this process; -1: auto, 2 when the run is long enough
+    to repay their start-up, 200,000 env steps, and the machine has 2 cores or more). Updates that fall due
+    together then run side by side; results are identical either way."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     force: bool = False
@@ -65,8 +66,10 @@ class TrainConfig:
             raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if not isinstance(self.torch_threads, int) or not 1 <= self.torch_threads <= 256:
             raise RptError(f"torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
-        if not isinstance(self.learner_processes, int) or not 0 <= self.learner_processes <= 64:
-            raise RptError(f"learner_processes must be an integer in 0..64, got {self.learner_processes!r}")
+        if not isinstance(self.learner_processes, int) or not -1 <= self.learner_processes <= 64:
+            raise RptError(
+                f"learner_processes must be -1 (auto) or an integer in 0..64, got {self.learner_processes!r}"
+            )
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
 

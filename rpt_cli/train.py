@@ -153,6 +153,8 @@ def save_team(team: Team, folder: Path) -> None:
 
 
 CHECKPOINTS = "checkpoints"
+#: Runs at least this long (env steps) use learner processes when learner_processes is -1 (auto).
+AUTO_PROCESSES_MIN_STEPS = 200_000
 LOOP_STATE = "loop_state.pkl"
 
 
@@ -225,10 +227,14 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     torch.set_num_threads(cfg.torch_threads)
     env, scenario = make_vec_env(cfg)
     device = resolve_device(cfg.device)
-    if cfg.learner_processes:
+    processes = cfg.learner_processes
+    if processes < 0:
+        long_run = cfg.timesteps * (3 if cfg.method == "rpt" else 1) >= AUTO_PROCESSES_MIN_STEPS
+        processes = 2 if long_run and (os.cpu_count() or 1) >= 2 and device == "cpu" else 0
+    if processes:
         from rpt_cli.learners.remote import LearnerPool
 
-        with LearnerPool(cfg.learner_processes, cfg.torch_threads) as pool:
+        with LearnerPool(processes, cfg.torch_threads) as pool:
             return _train(cfg, env, scenario, device, command, progress, pool)
     return _train(cfg, env, scenario, device, command, progress, None)
 

@@ -7,8 +7,8 @@ Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E]    (or
   per agent, a single-sample ``policy(obs)`` per agent per step, ``rollout_buffer.add`` and, every 512 steps,
   ``compute_returns_and_advantage`` + ``train()``. Same hyperparameters, one torch thread.
 * rpt: ``rpt train`` 's core (``rpt_cli.train.run``) on the batched core with E copies.
-Each case runs in its own process so that its peak RSS is its own; env steps/s excludes process start-up
-but includes learner construction.
+Each case runs in its own process so that its peak RSS is its own; env steps/s is the training loop's own rate
+(process start-up, learner construction and learner-process start-up are excluded).
 """
 
 from __future__ import annotations
@@ -45,11 +45,11 @@ def naive_ippo(steps: int) -> float:
         "ent_coef": cfg.ent_coef, "max_grad_norm": cfg.max_grad_norm,
         "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
     }  # fmt: skip
-    t0 = time.perf_counter()
     models = {
         a: build_sb3_algorithm(PPO, env.observation_space(a), env.action_space(a), torch.device("cpu"), hp)
         for a in env.possible_agents
     }
+    t0 = time.perf_counter()
     obs, _ = env.reset(seed=0)
     starts = dict.fromkeys(env.possible_agents, True)
     for _ in range(steps):
@@ -90,9 +90,8 @@ def rpt_run(method: str, steps: int, num_envs: int, processes: int = 0) -> float
                 "learner_processes": processes,
             },
         )
-        t0 = time.perf_counter()
         result = run(cfg, progress=False)
-        return result.env_steps / (time.perf_counter() - t0)
+        return result.env_steps / result.seconds
 
 
 def child(case: str, steps: int, num_envs: int) -> None:
@@ -113,7 +112,8 @@ def child(case: str, steps: int, num_envs: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=40_000, help="env steps per rpt case")
+    ap.add_argument("--steps", type=int, default=60_000, help="env steps of the rpt ippo and rpt cases")
+    ap.add_argument("--ddqn-steps", type=int, default=40_000, help="env steps of the ddqn cases (updates from 16,000)")
     ap.add_argument("--naive-steps", type=int, default=6_000, help="env steps of the naive baseline")
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--case", help=argparse.SUPPRESS)
@@ -123,13 +123,16 @@ def main() -> None:
         return
     rows = {}
     for case in ("naive-ippo", "ippo", "ippo@2", "rpt", "rpt@2", "ddqn", "ddqn@2"):
-        cmd = [sys.executable, __file__, "--case", case, "--steps", str(args.steps)]
+        steps = args.ddqn_steps if case.startswith("ddqn") else args.steps
+        cmd = [sys.executable, __file__, "--case", case, "--steps", str(steps)]
         cmd += ["--naive-steps", str(args.naive_steps), "--num-envs", str(args.num_envs)]
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
         rows[case] = json.loads(out)
     base = rows["naive-ippo"]["env_steps_per_s"]
-    print(f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, --steps {args.steps}, "
-          f"--num-envs {args.num_envs}, naive baseline {args.naive_steps} steps")  # fmt: skip
+    print(
+        f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, --steps {args.steps}, --ddqn-steps "
+        f"{args.ddqn_steps}, --num-envs {args.num_envs}, naive baseline {args.naive_steps} steps"
+    )
     print("| case | env steps/s | vs naive IPPO | peak RSS (MB) |")
     print("|---|---:|---:|---:|")
     names = {"naive-ippo": "naive IPPO (plain SB3, 1 copy via the facade)"}
