@@ -10,6 +10,7 @@ answer (``act``) waits for it. Results are identical to in-process learners (``t
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 import traceback
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -26,11 +27,16 @@ def _worker(conn: Connection, torch_threads: int) -> None:
     from rpt_cli.learners.base import Learner
     from rpt_cli.learners.hparams import make_learner
 
+    # Ctrl-C goes to the whole process group; the training process handles it and closes the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(torch_threads)
     learners: dict[int, Any] = {}
     failure: str | None = None
     while True:
-        op, key, args, kwargs = conn.recv()
+        try:
+            op, key, args, kwargs = conn.recv()
+        except (EOFError, OSError):
+            return  # the training process is gone (finished, interrupted or killed): nothing left to do
         if op == "close":
             conn.send(("ok", None))
             return
