@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from envs.hemac.episodes import run_scripted_episodes
-from rpt_cli.evaluate import evaluate_run
+from rpt_cli.evaluate import load_team, selfplay
 
 
 def paired(diff: np.ndarray, rng: np.random.Generator, n_boot: int = 10_000) -> dict[str, float]:
@@ -46,10 +46,12 @@ def main() -> None:
         name: run_scripted_episodes("simple_fleet_2q2o", name, args.episodes, seed=args.seed)
         for name in ("random", "brake-circle", "greedy")
     }
-    det = evaluate_run(args.run, episodes=args.episodes, seed=args.seed, deterministic=True)
-    sto = evaluate_run(args.run, episodes=args.episodes, seed=args.seed, deterministic=False)
+    team = load_team(args.run)
+    det = selfplay(team, args.episodes, args.seed, deterministic=True)
+    sto = selfplay(team, args.episodes, args.seed, deterministic=False)
     rng = np.random.default_rng(0)
     bc = base["brake-circle"].team_return
+    det_r, sto_r = det["team_return"].to_numpy(), sto["team_return"].to_numpy()
     summary = {
         "run": str(args.run),
         "episodes": args.episodes,
@@ -63,8 +65,8 @@ def main() -> None:
         "eval_stochastic_length_mean": float(sto.length.mean()),
         "eval_stochastic_captures_mean": float(sto.captures.mean()),
         "baselines_mean": {k: float(v.team_return.mean()) for k, v in base.items()},
-        "deterministic_minus_brake_circle": paired(det.team_return - bc, rng),
-        "stochastic_minus_brake_circle": paired(sto.team_return - bc, rng),
+        "deterministic_minus_brake_circle": paired(det_r - bc, rng),
+        "stochastic_minus_brake_circle": paired(sto_r - bc, rng),
     }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
 

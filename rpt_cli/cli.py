@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -75,6 +75,14 @@ def train(
         int | None,
         typer.Option(help="Worker processes for the learners: 0 in this process, 2 uses both cores, -1 auto."),
     ] = None,
+    eval_every: Annotated[
+        int | None, typer.Option(help="Evaluate the target policies every N env steps during training (0: never).")
+    ] = None,
+    eval_episodes: Annotated[int | None, typer.Option(help="Episodes per periodic evaluation.")] = None,
+    eval_partner: Annotated[
+        str | None,
+        typer.Option(help="ZSC partner of the periodic evaluations: a finished run folder or scripted:NAME."),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
     resume: Annotated[
         bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
@@ -106,6 +114,9 @@ def train(
             "device": device,
             "checkpoint_every": checkpoint_every,
             "learner_processes": learner_processes,
+            "eval_every": eval_every,
+            "eval_episodes": eval_episodes,
+            "eval_partner": eval_partner,
             "force": force,
         },
     )
@@ -116,11 +127,187 @@ def train(
     )
 
 
+def _command_line() -> str:
+    import shlex
+
+    return " ".join(["rpt", *(shlex.quote(a) for a in sys.argv[1:])])
+
+
+def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rpt_cli.stats import summarize
+
+    table = Table(title=title, title_justify="left")
+    for col in ("", "episodes", "mean", "std", "SE", "95% CI"):
+        table.add_column(col, justify="right" if col else "left")
+    groups = [("all episodes", df)]
+    if by_slot:
+        groups += [(f"{slot} swapped", g) for slot, g in df.groupby("swapped_slot")]
+    for name, g in groups:
+        s = summarize([g["team_return"].to_numpy()])
+        table.add_row(name, str(s.episodes), f"{s.mean:.2f}", f"{s.std:.2f}", f"{s.se:.2f}",
+                      f"[{s.ci_low:.2f}, {s.ci_high:.2f}]")  # fmt: skip
+    Console().print(table)
+    typer.echo(f"wrote {path} (+ .json)")
+
+
+RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
+EpisodesOpt = Annotated[int | None, typer.Option(help="Evaluation episodes (default: [eval] episodes).", min=1)]
+SeedOpt = Annotated[int | None, typer.Option(help="First episode seed; episode j uses seed + j.", min=0)]
+ModeOpt = Annotated[
+    bool | None,
+    typer.Option("--deterministic/--stochastic", help="Most likely actions, or sampled ones (default: [eval])."),
+]
+CheckpointOpt = Annotated[
+    str | None, typer.Option(help="Evaluate a checkpoint instead of the final policies: latest, step_N or N.")
+]
+OutFileOpt = Annotated[Path | None, typer.Option(help="Per-episode CSV to write (default: RUN/eval/...).")]
+ForceOpt = Annotated[bool, typer.Option(help="Replace existing result files.")]
+ConfigOpt = Annotated[Path | None, typer.Option(help="TOML file whose [eval] table overrides paper.toml's.")]
+
+
+@app.command("eval")
+def eval_cmd(
+    run: RunArg,
+    episodes: EpisodesOpt = None,
+    seed: SeedOpt = None,
+    deterministic: ModeOpt = None,
+    checkpoint: CheckpointOpt = None,
+    out: OutFileOpt = None,
+    config: ConfigOpt = None,
+    force: ForceOpt = False,
+) -> None:
+    """Self-play evaluation of a run's target policies on fixed episode seeds; writes a per-episode CSV."""
+    from rpt_cli.config import load_eval_defaults
+    from rpt_cli.evaluate import default_eval_path, eval_meta, load_team, refuse_overwrite, selfplay, write_eval
+
+    d = load_eval_defaults(config)
+    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
+    det = d.deterministic if deterministic is None else deterministic
+    team = load_team(run, checkpoint)
+    path = out or default_eval_path(team, "selfplay", det)
+    refuse_overwrite([path, path.with_suffix(".json")], force)
+    df = selfplay(team, episodes, seed, det, num_envs=d.num_envs)
+    meta = eval_meta(team, df, condition="selfplay", seed=seed, deterministic=det, command=_command_line())
+    write_eval(df, meta, path, force=True)
+    mode = "deterministic" if det else "stochastic"
+    _print_summary(f"self-play of {team.label} ({run}), {mode}, seeds {seed}..{seed + episodes - 1}", df, path)
+
+
+@app.command("zsc")
+def zsc_cmd(
+    run: RunArg,
+    partner: Annotated[
+        str | None, typer.Option(help="Held-out partner: a method with a trained run (ddqn...) or scripted:NAME.")
+    ] = None,
+    partner_run: Annotated[
+        Path | None, typer.Option(help="The partner's run folder (default: <RUN's parent>/<partner>_seed<S>).")
+    ] = None,
+    partner_seed: Annotated[int | None, typer.Option(help="Seed of the default partner run folder.", min=0)] = None,
+    slots: Annotated[str | None, typer.Option(help="Slots the partner may take: all, drones or observers.")] = None,
+    episodes: EpisodesOpt = None,
+    seed: SeedOpt = None,
+    deterministic: ModeOpt = None,
+    partner_deterministic: Annotated[
+        bool | None,
+        typer.Option("--partner-deterministic/--partner-stochastic", help="The partner's action mode."),
+    ] = None,
+    checkpoint: CheckpointOpt = None,
+    out: OutFileOpt = None,
+    config: ConfigOpt = None,
+    force: ForceOpt = False,
+) -> None:
+    """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy."""
+    from rpt_cli.config import load_eval_defaults
+    from rpt_cli.evaluate import (
+        default_eval_path,
+        eval_meta,
+        load_team,
+        refuse_overwrite,
+        resolve_partner,
+        swap_candidates,
+        write_eval,
+        zsc,
+    )
+
+    d = load_eval_defaults(config)
+    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
+    det = d.deterministic if deterministic is None else deterministic
+    pdet = d.partner_deterministic if partner_deterministic is None else partner_deterministic
+    spec, which = partner or d.partner, slots or d.slots
+    team = load_team(run, checkpoint)
+    swap_candidates(team.scenario, which)
+    mate = resolve_partner(spec, team, partner_run, d.partner_seed if partner_seed is None else partner_seed)
+    path = out or default_eval_path(team, "zsc", det, mate.label, which)
+    refuse_overwrite([path, path.with_suffix(".json")], force)
+    df = zsc(team, mate, episodes, seed, det, pdet, which, num_envs=d.num_envs)
+    meta = eval_meta(team, df, condition="zsc", seed=seed, deterministic=det, partner=mate,
+                     partner_deterministic=pdet, slots=which, command=_command_line())  # fmt: skip
+    write_eval(df, meta, path, force=True)
+    title = (
+        f"ZSC of {team.label} ({run}) with {mate.label} in one of {which} slots, seeds {seed}..{seed + episodes - 1}"
+    )
+    _print_summary(title, df, path, by_slot=True)
+
+
+@app.command()
+def crossplay(
+    runs: Annotated[list[Path], typer.Argument(help="Run folders (methods x seeds).")],
+    out: Annotated[Path, typer.Option(help="Output folder for the cross-play tables and plot.")] = Path(
+        "results/crossplay"
+    ),
+    episodes: EpisodesOpt = None,
+    seed: SeedOpt = None,
+    deterministic: ModeOpt = None,
+    config: ConfigOpt = None,
+    force: ForceOpt = False,
+) -> None:
+    """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
+    from rpt_cli.config import load_eval_defaults
+    from rpt_cli.crossplay import run_crossplay
+
+    d = load_eval_defaults(config)
+    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
+    det = d.deterministic if deterministic is None else deterministic
+    result = run_crossplay(runs, out, episodes=episodes, seed=seed, deterministic=det, force=force,
+                           num_envs=d.num_envs, command=_command_line())  # fmt: skip
+    typer.echo(result)
+
+
+@app.command()
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="Run folders with evaluations (rpt eval / rpt zsc).")],
+    out: Annotated[Path, typer.Option(help="Output folder for tables (CSV, Markdown) and plots (PNG).")] = Path(
+        "results/report"
+    ),
+    baselines: Annotated[
+        bool, typer.Option(help="Add the scripted baselines (random, brake-circle, greedy) on the same episodes.")
+    ] = True,
+    window: Annotated[int, typer.Option(help="Moving-average window of the training curves (episodes).", min=1)] = 100,
+    force: ForceOpt = False,
+) -> None:
+    """Result tables with seeds, CIs and pairwise tests, and the training/evaluation plots, from evaluated runs."""
+    from rpt_cli.report import build_report
+
+    typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line()))
+
+
+def _usage_error(exc: BaseException) -> str | None:
+    """The one-line message of a command-line parsing error (bad option value, unknown option...), else None."""
+    fmt = getattr(exc, "format_message", None)
+    if fmt is None or not isinstance(getattr(exc, "exit_code", None), int):
+        return None
+    ctx = getattr(exc, "ctx", None)
+    where = f" (see: {ctx.command_path} --help)" if ctx is not None else ""
+    return " ".join(str(fmt()).split()) + where
+
+
 def main() -> None:
-    """Console entry point: project errors as one line on stderr, exit code 2."""
+    """Console entry point: project and usage errors as one line on stderr, exit code 2."""
     try:
-        # Typer's standalone mode reports usage errors itself (one message, exit code 2).
-        app()
+        code = app(standalone_mode=False)
     except (RptError, ValueError) as exc:
         # ValueError: validation errors from the env and configs (ScenarioError is one).
         if _DEBUG:
@@ -135,6 +322,15 @@ def main() -> None:
             raise
         typer.echo(f"error: {exc.strerror or exc}: {exc.filename or ''} (run with --debug for the traceback)", err=True)
         sys.exit(1)
+    except Exception as exc:
+        message = _usage_error(exc)
+        if message is None:
+            raise
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            sys.exit(2)  # the help has been shown
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(int(getattr(exc, "exit_code", 2)) or 2)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,18 @@ class TrainConfig:
     together then run side by side; results are identical either way."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
+    eval_every: int = 0
+    """Evaluate the target policies every this many env steps during training (0: never), into
+    eval_during_training.csv: self-play, and ZSC against ``eval_partner`` when one is given. HeMAC runs only
+    (runs on ``env`` skip it)."""
+    eval_episodes: int = 50
+    """Episodes per condition at each periodic evaluation (episode seeds eval_seed, eval_seed + 1, ...)."""
+    eval_seed: int = 0
+    """First episode seed of the periodic evaluations (the same episodes at every evaluation point)."""
+    eval_deterministic: bool = False
+    """Periodic evaluation with the policies' most likely actions instead of sampled ones."""
+    eval_partner: str | None = None
+    """ZSC partner of the periodic evaluations: a finished run folder, or scripted:NAME."""
     force: bool = False
     """Allow writing into a run folder that already holds a finished run (its files are replaced)."""
     resume: bool = False
@@ -72,6 +84,16 @@ class TrainConfig:
             )
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
+        if isinstance(self.eval_every, bool) or not isinstance(self.eval_every, int) or self.eval_every < 0:
+            raise RptError(f"eval_every must be a non-negative integer, got {self.eval_every!r}")
+        if isinstance(self.eval_episodes, bool) or not isinstance(self.eval_episodes, int) or self.eval_episodes < 1:
+            raise RptError(f"eval_episodes must be a positive integer, got {self.eval_episodes!r}")
+        if isinstance(self.eval_seed, bool) or not isinstance(self.eval_seed, int) or self.eval_seed < 0:
+            raise RptError(f"eval_seed must be a non-negative integer, got {self.eval_seed!r}")
+        if not isinstance(self.eval_deterministic, bool):
+            raise RptError(f"eval_deterministic must be true or false, got {self.eval_deterministic!r}")
+        if self.eval_partner is not None and not isinstance(self.eval_partner, str):
+            raise RptError(f"eval_partner must be a run folder or scripted:NAME, got {self.eval_partner!r}")
 
 
 _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
@@ -195,3 +217,45 @@ def config_to_toml(cfg: TrainConfig) -> str:
         for f in dataclasses.fields(conf):
             lines.append(f"{f.name} = {fmt(getattr(conf, f.name))}")
     return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class EvalDefaults:
+    """The [eval] table of ``experiments/paper.toml``: defaults of ``rpt eval``, ``rpt zsc`` and ``rpt crossplay``."""
+
+    episodes: int = 200
+    seed: int = 0
+    deterministic: bool = False
+    partner: str = "ddqn"
+    partner_seed: int = 0
+    partner_deterministic: bool = True
+    slots: str = "all"
+    num_envs: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("episodes", "num_envs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise RptError(f"[eval] {name} must be a positive integer, got {value!r}")
+        for name in ("seed", "partner_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise RptError(f"[eval] {name} must be a non-negative integer, got {value!r}")
+
+
+def load_eval_defaults(path: Path | None = None) -> EvalDefaults:
+    """paper.toml's [eval] table, then the user file's (unknown keys are refused with a suggestion)."""
+    values: dict[str, Any] = {}
+    known = {f.name for f in dataclasses.fields(EvalDefaults)}
+    for src in [PAPER_TOML, *([path] if path else [])]:
+        table = read_toml(src).get("eval", {})
+        for key in table:
+            if key not in known:
+                near = difflib.get_close_matches(key, sorted(known), n=1)
+                hint = f"; did you mean '{near[0]}'?" if near else ""
+                raise RptError(f"{src}: unknown key '{key}' in [eval]{hint}")
+        values.update(table)
+    try:
+        return EvalDefaults(**values)
+    except TypeError as exc:
+        raise RptError(f"bad [eval] table: {exc}") from None

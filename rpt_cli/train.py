@@ -9,6 +9,7 @@ Run folder::
     team.json       slots, members, pools and target policies
     episodes.csv    one row per finished episode (columns: see EPISODE_COLUMNS_DOC)
     checkpoints/    step_<env steps>/<member>.zip every checkpoint_every env steps
+    eval_during_training.csv   periodic evaluation (every eval_every env steps): self-play and ZSC summaries
     learners/       <member>.zip at the end (SB3's format: stable_baselines3.PPO.load reads them)
     DONE            written last; a folder without it is an unfinished run
 """
@@ -109,7 +110,7 @@ def prepare_run_folder(out: Path, force: bool) -> None:
         if not force:
             state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
             raise RptError(f"{out} already holds {state}; choose another --out or pass --force to replace it")
-        for child in ("episodes.csv", "checkpoints", "learners", "DONE", "team.json"):
+        for child in ("episodes.csv", "checkpoints", "learners", "DONE", "team.json", EVAL_DURING_TRAINING, "eval"):
             p = out / child
             if p.is_dir():
                 shutil.rmtree(p)
@@ -150,6 +151,78 @@ def save_team(team: Team, folder: Path) -> None:
         # SB3's save appends .zip to names without it; find what it wrote.
         written = tmp if tmp.exists() else tmp.with_name(tmp.name + ".zip")
         os.replace(written, folder / f"{m.name}{suffix}")
+
+
+EVAL_DURING_TRAINING = "eval_during_training.csv"
+EVAL_COLUMNS = [
+    "env_steps", "target_agent_steps", "condition", "partner", "episodes", "seed", "deterministic",
+    "mean", "std", "se", "ci_low", "ci_high",
+]  # fmt: skip
+
+
+class TrainingEvaluator:
+    """Periodic evaluation of the live target policies (self-play, and ZSC with a partner), on the same
+    episode seeds every time. It reads the learners through ``predict`` with their own evaluation generators,
+    so training draws exactly what it would without it."""
+
+    def __init__(self, cfg: TrainConfig, team: Team, scenario: Any) -> None:
+        from rpt_cli.evaluate import check_partner, load_team, scripted_team
+
+        if scenario is None:
+            raise RptError("periodic evaluation with eval_partner needs a HeMAC scenario; drop it with --env")
+        self.cfg, self.team, self.scenario = cfg, team, scenario
+        self.partner = None
+        spec = cfg.eval_partner
+        if spec:
+            if spec.startswith("scripted:"):
+                self.partner = scripted_team(spec.split(":", 1)[1], scenario)
+            else:
+                path = Path(spec)
+                if not (path / "DONE").exists():
+                    raise RptError(
+                        f"eval_partner {path} is not a finished run; train it first, e.g. rpt train --method ddqn "
+                        f"--scenario {scenario.name} --out {path}"
+                    )
+                self.partner = load_team(path)
+            check_partner(self.live(), self.partner)
+
+    def live(self) -> Any:
+        from rpt_cli.evaluate import TeamPolicies
+
+        targets = []
+        for i in self.team.targets:
+            m = self.team.members[i]
+            targets.append(m.policy if m.trained else m.policy.name)
+        return TeamPolicies(
+            label=self.cfg.method,
+            method=self.cfg.method,
+            scenario=self.scenario,
+            slots=list(self.team.slots),
+            targets=targets,
+            run=self.cfg.out,
+            run_seed=self.cfg.seed,
+            scenario_overrides=self.cfg.scenario_overrides,
+        )
+
+    def evaluate(self, env_steps: int) -> list[list[Any]]:
+        from rpt_cli.evaluate import selfplay, zsc
+        from rpt_cli.stats import summarize
+
+        cfg = self.cfg
+        team = self.live()
+        frames = [("selfplay", "", selfplay(team, cfg.eval_episodes, cfg.eval_seed, cfg.eval_deterministic))]
+        if self.partner is not None:
+            df = zsc(team, self.partner, cfg.eval_episodes, cfg.eval_seed, cfg.eval_deterministic)
+            frames.append(("zsc", self.partner.label, df))
+        rows = []
+        for condition, partner, df in frames:
+            s = summarize([df["team_return"].to_numpy()], n_boot=2000)
+            rows.append([
+                env_steps, team.target_agent_steps, condition, partner, cfg.eval_episodes, cfg.eval_seed,
+                cfg.eval_deterministic, round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4),
+                round(s.ci_high, 4),
+            ])  # fmt: skip
+        return rows
 
 
 CHECKPOINTS = "checkpoints"
@@ -203,6 +276,19 @@ def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, p
         ) from None
 
 
+def _truncate_eval_csv(path: Path, env_steps: int) -> int:
+    """Keep the periodic evaluations made up to the checkpoint (the resumed run makes the later ones again);
+    returns the env steps of the last one kept (-1: none)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= env_steps]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+    os.replace(tmp, path)
+    return int(keep[-1][0]) if len(keep) > 1 else -1
+
+
 def _truncate_csv(path: Path, rows: int) -> None:
     """Keep the header and the first ``rows`` episode rows (those the checkpoint knows about)."""
     with open(path, newline="") as f:
@@ -254,6 +340,8 @@ def _train(
         scenario=scenario,
         learner_pool=pool,
     )
+    # Periodic evaluation plays HeMAC episodes; runs on --env skip it unless a partner asks for it (an error).
+    evaluator = TrainingEvaluator(cfg, team, scenario) if cfg.eval_every and (scenario or cfg.eval_partner) else None
     if not cfg.resume:
         prepare_run_folder(out, cfg.force)
         (out / "config.toml").write_text(config_to_toml(cfg))
@@ -279,15 +367,44 @@ def _train(
     recent: deque[float] = deque(maxlen=100)
     t0 = time.perf_counter()
     appending = ckpt is not None and csv_path.is_file()
+    eval_path = out / EVAL_DURING_TRAINING
+    eval_file = None
+    next_eval = budget + 1
+    last_eval = -1
+    if evaluator is not None:
+        eval_appending = ckpt is not None and eval_path.is_file()
+        if eval_appending:
+            last_eval = _truncate_eval_csv(eval_path, loop.env_steps)
+        eval_file = open(eval_path, "a" if eval_appending else "w", newline="")
+        eval_writer = csv.writer(eval_file)
+        if not eval_appending:
+            eval_writer.writerow(EVAL_COLUMNS)
+        next_eval = (loop.env_steps // cfg.eval_every + 1) * cfg.eval_every if ckpt is not None else 0
+
+    def periodic_eval() -> None:
+        nonlocal last_eval
+        assert evaluator is not None and eval_file is not None
+        eval_writer.writerows(evaluator.evaluate(loop.env_steps))
+        eval_file.flush()
+        last_eval = loop.env_steps
+
     with open(csv_path, "a" if appending else "w", newline="") as fcsv, _Progress(progress, budget, team) as bar:
         writer = csv.writer(fcsv)
         if not appending:
             writer.writerow(episode_columns(team))
         bar.update(loop.env_steps, recent)
+        if loop.env_steps >= next_eval:
+            periodic_eval()
+            next_eval += cfg.eval_every
         while loop.env_steps < budget:
             for rec in loop.step():
                 writer.writerow(episode_row(rec, team))
                 recent.append(rec.team_return)
+            # An evaluation that falls due with a checkpoint is made first, so the checkpoint covers it.
+            if loop.env_steps >= next_eval:
+                periodic_eval()
+                while next_eval <= loop.env_steps:
+                    next_eval += cfg.eval_every
             if loop.env_steps >= next_ckpt:
                 fcsv.flush()
                 os.fsync(fcsv.fileno())
@@ -295,6 +412,11 @@ def _train(
                 next_ckpt += every
             bar.update(loop.env_steps, recent)
         fcsv.flush()
+    if eval_file is not None:
+        if last_eval != loop.env_steps:
+            periodic_eval()
+        os.fsync(eval_file.fileno())
+        eval_file.close()
     save_team(team, out / "learners")
     seconds = time.perf_counter() - t0
     summary = {

@@ -1,44 +1,209 @@
-"""Evaluation of a trained run on fixed episode seeds: paired with scripted baselines, deterministic, errors."""
+"""Evaluation oracles: episode seeds shared by every method, the ZSC swap (exactly one slot per episode, the one
+recorded), the cross-play matrix (its diagonal is self-play), repeatability, and the loading errors."""
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from envs.hemac.episodes import run_scripted_episodes
+from envs.hemac.config import make_config
+from envs.hemac.episodes import run_scripted_episodes, run_team_episodes
 from rpt_cli.config import load_train_config
+from rpt_cli.crossplay import run_crossplay
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import evaluate_run
+from rpt_cli.evaluate import (
+    crossplay_pair,
+    load_team,
+    resolve_partner,
+    scripted_team,
+    selfplay,
+    swap_candidates,
+    zsc,
+    zsc_swaps,
+)
 from rpt_cli.train import run
 
+SCENARIO = make_config("simple_fleet_2q2o")
 
-@pytest.fixture(scope="module")
-def ippo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "ippo"
-    run(load_train_config(None, {"method": "ippo", "timesteps": 600, "num_envs": 4, "out": out}), progress=False)
+
+def _train(root: Path, method: str, seed: int = 0, timesteps: int = 600, **kw: object) -> Path:
+    out = root / f"{method.replace(':', '-')}_seed{seed}"
+    cfg = load_train_config(None, {"method": method, "timesteps": timesteps, "num_envs": 4, "seed": seed,
+                                   "out": out, **kw})  # fmt: skip
+    run(cfg, progress=False)
     return out
 
 
-def test_evaluation_is_repeatable_and_seeded(ippo_run: Path) -> None:
-    a = evaluate_run(ippo_run, episodes=6, seed=10)
-    b = evaluate_run(ippo_run, episodes=6, seed=10)
-    c = evaluate_run(ippo_run, episodes=6, seed=11)
-    assert np.array_equal(a.team_return, b.team_return) and np.array_equal(a.length, b.length)
-    # Episode j is seeded seed + j: shifting the seed by one shifts the episodes by one.
-    assert np.array_equal(a.length[1:], c.length[:-1])
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("runs")
+    return {
+        "ippo": _train(root, "ippo"),
+        "ippo1": _train(root, "ippo", seed=1),
+        "ddqn": _train(root, "ddqn", timesteps=1500, checkpoint_every=1000),
+        "shared": _train(root, "shared-ppo"),
+    }
 
 
-def test_scripted_run_evaluates_like_the_scripted_runner(tmp_path: Path) -> None:
-    out = tmp_path / "bc"
-    run(load_train_config(None, {"method": "scripted:brake-circle", "timesteps": 10, "num_envs": 2, "out": out}),
-        progress=False)  # fmt: skip
-    got = evaluate_run(out, episodes=5, seed=20)
-    ref = run_scripted_episodes("simple_fleet_2q2o", "brake-circle", 5, seed=20)
-    assert np.array_equal(got.team_return, ref.team_return) and np.array_equal(got.length, ref.length)
+def test_selfplay_is_repeatable_and_seeded(runs: dict[str, Path]) -> None:
+    team = load_team(runs["ippo"])
+    a = selfplay(team, 6, seed=10)
+    b = selfplay(load_team(runs["ippo"]), 6, seed=10)
+    c = selfplay(team, 6, seed=11)
+    assert a.equals(b)
+    assert list(a["episode_seed"]) == list(range(10, 16))
+    # Episode j is seeded seed + j: with the most likely actions, shifting the seed shifts the episodes.
+    d1 = selfplay(team, 6, seed=10, deterministic=True)
+    d2 = selfplay(team, 6, seed=11, deterministic=True)
+    assert np.array_equal(d1["team_return"].to_numpy()[1:], d2["team_return"].to_numpy()[:-1])
+    assert len(c) == 6
 
 
-def test_missing_run_is_a_clear_error(tmp_path: Path) -> None:
+def test_results_do_not_depend_on_batching(runs: dict[str, Path]) -> None:
+    team = load_team(runs["ippo"])
+    one = selfplay(team, 5, seed=3, deterministic=True, num_envs=1)
+    many = selfplay(team, 5, seed=3, deterministic=True, num_envs=64)
+    assert one.equals(many)
+
+
+def test_scripted_team_matches_the_baseline_runner() -> None:
+    for name in ("random", "brake-circle", "greedy"):
+        got = selfplay(scripted_team(name, SCENARIO), 7, seed=20)
+        ref = run_scripted_episodes(SCENARIO, name, 7, seed=20)
+        assert np.allclose(got["team_return"], ref.team_return, atol=1e-6), name
+        assert np.array_equal(got["length"], ref.length), name
+        # The per-slot returns add up to the team return.
+        slot_sum = got[[f"return_{s}" for s in SCENARIO.agents]].sum(axis=1)
+        assert np.allclose(slot_sum, got["team_return"], atol=1e-4)
+
+
+def test_every_method_meets_the_same_episodes(runs: dict[str, Path]) -> None:
+    frames = [selfplay(load_team(runs[k]), 8, seed=5) for k in ("ippo", "ddqn", "shared")]
+    frames.append(selfplay(scripted_team("greedy", SCENARIO), 8, seed=5))
+    for df in frames:
+        assert list(df["episode_seed"]) == list(range(5, 13))
+    partner = load_team(runs["ddqn"])
+    swaps = [list(zsc(load_team(runs[k]), partner, 8, seed=5)["swapped_slot"]) for k in ("ippo", "shared")]
+    assert swaps[0] == swaps[1]
+
+
+def test_zsc_swaps_exactly_the_recorded_slot() -> None:
+    """Oracle: each ZSC episode equals that one episode played with only the recorded slot taken by the partner
+    (deterministic scripted policies, so any extra or missing swap changes the result)."""
+    host, guest = scripted_team("brake-circle", SCENARIO), scripted_team("greedy", SCENARIO)
+    df = zsc(host, guest, 24, seed=40)
+    assert set(df["swapped_slot"]) == set(SCENARIO.agents)  # all four slots occur in 24 episodes
+    own, theirs = host.actors(True, 0), guest.actors(True, 0)
+    for row in df.itertuples():
+        k = SCENARIO.agents.index(row.swapped_slot)
+        choice = np.zeros((1, SCENARIO.n_agents), np.int64)
+        choice[0, k] = 1
+        ref = run_team_episodes(SCENARIO, [[a, b] for a, b in zip(own, theirs, strict=True)], choice,
+                                [row.episode_seed])  # fmt: skip
+        assert row.team_return == pytest.approx(ref.team_return[0], abs=1e-6)
+        assert row.length == ref.length[0]
+    # ...and it is not self-play of either team.
+    assert not np.allclose(df["team_return"], selfplay(host, 24, seed=40)["team_return"])
+
+
+def test_swap_draws() -> None:
+    s = zsc_swaps(0, 4000, swap_candidates(SCENARIO, "all"))
+    counts = np.bincount(s, minlength=4)
+    assert counts.min() > 900  # uniform over the 4 slots
+    assert np.array_equal(s, zsc_swaps(0, 4000, [0, 1, 2, 3]))
+    assert not np.array_equal(s, zsc_swaps(1, 4000, [0, 1, 2, 3]))
+    drones = zsc_swaps(0, 200, swap_candidates(SCENARIO, "drones"))
+    assert set(drones) == {2, 3}  # agent order: observer_0, observer_1, drone_0, drone_1
+    assert set(zsc_swaps(0, 200, swap_candidates(SCENARIO, "observers"))) == {0, 1}
+    with pytest.raises(RptError, match="did you mean 'drones'"):
+        swap_candidates(SCENARIO, "drone")
+
+
+def test_zsc_slots_option(runs: dict[str, Path]) -> None:
+    df = zsc(load_team(runs["ippo"]), load_team(runs["ddqn"]), 20, seed=0, slots="observers")
+    assert set(df["swapped_slot"]) <= {"observer_0", "observer_1"}
+    assert (df["partner"] == "ddqn").all()
+
+
+def test_crossplay_pair_and_diagonal(runs: dict[str, Path], tmp_path: Path) -> None:
+    host, guest = load_team(runs["ippo"]), load_team(runs["ippo1"])
+    df = crossplay_pair(host, guest, 5, seed=2, deterministic=True)
+    assert len(df) == 5 * SCENARIO.n_agents
+    assert (df.groupby("swapped_slot")["episode_seed"].apply(list) == [list(range(2, 7))] * 4).all()
+    out = tmp_path / "xp"
+    run_crossplay([runs["ippo"], runs["ippo1"], runs["shared"]], out, episodes=4, seed=2, deterministic=True)
+    import pandas as pd
+
+    matrix = pd.read_csv(out / "crossplay_matrix.csv", index_col=0)
+    assert matrix.shape == (3, 3)
+    assert list(matrix.index) == list(matrix.columns) == ["ippo/s0", "ippo/s1", "shared-ppo/s0"]
+    for label, path in zip(matrix.index, [runs["ippo"], runs["ippo1"], runs["shared"]], strict=True):
+        sp = selfplay(load_team(path), 4, seed=2, deterministic=True)["team_return"].mean()
+        assert matrix.loc[label, label] == pytest.approx(sp)
+    # An off-diagonal cell is the mean over slots of the guest-in-slot episodes.
+    cells = pd.read_csv(out / "crossplay.csv")
+    cell = cells[(cells["host"] == "ippo/s0") & (cells["guest"] == "ippo/s1")]
+    assert matrix.loc["ippo/s1", "ippo/s0"] == pytest.approx(cell["mean"].mean())
+    episodes = pd.read_csv(out / "crossplay_episodes.csv", keep_default_na=False)
+    one = episodes[(episodes["host"] == "ippo/s0") & (episodes["guest"] == "ippo/s1")]
+    assert len(one) == 4 * SCENARIO.n_agents
+    assert one.groupby("slot")["team_return"].mean().mean() == pytest.approx(cell["mean"].mean())
+    split = pd.read_csv(out / "crossplay_split.csv")
+    assert set(split["method"]) == {"ippo", "shared-ppo"}
+    ippo = split[split["method"] == "ippo"].iloc[0]
+    assert ippo["self_play"] == pytest.approx((matrix.iloc[0, 0] + matrix.iloc[1, 1]) / 2)
+    assert ippo["cross_play_same_method"] == pytest.approx((matrix.iloc[0, 1] + matrix.iloc[1, 0]) / 2)
+    for f in ("crossplay_episodes.csv", "crossplay.md", "crossplay.png", "crossplay.json"):
+        assert (out / f).is_file()
+
+
+def test_checkpoint_evaluation(runs: dict[str, Path]) -> None:
+    team = load_team(runs["ddqn"], checkpoint="latest")
+    assert team.checkpoint is not None and team.checkpoint.startswith("step_")
+    assert team.target_agent_steps is not None and team.target_agent_steps < 1500
+    assert load_team(runs["ddqn"]).target_agent_steps == json.loads((runs["ddqn"] / "summary.json").read_text())[
+        "agent_steps"]["ddqn_observer_0"]  # fmt: skip
+    with pytest.raises(RptError, match="no checkpoint 'step_9'"):
+        load_team(runs["ddqn"], checkpoint="step_9")
+    with pytest.raises(RptError, match="no complete checkpoint"):
+        load_team(runs["ippo"], checkpoint="latest")
+
+
+def test_loading_errors(runs: dict[str, Path], tmp_path: Path) -> None:
+    with pytest.raises(RptError, match="no run folder"):
+        load_team(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
     with pytest.raises(RptError, match="not a run folder"):
-        evaluate_run(tmp_path / "nope")
+        load_team(tmp_path / "empty")
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(runs["ippo"], unfinished)
+    (unfinished / "DONE").unlink()
+    with pytest.raises(RptError, match=r"unfinished run.*--resume"):
+        load_team(unfinished)
+
+
+def test_partner_errors(runs: dict[str, Path], tmp_path: Path) -> None:
+    team = load_team(runs["ippo"])
+    missing = tmp_path / "ddqn_seed3"
+    with pytest.raises(RptError) as err:
+        resolve_partner("ddqn", team, missing)
+    assert f"rpt train --method ddqn --scenario simple_fleet_2q2o --seed 0 --out {missing}" in str(err.value)
+    with pytest.raises(RptError, match="did you mean 'ddqn'"):
+        resolve_partner("ddqm", team)
+    with pytest.raises(RptError, match="did you mean 'scripted:greedy'"):
+        resolve_partner("scripted:gredy", team)
+    with pytest.raises(RptError, match="holds a ippo run, not ddqn"):
+        resolve_partner("ddqn", team, runs["ippo1"])
+    other = _train(tmp_path, "ddqn", timesteps=200, scenario="simple_fleet_1q1o")
+    with pytest.raises(RptError, match="trained on scenario simple_fleet_1q1o"):
+        resolve_partner("ddqn", team, other)
+    # A run folder whose policy files act in other spaces than its scenario gives.
+    forged = tmp_path / "forged"
+    shutil.copytree(runs["ddqn"], forged)
+    shutil.copy(other / "learners" / "ddqn_drone_0.zip", forged / "learners" / "ddqn_drone_0.zip")
+    with pytest.raises(RptError, match="the policy for drone_0 observes"):
+        resolve_partner("ddqn", team, forged)

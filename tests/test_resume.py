@@ -21,7 +21,23 @@ random_steps = 40
 learning_starts = 150
 buffer_size = 400
 """
-ARGS = ["--method", "rpt", "--timesteps", "1500", "--num-envs", "4", "--checkpoint-every", "400", "--no-progress"]
+ARGS = [
+    "--method",
+    "rpt",
+    "--timesteps",
+    "1500",
+    "--num-envs",
+    "4",
+    "--checkpoint-every",
+    "400",
+    "--no-progress",
+    "--eval-every",
+    "1000",
+    "--eval-episodes",
+    "3",
+    "--eval-partner",
+    "scripted:greedy",
+]
 
 
 def rpt(*args: str) -> subprocess.CompletedProcess[str]:
@@ -68,6 +84,10 @@ def test_killed_and_resumed_run_equals_uninterrupted_run(tmp_path: Path) -> None
     assert "resumed_from" in (out / "summary.json").read_text()
 
     assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()
+    # The periodic evaluations too: none lost, none made twice, the same numbers.
+    evals = (ref / "eval_during_training.csv").read_text()
+    assert evals.count("\n") == 1 + 2 * 6  # header; self-play and ZSC at 0, 1000, ..., 4000 and at the end
+    assert (out / "eval_during_training.csv").read_text() == evals
     got, want = params(out / "learners"), params(ref / "learners")
     assert got.keys() == want.keys() and len(got) == 12
     for name in want:

@@ -10,8 +10,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import stable_baselines3 as sb3
+import torch
 
 from rpt_cli.config import load_train_config
+from rpt_cli.errors import RptError
 from rpt_cli.train import run
 
 
@@ -138,3 +140,28 @@ def _continuous_toml(tmp_path: Path) -> Path:
     p = tmp_path / "cont.toml"
     p.write_text("[scenario]\ndrone_discrete_actions = false\n")
     return p
+
+
+def test_periodic_evaluation_leaves_training_unchanged(tmp_path: Path) -> None:
+    plain = train(tmp_path, "ippo", timesteps=1200, name="plain", eval_every=0)
+    evald = train(tmp_path, "ippo", timesteps=1200, name="evald", eval_every=500, eval_episodes=3,
+                  eval_partner="scripted:greedy")  # fmt: skip
+    assert (plain / "episodes.csv").read_bytes() == (evald / "episodes.csv").read_bytes()
+    for zip_path in sorted((plain / "learners").glob("*.zip")):
+        a = sb3.PPO.load(zip_path).policy.state_dict()
+        b = sb3.PPO.load(evald / "learners" / zip_path.name).policy.state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    df = pd.read_csv(evald / "eval_during_training.csv", keep_default_na=False)
+    assert list(df["env_steps"]) == [0, 0, 500, 500, 1000, 1000, 1200, 1200]
+    assert list(df["condition"]) == ["selfplay", "zsc"] * 4 and set(df["partner"]) == {"", "scripted:greedy"}
+    assert not (plain / "eval_during_training.csv").exists()
+
+
+def test_periodic_evaluation_errors(tmp_path: Path) -> None:
+    with pytest.raises(RptError, match=r"eval_partner .* is not a finished run"):
+        train(tmp_path, "ippo", timesteps=100, eval_every=50, eval_partner=str(tmp_path / "nope"))
+    with pytest.raises(RptError, match="needs a HeMAC scenario"):
+        train(tmp_path, "ippo", timesteps=100, name="env", eval_every=50, env="envs.hemac.parallel:parallel_env",
+              eval_partner="scripted:greedy")  # fmt: skip
+    with pytest.raises(RptError, match="eval_episodes must be a positive integer"):
+        train(tmp_path, "ippo", timesteps=100, name="bad", eval_episodes=0)

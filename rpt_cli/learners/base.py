@@ -357,6 +357,12 @@ class Learner(abc.ABC):
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         """Evaluation actions: no storage, normaliser frozen, training RNG untouched."""
 
+    def seed_eval(self, seed: int) -> None:
+        """Restart the evaluation generators (those ``predict`` samples from) at ``seed``, so an evaluation is
+        repeatable whatever was evaluated before. Training generators are untouched."""
+        mixed = int(np.random.SeedSequence([self._seed, int(seed), 1]).generate_state(1, dtype=np.uint32)[0])
+        self._eval_rng = GlobalRngStream(mixed, self._device)
+
     @abc.abstractmethod
     def _extra_state(self) -> dict[str, Any]:
         """Algorithm-specific part of ``get_state`` (pending buffers, extra counters and generators)."""

@@ -352,6 +352,10 @@ class OffPolicyLearner(Learner):
             stats["loss"] = float(np.mean(losses))
         return stats
 
+    def seed_eval(self, seed: int) -> None:
+        super().seed_eval(seed)
+        self._eval_explore_rng = np.random.default_rng([self._seed, int(seed), 3])
+
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         rows, single = self._as_eval_obs(obs)
         actions = self._greedy(self._normalize_frozen(rows))

@@ -168,5 +168,8 @@ class RemoteLearner:
     def predict(self, obs: Any, deterministic: bool = True) -> np.ndarray:
         return np.asarray(self._call("predict", obs, deterministic=deterministic))
 
+    def seed_eval(self, seed: int) -> None:
+        self._call("seed_eval", seed)
+
     def save(self, path: str | Path) -> Path:
         return Path(self._call("save", str(path)))

@@ -1,0 +1,191 @@
+"""``rpt crossplay``: the cross-play matrix of a set of runs (methods x seeds).
+
+Cell (guest G, host H) averages, over every slot k, the team made of H's target policies with G's policy in slot
+k, on the same episode seeds for every cell. The diagonal (G = H) is each run's self-play. The split table
+compares self-play with cross-play between seeds of the same method and with other methods' runs: a method whose
+seeds only work with themselves has learned an arbitrary convention ("handshake"), not the task.
+
+Files written into the output folder::
+
+    crossplay_episodes.csv   one row per (host, guest, slot, episode)
+    crossplay.csv            one row per (host, guest, slot): episodes, mean, std, se, 95% CI
+    crossplay_matrix.csv     guest x host, the mean over slots
+    crossplay_split.csv      per method: self-play, cross-play with its other seeds, with other methods
+    crossplay.md             the matrix and the split as Markdown, with their caveats
+    crossplay.png            the matrix as a heatmap
+    crossplay.json           inputs, command and versions
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from rpt_cli.errors import RptError
+from rpt_cli.evaluate import (
+    TeamPolicies,
+    check_partner,
+    crossplay_pair,
+    load_team,
+    refuse_overwrite,
+    selfplay,
+    write_atomic,
+)
+from rpt_cli.evaluate import versions as package_versions
+
+FILES = (
+    "crossplay_episodes.csv",
+    "crossplay.csv",
+    "crossplay_matrix.csv",
+    "crossplay_split.csv",
+    "crossplay.md",
+    "crossplay.png",
+    "crossplay.json",
+)
+
+
+def run_labels(teams: Sequence[TeamPolicies]) -> list[str]:
+    """``method/s<seed>``, or the folder name where two runs would share a label."""
+    labels = [f"{t.method}/s{t.run_seed}" for t in teams]
+    if len(set(labels)) < len(labels):
+        labels = [t.run.name if t.run else t.label for t in teams]
+    if len(set(labels)) < len(labels):
+        raise RptError("two of the runs share a folder name; pass distinct run folders")
+    return labels
+
+
+def markdown_table(df: pd.DataFrame, floatfmt: str = ".2f", index: bool = False) -> str:
+    """A GitHub Markdown table (no extra dependency)."""
+    frame = df.reset_index() if index else df
+    cols = [str(c) for c in frame.columns]
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float | np.floating):
+            return "" if np.isnan(v) else format(float(v), floatfmt)
+        return str(v)
+
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def run_crossplay(
+    runs: Sequence[Path],
+    out: Path,
+    *,
+    episodes: int,
+    seed: int = 0,
+    deterministic: bool = False,
+    force: bool = False,
+    num_envs: int = 64,
+    command: str | None = None,
+) -> str:
+    """Play the matrix and write its files; returns a one-paragraph summary."""
+    from rpt_cli.plots import plot_matrix
+    from rpt_cli.stats import summarize
+
+    if len(runs) < 2:
+        raise RptError("cross-play needs at least two run folders")
+    if len({Path(r).resolve() for r in runs}) < len(runs):
+        raise RptError("a run folder is listed twice")
+    teams = [load_team(Path(r)) for r in runs]
+    for t in teams[1:]:
+        check_partner(teams[0], t)
+    labels = run_labels(teams)
+    refuse_overwrite([out / f for f in FILES], force)
+    frames = []
+    for h, host in enumerate(teams):
+        for g, guest in enumerate(teams):
+            if g == h:
+                sp = selfplay(host, episodes, seed, deterministic, num_envs=num_envs)
+                df = pd.concat([sp.assign(swapped_slot=slot) for slot in host.slots], ignore_index=True)
+                df["partner"] = guest.label
+            else:
+                df = crossplay_pair(host, guest, episodes, seed, deterministic, num_envs=num_envs)
+            df.insert(0, "guest", labels[g])
+            df.insert(0, "host", labels[h])
+            frames.append(df)
+    episodes_df = pd.concat(frames, ignore_index=True).rename(columns={"swapped_slot": "slot"})
+    cells = []
+    for (host_label, guest_label, slot), part in episodes_df.groupby(["host", "guest", "slot"], sort=False):
+        s = summarize([part["team_return"].to_numpy()], n_boot=2000)
+        cells.append({"host": host_label, "guest": guest_label, "slot": slot, "episodes": s.episodes, "mean": s.mean,
+                      "std": s.std, "se": s.se, "ci_low": s.ci_low, "ci_high": s.ci_high})  # fmt: skip
+    cells_df = pd.DataFrame(cells)
+    matrix = cells_df.groupby(["guest", "host"], sort=False)["mean"].mean().unstack("host")
+    matrix = matrix.loc[labels, labels]
+    values = matrix.to_numpy(float)
+    at = {lab: i for i, lab in enumerate(labels)}
+
+    def cell(guest_label: str, host_label: str) -> float:
+        return float(values[at[guest_label], at[host_label]])
+
+    method_of = {lab: t.method for lab, t in zip(labels, teams, strict=True)}
+    split_rows = []
+    for method in dict.fromkeys(t.method for t in teams):
+        mine = [lab for lab in labels if method_of[lab] == method]
+        others = [lab for lab in labels if method_of[lab] != method]
+        diag = [cell(lab, lab) for lab in mine]
+        same = [cell(a, b) for a in mine for b in mine if a != b]
+        # The method's policies as guests in other methods' teams, and other methods' policies in its teams.
+        cross = [cell(a, b) for a in mine for b in others] + [cell(b, a) for a in mine for b in others]
+        self_play = float(np.mean(diag))
+        split_rows.append({
+            "method": method, "runs": len(mine), "self_play": self_play,
+            "cross_play_same_method": float(np.mean(same)) if same else np.nan,
+            "cross_play_other_methods": float(np.mean(cross)) if cross else np.nan,
+            "gap_same_method": self_play - float(np.mean(same)) if same else np.nan,
+            "gap_other_methods": self_play - float(np.mean(cross)) if cross else np.nan,
+        })  # fmt: skip
+    split = pd.DataFrame(split_rows)
+    mode = "deterministic" if deterministic else "stochastic"
+    caveat = (
+        f"{len(teams)} runs, {episodes} episodes per (host, guest, slot) on episode seeds "
+        f"{seed}..{seed + episodes - 1}, "
+        f"{mode} actions; a cell is the mean over the {teams[0].scenario.n_agents} slots of the guest's policy in "
+        "that slot of the host's team; the diagonal is self-play."
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "crossplay_episodes.csv", episodes_df.to_csv(index=False))
+    write_atomic(out / "crossplay.csv", cells_df.to_csv(index=False))
+    write_atomic(out / "crossplay_matrix.csv", matrix.to_csv())
+    write_atomic(out / "crossplay_split.csv", split.to_csv(index=False))
+    md = [
+        "# Cross-play",
+        "",
+        caveat,
+        "",
+        "## Mean team return (rows: guest policy, columns: host team)",
+        "",
+        markdown_table(matrix.rename_axis("guest \\ host"), index=True),
+        "",
+        "## Self-play vs cross-play",
+        "",
+        markdown_table(split),
+        "",
+    ]
+    write_atomic(out / "crossplay.md", "\n".join(md))
+    plot_matrix(matrix, out / "crossplay.png", title="Cross-play: mean team return", xlabel="host team",
+                ylabel="guest policy (one slot)", note=caveat)  # fmt: skip
+    meta = {
+        "runs": [str(Path(r).resolve()) for r in runs],
+        "labels": labels,
+        "episodes": episodes,
+        "seed": seed,
+        "deterministic": deterministic,
+        "command": command,
+        "versions": package_versions(),
+    }
+    write_atomic(out / "crossplay.json", json.dumps(meta, indent=2) + "\n")
+    lines = [f"cross-play of {len(teams)} runs -> {out}"]
+    for row in split_rows:
+        lines.append(
+            f"  {row['method']}: self-play {row['self_play']:.1f}, cross-play same method "
+            f"{row['cross_play_same_method']:.1f}, other methods {row['cross_play_other_methods']:.1f}"
+        )
+    return "\n".join(lines)

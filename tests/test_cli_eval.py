@@ -1,0 +1,158 @@
+"""`rpt eval`, `rpt zsc`, `rpt crossplay`, `rpt report` from the command line: the end-to-end path (tiny ddqn and
+ippo runs -> eval -> zsc -> report -> CSV tables and PNGs) and every error path (one line, non-zero exit,
+nothing overwritten)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from PIL import Image
+
+from rpt_cli import cli
+
+
+def rpt(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run the console entry point in this process; (exit code, stdout, stderr)."""
+    old = sys.argv
+    sys.argv = ["rpt", *args]
+    code = 0
+    try:
+        cli.main()
+    except SystemExit as exc:
+        code = int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    finally:
+        sys.argv = old
+        cli._DEBUG = False
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("cli") / "runs"
+    from rpt_cli.config import load_train_config
+    from rpt_cli.train import run
+
+    for method, seed, steps in (("ddqn", 0, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
+        out = root / f"{method}_seed{seed}"
+        cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4,
+                                       "out": out, "eval_every": 600, "eval_episodes": 4})  # fmt: skip
+        run(cfg, progress=False)
+    return root
+
+
+def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    targets = ["ippo_seed0", "ippo_seed1", "rpt_seed0"]
+    for name in targets:
+        code, out, err = rpt(capsys, "eval", str(runs / name), "--episodes", "6")
+        assert code == 0, err
+        assert "self-play" in out and (runs / name / "eval" / "selfplay_stochastic.csv").is_file()
+        code, out, err = rpt(capsys, "zsc", str(runs / name), "--partner", "ddqn", "--episodes", "6")
+        assert code == 0, err
+        df = pd.read_csv(runs / name / "eval" / "zsc_ddqn_all_stochastic.csv", keep_default_na=False)
+        assert len(df) == 6 and set(df["swapped_slot"]) <= {"observer_0", "observer_1", "drone_0", "drone_1"}
+        meta = json.loads((runs / name / "eval" / "zsc_ddqn_all_stochastic.json").read_text())
+        assert meta["partner_run"] == str((runs / "ddqn_seed0").resolve()) and meta["episodes"] == 6
+    code, out, err = rpt(capsys, "zsc", str(runs / "ippo_seed0"), "--partner", "scripted:greedy", "--episodes", "6",
+                         "--deterministic")  # fmt: skip
+    assert code == 0, err
+    assert (runs / "ippo_seed0" / "eval" / "zsc_scripted-greedy_all_deterministic.csv").is_file()
+    report = tmp_path / "report"
+    code, out, err = rpt(capsys, "report", *(str(runs / n) for n in targets), "--out", str(report), "--window", "5")
+    assert code == 0, err
+    results = pd.read_csv(report / "results.csv", keep_default_na=False)
+    any_slot = results[results["swapped_slot"] == "any"]
+    stochastic = any_slot[any_slot["mode"] == "stochastic"]
+    assert set(stochastic["label"]) == {"ippo", "rpt", "scripted:random", "scripted:brake-circle", "scripted:greedy"}
+    ippo = stochastic[(stochastic["label"] == "ippo") & (stochastic["condition"] == "self-play")].iloc[0]
+    assert ippo["seeds"] == 2 and ippo["episodes"] == 12
+    comps = pd.read_csv(report / "comparisons.csv")
+    assert {"p_paired_t", "p_wilcoxon", "p_holm", "verdict", "d_z"} <= set(comps.columns)
+    for png in ("training_curves.png", "eval_over_training.png", "bars_stochastic.png",
+                "bars_deterministic.png", "bars_zsc_slots_stochastic.png"):  # fmt: skip
+        with Image.open(report / png) as im:
+            assert im.size[0] > 500, png
+    md = (report / "report.md").read_text()
+    assert "## self-play, stochastic actions" in md and "Pairwise comparisons" in md and "seeds 0, 1" in md
+    # The report refuses to overwrite itself.
+    before = (report / "results.csv").read_bytes()
+    code, _, err = rpt(capsys, "report", str(runs / "ippo_seed0"), "--out", str(report))
+    assert code == 2 and "already exists" in err and err.count("\n") == 1
+    assert (report / "results.csv").read_bytes() == before
+    # Cross-play from the command line.
+    code, out, err = rpt(capsys, "crossplay", str(runs / "ippo_seed0"), str(runs / "rpt_seed0"), "--episodes", "3",
+                         "--out", str(tmp_path / "xp"))  # fmt: skip
+    assert code == 0, err
+    assert "ippo: self-play" in out and "rpt: self-play" in out
+    assert pd.read_csv(tmp_path / "xp" / "crossplay_matrix.csv", index_col=0).shape == (2, 2)
+
+
+def test_eval_refuses_to_overwrite(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sp.csv"
+    assert rpt(capsys, "eval", str(runs / "ippo_seed0"), "--episodes", "2", "--out", str(out))[0] == 0
+    before = out.read_bytes()
+    code, _, err = rpt(capsys, "eval", str(runs / "ippo_seed0"), "--episodes", "3", "--out", str(out))
+    assert code == 2 and "already exists" in err and "--force" in err
+    assert out.read_bytes() == before
+    assert rpt(capsys, "eval", str(runs / "ippo_seed0"), "--episodes", "3", "--out", str(out), "--force")[0] == 0
+    assert len(pd.read_csv(out)) == 3
+
+
+def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(runs / "ippo_seed0", unfinished)
+    (unfinished / "DONE").unlink()
+    other = tmp_path / "ddqn_1q1o"
+    from rpt_cli.config import load_train_config
+    from rpt_cli.train import run
+
+    run(load_train_config(None, {"method": "ddqn", "timesteps": 100, "num_envs": 2, "out": other,
+                                 "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
+    ippo = str(runs / "ippo_seed0")
+    missing_partner = tmp_path / "nowhere" / "ddqn_seed0"
+    cases = [
+        (["eval", str(tmp_path / "nope")], "no run folder"),
+        (["eval", str(empty)], "not a run folder"),
+        (["eval", str(unfinished)], "unfinished run"),
+        (["eval", ippo, "--checkpoint", "step_1"], "no complete checkpoint"),
+        (["eval", ippo, "--episodes", "0"], "Invalid value for '--episodes'"),
+        (["eval", ippo, "--episods", "3"], "No such option: --episods"),
+        (["zsc", ippo, "--partner", "ddqm"], "did you mean 'ddqn'"),
+        (["zsc", ippo, "--partner", "scripted:gredy"], "did you mean 'scripted:greedy'"),
+        (["zsc", ippo, "--partner-run", str(missing_partner)], "rpt train --method ddqn --scenario"),
+        (["zsc", ippo, "--partner-run", str(other)], "trained on scenario simple_fleet_1q1o"),
+        (["zsc", ippo, "--partner-run", str(runs / "rpt_seed0")], "holds a rpt run, not ddqn"),
+        (["zsc", ippo, "--slots", "drone"], "did you mean 'drones'"),
+        (["zsc", str(empty)], "not a run folder"),
+        (["crossplay", ippo], "at least two"),
+        (["crossplay", ippo, str(other)], "trained on scenario"),
+        (["report", str(empty)], "not a run folder"),
+        (["report", str(runs / "ddqn_seed0"), "--out", str(tmp_path / "r")], "no evaluations|none of the"),
+        (["report", ippo, ippo], "listed twice"),
+    ]
+    for args, needle in cases:
+        code, _, err = rpt(capsys, *args)
+        assert code == 2, (args, code, err)
+        assert "Traceback" not in err, args
+        assert re.search(needle, err), (args, err)
+        assert err.count("\n") == 1, (args, err)
+    assert not (tmp_path / "r").exists()
+    assert not (empty / "eval").exists()
+
+
+def test_periodic_evaluation_file(runs: Path) -> None:
+    df = pd.read_csv(runs / "ippo_seed0" / "eval_during_training.csv", keep_default_na=False)
+    # At 0, every 600 env steps, and at the end; self-play only (no partner given).
+    assert list(df["env_steps"]) == [0, 600, 1200] and set(df["condition"]) == {"selfplay"}
+    assert list(df["target_agent_steps"]) == [0, 600, 1200]
+    rpt_df = pd.read_csv(runs / "rpt_seed0" / "eval_during_training.csv", keep_default_na=False)
+    # RPT's x axis counts its target PPO's own steps (about a third of the env steps).
+    assert (rpt_df["target_agent_steps"] < rpt_df["env_steps"]).iloc[1:].all()

@@ -1,0 +1,263 @@
+"""rpt_cli.plots: the smoothing oracle, the colour mapping and that every figure renders to a real PNG, atomically."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from rpt_cli import plots
+from rpt_cli.plots import (
+    label_colors,
+    moving_average,
+    plot_bars,
+    plot_eval_over_training,
+    plot_matrix,
+    plot_training_curves,
+)
+
+# ---------------------------------------------------------------------------------------------------------------------
+# moving_average
+
+
+def test_moving_average_oracle() -> None:
+    np.testing.assert_allclose(moving_average([1, 2, 3, 4, 5], 2), [1, 1.5, 2.5, 3.5, 4.5])
+    np.testing.assert_allclose(moving_average([1, 2, 3, 4, 5], 3), [1, 1.5, 2, 3, 4])
+
+
+def test_moving_average_window_one_is_identity() -> None:
+    y = np.array([3.0, -1.0, 4.0, 1.5, 9.0])
+    out = moving_average(y, 1)
+    np.testing.assert_allclose(out, y)
+    assert out.shape == y.shape
+
+
+def test_moving_average_long_window_gives_cumulative_means() -> None:
+    y = np.array([2.0, 4.0, 9.0, -3.0])
+    expected = np.cumsum(y) / np.arange(1, 5)
+    np.testing.assert_allclose(moving_average(y, 10), expected)
+    np.testing.assert_allclose(moving_average(y, 4), expected)
+
+
+def test_moving_average_matches_naive_loop() -> None:
+    y = np.random.default_rng(1).normal(size=257)
+    for w in (1, 2, 7, 100, 300):
+        naive = [y[max(0, i - w + 1) : i + 1].mean() for i in range(y.size)]
+        np.testing.assert_allclose(moving_average(y, w), naive, rtol=1e-12, atol=1e-12)
+
+
+def test_moving_average_empty_and_nan_stays_local() -> None:
+    assert moving_average([], 5).shape == (0,)
+    out = moving_average([1.0, np.nan, 3.0, 5.0, 7.0], 2)
+    assert np.isnan(out[1]) and np.isnan(out[2])
+    np.testing.assert_allclose(out[[0, 3, 4]], [1.0, 4.0, 6.0])
+
+
+@pytest.mark.parametrize("window", [0, -3, 1.5, True])
+def test_moving_average_bad_window(window: object) -> None:
+    with pytest.raises(ValueError):
+        moving_average([1.0, 2.0], window)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# label_colors
+
+
+def test_label_colors_stable_and_distinct() -> None:
+    labels = [f"method-{c}" for c in "jihgfedcba"]
+    a = label_colors(labels)
+    b = label_colors(reversed(labels))
+    c = label_colors(sorted(labels) + labels)  # duplicates do not shift anything
+    assert a == b == c
+    assert set(a) == set(labels)
+    assert len(set(a.values())) == 10
+    assert all(v.startswith("#") and len(v) == 7 for v in a.values())
+    # sorted labels take tab10 in order: the first sorted label gets tab10's first colour
+    assert a["method-a"] == "#1f77b4"
+
+
+def test_label_colors_cycle_beyond_ten() -> None:
+    m = label_colors(f"l{i:02d}" for i in range(12))
+    assert m["l10"] == m["l00"]
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# figures
+
+
+def _check_png(path: Path) -> None:
+    assert path.is_file()
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        width, height = im.size
+        assert width > 500 and height > 300
+        colors = im.convert("RGB").getcolors(maxcolors=1 << 20)
+        assert colors is not None and len(colors) > 16, "image looks blank"
+
+
+def _only(folder: Path, name: str) -> None:
+    assert sorted(p.name for p in folder.iterdir()) == [name], "temporary files left behind"
+
+
+def _curve(rng: np.random.Generator, n: int = 400, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    x = np.sort(rng.uniform(0, 1.5e6, n)) + offset
+    y = 40 * (1 - np.exp(-x / 4e5)) + rng.normal(0, 5, n)
+    return x, y
+
+
+def test_training_curves_several_and_one_seed(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    curves = {
+        "rpt": [_curve(rng) for _ in range(3)],
+        "self-play": [_curve(rng, offset=1e4) for _ in range(2)],
+        "fcp": [_curve(rng)],
+    }
+    out = tmp_path / "a" / "b" / "training.png"
+    got = plot_training_curves(
+        curves, out, window=50, baselines={"random": 2.0, "scripted": 25.0}, note="budget 1.5M steps; window 50"
+    )
+    assert got == out
+    _check_png(out)
+    _only(out.parent, "training.png")
+
+
+def test_training_curves_single_seed_no_baselines(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    out = plot_training_curves({"only": [_curve(rng, n=30)]}, tmp_path / "one.png", baselines={})
+    _check_png(out)
+    _only(tmp_path, "one.png")
+
+
+def test_training_curves_disjoint_seeds_and_errors(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    curves = {"x": [_curve(rng, n=50), _curve(rng, n=50, offset=5e6)]}  # no common x range
+    _check_png(plot_training_curves(curves, tmp_path / "disjoint.png", window=5))
+    with pytest.raises(ValueError):
+        plot_training_curves({}, tmp_path / "empty.png")
+    with pytest.raises(ValueError):
+        plot_training_curves({"bad": [([0, 1, 2], [1.0, 2.0])]}, tmp_path / "bad.png")
+    with pytest.raises(ValueError):
+        plot_training_curves({"bad": [([0, 2, 1], [1.0, 2.0, 3.0])]}, tmp_path / "bad.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["disjoint.png"]
+
+
+def _eval_points(seeds: int, conditions: list[str], with_se: bool) -> pd.DataFrame:
+    rng = np.random.default_rng(3)
+    rows = []
+    for label, scale in (("rpt", 50.0), ("self-play", 35.0)):
+        for seed in range(seeds):
+            for cond in conditions:
+                for x in np.linspace(0, 1e6, 6):
+                    row = {"label": label, "seed": seed, "condition": cond, "x": x}
+                    row["mean"] = scale * (1 - np.exp(-x / 3e5)) + rng.normal(0, 2)
+                    if with_se:
+                        row["se"] = 1.5
+                    rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize(
+    ("seeds", "conditions", "with_se"),
+    [(3, ["self", "held-out"], False), (1, ["self"], True), (1, ["a", "b", "c"], False)],
+)
+def test_eval_over_training(tmp_path: Path, seeds: int, conditions: list[str], with_se: bool) -> None:
+    out = tmp_path / "deep" / "eval.png"
+    got = plot_eval_over_training(
+        _eval_points(seeds, conditions, with_se), out, baselines={"random": 1.0}, note="20 episodes per point"
+    )
+    assert got == out
+    _check_png(out)
+    _only(out.parent, "eval.png")
+
+
+def test_eval_over_training_no_baselines_and_errors(tmp_path: Path) -> None:
+    _check_png(plot_eval_over_training(_eval_points(2, ["self"], True), tmp_path / "e.png", baselines={}))
+    with pytest.raises(ValueError):
+        plot_eval_over_training(pd.DataFrame({"label": ["a"], "x": [0]}), tmp_path / "bad.png")
+
+
+def _bar_table(conditions: list[str], kinds: bool) -> pd.DataFrame:
+    rows = []
+    for cond in conditions:
+        for label, mean, kind in (("rpt", 52.0, "method"), ("self-play", 40.0, "method"), ("random", -3.0, "baseline")):
+            row = {"label": label, "condition": cond, "mean": mean, "ci_low": mean - 4.0, "ci_high": mean + 6.0}
+            if kinds:
+                row["kind"] = kind
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize(("conditions", "kinds"), [(["self", "cross-play", "scripted"], True), (["self"], False)])
+def test_bars(tmp_path: Path, conditions: list[str], kinds: bool) -> None:
+    out = tmp_path / "x" / "bars.png"
+    got = plot_bars(_bar_table(conditions, kinds), out, title="Final evaluation", note="95% bootstrap CI")
+    assert got == out
+    _check_png(out)
+    _only(out.parent, "bars.png")
+
+
+def test_bars_missing_ci_and_duplicates(tmp_path: Path) -> None:
+    table = _bar_table(["self", "cross"], True)
+    table.loc[0, "ci_low"] = np.nan
+    table.loc[1, "ci_high"] = 10.0  # a CI that misses the mean must not make negative error bars
+    _check_png(plot_bars(table, tmp_path / "b.png", title="t"))
+    with pytest.raises(ValueError):
+        plot_bars(pd.concat([table, table.iloc[:1]]), tmp_path / "dup.png", title="t")
+
+
+@pytest.mark.parametrize("shape", [(5, 5), (3, 7)])
+def test_matrix_with_nan_cells(tmp_path: Path, shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(4)
+    values = rng.uniform(-10, 60, shape)
+    values[0, 1] = np.nan
+    values[-1, -1] = np.nan
+    m = pd.DataFrame(values, index=[f"row {i}" for i in range(shape[0])], columns=[f"col {j}" for j in range(shape[1])])
+    out = tmp_path / "m" / "matrix.png"
+    got = plot_matrix(m, out, title="Cross-play", xlabel="partner", ylabel="policy", note="mean over 100 episodes")
+    assert got == out
+    _check_png(out)
+    _only(out.parent, "matrix.png")
+
+
+def test_matrix_degenerate(tmp_path: Path) -> None:
+    all_nan = pd.DataFrame(np.full((2, 2), np.nan))
+    _check_png(plot_matrix(all_nan, tmp_path / "nan.png", title="t", xlabel="x", ylabel="y"))
+    const = pd.DataFrame(np.ones((2, 3)))
+    _check_png(plot_matrix(const, tmp_path / "const.png", title="t", xlabel="x", ylabel="y", fmt=".0f"))
+    with pytest.raises(ValueError):
+        plot_matrix(pd.DataFrame(), tmp_path / "empty.png", title="t", xlabel="x", ylabel="y")
+
+
+def test_overwrite_and_failed_write_leave_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    table = _bar_table(["self"], True)
+    out = tmp_path / "bars.png"
+    plot_bars(table, out, title="first")
+    first = out.read_bytes()
+    plot_bars(table, out, title="second, overwriting")
+    assert out.read_bytes() != first
+    _only(tmp_path, "bars.png")
+
+    def boom(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(plots.Figure, "savefig", boom)
+    with pytest.raises(RuntimeError):
+        plot_bars(table, out, title="third")
+    _only(tmp_path, "bars.png")
+    assert out.read_bytes() != first  # the previous complete file is untouched
+
+
+def test_no_pyplot_imported() -> None:
+    code = (
+        "import sys, tempfile, pathlib, pandas as pd\n"
+        "from rpt_cli import plots\n"
+        "d = pathlib.Path(tempfile.mkdtemp())\n"
+        "plots.plot_matrix(pd.DataFrame([[1.0, 2.0], [3.0, 4.0]]), d / 'm.png', title='t', xlabel='x', ylabel='y')\n"
+        "assert 'matplotlib.pyplot' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-W", "error", "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])

@@ -1,0 +1,459 @@
+"""Tests of rpt_cli.stats against values worked out by hand (the arithmetic is in the comments)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats as st
+
+from rpt_cli import stats as S
+from rpt_cli.stats import (
+    PairedResult,
+    Summary,
+    UnpairedResult,
+    bootstrap_ci,
+    cohens_label,
+    hierarchical_bootstrap_ci,
+    holm,
+    iqm,
+    paired_comparison,
+    seed_comparison,
+    summarize,
+)
+
+# ----------------------------------------------------------------------------------------------------------------------
+# iqm
+
+
+def test_iqm_of_one_to_eight() -> None:
+    # n = 8: int(0.25 * 8) = 2 dropped at each end -> mean(3, 4, 5, 6) = 18 / 4 = 4.5
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5
+    assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5  # order does not matter
+
+
+def test_iqm_of_four_values_drops_one_each_side() -> None:
+    # n = 4: int(1.0) = 1 dropped at each end -> mean(2, 3) = 2.5 (the outlier 100 has no influence)
+    assert iqm([100, 1, 3, 2]) == 2.5
+
+
+def test_iqm_small_samples_keep_everything() -> None:
+    # n = 3: int(0.75) = 0 -> plain mean (1 + 2 + 6) / 3 = 3;  n = 1 -> the value itself
+    assert iqm([1, 2, 6]) == 3.0
+    assert iqm([7.5]) == 7.5
+
+
+def test_iqm_empty_raises() -> None:
+    with pytest.raises(ValueError, match="empty"):
+        iqm([])
+
+
+def test_iqm_rejects_nan_and_2d() -> None:
+    with pytest.raises(ValueError, match="non-finite"):
+        iqm([1.0, math.nan])
+    with pytest.raises(ValueError, match="1-D"):
+        iqm([[1.0, 2.0], [3.0, 4.0]])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# bootstrap_ci
+
+
+def test_bootstrap_two_points() -> None:
+    # Resamples of [0, 1] of size 2: {0,0} p=1/4 -> mean 0, {0,1}/{1,0} p=1/2 -> 0.5, {1,1} p=1/4 -> 1.
+    # P(mean = 0) = 0.25 > 0.025 and P(mean = 1) = 0.25 > 0.025, so the 2.5% / 97.5% quantiles are 0 and 1.
+    assert bootstrap_ci([0, 1]) == (0.0, 1.0)
+
+
+def test_bootstrap_constant_sample_is_exact() -> None:
+    # Every resample of a constant sample has mean c; 0.1 is not exactly representable, so this also checks that
+    # round-off in the resample means (0.1 + 0.1 + 0.1 != 0.3) does not leak into the bounds.
+    assert bootstrap_ci([0.1] * 7) == (0.1, 0.1)
+    assert bootstrap_ci([3.0, 3.0]) == (3.0, 3.0)
+
+
+def test_bootstrap_single_value() -> None:
+    assert bootstrap_ci([4.25]) == (4.25, 4.25)
+
+
+def test_bootstrap_determinism() -> None:
+    x = np.random.default_rng(123).normal(size=25)
+    assert bootstrap_ci(x, seed=5) == bootstrap_ci(x, seed=5)
+    assert bootstrap_ci(x, seed=5) != bootstrap_ci(x, seed=6)
+
+
+def test_bootstrap_bounds_ordered_and_inside_range() -> None:
+    x = np.random.default_rng(1).exponential(size=40)
+    lo, hi = bootstrap_ci(x, n_boot=2000)
+    assert x.min() <= lo < x.mean() < hi <= x.max()
+    # a wider confidence level gives a wider (or equal) interval with the same resamples
+    lo99, hi99 = bootstrap_ci(x, n_boot=2000, confidence=0.99)
+    assert lo99 <= lo and hi <= hi99
+
+
+def test_bootstrap_does_not_depend_on_chunking(monkeypatch: pytest.MonkeyPatch) -> None:
+    x = np.random.default_rng(2).normal(size=9)
+    whole = bootstrap_ci(x, n_boot=1000, seed=3)
+    monkeypatch.setattr(S, "_CHUNK_ELEMENTS", 20)  # 20 // 9 = 2 resamples per chunk
+    assert bootstrap_ci(x, n_boot=1000, seed=3) == whole
+
+
+def test_bootstrap_coverage() -> None:
+    # 200 samples of N(0, 1) of size 30: the 95% percentile CI should contain 0 about 93-95% of the time; the binomial
+    # sd of the hit rate is sqrt(0.95 * 0.05 / 200) ~ 1.5%, so [88%, 99%] is a wide, stable band.
+    rng = np.random.default_rng(2024)
+    hits = 0
+    for k in range(200):
+        lo, hi = bootstrap_ci(rng.normal(size=30), n_boot=2000, seed=k)
+        hits += lo <= 0.0 <= hi
+    assert 0.88 <= hits / 200 <= 0.99
+
+
+@pytest.mark.parametrize("kwargs", [{"n_boot": 0}, {"confidence": 1.0}, {"confidence": 0.0}, {"n_boot": 2.5}])
+def test_bootstrap_bad_arguments(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match=r"n_boot|confidence"):
+        bootstrap_ci([1.0, 2.0], **kwargs)  # type: ignore[arg-type]
+
+
+def test_bootstrap_empty_raises() -> None:
+    with pytest.raises(ValueError, match="empty"):
+        bootstrap_ci([])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# hierarchical_bootstrap_ci
+
+
+def test_hierarchical_one_group_equals_bootstrap() -> None:
+    x = np.random.default_rng(7).normal(size=15)
+    for seed in (0, 1, 42):
+        assert hierarchical_bootstrap_ci([x], n_boot=3000, seed=seed) == bootstrap_ci(x, n_boot=3000, seed=seed)
+
+
+def test_hierarchical_identical_constant_groups() -> None:
+    assert hierarchical_bootstrap_ci([[2.5, 2.5, 2.5], [2.5], [2.5, 2.5]]) == (2.5, 2.5)
+    assert hierarchical_bootstrap_ci([[0.1] * 3, [0.1] * 4]) == (0.1, 0.1)
+
+
+def test_hierarchical_between_group_only() -> None:
+    # Groups [0, 0] and [1, 1]: a resampled group mean is exactly its constant, so a replicate is the mean of two
+    # draws from {0, 1}: 0 (1/4), 0.5 (1/2), 1 (1/4) -> 95% CI (0, 1), as for bootstrap_ci([0, 1]).
+    assert hierarchical_bootstrap_ci([[0, 0], [1, 1]]) == (0.0, 1.0)
+
+
+def test_hierarchical_replicates_unequal_sizes() -> None:
+    # Groups A = [0, 1] and B = [4]. A resampled mean of A is 0 (1/4), 0.5 (1/2), 1 (1/4): mean 0.5, variance 1/8.
+    # B always gives 4. A replicate is (X1 + X2) / 2 with X = A-resample or 4, each with probability 1/2:
+    #   support: both A -> {0, .25, .5, .75, 1}; one each -> (a + 4)/2 in {2, 2.25, 2.5}; both B -> 4
+    #   E[X] = 0.5 * 0.5 + 0.5 * 4 = 2.25
+    #   E[X²] = 0.5 * (1/8 + 0.25) + 0.5 * 16 = 8.1875 -> Var X = 8.1875 - 2.25² = 3.125 -> Var = 3.125 / 2 = 1.5625
+    # B is padded to width 2: an unmasked pad would make B read (4 + 4) / 1 = 8, a mean over the padded width
+    # (4 + 0) / 2 = 2; either puts values such as 6 or 1.5 outside the support.
+    reps = S._hierarchical_boot_means([np.array([0.0, 1.0]), np.array([4.0])], 20_000, seed=0)
+    assert set(np.unique(reps)) <= {0.0, 0.25, 0.5, 0.75, 1.0, 2.0, 2.25, 2.5, 4.0}
+    assert reps.mean() == pytest.approx(2.25, abs=0.04)  # sd of the mean ~ 1.25 / sqrt(20000) ~ 0.009
+    assert reps.var() == pytest.approx(1.5625, rel=0.05)
+
+
+def test_hierarchical_does_not_depend_on_chunking(monkeypatch: pytest.MonkeyPatch) -> None:
+    groups = [np.arange(5.0), np.arange(3.0) * 2, np.array([1.0, 9.0])]
+    whole = hierarchical_bootstrap_ci(groups, n_boot=500, seed=11)
+    monkeypatch.setattr(S, "_CHUNK_ELEMENTS", 31)  # 31 // (3 * 5) = 2 replicates per chunk
+    assert hierarchical_bootstrap_ci(groups, n_boot=500, seed=11) == whole
+
+
+def test_hierarchical_is_wider_than_pooled_for_clustered_data() -> None:
+    # Strong seed effect: pooling the 60 episodes as if independent understates the uncertainty.
+    rng = np.random.default_rng(3)
+    groups = [rng.normal(loc=mu, scale=0.1, size=20) for mu in (0.0, 1.0, 2.0)]
+    lo_h, hi_h = hierarchical_bootstrap_ci(groups, n_boot=2000)
+    lo_p, hi_p = bootstrap_ci(np.concatenate(groups), n_boot=2000)
+    assert hi_h - lo_h > 2 * (hi_p - lo_p)
+
+
+def test_hierarchical_errors() -> None:
+    with pytest.raises(ValueError, match="empty"):
+        hierarchical_bootstrap_ci([])
+    with pytest.raises(ValueError, match=r"groups\[1\] is empty"):
+        hierarchical_bootstrap_ci([[1.0], []])
+    with pytest.raises(ValueError, match="scalar"):
+        hierarchical_bootstrap_ci([1.0, 2.0])  # a flat sample instead of a list of groups
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# summarize
+
+
+def test_summarize_two_groups() -> None:
+    s = summarize([[1, 2, 3], [4, 5, 6]])
+    assert isinstance(s, Summary)
+    assert (s.seeds, s.episodes) == (2, 6)
+    # group means 2 and 5 -> mean 3.5
+    assert s.mean == 3.5
+    # pooled 1..6: mean 3.5, squared deviations 6.25 + 2.25 + 0.25 (twice) = 17.5, / 5 = 3.5 -> std sqrt(3.5)
+    assert s.std == pytest.approx(math.sqrt(3.5))
+    assert s.std == pytest.approx(1.8708287)
+    # std([2, 5], ddof=1) = sqrt((1.5² + 1.5²) / 1) = sqrt(4.5) -> / sqrt(2) = sqrt(2.25) = 1.5
+    assert s.se == pytest.approx(1.5)
+    # median of 1..6 = (3 + 4) / 2; iqm: int(0.25 * 6) = 1 dropped each side -> mean(2, 3, 4, 5) = 3.5
+    assert s.median == 3.5
+    assert s.iqm_episodes == 3.5
+    # iqm of the 2 group means: int(0.5) = 0 dropped -> mean(2, 5) = 3.5
+    assert s.iqm_seeds == 3.5
+    assert (s.ci_low, s.ci_high) == hierarchical_bootstrap_ci([[1, 2, 3], [4, 5, 6]])
+    assert 1.0 <= s.ci_low < s.mean < s.ci_high <= 6.0
+
+
+def test_summarize_single_group() -> None:
+    s = summarize([[2, 4, 6, 8]])
+    assert (s.seeds, s.episodes) == (1, 4)
+    assert s.mean == 5.0
+    # deviations ±1, ±3 -> (9 + 1 + 1 + 9) / 3 = 20/3 -> std sqrt(20/3); se = std / sqrt(4) = sqrt(20/3) / 2
+    assert s.std == pytest.approx(math.sqrt(20 / 3))
+    assert s.se == pytest.approx(math.sqrt(20 / 3) / 2)
+    assert s.iqm_seeds == 5.0
+    assert s.iqm_episodes == 5.0  # mean(4, 6)
+    assert (s.ci_low, s.ci_high) == bootstrap_ci([2, 4, 6, 8])
+
+
+def test_summarize_weights_seeds_equally() -> None:
+    # seed means 0 (one episode) and 10 (three episodes): mean of means 5, whereas the pooled mean would be 7.5
+    s = summarize([[0.0], [10.0, 10.0, 10.0]])
+    assert s.mean == 5.0
+    assert s.median == 10.0
+    # se over seeds: std([0, 10], ddof=1) = sqrt(50) -> / sqrt(2) = 5
+    assert s.se == pytest.approx(5.0)
+
+
+def test_summarize_single_episode() -> None:
+    s = summarize([[3.0]])
+    assert (s.seeds, s.episodes, s.mean, s.median) == (1, 1, 3.0, 3.0)
+    assert math.isnan(s.std) and math.isnan(s.se)
+    assert (s.ci_low, s.ci_high) == (3.0, 3.0)
+
+
+def test_summarize_as_dict() -> None:
+    d = summarize([[1, 2, 3], [4, 5, 6]], n_boot=200).as_dict()
+    assert list(d) == [
+        "seeds",
+        "episodes",
+        "mean",
+        "std",
+        "se",
+        "ci_low",
+        "ci_high",
+        "iqm_seeds",
+        "iqm_episodes",
+        "median",
+    ]
+    assert d["seeds"] == 2 and d["mean"] == 3.5
+
+
+def test_summarize_errors() -> None:
+    with pytest.raises(ValueError, match="empty"):
+        summarize([])
+    with pytest.raises(ValueError, match="empty"):
+        summarize([[1.0, 2.0], []])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# paired_comparison
+
+
+def test_paired_by_hand() -> None:
+    r = paired_comparison([1, 2, 3, 4], [0, 0, 0, 0])
+    assert isinstance(r, PairedResult)
+    assert (r.n, r.mean_a, r.mean_b, r.mean_diff) == (4, 2.5, 0.0, 2.5)
+    # diff = 1..4: squared deviations 2.25 + 0.25 + 0.25 + 2.25 = 5 -> var 5/3 -> sd 1.2909944
+    sd = math.sqrt(5 / 3)
+    # t = mean / (sd / sqrt(4)) = 2.5 / 0.6454972 = 3.8729833 = sqrt(15)
+    assert r.t == pytest.approx(2.5 / (sd / 2))
+    assert r.t == pytest.approx(math.sqrt(15))
+    assert r.p_t == pytest.approx(2 * st.t.sf(math.sqrt(15), df=3))
+    # d_z = 2.5 / 1.2909944 = 1.9364917
+    assert r.d_z == pytest.approx(1.9364917)
+    # Wilcoxon: all 4 differences positive -> W- = 0; exact P(W- = 0) = 1 / 2^4 -> two-sided 2/16 = 0.125
+    assert r.p_wilcoxon == pytest.approx(0.125)
+    assert 1.0 <= r.ci_low < 2.5 < r.ci_high <= 4.0
+    assert (r.ci_low, r.ci_high) == bootstrap_ci([1, 2, 3, 4])
+
+
+def test_paired_sign_flips() -> None:
+    r = paired_comparison([0, 0, 0, 0], [1, 2, 3, 4])
+    assert r.mean_diff == -2.5
+    assert r.t == pytest.approx(-math.sqrt(15))
+    assert r.d_z == pytest.approx(-1.9364917)
+    assert r.ci_high < 0
+
+
+def test_paired_all_zero_differences() -> None:
+    r = paired_comparison([1.5, 2.0, 3.0], [1.5, 2.0, 3.0])
+    assert (r.mean_diff, r.t, r.p_t, r.p_wilcoxon, r.d_z) == (0.0, 0.0, 1.0, 1.0, 0.0)
+    assert (r.ci_low, r.ci_high) == (0.0, 0.0)
+
+
+def test_paired_constant_nonzero_difference() -> None:
+    # diff = [1, 1, 1]: no spread -> t = d_z = +inf, p_t = 0; Wilcoxon exact: 2 * 1/2^3 = 0.25
+    r = paired_comparison([2, 3, 4], [1, 2, 3])
+    assert r.t == math.inf and r.d_z == math.inf and r.p_t == 0.0
+    assert r.p_wilcoxon == pytest.approx(0.25)
+    assert (r.ci_low, r.ci_high) == (1.0, 1.0)
+
+
+def test_paired_with_some_zero_differences_does_not_warn() -> None:
+    # zero differences are dropped by the Wilcoxon test; older scipy warns about it, which must not escape
+    r = paired_comparison([1, 2, 3, 4, 5, 6], [1, 2, 2, 3, 3, 4])
+    assert 0.0 < r.p_wilcoxon <= 1.0
+    assert r.mean_diff == pytest.approx(1.0)  # diffs 0, 0, 1, 1, 2, 2
+
+
+def test_paired_as_dict() -> None:
+    d = paired_comparison([1, 2, 3, 4], [0, 0, 0, 0], n_boot=100).as_dict()
+    assert set(d) == {"n", "mean_a", "mean_b", "mean_diff", "ci_low", "ci_high", "t", "p_t", "p_wilcoxon", "d_z"}
+
+
+def test_paired_errors() -> None:
+    with pytest.raises(ValueError, match="same length"):
+        paired_comparison([1, 2, 3], [1, 2])
+    with pytest.raises(ValueError, match="at least 2"):
+        paired_comparison([1], [2])
+    with pytest.raises(ValueError, match="empty"):
+        paired_comparison([], [])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# seed_comparison
+
+
+def test_welch_by_hand() -> None:
+    r = seed_comparison([1, 2, 3], [4, 5, 6, 7])
+    assert isinstance(r, UnpairedResult)
+    assert (r.n_a, r.n_b, r.mean_a, r.mean_b, r.diff) == (3, 4, 2.0, 5.5, -3.5)
+    # var_a = (1 + 0 + 1) / 2 = 1; var_b = (2.25 + 0.25 + 0.25 + 2.25) / 3 = 5/3 = 1.6667
+    # se² = 1/3 + (5/3)/4 = 4/12 + 5/12 = 0.75 -> t = -3.5 / sqrt(0.75) = -4.0414519
+    assert r.welch_t == pytest.approx(-3.5 / math.sqrt(1 / 3 + (5 / 3) / 4))
+    assert r.welch_t == pytest.approx(-4.0414519)
+    # Welch-Satterthwaite: df = se⁴ / ((1/3)² / 2 + (5/12)² / 3) = 0.5625 / (1/18 + 25/432) = 0.5625 * 432 / 49
+    #                         = 243 / 49 = 4.959
+    df = 0.5625 / ((1 / 3) ** 2 / 2 + (5 / 12) ** 2 / 3)
+    assert df == pytest.approx(243 / 49)
+    assert r.p_welch == pytest.approx(2 * st.t.sf(abs(r.welch_t), df))
+    # Mann-Whitney: every a is below every b -> U_a = 0; exact two-sided p = 2 * 1 / C(7, 3) = 2 / 35
+    assert r.mwu_u == 0.0
+    assert r.p_mwu == pytest.approx(2 / 35)
+    # Hedges: s_p² = (2 * 1 + 3 * 5/3) / (3 + 4 - 2) = 7/5 -> d = -3.5 / sqrt(1.4) = -2.9580399
+    #         J = 1 - 3 / (4 * 7 - 9) = 16/19 -> g = -2.9580399 * 16 / 19 = -2.4909810
+    assert r.hedges_g == pytest.approx(-3.5 / math.sqrt(1.4) * 16 / 19)
+    assert r.hedges_g == pytest.approx(-2.4909810)
+    # bootstrap replicates of mean(a) - mean(b) lie in [1 - 7, 3 - 4] = [-6, -1]
+    assert -6.0 <= r.ci_low < -3.5 < r.ci_high <= -1.0
+
+
+def test_mwu_u_is_reported_for_a() -> None:
+    # a = [3, 5], b = [1, 2, 4]: pairs with a > b: 3 > {1, 2} (2) + 5 > {1, 2, 4} (3) = 5 of 6
+    r = seed_comparison([3, 5], [1, 2, 4])
+    assert r.mwu_u == 5.0
+    assert seed_comparison([1, 2, 4], [3, 5]).mwu_u == 1.0  # 6 - 5
+
+
+def test_seed_comparison_zero_variance_equal_means() -> None:
+    r = seed_comparison([1.0, 1.0, 1.0], [1.0, 1.0])
+    assert r.hedges_g == 0.0 and r.diff == 0.0
+    assert (r.ci_low, r.ci_high) == (0.0, 0.0)
+    # documented: Welch t and p are returned as scipy gives them (nan here), without a warning
+    assert math.isnan(r.welch_t) and math.isnan(r.p_welch)
+    assert r.mwu_u == 3.0  # 3 * 2 pairs, all ties -> 6 / 2
+
+
+def test_seed_comparison_zero_variance_different_means() -> None:
+    r = seed_comparison([2.0, 2.0], [1.0, 1.0, 1.0])
+    assert r.hedges_g == math.inf
+    assert seed_comparison([1.0, 1.0, 1.0], [2.0, 2.0]).hedges_g == -math.inf
+    assert (r.ci_low, r.ci_high) == (1.0, 1.0)
+
+
+def test_seed_comparison_one_constant_group_does_not_warn() -> None:
+    # a = [1, 1, 1] (var 0), b = [2, 3] (var 0.5): se² = 0 + 0.5/2 = 0.25 -> t = (1 - 2.5) / 0.5 = -3
+    r = seed_comparison([1.0, 1.0, 1.0], [2.0, 3.0])
+    assert r.welch_t == pytest.approx(-3.0)
+    # s_p² = (0 + 1 * 0.5) / 3 = 1/6; J = 1 - 3 / (4 * 5 - 9) = 8/11 -> g = -1.5 * sqrt(6) * 8 / 11
+    assert r.hedges_g == pytest.approx(-1.5 * math.sqrt(6) * 8 / 11)
+
+
+def test_seed_comparison_determinism() -> None:
+    a, b = [0.1, 0.5, 0.3, 0.9], [0.2, 0.4, 0.8]
+    assert seed_comparison(a, b, seed=1) == seed_comparison(a, b, seed=1)
+
+
+def test_seed_comparison_as_dict() -> None:
+    d = seed_comparison([1, 2, 3], [4, 5, 6, 7], n_boot=100).as_dict()
+    assert d["n_a"] == 3 and d["mwu_u"] == 0.0
+    assert len(d) == 12
+
+
+def test_seed_comparison_needs_two_seeds() -> None:
+    with pytest.raises(ValueError, match=r"at least 2 seeds.*got 1 in a"):
+        seed_comparison([1.0], [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"at least 2 seeds.*got 1 in b"):
+        seed_comparison([1.0, 2.0], [3.0])
+    with pytest.raises(ValueError, match="empty"):
+        seed_comparison([], [1.0, 2.0])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# holm
+
+
+def test_holm_by_hand() -> None:
+    # sorted 0.01, 0.03, 0.04 -> * 3, 2, 1 -> 0.03, 0.06, 0.04 -> running max 0.03, 0.06, 0.06
+    # back in input order [0.01, 0.04, 0.03] -> [0.03, 0.06, 0.06]
+    np.testing.assert_allclose(holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
+
+
+def test_holm_nan_passes_through() -> None:
+    # m = 2 (the nan does not count): 0.01 * 2 = 0.02, 0.04 * 1 = 0.04
+    out = holm([0.01, math.nan, 0.04])
+    assert math.isnan(out[1])
+    np.testing.assert_allclose(out[[0, 2]], [0.02, 0.04])
+    assert np.isnan(holm([math.nan, math.nan])).all()
+
+
+def test_holm_caps_at_one() -> None:
+    # sorted 0.4, 0.6 -> 0.8, 0.6 -> running max 0.8, 0.8;  0.7 * 3 = 2.1 -> 1
+    np.testing.assert_allclose(holm([0.6, 0.4]), [0.8, 0.8])
+    np.testing.assert_allclose(holm([0.9, 0.8, 0.7]), [1.0, 1.0, 1.0])
+
+
+def test_holm_edge_cases() -> None:
+    assert holm([]).shape == (0,)
+    np.testing.assert_allclose(holm([0.2]), [0.2])
+    # ties keep their input positions: both 0.02 * 2 = 0.04 (second one max(0.04, 0.02) = 0.04)
+    np.testing.assert_allclose(holm([0.02, 0.02]), [0.04, 0.04])
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        holm([0.5, 1.5])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# cohens_label
+
+
+@pytest.mark.parametrize(
+    ("d", "label"),
+    [
+        (0.0, "negligible"),
+        (0.19, "negligible"),
+        (-0.19, "negligible"),
+        (0.2, "small"),
+        (-0.49, "small"),
+        (0.5, "medium"),
+        (0.79, "medium"),
+        (0.8, "large"),
+        (-3.0, "large"),
+        (math.inf, "large"),
+        (-math.inf, "large"),
+        (math.nan, "undefined"),
+    ],
+)
+def test_cohens_label(d: float, label: str) -> None:
+    assert cohens_label(d) == label
