@@ -153,6 +153,43 @@ def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> No
     typer.echo(f"wrote {path} (+ .json)")
 
 
+def _curve(
+    run: Path,
+    condition: str,
+    episodes: int,
+    seed: int,
+    det: bool,
+    partner: Any,
+    pdet: bool,
+    slots: str,
+    out: Path | None,
+    force: bool,
+    num_envs: int,
+) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from rpt_cli.evaluate import default_curve_path, over_training, refuse_overwrite, write_curve
+
+    label = partner.label if partner is not None else None
+    path = out or default_curve_path(run, condition, det, label, slots)
+    refuse_overwrite([path, path.with_suffix(".json")], force)
+    df = over_training(run, condition, episodes, seed, det, partner, pdet, slots, num_envs=num_envs)
+    meta = {"run": str(run.resolve()), "condition": condition, "partner": label,
+            "partner_run": str(partner.run.resolve()) if partner is not None and partner.run else None,
+            "episodes": episodes, "seed": seed, "deterministic": det, "partner_deterministic": pdet,
+            "slots": slots, "command": _command_line()}  # fmt: skip
+    write_curve(df, meta, path, force=True)
+    table = Table(title=f"{condition} over training: {run}", title_justify="left")
+    for col in ("env steps", "target agent steps", "mean", "95% CI"):
+        table.add_column(col, justify="right")
+    for r in df.itertuples():
+        table.add_row(f"{r.env_steps:,}", f"{r.target_agent_steps:,}", f"{r.mean:.2f}",
+                      f"[{r.ci_low:.2f}, {r.ci_high:.2f}]")  # fmt: skip
+    Console().print(table)
+    typer.echo(f"wrote {path} (+ .json)")
+
+
 RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
 EpisodesOpt = Annotated[int | None, typer.Option(help="Evaluation episodes (default: [eval] episodes).", min=1)]
 SeedOpt = Annotated[int | None, typer.Option(help="First episode seed; episode j uses seed + j.", min=0)]
@@ -161,7 +198,11 @@ ModeOpt = Annotated[
     typer.Option("--deterministic/--stochastic", help="Most likely actions, or sampled ones (default: [eval])."),
 ]
 CheckpointOpt = Annotated[
-    str | None, typer.Option(help="Evaluate a checkpoint instead of the final policies: latest, step_N or N.")
+    str | None,
+    typer.Option(
+        help="Evaluate a checkpoint instead of the final policies (latest, step_N or N), or 'all': every "
+        "checkpoint and the final policies, an evaluation-over-training curve in RUN/eval/over_training_*.csv."
+    ),
 ]
 OutFileOpt = Annotated[Path | None, typer.Option(help="Per-episode CSV to write (default: RUN/eval/...).")]
 ForceOpt = Annotated[bool, typer.Option(help="Replace existing result files.")]
@@ -186,6 +227,9 @@ def eval_cmd(
     d = load_eval_defaults(config)
     episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
     det = d.deterministic if deterministic is None else deterministic
+    if checkpoint == "all":
+        _curve(run, "selfplay", episodes, seed, det, None, True, "all", out, force, d.num_envs)
+        return
     team = load_team(run, checkpoint)
     path = out or default_eval_path(team, "selfplay", det)
     refuse_overwrite([path, path.with_suffix(".json")], force)
@@ -237,9 +281,13 @@ def zsc_cmd(
     det = d.deterministic if deterministic is None else deterministic
     pdet = d.partner_deterministic if partner_deterministic is None else partner_deterministic
     spec, which = partner or d.partner, slots or d.slots
-    team = load_team(run, checkpoint)
+    team = load_team(run, None if checkpoint == "all" and (run / "DONE").exists() else
+                     "latest" if checkpoint == "all" else checkpoint)  # fmt: skip
     swap_candidates(team.scenario, which)
     mate = resolve_partner(spec, team, partner_run, d.partner_seed if partner_seed is None else partner_seed)
+    if checkpoint == "all":
+        _curve(run, "zsc", episodes, seed, det, mate, pdet, which, out, force, d.num_envs)
+        return
     path = out or default_eval_path(team, "zsc", det, mate.label, which)
     refuse_overwrite([path, path.with_suffix(".json")], force)
     df = zsc(team, mate, episodes, seed, det, pdet, which, num_envs=d.num_envs)

@@ -134,8 +134,9 @@ def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | 
     if not done:
         raise RptError(f"{run} has no complete checkpoint; train with --checkpoint-every N to make them")
     name = done[-1] if checkpoint == "latest" else checkpoint
-    if name.isdigit():
-        name = f"step_{int(name):010d}"
+    digits = name.removeprefix("step_")
+    if digits.isdigit():
+        name = f"step_{int(digits):010d}"  # "500", "step_500" and "step_0000000500" name one checkpoint
     if name not in done:
         near = difflib.get_close_matches(name, done, n=1)
         hint = f"did you mean '{near[0]}'? " if near else ""
@@ -381,6 +382,84 @@ def crossplay_pair(
     df = _frame(stats, all_seeds, host.slots, [s for s in host.slots for _ in range(episodes)], guest.label)
     df["episode"] = np.tile(np.arange(episodes), n_slots)
     return df
+
+
+# ------------------------------------------------------------------------------------ evaluation over training
+
+#: Columns of eval_during_training.csv and of the eval/over_training_*.csv files made from checkpoints.
+CURVE_COLUMNS = [
+    "env_steps", "target_agent_steps", "condition", "partner", "episodes", "seed", "deterministic",
+    "mean", "std", "se", "ci_low", "ci_high",
+]  # fmt: skip
+
+
+def curve_row(
+    env_steps: int, team: TeamPolicies, condition: str, partner: str, df: pd.DataFrame, seed: int, det: bool
+) -> list[Any]:
+    """One point of an evaluation-over-training curve."""
+    from rpt_cli.stats import summarize
+
+    s = summarize([df["team_return"].to_numpy()], n_boot=2000)
+    return [
+        env_steps, team.target_agent_steps, condition, partner, len(df), seed, det,
+        round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4), round(s.ci_high, 4),
+    ]  # fmt: skip
+
+
+def checkpoint_names(run: Path) -> list[str]:
+    """The run's complete checkpoints, oldest first."""
+    folder = Path(run) / "checkpoints"
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.glob("step_*") if (p / "loop_state.pkl").is_file())
+
+
+def over_training(
+    run: Path,
+    condition: str,
+    episodes: int,
+    seed: int = 0,
+    deterministic: bool = False,
+    partner: TeamPolicies | None = None,
+    partner_deterministic: bool = True,
+    slots: str = "all",
+    num_envs: int = 64,
+) -> pd.DataFrame:
+    """Evaluate every checkpoint of a run, and its final policies when it finished, on the same episodes:
+    one row per point (the columns of eval_during_training.csv)."""
+    names = checkpoint_names(run)
+    points: list[tuple[int, str | None]] = [(int(n.split("_", 1)[1]), n) for n in names]
+    if (Path(run) / "DONE").exists():
+        summary = json.loads((Path(run) / "summary.json").read_text())
+        final = int(summary["env_steps"])
+        points = [p for p in points if p[0] != final] + [(final, None)]
+    if not points:
+        raise RptError(f"{run} has no complete checkpoint and is unfinished; nothing to evaluate")
+    rows = []
+    for env_steps, name in points:
+        team = load_team(run, name)
+        if condition == "selfplay":
+            df, label = selfplay(team, episodes, seed, deterministic, num_envs=num_envs), ""
+        else:
+            assert partner is not None
+            df = zsc(team, partner, episodes, seed, deterministic, partner_deterministic, slots, num_envs=num_envs)
+            label = partner.label
+        rows.append(curve_row(env_steps, team, condition, label, df, seed, deterministic))
+    return pd.DataFrame(rows, columns=CURVE_COLUMNS)
+
+
+def default_curve_path(run: Path, condition: str, deterministic: bool, partner: str | None, slots: str) -> Path:
+    mode = "deterministic" if deterministic else "stochastic"
+    stem = f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
+    return Path(run) / EVAL_DIR / f"over_training_{stem}.csv"
+
+
+def write_curve(df: pd.DataFrame, meta: dict[str, Any], csv_path: Path, force: bool = False) -> tuple[Path, Path]:
+    json_path = csv_path.with_suffix(".json")
+    refuse_overwrite([csv_path, json_path], force)
+    write_atomic(csv_path, df.to_csv(index=False))
+    write_atomic(json_path, json.dumps({"kind": "rpt-eval-curve", **meta}, indent=2, default=str) + "\n")
+    return csv_path, json_path
 
 
 # ---------------------------------------------------------------------------------------------- output files

@@ -70,7 +70,11 @@ class RunInfo:
     scenario: Any
     train: dict[str, Any]
     summary: dict[str, Any]
+    label: str = ""
+    """The method, or method@budget when the report holds runs of one method with different budgets."""
     evals: list[tuple[pd.DataFrame, dict[str, Any], Path]] = field(default_factory=list)
+    curves: list[Path] = field(default_factory=list)
+    """eval/over_training_*.csv: evaluations of the run's checkpoints (rpt eval/zsc --checkpoint all)."""
 
 
 @dataclass
@@ -93,7 +97,8 @@ class Condition:
 
 
 def _method_key(label: str) -> tuple[int, str]:
-    return (METHOD_ORDER.index(label) if label in METHOD_ORDER else len(METHOD_ORDER), label)
+    method = label.split("@", 1)[0]
+    return (METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER), label)
 
 
 def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
@@ -114,7 +119,15 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
         info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), scenario, train, summary)
         folder = run / EVAL_DIR
         for csv_path in sorted(folder.glob("*.csv")) if folder.is_dir() else []:
-            if not csv_path.with_suffix(".json").is_file():
+            json_path = csv_path.with_suffix(".json")
+            if not json_path.is_file():
+                continue
+            try:
+                kind = json.loads(json_path.read_text()).get("kind")
+            except (OSError, json.JSONDecodeError):
+                raise RptError(f"{json_path} is damaged; rerun that evaluation with --force") from None
+            if kind == "rpt-eval-curve":
+                info.curves.append(csv_path)
                 continue
             df, meta = read_eval(csv_path)
             if meta.get("checkpoint") is None:
@@ -127,13 +140,28 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
                 f"{info.path} was trained on {info.scenario.name} and {first.path} on {first.scenario.name} "
                 "(or with other overrides); report runs of one scenario together"
             )
+    budgets: dict[str, set[int]] = {}
+    for info in infos:
+        budgets.setdefault(info.method, set()).add(int(info.train.get("timesteps", 0)))
+    for info in infos:
+        steps = int(info.train.get("timesteps", 0))
+        info.label = info.method if len(budgets[info.method]) == 1 else f"{info.method}@{_short(steps)}"
     seen: dict[tuple[str, int], Path] = {}
     for info in infos:
-        key = (info.method, info.seed)
+        key = (info.label, info.seed)
         if key in seen:
-            raise RptError(f"{seen[key]} and {info.path} are both {info.method} seed {info.seed}; pass one of them")
+            raise RptError(f"{seen[key]} and {info.path} are both {info.label} seed {info.seed}; pass one of them")
         seen[key] = info.path
     return infos
+
+
+def _short(steps: int) -> str:
+    """3000000 -> '3M', 500000 -> '500k'."""
+    for unit, div in (("M", 1_000_000), ("k", 1_000)):
+        if steps >= div and steps % (div // 10) == 0:
+            value = steps / div
+            return f"{value:g}{unit}"
+    return str(steps)
 
 
 def collect_conditions(infos: Sequence[RunInfo]) -> list[Condition]:
@@ -203,7 +231,7 @@ def build_tables(
         # label -> list of (seed, per-episode frame)
         by_label: dict[str, list[tuple[int, pd.DataFrame]]] = {}
         for info, df, _ in cond.runs:
-            by_label.setdefault(info.method, []).append((info.seed, df))
+            by_label.setdefault(info.label, []).append((info.seed, df))
         kinds = dict.fromkeys(by_label, "method")
         for name, df in baselines.get(ci, {}).items():
             by_label[name] = [(0, df)]
@@ -293,7 +321,7 @@ def _verdict(r: dict[str, Any]) -> str:
 def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """method -> per seed (x = target-policy agent steps per slot, y = team return) from episodes.csv."""
     curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for info in sorted(infos, key=lambda i: (_method_key(i.method), i.seed)):
+    for info in sorted(infos, key=lambda i: (_method_key(i.label), i.seed)):
         path = info.path / "episodes.csv"
         team = json.loads((info.path / "team.json").read_text())
         first = team["targets"][0]
@@ -304,21 +332,32 @@ def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray
         if col not in df.columns or df.empty:
             continue
         plays = sum(1 for t in team["targets"] if t == first)
-        curves.setdefault(info.method, []).append((df[col].to_numpy() / plays, df["team_return"].to_numpy()))
+        curves.setdefault(info.label, []).append((df[col].to_numpy() / plays, df["team_return"].to_numpy()))
     return curves
 
 
 def eval_points(infos: Sequence[RunInfo]) -> pd.DataFrame:
+    """Evaluation-over-training points: eval_during_training.csv, or the run's checkpoint evaluations
+    (eval/over_training_*.csv) for the conditions the periodic evaluation did not cover."""
     frames = []
+    names = {"selfplay": "self-play"}
     for info in infos:
-        path = info.path / "eval_during_training.csv"
-        if path.is_file():
+        sources = [info.path / "eval_during_training.csv", *info.curves]
+        covered: set[tuple[str, bool]] = set()
+        for path in sources:
+            if not path.is_file():
+                continue
             df = pd.read_csv(path, keep_default_na=False)
             if df.empty:
                 continue
-            names = {"selfplay": "self-play"}
             df["condition"] = [names.get(c, f"ZSC ({p})") for c, p in zip(df["condition"], df["partner"], strict=True)]
-            frames.append(pd.DataFrame({"label": info.method, "seed": info.seed, "condition": df["condition"],
+            keys = set(zip(df["condition"], df["deterministic"].astype(str) == "True", strict=True))
+            if keys <= covered:
+                continue
+            covered |= keys
+            if "deterministic" in df.columns and df["deterministic"].astype(str).eq("True").all():
+                df["condition"] = df["condition"] + " (deterministic)"
+            frames.append(pd.DataFrame({"label": info.label, "seed": info.seed, "condition": df["condition"],
                                         "x": df["target_agent_steps"], "mean": df["mean"],
                                         "se": df["se"]}))  # fmt: skip
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
@@ -352,8 +391,8 @@ def build_report(
     write_atomic(out / "results.csv", results.to_csv(index=False))
     write_atomic(out / "comparisons.csv", comps.to_csv(index=False))
 
-    seeds_of = {m: sorted(i.seed for i in infos if i.method == m) for m in {i.method for i in infos}}
-    budgets = {m: sorted({_budget(i) for i in infos if i.method == m}) for m in seeds_of}
+    seeds_of = {m: sorted(i.seed for i in infos if i.label == m) for m in {i.label for i in infos}}
+    budgets = {m: sorted({_budget(i) for i in infos if i.label == m}) for m in seeds_of}
     caveat_runs = "; ".join(
         f"{m} (seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}: {' / '.join(budgets[m])})"
         for m, s in sorted(seeds_of.items(), key=lambda kv: _method_key(kv[0]))

@@ -37,6 +37,7 @@ import torch
 from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError
+from rpt_cli.evaluate import CURVE_COLUMNS
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.team import Team, build_team, check_method, pool_size
@@ -154,10 +155,6 @@ def save_team(team: Team, folder: Path) -> None:
 
 
 EVAL_DURING_TRAINING = "eval_during_training.csv"
-EVAL_COLUMNS = [
-    "env_steps", "target_agent_steps", "condition", "partner", "episodes", "seed", "deterministic",
-    "mean", "std", "se", "ci_low", "ci_high",
-]  # fmt: skip
 
 
 class TrainingEvaluator:
@@ -205,8 +202,7 @@ class TrainingEvaluator:
         )
 
     def evaluate(self, env_steps: int) -> list[list[Any]]:
-        from rpt_cli.evaluate import selfplay, zsc
-        from rpt_cli.stats import summarize
+        from rpt_cli.evaluate import curve_row, selfplay, zsc
 
         cfg = self.cfg
         team = self.live()
@@ -214,15 +210,10 @@ class TrainingEvaluator:
         if self.partner is not None:
             df = zsc(team, self.partner, cfg.eval_episodes, cfg.eval_seed, cfg.eval_deterministic)
             frames.append(("zsc", self.partner.label, df))
-        rows = []
-        for condition, partner, df in frames:
-            s = summarize([df["team_return"].to_numpy()], n_boot=2000)
-            rows.append([
-                env_steps, team.target_agent_steps, condition, partner, cfg.eval_episodes, cfg.eval_seed,
-                cfg.eval_deterministic, round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4),
-                round(s.ci_high, 4),
-            ])  # fmt: skip
-        return rows
+        return [
+            curve_row(env_steps, team, condition, partner, df, cfg.eval_seed, cfg.eval_deterministic)
+            for condition, partner, df in frames
+        ]
 
 
 CHECKPOINTS = "checkpoints"
@@ -378,7 +369,7 @@ def _train(
         eval_file = open(eval_path, "a" if eval_appending else "w", newline="")
         eval_writer = csv.writer(eval_file)
         if not eval_appending:
-            eval_writer.writerow(EVAL_COLUMNS)
+            eval_writer.writerow(CURVE_COLUMNS)
         next_eval = (loop.env_steps // cfg.eval_every + 1) * cfg.eval_every if ckpt is not None else 0
 
     def periodic_eval() -> None:

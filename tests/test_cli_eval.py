@@ -42,7 +42,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for method, seed, steps in (("ddqn", 0, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
         out = root / f"{method}_seed{seed}"
         cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4,
-                                       "out": out, "eval_every": 600, "eval_episodes": 4})  # fmt: skip
+                                       "out": out, "eval_every": 600, "eval_episodes": 4, "checkpoint_every": 500})  # fmt: skip
         run(cfg, progress=False)
     return root
 
@@ -122,7 +122,7 @@ def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.Cap
         (["eval", str(tmp_path / "nope")], "no run folder"),
         (["eval", str(empty)], "not a run folder"),
         (["eval", str(unfinished)], "unfinished run"),
-        (["eval", ippo, "--checkpoint", "step_1"], "no complete checkpoint"),
+        (["eval", ippo, "--checkpoint", "step_1"], "no checkpoint 'step_1'; .*available: step_0000000500"),
         (["eval", ippo, "--episodes", "0"], "Invalid value for '--episodes'"),
         (["eval", ippo, "--episods", "3"], "No such option: --episods"),
         (["zsc", ippo, "--partner", "ddqm"], "did you mean 'ddqn'"),
@@ -156,3 +156,23 @@ def test_periodic_evaluation_file(runs: Path) -> None:
     rpt_df = pd.read_csv(runs / "rpt_seed0" / "eval_during_training.csv", keep_default_na=False)
     # RPT's x axis counts its target PPO's own steps (about a third of the env steps).
     assert (rpt_df["target_agent_steps"] < rpt_df["env_steps"]).iloc[1:].all()
+
+
+def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = runs / "ippo_seed1"
+    code, out, err = rpt(capsys, "eval", str(run), "--checkpoint", "all", "--episodes", "3", "--deterministic",
+                         "--out", str(tmp_path / "sp.csv"))  # fmt: skip
+    assert code == 0, err
+    df = pd.read_csv(tmp_path / "sp.csv", keep_default_na=False)
+    # Checkpoints at 500 and 1000 env steps, then the final policies at 1200.
+    assert list(df["env_steps"]) == [500, 1000, 1200] and list(df["target_agent_steps"]) == [500, 1000, 1200]
+    # Each point is the self-play evaluation of that checkpoint.
+    from rpt_cli.evaluate import load_team, selfplay
+
+    ref = selfplay(load_team(run, "step_500"), 3, 0, deterministic=True)["team_return"].mean()
+    assert df["mean"].iloc[0] == pytest.approx(ref, abs=1e-4)
+    code, out, err = rpt(capsys, "zsc", str(run), "--checkpoint", "all", "--episodes", "3",
+                         "--out", str(tmp_path / "z.csv"))  # fmt: skip
+    assert code == 0, err
+    z = pd.read_csv(tmp_path / "z.csv", keep_default_na=False)
+    assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn"} and len(z) == 3
