@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train reproduce reproduce-full clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -15,7 +15,7 @@ help: ## List the targets
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,ray]'
 	@touch $(STAMP)
 
 install: $(STAMP) ## Create .venv and install rpt with its dev tools
@@ -51,6 +51,12 @@ bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, R
 	$(BIN)/python experiments/bench/bench_train.py
 
 bench: bench-env bench-train ## Every benchmark
+
+reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 3 seeds (~1 h on 2 cores) -> experiments/results/reproduce
+	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-2 --out runs/reproduce --report experiments/results/reproduce
+
+reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
+	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report
 
 clean: ## Remove caches and build leftovers (keeps .venv)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo

@@ -342,6 +342,45 @@ def report(
     typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line()))
 
 
+@app.command()
+def sweep(
+    config: Annotated[Path, typer.Argument(help="Protocol file with a [sweep] table (e.g. experiments/paper.toml).")],
+    seeds: Annotated[
+        str | None, typer.Option(help="Seeds of the methods: 0-4, 0,2,7 (default: [sweep] seeds).")
+    ] = None,
+    scale: Annotated[float, typer.Option(help="Multiply every budget (0.1: a tenth of the paper's steps).")] = 1.0,
+    backend: Annotated[str, typer.Option(help="local (a process pool) or ray.")] = "local",
+    address: Annotated[str | None, typer.Option(help="Ray cluster address (default: start a local Ray).")] = None,
+    workers: Annotated[int | None, typer.Option(help="Jobs run side by side (default: 2 or the CPU count).")] = None,
+    retries: Annotated[int, typer.Option(help="Retries of a failed job.", min=0)] = 1,
+    out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: [sweep] out).")] = None,
+    report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,
+    dry_run: Annotated[bool, typer.Option(help="List the jobs and whether each is complete; run nothing.")] = False,
+) -> None:
+    """Run a study: train the partner and the methods x seeds, evaluate (self-play, ZSC, curves, cross-play) and
+    report; complete jobs are skipped, failed ones retried."""
+    from rpt_cli.sweep import parse_seeds, run_sweep
+
+    if not config.is_file():
+        raise RptError(f"config file {config} does not exist")
+    result = run_sweep(
+        config,
+        seeds=parse_seeds(seeds) if seeds else None,
+        scale=scale,
+        backend=backend,
+        address=address,
+        workers=workers,
+        retries=retries,
+        out=out,
+        report=report,
+        dry_run=dry_run,
+        echo=typer.echo,
+        command=_command_line(),
+    )
+    if not dry_run:
+        typer.echo(f"sweep complete: {len(result.jobs)} jobs -> {result.out}; report in {result.report_dir}")
+
+
 def _usage_error(exc: BaseException) -> str | None:
     """The one-line message of a command-line parsing error (bad option value, unknown option...), else None."""
     fmt = getattr(exc, "format_message", None)

@@ -41,8 +41,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     for method, seed, steps in (("ddqn", 0, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
         out = root / f"{method}_seed{seed}"
-        cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4,
-                                       "out": out, "eval_every": 600, "eval_episodes": 4, "checkpoint_every": 500})  # fmt: skip
+        cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4, "out": out,
+                                       "eval_every": 600, "eval_episodes": 4, "checkpoint_every": 500})  # fmt: skip
         run(cfg, progress=False)
     return root
 
@@ -160,7 +160,7 @@ def test_periodic_evaluation_file(runs: Path) -> None:
 
 def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = runs / "ippo_seed1"
-    code, out, err = rpt(capsys, "eval", str(run), "--checkpoint", "all", "--episodes", "3", "--deterministic",
+    code, _, err = rpt(capsys, "eval", str(run), "--checkpoint", "all", "--episodes", "3", "--deterministic",
                          "--out", str(tmp_path / "sp.csv"))  # fmt: skip
     assert code == 0, err
     df = pd.read_csv(tmp_path / "sp.csv", keep_default_na=False)
@@ -171,8 +171,8 @@ def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFix
 
     ref = selfplay(load_team(run, "step_500"), 3, 0, deterministic=True)["team_return"].mean()
     assert df["mean"].iloc[0] == pytest.approx(ref, abs=1e-4)
-    code, out, err = rpt(capsys, "zsc", str(run), "--checkpoint", "all", "--episodes", "3",
-                         "--out", str(tmp_path / "z.csv"))  # fmt: skip
+    code, _, err = rpt(capsys, "zsc", str(run), "--checkpoint", "all", "--episodes", "3",
+                       "--out", str(tmp_path / "z.csv"))  # fmt: skip
     assert code == 0, err
     z = pd.read_csv(tmp_path / "z.csv", keep_default_na=False)
     assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn"} and len(z) == 3

@@ -1,0 +1,461 @@
+"""``rpt sweep``: a study's protocol (``[sweep]`` of a config file) expanded into jobs, run in dependency order on
+a local process pool or a Ray cluster, skipping what is already complete and retrying what fails.
+
+Jobs, each one ``rpt`` command run as its own process::
+
+    train:<partner>_seed<p>          the held-out partner (no dependency)
+    train:<method>_seed<s>           every method x seed (no dependency: they run beside the partner)
+    eval:<run>                       self-play of each trained run            (after its training)
+    zsc:<run>                        ZSC with the partner                     (after the run and the partner)
+    zsc-curve:<run>                  ZSC of every checkpoint (Figure 3)       (after the run and the partner)
+    crossplay                        the cross-play matrix of every run       (after every training)
+    report                           rpt report over every run                (last, over what completed)
+
+A job is complete when its outputs exist (a training run's DONE marker, an evaluation's CSV and JSON); a sweep
+started again skips complete jobs and resumes interrupted training runs from their last checkpoint. A failed job
+is retried (training with ``--resume``), and jobs that depend on one that keeps failing are not started; the sweep
+reports them and exits non-zero. ``--scale`` multiplies every budget (training steps, checkpoint and evaluation
+intervals), not the learners' schedules: a scaled-down DQN explores for the paper's 600k steps regardless.
+
+Every worker runs ``python -m rpt_cli.cli`` in the sweep's working directory; on a Ray cluster the output folder
+must be on a filesystem every node sees.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import difflib
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from rpt_cli.config import load_eval_defaults, read_toml
+from rpt_cli.errors import RptError
+
+#: (argv, log file, working directory) -> exit code.
+Runner = Callable[[Sequence[str], Path, Path], int]
+
+
+@dataclass(frozen=True)
+class SweepProtocol:
+    """The ``[sweep]`` table: what a study trains and evaluates."""
+
+    methods: tuple[str, ...] = ("ippo", "shared-ppo", "rpt")
+    partner: str = "ddqn"
+    partner_seed: int = 0
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    timesteps: int = 3_000_000
+    checkpoint_every: int = 250_000
+    eval_every: int = 250_000
+    eval_episodes: int = 200
+    curve_episodes: int = 50
+    crossplay: bool = True
+    crossplay_episodes: int = 50
+    out: str = "runs/paper"
+    report: str | None = None
+
+    def __post_init__(self) -> None:
+        from rpt_cli.team import check_method
+
+        for m in (*self.methods, self.partner):
+            check_method(m)
+        if not self.methods:
+            raise RptError("[sweep] methods is empty")
+        for name in ("timesteps", "eval_episodes", "curve_episodes", "crossplay_episodes"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise RptError(f"[sweep] {name} must be a positive integer, got {v!r}")
+        for name in ("checkpoint_every", "eval_every", "partner_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise RptError(f"[sweep] {name} must be a non-negative integer, got {v!r}")
+        if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise RptError(f"[sweep] seeds must be non-negative integers, got {list(self.seeds)!r}")
+
+
+def load_protocol(path: Path) -> SweepProtocol:
+    table = read_toml(path).get("sweep")
+    if not isinstance(table, dict):
+        raise RptError(f"{path} has no [sweep] table; see experiments/paper.toml for one")
+    known = {f.name for f in dataclasses.fields(SweepProtocol)}
+    for key in table:
+        if key not in known:
+            near = difflib.get_close_matches(key, sorted(known), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise RptError(f"{path}: unknown key '{key}' in [sweep]{hint}")
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+    try:
+        return SweepProtocol(**values)
+    except TypeError as exc:
+        raise RptError(f"{path}: bad [sweep] table: {exc}") from None
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """'0-4' -> (0, 1, 2, 3, 4); '0,2,7' -> (0, 2, 7); '3' -> (3,)."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds += range(lo, hi + 1)
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise RptError(f"--seeds '{text}' is not a seed list like 0-4 or 0,2,7") from None
+    if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise RptError(f"--seeds '{text}' must list distinct non-negative seeds")
+    return tuple(seeds)
+
+
+@dataclass
+class Job:
+    id: str
+    argv: list[str]
+    deps: list[str]
+    outputs: list[Path]
+    """Files that exist when the job is complete."""
+    run: Path | None = None
+    """For training jobs: the run folder (resumed on a retry when it has a checkpoint)."""
+    status: str = "pending"
+    attempts: int = 0
+    seconds: float = 0.0
+    log: Path | None = None
+
+    def complete(self) -> bool:
+        return all(p.exists() for p in self.outputs)
+
+
+@dataclass
+class Sweep:
+    protocol: SweepProtocol
+    config: Path
+    out: Path
+    seeds: tuple[int, ...]
+    scale: float
+    workers: int
+    jobs: list[Job] = field(default_factory=list)
+
+    @property
+    def partner_run(self) -> Path:
+        return self.out / f"{self.protocol.partner}_seed{self.protocol.partner_seed}"
+
+    @property
+    def report_dir(self) -> Path:
+        return Path(self.protocol.report) if self.protocol.report else self.out / "report"
+
+    def run_folders(self) -> list[Path]:
+        runs = [self.out / f"{m}_seed{s}" for m in self.protocol.methods for s in self.seeds]
+        return [self.partner_run, *(r for r in runs if r != self.partner_run)]
+
+
+def _scaled(value: int, scale: float) -> int:
+    return max(1, round(value * scale)) if value else 0
+
+
+def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0, workers: int = 1,
+           out: Path | None = None, report: Path | None = None) -> Sweep:  # fmt: skip
+    """The jobs of a protocol, in a dependency order."""
+    if not (0 < scale <= 100):
+        raise RptError(f"--scale must be in (0, 100], got {scale}")
+    if workers < 1:
+        raise RptError(f"--workers must be at least 1, got {workers}")
+    proto = load_protocol(config)
+    if report is not None:
+        proto = dataclasses.replace(proto, report=str(report))
+    ev = load_eval_defaults(config)
+    sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers)
+    steps = _scaled(proto.timesteps, scale)
+    ckpt = _scaled(proto.checkpoint_every, scale)
+    every = _scaled(proto.eval_every, scale)
+    # Two jobs side by side use the two cores better than one job with learner processes.
+    processes = "0" if workers > 1 else "-1"
+    partner = sweep.partner_run
+    mode = "deterministic" if ev.deterministic else "stochastic"
+    jobs: list[Job] = []
+    for run in sweep.run_folders():
+        method, seed = run.name.rsplit("_seed", 1)
+        argv = ["train", "--config", str(config), "--method", method, "--seed", seed, "--timesteps", str(steps),
+                "--checkpoint-every", str(ckpt), "--eval-every", str(every), "--learner-processes", processes,
+                "--out", str(run), "--no-progress"]  # fmt: skip
+        jobs.append(Job(f"train:{run.name}", argv, [], [run / "DONE"], run=run))
+    for run in sweep.run_folders():
+        train_id = f"train:{run.name}"
+        ev_dir = run / "eval"
+        sp = ev_dir / f"selfplay_{mode}.csv"
+        eval_argv = [
+            "eval",
+            str(run),
+            "--config",
+            str(config),
+            "--episodes",
+            str(proto.eval_episodes),
+            "--out",
+            str(sp),
+        ]
+        jobs.append(Job(f"eval:{run.name}", eval_argv, [train_id], [sp, sp.with_suffix(".json")]))
+        if run == partner:
+            continue
+        z = ev_dir / f"zsc_{proto.partner}_all_{mode}.csv"
+        zargs = ["--partner", proto.partner, "--partner-run", str(partner), "--config", str(config)]
+        deps = [train_id, f"train:{partner.name}"]
+        jobs.append(Job(f"zsc:{run.name}", ["zsc", str(run), *zargs, "--episodes", str(proto.eval_episodes),
+                        "--out", str(z)], deps, [z, z.with_suffix(".json")]))  # fmt: skip
+        c = ev_dir / f"over_training_zsc_{proto.partner}_all_{mode}.csv"
+        jobs.append(Job(f"zsc-curve:{run.name}", ["zsc", str(run), *zargs, "--checkpoint", "all", "--episodes",
+                        str(proto.curve_episodes), "--out", str(c)], deps, [c, c.with_suffix(".json")]))  # fmt: skip
+    runs = sweep.run_folders()
+    if proto.crossplay and len(runs) > 1:
+        xp = sweep.out / "crossplay"
+        jobs.append(Job("crossplay", ["crossplay", *map(str, runs), "--config", str(config), "--episodes",
+                        str(proto.crossplay_episodes), "--out", str(xp)], [f"train:{r.name}" for r in runs],
+                        [xp / "crossplay.json"]))  # fmt: skip
+    for job in jobs:
+        job.log = sweep.out / "logs" / f"{job.id.replace(':', '_')}.log"
+    sweep.jobs = jobs
+    return sweep
+
+
+def check_existing_runs(sweep: Sweep) -> None:
+    """A run folder that holds a run made with other settings is not silently reused."""
+    import tomllib
+
+    steps = _scaled(sweep.protocol.timesteps, sweep.scale)
+    for job in sweep.jobs:
+        if job.run is None or not (job.run / "config.toml").is_file():
+            continue
+        train = tomllib.loads((job.run / "config.toml").read_text()).get("train", {})
+        method, seed = job.run.name.rsplit("_seed", 1)
+        have = (train.get("method"), int(train.get("seed", -1)), int(train.get("timesteps", -1)))
+        if have != (method, int(seed), steps):
+            raise RptError(
+                f"{job.run} holds a {have[0]} run (seed {have[1]}, {have[2]:,} steps/policy), not the sweep's "
+                f"{method} seed {seed} at {steps:,}; use another --out or remove that folder"
+            )
+
+
+def local_runner(argv: Sequence[str], log: Path, cwd: Path) -> int:
+    """Run one job as a process, its output into its log file."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as f:
+        f.write(f"$ rpt {' '.join(argv)}\n")
+        f.flush()
+        proc = subprocess.run([sys.executable, "-m", "rpt_cli.cli", *argv], stdout=f, stderr=subprocess.STDOUT,
+                              cwd=cwd, check=False)  # fmt: skip
+    return proc.returncode
+
+
+class Backend(Protocol):
+    def submit(self, job: Job, argv: list[str]) -> Any: ...
+
+    def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, int]]: ...
+
+    def close(self) -> None: ...
+
+
+class LocalBackend:
+    """A pool of worker threads, each waiting on one job process."""
+
+    def __init__(self, workers: int, cwd: Path, runner: Runner = local_runner) -> None:
+        self.pool = cf.ThreadPoolExecutor(max_workers=workers)
+        self.cwd, self.runner = cwd, runner
+
+    def submit(self, job: Job, argv: list[str]) -> Any:
+        assert job.log is not None
+        return self.pool.submit(self.runner, argv, job.log, self.cwd)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, int]]:
+        done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        out = []
+        for h in done:
+            try:
+                out.append((h, int(h.result())))
+            except Exception:
+                out.append((h, 1))
+        return out
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+
+
+def _ray_job(argv: list[str], log: str, cwd: str, sys_path: list[str]) -> int:
+    """A job as a Ray task: the same process a local worker would start."""
+    os.environ["PYTHONPATH"] = os.pathsep.join(sys_path)
+    return local_runner(argv, Path(log), Path(cwd))
+
+
+class RayBackend:
+    """The same jobs as Ray tasks, one CPU each, on the cluster at ``address`` or on a local Ray instance."""
+
+    def __init__(self, workers: int, cwd: Path, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise RptError("the ray backend needs Ray: pip install 'rpt[ray]' (or --backend local)") from None
+        self.ray = ray
+        self.cwd = cwd
+        try:
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise RptError(f"cannot start or reach Ray{' at ' + address if address else ''}: {exc}") from None
+        self.task = ray.remote(num_cpus=1, max_retries=0)(_ray_job)
+        self.sys_path = [p for p in sys.path if p]
+
+    def submit(self, job: Job, argv: list[str]) -> Any:
+        return self.task.remote(argv, str(job.log), str(self.cwd), self.sys_path)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, int]]:
+        ready, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
+        out = []
+        for h in ready:
+            try:
+                out.append((h, int(self.ray.get(h))))
+            except Exception:
+                out.append((h, 1))
+        return out
+
+    def close(self) -> None:
+        self.ray.shutdown()
+
+
+def _argv_for_attempt(job: Job) -> list[str]:
+    """Training jobs resume from their last checkpoint once a previous attempt made one."""
+    if job.run is not None and (job.run / "config.toml").is_file():
+        has_ckpt = any((p / "loop_state.pkl").is_file() for p in (job.run / "checkpoints").glob("step_*"))
+        if has_ckpt:
+            return ["train", "--resume", "--out", str(job.run), "--no-progress"]
+        return [*job.argv, "--force"]
+    return job.argv
+
+
+def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[str], None] = print) -> None:
+    """Run the sweep's jobs in dependency order; complete ones are skipped."""
+    by_id = {j.id: j for j in sweep.jobs}
+    for job in sweep.jobs:
+        if job.complete():
+            job.status = "skipped (complete)"
+    skipped = sum(j.status.startswith("skipped") for j in sweep.jobs)
+    echo(f"sweep: {len(sweep.jobs)} jobs, {skipped} already complete, {sweep.workers} side by side")
+    running: dict[Any, Job] = {}
+    started: dict[str, float] = {}
+    t0 = time.perf_counter()
+    total = len(sweep.jobs)
+
+    def finished(j: Job) -> bool:
+        return j.status == "done" or j.status.startswith("skipped (complete)")
+
+    while True:
+        for job in sweep.jobs:
+            if job.status != "pending":
+                continue
+            deps = [by_id[d] for d in job.deps]
+            if any(d.status in ("failed", "blocked") for d in deps):
+                job.status = "blocked"
+                echo(f"[blocked] {job.id}: a job it needs failed")
+                continue
+            if all(finished(d) for d in deps) and len(running) < sweep.workers:
+                job.status = "running"
+                job.attempts += 1
+                started[job.id] = time.perf_counter()
+                running[backend.submit(job, _argv_for_attempt(job))] = job
+        if not running:
+            break
+        for handle, code in backend.wait(list(running), timeout=1.0):
+            job = running.pop(handle)
+            job.seconds += time.perf_counter() - started[job.id]
+            if code == 0 and job.complete():
+                job.status = "done"
+            elif job.attempts <= retries:
+                job.status = "pending"
+                echo(f"[retry]   {job.id} failed (exit {code}); attempt {job.attempts + 1}, log {job.log}")
+                continue
+            else:
+                job.status = "failed"
+            n_done = sum(finished(j) for j in sweep.jobs)
+            elapsed = time.perf_counter() - t0
+            echo(f"[{job.status:<7}] {job.id} in {job.seconds:.0f} s  ({n_done}/{total} complete, "
+                 f"{elapsed / 60:.1f} min)" + (f"; log {job.log}" if job.status == "failed" else ""))  # fmt: skip
+
+
+def run_sweep(
+    config: Path,
+    *,
+    seeds: Sequence[int] | None = None,
+    scale: float = 1.0,
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    retries: int = 1,
+    out: Path | None = None,
+    report: Path | None = None,
+    dry_run: bool = False,
+    echo: Callable[[str], None] = print,
+    runner: Runner | None = None,
+    command: str | None = None,
+) -> Sweep:
+    """Expand, run and report a sweep; raises RptError naming the failed jobs."""
+    n_workers = workers or min(2, os.cpu_count() or 1)
+    sweep = expand(config, seeds, scale, n_workers, out, report)
+    check_existing_runs(sweep)
+    if dry_run:
+        for job in sweep.jobs:
+            state = "complete" if job.complete() else "to run"
+            echo(f"{job.id:<32} {state:<9} after [{', '.join(job.deps)}]  rpt {' '.join(job.argv)}")
+        return sweep
+    if backend not in ("local", "ray"):
+        raise RptError(f"unknown --backend '{backend}'; choices: local, ray")
+    sweep.out.mkdir(parents=True, exist_ok=True)
+    cwd = Path.cwd()
+    engine: Backend = (LocalBackend(n_workers, cwd, runner or local_runner) if backend == "local"
+                       else RayBackend(n_workers, cwd, address))  # fmt: skip
+    t0 = time.perf_counter()
+    try:
+        execute(sweep, engine, retries=retries, echo=echo)
+    finally:
+        engine.close()
+    # The report, over every run whose evaluations completed.
+    evaluated = [r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))]
+    report_status = "not run (no evaluated run)"
+    if evaluated:
+        log = sweep.out / "logs" / "report.log"
+        argv = ["report", *map(str, evaluated), "--out", str(sweep.report_dir), "--force"]
+        code = (runner or local_runner)(argv, log, cwd)
+        report_status = "done" if code == 0 else f"failed (exit {code}; log {log})"
+        echo(f"[{'done' if code == 0 else 'failed':<7}] report -> {sweep.report_dir}")
+    wall = time.perf_counter() - t0
+    record = {
+        "command": command,
+        "config": str(config),
+        "seeds": list(sweep.seeds),
+        "scale": scale,
+        "timesteps_per_policy": _scaled(sweep.protocol.timesteps, scale),
+        "backend": backend,
+        "workers": n_workers,
+        "wall_seconds": round(wall, 1),
+        "report": report_status,
+        "jobs": [
+            {"id": j.id, "status": j.status, "attempts": j.attempts, "seconds": round(j.seconds, 1), "log": str(j.log)}
+            for j in sweep.jobs
+        ],
+    }
+    tmp = sweep.out / ".sweep.json.tmp"
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    os.replace(tmp, sweep.out / "sweep.json")
+    failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
+    if failed or not report_status == "done":
+        names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"
+        raise RptError(f"sweep incomplete after {wall / 60:.1f} min: {names}; logs in {sweep.out / 'logs'}; "
+                       "run the same command again to retry")  # fmt: skip
+    return sweep

@@ -1,0 +1,222 @@
+"""`rpt sweep`: job expansion and dependency order, skipping complete jobs, resuming an interrupted training,
+retrying and reporting failures, and the Ray backend giving the same result files as the local one."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+
+from rpt_cli.errors import RptError
+from rpt_cli.sweep import LocalBackend, execute, expand, parse_seeds, run_sweep
+
+TINY = """
+[train]
+num_envs = 4
+
+[ddqn]
+random_steps = 40
+learning_starts = 150
+buffer_size = 400
+
+[eval]
+episodes = 3
+num_envs = 8
+
+[sweep]
+methods = {methods}
+partner = "ddqn"
+seeds = [0]
+timesteps = 600
+checkpoint_every = 300
+eval_every = 300
+eval_episodes = 3
+curve_episodes = 2
+crossplay = true
+crossplay_episodes = 2
+out = "{out}"
+"""
+
+
+def tiny_config(tmp_path: Path, methods: Sequence[str] = ("ippo",), name: str = "sweep") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(TINY.format(methods=json.dumps(list(methods)), out=tmp_path / name))
+    return path
+
+
+def test_parse_seeds() -> None:
+    assert parse_seeds("0-4") == (0, 1, 2, 3, 4)
+    assert parse_seeds("0,2,7") == (0, 2, 7) and parse_seeds("3") == (3,)
+    for bad in ("a", "4-1", "1,1", "-1"):
+        with pytest.raises(RptError):
+            parse_seeds(bad)
+
+
+def test_expansion_and_dependency_order(tmp_path: Path) -> None:
+    cfg = tiny_config(tmp_path, ("ippo", "rpt"))
+    sweep = expand(cfg, seeds=(0, 1), scale=0.5, workers=2)
+    ids = [j.id for j in sweep.jobs]
+    runs = ["ddqn_seed0", "ippo_seed0", "ippo_seed1", "rpt_seed0", "rpt_seed1"]
+    assert ids[:5] == [f"train:{r}" for r in runs]  # the partner first: it is the longest
+    for r in runs:
+        assert f"eval:{r}" in ids
+    for r in runs[1:]:
+        assert f"zsc:{r}" in ids and f"zsc-curve:{r}" in ids
+    assert "zsc:ddqn_seed0" not in ids and ids[-1] == "crossplay"
+    assert len(ids) == 5 + 5 + 2 * 4 + 1
+    position = {j: i for i, j in enumerate(ids)}
+    for job in sweep.jobs:
+        for dep in job.deps:
+            assert position[dep] < position[job.id], (dep, job.id)
+    zsc = next(j for j in sweep.jobs if j.id == "zsc:rpt_seed1")
+    assert set(zsc.deps) == {"train:rpt_seed1", "train:ddqn_seed0"}
+    train = next(j for j in sweep.jobs if j.id == "train:rpt_seed1")
+    # --scale halves the budget and the intervals; two workers run single-process trainings.
+    argv = train.argv
+    assert argv[argv.index("--timesteps") + 1] == "300" and argv[argv.index("--checkpoint-every") + 1] == "150"
+    assert argv[argv.index("--learner-processes") + 1] == "0"
+
+
+def test_protocol_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[sweep]\nmethods = ["ipo"]\n')
+    with pytest.raises(RptError, match="did you mean 'ippo'"):
+        expand(bad)
+    bad.write_text("[sweep]\nseed = [0]\n")
+    with pytest.raises(RptError, match="did you mean 'seeds'"):
+        expand(bad)
+    bad.write_text("[train]\n")
+    with pytest.raises(RptError, match="no \\[sweep\\] table"):
+        expand(bad)
+    with pytest.raises(RptError, match="--scale"):
+        expand(tiny_config(tmp_path), scale=0)
+
+
+def fake_runner(fail: dict[str, int]):  # type: ignore[no-untyped-def]
+    """Completes a job by creating its outputs, except for the first fail[job] attempts of a job."""
+    calls: dict[str, int] = {}
+
+    def run(argv: Sequence[str], log: Path, cwd: Path) -> int:
+        job = log.stem
+        calls[job] = calls.get(job, 0) + 1
+        if calls[job] <= fail.get(job, 0):
+            return 1
+        for out in outputs[job]:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text("")
+        return 0
+
+    outputs: dict[str, list[Path]] = {}
+    return run, calls, outputs
+
+
+def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
+    sweep = expand(tiny_config(tmp_path), workers=2)
+    runner, calls, outputs = fake_runner({"eval_ippo_seed0": 1, "train_ddqn_seed0": 5})
+    for job in sweep.jobs:
+        assert job.log is not None
+        outputs[job.log.stem] = job.outputs
+    lines: list[str] = []
+    execute(sweep, LocalBackend(2, tmp_path, runner), retries=1, echo=lines.append)
+    status = {j.id: j for j in sweep.jobs}
+    # A job failing once is retried and completes.
+    assert status["eval:ippo_seed0"].status == "done" and status["eval:ippo_seed0"].attempts == 2
+    # A job failing every time is tried 1 + retries times, reported, and what needs it is not started.
+    assert status["train:ddqn_seed0"].status == "failed" and calls["train_ddqn_seed0"] == 2
+    for blocked in ("eval:ddqn_seed0", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay"):
+        assert status[blocked].status == "blocked", blocked
+        assert blocked.replace(":", "_") not in calls
+    assert status["train:ippo_seed0"].status == "done"
+    assert any(line.startswith("[retry]") and "eval:ippo_seed0" in line for line in lines)
+    assert any(line.startswith("[failed") and "train:ddqn_seed0" in line for line in lines)
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("sweep")
+    cfg = tiny_config(root, name="local")
+    run_sweep(cfg, workers=2, echo=lambda _: None)
+    return root / "local"
+
+
+def test_local_sweep_end_to_end_and_skip(local_sweep: Path) -> None:
+    record = json.loads((local_sweep / "sweep.json").read_text())
+    assert {j["status"] for j in record["jobs"]} == {"done"} and record["report"] == "done"
+    for f in ("results.csv", "comparisons.csv", "report.md", "bars_stochastic.png", "training_curves.png"):
+        assert (local_sweep / "report" / f).is_file(), f
+    assert (local_sweep / "crossplay" / "crossplay_matrix.csv").is_file()
+    assert (local_sweep / "ippo_seed0" / "eval" / "over_training_zsc_ddqn_all_stochastic.csv").is_file()
+    # Started again: every job is complete and skipped; nothing is retrained.
+    done_mtime = (local_sweep / "ippo_seed0" / "DONE").stat().st_mtime_ns
+    sweep = run_sweep(local_sweep.parent / "local.toml", workers=2, echo=lambda _: None)
+    assert {j.status for j in sweep.jobs} == {"skipped (complete)"}
+    assert (local_sweep / "ippo_seed0" / "DONE").stat().st_mtime_ns == done_mtime
+
+
+def test_retry_argv(tmp_path: Path) -> None:
+    """A training job whose folder has a checkpoint resumes; one with a config but no checkpoint restarts."""
+    from rpt_cli.sweep import _argv_for_attempt
+
+    sweep = expand(tiny_config(tmp_path))
+    job = next(j for j in sweep.jobs if j.id == "train:ippo_seed0")
+    assert _argv_for_attempt(job) == job.argv
+    assert job.run is not None
+    job.run.mkdir(parents=True)
+    (job.run / "config.toml").write_text("")
+    assert _argv_for_attempt(job) == [*job.argv, "--force"]
+    (job.run / "checkpoints" / "step_0000000300").mkdir(parents=True)
+    (job.run / "checkpoints" / "step_0000000300" / "loop_state.pkl").write_bytes(b"")
+    assert _argv_for_attempt(job) == ["train", "--resume", "--out", str(job.run), "--no-progress"]
+
+
+@pytest.mark.slow
+def test_interrupted_training_is_resumed(local_sweep: Path, tmp_path: Path) -> None:
+    import shutil
+
+    cfg = tiny_config(tmp_path, name="again")
+    out = tmp_path / "again"
+    shutil.copytree(local_sweep, out)
+    # As if killed after its first checkpoint: no DONE, learners or summary, later checkpoints gone.
+    run = out / "ippo_seed0"
+    for name in ("DONE", "summary.json"):
+        (run / name).unlink()
+    shutil.rmtree(run / "learners")
+    shutil.rmtree(run / "eval")
+    for ckpt in sorted((run / "checkpoints").glob("step_*"))[1:]:
+        shutil.rmtree(ckpt)
+    sweep = run_sweep(cfg, workers=2, echo=lambda _: None)
+    status = {j.id: j.status for j in sweep.jobs}
+    assert status["train:ippo_seed0"] == "done" and status["train:ddqn_seed0"] == "skipped (complete)"
+    log = (out / "logs" / "train_ippo_seed0.log").read_text()
+    assert f"$ rpt train --resume --out {run}" in log
+    assert (run / "episodes.csv").read_bytes() == (local_sweep / "ippo_seed0" / "episodes.csv").read_bytes()
+
+
+def test_existing_run_with_other_settings_is_refused(local_sweep: Path) -> None:
+    with pytest.raises(
+        RptError, match=r"holds a ddqn run \(seed 0, 600 steps/policy\), not the sweep's ddqn seed 0 at 1,200"
+    ):
+        run_sweep(local_sweep.parent / "local.toml", scale=2.0, echo=lambda _: None)
+
+
+def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    cfg = tiny_config(tmp_path, name="ray")
+    run_sweep(cfg, workers=2, backend="ray", echo=lambda _: None)
+    out = tmp_path / "ray"
+    assert {j["status"] for j in json.loads((out / "sweep.json").read_text())["jobs"]} == {"done"}
+    same = [
+        "ddqn_seed0/episodes.csv",
+        "ippo_seed0/episodes.csv",
+        "ippo_seed0/eval_during_training.csv",
+        "ippo_seed0/eval/selfplay_stochastic.csv",
+        "ippo_seed0/eval/zsc_ddqn_all_stochastic.csv",
+        "ippo_seed0/eval/over_training_zsc_ddqn_all_stochastic.csv",
+        "crossplay/crossplay_matrix.csv",
+        "report/results.csv",
+        "report/comparisons.csv",
+    ]
+    for rel in same:
+        assert (out / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
