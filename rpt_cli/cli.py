@@ -399,15 +399,23 @@ def main() -> None:
         # ValueError: validation errors from the env and configs (ScenarioError is one).
         if _DEBUG:
             raise
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        code = int(getattr(exc, "exit_code", 2))
+        typer.echo(f"{'error: ' if code == 2 else ''}{exc}", err=True)
+        sys.exit(code)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
     except OSError as exc:
         if _DEBUG:
             raise
-        typer.echo(f"error: {exc.strerror or exc}: {exc.filename or ''} (run with --debug for the traceback)", err=True)
+        import errno
+
+        where = f" {exc.filename}" if exc.filename else ""
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            typer.echo(f"error: no space to write{where} ({exc.strerror}): free disk space or choose another --out; "
+                       "files written before are intact", err=True)  # fmt: skip
+        else:
+            typer.echo(f"error: {exc.strerror or exc}:{where} (run with --debug for the traceback)", err=True)
         sys.exit(1)
     except Exception as exc:
         message = _usage_error(exc)

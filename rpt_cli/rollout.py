@@ -113,6 +113,7 @@ class RolloutLoop:
                 actions[k][idx] = acts[off : off + idx.size]
                 off += idx.size
         st = self.env.step(actions)
+        self._check_finite(st)
         if self.training:
             for mid, parts in self._groups:
                 policy = self.team.members[mid].policy
@@ -157,6 +158,23 @@ class RolloutLoop:
             self.member_of[ended] = self._member_ids(fresh)
             self._groups = self._group()
         return records
+
+    def _check_finite(self, st: Any) -> None:
+        """A NaN/inf from the env stops training before it reaches a learner's buffer or a checkpoint."""
+        bad = None
+        if not np.isfinite(st.rewards).all():
+            k = int(np.flatnonzero(~np.isfinite(st.rewards).all(axis=0))[0])
+            bad = f"reward for {self.env.slots[k]}"
+        else:
+            for k, (obs, nxt) in enumerate(zip(st.obs, st.next_obs, strict=True)):
+                if not (np.isfinite(obs).all() and np.isfinite(nxt).all()):
+                    bad = f"observation for {self.env.slots[k]}"
+                    break
+        if bad is not None:
+            raise RptError(
+                f"the env returned a non-finite (NaN/inf) {bad} at env step {self.env_steps + self.n:,}; training "
+                "stopped and the last checkpoint is intact; fix the env"
+            )
 
     def _update(self) -> None:
         for mid, _ in self._groups:

@@ -22,6 +22,7 @@ import os
 import pickle
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -36,7 +37,7 @@ import torch
 
 from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import CURVE_COLUMNS
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
@@ -103,11 +104,66 @@ def versions(cfg: TrainConfig) -> dict[str, Any]:
     return out
 
 
+LOCK_FILE = ".rpt.lock"
+
+
+class RunLock:
+    """One writer per run folder: an exclusive ``flock`` on ``<out>/.rpt.lock`` for the whole run. The kernel
+    drops it when the process ends, however it ends, so a killed run never leaves a stale lock."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.created = False
+        self._file: Any = None
+
+    def __enter__(self) -> RunLock:
+        import fcntl
+
+        if self.out.exists() and not self.out.is_dir():
+            raise RptError(f"--out {self.out} exists and is not a folder")
+        if not self.out.exists():
+            try:
+                self.out.mkdir(parents=True)
+            except OSError as exc:
+                raise RptError(f"cannot create run folder {self.out}: {exc.strerror}; choose another --out") from None
+            self.created = True
+        path = self.out / LOCK_FILE
+        try:
+            self._file = open(path, "a+")
+        except OSError as exc:
+            raise RptError(f"cannot write to run folder {self.out}: {exc.strerror}; choose another --out") from None
+        try:
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._file.seek(0)
+            pid = self._file.read().strip() or "?"
+            self._file.close()
+            raise RptError(
+                f"run folder {self.out} is in use by another rpt process (pid {pid}); wait for it to finish or "
+                "choose another --out"
+            ) from None
+        self._file.seek(0)
+        self._file.truncate()
+        self._file.write(f"{os.getpid()}\n")
+        self._file.flush()
+        return self
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        if self._file is not None:
+            self._file.close()
+        # A folder this run created and left with nothing but the lock (it failed before writing) goes away.
+        if self.created and exc_type is not None:
+            leftovers = [p for p in self.out.iterdir() if p.name != LOCK_FILE]
+            if not leftovers:
+                (self.out / LOCK_FILE).unlink(missing_ok=True)
+                self.out.rmdir()
+
+
 def prepare_run_folder(out: Path, force: bool) -> None:
     """Refuse to mix two runs: an existing run folder is only replaced with force."""
     if out.exists() and not out.is_dir():
         raise RptError(f"--out {out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
         if not force:
             state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
             raise RptError(f"{out} already holds {state}; choose another --out or pass --force to replace it")
@@ -299,6 +355,15 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
             raise RptError(f"{out} holds a finished run; nothing to resume")
         if cfg.env:
             raise RptError("--resume works for HeMAC runs; runs on --env module:factory cannot be checkpointed")
+    elif out.exists() and out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()) and not cfg.force:
+        state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
+        hint = "pass --force to replace it" if (out / "DONE").exists() else "resume it with --resume or pass --force"
+        raise RptError(f"{out} already holds {state}; choose another --out or {hint}")
+    with RunLock(out):
+        return _run_locked(cfg, progress, command)
+
+
+def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainResult:
     # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads). Set before any learner
     # exists: the orthogonal weight initialisation's last bits depend on the thread count.
     torch.set_num_threads(cfg.torch_threads)
@@ -340,15 +405,16 @@ def _train(
         (out / "versions.json").write_text(json.dumps(versions(cfg), indent=2) + "\n")
         (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
         (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
-    else:
-        with open(out / "command.txt", "a") as f:
-            f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
         restore_checkpoint(ckpt, team, loop, device, pool)
+    if cfg.resume:
+        # Recorded once the checkpoint has loaded: a refused resume leaves the folder as it was.
+        with open(out / "command.txt", "a") as f:
+            f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
     csv_path = out / "episodes.csv"
     if ckpt is not None and csv_path.is_file():
         _truncate_csv(csv_path, loop.episodes)
@@ -379,35 +445,56 @@ def _train(
         eval_file.flush()
         last_eval = loop.env_steps
 
-    with open(csv_path, "a" if appending else "w", newline="") as fcsv, _Progress(progress, budget, team) as bar:
-        writer = csv.writer(fcsv)
-        if not appending:
-            writer.writerow(episode_columns(team))
-        bar.update(loop.env_steps, recent)
-        if loop.env_steps >= next_eval:
-            periodic_eval()
-            next_eval += cfg.eval_every
-        while loop.env_steps < budget:
-            for rec in loop.step():
-                writer.writerow(episode_row(rec, team))
-                recent.append(rec.team_return)
-            # An evaluation that falls due with a checkpoint is made first, so the checkpoint covers it.
+    try:
+        with (
+            open(csv_path, "a" if appending else "w", newline="") as fcsv,
+            _Progress(progress, budget, team) as bar,
+            _StopSignals() as stop,
+        ):
+            writer = csv.writer(fcsv)
+            if not appending:
+                writer.writerow(episode_columns(team))
+            bar.update(loop.env_steps, recent)
             if loop.env_steps >= next_eval:
                 periodic_eval()
-                while next_eval <= loop.env_steps:
-                    next_eval += cfg.eval_every
-            if loop.env_steps >= next_ckpt:
-                fcsv.flush()
-                os.fsync(fcsv.fileno())
-                write_checkpoint(out, team, loop)
-                next_ckpt += every
-            bar.update(loop.env_steps, recent)
-        fcsv.flush()
-    if eval_file is not None:
-        if last_eval != loop.env_steps:
-            periodic_eval()
-        os.fsync(eval_file.fileno())
-        eval_file.close()
+                next_eval += cfg.eval_every
+            while loop.env_steps < budget:
+                for rec in loop.step():
+                    writer.writerow(episode_row(rec, team))
+                    recent.append(rec.team_return)
+                if stop.requested:
+                    # Between two steps the loop is at a clean cut: checkpoint it and leave.
+                    fcsv.flush()
+                    os.fsync(fcsv.fileno())
+                    if eval_file is not None:
+                        eval_file.flush()
+                        eval_file.close()
+                    bar.__exit__(None)
+                    write_checkpoint(out, team, loop)
+                    raise TrainingInterrupted(
+                        f"{stop.requested} at env step {loop.env_steps:,}: checkpoint saved; continue with: "
+                        f"rpt train --resume --out {out}"
+                    )
+                # An evaluation that falls due with a checkpoint is made first, so the checkpoint covers it.
+                if loop.env_steps >= next_eval:
+                    periodic_eval()
+                    while next_eval <= loop.env_steps:
+                        next_eval += cfg.eval_every
+                if loop.env_steps >= next_ckpt:
+                    fcsv.flush()
+                    os.fsync(fcsv.fileno())
+                    write_checkpoint(out, team, loop)
+                    next_ckpt += every
+                bar.update(loop.env_steps, recent)
+            fcsv.flush()
+        if eval_file is not None:
+            if last_eval != loop.env_steps:
+                periodic_eval()
+            os.fsync(eval_file.fileno())
+            eval_file.close()
+    finally:
+        if eval_file is not None and not eval_file.closed:
+            eval_file.close()
     save_team(team, out / "learners")
     seconds = time.perf_counter() - t0
     summary = {
@@ -423,6 +510,32 @@ def _train(
     return TrainResult(out, loop.env_steps, loop.episodes, seconds)
 
 
+class _StopSignals:
+    """Ctrl-C (SIGINT) or SIGTERM asks the training loop to stop at the next step boundary, where it saves a
+    checkpoint; a second Ctrl-C stops at once."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.requested is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = "interrupted" if signum == signal.SIGINT else "terminated"
+
+    def __enter__(self) -> _StopSignals:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
 class _Progress:
     """A rich progress bar: env steps, per-learner agent steps, recent team return, ETA."""
 
@@ -431,6 +544,7 @@ class _Progress:
         self.total = total
         self.team = team
         self._last = 0.0
+        self._closed = False
 
     def __enter__(self) -> _Progress:
         if self.enabled:
@@ -463,5 +577,6 @@ class _Progress:
         self.progress.update(self.task, completed=min(steps, self.total), info=f"{ret} | {learners}{more}")
 
     def __exit__(self, *exc: object) -> None:
-        if self.enabled:
+        if self.enabled and not self._closed:
+            self._closed = True
             self.progress.__exit__(None, None, None)

@@ -8,8 +8,10 @@ per step for all copies), and :class:`ParallelVecEnv` over N instances of any Pe
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -113,14 +115,29 @@ class HeMACVecEnv:
 
 
 def load_factory(spec: str) -> Callable[[], Any]:
-    """'package.module:function' -> the function (it must return a PettingZoo ParallelEnv)."""
+    """'package.module:function' or 'path/to/file.py:function' -> the function (it must return a PettingZoo
+    ParallelEnv)."""
     if ":" not in spec:
         raise RptError(f"--env must look like 'module:factory', got '{spec}'")
-    mod_name, _, attr = spec.partition(":")
-    try:
-        module = importlib.import_module(mod_name)
-    except ImportError as exc:
-        raise RptError(f"cannot import module '{mod_name}' for --env: {exc}") from None
+    mod_name, _, attr = spec.rpartition(":")
+    if mod_name.endswith(".py"):
+        # A file path: 'my_envs/foo.py:make'.
+        path = Path(mod_name)
+        if not path.is_file():
+            raise RptError(f"--env file {path} does not exist")
+        file_spec = importlib.util.spec_from_file_location(path.stem, path)
+        if file_spec is None or file_spec.loader is None:
+            raise RptError(f"cannot load {path} for --env")
+        module = importlib.util.module_from_spec(file_spec)
+        try:
+            file_spec.loader.exec_module(module)
+        except Exception as exc:
+            raise RptError(f"importing {path} for --env failed: {type(exc).__name__}: {exc}") from None
+    else:
+        try:
+            module = importlib.import_module(mod_name)
+        except ImportError as exc:
+            raise RptError(f"cannot import module '{mod_name}' for --env: {exc}") from None
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise RptError(f"module '{mod_name}' has no callable '{attr}' for --env")

@@ -357,6 +357,17 @@ class Learner(abc.ABC):
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         """Evaluation actions: no storage, normaliser frozen, training RNG untouched."""
 
+    def _check_finite(self, stats: dict[str, float]) -> None:
+        """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint)."""
+        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
+        if not bad and all(bool(torch.isfinite(p).all()) for p in self._model.policy.parameters()):
+            return
+        what = f"the {bad[0]}" if bad else "a weight"
+        raise RptError(
+            f"{self._describe()}: {what} became NaN/inf at update {self._n_updates}; training stopped and the last "
+            "checkpoint is intact (try a lower learning_rate or max_grad_norm, or check the env's rewards)"
+        )
+
     def seed_eval(self, seed: int) -> None:
         """Restart the evaluation generators (those ``predict`` samples from) at ``seed``, so an evaluation is
         repeatable whatever was evaluated before. Training generators are untouched."""

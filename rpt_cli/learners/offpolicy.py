@@ -350,6 +350,7 @@ class OffPolicyLearner(Learner):
         }
         if losses:
             stats["loss"] = float(np.mean(losses))
+            self._check_finite(stats)
         return stats
 
     def seed_eval(self, seed: int) -> None:

@@ -299,6 +299,7 @@ class OnPolicyLearner(Learner):
         self._policy.set_training_mode(False)
         self._n_updates += 1
         stats.update(n_samples=float(n), agent_steps=float(self._agent_steps), n_updates=float(self._n_updates))
+        self._check_finite(stats)
         return stats
 
     def _take_rollout(self) -> tuple[_Chunk, GaeResult]:

@@ -27,8 +27,10 @@ def _worker(conn: Connection, torch_threads: int) -> None:
     from rpt_cli.learners.base import Learner
     from rpt_cli.learners.hparams import make_learner
 
-    # Ctrl-C goes to the whole process group; the training process handles it and closes the pool.
+    # Ctrl-C and a scheduler's SIGTERM go to the whole process group; the training process handles them (it
+    # checkpoints through these workers, then closes the pool). A worker whose parent is gone exits on EOF.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     torch.set_num_threads(torch_threads)
     learners: dict[int, Any] = {}
     failure: str | None = None
