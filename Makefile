@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train reproduce reproduce-full clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -51,6 +51,9 @@ bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, R
 	$(BIN)/python experiments/bench/bench_train.py
 
 bench: bench-env bench-train ## Every benchmark
+
+fuzz: $(STAMP) ## Random fuzzing of every preset and both action modes (~1 min): exceptions, NaN, bad actions
+	$(BIN)/python experiments/fuzz_env.py --strict
 
 reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 3 seeds (~1 h on 2 cores) -> experiments/results/reproduce
 	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-2 --out runs/reproduce --report experiments/results/reproduce

@@ -128,3 +128,14 @@ def test_bad_input(
 
 def test_at_least_25_cases() -> None:
     assert len(CASES) >= 25 and len({c[0] for c in CASES}) == len(CASES)
+
+
+def test_debug_shows_the_traceback(capsys: pytest.CaptureFixture[str]) -> None:
+    old = sys.argv
+    sys.argv = ["rpt", "--debug", "train", "--method", "ipo"]
+    try:
+        with pytest.raises(Exception, match="unknown method 'ipo'"):
+            cli.main()
+    finally:
+        sys.argv = old
+        cli._DEBUG = False

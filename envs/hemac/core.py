@@ -267,19 +267,27 @@ class HeMACCore:
         )
         return self._obs_o, self._obs_d
 
+    @staticmethod
+    def _discrete(acts: np.ndarray, who: str) -> np.ndarray:
+        """Integer actions in 0..4; floats only when they hold whole numbers; NaN, complex and others refused."""
+        if acts.dtype.kind == "b" or acts.dtype.kind not in "iuf":
+            raise ValueError(f"{who} actions must be integers in 0..4, got an array of {acts.dtype}")
+        if acts.dtype.kind == "f":
+            if not np.all(np.isfinite(acts)) or not np.all(np.equal(np.mod(acts, 1), 0)):
+                raise ValueError(f"{who} actions must be integers in 0..4, got non-integral or non-finite values")
+            acts = acts.astype(np.int64)
+        if acts.size and (acts.min() < 0 or acts.max() > 4):
+            raise ValueError(f"{who} actions must be in 0..4, got values in [{acts.min()}, {acts.max()}]")
+        return acts
+
     def drone_actions_to_commands(self, drone_actions: npt.ArrayLike) -> FloatArray:
         """(N, n_drones) discrete or (N, n_drones, 3) continuous actions -> (vx, vy, recharge) commands."""
         acts = np.asarray(drone_actions)
         n, nd = self.num_envs, self.n_drones
         if self.config.drone_discrete_actions:
-            acts = acts.reshape(n, nd)
-            if acts.dtype.kind not in "iu":
-                if not np.all(np.equal(np.mod(acts, 1), 0)):
-                    raise ValueError("discrete drone actions must be integers in 0..4")
-                acts = acts.astype(np.int64)
-            if acts.size and (acts.min() < 0 or acts.max() > 4):
-                raise ValueError(f"discrete drone actions must be in 0..4, got values in [{acts.min()}, {acts.max()}]")
-            return DRONE_ACTION_TABLE[acts]
+            return DRONE_ACTION_TABLE[self._discrete(acts.reshape(n, nd), "discrete drone")]
+        if acts.dtype.kind not in "iuf":
+            raise ValueError(f"continuous drone actions must be real numbers, got an array of {acts.dtype}")
         acts = acts.reshape(n, nd, 3).astype(np.float64)
         if not np.all(np.isfinite(acts)):
             raise ValueError("continuous drone actions must be finite")
@@ -299,10 +307,7 @@ class HeMACCore:
         n = self.num_envs
         oa = np.asarray(observer_actions)
         if self.n_observers:
-            oa = oa.reshape(n, self.n_observers)
-            if oa.size and (oa.min() < 0 or oa.max() > 4):
-                raise ValueError(f"observer actions must be in 0..4, got values in [{oa.min()}, {oa.max()}]")
-            self._observer_act[:] = oa
+            self._observer_act[:] = self._discrete(oa.reshape(n, self.n_observers), "observer")
         self._drone_act[:] = self.drone_actions_to_commands(drone_actions)
         K.step_many(  # type: ignore[call-arg]
             self._observer_act, self._drone_act, auto_reset, *self._state(), self._rewards, self._captures,

@@ -105,7 +105,18 @@ class HeMACParallelEnv(ParallelEnv[AgentID, np.ndarray, Any]):
 
     def _check_action(self, agent: AgentID, action: Any) -> None:
         space = self._act_spaces[agent]
-        if not space.contains(np.asarray(action, dtype=space.dtype) if isinstance(space, spaces.Box) else action):
+        if isinstance(space, spaces.Box):
+            try:
+                raw = np.asarray(action)
+            except ValueError:
+                raw = None  # ragged nesting
+            if raw is None or raw.dtype.kind not in "iuf" or raw.shape != space.shape:
+                raise ValueError(f"action {action!r} for {agent} is outside its action space {space}")
+            with np.errstate(over="ignore"):
+                ok = bool(np.all(np.isfinite(raw))) and space.contains(raw.astype(space.dtype))
+        else:
+            ok = space.contains(action)
+        if not ok:
             raise ValueError(f"action {action!r} for {agent} is outside its action space {space}")
 
     def step(self, actions: dict[AgentID, Any]) -> tuple[
