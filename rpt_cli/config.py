@@ -230,7 +230,7 @@ class EvalDefaults:
     partner_seed: int = 0
     partner_deterministic: bool = True
     slots: str = "all"
-    num_envs: int = 64
+    num_envs: int = 256
 
     def __post_init__(self) -> None:
         for name in ("episodes", "num_envs"):
