@@ -154,7 +154,11 @@ class Sweep:
         return Path(self.protocol.report) if self.protocol.report else self.out / "report"
 
     def run_folders(self) -> list[Path]:
-        runs = [self.out / f"{m}_seed{s}" for m in self.protocol.methods for s in self.seeds]
+        """The partner first, then the methods, the longest to train first (RPT trains pool-size x the steps,
+        DQN-family learners make a gradient step per transition), so the longest jobs do not start last."""
+        cost = {"rpt": 0, "ddqn": 1, "dqn": 1}
+        methods = sorted(self.protocol.methods, key=lambda m: cost.get(m, 2))
+        runs = [self.out / f"{m}_seed{s}" for m in methods for s in self.seeds]
         return [self.partner_run, *(r for r in runs if r != self.partner_run)]
 
 
@@ -370,6 +374,7 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
                 job.attempts += 1
                 started[job.id] = time.perf_counter()
                 running[backend.submit(job, _argv_for_attempt(job))] = job
+                echo(f"[start  ] {job.id}" + (f" (attempt {job.attempts})" if job.attempts > 1 else ""))
         if not running:
             break
         for handle, code in backend.wait(list(running), timeout=1.0):

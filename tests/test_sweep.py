@@ -58,8 +58,8 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     cfg = tiny_config(tmp_path, ("ippo", "rpt"))
     sweep = expand(cfg, seeds=(0, 1), scale=0.5, workers=2)
     ids = [j.id for j in sweep.jobs]
-    runs = ["ddqn_seed0", "ippo_seed0", "ippo_seed1", "rpt_seed0", "rpt_seed1"]
-    assert ids[:5] == [f"train:{r}" for r in runs]  # the partner first: it is the longest
+    runs = ["ddqn_seed0", "rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
+    assert ids[:5] == [f"train:{r}" for r in runs]  # the longest to train first: the partner, then RPT
     for r in runs:
         assert f"eval:{r}" in ids
     for r in runs[1:]:
