@@ -190,6 +190,21 @@ def _curve(
     typer.echo(f"wrote {path} (+ .json)")
 
 
+def _eval_settings(
+    config: Path | None, episodes: int | None, seed: int | None, deterministic: bool | None
+) -> tuple[Any, int, int, bool]:
+    """The [eval] defaults, with the command line's values over them."""
+    from rpt_cli.config import load_eval_defaults
+
+    d = load_eval_defaults(config)
+    return (
+        d,
+        episodes or d.episodes,
+        d.seed if seed is None else seed,
+        d.deterministic if deterministic is None else deterministic,
+    )
+
+
 RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
 EpisodesOpt = Annotated[int | None, typer.Option(help="Evaluation episodes (default: [eval] episodes).", min=1)]
 SeedOpt = Annotated[int | None, typer.Option(help="First episode seed; episode j uses seed + j.", min=0)]
@@ -221,12 +236,9 @@ def eval_cmd(
     force: ForceOpt = False,
 ) -> None:
     """Self-play evaluation of a run's target policies on fixed episode seeds; writes a per-episode CSV."""
-    from rpt_cli.config import load_eval_defaults
     from rpt_cli.evaluate import default_eval_path, eval_meta, load_team, refuse_overwrite, selfplay, write_eval
 
-    d = load_eval_defaults(config)
-    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
-    det = d.deterministic if deterministic is None else deterministic
+    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
     if checkpoint == "all":
         _curve(run, "selfplay", episodes, seed, det, None, True, "all", out, force, d.num_envs)
         return
@@ -264,7 +276,6 @@ def zsc_cmd(
     force: ForceOpt = False,
 ) -> None:
     """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy."""
-    from rpt_cli.config import load_eval_defaults
     from rpt_cli.evaluate import (
         default_eval_path,
         eval_meta,
@@ -276,9 +287,7 @@ def zsc_cmd(
         zsc,
     )
 
-    d = load_eval_defaults(config)
-    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
-    det = d.deterministic if deterministic is None else deterministic
+    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
     pdet = d.partner_deterministic if partner_deterministic is None else partner_deterministic
     spec, which = partner or d.partner, slots or d.slots
     team = load_team(run, None if checkpoint == "all" and (run / "DONE").exists() else
@@ -313,12 +322,9 @@ def crossplay(
     force: ForceOpt = False,
 ) -> None:
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
-    from rpt_cli.config import load_eval_defaults
     from rpt_cli.crossplay import run_crossplay
 
-    d = load_eval_defaults(config)
-    episodes, seed = episodes or d.episodes, d.seed if seed is None else seed
-    det = d.deterministic if deterministic is None else deterministic
+    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
     result = run_crossplay(runs, out, episodes=episodes, seed=seed, deterministic=det, force=force,
                            num_envs=d.num_envs, command=_command_line())  # fmt: skip
     typer.echo(result)

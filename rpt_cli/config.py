@@ -107,6 +107,15 @@ _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
 NONE = "none"
 
 
+def check_keys(keys: Any, known: Any, where: str) -> None:
+    """Refuse an unknown key with the closest known one as a suggestion."""
+    for key in keys:
+        if key not in known:
+            near = difflib.get_close_matches(key, sorted(known), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise RptError(f"{where}: unknown key '{key}'{hint}")
+
+
 def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
     cls = ALGO_SECTIONS[name]
     base = cls(double=True) if name == "ddqn" else cls()
@@ -249,11 +258,7 @@ def load_eval_defaults(path: Path | None = None) -> EvalDefaults:
     known = {f.name for f in dataclasses.fields(EvalDefaults)}
     for src in [PAPER_TOML, *([path] if path else [])]:
         table = read_toml(src).get("eval", {})
-        for key in table:
-            if key not in known:
-                near = difflib.get_close_matches(key, sorted(known), n=1)
-                hint = f"; did you mean '{near[0]}'?" if near else ""
-                raise RptError(f"{src}: unknown key '{key}' in [eval]{hint}")
+        check_keys(table, known, f"{src} [eval]")
         values.update(table)
     try:
         return EvalDefaults(**values)

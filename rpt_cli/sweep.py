@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
-import difflib
 import json
 import os
 import subprocess
@@ -36,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from rpt_cli.config import load_eval_defaults, read_toml
+from rpt_cli.config import check_keys, load_eval_defaults, read_toml
 from rpt_cli.errors import RptError
 
 #: (argv, log file, working directory) -> exit code.
@@ -84,12 +83,7 @@ def load_protocol(path: Path) -> SweepProtocol:
     table = read_toml(path).get("sweep")
     if not isinstance(table, dict):
         raise RptError(f"{path} has no [sweep] table; see experiments/paper.toml for one")
-    known = {f.name for f in dataclasses.fields(SweepProtocol)}
-    for key in table:
-        if key not in known:
-            near = difflib.get_close_matches(key, sorted(known), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise RptError(f"{path}: unknown key '{key}' in [sweep]{hint}")
+    check_keys(table, {f.name for f in dataclasses.fields(SweepProtocol)}, f"{path} [sweep]")
     values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     try:
         return SweepProtocol(**values)

@@ -202,7 +202,6 @@ def test_existing_run_with_other_settings_is_refused(local_sweep: Path) -> None:
 
 
 def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) -> None:
-    pytest.importorskip("ray")
     cfg = tiny_config(tmp_path, name="ray")
     run_sweep(cfg, workers=2, backend="ray", echo=lambda _: None)
     out = tmp_path / "ray"
