@@ -76,6 +76,9 @@ class RunInfo:
     curves: list[Path] = field(default_factory=list)
     """eval/over_training_*.csv: evaluations of the run's checkpoints (rpt eval/zsc --checkpoint all)."""
 
+    def __post_init__(self) -> None:
+        self.label = self.label or self.method
+
 
 @dataclass
 class Condition:
