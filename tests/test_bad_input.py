@@ -14,7 +14,7 @@ from rpt_cli import cli
 from rpt_cli.config import load_train_config
 from rpt_cli.train import run
 
-# (id, command line with {placeholders}, files to create first {name: text}, expected stderr (regex), exit code)
+# (id, command line with {tmp} and run-folder fields, files to create first {name: text}, expected stderr (regex), exit code)
 CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("unknown method", "train --method ipo --out {tmp}/o", {}, r"unknown method 'ipo'; did you mean 'ippo'\?", 2),
     ("unknown scripted policy", "train --method scripted:gredy --out {tmp}/o", {},
