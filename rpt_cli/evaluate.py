@@ -449,17 +449,13 @@ def over_training(
 
 
 def default_curve_path(run: Path, condition: str, deterministic: bool, partner: str | None, slots: str) -> Path:
-    mode = "deterministic" if deterministic else "stochastic"
-    stem = f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
-    return Path(run) / EVAL_DIR / f"over_training_{stem}.csv"
+    """``RUN/eval/over_training_<stem>.csv``."""
+    return Path(run) / EVAL_DIR / f"over_training_{eval_stem(condition, deterministic, partner, slots)}.csv"
 
 
 def write_curve(df: pd.DataFrame, meta: dict[str, Any], csv_path: Path, force: bool = False) -> tuple[Path, Path]:
-    json_path = csv_path.with_suffix(".json")
-    refuse_overwrite([csv_path, json_path], force)
-    write_atomic(csv_path, df.to_csv(index=False))
-    write_atomic(json_path, json.dumps({"kind": "rpt-eval-curve", **meta}, indent=2, default=str) + "\n")
-    return csv_path, json_path
+    """An evaluation-over-training CSV and its sidecar (``kind`` rpt-eval-curve)."""
+    return write_eval(df, {"kind": "rpt-eval-curve", **meta}, csv_path, force)
 
 
 # ---------------------------------------------------------------------------------------------- output files
@@ -470,13 +466,18 @@ def label_for(spec: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", spec).strip("-")
 
 
+def eval_stem(condition: str, deterministic: bool, partner: str | None = None, slots: str = "all") -> str:
+    """The name an evaluation's files share: ``selfplay_<mode>`` or ``zsc_<partner>_<slots>_<mode>``."""
+    mode = "deterministic" if deterministic else "stochastic"
+    return f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
+
+
 def default_eval_path(
     team: TeamPolicies, condition: str, deterministic: bool, partner: str | None = None, slots: str = "all"
 ) -> Path:
     """``RUN/eval/selfplay_<mode>[@checkpoint].csv`` or ``RUN/eval/zsc_<partner>_<slots>_<mode>[@checkpoint].csv``."""
     assert team.run is not None
-    mode = "deterministic" if deterministic else "stochastic"
-    stem = f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
+    stem = eval_stem(condition, deterministic, partner, slots)
     if team.checkpoint:
         stem += f"@{team.checkpoint}"
     return team.run / EVAL_DIR / f"{stem}.csv"

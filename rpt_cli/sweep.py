@@ -37,6 +37,7 @@ from typing import Any, Protocol
 
 from rpt_cli.config import check_keys, load_eval_defaults, read_toml
 from rpt_cli.errors import RptError
+from rpt_cli.evaluate import eval_stem
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -178,7 +179,6 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     # Two jobs side by side use the two cores better than one job with learner processes.
     processes = "0" if workers > 1 else "-1"
     partner = sweep.partner_run
-    mode = "deterministic" if ev.deterministic else "stochastic"
     jobs: list[Job] = []
     for run in sweep.run_folders():
         method, seed = run.name.rsplit("_seed", 1)
@@ -189,7 +189,7 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     for run in sweep.run_folders():
         train_id = f"train:{run.name}"
         ev_dir = run / "eval"
-        sp = ev_dir / f"selfplay_{mode}.csv"
+        sp = ev_dir / f"{eval_stem('selfplay', ev.deterministic)}.csv"
         eval_argv = [
             "eval",
             str(run),
@@ -203,12 +203,12 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
         jobs.append(Job(f"eval:{run.name}", eval_argv, [train_id], [sp, sp.with_suffix(".json")]))
         if run == partner:
             continue
-        z = ev_dir / f"zsc_{proto.partner}_all_{mode}.csv"
+        z = ev_dir / f"{eval_stem('zsc', ev.deterministic, proto.partner)}.csv"
         zargs = ["--partner", proto.partner, "--partner-run", str(partner), "--config", str(config)]
         deps = [train_id, f"train:{partner.name}"]
         jobs.append(Job(f"zsc:{run.name}", ["zsc", str(run), *zargs, "--episodes", str(proto.eval_episodes),
                         "--out", str(z)], deps, [z, z.with_suffix(".json")]))  # fmt: skip
-        c = ev_dir / f"over_training_zsc_{proto.partner}_all_{mode}.csv"
+        c = ev_dir / f"over_training_{eval_stem('zsc', ev.deterministic, proto.partner)}.csv"
         jobs.append(Job(f"zsc-curve:{run.name}", ["zsc", str(run), *zargs, "--checkpoint", "all", "--episodes",
                         str(proto.curve_episodes), "--out", str(c)], deps, [c, c.with_suffix(".json")]))  # fmt: skip
     runs = sweep.run_folders()
