@@ -340,12 +340,16 @@ def report(
         bool, typer.Option(help="Add the scripted baselines (random, brake-circle, greedy) on the same episodes.")
     ] = True,
     window: Annotated[int, typer.Option(help="Moving-average window of the training curves (episodes).", min=1)] = 100,
+    crossplay: Annotated[
+        Path | None, typer.Option(help="An rpt crossplay output folder to add to the report (tables, heatmap).")
+    ] = None,
     force: ForceOpt = False,
 ) -> None:
     """Result tables with seeds, CIs and pairwise tests, and the training/evaluation plots, from evaluated runs."""
     from rpt_cli.report import build_report
 
-    typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line()))
+    typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line(),
+                            crossplay=crossplay))  # fmt: skip
 
 
 @app.command()

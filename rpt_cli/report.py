@@ -19,11 +19,14 @@ Files written into the output folder::
     results.csv / results.md     per condition, mode, (swapped slot) and method or baseline: seeds, episodes,
                                  mean, std, SE, 95% CI, IQM across seeds and across episodes, median
     comparisons.csv              every pair: difference, CIs, paired and unpaired tests, effect sizes, verdict
+    zsc_gap.csv                  per ZSC condition and method: ZSC minus self-play on the same episodes, tests
     report.md                    the tables with their caveats and the plots
     training_curves.png          team return vs target-policy agent steps (moving average), seeds as a band
     eval_over_training.png       periodic evaluations (self-play, ZSC) vs target-policy agent steps
     bars_<mode>.png              self-play and ZSC means with 95% CIs (Tables 1-2), baselines hatched
     bars_zsc_slots_<mode>.png    ZSC per swapped slot
+    crossplay*.csv, .png         with ``crossplay=DIR`` (``rpt report --crossplay DIR``): the cross-play tables
+                                 and heatmap of ``rpt crossplay``, copied, and their section in report.md
     report.json                  inputs, command, versions
 """
 
@@ -31,6 +34,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
+import shutil
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -59,7 +64,8 @@ from rpt_cli.evaluate import versions as package_versions
 BASELINES = ("random", "brake-circle", "greedy")
 METHOD_ORDER = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 ALPHA = 0.05
-REPORT_FILES = ("results.csv", "results.md", "comparisons.csv", "report.md", "report.json")
+REPORT_FILES = ("results.csv", "results.md", "comparisons.csv", "zsc_gap.csv", "report.md", "report.json")
+CROSSPLAY_COPIED = ("crossplay.csv", "crossplay_matrix.csv", "crossplay_split.csv", "crossplay.png")
 
 
 @dataclass
@@ -303,6 +309,76 @@ def build_tables(
     return pd.DataFrame(rows), pd.DataFrame(comps)
 
 
+def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]) -> pd.DataFrame:
+    """Per ZSC condition and method (or baseline): ZSC minus self-play of the same policies on the same episodes.
+
+    The gap is what swapping the partner into one slot costs a team (negative) or gives it. Episode j of both
+    evaluations starts from the same environment seed, so the gap is paired episode by episode: the paired t and
+    Wilcoxon tests and the bootstrap CI are over episodes (per episode, the mean over seeds). With two seeds or
+    more, the paired t over seed means (one gap per seed) is the test, as seeds are the unit of replication. Holm's
+    correction runs over the rows of each ZSC condition.
+    """
+    from rpt_cli.stats import holm, paired_comparison
+
+    def frames(ci: int, cond: Condition) -> dict[str, list[tuple[int, pd.DataFrame]]]:
+        out: dict[str, list[tuple[int, pd.DataFrame]]] = {}
+        for info, df, _ in cond.runs:
+            out.setdefault(info.label, []).append((info.seed, df))
+        for name, df in baselines.get(ci, {}).items():
+            out[name] = [(0, df)]
+        return out
+
+    selfplay_of = {c.mode: (i, c) for i, c in enumerate(conditions) if c.kind == "selfplay"}
+    rows: list[dict[str, Any]] = []
+    for zi, zc in enumerate(conditions):
+        if zc.kind != "zsc" or zc.mode not in selfplay_of:
+            continue
+        si, sc = selfplay_of[zc.mode]
+        sp, zs = frames(si, sc), frames(zi, zc)
+        labels = sorted((lab for lab in zs if lab in sp and not lab.startswith("scripted:")), key=_method_key)
+        labels += [lab for lab in zs if lab in sp and lab.startswith("scripted:")]
+        group: list[dict[str, Any]] = []
+        for label in labels:
+            s_by_seed, z_by_seed = dict(sp[label]), dict(zs[label])
+            seeds = sorted(set(s_by_seed) & set(z_by_seed))
+            pairs = [(s_by_seed[k], z_by_seed[k]) for k in seeds]
+            if not pairs:
+                continue
+            es = _episode_means([(k, s) for k, (s, _) in zip(seeds, pairs, strict=True)])
+            ez = _episode_means([(k, z) for k, (_, z) in zip(seeds, pairs, strict=True)])
+            row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label,
+                                   "kind": "baseline" if label.startswith("scripted:") else "method",
+                                   "seeds": len(seeds)}  # fmt: skip
+            seed_gaps = [float(z["team_return"].mean() - s["team_return"].mean()) for s, z in pairs]
+            row.update({"self_play": float(np.mean([s["team_return"].mean() for s, _ in pairs])),
+                        "zsc": float(np.mean([z["team_return"].mean() for _, z in pairs])),
+                        "gap": float(np.mean(seed_gaps)),
+                        "seed_gaps": " ".join(f"{g:.2f}" for g in seed_gaps)})  # fmt: skip
+            if es is not None and ez is not None and es.index.equals(ez.index) and len(es) >= 2:
+                pc = paired_comparison(ez.to_numpy(), es.to_numpy())
+                row.update({"episodes_paired": pc.n, "gap_ci_low": pc.ci_low, "gap_ci_high": pc.ci_high,
+                            "p_paired_t": pc.p_t, "p_wilcoxon": pc.p_wilcoxon, "d_z": pc.d_z})  # fmt: skip
+            if len(pairs) >= 2:
+                ps = paired_comparison([z["team_return"].mean() for _, z in pairs],
+                                       [s["team_return"].mean() for s, _ in pairs])  # fmt: skip
+                row.update({"p_seeds": ps.p_t, "unit": "seeds (paired t over seed means)", "p": ps.p_t})
+            elif "p_paired_t" in row:
+                row.update({"unit": "episodes (paired t)", "p": row["p_paired_t"]})
+            else:
+                row.update({"unit": "none (different episodes)", "p": np.nan})
+            group.append(row)
+        for r, p_adj in zip(group, holm([r["p"] for r in group]) if group else [], strict=True):
+            r["p_holm"] = p_adj
+            if not np.isfinite(p_adj):
+                r["verdict"] = "not testable"
+            elif p_adj >= ALPHA:
+                r["verdict"] = "no significant gap"
+            else:
+                r["verdict"] = f"ZSC {'lower' if r['gap'] < 0 else 'higher'} (p_holm={p_adj:.3g})"
+        rows += group
+    return pd.DataFrame(rows)
+
+
 def _episode_means(runs: list[tuple[int, pd.DataFrame]]) -> pd.Series | None:
     """Per episode seed, the mean over seeds (None when the seeds were evaluated on different episodes)."""
     frames = [d.set_index("episode_seed")["team_return"] for _, d in runs]
@@ -374,10 +450,12 @@ def build_report(
     window: int = 100,
     force: bool = False,
     command: str | None = None,
+    crossplay: Path | None = None,
 ) -> str:
     """Write the report files; returns a short text summary."""
     from rpt_cli.plots import label_colors, plot_bars, plot_eval_over_training, plot_training_curves
 
+    xp_meta, xp_md = read_crossplay(crossplay) if crossplay is not None else (None, None)
     infos = load_runs(runs)
     conditions = collect_conditions(infos)
     if not conditions:
@@ -386,13 +464,20 @@ def build_report(
         )
     modes = sorted({c.mode for c in conditions})
     planned = [out / f for f in REPORT_FILES] + [out / f"bars_{m}.png" for m in modes]
+    if crossplay is not None:
+        planned += [out / f for f in CROSSPLAY_COPIED]
     refuse_overwrite(planned, force)
     scenario = infos[0].scenario
     base = {i: _baseline_frames(c, scenario) for i, c in enumerate(conditions)} if baselines else {}
     results, comps = build_tables(conditions, base)
+    gaps = zsc_gaps(conditions, base)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "results.csv", results.to_csv(index=False))
     write_atomic(out / "comparisons.csv", comps.to_csv(index=False))
+    if not gaps.empty:
+        write_atomic(out / "zsc_gap.csv", gaps.to_csv(index=False))
+    else:
+        (out / "zsc_gap.csv").unlink(missing_ok=True)  # a --force rerun leaves no stale table
 
     seeds_of = {m: sorted(i.seed for i in infos if i.label == m) for m in {i.label for i in infos}}
     budgets = {m: sorted({_budget(i) for i in infos if i.label == m}) for m in seeds_of}
@@ -434,7 +519,10 @@ def build_report(
                       note=caveat_runs, colors=colors)  # fmt: skip
             plots.append(f"bars_zsc_slots_{mode}.png")
 
-    md = _markdown(conditions, results, comps, caveat_runs, plots, command)
+    md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps)
+    if crossplay is not None and xp_meta is not None and xp_md is not None:
+        copy_crossplay(crossplay, out)
+        md += "\n" + _crossplay_markdown(xp_meta, xp_md, {str(i.path.resolve()) for i in infos})
     write_atomic(out / "results.md", _results_markdown(results))
     write_atomic(out / "report.md", md)
     meta = {
@@ -442,6 +530,7 @@ def build_report(
         "evaluations": [m["_path"] for c in conditions for _, _, m in c.runs],
         "baselines": baselines,
         "window": window,
+        "crossplay": str(crossplay.resolve()) if crossplay is not None else None,
         "command": command,
         "versions": package_versions(),
     }
@@ -452,6 +541,52 @@ def build_report(
                      f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}]  seeds {r['seeds']}, "
                      f"episodes {r['episodes']}")  # fmt: skip
     return "\n".join(lines)
+
+
+def read_crossplay(folder: Path) -> tuple[dict[str, Any], str]:
+    """The metadata and Markdown of an ``rpt crossplay`` output folder; a one-line error if it is not one."""
+    meta_path = folder / "crossplay.json"
+    missing = [f for f in ("crossplay.json", "crossplay.md", *CROSSPLAY_COPIED) if not (folder / f).is_file()]
+    if missing:
+        raise RptError(f"{folder} is not a complete rpt crossplay folder (no {missing[0]}); make it with "
+                       f"rpt crossplay RUN... --out {folder}")  # fmt: skip
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as exc:
+        raise RptError(f"cannot read {meta_path}: {exc}") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("runs"), list):
+        raise RptError(f"{meta_path} is not an rpt crossplay record (no list of runs)")
+    return meta, (folder / "crossplay.md").read_text()
+
+
+def copy_crossplay(folder: Path, out: Path) -> None:
+    """Copy the cross-play tables and heatmap into the report folder, each by an atomic rename."""
+    for name in CROSSPLAY_COPIED:
+        dest = out / name
+        tmp = dest.with_name(f".{name}.tmp")
+        try:
+            shutil.copyfile(folder / name, tmp)
+            os.replace(tmp, dest)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise RptError(f"cannot write {dest}: {exc.strerror}") from None
+
+
+def _crossplay_markdown(meta: dict[str, Any], md: str, report_runs: set[str]) -> str:
+    """The cross-play section of report.md: ``rpt crossplay``'s Markdown one heading level down."""
+    lines = md.splitlines()
+    body = [("#" + ln if ln.startswith("#") else ln) for ln in lines[1:]]  # drop its title, demote the rest
+    while body and not body[0].strip():
+        body.pop(0)
+    parts = ["## Cross-play", ""]
+    if meta.get("command"):
+        parts += [f"Command: `{meta['command']}`", ""]
+    runs = {str(r) for r in meta["runs"]}
+    if runs != report_runs:
+        parts += [f"Its runs are not this report's: {len(runs & report_runs)} of its {len(runs)} runs are among "
+                  f"the report's {len(report_runs)}.", ""]  # fmt: skip
+    parts += [*body, "", "![crossplay.png](crossplay.png)", ""]
+    return "\n".join(parts)
 
 
 def _baseline_mean(results: pd.DataFrame, condition: str, label: str) -> float | None:
@@ -479,6 +614,7 @@ def _markdown(
     caveat_runs: str,
     plots: Sequence[str],
     command: str | None,
+    gaps: pd.DataFrame | None = None,
 ) -> str:
     parts = ["# rpt report", ""]
     if command:
@@ -511,6 +647,16 @@ def _markdown(
                                     "p_paired_t", "p_wilcoxon", "d_z", "p_welch", "p_mwu", "hedges_g", "unit",
                                     "p_holm", "verdict") if k in c.columns]  # fmt: skip
                 parts += ["Pairwise comparisons (a - b):", "", markdown_table(c[cols], floatfmt=".3g"), ""]
+    if gaps is not None and not gaps.empty:
+        parts += ["## ZSC gap: ZSC minus self-play of the same policies", "",
+                  "Negative: the partner in one slot costs the team. Paired over the same episode seeds; with two "
+                  "seeds or more the test is the paired t over seed means (seed_gaps). Holm over each condition's "
+                  "rows.", ""]  # fmt: skip
+        for (gcond, gmode), g in gaps.groupby(["condition", "mode"], sort=False):
+            cols = [k for k in ("label", "seeds", "self_play", "zsc", "gap", "gap_ci_low", "gap_ci_high",
+                                "seed_gaps", "p_paired_t", "p_wilcoxon", "p_seeds", "unit", "p_holm", "verdict")
+                    if k in g.columns]  # fmt: skip
+            parts += [f"### {gcond}, {gmode} actions", "", markdown_table(g[cols], floatfmt=".3g"), ""]
     if plots:
         parts += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     return "\n".join(parts)

@@ -388,6 +388,83 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
                  f"{elapsed / 60:.1f} min)" + (f"; log {job.log}" if job.status == "failed" else ""))  # fmt: skip
 
 
+def read_record(path: Path) -> dict[str, Any] | None:
+    """The record an earlier invocation left in ``sweep.json``; None when there is none or it is unreadable."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def sweep_record(
+    sweep: Sweep,
+    previous: dict[str, Any] | None,
+    *,
+    command: str | None,
+    backend: str,
+    wall: float,
+    started: str,
+    report_status: str,
+) -> dict[str, Any]:
+    """``sweep.json``: this invocation's jobs and times, with the history of earlier invocations on the same folder.
+
+    A study finished over several invocations (stopped, resumed) keeps every invocation's wall time, and each job
+    its seconds over all of them, so the record gives the study's whole cost, not just the last part's.
+    """
+    history: list[dict[str, Any]] = []
+    earlier: dict[str, float] = {}
+    if previous is not None:
+        history = [h for h in previous.get("invocations", []) if isinstance(h, dict)]
+        if not history and "wall_seconds" in previous:  # a record from before invocations were kept
+            history = [{k: previous.get(k) for k in ("command", "wall_seconds", "report")}]
+        for j in previous.get("jobs", []):
+            if isinstance(j, dict) and "id" in j:
+                earlier[str(j["id"])] = float(j.get("seconds_total", j.get("seconds", 0.0)) or 0.0)
+    ran = [j for j in sweep.jobs if j.attempts > 0]
+    this = {
+        "started": started,
+        "command": command,
+        "wall_seconds": round(wall, 1),
+        "jobs_run": [j.id for j in ran],
+        "jobs_skipped": sum(j.status.startswith("skipped") for j in sweep.jobs),
+        "report": report_status,
+    }
+    invocations = [*history, this]
+    return {
+        "command": command,
+        "config": str(sweep.config),
+        "seeds": list(sweep.seeds),
+        "scale": sweep.scale,
+        "timesteps_per_policy": _scaled(sweep.protocol.timesteps, sweep.scale),
+        "backend": backend,
+        "workers": sweep.workers,
+        "wall_seconds": round(wall, 1),
+        "wall_seconds_total": round(sum(float(h.get("wall_seconds") or 0.0) for h in invocations), 1),
+        "report": report_status,
+        "invocations": invocations,
+        "jobs": [_job_record(j, earlier.get(j.id, 0.0)) for j in sweep.jobs],
+    }
+
+
+def _job_record(job: Job, earlier_seconds: float) -> dict[str, Any]:
+    return {
+        "id": job.id,
+        "status": job.status,
+        "attempts": job.attempts,
+        "seconds": round(job.seconds, 1),
+        "seconds_total": round(job.seconds + earlier_seconds, 1),
+        "log": str(job.log),
+    }
+
+
+def _write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def run_sweep(
     config: Path,
     *,
@@ -417,41 +494,44 @@ def run_sweep(
         raise RptError(f"unknown --backend '{backend}'; choices: local, ray")
     sweep.out.mkdir(parents=True, exist_ok=True)
     cwd = Path.cwd()
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     engine: Backend = (LocalBackend(n_workers, cwd, runner or local_runner) if backend == "local"
                        else RayBackend(n_workers, cwd, address))  # fmt: skip
     t0 = time.perf_counter()
     try:
         execute(sweep, engine, retries=retries, echo=echo)
+    except KeyboardInterrupt:
+        # Training jobs got the same SIGINT and save a checkpoint; keep the record of what ran, then stop.
+        for job in sweep.jobs:
+            if job.status == "running":
+                job.status = "interrupted"
+        record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
+                              wall=time.perf_counter() - t0, started=started,
+                              report_status="not run (interrupted)")  # fmt: skip
+        _write_text(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
+        raise RptError("sweep interrupted; run the same command again to resume it") from None
     finally:
         engine.close()
-    # The report, over every run whose evaluations completed.
+    # The report, over every run whose evaluations completed, with the cross-play matrix when it is made.
     evaluated = [r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))]
     report_status = "not run (no evaluated run)"
     if evaluated:
         log = sweep.out / "logs" / "report.log"
         argv = ["report", *map(str, evaluated), "--out", str(sweep.report_dir), "--force"]
+        xp = next((j for j in sweep.jobs if j.id == "crossplay"), None)
+        if xp is not None and xp.complete():
+            argv += ["--crossplay", str(xp.outputs[0].parent)]
         code = (runner or local_runner)(argv, log, cwd)
         report_status = "done" if code == 0 else f"failed (exit {code}; log {log})"
         echo(f"[{'done' if code == 0 else 'failed':<7}] report -> {sweep.report_dir}")
     wall = time.perf_counter() - t0
-    record = {
-        "command": command,
-        "config": str(config),
-        "seeds": list(sweep.seeds),
-        "scale": scale,
-        "timesteps_per_policy": _scaled(sweep.protocol.timesteps, scale),
-        "backend": backend,
-        "workers": n_workers,
-        "wall_seconds": round(wall, 1),
-        "report": report_status,
-        "jobs": [
-            {"id": j.id, "status": j.status, "attempts": j.attempts, "seconds": round(j.seconds, 1), "log": str(j.log)}
-            for j in sweep.jobs
-        ],
-    }
-    tmp = sweep.out / ".sweep.json.tmp"
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, sweep.out / "sweep.json")
+    record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
+                          wall=wall, started=started, report_status=report_status)  # fmt: skip
+    text = json.dumps(record, indent=2) + "\n"
+    _write_text(sweep.out / "sweep.json", text)
+    if report_status == "done":
+        # The report folder records how it was made.
+        _write_text(sweep.report_dir / "sweep.json", text)
     failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
     if failed or not report_status == "done":
         names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"

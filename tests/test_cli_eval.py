@@ -91,6 +91,22 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
     assert code == 0, err
     assert "ippo: self-play" in out and "rpt: self-play" in out
     assert pd.read_csv(tmp_path / "xp" / "crossplay_matrix.csv", index_col=0).shape == (2, 2)
+    # The report with the cross-play folder: its tables and heatmap copied, its section in report.md.
+    with_xp = tmp_path / "report_xp"
+    code, out, err = rpt(capsys, "report", *(str(runs / n) for n in targets), "--out", str(with_xp),
+                         "--crossplay", str(tmp_path / "xp"))  # fmt: skip
+    assert code == 0, err
+    for f in ("crossplay_matrix.csv", "crossplay_split.csv", "crossplay.csv", "crossplay.png"):
+        assert (with_xp / f).read_bytes() == (tmp_path / "xp" / f).read_bytes(), f
+    md = (with_xp / "report.md").read_text()
+    assert "## Cross-play" in md and "### Self-play vs cross-play" in md and "![crossplay.png](crossplay.png)" in md
+    assert "rpt crossplay" in md and "not this report's" in md  # its 2 runs of the report's 3
+    assert json.loads((with_xp / "report.json").read_text())["crossplay"] == str((tmp_path / "xp").resolve())
+    # A folder that is not a cross-play output is refused in one line, before anything is written.
+    code, _, err = rpt(capsys, "report", str(runs / "ippo_seed0"), "--out", str(tmp_path / "report_bad"),
+                       "--crossplay", str(report))  # fmt: skip
+    assert code == 2 and "not a complete rpt crossplay folder (no crossplay.json)" in err and err.count("\n") == 1
+    assert not (tmp_path / "report_bad").exists()
 
 
 def test_eval_refuses_to_overwrite(runs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

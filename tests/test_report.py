@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from envs.hemac.config import make_config
-from rpt_cli.report import Condition, RunInfo, build_tables
+from rpt_cli.report import Condition, RunInfo, build_tables, zsc_gaps
 
 SCENARIO = make_config("simple_fleet_2q2o")
 
@@ -90,3 +91,37 @@ def test_baselines_rows_and_zsc_slots() -> None:
     assert cond.name == "ZSC (ddqn, all slots)"
     row = comps.iloc[0]
     assert (row["a"], row["b"]) == ("ippo", "scripted:greedy") and row["diff"] == pytest.approx(25.0)
+
+
+def test_zsc_gap_against_hand_computed_values() -> None:
+    slots = ["drone_0", "observer_0", "drone_1"]
+    sp = condition("selfplay", [
+        ("ippo", 0, frame([10, 20, 30])), ("ippo", 1, frame([0, 10, 20])),
+        ("rpt", 0, frame([5, 5, 5])),
+    ])  # fmt: skip
+    z = condition("zsc", [
+        ("ippo", 0, frame([4, 14, 30], slots)), ("ippo", 1, frame([0, 4, 8], slots)),
+        ("rpt", 0, frame([6, 7, 5], slots)),
+    ])  # fmt: skip
+    base = {0: {"scripted:greedy": frame([1, 1, 1])}, 1: {"scripted:greedy": frame([1, 1, 1], slots)}}
+    gaps = zsc_gaps([sp, z], base).set_index("label")
+    assert list(gaps.index) == ["ippo", "rpt", "scripted:greedy"]
+    # ippo: seed 0 gaps (-6, -6, 0) -> -4; seed 1 gaps (0, -6, -12) -> -6; mean gap -5. Per episode over seeds:
+    # (-3, -6, -6): the paired t over episodes has mean -5, sd sqrt(3) -> t = -5 / (sqrt(3) / sqrt(3)) = -5.
+    ippo = gaps.loc["ippo"]
+    assert ippo["seeds"] == 2 and ippo["gap"] == pytest.approx(-5.0) and ippo["seed_gaps"] == "-4.00 -6.00"
+    assert ippo["self_play"] == pytest.approx(15.0) and ippo["zsc"] == pytest.approx(10.0)
+    assert ippo["p_paired_t"] == pytest.approx(2 * stats.t.sf(5.0, df=2))
+    # Two seeds: the test is the paired t over seed means, gaps (-4, -6): mean -5, sd sqrt(2) -> t = -5, df = 1.
+    assert ippo["unit"].startswith("seeds") and ippo["p_seeds"] == pytest.approx(2 * stats.t.sf(5.0, df=1))
+    # rpt, one seed: gaps (1, 2, 0) -> mean 1, sd 1 -> t = sqrt(3), over episodes.
+    rpt = gaps.loc["rpt"]
+    assert rpt["unit"] == "episodes (paired t)" and rpt["gap"] == pytest.approx(1.0)
+    assert rpt["p"] == pytest.approx(2 * stats.t.sf(math.sqrt(3), df=2))
+    # A baseline with the same play in both: a zero gap, p = 1.
+    assert gaps.loc["scripted:greedy", "gap"] == 0.0 and gaps.loc["scripted:greedy", "p"] == 1.0
+    # Holm over the three rows.
+    p = gaps["p"].to_numpy()
+    assert gaps["p_holm"].min() == pytest.approx(min(1.0, 3 * p.min()))
+    # ippo's p over 2 seeds is 0.126 and rpt's 0.225: none is significant.
+    assert set(gaps["verdict"]) == {"no significant gap"}

@@ -148,11 +148,56 @@ def test_local_sweep_end_to_end_and_skip(local_sweep: Path) -> None:
         assert (local_sweep / "report" / f).is_file(), f
     assert (local_sweep / "crossplay" / "crossplay_matrix.csv").is_file()
     assert (local_sweep / "ippo_seed0" / "eval" / "over_training_zsc_ddqn_all_stochastic.csv").is_file()
+    # The report has the cross-play matrix, and a copy of the sweep's record.
+    assert (local_sweep / "report" / "crossplay.png").is_file()
+    assert "## Cross-play" in (local_sweep / "report" / "report.md").read_text()
+    assert json.loads((local_sweep / "report" / "sweep.json").read_text()) == record
+    assert len(record["invocations"]) == 1 and record["wall_seconds_total"] == record["wall_seconds"]
     # Started again: every job is complete and skipped; nothing is retrained.
     done_mtime = (local_sweep / "ippo_seed0" / "DONE").stat().st_mtime_ns
     sweep = run_sweep(local_sweep.parent / "local.toml", workers=2, echo=lambda _: None)
     assert {j.status for j in sweep.jobs} == {"skipped (complete)"}
     assert (local_sweep / "ippo_seed0" / "DONE").stat().st_mtime_ns == done_mtime
+    # The record keeps both invocations, and each job its seconds over both.
+    again = json.loads((local_sweep / "sweep.json").read_text())
+    assert [len(i["jobs_run"]) for i in again["invocations"]] == [len(record["jobs"]), 0]
+    assert again["invocations"][1]["jobs_skipped"] == len(record["jobs"])
+    assert again["wall_seconds_total"] == pytest.approx(record["wall_seconds"] + again["wall_seconds"], abs=0.11)
+    for first, second in zip(record["jobs"], again["jobs"], strict=True):
+        assert second["seconds"] == 0.0 and second["seconds_total"] == first["seconds_total"] > 0
+
+
+def test_record_history_from_an_older_record(tmp_path: Path) -> None:
+    """A sweep.json without invocations (an older record) becomes the first entry of the history."""
+    from rpt_cli.sweep import sweep_record
+
+    sweep = expand(tiny_config(tmp_path))
+    old = {"command": "rpt sweep x", "wall_seconds": 100.0, "report": "done",
+           "jobs": [{"id": "train:ippo_seed0", "seconds": 40.0}]}  # fmt: skip
+    job = next(j for j in sweep.jobs if j.id == "train:ippo_seed0")
+    job.attempts, job.seconds, job.status = 1, 5.0, "done"
+    rec = sweep_record(sweep, old, command="rpt sweep y", backend="local", wall=10.0, started="t",
+                       report_status="done")  # fmt: skip
+    assert [i["wall_seconds"] for i in rec["invocations"]] == [100.0, 10.0] and rec["wall_seconds_total"] == 110.0
+    assert rec["invocations"][1]["jobs_run"] == ["train:ippo_seed0"]
+    by_id = {j["id"]: j for j in rec["jobs"]}
+    assert by_id["train:ippo_seed0"]["seconds_total"] == 45.0 and by_id["train:ddqn_seed0"]["seconds_total"] == 0.0
+
+
+def test_interrupted_sweep_keeps_its_record(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C during a sweep: a one-line error, and sweep.json says which jobs were cut off."""
+    import rpt_cli.sweep as sweep_mod
+
+    def interrupted(sweep: sweep_mod.Sweep, *args: object, **kwargs: object) -> None:
+        sweep.jobs[0].status, sweep.jobs[0].attempts = "running", 1
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_mod, "execute", interrupted)
+    cfg = tiny_config(tmp_path, name="cut")
+    with pytest.raises(RptError, match="sweep interrupted; run the same command again to resume it"):
+        run_sweep(cfg, workers=1, echo=lambda _: None)
+    record = json.loads((tmp_path / "cut" / "sweep.json").read_text())
+    assert record["jobs"][0]["status"] == "interrupted" and record["report"] == "not run (interrupted)"
 
 
 def test_retry_argv(tmp_path: Path) -> None:
