@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 from rpt_cli.config import check_keys, load_eval_defaults, read_toml
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import eval_stem
+from rpt_cli.evaluate import eval_stem, write_atomic
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -460,9 +460,7 @@ def _job_record(job: Job, earlier_seconds: float) -> dict[str, Any]:
 
 def _write_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_atomic(path, text)
 
 
 def run_sweep(
