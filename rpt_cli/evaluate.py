@@ -29,13 +29,16 @@ import pandas as pd
 
 from envs.hemac.config import ScenarioConfig, ScenarioError, make_config
 from envs.hemac.core import action_spaces, end_reason_name, observation_spaces
-from envs.hemac.episodes import Actor, EpisodeStats, run_team_episodes
-from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
+from envs.hemac.episodes import Actor, EpisodeStats, run_team_episodes, scripted_slot
+from envs.hemac.scripted import SCRIPTED_POLICIES
 from rpt_cli.errors import RptError
 from rpt_cli.learners import Learner
 from rpt_cli.vecenv import slot_role
 
 EVAL_DIR = "eval"
+#: A run's checkpoint folders, ``checkpoints/step_<env steps>/``; one is complete once its loop state is written.
+CHECKPOINTS = "checkpoints"
+LOOP_STATE = "loop_state.pkl"
 SLOT_CHOICES = ("all", "drones", "observers")
 #: Added to the evaluation seed for the generator that draws ZSC's swapped slots.
 _SWAP_STREAM = 0x5A5C
@@ -83,16 +86,10 @@ class TeamPolicies:
         """One actor per slot; learners' evaluation generators restart from ``seed`` (each learner once)."""
         seeded: set[int] = set()
         out: list[Actor] = []
-        core_obs, core_drn = action_spaces(self.scenario)
         for slot, target in zip(self.slots, self.targets, strict=True):
             if isinstance(target, str):
-                role = slot_role(slot)
-                index = int(slot.rsplit("_", 1)[1])
-                # The seeds envs.hemac.episodes.scripted_team gives, so a scripted team here plays exactly as
-                # the scripted baselines (experiments/baselines.py) do.
-                slot_seed = seed + 7919 * index if role == "observer" else seed + 104729 * (index + 1)
-                space = core_obs if role == "observer" else core_drn
-                out.append(make_scripted(target, role, self.scenario, space, seed=slot_seed, slot_index=index))
+                # Seeded as every scripted team is, so it plays exactly as the scripted baselines do.
+                out.append(scripted_slot(self.scenario, target, slot_role(slot), int(slot.rsplit("_", 1)[1]), seed))
             else:
                 if id(target) not in seeded:
                     target.seed_eval(seed)
@@ -121,6 +118,14 @@ def run_scenario(run: Path) -> tuple[ScenarioConfig, dict[str, Any], dict[str, A
     return scenario, overrides, train
 
 
+def checkpoint_names(run: Path) -> list[str]:
+    """The run's complete checkpoints, oldest first (step numbers are zero-padded, so names sort by step)."""
+    folder = Path(run) / CHECKPOINTS
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.glob("step_*") if (p / LOOP_STATE).is_file())
+
+
 def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | None]:
     if checkpoint is None:
         if not (run / "DONE").exists():
@@ -129,8 +134,8 @@ def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | 
                 "(or evaluate a checkpoint with --checkpoint latest)"
             )
         return run / "learners", None
-    folder = run / "checkpoints"
-    done = sorted(p.name for p in folder.glob("step_*") if (p / "loop_state.pkl").is_file()) if folder.is_dir() else []
+    folder = run / CHECKPOINTS
+    done = checkpoint_names(run)
     if not done:
         raise RptError(f"{run} has no complete checkpoint; train with --checkpoint-every N to make them")
     name = done[-1] if checkpoint == "latest" else checkpoint
@@ -404,14 +409,6 @@ def curve_row(
         env_steps, team.target_agent_steps, condition, partner, len(df), seed, det,
         round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4), round(s.ci_high, 4),
     ]  # fmt: skip
-
-
-def checkpoint_names(run: Path) -> list[str]:
-    """The run's complete checkpoints, oldest first."""
-    folder = Path(run) / "checkpoints"
-    if not folder.is_dir():
-        return []
-    return sorted(p.name for p in folder.glob("step_*") if (p / "loop_state.pkl").is_file())
 
 
 def over_training(

@@ -227,6 +227,23 @@ def _budget(info: RunInfo) -> str:
     return f"{per_policy:,} steps/policy" + (f" ({int(steps):,} env steps)" if steps else "")
 
 
+def _by_label(
+    cond: Condition, baselines: dict[str, pd.DataFrame]
+) -> tuple[dict[str, list[tuple[int, pd.DataFrame]]], dict[str, str], list[str]]:
+    """A condition's per-episode frames by label (a list of (seed, frame) each), every label's kind (method or
+    baseline), and the labels in table order: methods in the paper's order, then the baselines."""
+    by_label: dict[str, list[tuple[int, pd.DataFrame]]] = {}
+    for info, df, _ in cond.runs:
+        by_label.setdefault(info.label, []).append((info.seed, df))
+    kinds = dict.fromkeys(by_label, "method")
+    for name, df in baselines.items():
+        by_label[name] = [(0, df)]
+        kinds[name] = "baseline"
+    labels = sorted((lab for lab in by_label if kinds[lab] == "method"), key=_method_key)
+    labels += [lab for lab in by_label if kinds[lab] == "baseline"]
+    return by_label, kinds, labels
+
+
 def build_tables(
     conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -237,16 +254,7 @@ def build_tables(
     comps: list[dict[str, Any]] = []
     for ci, cond in enumerate(conditions):
         uniform = _common_episodes(cond)[2]
-        # label -> list of (seed, per-episode frame)
-        by_label: dict[str, list[tuple[int, pd.DataFrame]]] = {}
-        for info, df, _ in cond.runs:
-            by_label.setdefault(info.label, []).append((info.seed, df))
-        kinds = dict.fromkeys(by_label, "method")
-        for name, df in baselines.get(ci, {}).items():
-            by_label[name] = [(0, df)]
-            kinds[name] = "baseline"
-        labels = sorted((lab for lab in by_label if kinds[lab] == "method"), key=_method_key)
-        labels += [lab for lab in by_label if kinds[lab] == "baseline"]
+        by_label, kinds, labels = _by_label(cond, baselines.get(ci, {}))
         slot_values = ["any"]
         if cond.kind == "zsc":
             slot_values += sorted({s for runs in by_label.values() for _, df in runs for s in df["swapped_slot"]})
@@ -320,25 +328,16 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
     """
     from rpt_cli.stats import holm, paired_comparison
 
-    def frames(ci: int, cond: Condition) -> dict[str, list[tuple[int, pd.DataFrame]]]:
-        out: dict[str, list[tuple[int, pd.DataFrame]]] = {}
-        for info, df, _ in cond.runs:
-            out.setdefault(info.label, []).append((info.seed, df))
-        for name, df in baselines.get(ci, {}).items():
-            out[name] = [(0, df)]
-        return out
-
     selfplay_of = {c.mode: (i, c) for i, c in enumerate(conditions) if c.kind == "selfplay"}
     rows: list[dict[str, Any]] = []
     for zi, zc in enumerate(conditions):
         if zc.kind != "zsc" or zc.mode not in selfplay_of:
             continue
         si, sc = selfplay_of[zc.mode]
-        sp, zs = frames(si, sc), frames(zi, zc)
-        labels = sorted((lab for lab in zs if lab in sp and not lab.startswith("scripted:")), key=_method_key)
-        labels += [lab for lab in zs if lab in sp and lab.startswith("scripted:")]
+        sp = _by_label(sc, baselines.get(si, {}))[0]
+        zs, kinds, labels = _by_label(zc, baselines.get(zi, {}))
         group: list[dict[str, Any]] = []
-        for label in labels:
+        for label in (lab for lab in labels if lab in sp):
             s_by_seed, z_by_seed = dict(sp[label]), dict(zs[label])
             seeds = sorted(set(s_by_seed) & set(z_by_seed))
             pairs = [(s_by_seed[k], z_by_seed[k]) for k in seeds]
@@ -346,8 +345,7 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
                 continue
             es = _episode_means([(k, s) for k, (s, _) in zip(seeds, pairs, strict=True)])
             ez = _episode_means([(k, z) for k, (_, z) in zip(seeds, pairs, strict=True)])
-            row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label,
-                                   "kind": "baseline" if label.startswith("scripted:") else "method",
+            row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label, "kind": kinds[label],
                                    "seeds": len(seeds)}  # fmt: skip
             seed_gaps = [float(z["team_return"].mean() - s["team_return"].mean()) for s, z in pairs]
             row.update({"self_play": float(np.mean([s["team_return"].mean() for s, _ in pairs])),

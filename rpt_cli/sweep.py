@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 from rpt_cli.config import check_keys, load_eval_defaults, read_toml
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import eval_stem, write_atomic
+from rpt_cli.evaluate import checkpoint_names, eval_stem, write_atomic
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -331,8 +331,7 @@ class RayBackend:
 def _argv_for_attempt(job: Job) -> list[str]:
     """Training jobs resume from their last checkpoint once a previous attempt made one."""
     if job.run is not None and (job.run / "config.toml").is_file():
-        has_ckpt = any((p / "loop_state.pkl").is_file() for p in (job.run / "checkpoints").glob("step_*"))
-        if has_ckpt:
+        if checkpoint_names(job.run):
             return ["train", "--resume", "--out", str(job.run), "--no-progress"]
         return [*job.argv, "--force"]
     return job.argv
@@ -458,11 +457,6 @@ def _job_record(job: Job, earlier_seconds: float) -> dict[str, Any]:
     }
 
 
-def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, text)
-
-
 def run_sweep(
     config: Path,
     *,
@@ -506,7 +500,7 @@ def run_sweep(
         record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
                               wall=time.perf_counter() - t0, started=started,
                               report_status="not run (interrupted)")  # fmt: skip
-        _write_text(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
+        write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
         raise RptError("sweep interrupted; run the same command again to resume it") from None
     finally:
         engine.close()
@@ -526,10 +520,10 @@ def run_sweep(
     record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
                           wall=wall, started=started, report_status=report_status)  # fmt: skip
     text = json.dumps(record, indent=2) + "\n"
-    _write_text(sweep.out / "sweep.json", text)
+    write_atomic(sweep.out / "sweep.json", text)
     if report_status == "done":
         # The report folder records how it was made.
-        _write_text(sweep.report_dir / "sweep.json", text)
+        write_atomic(sweep.report_dir / "sweep.json", text)
     failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
     if failed or not report_status == "done":
         names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"

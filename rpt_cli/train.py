@@ -38,7 +38,7 @@ import torch
 from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
-from rpt_cli.evaluate import CURVE_COLUMNS
+from rpt_cli.evaluate import CHECKPOINTS, CURVE_COLUMNS, LOOP_STATE, checkpoint_names
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.team import Team, build_team, check_method, pool_size
@@ -272,10 +272,8 @@ class TrainingEvaluator:
         ]
 
 
-CHECKPOINTS = "checkpoints"
 #: Runs at least this long (env steps) use learner processes when learner_processes is -1 (auto).
 AUTO_PROCESSES_MIN_STEPS = 200_000
-LOOP_STATE = "loop_state.pkl"
 
 
 def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
@@ -299,9 +297,8 @@ def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
 
 
 def latest_checkpoint(out: Path) -> Path | None:
-    folder = out / CHECKPOINTS
-    done = sorted(p for p in folder.glob("step_*") if (p / LOOP_STATE).is_file()) if folder.is_dir() else []
-    return done[-1] if done else None
+    done = checkpoint_names(out)
+    return out / CHECKPOINTS / done[-1] if done else None
 
 
 def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, pool: Any = None) -> None:

@@ -38,15 +38,21 @@ class EpisodeStats(NamedTuple):
     """(episodes, n_agents) each agent's own return, agent order (observers, then drones)."""
 
 
+def scripted_slot(cfg: ScenarioConfig, name: str, role: str, index: int, seed: int = 0) -> ScriptedPolicy:
+    """The scripted policy ``name`` for the ``index``-th slot of ``role``, with that slot's own generator (the
+    seeding every scripted team uses, so scripted baselines play the same wherever they are built)."""
+    core_obs, core_drn = action_spaces(cfg)
+    if role == "observer":
+        return make_scripted(name, role, cfg, core_obs, seed=seed + 7919 * index, slot_index=index)
+    return make_scripted(name, role, cfg, core_drn, seed=seed + 104729 * (index + 1), slot_index=index)
+
+
 def scripted_team(
     cfg: ScenarioConfig, observer_policy: str, drone_policy: str, seed: int = 0
 ) -> tuple[list[ScriptedPolicy], list[ScriptedPolicy]]:
     """One scripted policy per slot (its own generator per slot)."""
-    core_obs, core_drn = action_spaces(cfg)
-    obs = [make_scripted(observer_policy, "observer", cfg, core_obs, seed=seed + 7919 * k, slot_index=k)
-           for k in range(cfg.n_observers)]  # fmt: skip
-    drn = [make_scripted(drone_policy, "drone", cfg, core_drn, seed=seed + 104729 * (k + 1), slot_index=k)
-           for k in range(cfg.n_drones)]  # fmt: skip
+    obs = [scripted_slot(cfg, observer_policy, "observer", k, seed) for k in range(cfg.n_observers)]
+    drn = [scripted_slot(cfg, drone_policy, "drone", k, seed) for k in range(cfg.n_drones)]
     return obs, drn
 
 
