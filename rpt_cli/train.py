@@ -159,14 +159,26 @@ class RunLock:
                 self.out.rmdir()
 
 
+def _holds_run(out: Path) -> bool:
+    return out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir())
+
+
+def refuse_existing_run(out: Path) -> None:
+    """An existing run folder is only replaced with force: say what it holds and how to go on."""
+    if (out / "DONE").exists():
+        raise RptError(f"{out} already holds a finished run; choose another --out or pass --force to replace it")
+    raise RptError(
+        f"{out} already holds an unfinished run; choose another --out or resume it with --resume or pass --force"
+    )
+
+
 def prepare_run_folder(out: Path, force: bool) -> None:
     """Refuse to mix two runs: an existing run folder is only replaced with force."""
     if out.exists() and not out.is_dir():
         raise RptError(f"--out {out} exists and is not a folder")
-    if out.exists() and any(p.name != LOCK_FILE for p in out.iterdir()):
+    if _holds_run(out):
         if not force:
-            state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
-            raise RptError(f"{out} already holds {state}; choose another --out or pass --force to replace it")
+            refuse_existing_run(out)
         for child in ("episodes.csv", "checkpoints", "learners", "DONE", "team.json", EVAL_DURING_TRAINING, "eval"):
             p = out / child
             if p.is_dir():
@@ -352,10 +364,8 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
             raise RptError(f"{out} holds a finished run; nothing to resume")
         if cfg.env:
             raise RptError("--resume works for HeMAC runs; runs on --env module:factory cannot be checkpointed")
-    elif out.exists() and out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()) and not cfg.force:
-        state = "a finished run" if (out / "DONE").exists() else "an unfinished run"
-        hint = "pass --force to replace it" if (out / "DONE").exists() else "resume it with --resume or pass --force"
-        raise RptError(f"{out} already holds {state}; choose another --out or {hint}")
+    elif _holds_run(out) and not cfg.force:
+        refuse_existing_run(out)  # before the lock and the team are made: a quick answer
     with RunLock(out):
         return _run_locked(cfg, progress, command)
 
