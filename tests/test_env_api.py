@@ -43,8 +43,11 @@ def test_parallel_api(scenario: str, overrides: dict[str, Any]) -> None:
     parallel_api_test(parallel_env(scenario, **overrides), num_cycles=1000)
 
 
-# Observers (11) and drones (9 + 2 Nd) are heterogeneous by design; the AEC checker warns about that.
+# Observers (11) and drones (9 + 2 Nd) are heterogeneous by design, and in continuous mode drones act in a Box
+# while observers keep Discrete(5); the AEC checker warns about both (about the actions since pettingzoo 1.28).
 @pytest.mark.filterwarnings("ignore:Agents have different observation space sizes:UserWarning")
+@pytest.mark.filterwarnings("ignore:The class of action spaces is different between two agents:UserWarning")
+@pytest.mark.filterwarnings("ignore:Agents have different action space sizes:UserWarning")
 @pytest.mark.filterwarnings("ignore:Observations are different shapes:UserWarning")
 @pytest.mark.parametrize(("scenario", "overrides"), API_CASES, ids=API_IDS)
 def test_aec_api(scenario: str, overrides: dict[str, Any]) -> None:
