@@ -67,7 +67,15 @@ def train(
         int | None, typer.Option(help="Env steps per trained policy (RPT: x pool size). Default 3,000,000.")
     ] = None,
     seed: Annotated[int | None, typer.Option(help="Run seed.")] = None,
-    num_envs: Annotated[int | None, typer.Option(help="Env copies stepped together.")] = None,
+    num_envs: Annotated[
+        int | None, typer.Option(help="Env copies stepped together (given, it replaces the copies --horizon derives).")
+    ] = None,
+    horizon: Annotated[
+        int | None,
+        typer.Option(
+            help="Consecutive own steps per stream between on-policy updates; derives the copies (0: use --num-envs)."
+        ),
+    ] = None,
     out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<method>_seed<seed>).")] = None,
     device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
     checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
@@ -110,6 +118,7 @@ def train(
             "timesteps": timesteps,
             "seed": seed,
             "num_envs": num_envs,
+            "horizon": horizon,
             "out": out,
             "device": device,
             "checkpoint_every": checkpoint_every,
@@ -160,7 +169,7 @@ def _curve(
     seed: int,
     det: bool,
     partner: Any,
-    pdet: bool,
+    pdet: bool | None,
     slots: str,
     out: Path | None,
     force: bool,

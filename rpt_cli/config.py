@@ -32,7 +32,11 @@ class TrainConfig:
     seed: int = 0
     """Run seed: env copies, rotation and every learner derive their generators from it."""
     num_envs: int = 64
-    """Env copies stepped together."""
+    """Env copies stepped together (derived from ``horizon`` when that is set)."""
+    horizon: int = 0
+    """Consecutive own steps per stream that each on-policy learner gets between two update cuts (its rollout of
+    ``n_steps`` transitions is spread over the streams it plays). When > 0, ``num_envs`` is derived so that every
+    method gets this horizon (see ``copies_for_horizon``); 0 keeps ``num_envs`` as given."""
     out: Path = Path("runs/ippo")
     """Run folder."""
     device: str = "cpu"
@@ -70,6 +74,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.timesteps, int) or self.timesteps < 1:
             raise RptError(f"timesteps must be a positive integer, got {self.timesteps!r}")
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 0:
+            raise RptError(f"horizon must be a non-negative integer, got {self.horizon!r}")
         if not isinstance(self.num_envs, int) or not 1 <= self.num_envs <= 4096:
             raise RptError(f"num_envs must be an integer in 1..4096, got {self.num_envs!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -158,6 +164,8 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                         near = difflib.get_close_matches(k, sorted(_TRAIN_KEYS), n=1)
                         hint = f"; did you mean '{near[0]}'?" if near else ""
                         raise RptError(f"{src}: unknown key '{k}' in [train]{hint}")
+                if src != PAPER_TOML and "num_envs" in value and "horizon" not in value:
+                    value = {**value, "horizon": 0}  # copies given explicitly replace the derived ones
                 data["train"].update(value)
             elif key == "scenario":
                 scenario_overrides.update(value)
@@ -171,7 +179,10 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                 raise RptError(f"{src}: unknown section [{key}]{hint}")
     hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
     train = dict(data["train"])
-    train.update({k: v for k, v in overrides.items() if v is not None})
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if "num_envs" in given and "horizon" not in given:
+        given["horizon"] = 0  # copies given on the command line replace the derived ones
+    train.update(given)
     if "out" not in train or train["out"] is None:
         train["out"] = Path("runs") / f"{train.get('method', 'ippo').replace(':', '-')}_seed{train.get('seed', 0)}"
     train["out"] = Path(train["out"])
@@ -236,8 +247,9 @@ class EvalDefaults:
     seed: int = 0
     deterministic: bool = False
     partner: str = "ddqn"
-    partner_seed: int = 0
-    partner_deterministic: bool = True
+    partner_seed: int = 100
+    partner_deterministic: bool | None = None
+    """None: the partner's actor-critic policies act as the team's (DQN-family policies are always greedy)."""
     slots: str = "all"
     num_envs: int = 256
 

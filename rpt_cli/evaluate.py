@@ -33,6 +33,8 @@ from envs.hemac.episodes import Actor, EpisodeStats, run_team_episodes, scripted
 from envs.hemac.scripted import SCRIPTED_POLICIES
 from rpt_cli.errors import RptError
 from rpt_cli.learners import Learner
+from rpt_cli.provenance import code_revision
+from rpt_cli.seeding import SCHEME, SeedTree
 from rpt_cli.vecenv import slot_role
 
 EVAL_DIR = "eval"
@@ -40,8 +42,19 @@ EVAL_DIR = "eval"
 CHECKPOINTS = "checkpoints"
 LOOP_STATE = "loop_state.pkl"
 SLOT_CHOICES = ("all", "drones", "observers")
-#: Added to the evaluation seed for the generator that draws ZSC's swapped slots.
-_SWAP_STREAM = 0x5A5C
+#: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
+#: cross-play and the curves. Their ε-greedy behaviour is a training device, not the policy.
+VALUE_BASED = ("dqn", "ddqn")
+
+
+def action_mode(target: Any, deterministic: bool) -> str:
+    """How a slot's target policy acts in an evaluation: ``scripted``, ``greedy`` (DQN-family, always),
+    ``deterministic`` (an actor-critic's most likely action) or ``sampled``."""
+    if isinstance(target, str):
+        return "scripted"
+    if getattr(target, "algo", None) in VALUE_BASED:
+        return "greedy"
+    return "deterministic" if deterministic else "sampled"
 
 
 class LearnedActor:
@@ -82,8 +95,15 @@ class TeamPolicies:
         plays = sum(1 for t in self.targets if t is first)
         return int(first.agent_steps) // plays
 
-    def actors(self, deterministic: bool, seed: int) -> list[Actor]:
-        """One actor per slot; learners' evaluation generators restart from ``seed`` (each learner once)."""
+    def action_modes(self, deterministic: bool) -> dict[str, str]:
+        """Slot -> how its target policy acts in an evaluation with this ``deterministic`` flag."""
+        return {slot: action_mode(t, deterministic) for slot, t in zip(self.slots, self.targets, strict=True)}
+
+    def actors(self, deterministic: bool, seed: int, side: str = "team") -> list[Actor]:
+        """One actor per slot; learners' evaluation generators restart from the evaluation seed tree's ``side``
+        child (each learner once): ``team`` for the evaluated team, ``partner`` for a ZSC partner or a
+        cross-play guest, so a policy met by itself is never in lock-step. DQN-family policies act greedily."""
+        seed = seed if side == "team" else SeedTree.eval(seed).child(side).int32()
         seeded: set[int] = set()
         out: list[Actor] = []
         for slot, target in zip(self.slots, self.targets, strict=True):
@@ -94,7 +114,7 @@ class TeamPolicies:
                 if id(target) not in seeded:
                     target.seed_eval(seed)
                     seeded.add(id(target))
-                out.append(LearnedActor(target, deterministic))
+                out.append(LearnedActor(target, action_mode(target, deterministic) != "sampled"))
         return out
 
 
@@ -304,13 +324,21 @@ def swap_candidates(scenario: ScenarioConfig, which: str) -> list[int]:
 
 def zsc_swaps(seed: int, episodes: int, candidates: Sequence[int]) -> np.ndarray:
     """The slot swapped in each episode: uniform over ``candidates``, a function of the evaluation seed only."""
-    rng = np.random.default_rng([seed, _SWAP_STREAM])
+    rng = SeedTree.eval(seed).child("zsc-swaps").generator()
     return np.asarray(candidates, np.int64)[rng.integers(len(candidates), size=episodes)]
 
 
 def _frame(
-    stats: EpisodeStats, seeds: Sequence[int], slots: Sequence[str], swapped: Sequence[str], partner: str
+    stats: EpisodeStats,
+    seeds: Sequence[int],
+    slots: Sequence[str],
+    swapped: Sequence[str],
+    partner: str,
+    modes: dict[str, str],
+    partner_modes: dict[str, str] | None = None,
 ) -> pd.DataFrame:
+    """One row per episode; ``mode_<slot>`` is how the policy in that slot acted (the partner's mode in the
+    swapped slot)."""
     df = pd.DataFrame(
         {
             "episode": np.arange(len(seeds)),
@@ -325,6 +353,12 @@ def _frame(
     )
     for k, slot in enumerate(slots):
         df[f"return_{slot}"] = np.round(stats.slot_returns[:, k], 6)
+    swapped_arr = np.asarray(swapped, dtype=object)
+    for slot in slots:
+        col = np.full(len(seeds), modes[slot], dtype=object)
+        if partner_modes is not None:
+            col[swapped_arr == slot] = partner_modes[slot]
+        df[f"mode_{slot}"] = col
     return df
 
 
@@ -335,7 +369,7 @@ def selfplay(
     seeds = episode_seeds(seed, episodes)
     slot_actors = [[a] for a in team.actors(deterministic, seed)]
     stats = run_team_episodes(team.scenario, slot_actors, None, seeds, num_envs=num_envs)
-    return _frame(stats, seeds, team.slots, [""] * episodes, "")
+    return _frame(stats, seeds, team.slots, [""] * episodes, "", team.action_modes(deterministic))
 
 
 def zsc(
@@ -344,23 +378,28 @@ def zsc(
     episodes: int,
     seed: int = 0,
     deterministic: bool = False,
-    partner_deterministic: bool = True,
+    partner_deterministic: bool | None = None,
     slots: str = "all",
     num_envs: int = 64,
 ) -> pd.DataFrame:
     """Zero-shot coordination: in each episode one slot, drawn uniformly from ``slots``, is played by the
-    partner's policy for that slot; the others by the team's target policies. ``swapped_slot`` records it."""
+    partner's policy for that slot; the others by the team's target policies. ``swapped_slot`` records it.
+    The partner's actor-critic policies act as the team's do unless ``partner_deterministic`` says otherwise;
+    its DQN-family policies act greedily, as everywhere."""
     check_partner(team, partner)
     seeds = episode_seeds(seed, episodes)
     swapped = zsc_swaps(seed, episodes, swap_candidates(team.scenario, slots))
     own = team.actors(deterministic, seed)
     # The partner's generators get their own stream, so a partner evaluated against itself is not in lock-step.
-    theirs = partner.actors(partner_deterministic, seed + 1_000_003)
+    pdet = deterministic if partner_deterministic is None else partner_deterministic
+    theirs = partner.actors(pdet, seed, "partner")
     choice = np.zeros((episodes, team.scenario.n_agents), np.int64)
     choice[np.arange(episodes), swapped] = 1
     stats = run_team_episodes(team.scenario, [[a, b] for a, b in zip(own, theirs, strict=True)], choice, seeds,
                               num_envs=num_envs)  # fmt: skip
-    return _frame(stats, seeds, team.slots, [team.slots[k] for k in swapped], partner.label)
+    swapped_names = [team.slots[k] for k in swapped]
+    modes = team.action_modes(deterministic)
+    return _frame(stats, seeds, team.slots, swapped_names, partner.label, modes, partner.action_modes(pdet))
 
 
 def crossplay_pair(
@@ -377,14 +416,16 @@ def crossplay_pair(
     seeds = episode_seeds(seed, episodes)
     n_slots = host.scenario.n_agents
     own = host.actors(deterministic, seed)
-    theirs = guest.actors(deterministic, seed + 1_000_003)
+    theirs = guest.actors(deterministic, seed, "partner")
     choice = np.zeros((n_slots * episodes, n_slots), np.int64)
     for k in range(n_slots):
         choice[k * episodes : (k + 1) * episodes, k] = 1
     all_seeds = seeds * n_slots
     stats = run_team_episodes(host.scenario, [[a, b] for a, b in zip(own, theirs, strict=True)], choice, all_seeds,
                               num_envs=num_envs)  # fmt: skip
-    df = _frame(stats, all_seeds, host.slots, [s for s in host.slots for _ in range(episodes)], guest.label)
+    swapped = [s for s in host.slots for _ in range(episodes)]
+    modes, guest_modes = host.action_modes(deterministic), guest.action_modes(deterministic)
+    df = _frame(stats, all_seeds, host.slots, swapped, guest.label, modes, guest_modes)
     df["episode"] = np.tile(np.arange(episodes), n_slots)
     return df
 
@@ -418,7 +459,7 @@ def over_training(
     seed: int = 0,
     deterministic: bool = False,
     partner: TeamPolicies | None = None,
-    partner_deterministic: bool = True,
+    partner_deterministic: bool | None = None,
     slots: str = "all",
     num_envs: int = 64,
 ) -> pd.DataFrame:
@@ -506,13 +547,16 @@ def write_atomic(path: Path, text: str) -> None:
         raise RptError(f"cannot write {path}: {exc.strerror}") from None
 
 
-def versions() -> dict[str, str | None]:
-    out: dict[str, str | None] = {}
+def versions() -> dict[str, Any]:
+    """Packages, the code's revision and the seeding scheme, as recorded in every evaluation's sidecar."""
+    out: dict[str, Any] = {}
     for pkg in ("rpt", "torch", "stable-baselines3", "numpy"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = None
+    out["seeding"] = SCHEME
+    out.update(code_revision())
     return out
 
 
@@ -548,6 +592,12 @@ def eval_meta(
         "partner": partner.label if partner else None,
         "partner_run": str(partner.run.resolve()) if partner and partner.run else None,
         "partner_deterministic": partner_deterministic,
+        "action_modes": team.action_modes(deterministic),
+        "partner_action_modes": (
+            partner.action_modes(deterministic if partner_deterministic is None else partner_deterministic)
+            if partner
+            else None
+        ),
         "slots": slots,
         "command": command,
         "versions": versions(),

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.hemac.config import ScenarioError, get_preset
+from envs.hemac.episodes import scripted_slot_seed
 from envs.hemac.parallel import parallel_env
 from envs.hemac.render import save_gif
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
@@ -50,11 +51,16 @@ def render_episode(cfg: RenderConfig) -> str:
         raise RptError(f"output folder {cfg.out.parent} does not exist")
     env = parallel_env(cfg.scenario, render_mode="rgb_array")
     policies = {}
-    for k, agent in enumerate(env.possible_agents):
+    for agent in env.possible_agents:
         role = "observer" if agent.startswith("observer") else "drone"
         idx = int(agent.rsplit("_", 1)[1])
         policies[agent] = make_scripted(
-            cfg.policy, role, env.config, env.action_space(agent), seed=cfg.seed * 1000 + k, slot_index=idx
+            cfg.policy,
+            role,
+            env.config,
+            env.action_space(agent),
+            seed=scripted_slot_seed(cfg.seed, role, idx),
+            slot_index=idx,
         )
     obs, _ = env.reset(seed=cfg.seed)
     frames = [env.render()]

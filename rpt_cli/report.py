@@ -4,22 +4,33 @@ Inputs are run folders. From each it reads the final evaluations in ``eval/`` (w
 ``rpt zsc``), the training episodes (``episodes.csv``) and the periodic evaluations (``eval_during_training.csv``).
 
 Unit of replication. Runs of one method with different seeds are its replicates: with two seeds or more, a
-method's mean is the mean of its seed means, its standard error and bootstrap CI are across seeds (the CI by a
-two-level bootstrap, seeds then episodes), and methods are compared with Welch's t and Mann-Whitney U on seed
-means. With one seed per method the only test possible is the paired one over common episodes: it says whether
-those two trained policies differ, not whether the methods do, and the tables say so.
+method's mean is the mean of its seed means, and its standard error and 95 % CI are across seeds (the CI a t
+interval with seeds - 1 df; a bootstrap over a handful of seeds undercovers). Every comparison is made on the unit
+its design allows, and the tables give that unit, its n, the test's df and its power (``mde``, below):
 
-Pairing. Every evaluation with the same seed plays the same episodes (and in ZSC swaps the same slot), so two
-methods' scores can be differenced episode by episode; the paired t-test, the Wilcoxon signed-rank test and a
-bootstrap CI of the mean difference use those differences. Holm's correction is applied over the comparisons of
-each condition.
+* two methods with two seeds or more each: Welch's t on seed means (Welch–Satterthwaite df), with Mann-Whitney U
+  and Hedges' g beside it;
+* a method with two seeds or more against a one-seed reference (a scripted baseline, a one-seed method or
+  partner run): per-seed differences on the common episodes (for each seed, the mean over the episode seeds it
+  shares with the reference of method minus reference), then a one-sample t over the seeds (df seeds - 1);
+* one seed on each side: the paired t (and Wilcoxon) over the common episodes (df episodes - 1). Its unit is the
+  episode: it says whether those two trained policies differ, not whether the methods do, and nothing about the
+  variance between seeds; the tables say so.
+
+The ZSC gap (ZSC minus self-play of the same policies) is paired by seed the same way. Power: ``mde`` is the
+smallest true difference the test would detect with 80 % probability at alpha 0.05 (two-sided, before Holm),
+computed from the noncentral t distribution with the test's df and its SE from the observed SD
+(``rpt_cli.stats.min_detectable_difference``). Holm's correction is applied over the comparisons of each
+condition, and over the gap rows of each ZSC condition.
 
 Files written into the output folder::
 
     results.csv / results.md     per condition, mode, (swapped slot) and method or baseline: seeds, episodes,
-                                 mean, std, SE, 95% CI, IQM across seeds and across episodes, median
-    comparisons.csv              every pair: difference, CIs, paired and unpaired tests, effect sizes, verdict
-    zsc_gap.csv                  per ZSC condition and method: ZSC minus self-play on the same episodes, tests
+                                 mean, std, SE, 95% CI (ci_unit, ci_df), IQM across seeds and episodes, median
+    comparisons.csv              every pair: unit, test, n, df, difference, SE, 95% CI, t, p, mde, effect
+                                 sizes, Holm-adjusted p, verdict (COMPARISON_COLUMNS)
+    zsc_gap.csv                  per ZSC condition and method: ZSC minus self-play, paired by seed, with unit,
+                                 n, df, CI, p, mde (GAP_COLUMNS)
     report.md                    the tables with their caveats and the plots
     training_curves.png          team return vs target-policy agent steps (moving average), seeds as a band
     eval_over_training.png       periodic evaluations (self-play, ZSC) vs target-policy agent steps
@@ -66,6 +77,23 @@ METHOD_ORDER = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 ALPHA = 0.05
 REPORT_FILES = ("results.csv", "results.md", "comparisons.csv", "zsc_gap.csv", "report.md", "report.json")
 CROSSPLAY_COPIED = ("crossplay.csv", "crossplay_matrix.csv", "crossplay_split.csv", "crossplay.png")
+COMPARISON_COLUMNS = (
+    "condition", "mode", "a", "b", "seeds_a", "seeds_b", "unit", "test", "n", "df", "episodes", "mean_a", "mean_b",
+    "diff", "se", "ci_low", "ci_high", "t", "p", "mde", "seed_diffs", "d_z", "p_wilcoxon", "paired_t", "p_paired_t",
+    "welch_t", "p_welch", "mwu_u", "p_mwu", "hedges_g", "p_holm", "verdict",
+)  # fmt: skip
+"""comparisons.csv, in order. ``unit`` is ``seeds``, ``episodes`` or ``none``; ``n`` counts that unit (for Welch:
+both methods' seeds); ``df`` is the test's; ``mde`` the smallest difference it detects at 80 % power (alpha 0.05,
+two-sided, noncentral t with the row's df and SE); ``episodes`` the common episodes a paired difference is over
+(the fewest of any seed)."""
+GAP_COLUMNS = (
+    "condition", "mode", "label", "kind", "seeds", "unit", "test", "n", "df", "episodes", "self_play", "zsc", "gap",
+    "se", "gap_ci_low", "gap_ci_high", "t", "p", "mde", "seed_gaps", "d_z", "p_wilcoxon", "p_holm", "verdict",
+)  # fmt: skip
+"""zsc_gap.csv, in order; ``unit``, ``n``, ``df``, ``mde`` and ``episodes`` as in :data:`COMPARISON_COLUMNS`."""
+TEST_WELCH = "Welch t on seed means"
+TEST_SEED_DIFFS = "t on per-seed differences"
+TEST_EPISODES = "paired t on episodes"
 
 
 @dataclass
@@ -210,7 +238,7 @@ def _baseline_frames(cond: Condition, scenario: Any) -> dict[str, pd.DataFrame]:
             partner = load_team(partner_path)
         else:
             partner = scripted_team(str(meta["partner"]).split(":", 1)[1], scenario)
-        pdet = bool(meta.get("partner_deterministic", True))
+        pdet = meta.get("partner_deterministic")  # None: the partner's actor-critics act as the team's
     for name in BASELINES:
         team = scripted_team(name, scenario)
         if cond.kind == "selfplay":
@@ -248,7 +276,7 @@ def build_tables(
     conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The results table and the comparisons table."""
-    from rpt_cli.stats import holm, paired_comparison, seed_comparison, summarize
+    from rpt_cli.stats import holm, summarize
 
     rows: list[dict[str, Any]] = []
     comps: list[dict[str, Any]] = []
@@ -273,37 +301,14 @@ def build_tables(
                     "kind": kinds[label], **s.as_dict(),
                     "first_episode_seed": eval_seeds[0] if len(eval_seeds) == 1 else "mixed",
                 })  # fmt: skip
-        # Pairwise comparisons over all episodes of the condition.
+        # Pairwise comparisons, each on the unit its design allows (see _compare).
         cond_comps: list[dict[str, Any]] = []
         for a, b in itertools.combinations(labels, 2):
             if kinds[a] == "baseline" and kinds[b] == "baseline":
                 continue
             ra, rb = by_label[a], by_label[b]
             row: dict[str, Any] = {"condition": cond.name, "mode": cond.mode, "a": a, "b": b,
-                                   "seeds_a": len(ra), "seeds_b": len(rb)}  # fmt: skip
-            ea, eb = _episode_means(ra), _episode_means(rb)
-            if ea is not None and eb is not None and ea.index.equals(eb.index):
-                p = paired_comparison(ea.to_numpy(), eb.to_numpy())
-                row.update({
-                    "episodes_paired": p.n, "mean_a": p.mean_a, "mean_b": p.mean_b, "diff": p.mean_diff,
-                    "paired_ci_low": p.ci_low, "paired_ci_high": p.ci_high, "paired_t": p.t, "p_paired_t": p.p_t,
-                    "p_wilcoxon": p.p_wilcoxon, "d_z": p.d_z,
-                })  # fmt: skip
-            if len(ra) >= 2 and len(rb) >= 2:
-                u = seed_comparison([d["team_return"].mean() for _, d in ra], [d["team_return"].mean() for _, d in rb])
-                row.update({
-                    "mean_a": u.mean_a, "mean_b": u.mean_b, "diff": u.diff, "seeds_ci_low": u.ci_low,
-                    "seeds_ci_high": u.ci_high, "welch_t": u.welch_t, "p_welch": u.p_welch, "mwu_u": u.mwu_u,
-                    "p_mwu": u.p_mwu, "hedges_g": u.hedges_g,
-                })  # fmt: skip
-                row["unit"] = "seeds (Welch)"
-                row["p"] = u.p_welch
-            elif "p_paired_t" in row:
-                row["unit"] = "episodes (paired t)"
-                row["p"] = row["p_paired_t"]
-            else:
-                row["unit"] = "none (different episodes and < 2 seeds)"
-                row["p"] = np.nan
+                                   "seeds_a": len(ra), "seeds_b": len(rb), **_compare(ra, rb)}  # fmt: skip
             cond_comps.append(row)
         adjusted = holm([r["p"] for r in cond_comps]) if cond_comps else np.array([])
         for r, p_adj in zip(cond_comps, adjusted, strict=True):
@@ -314,19 +319,21 @@ def build_tables(
             for r in rows:
                 if r["condition"] == cond.name and r["mode"] == cond.mode:
                     r["first_episode_seed"] = f"{r['first_episode_seed']} (runs differ)"
-    return pd.DataFrame(rows), pd.DataFrame(comps)
+    return pd.DataFrame(rows), pd.DataFrame(comps, columns=list(COMPARISON_COLUMNS))
 
 
 def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]) -> pd.DataFrame:
     """Per ZSC condition and method (or baseline): ZSC minus self-play of the same policies on the same episodes.
 
     The gap is what swapping the partner into one slot costs a team (negative) or gives it. Episode j of both
-    evaluations starts from the same environment seed, so the gap is paired episode by episode: the paired t and
-    Wilcoxon tests and the bootstrap CI are over episodes (per episode, the mean over seeds). With two seeds or
-    more, the paired t over seed means (one gap per seed) is the test, as seeds are the unit of replication. Holm's
-    correction runs over the rows of each ZSC condition.
+    evaluations starts from the same environment seed, so the gap is paired by seed and by episode: for each seed,
+    the mean over its common episode seeds of ZSC minus self-play. With two seeds or more the test is the one-sample
+    t over those per-seed gaps (unit seeds, df seeds - 1); with one seed (and for the scripted baselines), the
+    paired t over its common episodes (unit episodes: it is about that one policy and says nothing about seed
+    variance). Every row has its unit, n, df and MDE (see COMPARISON_COLUMNS); Holm's correction runs over the rows
+    of each ZSC condition.
     """
-    from rpt_cli.stats import holm, paired_comparison
+    from rpt_cli.stats import holm, paired_comparison, seed_paired_comparison
 
     selfplay_of = {c.mode: (i, c) for i, c in enumerate(conditions) if c.kind == "selfplay"}
     rows: list[dict[str, Any]] = []
@@ -340,30 +347,34 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
         for label in (lab for lab in labels if lab in sp):
             s_by_seed, z_by_seed = dict(sp[label]), dict(zs[label])
             seeds = sorted(set(s_by_seed) & set(z_by_seed))
-            pairs = [(s_by_seed[k], z_by_seed[k]) for k in seeds]
-            if not pairs:
+            if not seeds:
                 continue
-            es = _episode_means([(k, s) for k, (s, _) in zip(seeds, pairs, strict=True)])
-            ez = _episode_means([(k, z) for k, (_, z) in zip(seeds, pairs, strict=True)])
+            paired = [_common(_scores(z_by_seed[k]), _scores(s_by_seed[k])) for k in seeds]
             row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label, "kind": kinds[label],
                                    "seeds": len(seeds)}  # fmt: skip
-            seed_gaps = [float(z["team_return"].mean() - s["team_return"].mean()) for s, z in pairs]
-            row.update({"self_play": float(np.mean([s["team_return"].mean() for s, _ in pairs])),
-                        "zsc": float(np.mean([z["team_return"].mean() for _, z in pairs])),
-                        "gap": float(np.mean(seed_gaps)),
-                        "seed_gaps": " ".join(f"{g:.2f}" for g in seed_gaps)})  # fmt: skip
-            if es is not None and ez is not None and es.index.equals(ez.index) and len(es) >= 2:
-                pc = paired_comparison(ez.to_numpy(), es.to_numpy())
-                row.update({"episodes_paired": pc.n, "gap_ci_low": pc.ci_low, "gap_ci_high": pc.ci_high,
-                            "p_paired_t": pc.p_t, "p_wilcoxon": pc.p_wilcoxon, "d_z": pc.d_z})  # fmt: skip
-            if len(pairs) >= 2:
-                ps = paired_comparison([z["team_return"].mean() for _, z in pairs],
-                                       [s["team_return"].mean() for s, _ in pairs])  # fmt: skip
-                row.update({"p_seeds": ps.p_t, "unit": "seeds (paired t over seed means)", "p": ps.p_t})
-            elif "p_paired_t" in row:
-                row.update({"unit": "episodes (paired t)", "p": row["p_paired_t"]})
+            if any(len(z) == 0 for z, _ in paired):
+                row.update({"unit": "none", "test": "not testable: a seed has no episode in common", "p": np.nan})
+                group.append(row)
+                continue
+            zsc_means = np.array([z.mean() for z, _ in paired])
+            sp_means = np.array([s.mean() for _, s in paired])
+            seed_gaps = zsc_means - sp_means
+            row.update({"self_play": float(sp_means.mean()), "zsc": float(zsc_means.mean()),
+                        "gap": float(seed_gaps.mean()), "seed_gaps": " ".join(f"{g:.2f}" for g in seed_gaps),
+                        "episodes": min(len(z) for z, _ in paired)})  # fmt: skip
+            if len(seeds) >= 2:
+                sr = seed_paired_comparison(seed_gaps)
+                row.update({"unit": "seeds", "test": TEST_SEED_DIFFS, "n": sr.n, "df": sr.df, "se": sr.se,
+                            "gap_ci_low": sr.ci_low, "gap_ci_high": sr.ci_high, "t": sr.t, "p": sr.p,
+                            "mde": sr.mde, "d_z": sr.d_z})  # fmt: skip
+            elif len(paired[0][0]) >= 2:
+                z, s = paired[0]
+                pc = paired_comparison(z.to_numpy(), s.to_numpy())
+                row.update({"unit": "episodes", "test": TEST_EPISODES, "n": pc.n, "df": pc.df, "se": pc.se,
+                            "gap_ci_low": pc.ci_low, "gap_ci_high": pc.ci_high, "t": pc.t, "p": pc.p_t,
+                            "mde": pc.mde, "d_z": pc.d_z, "p_wilcoxon": pc.p_wilcoxon})  # fmt: skip
             else:
-                row.update({"unit": "none (different episodes)", "p": np.nan})
+                row.update({"unit": "none", "test": "not testable: one seed and one common episode", "p": np.nan})
             group.append(row)
         for r, p_adj in zip(group, holm([r["p"] for r in group]) if group else [], strict=True):
             r["p_holm"] = p_adj
@@ -372,17 +383,69 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
             elif p_adj >= ALPHA:
                 r["verdict"] = "no significant gap"
             else:
-                r["verdict"] = f"ZSC {'lower' if r['gap'] < 0 else 'higher'} (p_holm={p_adj:.3g})"
+                unit = "" if r["unit"] == "seeds" else f", {r['unit']}"
+                r["verdict"] = f"ZSC {'lower' if r['gap'] < 0 else 'higher'} (p_holm={p_adj:.3g}{unit})"
         rows += group
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(GAP_COLUMNS)) if rows else pd.DataFrame()
 
 
-def _episode_means(runs: list[tuple[int, pd.DataFrame]]) -> pd.Series | None:
-    """Per episode seed, the mean over seeds (None when the seeds were evaluated on different episodes)."""
-    frames = [d.set_index("episode_seed")["team_return"] for _, d in runs]
-    if any(not f.index.equals(frames[0].index) for f in frames[1:]):
-        return None
-    return pd.concat(frames, axis=1).mean(axis=1)
+def _scores(df: pd.DataFrame) -> pd.Series:
+    """A run's team return per episode seed (the mean if an episode seed appears twice)."""
+    return df.groupby("episode_seed", sort=True)["team_return"].mean()
+
+
+def _common(x: pd.Series, y: pd.Series) -> tuple[pd.Series, pd.Series]:
+    """Two per-episode-seed series restricted to the episode seeds they share, in the same order."""
+    common = x.index.intersection(y.index).sort_values()
+    return x.loc[common], y.loc[common]
+
+
+def _compare(ra: list[tuple[int, pd.DataFrame]], rb: list[tuple[int, pd.DataFrame]]) -> dict[str, Any]:
+    """One comparison of a against b (diff = a - b) on the unit the design allows.
+
+    * Two seeds or more on both sides: Welch's t on the seed means (unit seeds, Welch–Satterthwaite df), with
+      Mann-Whitney U and Hedges' g beside it.
+    * Two seeds or more on one side, one on the other (a scripted baseline, a one-seed method or partner run): for
+      each seed, the mean over the episode seeds it shares with the one-seed side of a minus b; then the one-sample
+      t over those per-seed differences (unit seeds, df seeds - 1). Between-seed variance is in the test, which an
+      analysis of seed-averaged episodes would leave out; the one-seed side is a fixed reference on those episodes.
+    * One seed on both sides: the paired t (and Wilcoxon) over their common episodes (unit episodes, df
+      episodes - 1): it compares two trained policies and says nothing about seed variance.
+    """
+    from rpt_cli.stats import paired_comparison, seed_comparison, seed_paired_comparison
+
+    if len(ra) >= 2 and len(rb) >= 2:
+        u = seed_comparison([d["team_return"].mean() for _, d in ra], [d["team_return"].mean() for _, d in rb])
+        return {"unit": "seeds", "test": TEST_WELCH, "n": u.n_a + u.n_b, "df": u.df, "mean_a": u.mean_a,
+                "mean_b": u.mean_b, "diff": u.diff, "se": u.se, "ci_low": u.ci_low, "ci_high": u.ci_high,
+                "t": u.welch_t, "p": u.p_welch, "mde": u.mde, "welch_t": u.welch_t, "p_welch": u.p_welch,
+                "mwu_u": u.mwu_u, "p_mwu": u.p_mwu, "hedges_g": u.hedges_g}  # fmt: skip
+    if len(ra) >= 2 or len(rb) >= 2:
+        multi_is_a = len(ra) >= 2
+        multi, single = (ra, rb) if multi_is_a else (rb, ra)
+        ref = _scores(single[0][1])
+        paired = [_common(_scores(d), ref) for _, d in multi]
+        if any(len(m) == 0 for m, _ in paired):
+            return {"unit": "none", "test": "not testable: a seed shares no episode with the one-seed side",
+                    "p": np.nan}  # fmt: skip
+        m_means = np.array([m.mean() for m, _ in paired])
+        r_means = np.array([r.mean() for _, r in paired])
+        diffs = m_means - r_means if multi_is_a else r_means - m_means
+        sr = seed_paired_comparison(diffs)
+        mean_a, mean_b = (m_means, r_means) if multi_is_a else (r_means, m_means)
+        return {"unit": "seeds", "test": TEST_SEED_DIFFS, "n": sr.n, "df": sr.df,
+                "episodes": min(len(m) for m, _ in paired), "mean_a": float(mean_a.mean()),
+                "mean_b": float(mean_b.mean()), "diff": sr.mean_diff, "se": sr.se, "ci_low": sr.ci_low,
+                "ci_high": sr.ci_high, "t": sr.t, "p": sr.p, "mde": sr.mde,
+                "seed_diffs": " ".join(f"{x:.2f}" for x in diffs), "d_z": sr.d_z}  # fmt: skip
+    xa, xb = _common(_scores(ra[0][1]), _scores(rb[0][1]))
+    if len(xa) < 2:
+        return {"unit": "none", "test": "not testable: one seed each and fewer than 2 common episodes", "p": np.nan}
+    pc = paired_comparison(xa.to_numpy(), xb.to_numpy())
+    return {"unit": "episodes", "test": TEST_EPISODES, "n": pc.n, "df": pc.df, "episodes": pc.n,
+            "mean_a": pc.mean_a, "mean_b": pc.mean_b, "diff": pc.mean_diff, "se": pc.se, "ci_low": pc.ci_low,
+            "ci_high": pc.ci_high, "t": pc.t, "p": pc.p_t, "mde": pc.mde, "d_z": pc.d_z, "p_wilcoxon": pc.p_wilcoxon,
+            "paired_t": pc.t, "p_paired_t": pc.p_t}  # fmt: skip
 
 
 def _verdict(r: dict[str, Any]) -> str:
@@ -392,7 +455,8 @@ def _verdict(r: dict[str, Any]) -> str:
     if p >= ALPHA:
         return "no significant difference"
     better = r["a"] if r["diff"] > 0 else r["b"]
-    return f"{better} higher (p_holm={p:.3g})"
+    unit = "" if r.get("unit") == "seeds" else f", {r.get('unit')}"
+    return f"{better} higher (p_holm={p:.3g}{unit})"
 
 
 def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -594,7 +658,8 @@ def _baseline_mean(results: pd.DataFrame, condition: str, label: str) -> float |
     return float(sel["mean"].iloc[0]) if len(sel) else None
 
 
-_RESULT_COLS = ["label", "seeds", "episodes", "mean", "std", "se", "ci_low", "ci_high", "iqm_seeds", "iqm_episodes"]
+_RESULT_COLS = ["label", "seeds", "episodes", "mean", "std", "se", "ci_low", "ci_high", "ci_unit", "iqm_seeds",
+                "iqm_episodes"]  # fmt: skip
 
 
 def _results_markdown(results: pd.DataFrame) -> str:
@@ -621,10 +686,19 @@ def _markdown(
         f"Runs: {caveat_runs}.",
         "",
         "Caveats: a method's mean is the mean of its seed means; SE and the 95% CI are across seeds when it has "
-        "two or more (CI: two-level bootstrap, seeds then episodes), across episodes when it has one. With one "
-        "seed per method, the paired test over common episodes compares two trained policies, not two methods. "
-        "Scripted baselines are evaluated on the same episode seeds (and in ZSC with the same partner in the same "
-        "slots). IQM: interquartile mean.",
+        "two or more (CI: t interval with seeds - 1 df, ci_unit = seeds), across episodes when it has one "
+        "(bootstrap over that run's episodes, ci_unit = episodes: an interval for one trained policy, not for "
+        "the method). Scripted baselines are evaluated on the same episode seeds (and in ZSC with the same partner "
+        "in the same slots). IQM: interquartile mean.",
+        "",
+        "Comparisons: each row states its unit and n (the number of seeds, or of episodes), the test's df and its "
+        "power as mde, the smallest true difference the test would detect with 80% probability at alpha 0.05 "
+        "(two-sided, before Holm; noncentral t with the row's df and its SE from the observed SD). Two methods "
+        "with two seeds or more each: Welch's t on seed means (Welch–Satterthwaite df). A method with two seeds "
+        "or more against a one-seed reference (a scripted baseline or a one-seed run): per-seed differences on "
+        "the common episodes, then a one-sample t over seeds (df seeds - 1). One seed on each side: paired t over "
+        "the common episodes (unit episodes, df episodes - 1), which compares two trained policies and says "
+        "nothing about the variance between seeds. Holm's correction runs over each condition's rows.",
         "",
     ]
     for cond in conditions:
@@ -641,19 +715,21 @@ def _markdown(
         if not comps.empty:
             c = comps[(comps["condition"] == cond.name) & (comps["mode"] == cond.mode)]
             if not c.empty:
-                cols = [k for k in ("a", "b", "seeds_a", "seeds_b", "diff", "paired_ci_low", "paired_ci_high",
-                                    "p_paired_t", "p_wilcoxon", "d_z", "p_welch", "p_mwu", "hedges_g", "unit",
-                                    "p_holm", "verdict") if k in c.columns]  # fmt: skip
+                cols = [k for k in ("a", "b", "seeds_a", "seeds_b", "unit", "test", "n", "df", "diff", "ci_low",
+                                    "ci_high", "p", "mde", "d_z", "hedges_g", "p_wilcoxon", "p_mwu", "p_holm",
+                                    "verdict") if k in c.columns and c[k].notna().any()]  # fmt: skip
                 parts += ["Pairwise comparisons (a - b):", "", markdown_table(c[cols], floatfmt=".3g"), ""]
     if gaps is not None and not gaps.empty:
         parts += ["## ZSC gap: ZSC minus self-play of the same policies", "",
-                  "Negative: the partner in one slot costs the team. Paired over the same episode seeds; with two "
-                  "seeds or more the test is the paired t over seed means (seed_gaps). Holm over each condition's "
-                  "rows.", ""]  # fmt: skip
+                  "Negative: the partner in one slot costs the team. Paired by seed: for each seed, the mean over "
+                  "its common episode seeds of ZSC minus self-play (seed_gaps); with two seeds or more the test is "
+                  "the one-sample t over those gaps (unit seeds, df seeds - 1), with one seed the paired t over "
+                  "episodes (unit episodes: that one policy, nothing about seed variance). mde as above. Holm over "
+                  "each condition's rows.", ""]  # fmt: skip
         for (gcond, gmode), g in gaps.groupby(["condition", "mode"], sort=False):
-            cols = [k for k in ("label", "seeds", "self_play", "zsc", "gap", "gap_ci_low", "gap_ci_high",
-                                "seed_gaps", "p_paired_t", "p_wilcoxon", "p_seeds", "unit", "p_holm", "verdict")
-                    if k in g.columns]  # fmt: skip
+            cols = [k for k in ("label", "seeds", "unit", "n", "df", "self_play", "zsc", "gap", "gap_ci_low",
+                                "gap_ci_high", "seed_gaps", "p", "mde", "p_wilcoxon", "p_holm", "verdict")
+                    if k in g.columns and g[k].notna().any()]  # fmt: skip
             parts += [f"### {gcond}, {gmode} actions", "", markdown_table(g[cols], floatfmt=".3g"), ""]
     if plots:
         parts += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]

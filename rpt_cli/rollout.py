@@ -55,6 +55,9 @@ class RolloutLoop:
         self.n = env.num_envs
         self.n_slots = len(env.slots)
         self.obs = env.reset(seed)
+        # Slots whose agent acts at the next step; None: every slot (HeMAC: all agents end with their copy).
+        active = getattr(env, "active", None)
+        self.active: np.ndarray | None = None if active is None or active.all() else np.array(active, bool)
         self.assignment = scheduler.draw(self.n)
         self.member_of = self._member_ids(self.assignment)
         self._groups = self._group()
@@ -78,7 +81,8 @@ class RolloutLoop:
         for mid in range(len(self.team.members)):
             parts = []
             for k in range(self.n_slots):
-                idx = np.flatnonzero(self.member_of[:, k] == mid)
+                mine = self.member_of[:, k] == mid
+                idx = np.flatnonzero(mine if self.active is None else mine & self.active[:, k])
                 if idx.size:
                     parts.append((k, idx))
             if parts:
@@ -115,13 +119,15 @@ class RolloutLoop:
         st = self.env.step(actions)
         self._check_finite(st)
         if self.training:
+            # Per-slot flags where the env has them (an agent may leave before its copy ends), else the copy's.
+            st_term, st_trunc = st.slot_terminated, st.slot_truncated
             for mid, parts in self._groups:
                 policy = self.team.members[mid].policy
                 policy.record(
                     np.concatenate([st.rewards[idx, k] for k, idx in parts]),
                     np.concatenate([st.next_obs[k][idx] for k, idx in parts]),
-                    np.concatenate([st.terminated[idx] for _, idx in parts]),
-                    np.concatenate([st.truncated[idx] for _, idx in parts]),
+                    np.concatenate([st.terminated[idx] if st_term is None else st_term[idx, k] for k, idx in parts]),
+                    np.concatenate([st.truncated[idx] if st_trunc is None else st_trunc[idx, k] for k, idx in parts]),
                 )
             self._update()
         self.env_steps += self.n
@@ -131,6 +137,15 @@ class RolloutLoop:
         self.obs = st.obs
         done = st.terminated | st.truncated
         records: list[EpisodeRecord] = []
+        regroup = False
+        if st.active is not None:
+            active = None if st.active.all() else np.array(st.active, bool)
+            changed = (active is None) != (self.active is None) or (
+                active is not None and self.active is not None and not np.array_equal(active, self.active)
+            )
+            if changed:
+                self.active = active
+                regroup = True
         if done.any():
             ended = np.flatnonzero(done)
             steps = {m.name: int(m.policy.agent_steps) for m in self.team.members if m.trained}
@@ -156,6 +171,8 @@ class RolloutLoop:
             fresh = self.scheduler.draw(ended.size)
             self.assignment[ended] = fresh
             self.member_of[ended] = self._member_ids(fresh)
+            regroup = True
+        if regroup:
             self._groups = self._group()
         return records
 

@@ -14,24 +14,49 @@ Definitions
 IQM (interquartile mean)
     ``scipy.stats.trim_mean(x, 0.25)``: sort, drop ``int(0.25 * n)`` values at each end, average the rest. Robust to
     a few outlying runs (Agarwal et al., 2021, "Deep RL at the edge of the statistical precipice").
+t interval (the headline interval over seeds)
+    ``mean(x) ± t_{(1 + confidence) / 2, n - 1} * sd(x) / sqrt(n)`` with ``sd`` the sample standard deviation
+    (ddof=1) and the quantile from ``scipy.stats.t``. Over per-seed means it is exact when seed means are normal, as
+    in the hierarchical model ``seed effect ~ N(0, sd_seed²)``, ``episode ~ N(seed mean, sd_ep²)`` (each seed mean
+    is then normal with variance ``sd_seed² + sd_ep² / n_episodes``), so 2, 3 or 5 seeds get their nominal
+    coverage (tests/test_calibration.py).
 Percentile bootstrap CI
     Resample the sample with replacement ``n_boot`` times, compute the statistic on each resample, and report the
     ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` quantiles (``numpy.quantile``, linear interpolation) of
     those replicates. The bounds are clipped to the range the statistic can take (for a mean: ``[min(x), max(x)]``)
-    so that floating-point round-off cannot put them outside; a constant sample gives exactly ``(c, c)``.
+    so that floating-point round-off cannot put them outside; a constant sample gives exactly ``(c, c)``. Used only
+    over episodes (many values); over a handful of seeds it undercovers (issue 11 measured 95 % coverage 0.70 with
+    2 seeds, 0.82 with 3, 0.90 with 5; tests/test_calibration.py finds 0.49 over two seed means), which is why
+    seed-level intervals are t intervals.
 Hierarchical (two-level) bootstrap
     For seeds x episodes: draw ``G`` seeds with replacement, then, for every drawn seed, its ``n_j`` episodes with
     replacement; the replicate is the mean of the resampled seed means (every seed weighs the same, whatever its
-    number of episodes). This propagates both between-seed and within-seed variability.
-Paired comparison
-    ``a[i]`` and ``b[i]`` are the scores of two methods on the same episode ``i`` (same environment seed, common
-    random numbers), so the analysis is on ``d = a - b``: paired t-test, Wilcoxon signed-rank test, the effect size
-    ``d_z = mean(d) / sd(d)`` and a bootstrap CI of ``mean(d)``.
+    number of episodes). Kept as a function, no longer the headline interval: with few seeds it undercovers like the
+    one-level bootstrap (issue 11 measured 95 % coverage 0.84 with 2 seeds).
+Paired comparison over episodes
+    ``a[i]`` and ``b[i]`` are the scores of two fixed policies on the same episode ``i`` (same environment seed,
+    common random numbers), so the analysis is on ``d = a - b``: paired t-test (df ``n - 1``), Wilcoxon signed-rank
+    test, the effect size ``d_z = mean(d) / sd(d)`` and the t interval of ``mean(d)``. Its unit is the episode: it
+    tells whether two trained policies differ, and says nothing about the variance between training seeds.
+Per-seed differences (one-sample t over seeds)
+    ``d[j]`` is one number per seed: for seed ``j`` of a method, the mean over the episodes it shares with a fixed
+    reference (a scripted team, a one-seed run, or the same seed's self-play for a ZSC gap) of method minus
+    reference. One-sample t-test of ``mean(d) = 0`` with ``n_seeds - 1`` df, and the t interval. The reference is
+    held fixed on those episodes: the test asks whether the method, across training seeds, scores differently from
+    that reference on those episodes.
 Unpaired (seed-level) comparison
-    ``a`` and ``b`` are per-seed mean scores of two independently trained methods: Welch's t-test, Mann-Whitney U,
-    a bootstrap CI of ``mean(a) - mean(b)`` (each group resampled on its own) and Hedges' g, i.e. Cohen's d with the
-    pooled standard deviation ``s_p = sqrt(((n_a - 1) s_a² + (n_b - 1) s_b²) / (n_a + n_b - 2))`` times the
-    small-sample correction ``J = 1 - 3 / (4 (n_a + n_b) - 9)``.
+    ``a`` and ``b`` are per-seed mean scores of two independently trained methods: Welch's t-test with the
+    Welch–Satterthwaite df ``(s_a²/n_a + s_b²/n_b)² / ((s_a²/n_a)² / (n_a - 1) + (s_b²/n_b)² / (n_b - 1))``, the
+    Welch t interval of ``mean(a) - mean(b)``, Mann-Whitney U and Hedges' g, i.e. Cohen's d with the pooled standard
+    deviation ``s_p = sqrt(((n_a - 1) s_a² + (n_b - 1) s_b²) / (n_a + n_b - 2))`` times the small-sample correction
+    ``J = 1 - 3 / (4 (n_a + n_b) - 9)``.
+Minimum detectable difference (MDE, the power of a design)
+    The smallest true difference that a two-sided t test at level ``alpha`` (0.05) rejects with probability
+    ``power`` (0.8), given the test's df and its standard error computed from the observed SD: ``mde = λ * SE``
+    where ``λ`` solves ``P(|T| > t_{1 - alpha/2, df}) = power`` for ``T`` noncentral t with ``df`` degrees of freedom
+    and noncentrality ``λ`` (``scipy.stats.nct``; exact power of the t test when the observed SD is the true one,
+    not the normal approximation ``(z_{1 - alpha/2} + z_power) * SE``). ``λ`` is 16.3 with 2 seeds (df 1), 5.65
+    with 3, 3.76 with 5, and tends to 2.80 as df grows.
 Holm-Bonferroni
     Step-down correction for a family of ``m`` tests: with the p-values sorted ascending, ``p_(i) * (m - i)`` for
     ``i = 0 .. m - 1``, made monotone by a running maximum and capped at 1.
@@ -48,6 +73,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Sequence
@@ -56,19 +82,27 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats as _st
+from scipy.optimize import brentq
 
 __all__ = [
     "PairedResult",
+    "SeedPairedResult",
     "Summary",
     "UnpairedResult",
+    "WelchResult",
     "bootstrap_ci",
     "cohens_label",
     "hierarchical_bootstrap_ci",
     "holm",
     "iqm",
+    "min_detectable_difference",
     "paired_comparison",
     "seed_comparison",
+    "seed_paired_comparison",
     "summarize",
+    "t_interval",
+    "welch_df",
+    "welch_test",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -255,8 +289,10 @@ def hierarchical_bootstrap_ci(
     Returns
     -------
     (float, float)
-        Lower and upper bound. With a single group this is exactly ``bootstrap_ci(groups[0], n_boot, confidence,
-        seed)`` (resampling one group out of one is a no-op, so the procedure reduces to the one-level bootstrap).
+        Lower and upper bound. Not the headline interval of :func:`summarize` (a t interval over seed means): with
+        few seeds the bootstrap undercovers (issue 11 measured 95 % coverage 0.84 with 2 seeds). With a single group
+        this is exactly ``bootstrap_ci(groups[0], n_boot, confidence, seed)`` (resampling one group out of one is a
+        no-op, so the procedure reduces to the one-level bootstrap).
 
     Raises
     ------
@@ -271,6 +307,150 @@ def hierarchical_bootstrap_ci(
     lo = min(float(g.min()) for g in gs)
     hi = max(float(g.max()) for g in gs)
     return _percentile_ci(replicates, confidence, lo, hi)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# t intervals and power
+
+
+def _check_confidence(confidence: float) -> None:
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie strictly between 0 and 1, got {confidence!r}")
+
+
+def _t_bounds(mean: float, se: float, df: float, confidence: float) -> tuple[float, float]:
+    """``mean ± t_{(1 + confidence) / 2, df} * se``; exactly ``(mean, mean)`` for ``se == 0``, nan if undefined."""
+    if se == 0.0:
+        return mean, mean
+    if not (math.isfinite(se) and math.isfinite(df) and df > 0):
+        return math.nan, math.nan
+    half = float(_st.t.ppf(0.5 + confidence / 2.0, df)) * se
+    return mean - half, mean + half
+
+
+def t_interval(x: ArrayLike, confidence: float = 0.95) -> tuple[float, float]:
+    """Student t confidence interval of the mean of a 1-D sample (df ``n - 1``).
+
+    Parameters
+    ----------
+    x : array_like
+        1-D sample, e.g. one mean score per seed.
+    confidence : float
+        Coverage level in (0, 1).
+
+    Returns
+    -------
+    (float, float)
+        ``mean(x) ± t_{(1 + confidence) / 2, n - 1} * std(x, ddof=1) / sqrt(n)``; exactly ``(c, c)`` for a constant
+        sample.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` has fewer than 2 values or is not finite, or ``confidence`` is out of range.
+    """
+    arr = _as_sample(x)
+    _check_confidence(confidence)
+    if arr.size < 2:
+        raise ValueError(f"a t interval needs at least 2 values, got {arr.size}")
+    if _is_constant(arr):
+        return float(arr[0]), float(arr[0])
+    return _t_bounds(float(arr.mean()), _std1(arr) / math.sqrt(arr.size), arr.size - 1.0, confidence)
+
+
+def _two_sided_t_power(noncentrality: float, df: float, t_crit: float) -> float:
+    """P(|T| > t_crit) for T noncentral t(df, noncentrality); each tail as an upper tail (scipy's lower tail of nct
+    can come back nan where it is negligible, and a nan tail that small counts as 0)."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        upper = float(_st.nct.sf(t_crit, df, noncentrality))
+        lower = float(_st.nct.sf(t_crit, df, -noncentrality))
+    return (upper if math.isfinite(upper) else 0.0) + (lower if math.isfinite(lower) else 0.0)
+
+
+@functools.lru_cache(maxsize=1024)
+def _noncentrality_for_power(df: float, alpha: float, power: float) -> float:
+    t_crit = float(_st.t.ppf(1.0 - alpha / 2.0, df))
+
+    def shortfall(nc: float) -> float:
+        return _two_sided_t_power(nc, df, t_crit) - power
+
+    hi = t_crit + float(_st.norm.ppf(power)) + 1.0
+    while shortfall(hi) < 0.0:
+        hi *= 2.0
+    return float(brentq(shortfall, 0.0, hi, xtol=1e-10, rtol=1e-12))
+
+
+def min_detectable_difference(se: float, df: float, alpha: float = 0.05, power: float = 0.8) -> float:
+    """Smallest true difference a two-sided t test detects with probability ``power`` (the design's MDE).
+
+    Parameters
+    ----------
+    se : float
+        The test's standard error, from the observed SD (e.g. ``sd(seed differences) / sqrt(n_seeds)``, or Welch's
+        ``sqrt(s_a²/n_a + s_b²/n_b)``).
+    df : float
+        The test's degrees of freedom (``n - 1`` for a one-sample or paired t, Welch–Satterthwaite for Welch).
+    alpha : float
+        Two-sided level of the test (not Holm-adjusted).
+    power : float
+        Target power, in (alpha, 1).
+
+    Returns
+    -------
+    float
+        ``λ * se`` where ``λ`` is the noncentrality at which a noncentral t with ``df`` df exceeds
+        ``t_{1 - alpha/2, df}`` in absolute value with probability ``power`` (scipy.stats.nct, solved with brentq).
+        0 when ``se == 0``; nan when ``se`` or ``df`` is nan or ``df <= 0``.
+
+    Raises
+    ------
+    ValueError
+        If ``alpha`` or ``power`` is out of range.
+    """
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must lie strictly between 0 and 1, got {alpha!r}")
+    if not alpha < power < 1.0:
+        raise ValueError(f"power must lie strictly between alpha and 1, got {power!r}")
+    se, df = float(se), float(df)
+    if se == 0.0:
+        return 0.0
+    if not (math.isfinite(se) and math.isfinite(df) and df > 0):
+        return math.nan
+    return _noncentrality_for_power(df, float(alpha), float(power)) * se
+
+
+@dataclass(frozen=True)
+class _OneSample:
+    mean: float
+    se: float
+    df: float
+    ci_low: float
+    ci_high: float
+    t: float
+    p: float
+    d_z: float
+    mde: float
+
+
+def _one_sample_t(d: FloatArray, confidence: float, alpha: float, power: float) -> _OneSample:
+    """One-sample t of ``mean(d) = 0`` (df ``n - 1``), its t interval, ``d_z`` and MDE; degenerate cases settled:
+    all zeros give ``t = d_z = 0``, ``p = 1``; a constant non-zero ``c`` gives ``t = d_z = ±inf``, ``p = 0``."""
+    n = d.size
+    df = float(n - 1)
+    mean = float(d.mean())
+    if not np.any(d):
+        return _OneSample(0.0, 0.0, df, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    if _is_constant(d):
+        c = float(d[0])
+        inf = math.copysign(math.inf, c)
+        return _OneSample(c, 0.0, df, c, c, inf, 0.0, inf, 0.0)
+    sd = float(np.std(d, ddof=1))
+    se = sd / math.sqrt(n)
+    t = mean / se
+    p = float(min(1.0, 2.0 * _st.t.sf(abs(t), df)))
+    ci_low, ci_high = _t_bounds(mean, se, df, confidence)
+    return _OneSample(mean, se, df, ci_low, ci_high, t, p, mean / sd, min_detectable_difference(se, df, alpha, power))
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -291,8 +471,12 @@ class Summary:
     iqm_seeds: float
     iqm_episodes: float
     median: float
+    ci_unit: str
+    """``"seeds"`` (t interval over seed means) or ``"episodes"`` (one seed: bootstrap over its episodes)."""
+    ci_df: float | None
+    """Degrees of freedom of the t interval (``seeds - 1``); None for the episode bootstrap (JSON null)."""
 
-    def as_dict(self) -> dict[str, float | int]:
+    def as_dict(self) -> dict[str, float | int | str | None]:
         """Fields as a plain ``dict`` (e.g. one row of a report table)."""
         return asdict(self)
 
@@ -304,16 +488,21 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
     ----------
     groups : sequence of array_like
         One 1-D sample of episode scores per seed (run).
-    n_boot, confidence, seed
-        Passed to :func:`hierarchical_bootstrap_ci`.
+    n_boot, seed
+        For the episode bootstrap of a single seed (:func:`bootstrap_ci`); unused with two seeds or more.
+    confidence : float
+        Coverage of the interval.
 
     Returns
     -------
     Summary
         ``mean``: mean of the seed means (each seed weighs the same). ``std``: sample std (ddof=1) of all episodes
         pooled, nan for a single episode. ``se``: ``std(seed means, ddof=1) / sqrt(G)`` when there are ``G > 1``
-        seeds, else ``std(episodes, ddof=1) / sqrt(n)`` (nan for one episode). ``ci_low``/``ci_high``: hierarchical
-        bootstrap CI. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes`` and ``median``: of the pooled episodes.
+        seeds, else ``std(episodes, ddof=1) / sqrt(n)`` (nan for one episode). ``ci_low``/``ci_high``: with
+        ``G >= 2`` seeds the t interval over the seed means, ``mean ± t_{G-1} * se`` (``ci_unit="seeds"``,
+        ``ci_df=G-1``; nominal coverage at 2, 3 and 5 seeds); with one seed the percentile bootstrap over its
+        episodes (``ci_unit="episodes"``, ``ci_df=None``), an interval for that one trained policy, not for the
+        method. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes`` and ``median``: of the pooled episodes.
 
     Raises
     ------
@@ -325,11 +514,15 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
     group_means = np.array([g.mean() for g in gs])
     n_seeds, n_episodes = len(gs), int(pooled.size)
     std = _std1(pooled)
+    ci_df: float | None
     if n_seeds > 1:
         se = _std1(group_means) / math.sqrt(n_seeds)
+        ci_low, ci_high = t_interval(group_means, confidence=confidence)
+        ci_unit, ci_df = "seeds", float(n_seeds - 1)
     else:
         se = std / math.sqrt(n_episodes)
-    ci_low, ci_high = hierarchical_bootstrap_ci(gs, n_boot=n_boot, confidence=confidence, seed=seed)
+        ci_low, ci_high = bootstrap_ci(gs[0], n_boot=n_boot, confidence=confidence, seed=seed)
+        ci_unit, ci_df = "episodes", None
     return Summary(
         seeds=n_seeds,
         episodes=n_episodes,
@@ -341,6 +534,8 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
         iqm_seeds=iqm(group_means),
         iqm_episodes=iqm(pooled),
         median=float(np.median(pooled)),
+        ci_unit=ci_unit,
+        ci_df=ci_df,
     )
 
 
@@ -350,7 +545,7 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
 
 @dataclass(frozen=True)
 class PairedResult:
-    """Result of :func:`paired_comparison` (``diff = a - b`` per episode)."""
+    """Result of :func:`paired_comparison` (``diff = a - b`` per episode; unit: episodes)."""
 
     n: int
     mean_a: float
@@ -362,6 +557,9 @@ class PairedResult:
     p_t: float
     p_wilcoxon: float
     d_z: float
+    df: float
+    se: float
+    mde: float
 
     def as_dict(self) -> dict[str, float | int]:
         """Fields as a plain ``dict``."""
@@ -369,28 +567,33 @@ class PairedResult:
 
 
 def paired_comparison(
-    a: ArrayLike, b: ArrayLike, n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0
+    a: ArrayLike, b: ArrayLike, confidence: float = 0.95, alpha: float = 0.05, power: float = 0.8
 ) -> PairedResult:
-    """Compare two methods scored on the same episodes (common random numbers).
+    """Compare two fixed policies scored on the same episodes (common random numbers); unit: episodes.
 
     Parameters
     ----------
     a, b : array_like
-        ``a[i]`` and ``b[i]`` are the scores of the two methods on episode ``i``.
-    n_boot, confidence, seed
-        For the percentile bootstrap CI of ``mean(a - b)``.
+        ``a[i]`` and ``b[i]`` are the scores of the two policies on episode ``i``.
+    confidence : float
+        Coverage of the t interval of ``mean(a - b)``.
+    alpha, power
+        For the minimum detectable difference (:func:`min_detectable_difference`).
 
     Returns
     -------
     PairedResult
-        Paired t-test (``scipy.stats.ttest_rel``), two-sided Wilcoxon signed-rank test (``scipy.stats.wilcoxon``,
-        zero differences dropped), ``d_z = mean(diff) / std(diff, ddof=1)`` and the bootstrap CI.
+        Paired t-test (df ``n - 1``; the same t and p as ``scipy.stats.ttest_rel``), two-sided Wilcoxon signed-rank
+        test (``scipy.stats.wilcoxon``, zero differences dropped), ``d_z = mean(diff) / std(diff, ddof=1)``, the t
+        interval ``mean ± t_{n-1} * se``, ``se = std(diff, ddof=1) / sqrt(n)`` and ``mde``. The episodes are the
+        unit: this is the analysis for one seed per method, and it says nothing about between-seed variance.
 
         Degenerate cases, settled here rather than by scipy (which would warn or return nan):
 
-        * every difference is zero: ``t = 0``, ``p_t = 1``, ``p_wilcoxon = 1``, ``d_z = 0``;
+        * every difference is zero: ``t = 0``, ``p_t = 1``, ``p_wilcoxon = 1``, ``d_z = 0``, CI ``(0, 0)``;
         * every difference is the same non-zero value ``c``: ``t = d_z = ±inf`` (sign of ``c``) and ``p_t = 0``
-          (the limit as the spread goes to 0); ``p_wilcoxon`` is scipy's (finite: it only uses ranks).
+          (the limit as the spread goes to 0), CI ``(c, c)``; ``p_wilcoxon`` is scipy's (finite: it only uses
+          ranks).
 
     Raises
     ------
@@ -404,12 +607,11 @@ def paired_comparison(
     n = int(xa.size)
     if n < 2:
         raise ValueError(f"a paired comparison needs at least 2 pairs, got {n}")
+    _check_confidence(confidence)
     diff = xa - xb
-    mean_diff = float(diff.mean())
-    ci_low, ci_high = bootstrap_ci(diff, n_boot=n_boot, confidence=confidence, seed=seed)
-
+    one = _one_sample_t(diff, confidence, alpha, power)
     if not np.any(diff):
-        t, p_t, p_w, d_z = 0.0, 1.0, 1.0, 0.0
+        p_w = 1.0
     else:
         # Wilcoxon: older scipy warns (UserWarning) when zeros/ties force the normal approximation; the p-value is
         # still the one we want, so the notice is silenced.
@@ -417,35 +619,100 @@ def paired_comparison(
             warnings.simplefilter("ignore", UserWarning)
             warnings.simplefilter("ignore", RuntimeWarning)
             p_w = float(_st.wilcoxon(diff, alternative="two-sided").pvalue)
-        if _is_constant(diff):
-            t = math.copysign(math.inf, diff[0])
-            p_t = 0.0
-            d_z = t
-        else:
-            with warnings.catch_warnings():
-                # "Precision loss ... nearly identical" for near-constant differences: the result is still usable.
-                warnings.simplefilter("ignore", RuntimeWarning)
-                res = _st.ttest_rel(xa, xb)
-            t, p_t = float(res.statistic), float(res.pvalue)
-            d_z = mean_diff / float(np.std(diff, ddof=1))
-
     return PairedResult(
         n=n,
         mean_a=float(xa.mean()),
         mean_b=float(xb.mean()),
-        mean_diff=mean_diff,
-        ci_low=ci_low,
-        ci_high=ci_high,
-        t=t,
-        p_t=p_t,
+        mean_diff=float(diff.mean()),
+        ci_low=one.ci_low,
+        ci_high=one.ci_high,
+        t=one.t,
+        p_t=one.p,
         p_wilcoxon=p_w,
-        d_z=d_z,
+        d_z=one.d_z,
+        df=one.df,
+        se=one.se,
+        mde=one.mde,
+    )
+
+
+@dataclass(frozen=True)
+class SeedPairedResult:
+    """Result of :func:`seed_paired_comparison` (one difference per seed; unit: seeds)."""
+
+    n: int
+    mean_diff: float
+    sd: float
+    se: float
+    df: float
+    ci_low: float
+    ci_high: float
+    t: float
+    p: float
+    d_z: float
+    mde: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Fields as a plain ``dict``."""
+        return asdict(self)
+
+
+def seed_paired_comparison(
+    diffs: ArrayLike, confidence: float = 0.95, alpha: float = 0.05, power: float = 0.8
+) -> SeedPairedResult:
+    """One-sample t over per-seed differences against a fixed reference; unit: seeds.
+
+    Parameters
+    ----------
+    diffs : array_like
+        One number per seed ``j``: the mean, over the episodes seed ``j`` shares with the reference, of the
+        method's score minus the reference's (a scripted team, a one-seed run, or for a ZSC gap the same seed's
+        self-play).
+    confidence : float
+        Coverage of the t interval of the mean difference.
+    alpha, power
+        For the minimum detectable difference (:func:`min_detectable_difference`).
+
+    Returns
+    -------
+    SeedPairedResult
+        ``t = mean / (sd / sqrt(n))`` with ``n - 1`` df and its two-sided p, the t interval, ``d_z = mean / sd``
+        (in units of the between-seed SD of the differences) and ``mde``. Between-seed variance is in ``sd``, so
+        the test keeps its level whatever the ratio of seed to episode variance (tests/test_calibration.py).
+        Degenerate cases as in :func:`paired_comparison` (all zero: ``t = 0, p = 1``; constant ``c != 0``:
+        ``t = ±inf, p = 0``).
+
+    Raises
+    ------
+    ValueError
+        If there are fewer than 2 seeds, or the values are not finite.
+    """
+    d = _as_sample(diffs, name="diffs")
+    if d.size < 2:
+        raise ValueError(
+            f"a test over seeds needs at least 2 seeds, got {d.size}: a single run gives no estimate of "
+            "between-seed variance"
+        )
+    _check_confidence(confidence)
+    one = _one_sample_t(d, confidence, alpha, power)
+    return SeedPairedResult(
+        n=int(d.size),
+        mean_diff=one.mean,
+        sd=_std1(d),
+        se=one.se,
+        df=one.df,
+        ci_low=one.ci_low,
+        ci_high=one.ci_high,
+        t=one.t,
+        p=one.p,
+        d_z=one.d_z,
+        mde=one.mde,
     )
 
 
 @dataclass(frozen=True)
 class UnpairedResult:
-    """Result of :func:`seed_comparison` (``diff = mean(a) - mean(b)``)."""
+    """Result of :func:`seed_comparison` (``diff = mean(a) - mean(b)``; unit: seeds)."""
 
     n_a: int
     n_b: int
@@ -459,6 +726,9 @@ class UnpairedResult:
     mwu_u: float
     p_mwu: float
     hedges_g: float
+    df: float
+    se: float
+    mde: float
 
     def as_dict(self) -> dict[str, float | int]:
         """Fields as a plain ``dict``."""
@@ -479,30 +749,114 @@ def _hedges_g(xa: FloatArray, xb: FloatArray) -> float:
     return float(xa.mean() - xb.mean()) / s_p * j
 
 
+def welch_df(a: ArrayLike, b: ArrayLike) -> tuple[float, float]:
+    """Standard error of ``mean(a) - mean(b)`` and its Welch–Satterthwaite degrees of freedom.
+
+    Returns
+    -------
+    (float, float)
+        ``se = sqrt(v_a + v_b)`` with ``v = s² / n`` (ddof=1), and
+        ``df = (v_a + v_b)² / (v_a² / (n_a - 1) + v_b² / (n_b - 1))``; ``(0, nan)`` when both samples are constant.
+
+    Raises
+    ------
+    ValueError
+        If either sample has fewer than 2 values or is not finite.
+    """
+    xa = _as_sample(a, name="a")
+    xb = _as_sample(b, name="b")
+    if xa.size < 2 or xb.size < 2:
+        raise ValueError(f"Welch's df needs at least 2 values per sample, got {xa.size} and {xb.size}")
+    v_a = (_std1(xa) ** 2) / xa.size
+    v_b = (_std1(xb) ** 2) / xb.size
+    total = v_a + v_b
+    if total == 0.0:
+        return 0.0, math.nan
+    df = total**2 / (v_a**2 / (xa.size - 1) + v_b**2 / (xb.size - 1))
+    return math.sqrt(total), float(df)
+
+
+@dataclass(frozen=True)
+class WelchResult:
+    """Result of :func:`welch_test` (``diff = mean(a) - mean(b)``)."""
+
+    diff: float
+    se: float
+    df: float
+    t: float
+    p: float
+    ci_low: float
+    ci_high: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Fields as a plain ``dict``."""
+        return asdict(self)
+
+
+def welch_test(a: ArrayLike, b: ArrayLike, confidence: float = 0.95) -> WelchResult:
+    """Welch's t-test and t interval for ``mean(a) - mean(b)`` with the Welch–Satterthwaite df.
+
+    Parameters
+    ----------
+    a, b : array_like
+        Per-seed mean scores of two independently trained methods (at least 2 each).
+    confidence : float
+        Coverage of the interval ``diff ± t_{(1 + confidence) / 2, df} * se``.
+
+    Returns
+    -------
+    WelchResult
+        ``se`` and ``df`` from :func:`welch_df`, ``t = diff / se`` and ``p = 2 * P(T_df > |t|)`` (the same as
+        ``scipy.stats.ttest_ind(a, b, equal_var=False)``). Both samples constant (``se = 0``): the interval is
+        ``(diff, diff)``, ``df`` nan, and ``t``/``p`` are nan for equal constants, ``±inf``/0 for different ones.
+
+    Raises
+    ------
+    ValueError
+        If either sample has fewer than 2 values or is not finite, or ``confidence`` is out of range.
+    """
+    xa = _as_sample(a, name="a")
+    xb = _as_sample(b, name="b")
+    _check_confidence(confidence)
+    se, df = welch_df(xa, xb)
+    diff = float(xa.mean() - xb.mean())
+    if se == 0.0:
+        t = math.nan if diff == 0.0 else math.copysign(math.inf, diff)
+        p = math.nan if diff == 0.0 else 0.0
+    else:
+        t = diff / se
+        p = float(min(1.0, 2.0 * _st.t.sf(abs(t), df)))
+    ci_low, ci_high = _t_bounds(diff, se, df, confidence)
+    return WelchResult(diff=diff, se=se, df=df, t=t, p=p, ci_low=ci_low, ci_high=ci_high)
+
+
 def seed_comparison(
-    a: ArrayLike, b: ArrayLike, n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0
+    a: ArrayLike, b: ArrayLike, confidence: float = 0.95, alpha: float = 0.05, power: float = 0.8
 ) -> UnpairedResult:
-    """Compare two methods through their per-seed mean scores (independent runs).
+    """Compare two methods through their per-seed mean scores (independent runs); unit: seeds.
 
     Parameters
     ----------
     a, b : array_like
         Per-seed mean scores of method A and method B; lengths may differ.
-    n_boot, confidence, seed
-        For the bootstrap CI of ``mean(a) - mean(b)``, resampling ``a`` and ``b`` independently (``a``'s resamples
-        are drawn first from ``default_rng(seed)``, then ``b``'s).
+    confidence : float
+        Coverage of the Welch t interval of ``mean(a) - mean(b)``.
+    alpha, power
+        For the minimum detectable difference (:func:`min_detectable_difference`).
 
     Returns
     -------
     UnpairedResult
-        Welch's t-test (``scipy.stats.ttest_ind(..., equal_var=False)``), two-sided Mann-Whitney U
+        Welch's t-test (:func:`welch_test`, the same t and p as ``scipy.stats.ttest_ind(..., equal_var=False)``)
+        with its Welch–Satterthwaite ``df`` and ``se``, the Welch t interval ``diff ± t_df * se``, two-sided
+        Mann-Whitney U
         (``scipy.stats.mannwhitneyu``; ``mwu_u`` is the U statistic of ``a``, i.e. the number of pairs with
-        ``a > b`` plus half the ties), the bootstrap CI and Hedges' g.
+        ``a > b`` plus half the ties), Hedges' g and ``mde``.
 
-        Zero variance: if both groups are constant, ``hedges_g`` is 0 when the constants are equal and ``±inf``
-        otherwise, and ``welch_t``/``p_welch`` are returned as scipy gives them (nan for equal constants, ``±inf``
-        and 0 for different ones); scipy's RuntimeWarning about precision loss on (nearly) constant input is
-        silenced.
+        Zero variance: if both groups are constant, ``se = 0``, the interval is ``(diff, diff)``, ``mde = 0``,
+        ``df`` is nan, ``hedges_g`` is 0 when the constants are equal and ``±inf`` otherwise, and
+        ``welch_t``/``p_welch`` are nan for equal constants, ``±inf`` and 0 for different ones (as scipy gives
+        them).
 
     Raises
     ------
@@ -517,17 +871,7 @@ def seed_comparison(
                 f"seed_comparison needs at least 2 seeds per method, got {arr.size} in {name}: "
                 "a single run gives no estimate of between-seed variance"
             )
-    _check_boot_args(n_boot, confidence)
-
-    rng = np.random.default_rng(seed)
-    replicates = _boot_means(xa, int(n_boot), rng) - _boot_means(xb, int(n_boot), rng)
-    lo = float(xa.min() - xb.max())
-    hi = float(xa.max() - xb.min())
-    ci_low, ci_high = _percentile_ci(replicates, confidence, lo, hi)
-
-    with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        welch = _st.ttest_ind(xa, xb, equal_var=False)
+    welch = welch_test(xa, xb, confidence=confidence)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         mwu = _st.mannwhitneyu(xa, xb, alternative="two-sided")
@@ -537,14 +881,17 @@ def seed_comparison(
         n_b=int(xb.size),
         mean_a=float(xa.mean()),
         mean_b=float(xb.mean()),
-        diff=float(xa.mean() - xb.mean()),
-        ci_low=ci_low,
-        ci_high=ci_high,
-        welch_t=float(welch.statistic),
-        p_welch=float(welch.pvalue),
+        diff=welch.diff,
+        ci_low=welch.ci_low,
+        ci_high=welch.ci_high,
+        welch_t=welch.t,
+        p_welch=welch.p,
         mwu_u=float(mwu.statistic),
         p_mwu=float(mwu.pvalue),
         hedges_g=_hedges_g(xa, xb),
+        df=welch.df,
+        se=welch.se,
+        mde=min_detectable_difference(welch.se, welch.df, alpha, power),
     )
 
 

@@ -49,7 +49,7 @@ class SweepProtocol:
 
     methods: tuple[str, ...] = ("ippo", "shared-ppo", "rpt")
     partner: str = "ddqn"
-    partner_seed: int = 0
+    partner_seed: int = 100
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     timesteps: int = 3_000_000
     checkpoint_every: int = 250_000
@@ -173,6 +173,11 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
         proto = dataclasses.replace(proto, report=str(report))
     ev = load_eval_defaults(config)
     sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers)
+    if proto.partner_seed in sweep.seeds:
+        raise RptError(
+            f"the partner's seed {proto.partner_seed} is also a method seed; the held-out partner must share no env "
+            "stream with the runs it meets: set [sweep] partner_seed to a seed outside --seeds"
+        )
     steps = _scaled(proto.timesteps, scale)
     ckpt = _scaled(proto.checkpoint_every, scale)
     every = _scaled(proto.eval_every, scale)

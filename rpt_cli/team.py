@@ -26,6 +26,7 @@ from envs.hemac.config import ScenarioConfig
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
 from rpt_cli.errors import RptError
 from rpt_cli.learners import Learner, make_learner
+from rpt_cli.seeding import member_seed, scripted_seed
 from rpt_cli.vecenv import slot_role
 
 METHODS: tuple[str, ...] = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
@@ -137,11 +138,6 @@ class Team:
         }
 
 
-def member_seed(seed: int, index: int) -> int:
-    """Independent seed for member ``index`` of a run seeded ``seed``."""
-    return int(np.random.SeedSequence([seed, 1, index]).generate_state(1, dtype=np.uint32)[0])
-
-
 def build_team(
     method: str,
     slots: list[str],
@@ -202,10 +198,10 @@ def build_team(
                 role = slot_role(slot)
                 index = int(slot.rsplit("_", 1)[1])
                 pol: Any = make_scripted(
-                    name, role, scenario, action_spaces[k], seed=member_seed(seed, k), slot_index=index
+                    name, role, scenario, action_spaces[k], seed=scripted_seed(seed, k), slot_index=index
                 )
             elif name == "random":
-                pol = RandomPolicy(action_spaces[k], member_seed(seed, k))
+                pol = RandomPolicy(action_spaces[k], scripted_seed(seed, k))
             else:
                 raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
             members.append(
@@ -228,6 +224,29 @@ def build_team(
         for i in pool:
             members[i].slots.append(k)
     return Team(method, list(slots), members, pools, targets)
+
+
+def streams_per_copy(method: str, slots: list[str]) -> float:
+    """How many streams of one copy an on-policy target learner of ``method`` plays at a time, on average: IPPO
+    and A2C one (its slot), shared PPO the slots of its role (the largest role), RPT one slot for a third of the
+    episodes (uniform draws from a pool of three). Methods without an on-policy learner count as IPPO."""
+    if method == "shared-ppo":
+        roles = [slot_role(s) for s in slots]
+        return float(max(roles.count(r) for r in set(roles)))
+    if method == "rpt":
+        return 1.0 / len(RPT_POOL)
+    return 1.0
+
+
+def copies_for_horizon(method: str, slots: list[str], n_steps: int, horizon: int) -> int:
+    """Env copies that give each on-policy learner of ``method`` about ``horizon`` consecutive own steps per stream
+    between update cuts with ``n_steps`` transitions per update: ``n_steps / (horizon * streams per copy)``,
+    rounded down (the horizon is then at least the one asked for). For the paper's 512 and 128 on 2 drones + 2
+    observers: IPPO 4 copies, shared PPO 2, RPT 12 (exact for IPPO and shared PPO; RPT's PPO plays 4 streams at a
+    time on average, and its horizon varies from update to update with the draws)."""
+    if horizon < 1 or n_steps < 1:
+        raise RptError(f"horizon and n_steps must be positive, got {horizon} and {n_steps}")
+    return max(1, int(n_steps / (horizon * streams_per_copy(method, slots)) + 1e-9))
 
 
 def pool_size(team: Team) -> int:

@@ -17,13 +17,13 @@ Run folder::
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import pickle
 import platform
 import shutil
 import signal
-import subprocess
 import sys
 import time
 from collections import deque
@@ -39,9 +39,11 @@ from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import CHECKPOINTS, CURVE_COLUMNS, LOOP_STATE, checkpoint_names
+from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
-from rpt_cli.team import Team, build_team, check_method, pool_size
+from rpt_cli.seeding import SCHEME, rotation_seed
+from rpt_cli.team import Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import HeMACVecEnv, ParallelVecEnv, VecMultiAgentEnv, load_factory
 
 EPISODE_COLUMNS_DOC = """\
@@ -88,19 +90,18 @@ def resolve_device(device: str) -> str:
 
 
 def versions(cfg: TrainConfig) -> dict[str, Any]:
-    out: dict[str, Any] = {"python": platform.python_version(), "platform": platform.platform(), "seed": cfg.seed}
+    out: dict[str, Any] = {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "seed": cfg.seed,
+        "seeding": SCHEME,
+    }
     for pkg in ("rpt", "torch", "stable-baselines3", "numpy", "gymnasium", "pettingzoo", "numba"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = None
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=5
-        )
-        out["git_revision"] = rev.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        out["git_revision"] = None
+    out.update(code_revision())
     return out
 
 
@@ -284,6 +285,9 @@ class TrainingEvaluator:
         ]
 
 
+#: A step count no run reaches: the next checkpoint or evaluation of a run that makes none.
+NEVER = sys.maxsize
+
 #: Runs at least this long (env steps) use learner processes when learner_processes is -1 (auto).
 AUTO_PROCESSES_MIN_STEPS = 200_000
 
@@ -354,10 +358,31 @@ def _truncate_csv(path: Path, rows: int) -> None:
     os.replace(tmp, path)
 
 
+def env_slots(cfg: TrainConfig) -> list[str]:
+    """The agent slots of the config's env (HeMAC scenario or --env factory), without stepping it."""
+    if cfg.env:
+        return list(load_factory(cfg.env)().possible_agents)
+    try:
+        return list(make_config(cfg.scenario, **cfg.scenario_overrides).agents)
+    except ScenarioError as exc:
+        raise RptError(str(exc)) from None
+
+
+def resolve_copies(cfg: TrainConfig) -> TrainConfig:
+    """The config with ``num_envs`` derived from ``horizon`` (when set) for its method and env."""
+    if not cfg.horizon:
+        return cfg
+    algo = "a2c" if cfg.method == "a2c" else "ppo"
+    n_steps = int(getattr(cfg.hparams.get(algo), "n_steps", 512))
+    copies = copies_for_horizon(cfg.method, env_slots(cfg), n_steps, cfg.horizon)
+    return dataclasses.replace(cfg, num_envs=copies)
+
+
 def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> TrainResult:
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
     checkpoint so that the result is the one an uninterrupted run would have written."""
     check_method(cfg.method)
+    cfg = resolve_copies(cfg)
     out = cfg.out
     if cfg.resume:
         if (out / "DONE").exists():
@@ -413,7 +438,7 @@ def _train(
         (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
         (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
 
-    scheduler = RotationScheduler([len(p) for p in team.pools], seed=cfg.seed + 7_000_003)
+    scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
@@ -427,13 +452,15 @@ def _train(
         _truncate_csv(csv_path, loop.episodes)
     budget = cfg.timesteps * pool_size(team)
     every = cfg.checkpoint_every
-    next_ckpt = (loop.env_steps // every + 1) * every if every else budget + 1
+    # NEVER: the last step may overshoot the budget (it is not always a multiple of num_envs), so "after the
+    # budget" is no stand-in for "never".
+    next_ckpt = (loop.env_steps // every + 1) * every if every else NEVER
     recent: deque[float] = deque(maxlen=100)
     t0 = time.perf_counter()
     appending = ckpt is not None and csv_path.is_file()
     eval_path = out / EVAL_DURING_TRAINING
     eval_file = None
-    next_eval = budget + 1
+    next_eval = NEVER
     last_eval = -1
     if evaluator is not None:
         eval_appending = ckpt is not None and eval_path.is_file()
@@ -511,6 +538,9 @@ def _train(
         "resumed_from": str(ckpt.name) if ckpt is not None else None,
         "agent_steps": {m.name: int(m.policy.agent_steps) for m in team.trained_members},
         "updates": {m.name: int(m.policy.n_updates) for m in team.trained_members},
+        # The rollout horizon each on-policy learner had (consecutive own steps per stream between update cuts).
+        "horizon": {m.name: m.policy.horizon_stats for m in team.trained_members if m.policy.algo in ("ppo", "a2c")},
+        "num_envs": cfg.num_envs,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "DONE").write_text("")

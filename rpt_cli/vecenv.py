@@ -21,6 +21,7 @@ from gymnasium import spaces
 from envs.hemac.config import ScenarioConfig
 from envs.hemac.core import HeMACCore, end_reason_name
 from rpt_cli.errors import RptError
+from rpt_cli.seeding import env_copy_seeds
 
 
 @dataclass
@@ -41,6 +42,13 @@ class VecStep:
     """(N,) targets captured this step (0 for envs without the notion)."""
     end_reason: list[str]
     """Per copy: '' while running, otherwise why the episode ended."""
+    slot_terminated: np.ndarray | None = None
+    """(N, n_slots) bool: the slot's agent terminated at this step (None: every agent ends with its copy)."""
+    slot_truncated: np.ndarray | None = None
+    """(N, n_slots) bool: the slot's agent was truncated at this step (None: as its copy)."""
+    active: np.ndarray | None = None
+    """(N, n_slots) bool: the slot has an agent that acts at the next step (None: all of them). An agent that
+    leaves before its copy's episode ends is inactive until the copy resets."""
 
 
 class VecMultiAgentEnv(Protocol):
@@ -91,7 +99,8 @@ class HeMACVecEnv:
         return [o.copy() for o in self._split(self.core._obs_o, self.core._obs_d)]
 
     def reset(self, seed: int) -> list[np.ndarray]:
-        oo, od = self.core.reset(seeds=[seed + i for i in range(self.num_envs)])
+        """Start every copy on its own stream of the run's seed tree (``rpt_cli.seeding``)."""
+        oo, od = self.core.reset(seeds=env_copy_seeds(seed, self.num_envs))
         return [o.copy() for o in self._split(oo, od)]
 
     def step(self, actions: list[np.ndarray]) -> VecStep:
@@ -145,8 +154,10 @@ def load_factory(spec: str) -> Callable[[], Any]:
 
 
 class ParallelVecEnv:
-    """N copies of any PettingZoo ParallelEnv. Agents that leave before the episode ends are padded with zero
-    observations and rewards until the copy's episode ends (when no agent is left)."""
+    """N copies of any PettingZoo ParallelEnv. An agent that leaves before its copy's episode ends gets its own
+    terminated/truncated flag at the step it leaves (``slot_terminated``/``slot_truncated``) and is inactive
+    (``active``) until the copy's episode ends (when no agent is left) and the copy resets; its rows keep its last
+    observation meanwhile, and nothing acts or records for it."""
 
     def __init__(self, factory: Callable[[], Any], num_envs: int) -> None:
         self.envs = [factory() for _ in range(num_envs)]
@@ -159,6 +170,8 @@ class ParallelVecEnv:
             if not isinstance(sp, spaces.Box) or len(sp.shape) != 1:
                 raise RptError(f"--env observation spaces must be flat Box spaces, got {sp}")
         self._last: list[dict[str, np.ndarray]] = [{} for _ in range(num_envs)]
+        self.active = np.ones((num_envs, len(self.slots)), bool)
+        """(N, n_slots): slots with an agent that acts at the next step."""
 
     def _rows(self, per_env: list[dict[str, np.ndarray]]) -> list[np.ndarray]:
         out = []
@@ -172,23 +185,33 @@ class ParallelVecEnv:
         return out
 
     def reset(self, seed: int) -> list[np.ndarray]:
-        for i, env in enumerate(self.envs):
-            obs, _ = env.reset(seed=seed + i)
+        """Start every copy on its own stream of the run's seed tree (``rpt_cli.seeding``)."""
+        for i, copy_seed in enumerate(env_copy_seeds(seed, self.num_envs)):
+            obs, _ = self.envs[i].reset(seed=copy_seed)
             self._last[i] = dict(obs)
+        self.active = np.array([[a in env.agents for a in self.slots] for env in self.envs], bool)
         return self._rows(self._last)
 
     def step(self, actions: list[np.ndarray]) -> VecStep:
         n = self.num_envs
-        rewards = np.zeros((n, len(self.slots)), np.float32)
+        ns = len(self.slots)
+        rewards = np.zeros((n, ns), np.float32)
         term = np.zeros(n, bool)
         trunc = np.zeros(n, bool)
+        slot_term = np.zeros((n, ns), bool)
+        slot_trunc = np.zeros((n, ns), bool)
+        active = np.zeros((n, ns), bool)
         finals: list[dict[str, np.ndarray]] = []
         reasons = [""] * n
         for i, env in enumerate(self.envs):
             act = {a: _scalar(actions[k][i]) for k, a in enumerate(self.slots) if a in env.agents}
-            obs, rew, te, _, _ = env.step(act)
+            obs, rew, te, tr, _ = env.step(act)
             for k, a in enumerate(self.slots):
                 rewards[i, k] = float(rew.get(a, 0.0))
+                if a in act:
+                    slot_term[i, k] = bool(te.get(a, False))
+                    # An agent that leaves without a flag of its own leaves by truncation.
+                    slot_trunc[i, k] = not slot_term[i, k] and (bool(tr.get(a, False)) or a not in env.agents)
             self._last[i].update(obs)
             finals.append(dict(self._last[i]))
             if not env.agents:
@@ -197,11 +220,16 @@ class ParallelVecEnv:
                 reasons[i] = "terminated" if term[i] else "truncated"
                 new, _ = env.reset()
                 self._last[i] = dict(new)
+            live = set(env.agents)
+            active[i] = [a in live for a in self.slots]
+        self.active = active
         obs_rows = self._rows(self._last)
         done = term | trunc
         final_rows = self._rows(finals)
         next_obs = [np.where(done[:, None], f, o) for f, o in zip(final_rows, obs_rows, strict=True)]
-        return VecStep(obs_rows, next_obs, rewards, term, trunc, np.zeros(n, np.int64), reasons)
+        return VecStep(
+            obs_rows, next_obs, rewards, term, trunc, np.zeros(n, np.int64), reasons, slot_term, slot_trunc, active
+        )
 
 
 def _scalar(a: npt.NDArray[Any]) -> Any:

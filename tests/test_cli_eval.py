@@ -39,7 +39,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from rpt_cli.config import load_train_config
     from rpt_cli.train import run
 
-    for method, seed, steps in (("ddqn", 0, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
+    for method, seed, steps in (("ddqn", 100, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
         out = root / f"{method}_seed{seed}"
         cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4, "out": out,
                                        "eval_every": 600, "eval_episodes": 4, "checkpoint_every": 500})  # fmt: skip
@@ -58,7 +58,7 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
         df = pd.read_csv(runs / name / "eval" / "zsc_ddqn_all_stochastic.csv", keep_default_na=False)
         assert len(df) == 6 and set(df["swapped_slot"]) <= {"observer_0", "observer_1", "drone_0", "drone_1"}
         meta = json.loads((runs / name / "eval" / "zsc_ddqn_all_stochastic.json").read_text())
-        assert meta["partner_run"] == str((runs / "ddqn_seed0").resolve()) and meta["episodes"] == 6
+        assert meta["partner_run"] == str((runs / "ddqn_seed100").resolve()) and meta["episodes"] == 6
     code, out, err = rpt(capsys, "zsc", str(runs / "ippo_seed0"), "--partner", "scripted:greedy", "--episodes", "6",
                          "--deterministic")  # fmt: skip
     assert code == 0, err
@@ -151,7 +151,7 @@ def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.Cap
         (["crossplay", ippo], "at least two"),
         (["crossplay", ippo, str(other)], "trained on scenario"),
         (["report", str(empty)], "not a run folder"),
-        (["report", str(runs / "ddqn_seed0"), "--out", str(tmp_path / "r")], "no evaluations|none of the"),
+        (["report", str(runs / "ddqn_seed100"), "--out", str(tmp_path / "r")], "no evaluations|none of the"),
         (["report", ippo, ippo], "listed twice"),
     ]
     for args, needle in cases:

@@ -32,19 +32,11 @@ from envs.hemac import (
 #: Spec section 2, written out again here (not imported) so that the preset is checked against the spec.
 PENTAGON = ((100.0, 100.0), (250.0, 100.0), (820.0, 480.0), (600.0, 800.0), (100.0, 620.0))
 
-#: Spec section 2 road graph, render frame (y down), converted to the world frame with y_world = 1000 - y.
-_ROAD_NODES_RENDER = {1: (200, 200), 2: (200, 500), 3: (300, 500), 4: (400, 500), 5: (400, 650), 6: (400, 300),
-                      7: (600, 650)}  # fmt: skip
+#: Spec section 2 road graph: the nodes are world coordinates as given (no vertical flip).
+_ROAD_NODES = {1: (200, 200), 2: (200, 500), 3: (300, 500), 4: (400, 500), 5: (400, 650), 6: (400, 300),
+               7: (600, 650)}  # fmt: skip
 _ROAD_EDGES = ((1, 2), (2, 3), (3, 4), (4, 5), (4, 6), (5, 7))
-ROADS_WORLD = [
-    (
-        _ROAD_NODES_RENDER[a][0],
-        1000 - _ROAD_NODES_RENDER[a][1],
-        _ROAD_NODES_RENDER[b][0],
-        1000 - _ROAD_NODES_RENDER[b][1],
-    )
-    for a, b in _ROAD_EDGES
-]
+ROADS_WORLD = [(*_ROAD_NODES[a], *_ROAD_NODES[b]) for a, b in _ROAD_EDGES]
 
 #: Quiet world: no wind, no heading noise, static targets, so that positions are exactly computable.
 QUIET = {"drone_wind_std": 0.0, "target_heading_noise": 0.0, "target_speed": 0.0}
@@ -84,8 +76,8 @@ def test_oracles_themselves() -> None:
     assert inside_pentagon(169.0, 100.0, closed=True) and not inside_pentagon(169.0, 100.0)
     assert not inside_pentagon(700.0, 200.0)  # below the (250,100)-(820,480) edge
     assert all(s[0] == s[2] or s[1] == s[3] for s in ROADS_WORLD)
-    assert rect_touches_axis_segment((150, 600, 250, 700), ROADS_WORLD[0])  # x = 200, y in [500, 800]
-    assert not rect_touches_axis_segment((210, 600, 250, 700), ROADS_WORLD[0])
+    assert rect_touches_axis_segment((150, 300, 250, 400), ROADS_WORLD[0])  # x = 200, y in [200, 500]
+    assert not rect_touches_axis_segment((210, 300, 250, 400), ROADS_WORLD[0])
 
 
 # ---------------------------------------------------------------- building exact situations
@@ -1170,16 +1162,15 @@ def _team_returns(policy: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarra
 
 
 def test_statistics_land_near_the_reference_figures() -> None:
-    # Reference (200 episodes of uniform random actions): team return -6.5 (std 20.9), length 29.2 (std 20.5),
-    # every episode ends early. Bands are about 4 standard errors wide for 400 episodes; the length band is
-    # shifted up a little because this project starts every episode at rest (the reference carries the last
-    # episode's drone velocity over, which ends its episodes sooner).
+    # Reference, large samples (spec section 14): uniform random actions, length 32.30 +- 0.30 SE over 6,000
+    # episodes (about 33.1 expected with this project's at-rest reset, section 13), every episode ends early.
+    # Coarse bands here; tests/test_fidelity.py holds the tight ones.
     ret, length, reason = _team_returns("random", 400, seed=10_000)
     assert -11.0 < ret.mean() < -2.0
     assert 25.0 < length.mean() < 37.0
     assert not (reason == 16).any()
     assert set(np.unique(reason)) <= {1, 2, 8, 2 | 8, 1 | 8}
-    # "brake + circle" (50 reference episodes): team return 115.2 (std 70.5), min 0, all 600 cycles long.
+    # "brake + circle" (200 reference episodes): team return 97.8 (std 71.5), 0.6 % of episodes end early.
     ret, length, reason = _team_returns("brake+circle", 300, seed=20_000)
     assert 85.0 < ret.mean() < 140.0
     assert (ret % 10 == 0).all()  # only whole captures (+40) and the odd -10 of a drifting drone

@@ -19,6 +19,8 @@ Why the two runs coincide, step by step:
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -86,7 +88,18 @@ def test_ppo_matches_sb3_learn_exactly(env_id: str, steps: int) -> None:
     np.testing.assert_array_equal(learner.predict(probe), sb3.predict(probe, deterministic=True)[0])
 
 
-def test_a2c_matches_sb3_learn_exactly() -> None:
+@pytest.mark.parametrize(
+    ("sb3_kwargs", "rpt_kwargs"),
+    [
+        # The paper's framework (rpt's defaults): Adam, advantages standardised over the rollout.  With one
+        # full-batch step per rollout SB3's normalize_advantage standardises exactly that rollout.
+        ({"use_rms_prop": False, "normalize_advantage": True}, {}),
+        # SB3's own A2C defaults: RMSprop, raw advantages.
+        ({}, {"use_rms_prop": True, "normalize_advantage_over_rollout": False}),
+    ],
+    ids=["adam-rollout-normalised", "sb3-default-rmsprop"],
+)
+def test_a2c_matches_sb3_learn_exactly(sb3_kwargs: dict[str, Any], rpt_kwargs: dict[str, Any]) -> None:
     """Twelve rollouts of 8 steps; ``minibatch_size=None`` is SB3's single full-batch step."""
     sb3 = A2C(
         "MlpPolicy",
@@ -95,15 +108,17 @@ def test_a2c_matches_sb3_learn_exactly() -> None:
         policy_kwargs={"net_arch": {"pi": list(ARCH), "vf": list(ARCH)}},
         seed=SEED,
         device="cpu",
+        **sb3_kwargs,
     )
     sb3.learn(96)
     env = gym.make("CartPole-v1")
     # SB3 A2C defaults where the paper sets its own values (lr, lambda, entropy, clip).
     cfg = A2CConfig(
         n_steps=8, minibatch_size=None, net_arch=ARCH, normalize_obs=False,
-        learning_rate=7e-4, gae_lambda=1.0, ent_coef=0.0, max_grad_norm=0.5,
+        learning_rate=7e-4, gae_lambda=1.0, ent_coef=0.0, max_grad_norm=0.5, **rpt_kwargs,
     )  # fmt: skip
     learner = make_learner("a2c", env.observation_space, env.action_space, seed=SEED, config=cfg)
+    assert type(learner.model.policy.optimizer) is type(sb3.policy.optimizer)
     initial = _snapshot(learner)
     _drive(learner, "CartPole-v1", 96, SEED)
     assert learner.n_updates == 12

@@ -11,6 +11,7 @@ from scipy import stats as st
 from rpt_cli import stats as S
 from rpt_cli.stats import (
     PairedResult,
+    SeedPairedResult,
     Summary,
     UnpairedResult,
     bootstrap_ci,
@@ -18,9 +19,13 @@ from rpt_cli.stats import (
     hierarchical_bootstrap_ci,
     holm,
     iqm,
+    min_detectable_difference,
     paired_comparison,
     seed_comparison,
+    seed_paired_comparison,
     summarize,
+    t_interval,
+    welch_df,
 )
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -201,8 +206,12 @@ def test_summarize_two_groups() -> None:
     assert s.iqm_episodes == 3.5
     # iqm of the 2 group means: int(0.5) = 0 dropped -> mean(2, 5) = 3.5
     assert s.iqm_seeds == 3.5
-    assert (s.ci_low, s.ci_high) == hierarchical_bootstrap_ci([[1, 2, 3], [4, 5, 6]])
-    assert 1.0 <= s.ci_low < s.mean < s.ci_high <= 6.0
+    # Two seeds: the t interval over the seed means, 3.5 ± t(0.975, df=1) * 1.5 = 3.5 ± 12.7062 * 1.5 = 3.5 ± 19.059;
+    # wider than the data (with 2 seeds that is what 95 % takes), where the bootstrap would give (1.5, 5.5).
+    half = st.t.ppf(0.975, 1) * 1.5
+    assert half == pytest.approx(19.0593, abs=1e-4)
+    assert (s.ci_low, s.ci_high) == pytest.approx((3.5 - half, 3.5 + half))
+    assert (s.ci_unit, s.ci_df) == ("seeds", 1.0)
 
 
 def test_summarize_single_group() -> None:
@@ -214,7 +223,21 @@ def test_summarize_single_group() -> None:
     assert s.se == pytest.approx(math.sqrt(20 / 3) / 2)
     assert s.iqm_seeds == 5.0
     assert s.iqm_episodes == 5.0  # mean(4, 6)
+    # One seed: the interval is the bootstrap over that run's episodes, labelled as such.
     assert (s.ci_low, s.ci_high) == bootstrap_ci([2, 4, 6, 8])
+    assert s.ci_unit == "episodes" and s.ci_df is None
+
+
+def test_summarize_three_seeds_t_interval() -> None:
+    # seed means 1, 2, 6: mean 3, sd sqrt((4 + 1 + 9) / 2) = sqrt(7), se sqrt(7/3); t(0.975, 2) = 4.302653
+    s = summarize([[1.0, 1.0], [2.0], [5.0, 7.0]])
+    se = math.sqrt(7 / 3)
+    assert s.se == pytest.approx(se)
+    assert (s.ci_low, s.ci_high) == pytest.approx((3 - 4.302653 * se, 3 + 4.302653 * se), rel=1e-6)
+    assert s.ci_df == 2.0
+    # identical seed means: a zero-width interval, exactly
+    c = summarize([[1.0, 3.0], [2.0, 2.0]])
+    assert (c.ci_low, c.ci_high) == (2.0, 2.0)
 
 
 def test_summarize_weights_seeds_equally() -> None:
@@ -246,8 +269,10 @@ def test_summarize_as_dict() -> None:
         "iqm_seeds",
         "iqm_episodes",
         "median",
+        "ci_unit",
+        "ci_df",
     ]
-    assert d["seeds"] == 2 and d["mean"] == 3.5
+    assert d["seeds"] == 2 and d["mean"] == 3.5 and d["ci_unit"] == "seeds"
 
 
 def test_summarize_errors() -> None:
@@ -275,8 +300,10 @@ def test_paired_by_hand() -> None:
     assert r.d_z == pytest.approx(1.9364917)
     # Wilcoxon: all 4 differences positive -> W- = 0; exact P(W- = 0) = 1 / 2^4 -> two-sided 2/16 = 0.125
     assert r.p_wilcoxon == pytest.approx(0.125)
-    assert 1.0 <= r.ci_low < 2.5 < r.ci_high <= 4.0
-    assert (r.ci_low, r.ci_high) == bootstrap_ci([1, 2, 3, 4])
+    # t interval: 2.5 ± t(0.975, 3) * 0.6454972 = 2.5 ± 3.182446 * 0.6454972 = 2.5 ± 2.054260
+    assert (r.df, r.se) == (3.0, pytest.approx(sd / 2))
+    assert (r.ci_low, r.ci_high) == pytest.approx((2.5 - 2.054260, 2.5 + 2.054260), rel=1e-6)
+    assert r.mde == pytest.approx(min_detectable_difference(sd / 2, 3))
 
 
 def test_paired_sign_flips() -> None:
@@ -309,8 +336,19 @@ def test_paired_with_some_zero_differences_does_not_warn() -> None:
 
 
 def test_paired_as_dict() -> None:
-    d = paired_comparison([1, 2, 3, 4], [0, 0, 0, 0], n_boot=100).as_dict()
-    assert set(d) == {"n", "mean_a", "mean_b", "mean_diff", "ci_low", "ci_high", "t", "p_t", "p_wilcoxon", "d_z"}
+    d = paired_comparison([1, 2, 3, 4], [0, 0, 0, 0]).as_dict()
+    assert set(d) == {"n", "mean_a", "mean_b", "mean_diff", "ci_low", "ci_high", "t", "p_t", "p_wilcoxon", "d_z",
+                      "df", "se", "mde"}  # fmt: skip
+
+
+def test_paired_matches_scipy_ttest_rel() -> None:
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=40), rng.normal(size=40)
+    r = paired_comparison(a, b)
+    ref = st.ttest_rel(a, b)
+    assert r.t == pytest.approx(float(ref.statistic)) and r.p_t == pytest.approx(float(ref.pvalue))
+    lo, hi = ref.confidence_interval(0.95)
+    assert (r.ci_low, r.ci_high) == pytest.approx((float(lo), float(hi)))
 
 
 def test_paired_errors() -> None:
@@ -346,8 +384,13 @@ def test_welch_by_hand() -> None:
     #         J = 1 - 3 / (4 * 7 - 9) = 16/19 -> g = -2.9580399 * 16 / 19 = -2.4909810
     assert r.hedges_g == pytest.approx(-3.5 / math.sqrt(1.4) * 16 / 19)
     assert r.hedges_g == pytest.approx(-2.4909810)
-    # bootstrap replicates of mean(a) - mean(b) lie in [1 - 7, 3 - 4] = [-6, -1]
-    assert -6.0 <= r.ci_low < -3.5 < r.ci_high <= -1.0
+    # Welch t interval: -3.5 ± t(0.975, 243/49) * sqrt(0.75)
+    assert (r.df, r.se) == (pytest.approx(243 / 49), pytest.approx(math.sqrt(0.75)))
+    half = st.t.ppf(0.975, 243 / 49) * math.sqrt(0.75)
+    assert (r.ci_low, r.ci_high) == pytest.approx((-3.5 - half, -3.5 + half))
+    assert r.mde == pytest.approx(min_detectable_difference(math.sqrt(0.75), 243 / 49))
+    ref = st.ttest_ind([1, 2, 3], [4, 5, 6, 7], equal_var=False).confidence_interval(0.95)
+    assert (r.ci_low, r.ci_high) == pytest.approx((float(ref.low), float(ref.high)))
 
 
 def test_mwu_u_is_reported_for_a() -> None:
@@ -381,15 +424,19 @@ def test_seed_comparison_one_constant_group_does_not_warn() -> None:
     assert r.hedges_g == pytest.approx(-1.5 * math.sqrt(6) * 8 / 11)
 
 
-def test_seed_comparison_determinism() -> None:
-    a, b = [0.1, 0.5, 0.3, 0.9], [0.2, 0.4, 0.8]
-    assert seed_comparison(a, b, seed=1) == seed_comparison(a, b, seed=1)
+def test_seed_comparison_interval_agrees_with_the_test() -> None:
+    # The Welch interval and the Welch test use one t distribution: 0 lies outside iff p < 0.05.
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        a, b = rng.normal(0, 1, size=3), rng.normal(1.5, 2, size=4)
+        r = seed_comparison(a, b)
+        assert (r.ci_low > 0 or r.ci_high < 0) == (r.p_welch < 0.05)
 
 
 def test_seed_comparison_as_dict() -> None:
-    d = seed_comparison([1, 2, 3], [4, 5, 6, 7], n_boot=100).as_dict()
+    d = seed_comparison([1, 2, 3], [4, 5, 6, 7]).as_dict()
     assert d["n_a"] == 3 and d["mwu_u"] == 0.0
-    assert len(d) == 12
+    assert len(d) == 15 and {"df", "se", "mde"} <= set(d)
 
 
 def test_seed_comparison_needs_two_seeds() -> None:
@@ -399,6 +446,107 @@ def test_seed_comparison_needs_two_seeds() -> None:
         seed_comparison([1.0, 2.0], [3.0])
     with pytest.raises(ValueError, match="empty"):
         seed_comparison([], [1.0, 2.0])
+
+
+def test_welch_test_matches_scipy() -> None:
+    rng = np.random.default_rng(9)
+    for n_a, n_b in ((2, 2), (3, 5), (6, 4)):
+        a, b = rng.normal(0, 1, size=n_a), rng.normal(0.5, 3, size=n_b)
+        w = S.welch_test(a, b)
+        ref = st.ttest_ind(a, b, equal_var=False)
+        assert w.t == pytest.approx(float(ref.statistic)) and w.p == pytest.approx(float(ref.pvalue))
+        assert w.df == pytest.approx(float(ref.df))
+        lo, hi = ref.confidence_interval(0.95)
+        assert (w.ci_low, w.ci_high) == pytest.approx((float(lo), float(hi)))
+
+
+def test_welch_df_by_hand_and_edge_cases() -> None:
+    se, df = welch_df([1, 2, 3], [4, 5, 6, 7])
+    assert se == pytest.approx(math.sqrt(0.75)) and df == pytest.approx(243 / 49)
+    # equal variances and sizes: df = 2 (n - 1); one constant side: the other's n - 1
+    assert welch_df([0, 2], [5, 7])[1] == pytest.approx(2.0)
+    assert welch_df([1, 1, 1], [2, 3]) == (pytest.approx(0.5), pytest.approx(1.0))
+    se0, df0 = welch_df([1.0, 1.0], [2.0, 2.0])
+    assert se0 == 0.0 and math.isnan(df0)
+    with pytest.raises(ValueError, match="at least 2"):
+        welch_df([1.0], [1.0, 2.0])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# seed_paired_comparison
+
+
+def test_seed_paired_by_hand() -> None:
+    # per-seed differences 1, 3, 8: mean 4, sd sqrt((9 + 1 + 16) / 2) = sqrt(13), se sqrt(13 / 3) = 2.0816660
+    r = seed_paired_comparison([1.0, 3.0, 8.0])
+    assert isinstance(r, SeedPairedResult)
+    se = math.sqrt(13 / 3)
+    assert (r.n, r.df, r.mean_diff) == (3, 2.0, 4.0)
+    assert r.sd == pytest.approx(math.sqrt(13)) and r.se == pytest.approx(se)
+    # t = 4 / 2.0816660 = 1.9215378 with 2 df; the same as scipy's one-sample t
+    assert r.t == pytest.approx(4 / se)
+    ref = st.ttest_1samp([1.0, 3.0, 8.0], 0.0)
+    assert r.p == pytest.approx(float(ref.pvalue)) and r.p == pytest.approx(2 * st.t.sf(4 / se, 2))
+    assert (r.ci_low, r.ci_high) == pytest.approx(tuple(map(float, ref.confidence_interval(0.95))))
+    assert r.d_z == pytest.approx(4 / math.sqrt(13))
+    assert r.mde == pytest.approx(min_detectable_difference(se, 2))
+
+
+def test_seed_paired_degenerate_and_errors() -> None:
+    z = seed_paired_comparison([0.0, 0.0])
+    assert (z.t, z.p, z.d_z, z.ci_low, z.ci_high, z.mde) == (0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+    c = seed_paired_comparison([-2.0, -2.0, -2.0])
+    assert (c.t, c.p, c.ci_low, c.ci_high) == (-math.inf, 0.0, -2.0, -2.0)
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        seed_paired_comparison([1.0])
+    with pytest.raises(ValueError, match="non-finite"):
+        seed_paired_comparison([1.0, math.nan])
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# t_interval and min_detectable_difference
+
+
+def test_t_interval_by_hand() -> None:
+    # [2, 5]: mean 3.5, se 1.5, t(0.975, 1) = 12.706205 -> 3.5 ± 19.059307
+    assert t_interval([2.0, 5.0]) == pytest.approx((3.5 - 19.059307, 3.5 + 19.059307), rel=1e-6)
+    # 99 %: t(0.995, 1) = 63.656741
+    assert t_interval([2.0, 5.0], confidence=0.99) == pytest.approx((3.5 - 95.485112, 3.5 + 95.485112), rel=1e-6)
+    assert t_interval([0.3, 0.3, 0.3]) == (0.3, 0.3)
+    with pytest.raises(ValueError, match="at least 2"):
+        t_interval([1.0])
+    with pytest.raises(ValueError, match="confidence"):
+        t_interval([1.0, 2.0], confidence=1.0)
+
+
+def test_mde_reaches_the_target_power() -> None:
+    # At the MDE the two-sided t test's exact power (noncentral t, noncentrality mde / se) is 0.8.
+    for df in (1.0, 2.0, 4.0, 2.7, 30.0):
+        se = 3.0
+        mde = min_detectable_difference(se, df)
+        t_crit = st.t.ppf(0.975, df)
+        power = st.nct.sf(t_crit, df, mde / se) + st.nct.sf(t_crit, df, -mde / se)
+        assert power == pytest.approx(0.8, abs=1e-6), df
+    # Noncentralities: 16.33 at df 1 (2 seeds), 5.65 at df 2, 3.76 at df 4; for many df, the normal formula
+    # (z_0.975 + z_0.8) = 1.959964 + 0.841621 = 2.801585.
+    assert min_detectable_difference(1.0, 1) == pytest.approx(16.334, abs=1e-3)
+    assert min_detectable_difference(1.0, 2) == pytest.approx(5.653, abs=1e-3)
+    assert min_detectable_difference(1.0, 4) == pytest.approx(3.761, abs=1e-3)
+    assert min_detectable_difference(1.0, 1e6) == pytest.approx(2.801585, abs=1e-4)
+    assert min_detectable_difference(2.0, 4) == pytest.approx(2 * min_detectable_difference(1.0, 4))
+    # a stricter alpha or a higher power needs a larger difference
+    assert min_detectable_difference(1.0, 4, alpha=0.01) > min_detectable_difference(1.0, 4)
+    assert min_detectable_difference(1.0, 4, power=0.9) > min_detectable_difference(1.0, 4)
+
+
+def test_mde_edge_cases() -> None:
+    assert min_detectable_difference(0.0, 3) == 0.0
+    assert math.isnan(min_detectable_difference(math.nan, 3))
+    assert math.isnan(min_detectable_difference(1.0, math.nan))
+    with pytest.raises(ValueError, match="power"):
+        min_detectable_difference(1.0, 3, power=0.01)
+    with pytest.raises(ValueError, match="alpha"):
+        min_detectable_difference(1.0, 3, alpha=0.0)
 
 
 # ----------------------------------------------------------------------------------------------------------------------

@@ -58,20 +58,20 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     cfg = tiny_config(tmp_path, ("ippo", "rpt"))
     sweep = expand(cfg, seeds=(0, 1), scale=0.5, workers=2)
     ids = [j.id for j in sweep.jobs]
-    runs = ["ddqn_seed0", "rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
+    runs = ["ddqn_seed100", "rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
     assert ids[:5] == [f"train:{r}" for r in runs]  # the longest to train first: the partner, then RPT
     for r in runs:
         assert f"eval:{r}" in ids
     for r in runs[1:]:
         assert f"zsc:{r}" in ids and f"zsc-curve:{r}" in ids
-    assert "zsc:ddqn_seed0" not in ids and ids[-1] == "crossplay"
+    assert "zsc:ddqn_seed100" not in ids and ids[-1] == "crossplay"
     assert len(ids) == 5 + 5 + 2 * 4 + 1
     position = {j: i for i, j in enumerate(ids)}
     for job in sweep.jobs:
         for dep in job.deps:
             assert position[dep] < position[job.id], (dep, job.id)
     zsc = next(j for j in sweep.jobs if j.id == "zsc:rpt_seed1")
-    assert set(zsc.deps) == {"train:rpt_seed1", "train:ddqn_seed0"}
+    assert set(zsc.deps) == {"train:rpt_seed1", "train:ddqn_seed100"}
     train = next(j for j in sweep.jobs if j.id == "train:rpt_seed1")
     # --scale halves the budget and the intervals; two workers run single-process trainings.
     argv = train.argv
@@ -114,7 +114,7 @@ def fake_runner(fail: dict[str, int]):  # type: ignore[no-untyped-def]
 
 def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
     sweep = expand(tiny_config(tmp_path), workers=2)
-    runner, calls, outputs = fake_runner({"eval_ippo_seed0": 1, "train_ddqn_seed0": 5})
+    runner, calls, outputs = fake_runner({"eval_ippo_seed0": 1, "train_ddqn_seed100": 5})
     for job in sweep.jobs:
         assert job.log is not None
         outputs[job.log.stem] = job.outputs
@@ -124,13 +124,13 @@ def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
     # A job failing once is retried and completes.
     assert status["eval:ippo_seed0"].status == "done" and status["eval:ippo_seed0"].attempts == 2
     # A job failing every time is tried 1 + retries times, reported, and what needs it is not started.
-    assert status["train:ddqn_seed0"].status == "failed" and calls["train_ddqn_seed0"] == 2
-    for blocked in ("eval:ddqn_seed0", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay"):
+    assert status["train:ddqn_seed100"].status == "failed" and calls["train_ddqn_seed100"] == 2
+    for blocked in ("eval:ddqn_seed100", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay"):
         assert status[blocked].status == "blocked", blocked
         assert blocked.replace(":", "_") not in calls
     assert status["train:ippo_seed0"].status == "done"
     assert any(line.startswith("[retry]") and "eval:ippo_seed0" in line for line in lines)
-    assert any(line.startswith("[failed") and "train:ddqn_seed0" in line for line in lines)
+    assert any(line.startswith("[failed") and "train:ddqn_seed100" in line for line in lines)
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +181,7 @@ def test_record_history_from_an_older_record(tmp_path: Path) -> None:
     assert [i["wall_seconds"] for i in rec["invocations"]] == [100.0, 10.0] and rec["wall_seconds_total"] == 110.0
     assert rec["invocations"][1]["jobs_run"] == ["train:ippo_seed0"]
     by_id = {j["id"]: j for j in rec["jobs"]}
-    assert by_id["train:ippo_seed0"]["seconds_total"] == 45.0 and by_id["train:ddqn_seed0"]["seconds_total"] == 0.0
+    assert by_id["train:ippo_seed0"]["seconds_total"] == 45.0 and by_id["train:ddqn_seed100"]["seconds_total"] == 0.0
 
 
 def test_interrupted_sweep_keeps_its_record(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -233,7 +233,7 @@ def test_interrupted_training_is_resumed(local_sweep: Path, tmp_path: Path) -> N
         shutil.rmtree(ckpt)
     sweep = run_sweep(cfg, workers=2, echo=lambda _: None)
     status = {j.id: j.status for j in sweep.jobs}
-    assert status["train:ippo_seed0"] == "done" and status["train:ddqn_seed0"] == "skipped (complete)"
+    assert status["train:ippo_seed0"] == "done" and status["train:ddqn_seed100"] == "skipped (complete)"
     log = (out / "logs" / "train_ippo_seed0.log").read_text()
     assert f"$ rpt train --resume --out {run}" in log
     assert (run / "episodes.csv").read_bytes() == (local_sweep / "ippo_seed0" / "episodes.csv").read_bytes()
@@ -241,7 +241,7 @@ def test_interrupted_training_is_resumed(local_sweep: Path, tmp_path: Path) -> N
 
 def test_existing_run_with_other_settings_is_refused(local_sweep: Path) -> None:
     with pytest.raises(
-        RptError, match=r"holds a ddqn run \(seed 0, 600 steps/policy\), not the sweep's ddqn seed 0 at 1,200"
+        RptError, match=r"holds a ddqn run \(seed 100, 600 steps/policy\), not the sweep's ddqn seed 100 at 1,200"
     ):
         run_sweep(local_sweep.parent / "local.toml", scale=2.0, echo=lambda _: None)
 
@@ -252,7 +252,7 @@ def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) 
     out = tmp_path / "ray"
     assert {j["status"] for j in json.loads((out / "sweep.json").read_text())["jobs"]} == {"done"}
     same = [
-        "ddqn_seed0/episodes.csv",
+        "ddqn_seed100/episodes.csv",
         "ippo_seed0/episodes.csv",
         "ippo_seed0/eval_during_training.csv",
         "ippo_seed0/eval/selfplay_stochastic.csv",

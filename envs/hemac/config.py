@@ -17,8 +17,8 @@ Point = tuple[float, float]
 #: Simple Fleet search area (spec section 2), world frame (x east, y up).
 PENTAGON: tuple[Point, ...] = ((100.0, 100.0), (250.0, 100.0), (820.0, 480.0), (600.0, 800.0), (100.0, 620.0))
 
-#: The reference's road graph, written in the render frame (y down) as the reference draws it (spec section 2).
-#: It exists in every scenario: the base and obstacles avoid it. Converted to the world frame by the core.
+#: The reference's road graph, in world coordinates (x east, y up) like every other position here: no y flip
+#: (spec section 2). It exists in every scenario: the base and obstacles avoid it.
 ROAD_NODES: dict[int, Point] = {
     1: (200.0, 200.0),
     2: (200.0, 500.0),

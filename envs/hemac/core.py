@@ -131,14 +131,11 @@ def pack_params(cfg: ScenarioConfig) -> FloatArray:
 
 
 def road_segments(cfg: ScenarioConfig) -> FloatArray:
-    """Road segments (x0, y0, x1, y1) in the world frame (the graph is written in the render frame)."""
+    """Road segments (x0, y0, x1, y1) in the world frame. The graph's nodes are world coordinates, used as they
+    are, with no y flip (spec section 2)."""
     if not cfg.roads:
         return np.zeros((0, 4), dtype=np.float64)
-    h = cfg.area_height
-    segs = []
-    for a, b in ROAD_EDGES:
-        (xa, ya), (xb, yb) = ROAD_NODES[a], ROAD_NODES[b]
-        segs.append((xa, h - ya, xb, h - yb))
+    segs = [(*ROAD_NODES[a], *ROAD_NODES[b]) for a, b in ROAD_EDGES]
     return np.array(segs, dtype=np.float64)
 
 

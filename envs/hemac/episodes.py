@@ -42,9 +42,15 @@ def scripted_slot(cfg: ScenarioConfig, name: str, role: str, index: int, seed: i
     """The scripted policy ``name`` for the ``index``-th slot of ``role``, with that slot's own generator (the
     seeding every scripted team uses, so scripted baselines play the same wherever they are built)."""
     core_obs, core_drn = action_spaces(cfg)
-    if role == "observer":
-        return make_scripted(name, role, cfg, core_obs, seed=seed + 7919 * index, slot_index=index)
-    return make_scripted(name, role, cfg, core_drn, seed=seed + 104729 * (index + 1), slot_index=index)
+    space = core_obs if role == "observer" else core_drn
+    return make_scripted(name, role, cfg, space, seed=scripted_slot_seed(seed, role, index), slot_index=index)
+
+
+def scripted_slot_seed(seed: int, role: str, index: int) -> int:
+    """The generator seed of the ``index``-th ``role`` slot of a scripted team seeded ``seed``: a child of
+    ``SeedSequence(seed)`` named by role and index, so no two slots (or seeds) share a stream."""
+    role_code = {"observer": 1, "drone": 2}[role]
+    return int(np.random.SeedSequence(entropy=seed, spawn_key=(role_code, index)).generate_state(1, np.uint32)[0])
 
 
 def scripted_team(

@@ -142,7 +142,14 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class A2CConfig:
-    """A2C member, trained by SB3's ``A2C.train()`` (one gradient step per call)."""
+    """A2C member as in the paper's framework (skrl's A2C): Adam, advantages standardised over the rollout.
+
+    skrl's A2C computes GAE over the rollout, takes the returns from the raw advantages and then
+    standardises the advantages once over the whole rollout, ``(A - mean(A)) / (std(A) + 1e-8)`` with
+    torch's (unbiased, n-1) std, before splitting it into minibatches; its optimiser is Adam.  Each
+    gradient step is SB3's ``A2C.train()`` (see ``OnPolicyLearner``).  ``use_rms_prop=True,
+    normalize_advantage_over_rollout=False`` is SB3's own A2C (RMSprop, raw advantages).
+    """
 
     n_steps: int = 512
     """Rollout size: update once this many own transitions are held, summed over all streams (paper)."""
@@ -161,19 +168,27 @@ class A2CConfig:
     """Value-loss coefficient."""
     max_grad_norm: float = 0.4  # paper: A2C column
     """Global gradient-norm clip."""
-    use_rms_prop: bool = True  # paper silent: SB3's A2C default optimiser
-    """RMSprop (True) or Adam (False)."""
-    rms_prop_eps: float = 1e-5  # paper silent: SB3's A2C default
-    """RMSprop ε."""
-    normalize_advantage: bool = False  # paper silent: SB3's A2C default
-    """Standardise advantages per gradient step."""
+    use_rms_prop: bool = False  # paper's framework: skrl's A2C optimises with Adam
+    """RMSprop (True, SB3's A2C default) or Adam (False).  Adam is the SB3 policy's default Adam, the same
+    as rpt's PPO: ``torch.optim.Adam`` with ε = 1e-5 (skrl's Adam keeps torch's ε = 1e-8)."""
+    rms_prop_eps: float = 1e-5  # SB3's A2C default
+    """RMSprop ε (only with ``use_rms_prop``)."""
+    normalize_advantage_over_rollout: bool = True  # paper's framework: skrl's A2C
+    """Standardise the advantages once over the whole rollout (skrl's A2C), before it is split into
+    minibatches: ``(A - mean) / (std + 1e-8)``, torch's unbiased std, float32; the returns (value targets)
+    stay ``A + V`` of the raw advantages."""
+    normalize_advantage: bool = False  # SB3's A2C default
+    """Standardise advantages per gradient step (SB3's A2C option): per minibatch when ``minibatch_size`` is
+    set, which is not the paper's framework.  Exclusive with ``normalize_advantage_over_rollout``."""
     net_arch: tuple[int, ...] = (256, 256)  # paper: MLP [256, 256]
     """Hidden widths of the policy MLP and, separately, of the value MLP."""
     normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
     """Standardise observations with a running mean/variance before the nets."""
 
     def __post_init__(self) -> None:
-        _check_positive_int(self, "n_steps", 1)
+        _check_bool(self, "normalize_advantage_over_rollout")
+        # A standard deviation needs two samples; a rollout holds at least n_steps transitions.
+        _check_positive_int(self, "n_steps", 2 if self.normalize_advantage_over_rollout else 1)
         if self.minibatch_size is not None:
             _check_positive_int(self, "minibatch_size", 1)
             if self.minibatch_size > self.n_steps:
@@ -187,6 +202,15 @@ class A2CConfig:
         _check_real(self, "rms_prop_eps", 0.0, INF, True, True)
         _check_bool(self, "use_rms_prop")
         _check_on_policy(self)
+        if self.normalize_advantage and self.normalize_advantage_over_rollout:
+            raise _bad(
+                A2CConfig,
+                "normalize_advantage",
+                self.normalize_advantage,
+                "pick one normalisation: normalize_advantage_over_rollout=True (the paper's framework) already "
+                "standardises the advantages; set normalize_advantage=False, or "
+                "normalize_advantage_over_rollout=False for SB3's per-step normalisation",
+            )
 
 
 @dataclass(frozen=True)

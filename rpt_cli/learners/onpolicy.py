@@ -14,6 +14,10 @@ transitions; a segment ends
 
 Streams never leak into each other.  The result fills an SB3 ``RolloutBuffer`` (``n_envs=1``, one row per
 transition, insertion order) and the SB3 algorithm's ``train()`` does the optimisation.
+
+A2C follows the paper's framework (skrl's A2C) by default: Adam, and the advantages standardised once over
+the whole rollout (:func:`standardize_over_rollout`) before it is cut into minibatches — see
+``OnPolicyLearner``.
 """
 
 from __future__ import annotations
@@ -132,6 +136,23 @@ def compute_rotation_gae(
     return GaeResult(advantages, advantages + val)
 
 
+ADVANTAGE_STD_EPS = 1e-8
+"""Added to the advantages' standard deviation before dividing (skrl's A2C and SB3 both use 1e-8)."""
+
+
+def standardize_over_rollout(advantages: npt.ArrayLike) -> Float32Array:
+    """Advantages standardised over the whole rollout as skrl's A2C does: ``(A - mean(A)) / (std(A) + 1e-8)``.
+
+    ``std`` is torch's default, the unbiased (n-1) estimate, as in skrl's A2C and in SB3's per-step
+    normalisation; float32 torch arithmetic on the CPU.  The returns (value targets) are not touched: skrl
+    takes them from the raw advantages.  Needs at least two advantages.
+    """
+    adv = torch.as_tensor(np.asarray(advantages, dtype=np.float32))
+    if adv.ndim != 1 or adv.shape[0] < 2:
+        raise RptError(f"standardize_over_rollout needs a 1-D array of at least 2 advantages; got shape {adv.shape}")
+    return ((adv - adv.mean()) / (adv.std() + ADVANTAGE_STD_EPS)).numpy()
+
+
 class _PendingAct(NamedTuple):
     stream_ids: StreamIds
     obs: Float32Array  # normalised rows as fed to the net
@@ -164,6 +185,13 @@ class OnPolicyLearner(Learner):
     SB3's ``A2C.train()`` — a single gradient step on whatever its rollout buffer holds — is called once
     per consecutive slice of ``m`` samples, each slice in a fresh ``RolloutBuffer``: one pass over the
     rollout in ``ceil(n/m)`` steps.  ``minibatch_size=None`` is SB3's single full-batch step.
+
+    A2C's ``normalize_advantage_over_rollout`` (the default, skrl's A2C): with minibatches the advantages are
+    standardised over the whole rollout here, before the slicing, and the slices reach SB3 with its own
+    normalisation off (SB3's ``normalize_advantage`` would standardise each slice separately).  With
+    ``minibatch_size=None`` the one step's batch *is* the rollout, so SB3's own normalisation is the same
+    standardisation and is used (bit-equal to SB3's ``A2C.learn(normalize_advantage=True)``, tested).  The
+    optimiser is Adam unless ``use_rms_prop``: the SB3 policy's default Adam (ε = 1e-5), as for PPO.
     """
 
     config_types: ClassVar[tuple[type, ...]] = (PPOConfig, A2CConfig)
@@ -189,6 +217,8 @@ class OnPolicyLearner(Learner):
         self._pending: _PendingAct | None = None
         self._chunks: list[_Chunk] = []
         self._n_held = 0
+        self._window = 0  # record() calls since the last update cut: the horizon of a stream played throughout
+        self._horizon_log: list[tuple[int, int, int]] = []  # per update: (window, distinct streams, transitions)
 
     @classmethod
     def _algo_for(cls, config: Any) -> AlgoName:
@@ -196,7 +226,10 @@ class OnPolicyLearner(Learner):
 
     @classmethod
     def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
-        return config_from_dict(PPOConfig if algo == "ppo" else A2CConfig, data)
+        if algo == "ppo":
+            return config_from_dict(PPOConfig, data)
+        # A2C saved before normalize_advantage_over_rollout existed trained without it: keep its behaviour.
+        return config_from_dict(A2CConfig, {"normalize_advantage_over_rollout": False, **data})
 
     def _build_model(self) -> BaseAlgorithm:
         cfg = self._config
@@ -216,7 +249,13 @@ class OnPolicyLearner(Learner):
         if isinstance(cfg, PPOConfig):
             extra = {"batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs, "clip_range": cfg.clip_range}
             return build_sb3_algorithm(PPO, self._observation_space, self._action_space, self._device, common | extra)
-        extra = {"use_rms_prop": cfg.use_rms_prop, "rms_prop_eps": cfg.rms_prop_eps}
+        extra = {
+            "use_rms_prop": cfg.use_rms_prop,
+            "rms_prop_eps": cfg.rms_prop_eps,
+            # Full batch: SB3's per-step normalisation is over the rollout.  Minibatches: _train standardises.
+            "normalize_advantage": cfg.normalize_advantage
+            or (cfg.normalize_advantage_over_rollout and cfg.minibatch_size is None),
+        }
         return build_sb3_algorithm(A2C, self._observation_space, self._action_space, self._device, common | extra)
 
     # ------------------------------------------------------------------ loop interface
@@ -279,6 +318,7 @@ class OnPolicyLearner(Learner):
         self._pending = None
         self._n_held += k
         self._agent_steps += k
+        self._window += 1
 
     def maybe_update(self) -> UpdateStats | None:
         if self._pending is not None:
@@ -306,7 +346,32 @@ class OnPolicyLearner(Learner):
         batch = self._concat()
         self._chunks = []
         self._n_held = 0
+        streams = int(np.unique(batch.stream_ids).size)
+        self._horizon_log.append((self._window, streams, int(batch.stream_ids.shape[0])))
+        self._window = 0
         return batch, self._advantages(batch)
+
+    @property
+    def horizon_stats(self) -> dict[str, float | int]:
+        """The rollout horizon this learner actually had, over its updates so far.
+
+        ``horizon_*``: loop steps in which it acted between two update cuts, the consecutive own steps that a
+        stream it played throughout contributes to one rollout (GAE's lookahead before the cut bootstraps);
+        ``steps_per_stream_mean``: transitions per distinct stream per rollout; ``transitions_*``: rollout sizes.
+        """
+        if not self._horizon_log:
+            return {"updates": 0}
+        log = np.asarray(self._horizon_log, dtype=np.float64)
+        return {
+            "updates": len(self._horizon_log),
+            "horizon_mean": round(float(log[:, 0].mean()), 3),
+            "horizon_min": int(log[:, 0].min()),
+            "horizon_max": int(log[:, 0].max()),
+            "streams_mean": round(float(log[:, 1].mean()), 3),
+            "steps_per_stream_mean": round(float((log[:, 2] / log[:, 1]).mean()), 3),
+            "transitions_min": int(log[:, 2].min()),
+            "transitions_max": int(log[:, 2].max()),
+        }
 
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         rows, single = self._as_eval_obs(obs)
@@ -386,6 +451,8 @@ class OnPolicyLearner(Learner):
         cfg = self._config
         if isinstance(cfg, A2CConfig) and cfg.minibatch_size is not None:
             n = batch.stream_ids.shape[0]
+            if cfg.normalize_advantage_over_rollout:
+                gae = GaeResult(standardize_over_rollout(gae.advantages), gae.returns)
             # Numpy's global generator holds the learner's state here (inside its RNG context).
             order = np.random.permutation(n)  # noqa: NPY002
             collected: list[UpdateStats] = []
@@ -481,9 +548,12 @@ class OnPolicyLearner(Learner):
             rollout = {f: getattr(batch, f).copy() for f in _CHUNK_FIELDS}
         else:
             rollout = None
-        return {"rollout": rollout}
+        return {"rollout": rollout, "horizon": {"window": self._window, "log": list(self._horizon_log)}}
 
     def _restore_extra_state(self, state: LearnerState) -> None:
+        horizon = state.get("horizon") or {"window": 0, "log": []}  # absent in checkpoints made before it
+        self._window = int(horizon["window"])
+        self._horizon_log = [(int(w), int(s), int(n)) for w, s, n in horizon["log"]]
         rollout = state.get("rollout")
         if rollout is None:
             self._chunks, self._n_held = [], 0

@@ -155,6 +155,11 @@ class RemoteLearner:
     def n_updates(self) -> int:
         return int(self._call("attr", "n_updates"))
 
+    @property
+    def horizon_stats(self) -> dict[str, Any] | None:
+        """The on-policy learner's achieved rollout horizon (None for other algorithms)."""
+        return self._call("attr", "horizon_stats") if self.algo in ("ppo", "a2c") else None
+
     def act(self, obs_rows: np.ndarray, stream_ids: np.ndarray) -> np.ndarray:
         actions = self._call("act", np.ascontiguousarray(obs_rows), np.ascontiguousarray(stream_ids))
         self._k = len(obs_rows)
