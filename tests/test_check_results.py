@@ -1,0 +1,195 @@
+"""``make check-results`` (issue 11): a results folder the README cites fails the check once the training or
+evaluation code, or experiments/paper.toml, changed after its runs were made (or the report code after its
+report), and passes while only other files changed. Each test builds a throwaway git repository."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rpt_cli import provenance
+from rpt_cli.provenance import check_results, write_provenance
+
+FOLDER = "experiments/results/study"
+
+
+def git(repo: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def commit(repo: Path, files: dict[str, str], message: str) -> str:
+    for rel, text in files.items():
+        path = repo / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    git(repo, "add", "-A")
+    git(repo, "commit", "-q", "-m", message)
+    return git(repo, "rev-parse", "HEAD")
+
+
+def make_runs(
+    repo: Path, revision: str, *, dirty: bool = False, names: tuple[str, ...] = ("ippo_seed0", "rpt_seed0")
+) -> list[Path]:
+    """Run folders (outside the repository, as runs/ is) whose versions.json and one eval sidecar say ``revision``."""
+    runs = []
+    for name in names:
+        run = repo.parent / "runs" / name
+        (run / "eval").mkdir(parents=True)
+        version = {"git_revision": revision, "git_dirty": dirty, "seeding": "rpt-seedtree-1"}
+        (run / "versions.json").write_text(json.dumps({"python": "3.11", "seed": 0, **version}))
+        sidecar = {"kind": "rpt-eval", "versions": {"numpy": "2", **version}}
+        (run / "eval" / "selfplay_stochastic.json").write_text(json.dumps(sidecar))
+        runs.append(run)
+    return runs
+
+
+@pytest.fixture
+def repo(tmp_path: Path) -> Path:
+    """A repository whose README cites experiments/results/study, made (runs and report) at its first commit."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git(repo, "init", "-q")
+    git(repo, "config", "user.name", "test")
+    git(repo, "config", "user.email", "test@example.com")
+    git(repo, "config", "commit.gpgsign", "false")
+    files = {
+        "rpt_cli/train.py": "STEPS = 1\n",
+        "rpt_cli/report.py": "TABLE = 1\n",
+        "rpt_cli/provenance.py": "CHECK = 1\n",
+        "envs/x.py": "REWARD = 1\n",
+        "experiments/paper.toml": "timesteps = 100\n",
+        "experiments/results/README.md": "the results folders\n",
+        "README.md": f"Results: `{FOLDER}/` (see `{FOLDER}/README.md`), and experiments/results/README.md.\n",
+        "tests/test_x.py": "",
+        f"{FOLDER}/results.csv": "a,b\n",
+    }
+    rev = commit(repo, files, "first")
+    write_provenance(repo / FOLDER, make_runs(repo, rev), root=repo)
+    git(repo, "add", "-A")
+    git(repo, "commit", "-q", "-m", "results")
+    return repo
+
+
+def test_committed_folder_passes(repo: Path) -> None:
+    assert check_results(repo) == []
+    meta = json.loads((repo / FOLDER / "provenance.json").read_text())
+    assert meta["consistent"] is True and meta["report_dirty"] is False
+    assert meta["runs_revision"] == git(repo, "rev-parse", "HEAD~1")
+    assert meta["report_revision"] == meta["runs_revision"]
+    assert [r["name"] for r in meta["runs"]] == ["ippo_seed0", "rpt_seed0"]
+    assert {r["seeding"] for r in meta["runs"]} == {"rpt-seedtree-1"}
+
+
+def test_folder_made_one_commit_before_a_change_to_rpt_cli_fails(repo: Path) -> None:
+    commit(repo, {"rpt_cli/train.py": "STEPS = 2\n"}, "change training")
+    problems = check_results(repo)
+    assert len(problems) == 1
+    assert FOLDER in problems[0] and "rpt_cli/train.py" in problems[0] and "runs made at" in problems[0]
+    assert "make reproduce" in problems[0]
+
+
+@pytest.mark.parametrize("changed", ["envs/x.py", "experiments/paper.toml"])
+def test_change_to_env_or_paper_config_fails(repo: Path, changed: str) -> None:
+    commit(repo, {changed: "CHANGED = 1\n"}, "change")
+    problems = check_results(repo)
+    assert len(problems) == 1 and changed in problems[0] and "runs made at" in problems[0]
+
+
+def test_change_to_report_code_fails_on_the_report_not_the_runs(repo: Path) -> None:
+    commit(repo, {"rpt_cli/report.py": "TABLE = 2\n"}, "change report")
+    problems = check_results(repo)
+    assert len(problems) == 1
+    assert "report made at" in problems[0] and "rpt_cli/report.py" in problems[0] and "rerun rpt report" in problems[0]
+
+
+def test_changes_outside_the_watched_code_pass(repo: Path) -> None:
+    commit(
+        repo,
+        {
+            "README.md": f"Still citing `{FOLDER}/`, now with more words.\n",
+            "tests/test_x.py": "def test(): pass\n",
+            "rpt_cli/provenance.py": "CHECK = 2\n",
+            "experiments/results/README.md": "reworded\n",
+        },
+        "docs and tests",
+    )
+    assert check_results(repo) == []
+
+
+def test_dirty_run_fails(repo: Path) -> None:
+    runs = make_runs(repo, git(repo, "rev-parse", "HEAD"), dirty=True, names=("dirty_seed0",))
+    write_provenance(repo / FOLDER, runs, root=repo)
+    meta = json.loads((repo / FOLDER / "provenance.json").read_text())
+    assert meta["consistent"] is False and meta["runs_revision"] is None
+    problems = check_results(repo)
+    assert len(problems) == 1 and "dirty_seed0" in problems[0] and "uncommitted" in problems[0]
+
+
+def test_runs_at_two_revisions_fail(repo: Path) -> None:
+    old = git(repo, "rev-parse", "HEAD~1")
+    new = commit(repo, {"README.md": f"`{FOLDER}`\n"}, "reword")
+    runs = make_runs(repo, old, names=("a_seed0",)) + make_runs(repo, new, names=("b_seed0",))
+    write_provenance(repo / FOLDER, runs, root=repo)
+    problems = check_results(repo)
+    assert len(problems) == 1 and "different revisions" in problems[0] and "a_seed0" in problems[0]
+
+
+def test_report_made_from_uncommitted_report_code_fails(repo: Path) -> None:
+    runs = [repo.parent / "runs" / n for n in ("ippo_seed0", "rpt_seed0")]
+    (repo / "rpt_cli/report.py").write_text("TABLE = 3\n")  # uncommitted
+    write_provenance(repo / FOLDER, runs, root=repo)
+    problems = check_results(repo)
+    assert len(problems) == 1 and "report_dirty" in problems[0]
+
+
+def test_report_written_into_a_tracked_results_folder_is_not_dirty(repo: Path) -> None:
+    runs = [repo.parent / "runs" / n for n in ("ippo_seed0", "rpt_seed0")]
+    (repo / FOLDER / "results.csv").write_text("a,b\n1,2\n")  # uncommitted: the report's own output
+    (repo / "experiments/results/README.md").write_text("being edited\n")
+    write_provenance(repo / FOLDER, runs, root=repo)
+    assert json.loads((repo / FOLDER / "provenance.json").read_text())["report_dirty"] is False
+    assert check_results(repo) == []
+
+
+def test_missing_provenance_fails(repo: Path) -> None:
+    (repo / FOLDER / "provenance.json").unlink()
+    problems = check_results(repo)
+    assert len(problems) == 1 and FOLDER in problems[0] and "no provenance.json" in problems[0]
+
+
+def test_cited_but_missing_folder_fails(repo: Path) -> None:
+    commit(repo, {"README.md": f"`{FOLDER}/` and `experiments/results/gone/`.\n"}, "cite more")
+    problems = check_results(repo)
+    assert problems == [
+        "README.md cites experiments/results/gone, which does not exist; regenerate the folder (make reproduce) "
+        "or drop the citation"
+    ]
+
+
+def test_unknown_revision_fails_with_a_clear_message(repo: Path) -> None:
+    path = repo / FOLDER / "provenance.json"
+    meta = json.loads(path.read_text())
+    meta["report_revision"] = "0" * 40
+    path.write_text(json.dumps(meta))
+    problems = check_results(repo)
+    assert len(problems) == 1 and "not in this clone" in problems[0] and "000000000000" in problems[0]
+
+
+def test_watched_paths() -> None:
+    assert "experiments/paper.toml" in provenance.RUN_PATHS and "envs/" in provenance.RUN_PATHS
+    for module in ("rpt_cli/report.py", "rpt_cli/stats.py", "rpt_cli/plots.py", "rpt_cli/provenance.py"):
+        assert f":(exclude){module}" in provenance.RUN_PATHS
+    assert set(provenance.REPORT_PATHS) == {"rpt_cli/report.py", "rpt_cli/stats.py", "rpt_cli/plots.py"}
+
+
+def test_cli_exit_codes(repo: Path) -> None:
+    cmd = [sys.executable, "-m", "rpt_cli.provenance", "check", "--root", str(repo)]
+    ok = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert ok.returncode == 0 and ok.stdout.startswith(f"1 results folders match the code: {FOLDER} (runs ")
+    commit(repo, {"rpt_cli/train.py": "STEPS = 2\n"}, "change training")
+    bad = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert bad.returncode == 1 and "rpt_cli/train.py" in bad.stderr and len(bad.stderr.splitlines()) == 1
