@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full check-results clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -60,6 +60,9 @@ reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 2 seeds (~1.
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report
+
+check-results: $(STAMP) ## Fail when a results folder the README cites is older than the code that made it
+	$(BIN)/python -m rpt_cli.provenance check
 
 clean: ## Remove caches and build leftovers (keeps .venv)
 	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo

@@ -1,31 +1,310 @@
 """Which revision of rpt made a file: the git revision of the checkout and whether the code that decides what
-runs and evaluations produce had uncommitted changes then."""
+runs and evaluations produce had uncommitted changes then.
+
+Every results folder records it in ``provenance.json`` (:func:`write_provenance`): the revision its runs were
+trained and evaluated at, and the revision its report was made at. :func:`check_results` (``make
+check-results``, run by CI) compares them with ``HEAD`` for every ``experiments/results/<name>`` folder the
+README cites, so a committed number can't outlive the code that made it::
+
+    python -m rpt_cli.provenance write FOLDER RUN... [--evaluations DIR ...]
+    python -m rpt_cli.provenance check [--readme README.md ...] [--root DIR]
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import re
 import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+from rpt_cli.errors import RptError
 
 #: The repository root (this package's parent).
 ROOT = Path(__file__).resolve().parent.parent
 #: Paths whose uncommitted changes make a revision an incomplete description of the code that ran.
 CODE_PATHS = ("rpt_cli", "envs", "experiments")
 
+#: Modules that only turn finished runs into tables, statistics and figures. A change to them stales a report
+#: (rerun ``rpt report``) but not the runs under it, which took hours; so they are watched on their own.
+REPORT_MODULES = ("rpt_cli/report.py", "rpt_cli/stats.py", "rpt_cli/plots.py")
+#: This module only records and checks revisions; changing it changes no number, so it is in neither group.
+SELF = "rpt_cli/provenance.py"
+#: What training and evaluation produce depends on (git pathspecs): the environment, rpt_cli except the
+#: report-only modules and this one, and the study's config. A change here since a folder's runs means the runs
+#: must be made again (``make reproduce``).
+RUN_PATHS = (
+    "envs/",
+    "rpt_cli/",
+    *(f":(exclude){p}" for p in (*REPORT_MODULES, SELF)),
+    "experiments/paper.toml",
+)
+#: What a report depends on beyond its runs (git pathspecs). A change here since a folder's report means the
+#: report must be made again (``rpt report``) from the same runs.
+REPORT_PATHS = REPORT_MODULES
+#: The code a report runs (RUN_PATHS and REPORT_PATHS in one; two lists can't be joined, as git drops a path that
+#: any ``:(exclude)`` matches). ``report_dirty`` looks at these, never at the results folder the report writes.
+REPORT_CODE_PATHS = ("envs/", "rpt_cli/", f":(exclude){SELF}", "experiments/paper.toml")
 
-def code_revision() -> dict[str, Any]:
-    """``{"git_revision": sha | None, "git_dirty": bool | None}`` (None outside a git checkout)."""
+PROVENANCE = "provenance.json"
+#: ``experiments/results/<name>`` as cited in a README (backticks, links or plain text).
+CITED = re.compile(r"experiments/results/([A-Za-z0-9_.-]+)")
+RUNS_FIX = "regenerate the folder (make reproduce)"
+REPORT_FIX = "rerun rpt report"
+
+
+def _git(root: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=root, timeout=30, check=False)
+
+
+def code_revision(root: Path = ROOT, paths: Sequence[str] = CODE_PATHS) -> dict[str, Any]:
+    """``{"git_revision": sha | None, "git_dirty": bool | None}`` (None outside a git checkout); dirty means a
+    tracked file under ``paths`` (git pathspecs) differs from ``HEAD``."""
     try:
         rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT, timeout=5, check=False
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=root, timeout=5, check=False
         )
         sha = rev.stdout.strip() or None
         if sha is None:
             return {"git_revision": None, "git_dirty": None}
         status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
-            capture_output=True, text=True, cwd=ROOT, timeout=5, check=False,
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", *paths],
+            capture_output=True, text=True, cwd=root, timeout=5, check=False,
         )  # fmt: skip
         return {"git_revision": sha, "git_dirty": bool(status.stdout.strip())}
     except (OSError, subprocess.SubprocessError):
         return {"git_revision": None, "git_dirty": None}
+
+
+# ------------------------------------------------------------------------------------------------------- write
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _sidecars(folder: Path) -> list[dict[str, Any]]:
+    """The revisions in the evaluation sidecars directly in ``folder`` (JSON files with a ``versions`` entry)."""
+    out: list[dict[str, Any]] = []
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        meta = _read_json(path)
+        if meta is None or not isinstance(meta.get("versions"), dict):
+            continue
+        versions = meta["versions"]
+        out.append(
+            {"file": path.name, "git_revision": versions.get("git_revision"), "git_dirty": versions.get("git_dirty")}
+        )
+    return out
+
+
+def _run_entry(run: Path) -> dict[str, Any]:
+    versions = _read_json(run / "versions.json")
+    if versions is None:
+        raise RptError(f"{run} has no readable versions.json; is it a run folder (made by rpt train)?")
+    return {
+        "name": run.name,
+        "git_revision": versions.get("git_revision"),
+        "git_dirty": versions.get("git_dirty"),
+        "seeding": versions.get("seeding"),
+        "evaluations": _sidecars(run / "eval"),
+    }
+
+
+def _records(runs: Sequence[dict[str, Any]], evaluations: Sequence[dict[str, Any]]) -> list[tuple[str, Any, Any]]:
+    """(what, git_revision, git_dirty) for every run and every evaluation recorded."""
+    out = []
+    for run in runs:
+        out.append((run["name"], run.get("git_revision"), run.get("git_dirty")))
+        out += [(f"{run['name']}/eval/{e['file']}", e.get("git_revision"), e.get("git_dirty")) for e in run.get("evaluations", [])]
+    for folder in evaluations:
+        out += [(f"{folder['folder']}/{e['file']}", e.get("git_revision"), e.get("git_dirty")) for e in folder.get("files", [])]
+    return out
+
+
+def write_provenance(
+    folder: Path, run_folders: Sequence[Path], *, evaluations: Sequence[Path] = (), root: Path = ROOT
+) -> Path:
+    """Write ``folder/provenance.json``: the revision the runs (and their evaluations, and the evaluation folders
+    in ``evaluations``, e.g. a crossplay folder) were made at, and the revision of the report being made now.
+
+    ``runs_revision`` is the one revision they all agree on; where they differ, one is unknown or any was made
+    from uncommitted code, it is None and ``consistent`` false (every revision is still listed)."""
+    if not run_folders:
+        raise RptError("give at least one run folder")
+    runs = [_run_entry(Path(r)) for r in run_folders]
+    evals = [{"folder": Path(f).name, "files": _sidecars(Path(f))} for f in evaluations]
+    records = _records(runs, evals)
+    revisions = {rev for _, rev, _ in records}
+    consistent = len(revisions) == 1 and None not in revisions and all(dirty is False for _, _, dirty in records)
+    report = code_revision(root, REPORT_CODE_PATHS)
+    meta: dict[str, Any] = {
+        "kind": "rpt-provenance",
+        "runs_revision": next(iter(revisions)) if consistent else None,
+        "consistent": consistent,
+        "runs": runs,
+        "evaluations": evals,
+        "report_revision": report["git_revision"],
+        "report_dirty": report["git_dirty"],
+        "run_paths": list(RUN_PATHS),
+        "report_paths": list(REPORT_PATHS),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / PROVENANCE
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{PROVENANCE}.")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(json.dumps(meta, indent=2) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise RptError(f"cannot write {path}: {exc.strerror}") from None
+    return path
+
+
+# ------------------------------------------------------------------------------------------------------- check
+
+
+def cited_folders(root: Path, readmes: Sequence[str | Path] = ("README.md",)) -> tuple[list[str], list[str]]:
+    """(every ``experiments/results/<name>`` the README(s) cite, in order of first citation; problems)."""
+    names: dict[str, None] = {}
+    problems: list[str] = []
+    for readme in readmes:
+        path = Path(root, readme)
+        try:
+            text = path.read_text()
+        except OSError:
+            problems.append(f"{readme}: cannot read it; pass an existing README with --readme")
+            continue
+        for match in CITED.finditer(text):
+            name = match.group(1).rstrip(".")
+            rel = f"experiments/results/{name}"
+            if not name or rel in names or Path(root, rel).is_file():  # a file beside the folders is no folder
+                continue
+            if not Path(root, rel).is_dir():
+                problems.append(f"{readme} cites {rel}, which does not exist; {RUNS_FIX} or drop the citation")
+            names[rel] = None
+    return list(names), problems
+
+
+def _known(root: Path, rev: str) -> bool:
+    return _git(root, "cat-file", "-e", f"{rev}^{{commit}}").returncode == 0
+
+
+def _changed(root: Path, rev: str, paths: Sequence[str]) -> list[str]:
+    diff = _git(root, "diff", "--name-only", rev, "HEAD", "--", *paths)
+    if diff.returncode != 0:
+        raise RptError(f"git diff {rev} HEAD failed: {diff.stderr.strip()}")
+    return diff.stdout.split()
+
+
+def _stale(root: Path, rel: str, what: str, rev: Any, paths: Sequence[str], fix: str) -> list[str]:
+    if not isinstance(rev, str) or not rev:
+        return [f"{rel}: provenance.json records no {what} revision; {fix}"]
+    if not _known(root, rev):
+        return [
+            f"{rel}: its {what} revision {rev[:12]} is not in this clone (shallow or not fetched? git fetch "
+            f"--unshallow); if it was never pushed, {fix}"
+        ]
+    changed = _changed(root, rev, paths)
+    if changed:
+        return [f"{rel}: {what} made at {rev[:12]}, since then changed: {', '.join(changed)}; {fix}"]
+    return []
+
+
+def check_folder(root: Path, rel: str) -> list[str]:
+    """The problems of one results folder (``rel`` relative to ``root``); empty when it matches ``HEAD``."""
+    path = Path(root, rel, PROVENANCE)
+    if not path.is_file():
+        return [f"{rel}: no {PROVENANCE} (which revision made it is unknown); {RUNS_FIX}"]
+    meta = _read_json(path)
+    if meta is None:
+        return [f"{rel}: {PROVENANCE} is not valid JSON; {RUNS_FIX}"]
+    runs = meta.get("runs") or []
+    if not runs:
+        return [f"{rel}: {PROVENANCE} lists no runs; {RUNS_FIX}"]
+    problems: list[str] = []
+    records = _records(runs, meta.get("evaluations") or [])
+    revisions = sorted({rev for _, rev, _ in records if isinstance(rev, str) and rev})
+    missing = [what for what, rev, _ in records if not (isinstance(rev, str) and rev)]
+    dirty = [what for what, _, d in records if d is not False]
+    if missing:
+        problems.append(f"{rel}: no git revision recorded for {', '.join(missing)}; {RUNS_FIX}")
+    if dirty:
+        problems.append(
+            f"{rel}: made from uncommitted code (git_dirty) or dirtiness unknown: {', '.join(dirty)}; "
+            f"{RUNS_FIX} from a clean checkout"
+        )
+    if len(revisions) > 1:
+        by_rev = {rev: [what for what, r, _ in records if r == rev] for rev in revisions}
+        listed = "; ".join(f"{rev[:12]}: {', '.join(whats)}" for rev, whats in by_rev.items())
+        problems.append(f"{rel}: runs made at different revisions ({listed}); {RUNS_FIX}")
+    if meta.get("consistent") is not True and not (missing or dirty or len(revisions) > 1):
+        problems.append(f"{rel}: {PROVENANCE} marks its runs inconsistent; {RUNS_FIX}")
+    for rev in [meta["runs_revision"]] if meta.get("runs_revision") else revisions:
+        problems += _stale(root, rel, "runs", rev, RUN_PATHS, RUNS_FIX)
+    if meta.get("report_dirty") is not False:
+        problems.append(f"{rel}: report made from uncommitted code (report_dirty); {REPORT_FIX} from a clean checkout")
+    problems += _stale(root, rel, "report", meta.get("report_revision"), REPORT_PATHS, REPORT_FIX)
+    return problems
+
+
+def check_results(repo_root: Path = ROOT, readmes: Sequence[str | Path] = ("README.md",)) -> list[str]:
+    """Problems (one line each; empty = every results folder the README(s) cite matches the code at ``HEAD``)."""
+    folders, problems = cited_folders(repo_root, readmes)
+    for rel in folders:
+        if Path(repo_root, rel).is_dir():
+            problems += check_folder(repo_root, rel)
+    if not folders and not problems:
+        problems.append(f"{', '.join(map(str, readmes))} cites no experiments/results/<name> folder")
+    return problems
+
+
+def _summary(root: Path, rel: str) -> str:
+    meta = _read_json(Path(root, rel, PROVENANCE)) or {}
+    return f"{rel} (runs {str(meta.get('runs_revision'))[:7]}, report {str(meta.get('report_revision'))[:7]})"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rpt_cli.provenance", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    w = sub.add_parser("write", help="write FOLDER/provenance.json from the run folders that made it")
+    w.add_argument("folder", type=Path)
+    w.add_argument("runs", type=Path, nargs="+", metavar="RUN")
+    w.add_argument("--evaluations", type=Path, action="append", default=[], metavar="DIR",
+                   help="a folder of evaluations outside the runs (e.g. crossplay); repeatable")  # fmt: skip
+    w.add_argument("--root", type=Path, default=ROOT, help="the repository (default: this checkout)")
+    c = sub.add_parser("check", help="fail when a cited results folder is older than the code that made it")
+    c.add_argument("--readme", action="append", default=None, help="README citing the folders (default README.md)")
+    c.add_argument("--root", type=Path, default=ROOT, help="the repository (default: this checkout)")
+    args = parser.parse_args(argv)
+    try:
+        if args.cmd == "write":
+            print(write_provenance(args.folder, args.runs, evaluations=args.evaluations, root=args.root))
+            return 0
+        readmes = args.readme or ["README.md"]
+        problems = check_results(args.root, readmes)
+    except RptError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 1
+    folders, _ = cited_folders(args.root, readmes)
+    print(f"{len(folders)} results folders match the code: {', '.join(_summary(args.root, f) for f in folders)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

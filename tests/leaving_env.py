@@ -3,7 +3,7 @@ the 7th (truncated), so a copy's episode outlives one of its agents."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -11,7 +11,7 @@ from pettingzoo import ParallelEnv
 
 
 class LeavingEnv(ParallelEnv):  # type: ignore[misc]
-    metadata = {"name": "leaving_v0"}
+    metadata: ClassVar[dict[str, Any]] = {"name": "leaving_v0"}
 
     def __init__(self) -> None:
         self.possible_agents = ["a", "b"]
