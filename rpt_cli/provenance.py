@@ -20,7 +20,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -122,12 +122,16 @@ def _run_entry(run: Path) -> dict[str, Any]:
 
 def _records(runs: Sequence[dict[str, Any]], evaluations: Sequence[dict[str, Any]]) -> list[tuple[str, Any, Any]]:
     """(what, git_revision, git_dirty) for every run and every evaluation recorded."""
-    out = []
+
+    def files(prefix: str, entries: Sequence[dict[str, Any]]) -> list[tuple[str, Any, Any]]:
+        return [(f"{prefix}/{e['file']}", e.get("git_revision"), e.get("git_dirty")) for e in entries]
+
+    out: list[tuple[str, Any, Any]] = []
     for run in runs:
         out.append((run["name"], run.get("git_revision"), run.get("git_dirty")))
-        out += [(f"{run['name']}/eval/{e['file']}", e.get("git_revision"), e.get("git_dirty")) for e in run.get("evaluations", [])]
+        out += files(f"{run['name']}/eval", run.get("evaluations", []))
     for folder in evaluations:
-        out += [(f"{folder['folder']}/{e['file']}", e.get("git_revision"), e.get("git_dirty")) for e in folder.get("files", [])]
+        out += files(folder["folder"], folder.get("files", []))
     return out
 
 
@@ -157,7 +161,7 @@ def write_provenance(
         "report_dirty": report["git_dirty"],
         "run_paths": list(RUN_PATHS),
         "report_paths": list(REPORT_PATHS),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
