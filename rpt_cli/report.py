@@ -39,6 +39,8 @@ Files written into the output folder::
     crossplay*.csv, .png         with ``crossplay=DIR`` (``rpt report --crossplay DIR``): the cross-play tables
                                  and heatmap of ``rpt crossplay``, copied, and their section in report.md
     report.json                  inputs, command, versions
+    provenance.json              the git revision of the runs, their evaluations and this report
+                                 (``make check-results`` compares it with the code)
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ import numpy as np
 import pandas as pd
 
 from rpt_cli.crossplay import markdown_table
+from rpt_cli.provenance import write_provenance
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
     EVAL_DIR,
@@ -597,6 +600,8 @@ def build_report(
         "versions": package_versions(),
     }
     write_atomic(out / "report.json", json.dumps(meta, indent=2) + "\n")
+    # Which revision made the runs, their evaluations and this report (make check-results reads it).
+    write_provenance(out, [i.path for i in infos], evaluations=[crossplay] if crossplay is not None else [])
     lines = [f"report of {len(infos)} runs, {len(conditions)} conditions -> {out}"]
     for _, r in results[results["swapped_slot"] == "any"].iterrows():
         lines.append(f"  {r['condition']:<28} {r['mode']:<13} {r['label']:<22} {r['mean']:8.2f} "
