@@ -56,7 +56,7 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("eval: unknown checkpoint", "eval {done} --checkpoint step_7", {}, r"no checkpoint 'step_7'", 2),
     ("zsc: unknown partner", "zsc {done} --partner ddqm", {}, r"did you mean 'ddqn'\?", 2),
     ("zsc: missing partner run", "zsc {done} --partner-run {tmp}/ddqn_seed0", {},
-     r"make it with: rpt train --method ddqn --scenario simple_fleet_2q2o --seed 0 --out", 2),
+     r"make it with: rpt train --method ddqn --scenario simple_fleet_2q2o --seed 100 --out", 2),
     ("zsc: partner on another scenario", "zsc {done} --partner-run {other}", {}, r"trained on scenario simple_fleet_1q1o", 2),
     ("zsc: bad --slots", "zsc {done} --slots drone", {}, r"did you mean 'drones'\?", 2),
     ("report: nothing evaluated", "report {done} --out {tmp}/r", {}, r"none of the 1 runs has evaluations", 2),
