@@ -59,7 +59,6 @@ import numpy as np
 import pandas as pd
 
 from rpt_cli.crossplay import markdown_table
-from rpt_cli.provenance import write_provenance
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
     EVAL_DIR,
@@ -74,6 +73,7 @@ from rpt_cli.evaluate import (
     zsc,
 )
 from rpt_cli.evaluate import versions as package_versions
+from rpt_cli.provenance import write_provenance
 
 BASELINES = ("random", "brake-circle", "greedy")
 METHOD_ORDER = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
