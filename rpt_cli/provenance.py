@@ -4,7 +4,10 @@ runs and evaluations produce had uncommitted changes then.
 Every results folder records it in ``provenance.json`` (:func:`write_provenance`): the revision its runs were
 trained and evaluated at, and the revision its report was made at. :func:`check_results` (``make
 check-results``, run by CI) compares them with ``HEAD`` for every ``experiments/results/<name>`` folder the
-README cites, so a committed number can't outlive the code that made it::
+README cites, so a committed number can't outlive the code that made it.  A citation that names the revision its
+runs were made at, ``experiments/results/<name> (runs at <sha>)``, is a dated one: the check then holds the
+folder to that revision instead of ``HEAD``, so a README can keep an older study on record while saying which
+code made it::
 
     python -m rpt_cli.provenance write FOLDER RUN... [--evaluations DIR ...]
     python -m rpt_cli.provenance check [--readme README.md ...] [--root DIR]
@@ -55,6 +58,10 @@ REPORT_CODE_PATHS = ("envs/", "rpt_cli/", f":(exclude){SELF}", "experiments/pape
 PROVENANCE = "provenance.json"
 #: ``experiments/results/<name>`` as cited in a README (backticks, links or plain text).
 CITED = re.compile(r"experiments/results/([A-Za-z0-9_.-]+)")
+#: A dated citation: the folder, then ``(runs at <sha>)`` (after an optional ``/``, backtick or link target).
+DATED = re.compile(
+    r"experiments/results/([A-Za-z0-9_.-]+?)\.?(?:/[^\s`()\[\]]*)?`?(?:\]\([^)]*\))?\)?\s*\(runs at ([0-9a-f]{7,40})\)"
+)
 RUNS_FIX = "regenerate the folder (make reproduce)"
 REPORT_FIX = "rerun rpt report"
 
@@ -182,8 +189,16 @@ def write_provenance(
 
 def cited_folders(root: Path, readmes: Sequence[str | Path] = ("README.md",)) -> tuple[list[str], list[str]]:
     """(every ``experiments/results/<name>`` the README(s) cite, in order of first citation; problems)."""
+    names, problems, _ = _citations(root, readmes)
+    return names, problems
+
+
+def _citations(root: Path, readmes: Sequence[str | Path]) -> tuple[list[str], list[str], dict[str, set[str]]]:
+    """(cited folders, problems, the revisions each folder is cited at when every citation of it is dated)."""
     names: dict[str, None] = {}
     problems: list[str] = []
+    dated: dict[str, set[str]] = {}
+    current: set[str] = set()
     for readme in readmes:
         path = Path(root, readme)
         try:
@@ -191,7 +206,15 @@ def cited_folders(root: Path, readmes: Sequence[str | Path] = ("README.md",)) ->
         except OSError:
             problems.append(f"{readme}: cannot read it; pass an existing README with --readme")
             continue
+        # A citation inside a dated one's span (a link's target) is part of it.
+        spans = [(m.start(), m.end(), m.group(2)) for m in DATED.finditer(text)]
         for match in CITED.finditer(text):
+            rel_here = f"experiments/results/{match.group(1).rstrip('.')}"
+            revs = [rev for start, end, rev in spans if start <= match.start() < end]
+            if revs:
+                dated.setdefault(rel_here, set()).update(revs)
+            else:
+                current.add(rel_here)
             name = match.group(1).rstrip(".")
             rel = f"experiments/results/{name}"
             if not name or rel in names or Path(root, rel).is_file():  # a file beside the folders is no folder
@@ -199,7 +222,7 @@ def cited_folders(root: Path, readmes: Sequence[str | Path] = ("README.md",)) ->
             if not Path(root, rel).is_dir():
                 problems.append(f"{readme} cites {rel}, which does not exist; {RUNS_FIX} or drop the citation")
             names[rel] = None
-    return list(names), problems
+    return list(names), problems, {rel: revs for rel, revs in dated.items() if rel not in current}
 
 
 def _known(root: Path, rev: str) -> bool:
@@ -227,8 +250,9 @@ def _stale(root: Path, rel: str, what: str, rev: Any, paths: Sequence[str], fix:
     return []
 
 
-def check_folder(root: Path, rel: str) -> list[str]:
-    """The problems of one results folder (``rel`` relative to ``root``); empty when it matches ``HEAD``."""
+def check_folder(root: Path, rel: str, dated: Sequence[str] = ()) -> list[str]:
+    """The problems of one results folder (``rel`` relative to ``root``); empty when it matches ``HEAD``, or,
+    with ``dated`` (the revisions a README says its runs were made at), when its runs were made at that revision."""
     path = Path(root, rel, PROVENANCE)
     if not path.is_file():
         return [f"{rel}: no {PROVENANCE} (which revision made it is unknown); {RUNS_FIX}"]
@@ -256,8 +280,17 @@ def check_folder(root: Path, rel: str) -> list[str]:
         problems.append(f"{rel}: runs made at different revisions ({listed}); {RUNS_FIX}")
     if meta.get("consistent") is not True and not (missing or dirty or len(revisions) > 1):
         problems.append(f"{rel}: {PROVENANCE} marks its runs inconsistent; {RUNS_FIX}")
-    for rev in [meta["runs_revision"]] if meta.get("runs_revision") else revisions:
-        problems += _stale(root, rel, "runs", rev, RUN_PATHS, RUNS_FIX)
+    made = [meta["runs_revision"]] if meta.get("runs_revision") else revisions
+    if dated:
+        for rev in made:
+            if not isinstance(rev, str) or not any(rev.startswith(d) for d in dated):
+                problems.append(
+                    f"{rel}: cited as 'runs at {', '.join(sorted(dated))}', but its runs were made at "
+                    f"{str(rev)[:12]}; cite the revision that made them"
+                )
+    else:
+        for rev in made:
+            problems += _stale(root, rel, "runs", rev, RUN_PATHS, RUNS_FIX)
     if meta.get("report_dirty") is not False:
         problems.append(f"{rel}: report made from uncommitted code (report_dirty); {REPORT_FIX} from a clean checkout")
     problems += _stale(root, rel, "report", meta.get("report_revision"), REPORT_PATHS, REPORT_FIX)
@@ -266,18 +299,20 @@ def check_folder(root: Path, rel: str) -> list[str]:
 
 def check_results(repo_root: Path = ROOT, readmes: Sequence[str | Path] = ("README.md",)) -> list[str]:
     """Problems (one line each; empty = every results folder the README(s) cite matches the code at ``HEAD``)."""
-    folders, problems = cited_folders(repo_root, readmes)
+    folders, problems, dated = _citations(repo_root, readmes)
     for rel in folders:
         if Path(repo_root, rel).is_dir():
-            problems += check_folder(repo_root, rel)
+            problems += check_folder(repo_root, rel, sorted(dated.get(rel, ())))
     if not folders and not problems:
         problems.append(f"{', '.join(map(str, readmes))} cites no experiments/results/<name> folder")
     return problems
 
 
-def _summary(root: Path, rel: str) -> str:
+def _summary(root: Path, rel: str, dated: dict[str, set[str]]) -> str:
     meta = _read_json(Path(root, rel, PROVENANCE)) or {}
-    return f"{rel} (runs {str(meta.get('runs_revision'))[:7]}, report {str(meta.get('report_revision'))[:7]})"
+    runs = str(meta.get("runs_revision"))[:7]
+    status = f"runs {runs}, dated" if rel in dated else f"runs {runs}"
+    return f"{rel} ({status}, report {str(meta.get('report_revision'))[:7]})"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -305,8 +340,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if problems:
         print("\n".join(problems), file=sys.stderr)
         return 1
-    folders, _ = cited_folders(args.root, readmes)
-    print(f"{len(folders)} results folders match the code: {', '.join(_summary(args.root, f) for f in folders)}")
+    folders, _, dated = _citations(args.root, readmes)
+    summary = ", ".join(_summary(args.root, f, dated) for f in folders)
+    print(f"{len(folders)} results folders match the code or their dated citations: {summary}")
     return 0
 
 

@@ -189,7 +189,34 @@ def test_watched_paths() -> None:
 def test_cli_exit_codes(repo: Path) -> None:
     cmd = [sys.executable, "-m", "rpt_cli.provenance", "check", "--root", str(repo)]
     ok = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    assert ok.returncode == 0 and ok.stdout.startswith(f"1 results folders match the code: {FOLDER} (runs ")
+    assert ok.returncode == 0 and ok.stdout.startswith(
+        f"1 results folders match the code or their dated citations: {FOLDER} (runs "
+    )
     commit(repo, {"rpt_cli/train.py": "STEPS = 2\n"}, "change training")
     bad = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert bad.returncode == 1 and "rpt_cli/train.py" in bad.stderr and len(bad.stderr.splitlines()) == 1
+
+
+def _cite(repo: Path, text: str) -> None:
+    commit(repo, {"README.md": text, "rpt_cli/train.py": "STEPS = 2\n"}, "change training, cite the study")
+
+
+@pytest.mark.parametrize(
+    "form",
+    ["`{f}/` (runs at {r})", "[`{f}/`]({f}/) (runs at {r})", "{f} (runs at {r}), and {f}/README.md (runs at {r})"],
+)
+def test_dated_citation_holds_the_folder_to_its_revision(repo: Path, form: str) -> None:
+    """After a training change, a folder cited with the revision that made it passes; cited bare, it fails."""
+    made = git(repo, "rev-parse", "HEAD~1")[:7]
+    _cite(repo, "Old study: " + form.format(f=FOLDER, r=made) + ".\n")
+    assert check_results(repo) == []
+    commit(repo, {"README.md": "Old study: " + form.format(f=FOLDER, r=made) + f"; also `{FOLDER}`.\n"}, "bare")
+    problems = check_results(repo)
+    assert len(problems) == 1 and "runs made at" in problems[0]
+
+
+def test_dated_citation_with_another_revision_fails(repo: Path) -> None:
+    head = git(repo, "rev-parse", "HEAD")[:9]
+    _cite(repo, f"Old study: `{FOLDER}` (runs at {head}).\n")
+    problems = check_results(repo)
+    assert len(problems) == 1 and f"cited as 'runs at {head}'" in problems[0] and "cite the revision" in problems[0]

@@ -21,6 +21,7 @@ from rpt_cli.learners import (
     make_learner,
     td_targets,
 )
+from rpt_cli.learners.offpolicy import sample_batches
 
 
 def _linear(weight: list[list[float]], bias: list[float]) -> torch.nn.Linear:
@@ -117,6 +118,67 @@ def test_double_dqn_subclass_trains_with_the_double_target() -> None:
     for key, value in _state(sb3).items():
         assert torch.equal(value, _state(ours)[key]), key
     assert any(not torch.equal(v, _state(vanilla)[k]) for k, v in _state(sb3).items())
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_sample_batches_are_successive_sb3_samples(full: bool) -> None:
+    """One indexing pass gives the same tensors, and leaves numpy's generator where, as n successive
+    ``ReplayBuffer.sample`` calls would (a full buffer samples all of it, a partial one up to ``pos``)."""
+    model = _sb3_dqn_with_data(4)
+    buffer = model.replay_buffer
+    assert buffer is not None
+    if full:
+        for _ in range(150):
+            buffer.add(np.ones((1, 4), np.float32), np.ones((1, 4), np.float32), np.array([1]), np.array([0.5]),
+                       np.array([False]), [{}])  # fmt: skip
+        assert buffer.full
+    np.random.seed(21)  # noqa: NPY002
+    expected = [buffer.sample(16) for _ in range(5)]
+    after = np.random.rand()  # noqa: NPY002
+    np.random.seed(21)  # noqa: NPY002
+    got = list(sample_batches(buffer, 5, 16))
+    assert np.random.rand() == after  # noqa: NPY002
+    assert len(got) == 5
+    for mine, theirs in zip(got, expected, strict=True):
+        for field in ("observations", "actions", "next_observations", "dones", "rewards"):
+            a, b = getattr(mine, field), getattr(theirs, field)
+            assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), field
+    assert list(sample_batches(buffer, 0, 16)) == []
+
+
+def test_many_rows_per_update_train_as_one_sample_call_per_step() -> None:
+    """k = 6 rows per record -> 6 gradient steps per maybe_update from one batched sample; the same learner
+    stepped by hand with one ``buffer.sample`` per gradient step ends with identical weights."""
+    cfg = DQNConfig(net_arch=(16,), random_steps=0, learning_starts=30, batch_size=8, buffer_size=100,
+                    target_update_interval=4, normalize_obs=False, double=True)  # fmt: skip
+    space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    fast = make_learner("ddqn", space, gym.spaces.Discrete(4), seed=5, config=cfg)
+    slow = make_learner("ddqn", space, gym.spaces.Discrete(4), seed=5, config=cfg)
+    rng = np.random.default_rng(0)
+    ids = list(range(6))
+    for _ in range(12):
+        obs, nxt = rng.normal(size=(6, 3)).astype(np.float32), rng.normal(size=(6, 3)).astype(np.float32)
+        rew, term = rng.normal(size=6), rng.random(6) < 0.2
+        for learner in (fast, slow):
+            learner.act(obs, ids)
+            learner.record(rew, nxt, term, np.zeros(6, bool))
+        fast.maybe_update()
+        assert isinstance(slow, OffPolicyLearner)
+        # By hand, what maybe_update did before batched sampling: blends and steps interleaved by count.
+        low = max(slow._steps_processed, cfg.learning_starts)
+        now = slow.agent_steps
+        slow._steps_processed = now
+        with slow._rng.active(torch_rng=True, numpy_rng=True):
+            for count in range(low + 1, now + 1):
+                if count % cfg.target_update_interval == 0:
+                    slow._blend_target()
+                batch = slow.replay_buffer.sample(cfg.batch_size)
+                dqn_gradient_step(slow.model.policy, batch, gamma=cfg.gamma, double=True, loss="mse",
+                                  max_grad_norm=None)  # fmt: skip
+    assert fast.n_gradient_steps == 72 - 30
+    ours, theirs = fast.model.policy.state_dict(), slow.model.policy.state_dict()
+    for key, value in theirs.items():
+        assert torch.equal(value, ours[key]), key
 
 
 def test_epsilon_schedules() -> None:

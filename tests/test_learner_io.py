@@ -4,6 +4,7 @@ forward per act, the SB3 private names rpt relies on, factory and input validati
 from __future__ import annotations
 
 import inspect
+import json
 import pickle
 import zipfile
 from pathlib import Path
@@ -260,3 +261,52 @@ def test_loop_contract_errors(tmp_path: Path) -> None:
     with pytest.raises(RptError, match="not an rpt learner checkpoint"):
         PPO("MlpPolicy", "CartPole-v1", n_steps=8, batch_size=8).save(tmp_path / "plain.zip")
         Learner.load(tmp_path / "plain.zip")
+
+
+def _adam_pair(**kwargs: Any) -> tuple[torch.nn.Module, torch.optim.Adam, torch.nn.Module, torch.optim.Adam]:
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 16), torch.nn.Tanh(), torch.nn.Linear(16, 3))
+    twin = pickle.loads(pickle.dumps(net))
+    return net, torch.optim.Adam(net.parameters(), **kwargs), twin, torch.optim.Adam(twin.parameters(), **kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"fused": True, "eps": 1e-5, "lr": 3e-3}, {"lr": 1e-3}, {"foreach": True}])
+def test_optimizer_step_is_bit_equal_to_adam_step(kwargs: dict[str, Any]) -> None:
+    """The direct fused-kernel call (and the fallback for other kernels) leaves parameters, moments and step
+    counters exactly where ``Adam.step`` does, over many steps, and a saved state reloads into either path."""
+    from rpt_cli.learners.base import clear_grads, optimizer_step
+
+    net, opt, twin, twin_opt = _adam_pair(**kwargs)
+    gen = torch.Generator().manual_seed(1)
+    for step in range(40):
+        x = torch.randn(8, 4, generator=gen)
+        opt.zero_grad()
+        net(x).pow(2).sum().backward()
+        opt.step()
+        clear_grads(twin_opt)
+        assert all(p.grad is None for p in twin.parameters())
+        twin(x).pow(2).sum().backward()
+        optimizer_step(twin_opt)
+        if step == 20:  # resume-like: the twin's optimiser reloaded from a state dict
+            twin_opt.load_state_dict(pickle.loads(pickle.dumps(twin_opt.state_dict())))
+    for (name, a), b in zip(net.named_parameters(), twin.parameters(), strict=True):
+        assert torch.equal(a, b), name
+        for key in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(opt.state[a][key], twin_opt.state[b][key]), (name, key)
+
+
+def test_learners_saved_before_adam_impl_keep_torchs_default_kernel(tmp_path: Path) -> None:
+    """A checkpoint whose config predates ``adam_impl`` resumes with the kernel it was trained with."""
+    for algo in ("ppo", "dqn"):
+        path = _learner(algo).save(tmp_path / algo)
+        with zipfile.ZipFile(path) as archive:
+            entries = {name: archive.read(name) for name in archive.namelist()}
+        meta = json.loads(entries[META_ENTRY])
+        assert meta["config"].pop("adam_impl") == "fused"
+        entries[META_ENTRY] = json.dumps(meta).encode()
+        old = tmp_path / f"{algo}_old.zip"
+        with zipfile.ZipFile(old, "w") as archive:
+            for name, data in entries.items():
+                archive.writestr(name, data)
+        assert Learner.load(old).config.adam_impl == "for-loop"
+        assert Learner.load(path).config.adam_impl == "fused"

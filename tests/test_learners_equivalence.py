@@ -10,6 +10,8 @@ Why the two runs coincide, step by step:
 * Actions are sampled from torch's global generator (learner: its swapped-in state); PPO/A2C minibatch
   permutations and DQN replay sampling draw from numpy's global generator (learner: its swapped-in state).
 * Truncations (Pendulum's 200-step limit) are bootstrapped as SB3 does: ``r += γ·V(final obs)``.
+* Adam's kernel: rpt's default is torch's fused kernel (``adam_impl="fused"``); the SB3 side gets the same
+  kernel through ``policy_kwargs["optimizer_kwargs"]``, and ``adam_impl="for-loop"`` matches a plain SB3 model.
 * DQN uses ``exploration_mode="sb3"``: SB3's warm-up samples ``action_space.sample()`` (space seeded with
   ``seed``) while fewer than ``learning_starts`` steps were taken, then one ``np.random.rand()`` per step
   against a linear ε; train rounds after every ``train_freq`` steps beyond ``learning_starts``; hard target
@@ -32,6 +34,17 @@ from rpt_cli.learners import A2CConfig, DoubleDQN, DQNConfig, Learner, PPOConfig
 
 SEED = 3
 ARCH = (32, 32)
+# rpt's adam_impl -> the optimizer_kwargs an SB3 model needs for the same Adam kernel (None: SB3's default).
+ADAM_KERNELS = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for-loop": None}
+
+
+def _policy_kwargs(net_arch: Any, adam_impl: str, *, actor_critic: bool) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"net_arch": net_arch}
+    kernel = ADAM_KERNELS[adam_impl]
+    if kernel is not None:
+        # SB3's actor-critic Adam has eps=1e-5 when it builds the kwargs itself.
+        kwargs["optimizer_kwargs"] = {"eps": 1e-5, **kernel} if actor_critic else kernel
+    return kwargs
 
 
 def _drive(learner: Learner, env_id: str, steps: int, seed: int) -> None:
@@ -57,8 +70,9 @@ def _snapshot(learner: Learner) -> dict[str, torch.Tensor]:
     return {k: v.clone() for k, v in learner.model.policy.state_dict().items()}
 
 
+@pytest.mark.parametrize("adam_impl", ["fused", "for-loop"])
 @pytest.mark.parametrize(("env_id", "steps"), [("CartPole-v1", 192), ("Pendulum-v1", 256)])
-def test_ppo_matches_sb3_learn_exactly(env_id: str, steps: int) -> None:
+def test_ppo_matches_sb3_learn_exactly(env_id: str, steps: int, adam_impl: str) -> None:
     """Three (CartPole) / four (Pendulum, Box actions, one truncation) rollouts of 64 steps."""
     sb3 = PPO(
         "MlpPolicy",
@@ -72,13 +86,16 @@ def test_ppo_matches_sb3_learn_exactly(env_id: str, steps: int) -> None:
         clip_range=0.2,
         ent_coef=0.015,
         max_grad_norm=0.4,
-        policy_kwargs={"net_arch": {"pi": list(ARCH), "vf": list(ARCH)}},
+        policy_kwargs=_policy_kwargs({"pi": list(ARCH), "vf": list(ARCH)}, adam_impl, actor_critic=True),
         seed=SEED,
         device="cpu",
     )
     sb3.learn(steps)
     env = gym.make(env_id)
-    cfg = PPOConfig(n_steps=64, batch_size=32, n_epochs=3, learning_rate=1e-3, net_arch=ARCH, normalize_obs=False)
+    cfg = PPOConfig(
+        n_steps=64, batch_size=32, n_epochs=3, learning_rate=1e-3, net_arch=ARCH, normalize_obs=False,
+        adam_impl=adam_impl,
+    )  # fmt: skip
     learner = make_learner("ppo", env.observation_space, env.action_space, seed=SEED, config=cfg)
     initial = _snapshot(learner)
     _drive(learner, env_id, steps, SEED)
@@ -93,11 +110,12 @@ def test_ppo_matches_sb3_learn_exactly(env_id: str, steps: int) -> None:
     [
         # The paper's framework (rpt's defaults): Adam, advantages standardised over the rollout.  With one
         # full-batch step per rollout SB3's normalize_advantage standardises exactly that rollout.
-        ({"use_rms_prop": False, "normalize_advantage": True}, {}),
+        ({"use_rms_prop": False, "normalize_advantage": True}, {"adam_impl": "fused"}),
+        ({"use_rms_prop": False, "normalize_advantage": True}, {"adam_impl": "for-loop"}),
         # SB3's own A2C defaults: RMSprop, raw advantages.
         ({}, {"use_rms_prop": True, "normalize_advantage_over_rollout": False}),
     ],
-    ids=["adam-rollout-normalised", "sb3-default-rmsprop"],
+    ids=["adam-fused-rollout-normalised", "adam-for-loop-rollout-normalised", "sb3-default-rmsprop"],
 )
 def test_a2c_matches_sb3_learn_exactly(sb3_kwargs: dict[str, Any], rpt_kwargs: dict[str, Any]) -> None:
     """Twelve rollouts of 8 steps; ``minibatch_size=None`` is SB3's single full-batch step."""
@@ -105,7 +123,11 @@ def test_a2c_matches_sb3_learn_exactly(sb3_kwargs: dict[str, Any], rpt_kwargs: d
         "MlpPolicy",
         "CartPole-v1",
         n_steps=8,
-        policy_kwargs={"net_arch": {"pi": list(ARCH), "vf": list(ARCH)}},
+        policy_kwargs=_policy_kwargs(
+            {"pi": list(ARCH), "vf": list(ARCH)},
+            "for-loop" if sb3_kwargs.get("use_rms_prop", True) else rpt_kwargs["adam_impl"],
+            actor_critic=True,
+        ),
         seed=SEED,
         device="cpu",
         **sb3_kwargs,
@@ -125,7 +147,7 @@ def test_a2c_matches_sb3_learn_exactly(sb3_kwargs: dict[str, Any], rpt_kwargs: d
     _assert_same_parameters(sb3, learner, initial)
 
 
-def _sb3_dqn(algo: type[DQN]) -> DQN:
+def _sb3_dqn(algo: type[DQN], adam_impl: str) -> DQN:
     return algo(
         "MlpPolicy",
         "CartPole-v1",
@@ -142,7 +164,7 @@ def _sb3_dqn(algo: type[DQN]) -> DQN:
         exploration_initial_eps=1.0,
         exploration_final_eps=0.05,
         max_grad_norm=10,
-        policy_kwargs={"net_arch": list(ARCH)},
+        policy_kwargs=_policy_kwargs(list(ARCH), adam_impl, actor_critic=False),
         seed=SEED,
         device="cpu",
     )
@@ -172,14 +194,15 @@ SB3_LIKE_DQN = DQNConfig(
 )
 
 
+@pytest.mark.parametrize("adam_impl", ["fused", "for-loop"])
 @pytest.mark.parametrize(("algo", "sb3_class"), [("dqn", DQN), ("ddqn", DoubleDQN)])
-def test_dqn_matches_sb3_learn_exactly(algo: str, sb3_class: type[DQN]) -> None:
+def test_dqn_matches_sb3_learn_exactly(algo: str, sb3_class: type[DQN], adam_impl: str) -> None:
     """600 steps, learning from step 100, train every 4, target copy every 50.  For DDQN the reference
     is rpt's DoubleDQN subclass trained by SB3's own learn() loop."""
-    sb3 = _sb3_dqn(sb3_class)
+    sb3 = _sb3_dqn(sb3_class, adam_impl)
     sb3.learn(600)
     env = gym.make("CartPole-v1")
-    cfg = DQNConfig(**{**SB3_LIKE_DQN.__dict__, "double": algo == "ddqn"})
+    cfg = DQNConfig(**{**SB3_LIKE_DQN.__dict__, "double": algo == "ddqn", "adam_impl": adam_impl})
     learner = make_learner(algo, env.observation_space, env.action_space, seed=SEED, config=cfg)
     initial = _snapshot(learner)
     _drive(learner, "CartPole-v1", 600, SEED)

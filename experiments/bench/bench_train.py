@@ -1,7 +1,18 @@
-"""Training throughput: env steps/s of IPPO with the paper's hyperparameters, against a naive baseline measured
-in the same run, plus RPT's and DDQN's env steps/s and the peak resident memory of each.
+"""Training cost: µs per gradient step and env steps/s, each against a baseline measured in the same run.
 
-Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E]    (or: make bench-train)
+Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E] [--baseline REV]   (or: make bench-train)
+
+Gradient steps (in this process, variants interleaved round by round, median of the rounds):
+* PPO minibatch: one paper-config PPO update of 512 transitions (3 epochs x 8 minibatches of 64) on a drone's
+  spaces, divided by its 24 minibatches; GAE and the minibatch orders included.
+* DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128), divided by
+  its gradient steps; the replay holds 10,000 transitions.
+* Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
+  (for-loop) Adam with one ``buffer.sample`` per gradient step (the code before these changes); the fused Adam
+  kernel through ``optimizer.step()``; the fused kernel called directly (``optimizer_step``); all of a
+  ``maybe_update``'s minibatches drawn in one indexing pass (``sample_batches``: DQN only, rpt's default).
+Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
+from a temporary git worktree with the same interpreter:
 
 * naive: the loop a user would write with plain SB3 — one env copy through the PettingZoo facade, one SB3 PPO
   per agent, a single-sample ``policy(obs)`` per agent per step, ``rollout_buffer.add`` and, every 512 steps,
@@ -14,6 +25,7 @@ Each case runs in its own process so that its peak RSS is its own; env steps/s i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -22,9 +34,129 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
+
+#: The revision before the gradient-step changes (fused Adam, direct kernel call, batched replay sampling).
+BASELINE_REV = "4d5f75e"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# ------------------------------------------------------------------------------------------- gradient steps
+
+
+def _spaces() -> tuple[Any, Any]:
+    from envs.hemac import parallel_env
+
+    env = parallel_env("simple_fleet_2q2o")
+    return env.observation_space("drone_0"), env.action_space("drone_0")
+
+
+def _ppo_variant(adam_impl: str, direct: bool) -> Callable[[], float]:
+    """A timer of one PPO update (per minibatch) with the given Adam kernel and step call."""
+    from rpt_cli.learners import PPOConfig, make_learner, onpolicy
+
+    obs_space, act_space = _spaces()
+    learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
+    rng = np.random.default_rng(0)
+    ids = np.arange(4)
+    dim = obs_space.shape[0]
+
+    def once() -> float:
+        for _ in range(128):
+            obs = rng.normal(size=(4, dim)).astype(np.float32)
+            learner.act(obs, ids)
+            learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
+        step = onpolicy.optimizer_step
+        if not direct:
+            onpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
+        try:
+            t0 = time.perf_counter()
+            stats = learner.maybe_update()
+            seconds = time.perf_counter() - t0
+        finally:
+            onpolicy.optimizer_step = step
+        assert stats is not None
+        return seconds / stats["n_gradient_steps"]
+
+    return once
+
+
+def _dqn_variant(double: bool, adam_impl: str, direct: bool, batched: bool) -> Callable[[], float]:
+    """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
+    from rpt_cli.learners import DQNConfig, make_learner, offpolicy
+
+    obs_space, act_space = _spaces()
+    cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
+    learner = make_learner("ddqn" if double else "dqn", obs_space, act_space, seed=0, config=cfg)
+    rng = np.random.default_rng(0)
+    ids = np.arange(4)
+    dim = obs_space.shape[0]
+
+    def feed() -> None:
+        obs = rng.normal(size=(4, dim)).astype(np.float32)
+        learner.act(obs, ids)
+        learner.record(rng.normal(size=4), obs, rng.random(4) < 0.01, np.zeros(4, bool))
+
+    for _ in range(10_000 // 4):
+        feed()
+        learner.maybe_update()
+
+    def one_by_one(buffer: Any, n: int, batch_size: int) -> Any:
+        return (buffer.sample(batch_size) for _ in range(n))
+
+    def once() -> float:
+        total, steps = 0.0, 0
+        for _ in range(25):
+            feed()
+            saved = offpolicy.optimizer_step, offpolicy.sample_batches
+            if not direct:
+                offpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
+            if not batched:
+                offpolicy.sample_batches = one_by_one  # type: ignore[assignment]
+            try:
+                t0 = time.perf_counter()
+                stats = learner.maybe_update()
+                total += time.perf_counter() - t0
+            finally:
+                offpolicy.optimizer_step, offpolicy.sample_batches = saved
+            assert stats is not None
+            steps += int(stats["n_gradient_steps"])
+        return total / steps
+
+    return once
+
+
+def gradient_steps(rounds: int) -> list[tuple[str, str, float]]:
+    """(kind, variant, µs per step), medians over ``rounds`` interleaved rounds."""
+    import torch
+
+    torch.set_num_threads(1)
+    variants: dict[tuple[str, str], Callable[[], float]] = {}
+    ppo_rows = [("for-loop Adam (before)", "for-loop", False), ("fused Adam via optimizer.step()", "fused", False),
+                ("fused Adam called directly (rpt default)", "fused", True)]  # fmt: skip
+    for name, impl, direct in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct)
+    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False),
+                ("fused Adam via optimizer.step()", "fused", False, False),
+                ("fused Adam called directly", "fused", True, False),
+                ("+ one sampling pass per update (rpt default)", "fused", True, True)]  # fmt: skip
+    for kind, double in (("DQN gradient step", False), ("DDQN gradient step", True)):
+        for name, impl, direct, batched in dqn_rows:
+            variants[kind, name] = _dqn_variant(double, impl, direct, batched)
+    times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
+    for timer in variants.values():
+        timer()  # warm-up: first Adam step, allocator
+    for _ in range(rounds):
+        for key, timer in variants.items():
+            times[key].append(timer())
+    return [(kind, name, float(np.median(t)) * 1e6) for (kind, name), t in times.items()]
+
+
+# ------------------------------------------------------------------------------------------- env steps/s
 
 
 def naive_ippo(steps: int) -> float:
@@ -110,40 +242,85 @@ def child(case: str, steps: int, num_envs: int) -> None:
     print(json.dumps({"case": case, "env_steps_per_s": rate, "peak_rss_mb": rss_mb}))
 
 
+@contextlib.contextmanager
+def baseline_checkout(rev: str) -> Iterator[Path | None]:
+    """A temporary detached worktree of ``rev`` (None, with a note, when git cannot make one)."""
+    tmp = Path(tempfile.mkdtemp(prefix="rpt-bench-base-"))
+    tree = tmp / "tree"
+    made = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    if made.returncode != 0:
+        print(f"# no baseline: git worktree add {rev} failed: {made.stderr.strip()}", file=sys.stderr)
+        yield None
+        return
+    try:
+        yield tree
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)
+        subprocess.run(["rm", "-rf", str(tmp)], check=False)
+
+
+def run_case(case: str, steps: int, args: argparse.Namespace, tree: Path | None = None) -> dict[str, Any]:
+    """One case in a child process, from this checkout or from the worktree ``tree``."""
+    root = tree or ROOT
+    cmd = [sys.executable, str(root / "experiments/bench/bench_train.py"), "--case", case, "--steps", str(steps)]
+    cmd += ["--naive-steps", str(args.naive_steps), "--num-envs", str(args.num_envs)]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env, cwd=root)
+    return cast(dict[str, Any], json.loads(out.stdout.strip().splitlines()[-1]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=60_000, help="env steps of the rpt ippo and rpt cases")
+    ap.add_argument("--steps", type=int, default=60_000, help="env steps of the rpt ippo cases")
+    ap.add_argument(
+        "--rpt-steps", type=int, default=90_000, help="env steps of the rpt cases (DQN members learn from ~48k on)"
+    )
     ap.add_argument("--ddqn-steps", type=int, default=40_000, help="env steps of the ddqn cases (updates from 16,000)")
     ap.add_argument("--naive-steps", type=int, default=6_000, help="env steps of the naive baseline")
     ap.add_argument("--num-envs", type=int, default=64)
+    ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the gradient-step timings")
+    ap.add_argument("--baseline", default=BASELINE_REV, help="revision to compare env steps/s against ('' skips)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
         child(args.case, args.naive_steps if args.case == "naive-ippo" else args.steps, args.num_envs)
         return
-    rows = {}
-    for case in ("naive-ippo", "ippo", "ippo@2", "rpt", "rpt@2", "ddqn", "ddqn@2"):
-        steps = args.ddqn_steps if case.startswith("ddqn") else args.steps
-        cmd = [sys.executable, __file__, "--case", case, "--steps", str(steps)]
-        cmd += ["--naive-steps", str(args.naive_steps), "--num-envs", str(args.num_envs)]
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
-        rows[case] = json.loads(out)
-    base = rows["naive-ippo"]["env_steps_per_s"]
     print(
-        f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, --steps {args.steps}, --ddqn-steps "
-        f"{args.ddqn_steps}, --num-envs {args.num_envs}, naive baseline {args.naive_steps} steps"
+        f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, torch threads 1, --steps {args.steps}, "
+        f"--rpt-steps {args.rpt_steps}, --ddqn-steps {args.ddqn_steps}, --num-envs {args.num_envs}, "
+        f"--rounds {args.rounds}, baseline {args.baseline or 'none'}"
     )
-    print("| case | env steps/s | vs naive IPPO | peak RSS (MB) |")
-    print("|---|---:|---:|---:|")
-    names = {"naive-ippo": "naive IPPO (plain SB3, 1 copy via the facade)"}
-    for case in rows:
-        method, _, procs = case.partition("@")
-        if method != "naive-ippo":
-            extra = f", --learner-processes {procs}" if procs else ""
-            names[case] = f"rpt train --method {method} ({args.num_envs} copies{extra})"
+    print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
+    before: dict[str, float] = {}
+    for kind, name, us in gradient_steps(args.rounds):
+        before.setdefault(kind, us)
+        print(f"| {kind} | {name} | {us:,.0f} | {before[kind] / us:.2f}x |")
+
+    def steps_for(case: str) -> int:
+        return {"ddqn": args.ddqn_steps, "rpt": args.rpt_steps}.get(case.partition("@")[0], args.steps)
+
+    cases = ("naive-ippo", "ippo", "ippo@2", "rpt", "ddqn", "ddqn@2")
+    rows = {case: run_case(case, steps_for(case), args) for case in cases}
+    base_rows: dict[str, dict[str, Any]] = {}
+    if args.baseline:
+        with baseline_checkout(args.baseline) as tree:
+            if tree is not None:
+                base_rows = {c: run_case(c, steps_for(c), args, tree) for c in ("ippo", "rpt", "ddqn", "ddqn@2")}
+    naive = rows["naive-ippo"]["env_steps_per_s"]
+    print(f"\n| case | env steps/s | at {args.baseline or '-'} | vs baseline | vs naive IPPO | peak RSS (MB) |")
+    print("|---|---:|---:|---:|---:|---:|")
     for case, r in rows.items():
+        method, _, procs = case.partition("@")
+        if method == "naive-ippo":
+            name = "naive IPPO (plain SB3, 1 copy via the facade)"
+        else:
+            extra = f", --learner-processes {procs}" if procs else ""
+            name = f"rpt train --method {method} ({args.num_envs} copies, {steps_for(case):,} env steps{extra})"
         rate = r["env_steps_per_s"]
-        print(f"| {names[case]} | {rate:,.0f} | {rate / base:.2f}x | {r['peak_rss_mb']:,.0f} |")
+        base = base_rows.get(case, {}).get("env_steps_per_s")
+        then = f"{base:,.0f} | {rate / base:.2f}x" if base else "- | -"
+        print(f"| {name} | {rate:,.0f} | {then} | {rate / naive:.2f}x | {r['peak_rss_mb']:,.0f} |")
 
 
 if __name__ == "__main__":

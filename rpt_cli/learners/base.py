@@ -38,6 +38,7 @@ from typing import Any, ClassVar, Literal, NamedTuple, TypeVar, cast
 import numpy as np
 import numpy.typing as npt
 import torch
+import torch.optim.optimizer as _torch_optimizer
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
@@ -153,6 +154,64 @@ def build_sb3_algorithm(
     # No output formats: SB3's train() records metrics that rpt reads back from ``name_to_value``.
     model.set_logger(Logger(folder=None, output_formats=[]))
     return model
+
+
+def clear_grads(optimizer: torch.optim.Optimizer) -> None:
+    """``optimizer.zero_grad()`` (``set_to_none=True``, torch's default) without its per-call profiler record."""
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            param.grad = None
+
+
+def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
+    """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
+
+    ``Optimizer.step`` spends about as long in Python (hooks, profiler records, per-parameter state checks) as
+    the fused kernel takes on a [256, 256] actor-critic.  For a plain fused ``torch.optim.Adam`` (one group, no
+    hooks, no amsgrad, maximize, weight decay or capturable) whose parameters all have a gradient and a state,
+    this makes the two calls ``Adam.step`` ends in: the step counters' increment and ``torch._fused_adam_``.
+    Anything else goes through ``optimizer.step()``.  ``tests/test_learner_io.py`` holds it bit-equal.
+    """
+    if type(optimizer) is torch.optim.Adam and len(optimizer.param_groups) == 1:
+        group = optimizer.param_groups[0]
+        params = group["params"]
+        plain = group.get("fused") and not (
+            group["amsgrad"]
+            or group["maximize"]
+            or group["capturable"]
+            or group["differentiable"]
+            or group.get("decoupled_weight_decay")
+            or group["weight_decay"]
+            or optimizer._optimizer_step_pre_hooks
+            or optimizer._optimizer_step_post_hooks
+            or _torch_optimizer._global_optimizer_pre_hooks
+            or _torch_optimizer._global_optimizer_post_hooks
+        )
+        state = optimizer.state
+        if plain and all(p.grad is not None and p in state for p in params):
+            states = [state[p] for p in params]
+            steps = [st["step"] for st in states]
+            with torch.no_grad():
+                torch._foreach_add_(steps, 1)
+                torch._fused_adam_(
+                    params,
+                    [p.grad for p in params],
+                    [st["exp_avg"] for st in states],
+                    [st["exp_avg_sq"] for st in states],
+                    [],
+                    steps,
+                    amsgrad=False,
+                    lr=group["lr"],
+                    beta1=group["betas"][0],
+                    beta2=group["betas"][1],
+                    weight_decay=0.0,
+                    eps=group["eps"],
+                    maximize=False,
+                    grad_scale=None,
+                    found_inf=None,
+                )
+            return
+    optimizer.step()
 
 
 def read_logger(model: BaseAlgorithm) -> UpdateStats:

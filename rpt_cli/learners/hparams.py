@@ -8,7 +8,10 @@ what fills the gap:
   ``final + (initial - final) * exp(-t / timesteps)``, update interval 1, gradient steps 1, target update
   interval 10 with polyak 0.005 (soft update), MSE loss, no gradient clipping.
 * PPO/A2C gaps use SB3's own defaults for that algorithm (the wrapped implementation), e.g. ``vf_coef``,
-  ``normalize_advantage``, A2C's RMSprop optimiser.
+  ``normalize_advantage``.  A2C follows the paper's framework instead (skrl's A2C: Adam, advantages
+  standardised over the rollout); SB3's RMSprop A2C stays available with ``use_rms_prop=True``.
+* Every Adam uses torch's fused CPU kernel (``adam_impl``, rpt's choice for speed): the same update rule as
+  torch's default for-loop kernel, rounded differently in the last bits.
 
 Paper values: PPO rollout 512, minibatch 64, 3 epochs, clip 0.2, GAE λ 0.95, max grad norm 0.4,
 entropy 0.015, lr 1e-4, γ 0.99, separate [256, 256] policy and value MLPs; A2C rollout 512 and
@@ -34,6 +37,18 @@ from rpt_cli.learners.base import ALGO_NAMES, Learner, learner_type
 EpsilonSchedule = Literal["exponential", "linear"]
 LossName = Literal["mse", "huber"]
 ExplorationMode = Literal["rpt", "sb3"]
+AdamImpl = Literal["fused", "foreach", "for-loop"]
+
+ADAM_IMPLS: tuple[str, ...] = ("fused", "foreach", "for-loop")
+
+
+def adam_kwargs(impl: str) -> dict[str, bool]:
+    """``torch.optim.Adam`` keyword arguments selecting ``impl`` (none for torch's default for-loop)."""
+    if impl == "fused":
+        return {"fused": True}
+    if impl == "foreach":
+        return {"foreach": True}
+    return {}
 
 
 def _bad(cls: type, field: str, value: Any, rule: str) -> RptError:
@@ -123,6 +138,10 @@ class PPOConfig:
     """Hidden widths of the policy MLP and, separately, of the value MLP (paper)."""
     normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
     """Standardise observations with a running mean/variance before the nets."""
+    adam_impl: AdamImpl = "fused"  # ours: torch's default update at under half its cost
+    """Adam kernel: 'fused' (one kernel over all parameters), 'foreach' (batched per-op kernels) or
+    'for-loop' (one op per parameter tensor: torch's CPU default, what a plain SB3 model gets).  Same update
+    rule; the rounding differs in the last bits, so runs with different kernels drift apart slowly."""
 
     def __post_init__(self) -> None:
         _check_positive_int(self, "n_steps", 2)
@@ -137,6 +156,7 @@ class PPOConfig:
         _check_positive_int(self, "n_epochs")
         _check_real(self, "clip_range", 0.0, INF, True, True)
         _check_bool(self, "fast_update")
+        _check_choice(self, "adam_impl", ADAM_IMPLS)
         _check_on_policy(self)
 
 
@@ -184,6 +204,10 @@ class A2CConfig:
     """Hidden widths of the policy MLP and, separately, of the value MLP."""
     normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
     """Standardise observations with a running mean/variance before the nets."""
+    adam_impl: AdamImpl = "fused"  # ours: torch's default update at under half its cost
+    """Adam kernel (with ``use_rms_prop=False``): 'fused' (one kernel over all parameters), 'foreach'
+    (batched per-op kernels) or 'for-loop' (one op per parameter tensor: torch's CPU default, what a plain SB3
+    model gets).  Same update rule; the rounding differs in the last bits, so runs drift apart slowly."""
 
     def __post_init__(self) -> None:
         _check_bool(self, "normalize_advantage_over_rollout")
@@ -201,6 +225,7 @@ class A2CConfig:
                 )
         _check_real(self, "rms_prop_eps", 0.0, INF, True, True)
         _check_bool(self, "use_rms_prop")
+        _check_choice(self, "adam_impl", ADAM_IMPLS)
         _check_on_policy(self)
         if self.normalize_advantage and self.normalize_advantage_over_rollout:
             raise _bad(
@@ -269,6 +294,10 @@ class DQNConfig:
     for reproducing SB3's own DQN.learn() (equivalence tests)."""
     normalize_obs: bool = True  # paper: skrl's RunningStandardScaler as state preprocessor
     """Standardise observations with a running mean/variance before the net."""
+    adam_impl: AdamImpl = "fused"  # ours: torch's default update at under half its cost
+    """Adam kernel: 'fused' (one kernel over all parameters), 'foreach' (batched per-op kernels) or
+    'for-loop' (one op per parameter tensor: torch's CPU default, what a plain SB3 model gets).  Same update
+    rule; the rounding differs in the last bits, so runs with different kernels drift apart slowly."""
 
     def __post_init__(self) -> None:
         _check_real(self, "learning_rate", 0.0, INF, True, True)
@@ -306,6 +335,7 @@ class DQNConfig:
         _check_bool(self, "double")
         _check_choice(self, "exploration_mode", ("rpt", "sb3"))
         _check_bool(self, "normalize_obs")
+        _check_choice(self, "adam_impl", ADAM_IMPLS)
 
 
 def default_config(algo: str) -> PPOConfig | A2CConfig | DQNConfig:

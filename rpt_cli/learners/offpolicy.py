@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Iterator
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -37,10 +38,12 @@ from rpt_cli.learners.base import (
     LearnerState,
     UpdateStats,
     build_sb3_algorithm,
+    clear_grads,
     derived_seed,
+    optimizer_step,
     register_learner,
 )
-from rpt_cli.learners.hparams import DQNConfig, EpsilonSchedule, LossName, config_from_dict
+from rpt_cli.learners.hparams import DQNConfig, EpsilonSchedule, LossName, adam_kwargs, config_from_dict
 
 _REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
@@ -99,12 +102,41 @@ def dqn_gradient_step(
     )
     current = torch.gather(policy.q_net(batch.observations), dim=1, index=batch.actions.long())
     value = F.smooth_l1_loss(current, target) if loss == "huber" else F.mse_loss(current, target)
-    policy.optimizer.zero_grad()
+    clear_grads(policy.optimizer)
     value.backward()
     if max_grad_norm is not None:
         torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
-    policy.optimizer.step()
+    optimizer_step(policy.optimizer)
     return float(value.item())
+
+
+def sample_batches(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> Iterator[ReplayBufferSamples]:
+    """``n_batches`` minibatches, exactly those ``n_batches`` successive ``buffer.sample(batch_size)`` calls
+    would return (same draws from numpy's global generator, same tensors), gathered in one indexing pass.
+
+    Valid while nothing is added in between, which holds within one ``maybe_update``.  SB3 draws the
+    row indices with one ``np.random.randint(0, upper, size=batch_size)`` per call; successive calls of
+    the legacy generator continue one stream, so one call of ``n_batches * batch_size`` draws the same
+    indices.  Its per-call draw of environment indices, ``randint(0, n_envs)`` with ``n_envs == 1``,
+    consumes nothing from the stream (``tests/test_ddqn.py`` holds both facts).
+    """
+    if n_batches == 0:
+        return iter(())
+    if buffer.n_envs != 1 or buffer.optimize_memory_usage:
+        # Not a layout this learner builds; fall back to SB3's own sampler, call by call.
+        return (buffer.sample(batch_size) for _ in range(n_batches))
+    upper = buffer.buffer_size if buffer.full else buffer.pos
+    rows = np.random.randint(0, upper, size=n_batches * batch_size)  # noqa: NPY002
+    done = buffer.dones[rows, 0] * (1 - buffer.timeouts[rows, 0])
+    fields = (
+        buffer.observations[rows, 0],
+        buffer.actions[rows, 0],
+        buffer.next_observations[rows, 0],
+        done.reshape(-1, 1),
+        buffer.rewards[rows, 0].reshape(-1, 1),
+    )
+    tensors = [torch.as_tensor(field, device=buffer.device) for field in fields]
+    return (ReplayBufferSamples(*(t[i * batch_size : (i + 1) * batch_size] for t in tensors)) for i in range(n_batches))
 
 
 class DoubleDQN(DQN):
@@ -193,7 +225,8 @@ class OffPolicyLearner(Learner):
 
     @classmethod
     def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
-        return config_from_dict(DQNConfig, data)
+        # Learners saved before adam_impl existed trained with torch's default kernel: keep their rounding.
+        return config_from_dict(DQNConfig, {"adam_impl": "for-loop", **data})
 
     def _build_model(self) -> BaseAlgorithm:
         cfg = self._config
@@ -213,6 +246,9 @@ class OffPolicyLearner(Learner):
             "max_grad_norm": math.inf if cfg.max_grad_norm is None else cfg.max_grad_norm,
             "policy_kwargs": {"net_arch": list(cfg.net_arch)},
         }
+        kernel = adam_kwargs(cfg.adam_impl)
+        if kernel:
+            hyper["policy_kwargs"]["optimizer_kwargs"] = kernel
         algo_cls = DoubleDQN if cfg.double else DQN
         return build_sb3_algorithm(algo_cls, self._observation_space, self._action_space, self._device, hyper)
 
@@ -317,6 +353,7 @@ class OffPolicyLearner(Learner):
         self._policy.set_training_mode(True)
         # Replay sampling draws from numpy's global generator -> the learner's state.
         with self._rng.active(torch_rng=True, numpy_rng=True):
+            batches = sample_batches(self._buffer, len(rounds) * cfg.gradient_steps, cfg.batch_size)
             for count in sorted(blends | rounds):
                 if count in blends:
                     self._blend_target()
@@ -326,7 +363,7 @@ class OffPolicyLearner(Learner):
                         losses.append(
                             dqn_gradient_step(
                                 self._policy,
-                                self._buffer.sample(cfg.batch_size),
+                                next(batches),
                                 gamma=cfg.gamma,
                                 double=cfg.double,
                                 loss=cfg.loss,

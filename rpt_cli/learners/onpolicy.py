@@ -43,10 +43,12 @@ from rpt_cli.learners.base import (
     StreamIds,
     UpdateStats,
     build_sb3_algorithm,
+    clear_grads,
+    optimizer_step,
     read_logger,
     register_learner,
 )
-from rpt_cli.learners.hparams import A2CConfig, PPOConfig, config_from_dict
+from rpt_cli.learners.hparams import A2CConfig, PPOConfig, adam_kwargs, config_from_dict
 
 Float32Array = npt.NDArray[np.float32]
 
@@ -226,6 +228,8 @@ class OnPolicyLearner(Learner):
 
     @classmethod
     def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
+        # Learners saved before adam_impl existed trained with torch's default kernel: keep their rounding.
+        data = {"adam_impl": "for-loop", **data}
         if algo == "ppo":
             return config_from_dict(PPOConfig, data)
         # A2C saved before normalize_advantage_over_rollout existed trained without it: keep its behaviour.
@@ -234,6 +238,11 @@ class OnPolicyLearner(Learner):
     def _build_model(self) -> BaseAlgorithm:
         cfg = self._config
         arch = list(cfg.net_arch)
+        policy_kwargs: dict[str, Any] = {"net_arch": {"pi": arch, "vf": list(arch)}}
+        kernel = adam_kwargs(cfg.adam_impl)
+        if kernel and not (isinstance(cfg, A2CConfig) and cfg.use_rms_prop):
+            # An ActorCriticPolicy gives its Adam eps=1e-5 only when no optimizer_kwargs are passed: keep it.
+            policy_kwargs["optimizer_kwargs"] = {"eps": 1e-5, **kernel}
         common: dict[str, Any] = {
             "learning_rate": cfg.learning_rate,
             "n_steps": cfg.n_steps,
@@ -243,8 +252,8 @@ class OnPolicyLearner(Learner):
             "vf_coef": cfg.vf_coef,
             "max_grad_norm": cfg.max_grad_norm,
             "normalize_advantage": cfg.normalize_advantage,
-            # dict form = separate policy and value MLPs of these widths
-            "policy_kwargs": {"net_arch": {"pi": arch, "vf": list(arch)}},
+            # net_arch in dict form = separate policy and value MLPs of these widths
+            "policy_kwargs": policy_kwargs,
         }
         if isinstance(cfg, PPOConfig):
             extra = {"batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs, "clip_range": cfg.clip_range}
@@ -515,10 +524,10 @@ class OnPolicyLearner(Learner):
                 value_loss = torch.nn.functional.mse_loss(returns_all[idx], values)
                 entropy_loss = -torch.mean(entropy)
                 loss = policy_loss + cfg.ent_coef * entropy_loss + cfg.vf_coef * value_loss
-                policy.optimizer.zero_grad()
+                clear_grads(policy.optimizer)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-                policy.optimizer.step()
+                optimizer_step(policy.optimizer)
                 with torch.no_grad():
                     log_ratio = log_prob - old_log_prob[idx]
                     approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
