@@ -2,7 +2,8 @@
 
 Each policy acts for one role (observer or drone) on a batch of observation rows, with no per-row state, so the
 same object can play any slot in any number of env copies. They are the reference points every results table
-shows beside learned methods (a policy that does nothing clever already scores about +115 in 2q2o).
+shows beside learned methods (brake-circle, which does nothing clever, scores about +108 in 2q2o over episode
+seeds 0..199).
 
 * ``random``: uniform actions from the role's action space (own seeded generator).
 * ``brake-circle``: drones always action 0 (brake and request recharge), observers always action 1 (turn left),
