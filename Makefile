@@ -55,8 +55,8 @@ bench: bench-env bench-train ## Every benchmark
 fuzz: $(STAMP) ## Random fuzzing of every preset and both action modes (~1 min): exceptions, NaN, bad actions
 	$(BIN)/python experiments/fuzz_env.py --strict
 
-reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 2 seeds (~2 h on 2 cores) -> experiments/results/reproduce
-	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-1 --workers 3 --out runs/reproduce --report experiments/results/reproduce
+reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds (hours on 2 cores; resumable) -> experiments/results/reproduce
+	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-4 --workers 2 --out runs/reproduce --report experiments/results/reproduce
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report
