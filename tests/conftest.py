@@ -1,1 +1,80 @@
-"""Shared pytest setup for rpt's tests (kept minimal: helpers live in the test modules that use them)."""
+"""Shared pytest setup for rpt's tests (kept minimal: helpers live in the test modules that use them, except those
+that several modules share, below).
+
+The sweep helpers serve tests/test_sweep.py and tests/test_ray_cluster.py: the tiny protocol, the local backend's
+sweep that the other backends are compared with (made once per session), and that comparison.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+
+TINY = """
+[train]
+num_envs = 4
+
+[ddqn]
+random_steps = 40
+learning_starts = 150
+buffer_size = 400
+
+[eval]
+episodes = 3
+num_envs = 8
+
+[sweep]
+methods = {methods}
+partner = "ddqn"
+seeds = [0]
+timesteps = 600
+checkpoint_every = 300
+eval_every = 300
+eval_episodes = 3
+curve_episodes = 2
+crossplay = true
+crossplay_episodes = 2
+out = "{out}"
+"""
+
+#: The result files of the tiny sweep that every backend must write byte for byte alike.
+SAME_RESULT_FILES = (
+    "ddqn_seed100/episodes.csv",
+    "ippo_seed0/episodes.csv",
+    "ippo_seed0/eval_during_training.csv",
+    "ippo_seed0/eval/selfplay_stochastic.csv",
+    "ippo_seed0/eval/zsc_ddqn_all_stochastic.csv",
+    "ippo_seed0/eval/over_training_zsc_ddqn_all_stochastic.csv",
+    "crossplay/crossplay_matrix.csv",
+    "report/results.csv",
+    "report/comparisons.csv",
+)
+
+
+def tiny_config(tmp_path: Path, methods: Sequence[str] = ("ippo",), name: str = "sweep") -> Path:
+    """A protocol of seconds-long jobs, its runs in ``tmp_path / name``."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(TINY.format(methods=json.dumps(list(methods)), out=tmp_path / name))
+    return path
+
+
+def assert_same_results(out: Path, local: Path) -> None:
+    """Every job of the sweep in ``out`` is done, and its result files are those of the local sweep."""
+    record = json.loads((out / "sweep.json").read_text())
+    assert {j["status"] for j in record["jobs"]} == {"done"}, record["jobs"]
+    for rel in SAME_RESULT_FILES:
+        assert (out / rel).read_bytes() == (local / rel).read_bytes(), rel
+
+
+@pytest.fixture(scope="session")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny sweep on the local backend (two workers); tests may read it, or copy it to change it."""
+    from rpt_cli.sweep import run_sweep
+
+    root = tmp_path_factory.mktemp("sweep")
+    cfg = tiny_config(root, name="local")
+    run_sweep(cfg, workers=2, echo=lambda _: None)
+    return root / "local"

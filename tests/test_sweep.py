@@ -8,42 +8,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
+from conftest import assert_same_results, tiny_config
 
 from rpt_cli.errors import RptError
 from rpt_cli.sweep import LocalBackend, execute, expand, parse_seeds, run_sweep
-
-TINY = """
-[train]
-num_envs = 4
-
-[ddqn]
-random_steps = 40
-learning_starts = 150
-buffer_size = 400
-
-[eval]
-episodes = 3
-num_envs = 8
-
-[sweep]
-methods = {methods}
-partner = "ddqn"
-seeds = [0]
-timesteps = 600
-checkpoint_every = 300
-eval_every = 300
-eval_episodes = 3
-curve_episodes = 2
-crossplay = true
-crossplay_episodes = 2
-out = "{out}"
-"""
-
-
-def tiny_config(tmp_path: Path, methods: Sequence[str] = ("ippo",), name: str = "sweep") -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(TINY.format(methods=json.dumps(list(methods)), out=tmp_path / name))
-    return path
 
 
 def test_parse_seeds() -> None:
@@ -131,14 +99,6 @@ def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
     assert status["train:ippo_seed0"].status == "done"
     assert any(line.startswith("[retry]") and "eval:ippo_seed0" in line for line in lines)
     assert any(line.startswith("[failed") and "train:ddqn_seed100" in line for line in lines)
-
-
-@pytest.fixture(scope="module")
-def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("sweep")
-    cfg = tiny_config(root, name="local")
-    run_sweep(cfg, workers=2, echo=lambda _: None)
-    return root / "local"
 
 
 def test_local_sweep_end_to_end_and_skip(local_sweep: Path) -> None:
@@ -249,18 +209,4 @@ def test_existing_run_with_other_settings_is_refused(local_sweep: Path) -> None:
 def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) -> None:
     cfg = tiny_config(tmp_path, name="ray")
     run_sweep(cfg, workers=2, backend="ray", echo=lambda _: None)
-    out = tmp_path / "ray"
-    assert {j["status"] for j in json.loads((out / "sweep.json").read_text())["jobs"]} == {"done"}
-    same = [
-        "ddqn_seed100/episodes.csv",
-        "ippo_seed0/episodes.csv",
-        "ippo_seed0/eval_during_training.csv",
-        "ippo_seed0/eval/selfplay_stochastic.csv",
-        "ippo_seed0/eval/zsc_ddqn_all_stochastic.csv",
-        "ippo_seed0/eval/over_training_zsc_ddqn_all_stochastic.csv",
-        "crossplay/crossplay_matrix.csv",
-        "report/results.csv",
-        "report/comparisons.csv",
-    ]
-    for rel in same:
-        assert (out / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
+    assert_same_results(tmp_path / "ray", local_sweep)
