@@ -370,7 +370,10 @@ def sweep(
     scale: Annotated[float, typer.Option(help="Multiply every budget (0.1: a tenth of the paper's steps).")] = 1.0,
     backend: Annotated[str, typer.Option(help="local (a process pool) or ray.")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address (default: start a local Ray).")] = None,
-    workers: Annotated[int | None, typer.Option(help="Jobs run side by side (default: 2 or the CPU count).")] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="Jobs run side by side (default: 2, or 1 on one CPU; with --address, the cluster's CPUs)."),
+    ] = None,
     retries: Annotated[int, typer.Option(help="Retries of a failed job.", min=0)] = 1,
     out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: [sweep] out).")] = None,
     report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,

@@ -24,9 +24,11 @@ must be on a filesystem every node sees.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -296,6 +298,23 @@ def _ray_job(argv: list[str], log: str, cwd: str, sys_path: list[str]) -> int:
     return local_runner(argv, Path(log), Path(cwd))
 
 
+def check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail in one line, within ``timeout`` s, when nothing listens at a Ray ``host:port`` (``ray.init`` would
+    retry for minutes); ``auto`` and ``ray://`` addresses are left to Ray."""
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise RptError(f"--address {address!r} is not host:port (e.g. 10.0.0.5:6379, the head's `ray start` port)")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise RptError(
+            f"cannot reach Ray at {address}: {exc.strerror or exc}; start the head with `ray start --head --port "
+            f"{port}` or check the address"
+        ) from None
+
+
 class RayBackend:
     """The same jobs as Ray tasks, one CPU each, on the cluster at ``address`` or on a local Ray instance."""
 
@@ -306,6 +325,8 @@ class RayBackend:
             raise RptError("the ray backend needs Ray: pip install 'rpt[ray]' (or --backend local)") from None
         self.ray = ray
         self.cwd = cwd
+        if address:
+            check_reachable(address)
         try:
             if address:
                 ray.init(address=address, log_to_driver=False)
@@ -315,17 +336,33 @@ class RayBackend:
             raise RptError(f"cannot start or reach Ray{' at ' + address if address else ''}: {exc}") from None
         self.task = ray.remote(num_cpus=1, max_retries=0)(_ray_job)
         self.sys_path = [p for p in sys.path if p]
+        self.logs: dict[Any, Path] = {}
+
+    def cpus(self) -> int:
+        """The CPUs of the cluster (every node's), one job each."""
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
 
     def submit(self, job: Job, argv: list[str]) -> Any:
-        return self.task.remote(argv, str(job.log), str(self.cwd), self.sys_path)
+        assert job.log is not None
+        handle = self.task.remote(argv, str(job.log), str(self.cwd), self.sys_path)
+        self.logs[handle] = job.log
+        return handle
 
     def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, int]]:
         ready, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
         out = []
         for h in ready:
+            log = self.logs.pop(h, None)
             try:
                 out.append((h, int(self.ray.get(h))))
-            except Exception:
+            except Exception as exc:
+                # The task never ran its job (a node without the checkout, an unwritable log...): say why in
+                # the job's log, which the sweep names, as the job's own output would.
+                if log is not None:
+                    with contextlib.suppress(OSError):
+                        log.parent.mkdir(parents=True, exist_ok=True)
+                        with open(log, "a") as f:
+                            f.write(f"ray task failed: {type(exc).__name__}: {exc}\n")
                 out.append((h, 1))
         return out
 
@@ -489,11 +526,17 @@ def run_sweep(
         return sweep
     if backend not in ("local", "ray"):
         raise RptError(f"unknown --backend '{backend}'; choices: local, ray")
-    sweep.out.mkdir(parents=True, exist_ok=True)
     cwd = Path.cwd()
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    engine: Backend = (LocalBackend(n_workers, cwd, runner or local_runner) if backend == "local"
-                       else RayBackend(n_workers, cwd, address))  # fmt: skip
+    engine: Backend
+    if backend == "local":
+        engine = LocalBackend(n_workers, cwd, runner or local_runner)
+    else:
+        engine = ray_engine = RayBackend(n_workers, cwd, address)
+        if address and workers is None:
+            # On a cluster, one job per CPU of all its nodes (this machine's count says nothing about them).
+            sweep.workers = ray_engine.cpus()
+    sweep.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
         execute(sweep, engine, retries=retries, echo=echo)

@@ -213,8 +213,9 @@ def test_sweep_on_a_two_node_cluster_gives_the_local_results(
     cfg = tiny_config(tmp_path, name="cluster")
     rpt = Path(sys.executable).parent / "rpt"
     entry = [str(rpt)] if rpt.is_file() else [sys.executable, "-m", "rpt_cli.cli"]
-    # Two jobs side by side on nodes of one CPU each: Ray must put them on different nodes.
-    argv = [*entry, "sweep", str(cfg), "--backend", "ray", "--address", ray_cluster.address, "--workers", "2"]
+    # No --workers: the sweep asks the cluster, two nodes of one CPU each, so two jobs run side by side and Ray
+    # must put them on different nodes.
+    argv = [*entry, "sweep", str(cfg), "--backend", "ray", "--address", ray_cluster.address]
     out = tmp_path / "cluster"
     with JobWatcher(ray_cluster.raylets(), out) as watcher:
         proc = subprocess.run(argv, cwd=tmp_path, env=ray_cluster.env, capture_output=True, text=True, timeout=600,
@@ -222,7 +223,7 @@ def test_sweep_on_a_two_node_cluster_gives_the_local_results(
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "sweep complete: 7 jobs" in proc.stdout
     record = json.loads((out / "sweep.json").read_text())
-    assert record["backend"] == "ray" and record["report"] == "done"
+    assert record["backend"] == "ray" and record["report"] == "done" and record["workers"] == 2
     assert_same_results(out, local_sweep)
     # Both nodes took jobs, and are still alive.
     by_node: dict[str, list[str]] = {}

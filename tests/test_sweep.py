@@ -4,6 +4,7 @@ retrying and reporting failures, and the Ray backend giving the same result file
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -210,3 +211,49 @@ def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) 
     cfg = tiny_config(tmp_path, name="ray")
     run_sweep(cfg, workers=2, backend="ray", echo=lambda _: None)
     assert_same_results(tmp_path / "ray", local_sweep)
+
+
+def test_unreachable_ray_address_fails_in_one_line_and_writes_nothing(tmp_path: Path) -> None:
+    """Nothing listens at the port: one line within seconds (ray.init would retry for minutes), no --out folder."""
+    import socket
+
+    pytest.importorskip("ray")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed again when the block ends: nothing listens there
+    cfg = tiny_config(tmp_path, name="unreachable")
+    for address, match in [(f"127.0.0.1:{port}", r"cannot reach Ray at 127\.0\.0\.1:\d+: .*ray start --head"),
+                           ("10.0.0.5", r"is not host:port")]:  # fmt: skip
+        with pytest.raises(RptError, match=match):
+            run_sweep(cfg, backend="ray", address=address, echo=lambda _: None)
+    assert not (tmp_path / "unreachable").exists()
+
+
+def test_ray_task_error_lands_in_the_jobs_log(tmp_path: Path) -> None:
+    """A task that fails before its job runs leaves its reason in the job's log, which the sweep names."""
+    from rpt_cli.sweep import Job, RayBackend
+
+    pytest.importorskip("ray")
+    backend = RayBackend(1, tmp_path)
+    try:
+        job = Job("train:x", ["train"], [], [tmp_path / "never"])
+        job.log = tmp_path / "logs" / "train_x.log"
+        handle = backend.submit(job, ["train", "--help"])
+        backend.sys_path = []
+
+        # A task that fails before any job process starts: its working folder does not exist on the node.
+        def enter(folder: str) -> int:  # defined here, so Ray ships it by value
+            os.chdir(folder)
+            return 0
+
+        bad = backend.ray.remote(num_cpus=1, max_retries=0)(enter).remote(str(tmp_path / "no-checkout"))
+        backend.logs[bad] = job.log
+        results = []
+        while len(results) < 2:
+            results += backend.wait([h for h in (handle, bad) if h not in dict(results)], timeout=60)
+        assert dict(results)[bad] == 1
+        text = job.log.read_text()
+        assert "ray task failed: " in text and "No such file or directory" in text and "no-checkout" in text
+        assert backend.cpus() == 1
+    finally:
+        backend.close()

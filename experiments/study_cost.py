@@ -1,0 +1,74 @@
+"""What a sweep cost: seconds per job kind, the wall time, and how busy the workers kept the cores.
+
+Usage: python experiments/study_cost.py runs/reproduce/sweep.json [--cores 2] [--markdown]
+
+Reads the ``sweep.json`` that ``rpt sweep`` writes (each job's seconds summed over every invocation that ran it,
+and every invocation's wall time). Each job is one single-threaded ``rpt`` process, so the sum of job seconds is
+the core time the study used while its jobs ran; ``busy`` is that sum over (cores x wall). Where more jobs ran
+side by side than there are cores, the sum counts waiting as work: pass ``--cores`` as the machine's count and
+read ``busy`` above 1 as oversubscription.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+
+def job_kind(job_id: str) -> str:
+    """``train:rpt_seed3`` -> ``train rpt``; ``zsc-curve:ippo_seed0`` -> ``zsc-curve``; ``report`` -> ``report``."""
+    step, _, run = job_id.partition(":")
+    if step == "train":
+        return f"train {run.rsplit('_seed', 1)[0]}"
+    return step
+
+
+def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:
+    kinds: dict[str, list[float]] = defaultdict(list)
+    for job in record.get("jobs", []):
+        seconds = float(job.get("seconds_total", job.get("seconds", 0.0)) or 0.0)
+        if seconds > 0:
+            kinds[job_kind(str(job["id"]))].append(seconds)
+    wall = float(record.get("wall_seconds_total") or record.get("wall_seconds") or 0.0)
+    total = sum(sum(v) for v in kinds.values())
+    done = sum(job.get("status") == "done" for job in record.get("jobs", []))
+    return {
+        "kinds": {k: {"jobs": len(v), "mean_s": sum(v) / len(v), "total_s": sum(v)} for k, v in sorted(kinds.items())},
+        "job_seconds": total,
+        "wall_seconds": wall,
+        "workers": record.get("workers"),
+        "cores": cores,
+        "busy": total / (cores * wall) if wall else None,
+        "jobs_done": done,
+        "jobs": len(record.get("jobs", [])),
+        "scale": record.get("scale"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("record", type=Path, help="a sweep.json")
+    ap.add_argument("--cores", type=int, default=2, help="cores of the machine the sweep ran on (default 2)")
+    args = ap.parse_args(argv)
+    try:
+        record = json.loads(args.record.read_text())
+    except (OSError, ValueError) as exc:
+        print(f"error: cannot read {args.record}: {exc}", file=sys.stderr)
+        return 2
+    s = summarize(record, args.cores)
+    print(f"# {args.record}: {s['jobs_done']}/{s['jobs']} jobs done, scale {s['scale']}, {s['workers']} workers")
+    print("| job kind | jobs | mean s/job | total core-h |\n|---|---:|---:|---:|")
+    for kind, k in s["kinds"].items():
+        print(f"| {kind} | {k['jobs']} | {k['mean_s']:,.0f} | {k['total_s'] / 3600:.2f} |")
+    busy = "-" if s["busy"] is None else f"{s['busy']:.1%}"
+    print(f"\nwall {s['wall_seconds'] / 3600:.2f} h; job time {s['job_seconds'] / 3600:.2f} core-h; "
+          f"busy {busy} of {s['cores']} cores")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

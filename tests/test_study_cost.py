@@ -1,0 +1,50 @@
+"""experiments/study_cost.py: job kinds, core time and busy fraction of a sweep record, against hand sums."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+spec = importlib.util.spec_from_file_location("study_cost", Path(__file__).parents[1] / "experiments/study_cost.py")
+assert spec is not None and spec.loader is not None
+study_cost = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(study_cost)
+
+RECORD = {
+    "scale": 0.1,
+    "workers": 2,
+    "wall_seconds": 100.0,
+    "wall_seconds_total": 400.0,  # two invocations: 300 s, then 100 s after a resume
+    "jobs": [
+        {"id": "train:rpt_seed0", "status": "done", "seconds": 50.0, "seconds_total": 300.0},
+        {"id": "train:rpt_seed1", "status": "done", "seconds": 100.0, "seconds_total": 200.0},
+        {"id": "train:shared-ppo_seed0", "status": "done", "seconds": 60.0, "seconds_total": 60.0},
+        {"id": "zsc-curve:rpt_seed0", "status": "done", "seconds": 40.0},
+        {"id": "crossplay", "status": "pending", "seconds": 0.0, "seconds_total": 0.0},
+    ],
+}
+
+
+def test_kinds_core_time_and_busy_fraction() -> None:
+    s = study_cost.summarize(RECORD, cores=2)
+    assert s["kinds"] == {
+        "train rpt": {"jobs": 2, "mean_s": 250.0, "total_s": 500.0},
+        "train shared-ppo": {"jobs": 1, "mean_s": 60.0, "total_s": 60.0},
+        "zsc-curve": {"jobs": 1, "mean_s": 40.0, "total_s": 40.0},
+    }
+    assert s["job_seconds"] == 600.0 and s["wall_seconds"] == 400.0
+    assert s["busy"] == pytest.approx(600 / 800)
+    assert (s["jobs_done"], s["jobs"]) == (4, 5)
+
+
+def test_cli_prints_the_table_and_refuses_a_missing_record(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "sweep.json"
+    path.write_text(json.dumps(RECORD))
+    assert study_cost.main([str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "| train rpt | 2 | 250 | 0.14 |" in out and "busy 75.0% of 2 cores" in out
+    assert study_cost.main([str(tmp_path / "none.json")]) == 2
+    assert "cannot read" in capsys.readouterr().err
