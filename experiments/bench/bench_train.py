@@ -281,6 +281,7 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the gradient-step timings")
     ap.add_argument("--baseline", default=BASELINE_REV, help="revision to compare env steps/s against ('' skips)")
+    ap.add_argument("--only", choices=("gradient-steps", "env-steps"), help="run one of the two parts")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
@@ -291,21 +292,27 @@ def main() -> None:
         f"--rpt-steps {args.rpt_steps}, --ddqn-steps {args.ddqn_steps}, --num-envs {args.num_envs}, "
         f"--rounds {args.rounds}, baseline {args.baseline or 'none'}"
     )
-    print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
-    before: dict[str, float] = {}
-    for kind, name, us in gradient_steps(args.rounds):
-        before.setdefault(kind, us)
-        print(f"| {kind} | {name} | {us:,.0f} | {before[kind] / us:.2f}x |")
+    if args.only != "env-steps":
+        print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
+        before: dict[str, float] = {}
+        for kind, name, us in gradient_steps(args.rounds):
+            before.setdefault(kind, us)
+            print(f"| {kind} | {name} | {us:,.0f} | {before[kind] / us:.2f}x |", flush=True)
+    if args.only == "gradient-steps":
+        return
 
     def steps_for(case: str) -> int:
         return {"ddqn": args.ddqn_steps, "rpt": args.rpt_steps}.get(case.partition("@")[0], args.steps)
 
     cases = ("naive-ippo", "ippo", "ippo@2", "rpt", "ddqn", "ddqn@2")
+    # A short run first compiles the env kernels into the checkout's numba cache, outside any timed case.
+    run_case("ippo", 256, args)
     rows = {case: run_case(case, steps_for(case), args) for case in cases}
     base_rows: dict[str, dict[str, Any]] = {}
     if args.baseline:
         with baseline_checkout(args.baseline) as tree:
             if tree is not None:
+                run_case("ippo", 256, args, tree)  # a fresh worktree has an empty numba cache
                 base_rows = {c: run_case(c, steps_for(c), args, tree) for c in ("ippo", "rpt", "ddqn", "ddqn@2")}
     naive = rows["naive-ippo"]["env_steps_per_s"]
     print(f"\n| case | env steps/s | at {args.baseline or '-'} | vs baseline | vs naive IPPO | peak RSS (MB) |")
