@@ -63,3 +63,30 @@ def test_fast_update_changes_the_policy() -> None:
         not torch.equal(a, b)
         for a, b in zip(fresh.model.policy.state_dict().values(), trained.state_dict().values(), strict=True)
     )
+
+
+@pytest.mark.parametrize("share", [False, True])
+def test_categorical_forward_is_bit_equal_to_the_policys_forward(share: bool) -> None:
+    """rpt's acting path (PPO and A2C members share ActorCriticPolicy) gives SB3's ``policy(obs)`` exactly
+    (actions, values, log-probs) and leaves torch's generator in the same state, whatever the row count."""
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from rpt_cli.learners.onpolicy import categorical_forward
+
+    torch.manual_seed(0)
+    space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)
+    policy = ActorCriticPolicy(space, gym.spaces.Discrete(4), lambda _: 1e-3, net_arch=[32, 32],
+                               share_features_extractor=share)  # fmt: skip
+    gen = torch.Generator().manual_seed(1)
+    for rows in (1, 2, 7, 64, 3):
+        obs = torch.randn(rows, 5, generator=gen) * 4
+        torch.manual_seed(rows)
+        with torch.no_grad():
+            theirs = policy(obs)
+        after = torch.get_rng_state()
+        torch.manual_seed(rows)
+        with torch.no_grad():
+            ours = categorical_forward(policy, obs)
+        assert torch.equal(torch.get_rng_state(), after)
+        for name, a, b in zip(("actions", "values", "log_probs"), ours, theirs, strict=True):
+            assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), (name, rows)

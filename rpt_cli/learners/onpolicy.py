@@ -142,6 +142,29 @@ ADVANTAGE_STD_EPS = 1e-8
 """Added to the advantages' standard deviation before dividing (skrl's A2C and SB3 both use 1e-8)."""
 
 
+def categorical_forward(
+    policy: ActorCriticPolicy, obs: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``policy(obs)`` (sampled actions, values, log-probabilities) for a Discrete action space, op for op.
+
+    SB3's forward builds a ``torch.distributions.Categorical`` per call, validating its arguments; this runs
+    the same arithmetic without the objects: logits normalised by ``logsumexp``, probabilities by softmax, one
+    ``torch.multinomial`` draw per row from torch's global generator (as ``Categorical.sample``), log-probs
+    gathered from the normalised logits.  ``tests/test_learner_fast_update.py`` holds it bit-equal, RNG included.
+    """
+    features = policy.extract_features(obs)
+    pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
+    latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+    latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+    values = policy.value_net(latent_vf)
+    raw = policy.action_net(latent_pi)
+    logits = raw - raw.logsumexp(dim=-1, keepdim=True)
+    probs = torch.softmax(logits, dim=-1)
+    actions = torch.multinomial(probs, 1, True).T.reshape(-1)
+    log_prob = logits.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    return actions, values, log_prob
+
+
 def standardize_over_rollout(advantages: npt.ArrayLike) -> Float32Array:
     """Advantages standardised over the whole rollout as skrl's A2C does: ``(A - mean(A)) / (std(A) + 1e-8)``.
 
@@ -287,7 +310,10 @@ class OnPolicyLearner(Learner):
         obs_n = self._normalize_for_training(obs)
         # One batched forward; SB3 samples the actions from torch's global generator -> learner's state.
         with self._rng.active(torch_rng=True, numpy_rng=False), torch.no_grad():
-            actions_t, values_t, log_probs_t = self._policy(self._to_tensor(obs_n))
+            if self._discrete:
+                actions_t, values_t, log_probs_t = categorical_forward(self._policy, self._to_tensor(obs_n))
+            else:
+                actions_t, values_t, log_probs_t = self._policy(self._to_tensor(obs_n))
         actions = actions_t.cpu().numpy()
         self._pending = _PendingAct(ids, obs_n, actions, values_t.flatten().cpu().numpy(), log_probs_t.cpu().numpy())
         return self._env_actions(actions)
