@@ -170,7 +170,9 @@ def test_rng_isolation_between_learners_and_caller() -> None:
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_act_runs_one_batched_forward(algo: str) -> None:
     learner = _learner(algo)
-    net = learner.model.policy.mlp_extractor if algo == "ppo" else learner.model.policy.q_net
+    policy = learner.model.policy
+    # PPO: the actor MLP (and the critic's, the same count) runs once over all rows.
+    net = policy.mlp_extractor.policy_net if algo == "ppo" else policy.q_net
     calls: list[int] = []
     net.register_forward_hook(lambda module, args, out: calls.append(args[0].shape[0]))
     rows = np.zeros((16, 4), np.float32)
