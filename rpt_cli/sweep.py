@@ -28,9 +28,11 @@ import contextlib
 import dataclasses
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -248,15 +250,48 @@ def check_existing_runs(sweep: Sweep) -> None:
             )
 
 
+#: Job processes running now (all backends' workers in this process), for stop_jobs().
+_LIVE: set[subprocess.Popen[bytes]] = set()
+_LIVE_LOCK = threading.Lock()
+
+
 def local_runner(argv: Sequence[str], log: Path, cwd: Path) -> int:
-    """Run one job as a process, its output into its log file."""
+    """Run one job as a process, its output into its log file.
+
+    Interrupted while it waits (a Ray task cancelled, Ctrl-C in a worker), it passes SIGTERM on to the job, which
+    then stops as a training does (checkpoint, exit 130), and waits for it.
+    """
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a") as f:
         f.write(f"$ rpt {' '.join(argv)}\n")
         f.flush()
-        proc = subprocess.run([sys.executable, "-m", "rpt_cli.cli", *argv], stdout=f, stderr=subprocess.STDOUT,
-                              cwd=cwd, check=False)  # fmt: skip
-    return proc.returncode
+        proc = subprocess.Popen([sys.executable, "-m", "rpt_cli.cli", *argv], stdout=f, stderr=subprocess.STDOUT,
+                                cwd=cwd)  # fmt: skip
+        with _LIVE_LOCK:
+            _LIVE.add(proc)
+        try:
+            try:
+                return proc.wait()
+            except KeyboardInterrupt:
+                proc.send_signal(signal.SIGTERM)
+                return proc.wait()
+        finally:
+            with _LIVE_LOCK:
+                _LIVE.discard(proc)
+
+
+def stop_jobs() -> int:
+    """Send SIGTERM to every running job process of this sweep (trainings checkpoint and exit); how many."""
+    with _LIVE_LOCK:
+        live = [p for p in _LIVE if p.poll() is None]
+    for proc in live:
+        with contextlib.suppress(OSError):
+            proc.send_signal(signal.SIGTERM)
+    return len(live)
+
+
+class SweepStopped(Exception):
+    """SIGTERM reached the sweep (a scheduler's pre-emption, ``kill``)."""
 
 
 class Backend(Protocol):
@@ -265,6 +300,8 @@ class Backend(Protocol):
     def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, int]]: ...
 
     def close(self) -> None: ...
+
+    def stop(self) -> None: ...
 
 
 class LocalBackend:
@@ -290,6 +327,10 @@ class LocalBackend:
 
     def close(self) -> None:
         self.pool.shutdown(wait=True)
+
+    def stop(self) -> None:
+        """Stop the running jobs; ``close`` then waits for them."""
+        stop_jobs()
 
 
 def _ray_job(argv: list[str], log: str, cwd: str, sys_path: list[str]) -> int:
@@ -368,6 +409,17 @@ class RayBackend:
 
     def close(self) -> None:
         self.ray.shutdown()
+
+    def stop(self, grace: float = 300.0) -> None:
+        """Cancel the running tasks: each passes SIGTERM to its job (local_runner), which checkpoints and exits;
+        wait up to ``grace`` seconds for them before ``close`` ends the driver."""
+        running = list(self.logs)
+        for handle in running:
+            with contextlib.suppress(Exception):
+                self.ray.cancel(handle)
+        if running:
+            with contextlib.suppress(Exception):
+                self.ray.wait(running, num_returns=len(running), timeout=grace)
 
 
 def _argv_for_attempt(job: Job) -> list[str]:
@@ -499,6 +551,22 @@ def _job_record(job: Job, earlier_seconds: float) -> dict[str, Any]:
     }
 
 
+def _stop_on_sigterm() -> Callable[[], None]:
+    """Turn SIGTERM into SweepStopped while the sweep runs (main thread only); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise SweepStopped
+
+    old = signal.signal(signal.SIGTERM, handler)
+
+    def restore() -> None:
+        signal.signal(signal.SIGTERM, old)
+
+    return restore
+
+
 def run_sweep(
     config: Path,
     *,
@@ -538,19 +606,24 @@ def run_sweep(
             sweep.workers = ray_engine.cpus()
     sweep.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    restore = _stop_on_sigterm()
     try:
         execute(sweep, engine, retries=retries, echo=echo)
-    except KeyboardInterrupt:
-        # Training jobs got the same SIGINT and save a checkpoint; keep the record of what ran, then stop.
+    except (KeyboardInterrupt, SweepStopped) as exc:
+        # Ctrl-C reached the jobs too (one process group); SIGTERM reached only this process: pass it on. Either
+        # way trainings save a checkpoint; keep the record of what ran, then stop.
+        engine.stop()
         for job in sweep.jobs:
             if job.status == "running":
                 job.status = "interrupted"
+        how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
         record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
                               wall=time.perf_counter() - t0, started=started,
-                              report_status="not run (interrupted)")  # fmt: skip
+                              report_status=f"not run ({how})")  # fmt: skip
         write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
-        raise RptError("sweep interrupted; run the same command again to resume it") from None
+        raise RptError(f"sweep {how}; run the same command again to resume it") from None
     finally:
+        restore()
         engine.close()
     # The report, over every run whose evaluations completed, with the cross-play matrix when it is made.
     evaluated = [r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))]

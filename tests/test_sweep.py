@@ -257,3 +257,53 @@ def test_ray_task_error_lands_in_the_jobs_log(tmp_path: Path) -> None:
         assert backend.cpus() == 1
     finally:
         backend.close()
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if text.encode() in Path(f"/proc/{entry}/cmdline").read_bytes():
+                    found.append(int(entry))
+            except OSError:
+                continue
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="watches the job processes through /proc")
+def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_record(tmp_path: Path) -> None:
+    """``kill <sweep pid>`` (a scheduler's pre-emption): the sweep passes SIGTERM to its trainings, which save a
+    checkpoint and exit; sweep.json records them as interrupted; no job process outlives the sweep."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rpt_cli.evaluate import checkpoint_names
+
+    cfg = tiny_config(tmp_path, name="term")
+    out = tmp_path / "term"
+    argv = [sys.executable, "-m", "rpt_cli.cli", "sweep", str(cfg), "--scale", "30", "--workers", "2"]
+    proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 240
+        episodes = [out / "ddqn_seed100" / "episodes.csv", out / "ippo_seed0" / "episodes.csv"]
+        while not all(p.is_file() and len(p.read_text().splitlines()) > 3 for p in episodes):
+            assert proc.poll() is None and time.monotonic() < deadline, "the trainings did not get going"
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGTERM)  # the sweep alone, not its process group
+        _, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode != 0
+    assert "sweep terminated; run the same command again to resume it" in err
+    record = json.loads((out / "sweep.json").read_text())
+    status = {j["id"]: j["status"] for j in record["jobs"]}
+    assert status["train:ddqn_seed100"] == "interrupted" and status["train:ippo_seed0"] == "interrupted"
+    assert record["report"] == "not run (terminated)"
+    assert checkpoint_names(out / "ddqn_seed100") and checkpoint_names(out / "ippo_seed0")
+    assert not (out / "ddqn_seed100" / "DONE").exists()
+    assert _processes_mentioning(str(out)) == []
