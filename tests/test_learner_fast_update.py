@@ -90,3 +90,30 @@ def test_categorical_forward_is_bit_equal_to_the_policys_forward(share: bool) ->
         assert torch.equal(torch.get_rng_state(), after)
         for name, a, b in zip(("actions", "values", "log_probs"), ours, theirs, strict=True):
             assert a.dtype == b.dtype and a.shape == b.shape and torch.equal(a, b), (name, rows)
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+@pytest.mark.parametrize("share", [False, True])
+def test_categorical_actions_are_bit_equal_to_get_distribution(share: bool, deterministic: bool) -> None:
+    """rpt's evaluation path gives ``policy.get_distribution(obs).get_actions(deterministic)`` exactly and draws
+    from torch's generator as it does."""
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from rpt_cli.learners.onpolicy import categorical_actions
+
+    torch.manual_seed(0)
+    space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)
+    policy = ActorCriticPolicy(space, gym.spaces.Discrete(4), lambda _: 1e-3, net_arch=[32, 32],
+                               share_features_extractor=share)  # fmt: skip
+    gen = torch.Generator().manual_seed(2)
+    for rows in (1, 3, 64):
+        obs = torch.randn(rows, 5, generator=gen) * 4
+        torch.manual_seed(rows)
+        with torch.no_grad():
+            theirs = policy.get_distribution(obs).get_actions(deterministic=deterministic)
+        after = torch.get_rng_state()
+        torch.manual_seed(rows)
+        with torch.no_grad():
+            ours = categorical_actions(policy, obs, deterministic)
+        assert torch.equal(torch.get_rng_state(), after)
+        assert ours.dtype == theirs.dtype and ours.shape == theirs.shape and torch.equal(ours, theirs), rows

@@ -32,7 +32,7 @@ from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners.base import (
@@ -163,6 +163,19 @@ def categorical_forward(
     actions = torch.multinomial(probs, 1, True).T.reshape(-1)
     log_prob = logits.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
     return actions, values, log_prob
+
+
+def categorical_actions(policy: ActorCriticPolicy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+    """``policy.get_distribution(obs).get_actions(deterministic)`` for a Discrete action space, op for op: the
+    actor alone (no value net), the mode as ``argmax`` of the probabilities, a sample as one ``torch.multinomial``
+    draw per row.  Bit-equal, torch's generator included (``tests/test_learner_fast_update.py``)."""
+    features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
+    raw = policy.action_net(policy.mlp_extractor.forward_actor(features))
+    logits = raw - raw.logsumexp(dim=-1, keepdim=True)
+    probs = torch.softmax(logits, dim=-1)
+    if deterministic:
+        return torch.argmax(probs, dim=1)
+    return torch.multinomial(probs, 1, True).T.reshape(-1)
 
 
 def standardize_over_rollout(advantages: npt.ArrayLike) -> Float32Array:
@@ -412,7 +425,10 @@ class OnPolicyLearner(Learner):
         rows, single = self._as_eval_obs(obs)
         obs_t = self._to_tensor(self._normalize_frozen(rows))
         with self._eval_rng.active(torch_rng=not deterministic, numpy_rng=False), torch.no_grad():
-            actions = self._policy.get_distribution(obs_t).get_actions(deterministic=deterministic)
+            if self._discrete:
+                actions = categorical_actions(self._policy, obs_t, deterministic)
+            else:
+                actions = self._policy.get_distribution(obs_t).get_actions(deterministic=deterministic)
         out = self._env_actions(actions.reshape((-1, *self._action_shape)).cpu().numpy())
         return out[0] if single else out
 
