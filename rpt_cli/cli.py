@@ -202,10 +202,14 @@ def _curve(
 def _eval_settings(
     config: Path | None, episodes: int | None, seed: int | None, deterministic: bool | None
 ) -> tuple[Any, int, int, bool]:
-    """The [eval] defaults, with the command line's values over them."""
+    """The [eval] defaults, with the command line's values over them; sets torch's thread count for the
+    evaluation ([eval] torch_threads)."""
+    import torch
+
     from rpt_cli.config import load_eval_defaults
 
     d = load_eval_defaults(config)
+    torch.set_num_threads(d.torch_threads)
     return (
         d,
         episodes or d.episodes,

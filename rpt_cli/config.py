@@ -252,8 +252,17 @@ class EvalDefaults:
     """None: the partner's actor-critic policies act as the team's (DQN-family policies are always greedy)."""
     slots: str = "all"
     num_envs: int = 256
+    torch_threads: int = 1
+    """Intra-op threads of torch while evaluating. One, as in training: the nets are small, and a sweep runs one
+    job per core, where two threads per job made an evaluation five times slower than one."""
 
     def __post_init__(self) -> None:
+        if (
+            isinstance(self.torch_threads, bool)
+            or not isinstance(self.torch_threads, int)
+            or not (1 <= self.torch_threads <= 256)
+        ):
+            raise RptError(f"[eval] torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
         for name in ("episodes", "num_envs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

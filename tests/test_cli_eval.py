@@ -192,3 +192,27 @@ def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFix
     assert code == 0, err
     z = pd.read_csv(tmp_path / "z.csv", keep_default_na=False)
     assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn"} and len(z) == 3
+
+
+def test_evaluations_run_on_one_torch_thread_unless_eval_says_otherwise(tmp_path: Path) -> None:
+    """A sweep runs one job per core: evaluations take one torch thread, as training does ([eval] torch_threads)."""
+    import torch
+
+    from rpt_cli.cli import _eval_settings
+    from rpt_cli.errors import RptError
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        _eval_settings(None, None, None, None)
+        assert torch.get_num_threads() == 1
+        two = tmp_path / "two.toml"
+        two.write_text("[eval]\ntorch_threads = 2\n")
+        _eval_settings(two, None, None, None)
+        assert torch.get_num_threads() == 2
+        bad = tmp_path / "bad.toml"
+        bad.write_text("[eval]\ntorch_threads = 0\n")
+        with pytest.raises(RptError, match=r"\[eval\] torch_threads must be an integer in 1\.\.256, got 0"):
+            _eval_settings(bad, None, None, None)
+    finally:
+        torch.set_num_threads(before)
