@@ -129,6 +129,8 @@ class Job:
     attempts: int = 0
     seconds: float = 0.0
     log: Path | None = None
+    started: float | None = None
+    """perf_counter() when the running attempt started (None while not running)."""
 
     def complete(self) -> bool:
         return all(p.exists() for p in self.outputs)
@@ -440,7 +442,6 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
     skipped = sum(j.status.startswith("skipped") for j in sweep.jobs)
     echo(f"sweep: {len(sweep.jobs)} jobs, {skipped} already complete, {sweep.workers} side by side")
     running: dict[Any, Job] = {}
-    started: dict[str, float] = {}
     t0 = time.perf_counter()
     total = len(sweep.jobs)
 
@@ -459,14 +460,15 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
             if all(finished(d) for d in deps) and len(running) < sweep.workers:
                 job.status = "running"
                 job.attempts += 1
-                started[job.id] = time.perf_counter()
+                job.started = time.perf_counter()
                 running[backend.submit(job, _argv_for_attempt(job))] = job
                 echo(f"[start  ] {job.id}" + (f" (attempt {job.attempts})" if job.attempts > 1 else ""))
         if not running:
             break
         for handle, code in backend.wait(list(running), timeout=1.0):
             job = running.pop(handle)
-            job.seconds += time.perf_counter() - started[job.id]
+            job.seconds += time.perf_counter() - (job.started or time.perf_counter())
+            job.started = None
             if code == 0 and job.complete():
                 job.status = "done"
             elif job.attempts <= retries:
@@ -616,6 +618,10 @@ def run_sweep(
         for job in sweep.jobs:
             if job.status == "running":
                 job.status = "interrupted"
+                # The attempt's time so far counts: a study stopped and resumed keeps its whole cost.
+                if job.started is not None:
+                    job.seconds += time.perf_counter() - job.started
+                    job.started = None
         how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
         record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
                               wall=time.perf_counter() - t0, started=started,

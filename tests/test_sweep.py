@@ -303,6 +303,8 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
     record = json.loads((out / "sweep.json").read_text())
     status = {j["id"]: j["status"] for j in record["jobs"]}
     assert status["train:ddqn_seed100"] == "interrupted" and status["train:ippo_seed0"] == "interrupted"
+    seconds = {j["id"]: j["seconds_total"] for j in record["jobs"]}
+    assert seconds["train:ddqn_seed100"] > 0 and seconds["train:ippo_seed0"] > 0  # their time so far is kept
     assert record["report"] == "not run (terminated)"
     assert checkpoint_names(out / "ddqn_seed100") and checkpoint_names(out / "ippo_seed0")
     assert not (out / "ddqn_seed100" / "DONE").exists()
