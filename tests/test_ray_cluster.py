@@ -2,8 +2,9 @@
 --head`, then `ray start --address` for a second node; here both on this machine, sharing the run folder), gives
 the local backend's result files, with jobs run on both nodes.
 
-The teardown runs `ray stop --force`, which stops every Ray process of this user: the test is skipped when a Ray
-instance is already running, and should not run beside another Ray test (it is slow, so `make test` leaves it out).
+The teardown stops exactly this cluster's processes (they carry a marker in their environment), so another Ray
+instance of the user, or another Ray test running beside it, is left alone. It is slow, so `make test` leaves it
+out (`make test-slow`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from conftest import assert_same_results, tiny_config
 
 pytestmark = [
     # About 90 s on two idle cores: the local sweep (~32 s, shared with tests/test_sweep.py), the cluster's start
-    # (~8 s), the sweep on it (~42 s), `ray stop --force` (~6 s).
+    # (~8 s), the sweep on it (~42 s), stopping its processes (a few s).
     pytest.mark.slow,
     pytest.mark.skipif(not sys.platform.startswith("linux"), reason="watches the job processes through /proc"),
 ]
@@ -55,22 +56,6 @@ def _parent(pid: int) -> int | None:
 
 def _pids() -> list[int]:
     return [int(d) for d in os.listdir("/proc") if d.isdigit()]
-
-
-def _own_ray_daemons() -> list[int]:
-    """This user's raylet and GCS processes: what `ray stop` would stop."""
-    uid = os.getuid()
-    found = []
-    for pid in _pids():
-        try:
-            if os.stat(f"/proc/{pid}").st_uid != uid:
-                continue
-        except OSError:
-            continue
-        argv = _cmdline(pid)
-        if argv and os.path.basename(argv[0]) in ("raylet", "gcs_server"):
-            found.append(pid)
-    return found
 
 
 def _marked(value: str) -> list[int]:
@@ -131,13 +116,11 @@ class Cluster:
 
 @pytest.fixture
 def ray_cluster() -> Iterator[Cluster]:
-    """A head node and a second node on this machine, one CPU each; `ray stop --force` afterwards."""
-    if importlib.util.find_spec("ray") is None:
-        pytest.skip("the ray backend needs Ray: pip install 'rpt[ray]'")
-    if not RAY.is_file():
-        pytest.skip(f"no ray executable at {RAY}")
-    if running := _own_ray_daemons():
-        pytest.skip(f"a Ray instance is already running (pids {running}); this test's `ray stop --force` would stop it")
+    """A head node and a second node on this machine, one CPU each; afterwards its processes (and only its:
+    another Ray instance of this user is left alone) are stopped."""
+    # make install puts Ray in (rpt[ray]): its absence is a broken environment, not a reason to skip.
+    assert importlib.util.find_spec("ray") is not None, "Ray is missing: pip install 'rpt[ray]' (make install does)"
+    assert RAY.is_file(), f"no ray executable at {RAY}"
     # Short: Ray's socket paths (<temp dir>/session_<date>_<pid>/sockets/plasma_store.1) must fit in 107 bytes.
     temp_dir = Path(tempfile.mkdtemp(prefix="rpt-ray-", dir="/tmp"))
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
@@ -161,15 +144,25 @@ def ray_cluster() -> Iterator[Cluster]:
         assert set(cluster.raylets().values()) == cluster.node_ids
         yield cluster
     finally:
-        stop = _ray("stop", "--force", env=env)
-        # What outlives the raylets: job processes of a sweep cut off by a failure.
-        for pid in _marked(str(temp_dir)):
+        left = _stop_marked(str(temp_dir))
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        assert left == [], f"cluster processes still alive after SIGKILL: {left}"
+
+
+def _stop_marked(value: str, grace: float = 15.0) -> list[int]:
+    """Stop every process of this cluster (they all carry MARKER=value: `ray start` passed its environment on to
+    the GCS, the raylets, their workers and the job processes): SIGTERM, then SIGKILL after ``grace`` seconds.
+    Returns those still alive (none, normally)."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in _marked(value):
             try:
-                os.kill(pid, signal.SIGKILL)
+                os.kill(pid, sig)
             except OSError:
                 pass
-        shutil.rmtree(temp_dir, ignore_errors=True)
-        assert stop.returncode == 0, stop.stdout[-3000:] + stop.stderr[-3000:]
+        deadline = time.monotonic() + grace
+        while _marked(value) and time.monotonic() < deadline:
+            time.sleep(0.2)
+    return _marked(value)
 
 
 class JobWatcher:
