@@ -275,7 +275,9 @@ def zsc_cmd(
         Path | None, typer.Option(help="The partner's run folder (default: <RUN's parent>/<partner>_seed<S>).")
     ] = None,
     partner_seed: Annotated[int | None, typer.Option(help="Seed of the default partner run folder.", min=0)] = None,
-    slots: Annotated[str | None, typer.Option(help="Slots the partner may take: all, drones or observers.")] = None,
+    slots: Annotated[
+        str | None, typer.Option(help="Slots the partner may take: all, or one role (drones, observers...).")
+    ] = None,
     episodes: EpisodesOpt = None,
     seed: SeedOpt = None,
     deterministic: ModeOpt = None,
@@ -305,7 +307,7 @@ def zsc_cmd(
     spec, which = partner or d.partner, slots or d.slots
     team = load_team(run, None if checkpoint == "all" and (run / "DONE").exists() else
                      "latest" if checkpoint == "all" else checkpoint)  # fmt: skip
-    swap_candidates(team.scenario, which)
+    swap_candidates(team, which)
     mate = resolve_partner(spec, team, partner_run, d.partner_seed if partner_seed is None else partner_seed)
     if checkpoint == "all":
         _curve(run, "zsc", episodes, seed, det, mate, pdet, which, out, force, d.num_envs)

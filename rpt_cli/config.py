@@ -4,13 +4,12 @@ overrides any of its values, and the command line overrides the file."""
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
 
 PAPER_TOML = Path(__file__).resolve().parent.parent / "experiments" / "paper.toml"
@@ -117,9 +116,9 @@ def check_keys(keys: Any, known: Any, where: str) -> None:
     """Refuse an unknown key with the closest known one as a suggestion."""
     for key in keys:
         if key not in known:
-            near = difflib.get_close_matches(key, sorted(known), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise RptError(f"{where}: unknown key '{key}'{hint}")
+            raise RptError(
+                f"{where}: unknown key '{key}'; {did_you_mean(key, sorted(known))}known: {', '.join(sorted(known))}"
+            )
 
 
 def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
@@ -128,9 +127,8 @@ def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
     known = {f.name for f in dataclasses.fields(cls)}
     for key in values:
         if key not in known:
-            near = difflib.get_close_matches(key, sorted(known), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise RptError(f"{source}: unknown key '{key}' in [{name}]{hint}")
+            hint = did_you_mean(key, sorted(known))
+            raise RptError(f"{source}: unknown key '{key}' in [{name}]; {hint}known: {', '.join(sorted(known))}")
     clean = {k: tuple(v) if isinstance(v, list) else (None if v == NONE else v) for k, v in values.items()}
     try:
         return dataclasses.replace(base, **clean)
@@ -161,9 +159,10 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                     raise RptError(f"{src}: [train] must be a table")
                 for k in value:
                     if k not in _TRAIN_KEYS:
-                        near = difflib.get_close_matches(k, sorted(_TRAIN_KEYS), n=1)
-                        hint = f"; did you mean '{near[0]}'?" if near else ""
-                        raise RptError(f"{src}: unknown key '{k}' in [train]{hint}")
+                        hint = did_you_mean(k, sorted(_TRAIN_KEYS))
+                        raise RptError(
+                            f"{src}: unknown key '{k}' in [train]; {hint}known: {', '.join(sorted(_TRAIN_KEYS))}"
+                        )
                 if src != PAPER_TOML and "num_envs" in value and "horizon" not in value:
                     value = {**value, "horizon": 0}  # copies given explicitly replace the derived ones
                 data["train"].update(value)
@@ -174,9 +173,9 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
             elif key in ("eval", "sweep"):
                 continue
             else:
-                near = difflib.get_close_matches(key, [*ALGO_SECTIONS, "train", "scenario"], n=1)
-                hint = f"; did you mean '[{near[0]}]'?" if near else ""
-                raise RptError(f"{src}: unknown section [{key}]{hint}")
+                known = [f"[{k}]" for k in (*ALGO_SECTIONS, "train", "scenario", "eval", "sweep")]
+                hint = did_you_mean(f"[{key}]", known)
+                raise RptError(f"{src}: unknown section [{key}]; {hint}known: {', '.join(known)}")
     hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
     train = dict(data["train"])
     given = {k: v for k, v in overrides.items() if v is not None}

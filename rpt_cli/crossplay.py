@@ -28,7 +28,6 @@ import pandas as pd
 
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
-    TeamPolicies,
     check_partner,
     crossplay_pair,
     load_team,
@@ -37,6 +36,7 @@ from rpt_cli.evaluate import (
     write_atomic,
 )
 from rpt_cli.evaluate import versions as package_versions
+from rpt_cli.team import Team
 
 FILES = (
     "crossplay_episodes.csv",
@@ -49,7 +49,7 @@ FILES = (
 )
 
 
-def run_labels(teams: Sequence[TeamPolicies]) -> list[str]:
+def run_labels(teams: Sequence[Team]) -> list[str]:
     """``method/s<seed>``, or the folder name where two runs would share a label."""
     labels = [f"{t.method}/s{t.run_seed}" for t in teams]
     if len(set(labels)) < len(labels):
@@ -147,7 +147,7 @@ def run_crossplay(
     caveat = (
         f"{len(teams)} runs, {episodes} episodes per (host, guest, slot) on episode seeds "
         f"{seed}..{seed + episodes - 1}, "
-        f"{mode} actions; a cell is the mean over the {teams[0].scenario.n_agents} slots of the guest's policy in "
+        f"{mode} actions; a cell is the mean over the {len(teams[0].slots)} slots of the guest's policy in "
         "that slot of the host's team; the diagonal is self-play."
     )
     out.mkdir(parents=True, exist_ok=True)

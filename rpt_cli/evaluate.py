@@ -13,13 +13,11 @@ shared PPO the role's shared policy, for a scripted run the scripted policy).
 
 from __future__ import annotations
 
-import difflib
 import json
 import os
 import re
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -27,15 +25,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from envs.hemac.config import ScenarioConfig, ScenarioError, make_config
-from envs.hemac.core import action_spaces, end_reason_name, observation_spaces
-from envs.hemac.episodes import Actor, EpisodeStats, run_team_episodes, scripted_slot
+from envs.hemac.config import ScenarioError, make_config
 from envs.hemac.scripted import SCRIPTED_POLICIES
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner
 from rpt_cli.provenance import code_revision
+from rpt_cli.rollout import EpisodePlan, EpisodeRecord, RolloutLoop
 from rpt_cli.seeding import SCHEME, SeedTree
-from rpt_cli.vecenv import slot_role
+from rpt_cli.team import Member, Team, build_team, check_method, scripted_member
+from rpt_cli.vecenv import EnvSpec, slot_role
 
 EVAL_DIR = "eval"
 #: A run's checkpoint folders, ``checkpoints/step_<env steps>/``; one is complete once its loop state is written.
@@ -47,79 +45,24 @@ SLOT_CHOICES = ("all", "drones", "observers")
 VALUE_BASED = ("dqn", "ddqn")
 
 
-def action_mode(target: Any, deterministic: bool) -> str:
+def action_mode(member: Member, deterministic: bool) -> str:
     """How a slot's target policy acts in an evaluation: ``scripted``, ``greedy`` (DQN-family, always),
     ``deterministic`` (an actor-critic's most likely action) or ``sampled``."""
-    if isinstance(target, str):
+    if not member.trained:
         return "scripted"
-    if getattr(target, "algo", None) in VALUE_BASED:
+    if member.policy.algo in VALUE_BASED:
         return "greedy"
     return "deterministic" if deterministic else "sampled"
 
 
-class LearnedActor:
-    """A learner's policy as an actor: ``predict`` with the normaliser frozen, nothing recorded."""
-
-    def __init__(self, learner: Any, deterministic: bool) -> None:
-        self.learner = learner
-        self.deterministic = deterministic
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return np.asarray(self.learner.predict(obs, deterministic=self.deterministic))
+def action_modes(team: Team, deterministic: bool) -> dict[str, str]:
+    """Slot -> how its target policy acts in an evaluation with this ``deterministic`` flag."""
+    return {slot: action_mode(team.target(k), deterministic) for k, slot in enumerate(team.slots)}
 
 
-@dataclass
-class TeamPolicies:
-    """The target policy of every slot of one team (a run, a checkpoint of a run, live learners or a scripted
-    policy), with what is needed to label its results."""
-
-    label: str
-    """Method name (``ippo``, ``rpt``, ``scripted:greedy``...)."""
-    method: str
-    scenario: ScenarioConfig
-    slots: list[str]
-    targets: list[Any]
-    """Per slot: a learner (anything with ``predict``/``seed_eval``) or a scripted policy's name."""
-    run: Path | None = None
-    run_seed: int | None = None
-    checkpoint: str | None = None
-    scenario_overrides: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def target_agent_steps(self) -> int | None:
-        """Agent steps of slot 0's target policy, per slot it plays (the x axis of the paper's Figures 2-3:
-        IPPO's and shared PPO's equal the env steps, RPT's are about a third of them)."""
-        first = self.targets[0]
-        if isinstance(first, str):
-            return None
-        plays = sum(1 for t in self.targets if t is first)
-        return int(first.agent_steps) // plays
-
-    def action_modes(self, deterministic: bool) -> dict[str, str]:
-        """Slot -> how its target policy acts in an evaluation with this ``deterministic`` flag."""
-        return {slot: action_mode(t, deterministic) for slot, t in zip(self.slots, self.targets, strict=True)}
-
-    def actors(self, deterministic: bool, seed: int, side: str = "team") -> list[Actor]:
-        """One actor per slot; learners' evaluation generators restart from the evaluation seed tree's ``side``
-        child (each learner once): ``team`` for the evaluated team, ``partner`` for a ZSC partner or a
-        cross-play guest, so a policy met by itself is never in lock-step. DQN-family policies act greedily."""
-        seed = seed if side == "team" else SeedTree.eval(seed).child(side).int32()
-        seeded: set[int] = set()
-        out: list[Actor] = []
-        for slot, target in zip(self.slots, self.targets, strict=True):
-            if isinstance(target, str):
-                # Seeded as every scripted team is, so it plays exactly as the scripted baselines do.
-                out.append(scripted_slot(self.scenario, target, slot_role(slot), int(slot.rsplit("_", 1)[1]), seed))
-            else:
-                if id(target) not in seeded:
-                    target.seed_eval(seed)
-                    seeded.add(id(target))
-                out.append(LearnedActor(target, action_mode(target, deterministic) != "sampled"))
-        return out
-
-
-def run_scenario(run: Path) -> tuple[ScenarioConfig, dict[str, Any], dict[str, Any]]:
-    """The scenario a run folder was trained on, its overrides and its [train] table."""
+def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
+    """The game a run folder was trained on (a HeMAC scenario with its overrides, or its --env factory) and its
+    [train] table."""
     path = run / "config.toml"
     if not path.is_file():
         raise RptError(f"{run} is not a run folder (no config.toml); make one with: rpt train --out {run}")
@@ -128,14 +71,14 @@ def run_scenario(run: Path) -> tuple[ScenarioConfig, dict[str, Any], dict[str, A
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise RptError(f"{path} is damaged ({exc}); retrain the run") from None
     train = doc.get("train", {})
-    if train.get("env") not in (None, "none"):
-        raise RptError(f"{run} was trained on --env {train['env']}; rpt evaluates HeMAC runs only")
+    if train.get("env") not in (None, "", "none"):
+        return EnvSpec(factory=str(train["env"])), train
     overrides = dict(doc.get("scenario", {}))
     try:
         scenario = make_config(str(train.get("scenario", "simple_fleet_2q2o")), **overrides)
     except ScenarioError as exc:
         raise RptError(f"{path}: {exc}") from None
-    return scenario, overrides, train
+    return EnvSpec(scenario=scenario, overrides=overrides), train
 
 
 def checkpoint_names(run: Path) -> list[str]:
@@ -163,15 +106,15 @@ def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | 
     if digits.isdigit():
         name = f"step_{int(digits):010d}"  # "500", "step_500" and "step_0000000500" name one checkpoint
     if name not in done:
-        near = difflib.get_close_matches(name, done, n=1)
-        hint = f"did you mean '{near[0]}'? " if near else ""
-        raise RptError(f"{run} has no checkpoint '{checkpoint}'; {hint}available: {', '.join(done)}")
+        raise RptError(
+            f"{run} has no checkpoint '{checkpoint}'; {did_you_mean(name, done)}available: {', '.join(done)}"
+        )
     return folder / name, name
 
 
-def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> TeamPolicies:
+def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> Team:
     """The target policies of a finished run (``learners/``) or of one of its checkpoints (``latest``,
-    ``step_N`` or an env-step count)."""
+    ``step_N`` or an env-step count), as a team whose every pool is its slot's target."""
     run = Path(run)
     if not run.is_dir():
         raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
@@ -179,111 +122,110 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> 
     if not team_file.is_file():
         raise RptError(f"{run} is not a run folder (no team.json); make one with: rpt train --out {run}")
     try:
-        team = json.loads(team_file.read_text())
-        slots, names, method = list(team["slots"]), list(team["targets"]), str(team["method"])
+        doc = json.loads(team_file.read_text())
+        slots, names, method = list(doc["slots"]), list(doc["targets"]), str(doc["method"])
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise RptError(f"{team_file} is damaged ({exc}); retrain the run") from None
-    scenario, overrides, train = run_scenario(run)
+    env, train = run_env(run)
     folder, ckpt_name = _resolve_checkpoint(run, checkpoint)
-    if slots != scenario.agents:
-        raise RptError(f"{run}: team slots {slots} do not match scenario {scenario.name}'s agents {scenario.agents}")
-    cache: dict[str, Any] = {}
-    for name in names:
-        if name in cache:
+    try:
+        env_slots = env.slots
+    except RptError as exc:
+        raise RptError(f"{run}: {exc}") from None
+    if slots != env_slots:
+        raise RptError(f"{run}: team slots {slots} do not match the agents {env_slots} of {env.describe()}")
+    run_seed = int(train.get("seed", 0))
+    members: list[Member] = []
+    index: dict[str, int] = {}
+    for k, name in enumerate(names):
+        if name in index:
+            members[index[name]].slots.append(k)
             continue
         scripted = folder / f"{name}.json"
         if scripted.is_file():
-            cache[name] = str(json.loads(scripted.read_text())["scripted"])
+            policy_name = str(json.loads(scripted.read_text())["scripted"])
+            policy: Any = scripted_member(
+                policy_name, slots[k], k, env.observation_spaces[k], env.action_spaces[k], env.scenario, run_seed
+            )
+            member = Member(name, "scripted", policy, False)
         else:
             path = folder / f"{name}.zip"
             if not path.is_file():
                 raise RptError(f"{run}: target policy {path.name} is missing from {folder}; retrain the run")
-            cache[name] = Learner.load(path, device=device)
-    targets = [cache[name] for name in names]
-    policies = TeamPolicies(
-        label=method,
-        method=method,
-        scenario=scenario,
-        slots=slots,
-        targets=targets,
-        run=run,
-        run_seed=int(train.get("seed", 0)),
-        checkpoint=ckpt_name,
-        scenario_overrides=overrides,
-    )
-    check_spaces(policies, str(run))
-    return policies
+            learner = Learner.load(path, device=device)
+            member = Member(name, learner.algo, learner, True)
+        member.slots.append(k)
+        index[name] = len(members)
+        members.append(member)
+    targets = [index[name] for name in names]
+    team = Team(method, slots, members, [[t] for t in targets], targets, method, env, run, run_seed, ckpt_name)
+    check_spaces(team, str(run))
+    return team
 
 
-def scripted_team(name: str, scenario: ScenarioConfig) -> TeamPolicies:
-    """A scripted policy in every slot."""
+def scripted_team(name: str, env: EnvSpec) -> Team:
+    """A scripted policy in every slot (HeMAC's ``random``, ``brake-circle``, ``greedy``; ``random`` elsewhere)."""
     if name not in SCRIPTED_POLICIES:
-        near = difflib.get_close_matches(name, SCRIPTED_POLICIES, n=1)
-        hint = f"did you mean 'scripted:{near[0]}'? " if near else ""
+        hint = did_you_mean(name, SCRIPTED_POLICIES, prefix="scripted:")
         raise RptError(f"unknown scripted policy '{name}'; {hint}choices: {', '.join(SCRIPTED_POLICIES)}")
-    return TeamPolicies(
-        label=f"scripted:{name}",
-        method=f"scripted:{name}",
-        scenario=scenario,
-        slots=list(scenario.agents),
-        targets=[name] * scenario.n_agents,
-    )
+    team = build_team(
+        f"scripted:{name}", env.slots, env.observation_spaces, env.action_spaces, seed=0, hparams={},
+        scenario=env.scenario,
+    )  # fmt: skip
+    team.env = env
+    return team
 
 
-def check_spaces(team: TeamPolicies, where: str) -> None:
+def check_spaces(team: Team, where: str) -> None:
     """Every learned target acts in its slot's spaces."""
-    obs_spaces = observation_spaces(team.scenario)
-    act_spaces = action_spaces(team.scenario)
-    for slot, target in zip(team.slots, team.targets, strict=True):
-        if isinstance(target, str):
+    obs_spaces, act_spaces = team.env.observation_spaces, team.env.action_spaces
+    for k, slot in enumerate(team.slots):
+        m = team.target(k)
+        if not m.trained:
             continue
-        role = 0 if slot_role(slot) == "observer" else 1
-        if target.observation_space != obs_spaces[role] or target.action_space != act_spaces[role]:
+        if m.policy.observation_space != obs_spaces[k] or m.policy.action_space != act_spaces[k]:
             raise RptError(
-                f"{where}: the policy for {slot} observes {target.observation_space} and acts in "
-                f"{target.action_space}, but {team.scenario.name} gives that slot {obs_spaces[role]} and "
-                f"{act_spaces[role]}"
+                f"{where}: the policy for {slot} observes {m.policy.observation_space} and acts in "
+                f"{m.policy.action_space}, but {team.env.describe()} gives that slot {obs_spaces[k]} and "
+                f"{act_spaces[k]}"
             )
 
 
-def check_partner(team: TeamPolicies, partner: TeamPolicies) -> None:
-    """The partner was made for the same scenario (so every slot's spaces agree)."""
-    if partner.scenario != team.scenario:
+def check_partner(team: Team, partner: Team) -> None:
+    """The partner was made for the same game (so every slot's spaces agree)."""
+    if partner.env != team.env:
         where = partner.run or partner.label
         raise RptError(
-            f"partner {where} was trained on scenario {partner.scenario.name}"
-            f"{' with overrides ' + str(partner.scenario_overrides) if partner.scenario_overrides else ''}, but "
-            f"{team.run or team.label} on {team.scenario.name}"
-            f"{' with overrides ' + str(team.scenario_overrides) if team.scenario_overrides else ''}; "
-            "use a partner trained on the same scenario"
+            f"partner {where} was trained on {partner.env.describe()}, but {team.run or team.label} on "
+            f"{team.env.describe()}; use a partner trained on the same game"
         )
     check_spaces(partner, f"partner {partner.run or partner.label}")
 
 
-def train_command(method: str, team: TeamPolicies, seed: int, out: Path) -> str:
-    """The ``rpt train`` command that makes a partner run for ``team``'s scenario."""
-    cmd = f"rpt train --method {method} --scenario {team.scenario.name} --seed {seed} --out {out}"
-    if team.scenario_overrides and team.run is not None:
+def train_command(method: str, team: Team, seed: int, out: Path) -> str:
+    """The ``rpt train`` command that makes a partner run for ``team``'s game."""
+    env: EnvSpec = team.env
+    where = f"--env {env.factory}" if env.scenario is None else f"--scenario {env.scenario.name}"
+    cmd = f"rpt train --method {method} {where} --seed {seed} --out {out}"
+    if env.overrides and team.run is not None:
         cmd += f" --config {team.run / 'config.toml'}"
     return cmd
 
 
 def resolve_partner(
     spec: str,
-    team: TeamPolicies,
+    team: Team,
     partner_run: Path | None = None,
     partner_seed: int = 0,
     device: str = "cpu",
-) -> TeamPolicies:
+) -> Team:
     """The held-out partner: ``scripted:NAME``, or a method name whose run is ``partner_run`` (default: the
     sibling folder ``<method>_seed<partner_seed>`` next to the evaluated run, as ``rpt train`` names it)."""
-    from rpt_cli.team import check_method
-
     if spec.startswith("scripted:"):
         if partner_run is not None:
             raise RptError("--partner-run is for learned partners; a scripted partner needs no run")
         check_method(spec)
-        return scripted_team(spec.split(":", 1)[1], team.scenario)
+        return scripted_team(spec.split(":", 1)[1], team.env)
     check_method(spec)
     if partner_run is None:
         base = team.run.parent if team.run is not None else Path("runs")
@@ -309,17 +251,19 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed + j for j in range(episodes)]
 
 
-def swap_candidates(scenario: ScenarioConfig, which: str) -> list[int]:
-    """The slot indices ZSC may swap: every slot, the drones' or the observers'."""
-    if which not in SLOT_CHOICES:
-        near = difflib.get_close_matches(which, SLOT_CHOICES, n=1)
-        hint = f"did you mean '{near[0]}'? " if near else ""
-        raise RptError(f"unknown --slots '{which}'; {hint}choices: {', '.join(SLOT_CHOICES)}")
-    agents = scenario.agents
+def slot_choices(slots: Sequence[str]) -> list[str]:
+    """What ``--slots`` may name: ``all``, or the slots of one role, in the plural (``drones``, ``observers``)."""
+    return ["all", *(f"{r}s" for r in sorted({slot_role(s) for s in slots}))]
+
+
+def swap_candidates(team: Team, which: str) -> list[int]:
+    """The slot indices ZSC may swap: every slot, or those of one role (``drones``, ``observers``...)."""
+    choices = slot_choices(team.slots)
+    if which not in choices:
+        raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
     if which == "all":
-        return list(range(len(agents)))
-    role = "drone" if which == "drones" else "observer"
-    return [k for k, a in enumerate(agents) if slot_role(a) == role]
+        return list(range(len(team.slots)))
+    return [k for k, slot in enumerate(team.slots) if f"{slot_role(slot)}s" == which]
 
 
 def zsc_swaps(seed: int, episodes: int, candidates: Sequence[int]) -> np.ndarray:
@@ -328,33 +272,70 @@ def zsc_swaps(seed: int, episodes: int, candidates: Sequence[int]) -> np.ndarray
     return np.asarray(candidates, np.int64)[rng.integers(len(candidates), size=episodes)]
 
 
+def play(
+    host: Team,
+    plan: EpisodePlan,
+    seed: int,
+    deterministic: bool,
+    guest: Team | None = None,
+    guest_deterministic: bool | None = None,
+    num_envs: int = 64,
+) -> list[EpisodeRecord]:
+    """Play ``plan`` through the rollout loop with learning off. Slot ``k`` of episode ``j`` is played by the
+    host's target (``plan.choice[j, k] == 0``) or the guest's (``1``). Each policy's evaluation generator restarts
+    once from the evaluation seed tree: the host's from ``seed``, the guest's from its ``partner`` child, so a
+    policy met by itself is never in lock-step. DQN-family policies act greedily."""
+    gdet = deterministic if guest_deterministic is None else guest_deterministic
+    members: list[Member] = []
+    dets: list[bool] = []
+    pools: list[list[int]] = [[] for _ in host.slots]
+    sides = [(host, seed, deterministic)]
+    if guest is not None:
+        sides.append((guest, SeedTree.eval(seed).child("partner").int32(), gdet))
+    for side, side_seed, det in sides:
+        ids: dict[int, int] = {}
+        for k in range(len(host.slots)):
+            m = side.target(k)
+            if id(m) not in ids:
+                m.policy.seed_eval(side_seed)
+                ids[id(m)] = len(members)
+                members.append(Member(m.name, m.algo, m.policy, m.trained))
+                dets.append(action_mode(m, det) != "sampled")
+            members[ids[id(m)]].slots.append(k)
+            pools[k].append(ids[id(m)])
+    team = Team(host.method, list(host.slots), members, pools, [p[0] for p in pools], host.label, host.env)
+    env = host.env.make(min(num_envs, len(plan.seeds)))
+    loop = RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
+    return loop.play()
+
+
 def _frame(
-    stats: EpisodeStats,
+    team: Team,
+    records: Sequence[EpisodeRecord],
     seeds: Sequence[int],
-    slots: Sequence[str],
     swapped: Sequence[str],
     partner: str,
     modes: dict[str, str],
     partner_modes: dict[str, str] | None = None,
 ) -> pd.DataFrame:
     """One row per episode; ``mode_<slot>`` is how the policy in that slot acted (the partner's mode in the
-    swapped slot)."""
-    df = pd.DataFrame(
-        {
-            "episode": np.arange(len(seeds)),
-            "episode_seed": np.asarray(seeds, np.int64),
-            "swapped_slot": list(swapped),
-            "partner": partner,
-            "team_return": np.round(stats.team_return, 6),
-            "length": stats.length,
-            "captures": stats.captures,
-            "end_reason": [end_reason_name(int(r)) for r in stats.end_reason],
-        }
-    )
-    for k, slot in enumerate(slots):
-        df[f"return_{slot}"] = np.round(stats.slot_returns[:, k], 6)
+    swapped slot). ``captures`` is HeMAC's alone."""
+    cols: dict[str, Any] = {
+        "episode": np.arange(len(seeds)),
+        "episode_seed": np.asarray(seeds, np.int64),
+        "swapped_slot": list(swapped),
+        "partner": partner,
+        "team_return": np.round([r.team_return for r in records], 6),
+        "length": np.array([r.length for r in records], np.int64),
+    }
+    if team.env.is_hemac:
+        cols["captures"] = np.array([r.captures for r in records], np.int64)
+    cols["end_reason"] = [r.end_reason for r in records]
+    df = pd.DataFrame(cols)
+    for k, slot in enumerate(team.slots):
+        df[f"return_{slot}"] = np.round([r.slot_returns[k] for r in records], 6)
     swapped_arr = np.asarray(swapped, dtype=object)
-    for slot in slots:
+    for slot in team.slots:
         col = np.full(len(seeds), modes[slot], dtype=object)
         if partner_modes is not None:
             col[swapped_arr == slot] = partner_modes[slot]
@@ -362,19 +343,16 @@ def _frame(
     return df
 
 
-def selfplay(
-    team: TeamPolicies, episodes: int, seed: int = 0, deterministic: bool = False, num_envs: int = 64
-) -> pd.DataFrame:
+def selfplay(team: Team, episodes: int, seed: int = 0, deterministic: bool = False, num_envs: int = 64) -> pd.DataFrame:
     """Self-play of the team's target policies, one row per episode."""
     seeds = episode_seeds(seed, episodes)
-    slot_actors = [[a] for a in team.actors(deterministic, seed)]
-    stats = run_team_episodes(team.scenario, slot_actors, None, seeds, num_envs=num_envs)
-    return _frame(stats, seeds, team.slots, [""] * episodes, "", team.action_modes(deterministic))
+    records = play(team, EpisodePlan.fixed(seeds, len(team.slots)), seed, deterministic, num_envs=num_envs)
+    return _frame(team, records, seeds, [""] * episodes, "", action_modes(team, deterministic))
 
 
 def zsc(
-    team: TeamPolicies,
-    partner: TeamPolicies,
+    team: Team,
+    partner: Team,
     episodes: int,
     seed: int = 0,
     deterministic: bool = False,
@@ -388,23 +366,19 @@ def zsc(
     its DQN-family policies act greedily, as everywhere."""
     check_partner(team, partner)
     seeds = episode_seeds(seed, episodes)
-    swapped = zsc_swaps(seed, episodes, swap_candidates(team.scenario, slots))
-    own = team.actors(deterministic, seed)
-    # The partner's generators get their own stream, so a partner evaluated against itself is not in lock-step.
-    pdet = deterministic if partner_deterministic is None else partner_deterministic
-    theirs = partner.actors(pdet, seed, "partner")
-    choice = np.zeros((episodes, team.scenario.n_agents), np.int64)
+    swapped = zsc_swaps(seed, episodes, swap_candidates(team, slots))
+    choice = np.zeros((episodes, len(team.slots)), np.int64)
     choice[np.arange(episodes), swapped] = 1
-    stats = run_team_episodes(team.scenario, [[a, b] for a, b in zip(own, theirs, strict=True)], choice, seeds,
-                              num_envs=num_envs)  # fmt: skip
+    pdet = deterministic if partner_deterministic is None else partner_deterministic
+    records = play(team, EpisodePlan(np.asarray(seeds), choice), seed, deterministic, partner, pdet, num_envs)
     swapped_names = [team.slots[k] for k in swapped]
-    modes = team.action_modes(deterministic)
-    return _frame(stats, seeds, team.slots, swapped_names, partner.label, modes, partner.action_modes(pdet))
+    modes = action_modes(team, deterministic)
+    return _frame(team, records, seeds, swapped_names, partner.label, modes, action_modes(partner, pdet))
 
 
 def crossplay_pair(
-    host: TeamPolicies,
-    guest: TeamPolicies,
+    host: Team,
+    guest: Team,
     episodes: int,
     seed: int = 0,
     deterministic: bool = False,
@@ -414,18 +388,15 @@ def crossplay_pair(
     The rows of all slots are played in one batch; ``swapped_slot`` says which slot the guest played."""
     check_partner(host, guest)
     seeds = episode_seeds(seed, episodes)
-    n_slots = host.scenario.n_agents
-    own = host.actors(deterministic, seed)
-    theirs = guest.actors(deterministic, seed, "partner")
+    n_slots = len(host.slots)
     choice = np.zeros((n_slots * episodes, n_slots), np.int64)
     for k in range(n_slots):
         choice[k * episodes : (k + 1) * episodes, k] = 1
     all_seeds = seeds * n_slots
-    stats = run_team_episodes(host.scenario, [[a, b] for a, b in zip(own, theirs, strict=True)], choice, all_seeds,
-                              num_envs=num_envs)  # fmt: skip
+    records = play(host, EpisodePlan(np.asarray(all_seeds), choice), seed, deterministic, guest, None, num_envs)
     swapped = [s for s in host.slots for _ in range(episodes)]
-    modes, guest_modes = host.action_modes(deterministic), guest.action_modes(deterministic)
-    df = _frame(stats, all_seeds, host.slots, swapped, guest.label, modes, guest_modes)
+    modes, guest_modes = action_modes(host, deterministic), action_modes(guest, deterministic)
+    df = _frame(host, records, all_seeds, swapped, guest.label, modes, guest_modes)
     df["episode"] = np.tile(np.arange(episodes), n_slots)
     return df
 
@@ -440,7 +411,7 @@ CURVE_COLUMNS = [
 
 
 def curve_row(
-    env_steps: int, team: TeamPolicies, condition: str, partner: str, df: pd.DataFrame, seed: int, det: bool
+    env_steps: int, team: Team, condition: str, partner: str, df: pd.DataFrame, seed: int, det: bool
 ) -> list[Any]:
     """One point of an evaluation-over-training curve."""
     from rpt_cli.stats import summarize
@@ -458,7 +429,7 @@ def over_training(
     episodes: int,
     seed: int = 0,
     deterministic: bool = False,
-    partner: TeamPolicies | None = None,
+    partner: Team | None = None,
     partner_deterministic: bool | None = None,
     slots: str = "all",
     num_envs: int = 64,
@@ -511,7 +482,7 @@ def eval_stem(condition: str, deterministic: bool, partner: str | None = None, s
 
 
 def default_eval_path(
-    team: TeamPolicies, condition: str, deterministic: bool, partner: str | None = None, slots: str = "all"
+    team: Team, condition: str, deterministic: bool, partner: str | None = None, slots: str = "all"
 ) -> Path:
     """``RUN/eval/selfplay_<mode>[@checkpoint].csv`` or ``RUN/eval/zsc_<partner>_<slots>_<mode>[@checkpoint].csv``."""
     assert team.run is not None
@@ -561,13 +532,13 @@ def versions() -> dict[str, Any]:
 
 
 def eval_meta(
-    team: TeamPolicies,
+    team: Team,
     df: pd.DataFrame,
     *,
     condition: str,
     seed: int,
     deterministic: bool,
-    partner: TeamPolicies | None = None,
+    partner: Team | None = None,
     partner_deterministic: bool | None = None,
     slots: str | None = None,
     command: str | None = None,
@@ -584,17 +555,18 @@ def eval_meta(
         "run_seed": team.run_seed,
         "checkpoint": team.checkpoint,
         "target_agent_steps": team.target_agent_steps,
-        "scenario": team.scenario.name,
-        "scenario_overrides": team.scenario_overrides,
+        "scenario": team.env.scenario.name if team.env.is_hemac else None,
+        "scenario_overrides": team.env.overrides,
+        "env": None if team.env.is_hemac else team.env.factory,
         "episodes": len(df),
         "seed": seed,
         "deterministic": deterministic,
         "partner": partner.label if partner else None,
         "partner_run": str(partner.run.resolve()) if partner and partner.run else None,
         "partner_deterministic": partner_deterministic,
-        "action_modes": team.action_modes(deterministic),
+        "action_modes": action_modes(team, deterministic),
         "partner_action_modes": (
-            partner.action_modes(deterministic if partner_deterministic is None else partner_deterministic)
+            action_modes(partner, deterministic if partner_deterministic is None else partner_deterministic)
             if partner
             else None
         ),

@@ -62,11 +62,10 @@ from rpt_cli.crossplay import markdown_table
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
     EVAL_DIR,
-    TeamPolicies,
     load_team,
     read_eval,
     refuse_overwrite,
-    run_scenario,
+    run_env,
     scripted_team,
     selfplay,
     write_atomic,
@@ -74,6 +73,8 @@ from rpt_cli.evaluate import (
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.provenance import write_provenance
+from rpt_cli.team import Team
+from rpt_cli.vecenv import EnvSpec
 
 BASELINES = ("random", "brake-circle", "greedy")
 METHOD_ORDER = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
@@ -104,7 +105,7 @@ class RunInfo:
     path: Path
     method: str
     seed: int
-    scenario: Any
+    env: EnvSpec
     train: dict[str, Any]
     summary: dict[str, Any]
     label: str = ""
@@ -152,11 +153,11 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
             raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
         if not (run / "team.json").is_file():
             raise RptError(f"{run} is not a run folder (no team.json); make one with: rpt train --out {run}")
-        scenario, _, train = run_scenario(run)
+        env, train = run_env(run)
         team = json.loads((run / "team.json").read_text())
         summary_file = run / "summary.json"
         summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
-        info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), scenario, train, summary)
+        info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), env, train, summary)
         folder = run / EVAL_DIR
         for csv_path in sorted(folder.glob("*.csv")) if folder.is_dir() else []:
             json_path = csv_path.with_suffix(".json")
@@ -175,10 +176,10 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
         infos.append(info)
     first = infos[0]
     for info in infos[1:]:
-        if info.scenario != first.scenario:
+        if info.env != first.env:
             raise RptError(
-                f"{info.path} was trained on {info.scenario.name} and {first.path} on {first.scenario.name} "
-                "(or with other overrides); report runs of one scenario together"
+                f"{info.path} was trained on {info.env.describe()} and {first.path} on {first.env.describe()}; "
+                "report runs of one game together"
             )
     budgets: dict[str, set[int]] = {}
     for info in infos:
@@ -227,11 +228,12 @@ def _common_episodes(cond: Condition) -> tuple[int, int, bool]:
     return seed, episodes, len(counts) == 1
 
 
-def _baseline_frames(cond: Condition, scenario: Any) -> dict[str, pd.DataFrame]:
-    """The scripted teams on the condition's episodes (in ZSC with the same partner, in the same slots)."""
+def _baseline_frames(cond: Condition, env: EnvSpec) -> dict[str, pd.DataFrame]:
+    """The scripted teams on the condition's episodes (in ZSC with the same partner, in the same slots): HeMAC's
+    three, or ``random`` on other games."""
     seed, episodes, _ = _common_episodes(cond)
     out: dict[str, pd.DataFrame] = {}
-    partner: TeamPolicies | None = None
+    partner: Team | None = None
     if cond.kind == "zsc":
         meta = next(m for _, _, m in cond.runs if int(m["seed"]) == seed and int(m["episodes"]) == episodes)
         if meta.get("partner_run"):
@@ -240,10 +242,10 @@ def _baseline_frames(cond: Condition, scenario: Any) -> dict[str, pd.DataFrame]:
                 return out
             partner = load_team(partner_path)
         else:
-            partner = scripted_team(str(meta["partner"]).split(":", 1)[1], scenario)
+            partner = scripted_team(str(meta["partner"]).split(":", 1)[1], env)
         pdet = meta.get("partner_deterministic")  # None: the partner's actor-critics act as the team's
-    for name in BASELINES:
-        team = scripted_team(name, scenario)
+    for name in BASELINES if env.is_hemac else ("random",):
+        team = scripted_team(name, env)
         if cond.kind == "selfplay":
             out[team.label] = selfplay(team, episodes, seed, cond.deterministic)
         else:
@@ -532,8 +534,7 @@ def build_report(
     if crossplay is not None:
         planned += [out / f for f in CROSSPLAY_COPIED]
     refuse_overwrite(planned, force)
-    scenario = infos[0].scenario
-    base = {i: _baseline_frames(c, scenario) for i, c in enumerate(conditions)} if baselines else {}
+    base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
     results, comps = build_tables(conditions, base)
     gaps = zsc_gaps(conditions, base)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,12 +1,18 @@
 """The rollout loop: N env copies, one batched forward per member per step over the rows it owns, transitions
 routed to the member that acted, and a new member drawn per slot at every episode start of every copy.
 
+The same loop trains and evaluates. Training (``training=True``) draws each episode's members from a
+:class:`~rpt_cli.rotation.RotationScheduler` and lets the copies run on their own seed streams. Evaluation plays
+an :class:`EpisodePlan`: a fixed list of episodes, each with its own episode seed and member assignment (self-play,
+a ZSC swap, a cross-play pairing), one per copy at a time, with learning off (members only ``predict``).
+
 A *stream* is one (copy, slot) pair, id ``copy * n_slots + slot``; on-policy learners use it to keep each
 stream's segments apart.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,30 +41,92 @@ class EpisodeRecord:
     agent_steps: dict[str, int]
 
 
+@dataclass
+class EpisodePlan:
+    """The episodes an evaluation plays: episode ``j`` starts from ``reset(seed=seeds[j])`` with slot ``k``
+    played by pool member ``choice[j, k]`` of the team."""
+
+    seeds: np.ndarray
+    """(E,) episode seeds."""
+    choice: np.ndarray
+    """(E, n_slots) pool indices."""
+
+    def __post_init__(self) -> None:
+        self.seeds = np.asarray(self.seeds, np.int64)
+        self.choice = np.asarray(self.choice, np.int64)
+        if self.seeds.ndim != 1 or len(self.seeds) < 1:
+            raise ValueError("an episode plan needs at least one episode seed")
+        if self.choice.ndim != 2 or len(self.choice) != len(self.seeds):
+            raise ValueError(f"choice must have one row per episode, got shape {self.choice.shape}")
+
+    @classmethod
+    def fixed(cls, seeds: Sequence[int], n_slots: int) -> EpisodePlan:
+        """Every episode played by the first member of every pool (self-play)."""
+        return cls(np.asarray(seeds, np.int64), np.zeros((len(seeds), n_slots), np.int64))
+
+
+class _PlanScheduler:
+    """The plan's assignments, handed out in episode order (the loop draws for copies in increasing index)."""
+
+    def __init__(self, plan: EpisodePlan) -> None:
+        self.plan = plan
+        self.next = 0
+
+    def draw(self, n_copies: int) -> np.ndarray:
+        rows = self.plan.choice[self.next : self.next + n_copies]
+        if len(rows) < n_copies:
+            # Copies past the plan's end idle; their rows are never read.
+            rows = np.concatenate([rows, np.zeros((n_copies - len(rows), self.plan.choice.shape[1]), np.int64)])
+        self.next += n_copies
+        return rows
+
+
 class RolloutLoop:
-    """Steps a vectorised env with a team. ``training``: members record transitions and update."""
+    """Steps a vectorised env with a team. ``training``: members record transitions and update. With a ``plan``
+    (evaluation), the loop plays exactly the plan's episodes: ``env`` needs ``min(num_envs, episodes)`` copies at
+    most, and ``deterministic`` may be given per member."""
 
     def __init__(
         self,
         env: VecMultiAgentEnv,
         team: Team,
-        scheduler: RotationScheduler,
+        scheduler: RotationScheduler | None,
         seed: int,
         training: bool = True,
-        deterministic: bool = False,
+        deterministic: bool | Sequence[bool] = False,
+        plan: EpisodePlan | None = None,
     ) -> None:
+        if plan is not None and training:
+            raise ValueError("an episode plan is for evaluation: pass training=False")
+        if (plan is None) == (scheduler is None):
+            raise ValueError("give a rotation scheduler (training) or an episode plan (evaluation)")
         self.env = env
         self.team = team
-        self.scheduler = scheduler
         self.training = training
-        self.deterministic = deterministic
+        self.deterministic = (
+            [bool(deterministic)] * len(team.members)
+            if isinstance(deterministic, bool | np.bool_)
+            else [bool(d) for d in deterministic]
+        )
         self.n = env.num_envs
         self.n_slots = len(env.slots)
-        self.obs = env.reset(seed)
+        self.plan = plan
+        if plan is not None:
+            if self.n > len(plan.seeds):
+                raise ValueError(f"{self.n} copies for a plan of {len(plan.seeds)} episodes")
+            self.scheduler: Any = _PlanScheduler(plan)
+            self.obs = env.reset_copies([int(s) for s in plan.seeds[: self.n]])
+            self.episode_of = np.arange(self.n)
+            """Per copy: the plan's episode it plays (meaningless where ``idle``)."""
+            self.idle = np.zeros(self.n, bool)
+            """Per copy: the plan has no episode left for it."""
+        else:
+            self.scheduler = scheduler
+            self.obs = env.reset(seed)
         # Slots whose agent acts at the next step; None: every slot (HeMAC: all agents end with their copy).
         active = getattr(env, "active", None)
         self.active: np.ndarray | None = None if active is None or active.all() else np.array(active, bool)
-        self.assignment = scheduler.draw(self.n)
+        self.assignment = self.scheduler.draw(self.n)
         self.member_of = self._member_ids(self.assignment)
         self._groups = self._group()
         self.env_steps = 0
@@ -111,7 +179,7 @@ class RolloutLoop:
                 streams = np.concatenate([self._streams[idx, k] for k, idx in parts])
                 acts = policy.act(rows, streams)
             else:
-                acts = policy.predict(rows, deterministic=self.deterministic)
+                acts = policy.predict(rows, deterministic=self.deterministic[mid])
             off = 0
             for k, idx in parts:
                 actions[k][idx] = acts[off : off + idx.size]
@@ -139,20 +207,25 @@ class RolloutLoop:
         records: list[EpisodeRecord] = []
         regroup = False
         if st.active is not None:
-            active = None if st.active.all() else np.array(st.active, bool)
+            live = np.array(st.active, bool)
+            if self.plan is not None:
+                live[self.idle] = False
+            active = None if live.all() else live
             changed = (active is None) != (self.active is None) or (
                 active is not None and self.active is not None and not np.array_equal(active, self.active)
             )
             if changed:
                 self.active = active
                 regroup = True
+        if self.plan is not None:
+            done &= ~self.idle
         if done.any():
             ended = np.flatnonzero(done)
             steps = {m.name: int(m.policy.agent_steps) for m in self.team.members if m.trained}
             for i in ended:
                 records.append(
                     EpisodeRecord(
-                        episode=self.episodes,
+                        episode=self.episodes if self.plan is None else int(self.episode_of[i]),
                         copy=int(i),
                         env_steps=self.env_steps,
                         length=int(self.ep_length[i]),
@@ -171,10 +244,46 @@ class RolloutLoop:
             fresh = self.scheduler.draw(ended.size)
             self.assignment[ended] = fresh
             self.member_of[ended] = self._member_ids(fresh)
+            if self.plan is not None:
+                self._next_planned(ended)
             regroup = True
         if regroup:
             self._groups = self._group()
         return records
+
+    def _next_planned(self, ended: np.ndarray) -> None:
+        """Start the plan's next episodes, in episode order, in the copies that just ended; a copy with none left
+        idles (nothing acts in it and its episodes are not recorded)."""
+        assert self.plan is not None
+        seeds: list[int | None] = [None] * self.n
+        start = self.scheduler.next - ended.size
+        for off, i in enumerate(ended):
+            j = start + off
+            if j < len(self.plan.seeds):
+                self.episode_of[i] = j
+                seeds[i] = int(self.plan.seeds[j])
+            else:
+                self.idle[i] = True
+        if any(s is not None for s in seeds):
+            self.obs = self.env.reset_copies(seeds)
+        active = getattr(self.env, "active", None)
+        act = np.ones((self.n, self.n_slots), bool) if active is None else np.array(active, bool)
+        act[self.idle] = False
+        self.active = None if act.all() else act
+
+    @property
+    def finished(self) -> bool:
+        """Every episode of the plan has been played (always False in training)."""
+        return self.plan is not None and bool(self.idle.all())
+
+    def play(self) -> list[EpisodeRecord]:
+        """Play the whole plan; the records in episode order."""
+        if self.plan is None:
+            raise ValueError("play() needs an episode plan")
+        records: list[EpisodeRecord] = []
+        while not self.finished:
+            records += self.step()
+        return sorted(records, key=lambda r: r.episode)
 
     def _check_finite(self, st: Any) -> None:
         """A NaN/inf from the env stops training before it reaches a learner's buffer or a checkpoint."""
@@ -188,9 +297,11 @@ class RolloutLoop:
                     bad = f"observation for {self.env.slots[k]}"
                     break
         if bad is not None:
+            where = "a training" if self.training else "an evaluation"
             raise RptError(
-                f"the env returned a non-finite (NaN/inf) {bad} at env step {self.env_steps + self.n:,}; training "
-                "stopped and the last checkpoint is intact; fix the env"
+                f"the env returned a non-finite (NaN/inf) {bad} at env step {self.env_steps + self.n:,} of {where} "
+                "rollout; it stopped before the value reached a learner or a result file (the last checkpoint is "
+                "intact); fix the env"
             )
 
     def _update(self) -> None:

@@ -12,19 +12,21 @@
 
 from __future__ import annotations
 
-import difflib
+import copy
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
 from envs.hemac.config import ScenarioConfig
+from envs.hemac.episodes import scripted_slot_seed
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner, make_learner
 from rpt_cli.seeding import member_seed, scripted_seed
 from rpt_cli.vecenv import slot_role
@@ -41,21 +43,63 @@ def check_method(method: str) -> str:
         name = method.split(":", 1)[1]
         if name in SCRIPTED_POLICIES:
             return method
-        near = difflib.get_close_matches(name, SCRIPTED_POLICIES, n=1)
-        hint = f"did you mean 'scripted:{near[0]}'? " if near else ""
+        hint = did_you_mean(name, SCRIPTED_POLICIES, prefix="scripted:")
         raise RptError(f"unknown scripted policy '{name}'; {hint}choices: {', '.join(SCRIPTED_POLICIES)}")
     choices = [*METHODS, *(f"scripted:{s}" for s in SCRIPTED_POLICIES)]
-    near = difflib.get_close_matches(method, choices, n=1)
-    hint = f"did you mean '{near[0]}'? " if near else ""
-    raise RptError(f"unknown method '{method}'; {hint}choices: {', '.join(choices)}")
+    raise RptError(f"unknown method '{method}'; {did_you_mean(method, choices)}choices: {', '.join(choices)}")
+
+
+class Policy(Protocol):
+    """The contract between a team member's policy and the rollout loop, for training and evaluation alike.
+    Learners (:class:`rpt_cli.learners.Learner`), learners in worker processes
+    (:class:`rpt_cli.learners.remote.RemoteLearner`) and scripted policies (:class:`ScriptedMember`) keep it.
+
+    Training calls ``act`` on the rows a member owns, then ``record`` with what followed, then ``maybe_update``;
+    evaluation calls ``seed_eval`` once and then only ``predict``, which changes no training state. ``save``
+    writes the member's whole state (a checkpoint or the final policy)."""
+
+    @property
+    def algo(self) -> str: ...
+
+    @property
+    def agent_steps(self) -> int: ...
+
+    @property
+    def n_updates(self) -> int: ...
+
+    @property
+    def observation_space(self) -> spaces.Space[Any]: ...
+
+    @property
+    def action_space(self) -> spaces.Space[Any]: ...
+
+    def act(self, obs_rows: np.ndarray, stream_ids: np.ndarray) -> np.ndarray: ...
+
+    def record(self, rewards: Any, next_obs: Any, terminated: Any, truncated: Any) -> None: ...
+
+    def maybe_update(self) -> Any: ...
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray: ...
+
+    def seed_eval(self, seed: int) -> None: ...
+
+    def save(self, path: str | Path) -> Any: ...
 
 
 class ScriptedMember:
-    """A scripted policy behind the Learner calls the loop makes (it never trains)."""
+    """A scripted policy behind the Learner calls the loop makes (it never trains). ``eval_seed`` maps an
+    evaluation seed to the generator seed the policy restarts from in :meth:`seed_eval`."""
 
     algo = "scripted"
 
-    def __init__(self, name: str, policy: Any, observation_space: spaces.Space[Any], action_space: spaces.Space[Any]):
+    def __init__(
+        self,
+        name: str,
+        policy: Any,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        eval_seed: Callable[[int], int] | None = None,
+    ):
         self.name = name
         self.policy = policy
         self.observation_space = observation_space
@@ -63,6 +107,8 @@ class ScriptedMember:
         self.agent_steps = 0
         self.n_updates = 0
         self._k = 0
+        self._eval_seed = eval_seed
+        self._eval_policy: Any = None
 
     def act(self, obs_rows: np.ndarray, stream_ids: np.ndarray) -> np.ndarray:
         self._k = len(obs_rows)
@@ -75,7 +121,15 @@ class ScriptedMember:
         return None
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        return np.asarray(self.policy.act(np.asarray(obs)))
+        policy = self.policy if self._eval_policy is None else self._eval_policy
+        return np.asarray(policy.act(np.asarray(obs)))
+
+    def seed_eval(self, seed: int) -> None:
+        """Give ``predict`` its own copy of the policy with a generator seeded from ``seed`` (the training
+        generator ``act`` draws from is left where it was)."""
+        if self._eval_seed is not None:
+            self._eval_policy = copy.copy(self.policy)
+            self._eval_policy.rng = np.random.default_rng(self._eval_seed(seed))
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps({"scripted": self.name}) + "\n")
@@ -109,13 +163,16 @@ class Member:
 
     name: str
     algo: str
-    policy: Any
+    policy: Policy
     trained: bool
     slots: list[int] = field(default_factory=list)
 
 
 @dataclass
 class Team:
+    """The members of a method and the slots they play: the one team model of training (every pool member),
+    evaluation and cross-play (a run's target policies, loaded by ``rpt_cli.evaluate.load_team``)."""
+
     method: str
     slots: list[str]
     members: list[Member]
@@ -123,10 +180,38 @@ class Team:
     """Per slot: the member ids it may draw from."""
     targets: list[int]
     """Per slot: the member id of the slot's target policy (evaluated in self-play and ZSC)."""
+    label: str = ""
+    """How results name the team: the method (``ippo``, ``scripted:greedy``...) unless set."""
+    env: Any = None
+    """The :class:`rpt_cli.vecenv.EnvSpec` the team plays (None where it is not known)."""
+    run: Path | None = None
+    """The run folder the team was trained in or loaded from."""
+    run_seed: int | None = None
+    checkpoint: str | None = None
+    """The checkpoint the policies were loaded from (None: the run's final policies)."""
+
+    def __post_init__(self) -> None:
+        if not self.label:
+            self.label = self.method
 
     @property
     def trained_members(self) -> list[Member]:
         return [m for m in self.members if m.trained]
+
+    def target(self, k: int) -> Member:
+        """Slot ``k``'s target member."""
+        return self.members[self.targets[k]]
+
+    @property
+    def target_agent_steps(self) -> int | None:
+        """Agent steps of slot 0's target policy, per slot it plays (the x axis of the paper's Figures 2-3:
+        IPPO's and shared PPO's equal the env steps, RPT's are about a third of them); None when scripted."""
+        first = self.targets[0]
+        member = self.members[first]
+        if not member.trained:
+            return None
+        plays = sum(1 for t in self.targets if t == first)
+        return int(member.policy.agent_steps) // plays
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -136,6 +221,30 @@ class Team:
             "pools": [[self.members[i].name for i in pool] for pool in self.pools],
             "targets": [self.members[i].name for i in self.targets],
         }
+
+
+def scripted_member(
+    name: str,
+    slot: str,
+    k: int,
+    observation_space: spaces.Space[Any],
+    action_space: spaces.Space[Any],
+    scenario: ScenarioConfig | None,
+    seed: int,
+) -> ScriptedMember:
+    """Scripted policy ``name`` for slot ``k``: a HeMAC policy where there is a scenario, else ``random``.
+    Training draws from ``scripted_seed(seed, k)``; an evaluation seeded ``s`` restarts from the seed every
+    scripted team of that evaluation uses (HeMAC: ``scripted_slot_seed(s, role, index)``, as the scripted
+    baselines are seeded)."""
+    if scenario is not None:
+        role = slot_role(slot)
+        index = int(slot.rsplit("_", 1)[1])
+        pol: Any = make_scripted(name, role, scenario, action_space, seed=scripted_seed(seed, k), slot_index=index)
+        return ScriptedMember(name, pol, observation_space, action_space, lambda s: scripted_slot_seed(s, role, index))
+    if name != "random":
+        raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
+    pol = RandomPolicy(action_space, scripted_seed(seed, k))
+    return ScriptedMember(name, pol, observation_space, action_space, lambda s: scripted_seed(s, k))
 
 
 def build_team(
@@ -194,21 +303,11 @@ def build_team(
     elif method.startswith("scripted:"):
         name = method.split(":", 1)[1]
         for k, slot in enumerate(slots):
-            if scenario is not None:
-                role = slot_role(slot)
-                index = int(slot.rsplit("_", 1)[1])
-                pol: Any = make_scripted(
-                    name, role, scenario, action_spaces[k], seed=scripted_seed(seed, k), slot_index=index
-                )
-            elif name == "random":
-                pol = RandomPolicy(action_spaces[k], scripted_seed(seed, k))
-            else:
-                raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
             members.append(
                 Member(
                     f"{name}_{slot}",
                     "scripted",
-                    ScriptedMember(name, pol, observation_spaces[k], action_spaces[k]),
+                    scripted_member(name, slot, k, observation_spaces[k], action_spaces[k], scenario, seed),
                     False,
                 )
             )

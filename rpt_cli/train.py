@@ -30,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -43,8 +43,8 @@ from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.seeding import SCHEME, rotation_seed
-from rpt_cli.team import Team, build_team, check_method, copies_for_horizon, pool_size
-from rpt_cli.vecenv import HeMACVecEnv, ParallelVecEnv, VecMultiAgentEnv, load_factory
+from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
+from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory
 
 EPISODE_COLUMNS_DOC = """\
 episode            index of the episode in the run, in the order episodes finished
@@ -68,17 +68,22 @@ class TrainResult:
     seconds: float
 
 
-def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, Any]:
-    """The vectorised env of a config, and its HeMAC scenario (None for --env)."""
+def env_spec(cfg: TrainConfig) -> EnvSpec:
+    """The game of a config: its HeMAC scenario with overrides, or its --env factory."""
     if cfg.env:
-        factory = load_factory(cfg.env)
-        return ParallelVecEnv(factory, cfg.num_envs), None
+        load_factory(cfg.env)  # a bad --env is refused before anything is made
+        return EnvSpec(factory=cfg.env)
     try:
         scenario = make_config(cfg.scenario, **cfg.scenario_overrides)
     except ScenarioError as exc:
         raise RptError(str(exc)) from None
-    vec: VecMultiAgentEnv = HeMACVecEnv(scenario, cfg.num_envs)
-    return vec, scenario
+    return EnvSpec(scenario=scenario, overrides=cfg.scenario_overrides)
+
+
+def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, EnvSpec]:
+    """The vectorised env of a config, and its game."""
+    spec = env_spec(cfg)
+    return spec.make(cfg.num_envs), spec
 
 
 def resolve_device(device: str) -> str:
@@ -231,50 +236,30 @@ class TrainingEvaluator:
     episode seeds every time. It reads the learners through ``predict`` with their own evaluation generators,
     so training draws exactly what it would without it."""
 
-    def __init__(self, cfg: TrainConfig, team: Team, scenario: Any) -> None:
-        from rpt_cli.evaluate import check_partner, load_team, scripted_team
+    def __init__(self, cfg: TrainConfig, team: Team) -> None:
+        from rpt_cli.evaluate import check_partner, load_team, scripted_team, train_command
 
-        if scenario is None:
-            raise RptError("periodic evaluation with eval_partner needs a HeMAC scenario; drop it with --env")
-        self.cfg, self.team, self.scenario = cfg, team, scenario
-        self.partner = None
+        self.cfg, self.team = cfg, team
+        self.partner: Team | None = None
         spec = cfg.eval_partner
         if spec:
             if spec.startswith("scripted:"):
-                self.partner = scripted_team(spec.split(":", 1)[1], scenario)
+                self.partner = scripted_team(spec.split(":", 1)[1], team.env)
             else:
                 path = Path(spec)
                 if not (path / "DONE").exists():
                     raise RptError(
-                        f"eval_partner {path} is not a finished run; train it first, e.g. rpt train --method ddqn "
-                        f"--scenario {scenario.name} --out {path}"
+                        f"eval_partner {path} is not a finished run; train it first, e.g. "
+                        f"{train_command('ddqn', team, 0, path)}"
                     )
                 self.partner = load_team(path)
-            check_partner(self.live(), self.partner)
-
-    def live(self) -> Any:
-        from rpt_cli.evaluate import TeamPolicies
-
-        targets = []
-        for i in self.team.targets:
-            m = self.team.members[i]
-            targets.append(m.policy if m.trained else m.policy.name)
-        return TeamPolicies(
-            label=self.cfg.method,
-            method=self.cfg.method,
-            scenario=self.scenario,
-            slots=list(self.team.slots),
-            targets=targets,
-            run=self.cfg.out,
-            run_seed=self.cfg.seed,
-            scenario_overrides=self.cfg.scenario_overrides,
-        )
+            check_partner(team, self.partner)
 
     def evaluate(self, env_steps: int) -> list[list[Any]]:
         from rpt_cli.evaluate import curve_row, selfplay, zsc
 
         cfg = self.cfg
-        team = self.live()
+        team = self.team
         frames = [("selfplay", "", selfplay(team, cfg.eval_episodes, cfg.eval_seed, cfg.eval_deterministic))]
         if self.partner is not None:
             df = zsc(team, self.partner, cfg.eval_episodes, cfg.eval_seed, cfg.eval_deterministic)
@@ -301,7 +286,7 @@ def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
         shutil.rmtree(tmp)
     save_team(team, tmp)
     state = loop.get_state()
-    state["scripted"] = {m.name: m.policy.get_state() for m in team.members if not m.trained}
+    state["scripted"] = {m.name: cast(ScriptedMember, m.policy).get_state() for m in team.members if not m.trained}
     with open(tmp / LOOP_STATE, "wb") as f:
         pickle.dump(state, f)
         f.flush()
@@ -328,7 +313,7 @@ def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, p
             if m.trained:
                 m.policy = load(ckpt / f"{m.name}.zip", device=device)
             else:
-                m.policy.set_state(state["scripted"][m.name])
+                cast(ScriptedMember, m.policy).set_state(state["scripted"][m.name])
         loop.set_state(state)
     except (OSError, EOFError, pickle.UnpicklingError, KeyError, ValueError) as exc:
         raise RptError(
@@ -360,12 +345,7 @@ def _truncate_csv(path: Path, rows: int) -> None:
 
 def env_slots(cfg: TrainConfig) -> list[str]:
     """The agent slots of the config's env (HeMAC scenario or --env factory), without stepping it."""
-    if cfg.env:
-        return list(load_factory(cfg.env)().possible_agents)
-    try:
-        return list(make_config(cfg.scenario, **cfg.scenario_overrides).agents)
-    except ScenarioError as exc:
-        raise RptError(str(exc)) from None
+    return env_spec(cfg).slots
 
 
 def resolve_copies(cfg: TrainConfig) -> TrainConfig:
@@ -399,7 +379,7 @@ def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainR
     # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads). Set before any learner
     # exists: the orthogonal weight initialisation's last bits depend on the thread count.
     torch.set_num_threads(cfg.torch_threads)
-    env, scenario = make_vec_env(cfg)
+    env, spec = make_vec_env(cfg)
     device = resolve_device(cfg.device)
     processes = cfg.learner_processes
     if processes < 0:
@@ -409,12 +389,12 @@ def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainR
         from rpt_cli.learners.remote import LearnerPool
 
         with LearnerPool(processes, cfg.torch_threads) as pool:
-            return _train(cfg, env, scenario, device, command, progress, pool)
-    return _train(cfg, env, scenario, device, command, progress, None)
+            return _train(cfg, env, spec, device, command, progress, pool)
+    return _train(cfg, env, spec, device, command, progress, None)
 
 
 def _train(
-    cfg: TrainConfig, env: VecMultiAgentEnv, scenario: Any, device: str, command: str | None, progress: bool, pool: Any
+    cfg: TrainConfig, env: VecMultiAgentEnv, spec: EnvSpec, device: str, command: str | None, progress: bool, pool: Any
 ) -> TrainResult:
     out = cfg.out
     team = build_team(
@@ -425,11 +405,11 @@ def _train(
         seed=cfg.seed,
         hparams=cfg.hparams,
         device=device,
-        scenario=scenario,
+        scenario=spec.scenario,
         learner_pool=pool,
     )
-    # Periodic evaluation plays HeMAC episodes; runs on --env skip it unless a partner asks for it (an error).
-    evaluator = TrainingEvaluator(cfg, team, scenario) if cfg.eval_every and (scenario or cfg.eval_partner) else None
+    team.env, team.run, team.run_seed = spec, out, cfg.seed
+    evaluator = TrainingEvaluator(cfg, team) if cfg.eval_every else None
     if not cfg.resume:
         prepare_run_folder(out, cfg.force)
         (out / "config.toml").write_text(config_to_toml(cfg))
@@ -539,7 +519,11 @@ def _train(
         "agent_steps": {m.name: int(m.policy.agent_steps) for m in team.trained_members},
         "updates": {m.name: int(m.policy.n_updates) for m in team.trained_members},
         # The rollout horizon each on-policy learner had (consecutive own steps per stream between update cuts).
-        "horizon": {m.name: m.policy.horizon_stats for m in team.trained_members if m.policy.algo in ("ppo", "a2c")},
+        "horizon": {
+            m.name: getattr(m.policy, "horizon_stats", None)
+            for m in team.trained_members
+            if m.policy.algo in ("ppo", "a2c")
+        },
         "num_envs": cfg.num_envs,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -59,6 +59,8 @@ class VecMultiAgentEnv(Protocol):
 
     def reset(self, seed: int) -> list[np.ndarray]: ...
 
+    def reset_copies(self, seeds: Sequence[int | None]) -> list[np.ndarray]: ...
+
     def step(self, actions: list[np.ndarray]) -> VecStep: ...
 
 
@@ -101,6 +103,13 @@ class HeMACVecEnv:
     def reset(self, seed: int) -> list[np.ndarray]:
         """Start every copy on its own stream of the run's seed tree (``rpt_cli.seeding``)."""
         oo, od = self.core.reset(seeds=env_copy_seeds(seed, self.num_envs))
+        return [o.copy() for o in self._split(oo, od)]
+
+    def reset_copies(self, seeds: Sequence[int | None]) -> list[np.ndarray]:
+        """Start a new episode on seed ``seeds[i]`` in every copy ``i`` given one (an evaluation's episode
+        seeds); the others go on. Returns every copy's current observations."""
+        mask = np.array([s is not None for s in seeds], bool)
+        oo, od = self.core.reset(seeds=list(seeds), mask=mask)
         return [o.copy() for o in self._split(oo, od)]
 
     def step(self, actions: list[np.ndarray]) -> VecStep:
@@ -192,6 +201,16 @@ class ParallelVecEnv:
         self.active = np.array([[a in env.agents for a in self.slots] for env in self.envs], bool)
         return self._rows(self._last)
 
+    def reset_copies(self, seeds: Sequence[int | None]) -> list[np.ndarray]:
+        """Reset every copy ``i`` given a seed with ``reset(seed=seeds[i])``; the others go on. Returns every
+        copy's current observations."""
+        for i, s in enumerate(seeds):
+            if s is not None:
+                obs, _ = self.envs[i].reset(seed=int(s))
+                self._last[i] = dict(obs)
+                self.active[i] = [a in self.envs[i].agents for a in self.slots]
+        return self._rows(self._last)
+
     def step(self, actions: list[np.ndarray]) -> VecStep:
         n = self.num_envs
         ns = len(self.slots)
@@ -235,3 +254,86 @@ class ParallelVecEnv:
 def _scalar(a: npt.NDArray[Any]) -> Any:
     arr = np.asarray(a)
     return int(arr) if arr.ndim == 0 and arr.dtype.kind in "iu" else arr
+
+
+class EnvSpec:
+    """What a run plays: a HeMAC scenario (with the overrides it was made with) or a PettingZoo ParallelEnv
+    factory given as ``--env module:factory``. Two specs are equal when they make the same game: the same scenario
+    and overrides, or the same factory with the same slots and spaces."""
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | None = None,
+        factory: str | None = None,
+        overrides: dict[str, Any] | None = None,
+    ) -> None:
+        if (scenario is None) == (factory is None):
+            raise ValueError("an EnvSpec names a HeMAC scenario or an --env factory, not both or neither")
+        self.scenario = scenario
+        self.factory = factory
+        self.overrides = dict(overrides or {})
+        self._probe: tuple[list[str], list[spaces.Space[Any]], list[spaces.Space[Any]]] | None = None
+
+    @property
+    def is_hemac(self) -> bool:
+        return self.scenario is not None
+
+    @property
+    def name(self) -> str:
+        """The scenario preset's name, or the factory string."""
+        return self.scenario.name if self.scenario is not None else str(self.factory)
+
+    def describe(self) -> str:
+        """How error messages name the game: 'scenario X [with overrides {...}]' or '--env module:factory'."""
+        if self.scenario is None:
+            return f"--env {self.factory}"
+        extra = f" with overrides {self.overrides}" if self.overrides else ""
+        return f"scenario {self.scenario.name}{extra}"
+
+    def _spaces(self) -> tuple[list[str], list[spaces.Space[Any]], list[spaces.Space[Any]]]:
+        if self._probe is None:
+            if self.scenario is not None:
+                vec = HeMACVecEnv(self.scenario, 1)
+                self._probe = (vec.slots, vec.observation_spaces, vec.action_spaces)
+            else:
+                env = load_factory(str(self.factory))()
+                agents = list(env.possible_agents)
+                self._probe = (
+                    agents,
+                    [env.observation_space(a) for a in agents],
+                    [env.action_space(a) for a in agents],
+                )
+                close = getattr(env, "close", None)
+                if callable(close):
+                    close()
+        return self._probe
+
+    @property
+    def slots(self) -> list[str]:
+        return list(self._spaces()[0])
+
+    @property
+    def observation_spaces(self) -> list[spaces.Space[Any]]:
+        return list(self._spaces()[1])
+
+    @property
+    def action_spaces(self) -> list[spaces.Space[Any]]:
+        return list(self._spaces()[2])
+
+    def make(self, num_envs: int) -> VecMultiAgentEnv:
+        """``num_envs`` copies of the game behind the rollout loop's interface."""
+        if self.scenario is not None:
+            return HeMACVecEnv(self.scenario, num_envs)
+        return ParallelVecEnv(load_factory(str(self.factory)), num_envs)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, EnvSpec):
+            return NotImplemented
+        if self.scenario is not None or other.scenario is not None:
+            return self.scenario == other.scenario
+        return self.factory == other.factory and self._spaces() == other._spaces()
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"EnvSpec({self.describe()})"

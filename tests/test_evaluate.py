@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles.hemac_episodes import run_team_episodes
 
 from envs.hemac.config import make_config
-from envs.hemac.episodes import run_scripted_episodes, run_team_episodes
+from envs.hemac.core import end_reason_name
+from envs.hemac.episodes import scripted_slot
 from rpt_cli.config import load_train_config
 from rpt_cli.crossplay import run_crossplay
 from rpt_cli.errors import RptError
@@ -25,9 +27,73 @@ from rpt_cli.evaluate import (
     zsc,
     zsc_swaps,
 )
+from rpt_cli.team import Team
 from rpt_cli.train import run
+from rpt_cli.vecenv import EnvSpec, slot_role
 
 SCENARIO = make_config("simple_fleet_2q2o")
+ENV = EnvSpec(scenario=SCENARIO)
+
+
+class _Greedy:
+    """A learner's most likely actions as an actor of the oracle runner."""
+
+    def __init__(self, policy: object) -> None:
+        self.policy = policy
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.policy.predict(obs, deterministic=True))  # type: ignore[attr-defined]
+
+
+def _oracle_actors(team: Team, seed: int) -> list[object]:
+    """One actor per slot for the oracle runner, seeded as evaluation seeds them (scripted policies from the
+    scripted baselines' seeds)."""
+    out: list[object] = []
+    for k, slot in enumerate(team.slots):
+        m = team.target(k)
+        if m.trained:
+            out.append(_Greedy(m.policy))
+        else:
+            name = m.policy.policy.name  # type: ignore[attr-defined]
+            out.append(scripted_slot(SCENARIO, name, slot_role(slot), int(slot.rsplit("_", 1)[1]), seed))
+    return out
+
+
+def _oracle(host: Team, guest: Team | None, choice: np.ndarray, seeds: list[int], seed: int) -> object:
+    own = _oracle_actors(host, seed)
+    slot_actors = [[a] for a in own] if guest is None else [[a, b] for a, b in zip(own, _oracle_actors(guest, 0),
+                                                                                  strict=True)]  # fmt: skip
+    return run_team_episodes(SCENARIO, slot_actors, None if guest is None else choice, seeds, num_envs=64)
+
+
+def _same_episodes(df: object, ref: object) -> None:
+    assert np.array_equal(df["team_return"].to_numpy(), np.round(ref.team_return, 6))  # type: ignore[index, attr-defined]
+    assert np.array_equal(df["length"].to_numpy(), ref.length)  # type: ignore[index, attr-defined]
+    assert np.array_equal(df["captures"].to_numpy(), ref.captures)  # type: ignore[index, attr-defined]
+    assert list(df["end_reason"]) == [end_reason_name(int(r)) for r in ref.end_reason]  # type: ignore[index, attr-defined]
+    for k, slot in enumerate(SCENARIO.agents):
+        assert np.array_equal(df[f"return_{slot}"].to_numpy(), np.round(ref.slot_returns[:, k], 6))  # type: ignore[index, attr-defined]
+
+
+def test_the_one_loop_equals_the_old_episode_runner(runs: dict[str, Path]) -> None:
+    """Self-play, ZSC and cross-play played through the rollout loop equal, episode for episode, the HeMAC episode
+    runner evaluation used before (``tests/oracles``), with deterministic policies on fixed seeds. 70 episodes on
+    64 copies: copies finish, restart on the next seed and go idle in between."""
+    ippo, shared, ddqn, ippo1 = (load_team(runs[k]) for k in ("ippo", "shared", "ddqn", "ippo1"))
+    seeds = list(range(100, 170))
+    for team in (ippo, shared, ddqn, scripted_team("greedy", ENV)):
+        df = selfplay(team, 70, seed=100, deterministic=True)
+        _same_episodes(df, _oracle(team, None, np.zeros((70, 4), np.int64), seeds, 100))
+    for team in (ippo, shared, scripted_team("greedy", ENV)):
+        df = zsc(team, ddqn, 70, seed=100, deterministic=True)
+        choice = np.zeros((70, 4), np.int64)
+        choice[np.arange(70), [SCENARIO.agents.index(s) for s in df["swapped_slot"]]] = 1
+        _same_episodes(df, _oracle(team, ddqn, choice, seeds, 100))
+    df = crossplay_pair(ippo, ippo1, 20, seed=7, deterministic=True)
+    choice = np.zeros((80, 4), np.int64)
+    for k in range(4):
+        choice[20 * k : 20 * (k + 1), k] = 1
+    _same_episodes(df, _oracle(ippo, ippo1, choice, list(range(7, 27)) * 4, 7))
 
 
 def _train(root: Path, method: str, seed: int = 0, timesteps: int = 600, **kw: object) -> Path:
@@ -70,20 +136,24 @@ def test_results_do_not_depend_on_batching(runs: dict[str, Path]) -> None:
     assert one.equals(many)
 
 
-def test_scripted_team_matches_the_baseline_runner() -> None:
-    for name in ("random", "brake-circle", "greedy"):
-        got = selfplay(scripted_team(name, SCENARIO), 7, seed=20)
-        ref = run_scripted_episodes(SCENARIO, name, 7, seed=20)
-        assert np.allclose(got["team_return"], ref.team_return, atol=1e-6), name
-        assert np.array_equal(got["length"], ref.length), name
-        # The per-slot returns add up to the team return.
-        slot_sum = got[[f"return_{s}" for s in SCENARIO.agents]].sum(axis=1)
-        assert np.allclose(slot_sum, got["team_return"], atol=1e-4)
+def test_scripted_team_matches_the_oracle_runner() -> None:
+    """Deterministic scripted teams equal the old runner episode for episode; a random team is repeatable, and its
+    per-slot returns add up to the team return. (A random team draws differently from the old runner: the loop
+    asks a policy for the rows of running episodes only, the old runner for every copy's row.)"""
+    for name in ("brake-circle", "greedy"):
+        team = scripted_team(name, ENV)
+        _same_episodes(
+            selfplay(team, 7, seed=20), _oracle(team, None, np.zeros((7, 4), np.int64), list(range(20, 27)), 20)
+        )
+    got = selfplay(scripted_team("random", ENV), 30, seed=20, num_envs=8)
+    assert got.equals(selfplay(scripted_team("random", ENV), 30, seed=20, num_envs=8))
+    slot_sum = got[[f"return_{s}" for s in SCENARIO.agents]].sum(axis=1)
+    assert np.allclose(slot_sum, got["team_return"], atol=1e-4)
 
 
 def test_every_method_meets_the_same_episodes(runs: dict[str, Path]) -> None:
     frames = [selfplay(load_team(runs[k]), 8, seed=5) for k in ("ippo", "ddqn", "shared")]
-    frames.append(selfplay(scripted_team("greedy", SCENARIO), 8, seed=5))
+    frames.append(selfplay(scripted_team("greedy", ENV), 8, seed=5))
     for df in frames:
         assert list(df["episode_seed"]) == list(range(5, 13))
     partner = load_team(runs["ddqn"])
@@ -94,10 +164,10 @@ def test_every_method_meets_the_same_episodes(runs: dict[str, Path]) -> None:
 def test_zsc_swaps_exactly_the_recorded_slot() -> None:
     """Oracle: each ZSC episode equals that one episode played with only the recorded slot taken by the partner
     (deterministic scripted policies, so any extra or missing swap changes the result)."""
-    host, guest = scripted_team("brake-circle", SCENARIO), scripted_team("greedy", SCENARIO)
+    host, guest = scripted_team("brake-circle", ENV), scripted_team("greedy", ENV)
     df = zsc(host, guest, 24, seed=40)
     assert set(df["swapped_slot"]) == set(SCENARIO.agents)  # all four slots occur in 24 episodes
-    own, theirs = host.actors(True, 0), guest.actors(True, 0)
+    own, theirs = _oracle_actors(host, 0), _oracle_actors(guest, 0)
     for row in df.itertuples():
         k = SCENARIO.agents.index(row.swapped_slot)
         choice = np.zeros((1, SCENARIO.n_agents), np.int64)
@@ -111,16 +181,17 @@ def test_zsc_swaps_exactly_the_recorded_slot() -> None:
 
 
 def test_swap_draws() -> None:
-    s = zsc_swaps(0, 4000, swap_candidates(SCENARIO, "all"))
+    team = scripted_team("random", ENV)
+    s = zsc_swaps(0, 4000, swap_candidates(team, "all"))
     counts = np.bincount(s, minlength=4)
     assert counts.min() > 900  # uniform over the 4 slots
     assert np.array_equal(s, zsc_swaps(0, 4000, [0, 1, 2, 3]))
     assert not np.array_equal(s, zsc_swaps(1, 4000, [0, 1, 2, 3]))
-    drones = zsc_swaps(0, 200, swap_candidates(SCENARIO, "drones"))
+    drones = zsc_swaps(0, 200, swap_candidates(team, "drones"))
     assert set(drones) == {2, 3}  # agent order: observer_0, observer_1, drone_0, drone_1
-    assert set(zsc_swaps(0, 200, swap_candidates(SCENARIO, "observers"))) == {0, 1}
+    assert set(zsc_swaps(0, 200, swap_candidates(team, "observers"))) == {0, 1}
     with pytest.raises(RptError, match="did you mean 'drones'"):
-        swap_candidates(SCENARIO, "drone")
+        swap_candidates(team, "drone")
 
 
 def test_zsc_slots_option(runs: dict[str, Path]) -> None:

@@ -126,9 +126,26 @@ def test_non_finite_env_output_stops_training(what: str, tmp_path: Path) -> None
     env_file = tmp_path / "nan_env.py"
     env_file.write_text(NAN_ENV.format(what=what, after=40))
     out = tmp_path / "run"
-    cfg = load_train_config(None, {"env": f"{env_file}:make", "timesteps": 200, "num_envs": 2, "out": out})
+    # No periodic evaluation: its rollout would meet the NaN first (tested below).
+    cfg = load_train_config(
+        None, {"env": f"{env_file}:make", "timesteps": 200, "num_envs": 2, "out": out, "eval_every": 0}
+    )
     sys.path.insert(0, str(ROOT))
     with pytest.raises(RptError, match=rf"non-finite \(NaN/inf\) {what} for (drone_0|observer_1) at env step 80"):
+        run(cfg, progress=False)
+    assert not (out / "DONE").exists()
+
+
+def test_non_finite_env_output_stops_an_evaluation(tmp_path: Path) -> None:
+    """Evaluation plays through the same loop, with the same check: the periodic evaluation at step 0 meets it."""
+    env_file = tmp_path / "nan_env.py"
+    env_file.write_text(NAN_ENV.format(what="reward", after=40))
+    out = tmp_path / "run"
+    cfg = load_train_config(
+        None, {"env": f"{env_file}:make", "timesteps": 200, "num_envs": 2, "out": out, "eval_every": 100}
+    )
+    sys.path.insert(0, str(ROOT))
+    with pytest.raises(RptError, match=r"non-finite \(NaN/inf\) reward for \w+ at env step [\d,]+ of an? evaluation"):
         run(cfg, progress=False)
     assert not (out / "DONE").exists()
 

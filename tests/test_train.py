@@ -160,7 +160,7 @@ def test_periodic_evaluation_leaves_training_unchanged(tmp_path: Path) -> None:
 def test_periodic_evaluation_errors(tmp_path: Path) -> None:
     with pytest.raises(RptError, match=r"eval_partner .* is not a finished run"):
         train(tmp_path, "ippo", timesteps=100, eval_every=50, eval_partner=str(tmp_path / "nope"))
-    with pytest.raises(RptError, match="needs a HeMAC scenario"):
+    with pytest.raises(RptError, match="scripted:greedy is HeMAC-specific; use scripted:random with --env"):
         train(tmp_path, "ippo", timesteps=100, name="env", eval_every=50, env="envs.hemac.parallel:parallel_env",
               eval_partner="scripted:greedy")  # fmt: skip
     with pytest.raises(RptError, match="eval_episodes must be a positive integer"):

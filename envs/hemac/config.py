@@ -7,10 +7,11 @@ A bad value is refused with a :class:`ScenarioError` whose message names the fie
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any
+
+from rpt_cli.errors import did_you_mean
 
 Point = tuple[float, float]
 
@@ -266,9 +267,8 @@ def check_fields(values: dict[str, Any]) -> None:
     """Refuse unknown field names with a close-match suggestion."""
     for key in values:
         if key not in _FIELDS:
-            near = difflib.get_close_matches(key, sorted(_FIELDS), n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise ScenarioError(f"unknown scenario field '{key}'{hint}")
+            known = sorted(_FIELDS)
+            raise ScenarioError(f"unknown scenario field '{key}'; {did_you_mean(key, known)}known: {', '.join(known)}")
 
 
 _SIMPLE = ScenarioConfig()
@@ -291,9 +291,9 @@ def get_preset(name: str) -> ScenarioConfig:
     """The preset called ``name``; an unknown name is refused with the closest match."""
     if name in PRESETS:
         return PRESETS[name]
-    near = difflib.get_close_matches(name, sorted(PRESETS), n=1)
-    hint = f"did you mean '{near[0]}'? " if near else ""
-    raise ScenarioError(f"unknown scenario '{name}'; {hint}choices: {', '.join(sorted(PRESETS))}")
+    raise ScenarioError(
+        f"unknown scenario '{name}'; {did_you_mean(name, sorted(PRESETS))}choices: {', '.join(sorted(PRESETS))}"
+    )
 
 
 def make_config(scenario: str | ScenarioConfig = "simple_fleet_2q2o", **overrides: Any) -> ScenarioConfig:

@@ -15,7 +15,6 @@ seeds 0..199).
 
 from __future__ import annotations
 
-import difflib
 import math
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from envs.hemac.config import ScenarioConfig, polygon_centroid
+from rpt_cli.errors import did_you_mean
 
 SCRIPTED_POLICIES = ("random", "brake-circle", "greedy")
 
@@ -43,8 +43,7 @@ class ScriptedPolicy:
         slot_index: int = 0,
     ) -> None:
         if name not in SCRIPTED_POLICIES:
-            near = difflib.get_close_matches(name, SCRIPTED_POLICIES, n=1)
-            hint = f"did you mean '{near[0]}'? " if near else ""
+            hint = did_you_mean(name, SCRIPTED_POLICIES)
             raise ValueError(f"unknown scripted policy '{name}'; {hint}choices: {', '.join(SCRIPTED_POLICIES)}")
         if role not in ("observer", "drone"):
             raise ValueError(f"role must be 'observer' or 'drone', got {role!r}")

@@ -23,7 +23,6 @@ standardised with a running standard scaler.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -31,7 +30,7 @@ from typing import Any, Literal
 import torch
 from gymnasium import spaces
 
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.base import ALGO_NAMES, Learner, learner_type
 
 EpsilonSchedule = Literal["exponential", "linear"]
@@ -361,9 +360,8 @@ def config_from_dict(config_type: type, data: dict[str, Any]) -> Any:
 def _canonical_algo(algo: str) -> str:
     key = str(algo).strip().lower()
     if key not in ALGO_NAMES:
-        close = difflib.get_close_matches(key, ALGO_NAMES, n=1, cutoff=0.4)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise RptError(f"unknown learner algorithm {algo!r}{hint} (known: {', '.join(ALGO_NAMES)})")
+        hint = did_you_mean(key, ALGO_NAMES, cutoff=0.4)
+        raise RptError(f"unknown learner algorithm {algo!r}; {hint}known: {', '.join(ALGO_NAMES)}")
     return key
 
 
