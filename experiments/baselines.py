@@ -11,8 +11,10 @@ import csv
 import math
 from pathlib import Path
 
-from envs.hemac.episodes import run_scripted_episodes
+from envs.hemac.config import make_config
 from envs.hemac.scripted import SCRIPTED_POLICIES
+from rpt_cli.evaluate import scripted_team, selfplay
+from rpt_cli.vecenv import EnvSpec
 
 
 def main() -> None:
@@ -22,20 +24,22 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None, help="also write the table as CSV")
     args = ap.parse_args()
+    env = EnvSpec(scenario=make_config(args.scenario))
     rows = []
     for name in SCRIPTED_POLICIES:
-        s = run_scripted_episodes(args.scenario, name, args.episodes, seed=args.seed)
-        n = len(s.team_return)
+        df = selfplay(scripted_team(name, env), args.episodes, seed=args.seed)
+        ret = df["team_return"]
+        n = len(df)
         rows.append(
             {
                 "policy": name,
                 "episodes": n,
-                "team_return_mean": round(float(s.team_return.mean()), 2),
-                "team_return_std": round(float(s.team_return.std(ddof=1)), 2),
-                "team_return_sem": round(float(s.team_return.std(ddof=1)) / math.sqrt(n), 2),
-                "length_mean": round(float(s.length.mean()), 1),
-                "captures_mean": round(float(s.captures.mean()), 3),
-                "full_length_fraction": round(float((s.end_reason == 16).mean()), 3),
+                "team_return_mean": round(float(ret.mean()), 2),
+                "team_return_std": round(float(ret.std(ddof=1)), 2),
+                "team_return_sem": round(float(ret.std(ddof=1)) / math.sqrt(n), 2),
+                "length_mean": round(float(df["length"].mean()), 1),
+                "captures_mean": round(float(df["captures"].mean()), 3),
+                "full_length_fraction": round(float((df["end_reason"] == "time_limit").mean()), 3),
             }
         )
     print(f"# {args.scenario}, {args.episodes} episodes, seeds {args.seed}..{args.seed + args.episodes - 1}")

@@ -19,8 +19,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from envs.hemac.episodes import run_scripted_episodes
-from rpt_cli.evaluate import load_team, selfplay
+from envs.hemac.config import make_config
+from rpt_cli.evaluate import load_team, scripted_team, selfplay
+from rpt_cli.vecenv import EnvSpec
 
 
 def paired(diff: np.ndarray, rng: np.random.Generator, n_boot: int = 10_000) -> dict[str, float]:
@@ -43,14 +44,16 @@ def main() -> None:
     curve.to_csv(args.out / "curve.csv", index=False, float_format="%.3f")
 
     base = {
-        name: run_scripted_episodes("simple_fleet_2q2o", name, args.episodes, seed=args.seed)
+        name: selfplay(
+            scripted_team(name, EnvSpec(scenario=make_config("simple_fleet_2q2o"))), args.episodes, args.seed
+        )["team_return"].to_numpy()
         for name in ("random", "brake-circle", "greedy")
     }
     team = load_team(args.run)
     det = selfplay(team, args.episodes, args.seed, deterministic=True)
     sto = selfplay(team, args.episodes, args.seed, deterministic=False)
     rng = np.random.default_rng(0)
-    bc = base["brake-circle"].team_return
+    bc = base["brake-circle"]
     det_r, sto_r = det["team_return"].to_numpy(), sto["team_return"].to_numpy()
     summary = {
         "run": str(args.run),
@@ -64,7 +67,7 @@ def main() -> None:
         "eval_stochastic_std": float(sto.team_return.std(ddof=1)),
         "eval_stochastic_length_mean": float(sto.length.mean()),
         "eval_stochastic_captures_mean": float(sto.captures.mean()),
-        "baselines_mean": {k: float(v.team_return.mean()) for k, v in base.items()},
+        "baselines_mean": {k: float(v.mean()) for k, v in base.items()},
         "deterministic_minus_brake_circle": paired(det_r - bc, rng),
         "stochastic_minus_brake_circle": paired(sto_r - bc, rng),
     }
@@ -76,9 +79,7 @@ def main() -> None:
     ax.plot(df["env_steps"], ma, color="C0", lw=2, label="training team return (200-episode moving average)")
     styles = {"brake-circle": "C3", "greedy": "C2", "random": "C7"}
     for name, stats in base.items():
-        ax.axhline(
-            stats.team_return.mean(), ls="--", color=styles[name], label=f"{name} ({stats.team_return.mean():.0f})"
-        )
+        ax.axhline(stats.mean(), ls="--", color=styles[name], label=f"{name} ({stats.mean():.0f})")
     ax.set_xlabel("env steps")
     ax.set_ylabel("team return")
     ax.set_ylim(-40, 320)

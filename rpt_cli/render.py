@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from envs.hemac.config import ScenarioError, get_preset
-from envs.hemac.episodes import scripted_slot_seed
 from envs.hemac.parallel import parallel_env
 from envs.hemac.render import save_gif
-from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
+from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_seed
 from rpt_cli.errors import RptError
 
 

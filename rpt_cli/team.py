@@ -24,8 +24,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from envs.hemac.config import ScenarioConfig
-from envs.hemac.episodes import scripted_slot_seed
-from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
+from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_seed
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner, make_learner
 from rpt_cli.seeding import member_seed, scripted_seed

@@ -13,7 +13,7 @@ from oracles.hemac_episodes import run_team_episodes
 
 from envs.hemac.config import make_config
 from envs.hemac.core import end_reason_name
-from envs.hemac.episodes import scripted_slot
+from envs.hemac.scripted import scripted_slot
 from rpt_cli.config import load_train_config
 from rpt_cli.crossplay import run_crossplay
 from rpt_cli.errors import RptError

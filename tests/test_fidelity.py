@@ -24,10 +24,10 @@ from typing import NamedTuple
 
 import numpy as np
 import pytest
+from oracles.hemac_episodes import EpisodeStats, run_scripted_episodes
 
 from envs.hemac import HeMACCore, make_config
 from envs.hemac.config import ScenarioConfig
-from envs.hemac.episodes import EpisodeStats, run_scripted_episodes
 
 DRONE_OUT_OF_MAP, DRONE_OUT_OF_AREA, OBSERVER_OUT_OF_MAP, TIME_LIMIT = 1, 2, 8, 16
 #: measured effect of the reference's carry-over on the split of early ends (ours minus emulated reference)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from envs.hemac import PRESETS, HeMACCore, make_config
-from envs.hemac.episodes import run_scripted_episodes
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted
+from rpt_cli.evaluate import scripted_team, selfplay
+from rpt_cli.vecenv import EnvSpec
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
@@ -46,25 +48,26 @@ def test_unknown_policy_is_refused_with_suggestion() -> None:
         make_scripted("gredy", "drone", cfg, HeMACCore(cfg, 1).drone_action_space)
 
 
+def _scripted(name: str, episodes: int, seed: int, num_envs: int = 64) -> pd.DataFrame:
+    """Self-play of a scripted 2q2o team through rpt's evaluation loop."""
+    env = EnvSpec(scenario=make_config("simple_fleet_2q2o"))
+    return selfplay(scripted_team(name, env), episodes, seed=seed, num_envs=num_envs)
+
+
 def test_same_seed_same_episodes() -> None:
-    a = run_scripted_episodes("simple_fleet_2q2o", "random", 20, seed=5, num_envs=7)
-    b = run_scripted_episodes("simple_fleet_2q2o", "random", 20, seed=5, num_envs=7)
-    for x, y in zip(a, b, strict=True):
-        assert np.array_equal(x, y)
+    a = _scripted("random", 20, seed=5, num_envs=7)
+    assert a.equals(_scripted("random", 20, seed=5, num_envs=7))
 
 
 def test_episode_seeds_do_not_depend_on_copy_count() -> None:
     # Episode j is seeded seed + j whatever the number of copies (common random numbers across methods).
-    a = run_scripted_episodes("simple_fleet_2q2o", "brake-circle", 12, seed=9, num_envs=12)
-    b = run_scripted_episodes("simple_fleet_2q2o", "brake-circle", 12, seed=9, num_envs=5)
-    assert np.array_equal(a.team_return, b.team_return)
-    assert np.array_equal(a.length, b.length)
+    a = _scripted("brake-circle", 12, seed=9, num_envs=12)
+    b = _scripted("brake-circle", 12, seed=9, num_envs=5)
+    assert a.equals(b)
 
 
 def test_greedy_beats_brake_circle_and_random() -> None:
     # Paired over the same 100 episodes; greedy ≈ 130, brake-circle ≈ 105, random ≈ −6 at 200 episodes.
-    g = run_scripted_episodes("simple_fleet_2q2o", "greedy", 100, seed=0)
-    b = run_scripted_episodes("simple_fleet_2q2o", "brake-circle", 100, seed=0)
-    r = run_scripted_episodes("simple_fleet_2q2o", "random", 100, seed=0)
-    assert g.team_return.mean() > r.team_return.mean() + 50
-    assert g.captures.mean() > b.captures.mean()
+    g, b, r = (_scripted(name, 100, seed=0) for name in ("greedy", "brake-circle", "random"))
+    assert g["team_return"].mean() > r["team_return"].mean() + 50
+    assert g["captures"].mean() > b["captures"].mean()

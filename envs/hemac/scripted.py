@@ -22,6 +22,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from envs.hemac.config import ScenarioConfig, polygon_centroid
+from envs.hemac.core import action_spaces
 from rpt_cli.errors import did_you_mean
 
 SCRIPTED_POLICIES = ("random", "brake-circle", "greedy")
@@ -157,3 +158,18 @@ def make_scripted(
 ) -> ScriptedPolicy:
     """A scripted policy by name for one role."""
     return ScriptedPolicy(name, role, action_space, config, seed=seed, slot_index=slot_index)
+
+
+def scripted_slot(cfg: ScenarioConfig, name: str, role: str, index: int, seed: int = 0) -> ScriptedPolicy:
+    """The scripted policy ``name`` for the ``index``-th slot of ``role``, with that slot's own generator (the
+    seeding every scripted team uses, so scripted baselines play the same wherever they are built)."""
+    core_obs, core_drn = action_spaces(cfg)
+    space = core_obs if role == "observer" else core_drn
+    return make_scripted(name, role, cfg, space, seed=scripted_slot_seed(seed, role, index), slot_index=index)
+
+
+def scripted_slot_seed(seed: int, role: str, index: int) -> int:
+    """The generator seed of the ``index``-th ``role`` slot of a scripted team seeded ``seed``: a child of
+    ``SeedSequence(seed)`` named by role and index, so no two slots (or seeds) share a stream."""
+    role_code = {"observer": 1, "drone": 2}[role]
+    return int(np.random.SeedSequence(entropy=seed, spawn_key=(role_code, index)).generate_state(1, np.uint32)[0])

@@ -1,6 +1,7 @@
-"""The HeMAC-only episode runner that evaluation used before it played through the rollout loop, kept as the
-oracle the loop is checked against (``tests/test_evaluate.py``): it steps the batched core directly, one actor
-per (slot, choice), with no auto-reset, episode ``j`` on seed ``episode_seeds[j]``."""
+"""The HeMAC-only episode runner that evaluation used before it played through the rollout loop, kept in the
+tests as an oracle: ``tests/test_evaluate.py`` checks the loop against it episode for episode, and the env's
+reference-figure checks (``tests/test_fidelity.py``) use it as a lean scripted-policy runner on the batched core
+(no auto-reset, one actor per (slot, choice), episode ``j`` on seed ``episode_seeds[j]``)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from envs.hemac.config import ScenarioConfig
+from envs.hemac.config import ScenarioConfig, make_config
 from envs.hemac.core import HeMACCore
+from envs.hemac.scripted import ScriptedPolicy, scripted_slot
 
 
 class Actor(Protocol):
@@ -19,11 +21,52 @@ class Actor(Protocol):
 
 
 class EpisodeStats(NamedTuple):
+    """Per-episode results, indexed by episode number; ``end_reason`` is the core's bit mask
+    (``envs.hemac.core.end_reason_name``), ``slot_returns`` (episodes, n_agents) in agent order."""
+
     team_return: np.ndarray
     length: np.ndarray
     captures: np.ndarray
     end_reason: np.ndarray
     slot_returns: np.ndarray
+
+
+def scripted_team(
+    cfg: ScenarioConfig, observer_policy: str, drone_policy: str, seed: int = 0
+) -> tuple[list[ScriptedPolicy], list[ScriptedPolicy]]:
+    """One scripted policy per slot (its own generator per slot)."""
+    obs = [scripted_slot(cfg, observer_policy, "observer", k, seed) for k in range(cfg.n_observers)]
+    drn = [scripted_slot(cfg, drone_policy, "drone", k, seed) for k in range(cfg.n_drones)]
+    return obs, drn
+
+
+def run_scripted_episodes(
+    scenario: str | ScenarioConfig,
+    policy: str | tuple[str, str],
+    episodes: int,
+    seed: int = 0,
+    num_envs: int = 64,
+) -> EpisodeStats:
+    """Play ``episodes`` episodes with a scripted policy (one name, or (observer, drone) names)."""
+    cfg = make_config(scenario) if isinstance(scenario, str) else scenario
+    obs_name, drn_name = (policy, policy) if isinstance(policy, str) else policy
+    observers, drones = scripted_team(cfg, obs_name, drn_name, seed=seed)
+    return run_episodes(cfg, observers, drones, episodes, seed=seed, num_envs=num_envs)
+
+
+def run_episodes(
+    cfg: ScenarioConfig,
+    observers: Sequence[Actor],
+    drones: Sequence[Actor],
+    episodes: int,
+    seed: int = 0,
+    num_envs: int = 64,
+) -> EpisodeStats:
+    """Play ``episodes`` episodes, one actor per slot (scripted or learned), episode ``j`` seeded ``seed + j``."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    slot_actors = [[a] for a in [*observers, *drones]]
+    return run_team_episodes(cfg, slot_actors, None, [seed + j for j in range(episodes)], num_envs=num_envs)
 
 
 def run_team_episodes(
