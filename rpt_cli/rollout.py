@@ -312,7 +312,7 @@ class RolloutLoop:
         """The loop's own state (env copies, running episodes, assignment, scheduler); learners save theirs."""
         get_env_state = getattr(self.env, "get_state", None)
         if get_env_state is None:
-            raise RptError("this env cannot be checkpointed (only HeMAC runs support --resume)")
+            raise RptError(f"{type(self.env).__name__} has no get_state/set_state, so its runs cannot be checkpointed")
         return {
             "env": get_env_state(),
             "env_steps": self.env_steps,

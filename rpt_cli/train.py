@@ -367,8 +367,6 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     if cfg.resume:
         if (out / "DONE").exists():
             raise RptError(f"{out} holds a finished run; nothing to resume")
-        if cfg.env:
-            raise RptError("--resume works for HeMAC runs; runs on --env module:factory cannot be checkpointed")
     elif _holds_run(out) and not cfg.force:
         refuse_existing_run(out)  # before the lock and the team are made: a quick answer
     with RunLock(out):

@@ -166,11 +166,19 @@ class ParallelVecEnv:
     """N copies of any PettingZoo ParallelEnv. An agent that leaves before its copy's episode ends gets its own
     terminated/truncated flag at the step it leaves (``slot_terminated``/``slot_truncated``) and is inactive
     (``active``) until the copy's episode ends (when no agent is left) and the copy resets; its rows keep its last
-    observation meanwhile, and nothing acts or records for it."""
+    observation meanwhile, and nothing acts or records for it.
+
+    Every episode starts from ``reset(seed=...)``: a copy's first from its stream of the run's seed tree, each next
+    one from a seed that copy's own generator draws. A copy's state is then its episode's seed and the actions
+    played since, so :meth:`get_state`/:meth:`set_state` checkpoint any env whose episodes are a function of the
+    reset seed and the actions (restoring replays them and checks that the observations come out the same)."""
 
     def __init__(self, factory: Callable[[], Any], num_envs: int) -> None:
         self.envs = [factory() for _ in range(num_envs)]
         self.num_envs = num_envs
+        self._seed_rngs = [np.random.default_rng(0) for _ in range(num_envs)]
+        self._episode_seed = [0] * num_envs
+        self._played: list[list[dict[str, Any]]] = [[] for _ in range(num_envs)]
         first = self.envs[0]
         self.slots = list(first.possible_agents)
         self.observation_spaces = [first.observation_space(a) for a in self.slots]
@@ -193,12 +201,18 @@ class ParallelVecEnv:
             out.append(rows)
         return out
 
+    def _start(self, i: int, seed: int) -> None:
+        obs, _ = self.envs[i].reset(seed=int(seed))
+        self._last[i] = dict(obs)
+        self._episode_seed[i] = int(seed)
+        self._played[i] = []
+        self.active[i] = [a in self.envs[i].agents for a in self.slots]
+
     def reset(self, seed: int) -> list[np.ndarray]:
         """Start every copy on its own stream of the run's seed tree (``rpt_cli.seeding``)."""
         for i, copy_seed in enumerate(env_copy_seeds(seed, self.num_envs)):
-            obs, _ = self.envs[i].reset(seed=copy_seed)
-            self._last[i] = dict(obs)
-        self.active = np.array([[a in env.agents for a in self.slots] for env in self.envs], bool)
+            self._seed_rngs[i] = np.random.default_rng(copy_seed)
+            self._start(i, copy_seed)
         return self._rows(self._last)
 
     def reset_copies(self, seeds: Sequence[int | None]) -> list[np.ndarray]:
@@ -206,9 +220,39 @@ class ParallelVecEnv:
         copy's current observations."""
         for i, s in enumerate(seeds):
             if s is not None:
-                obs, _ = self.envs[i].reset(seed=int(s))
-                self._last[i] = dict(obs)
-                self.active[i] = [a in self.envs[i].agents for a in self.slots]
+                self._start(i, int(s))
+        return self._rows(self._last)
+
+    def get_state(self) -> dict[str, Any]:
+        """Each copy's episode seed, the actions played since its reset and its seed generator."""
+        return {
+            "episode_seed": list(self._episode_seed),
+            "played": [list(p) for p in self._played],
+            "seed_rngs": [g.bit_generator.state for g in self._seed_rngs],
+            "last": [{a: np.array(o) for a, o in d.items()} for d in self._last],
+        }
+
+    def set_state(self, state: dict[str, Any]) -> list[np.ndarray]:
+        """Replay every copy's episode up to the saved step; refuse an env that does not replay exactly."""
+        for i in range(self.num_envs):
+            self._start(i, int(state["episode_seed"][i]))
+            env = self.envs[i]
+            for act in state["played"][i]:
+                obs, *_ = env.step(act)
+                self._last[i].update(obs)
+            self._played[i] = list(state["played"][i])
+            self.active[i] = [a in env.agents for a in self.slots]
+            self._seed_rngs[i].bit_generator.state = state["seed_rngs"][i]
+            saved = state["last"][i]
+            if set(saved) != set(self._last[i]) or any(
+                not np.array_equal(np.asarray(self._last[i][a]), saved[a]) for a in saved
+            ):
+                raise RptError(
+                    f"--env {type(env).__name__}: replaying copy {i}'s episode from reset(seed="
+                    f"{self._episode_seed[i]}) and its {len(self._played[i])} actions gave other observations than "
+                    "the checkpoint saved; resuming needs an env whose episodes are a function of the reset seed "
+                    "and the actions"
+                )
         return self._rows(self._last)
 
     def step(self, actions: list[np.ndarray]) -> VecStep:
@@ -225,6 +269,7 @@ class ParallelVecEnv:
         for i, env in enumerate(self.envs):
             act = {a: _scalar(actions[k][i]) for k, a in enumerate(self.slots) if a in env.agents}
             obs, rew, te, tr, _ = env.step(act)
+            self._played[i].append({a: v.copy() if isinstance(v, np.ndarray) else v for a, v in act.items()})
             for k, a in enumerate(self.slots):
                 rewards[i, k] = float(rew.get(a, 0.0))
                 if a in act:
@@ -237,8 +282,7 @@ class ParallelVecEnv:
                 term[i] = any(te.values())
                 trunc[i] = not term[i]
                 reasons[i] = "terminated" if term[i] else "truncated"
-                new, _ = env.reset()
-                self._last[i] = dict(new)
+                self._start(i, int(self._seed_rngs[i].integers(2**31)))
             live = set(env.agents)
             active[i] = [a in live for a in self.slots]
         self.active = active

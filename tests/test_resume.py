@@ -104,3 +104,96 @@ def test_resume_errors(tmp_path: Path) -> None:
     assert r.returncode == 2 and "finished run" in r.stderr
     r = rpt("train", "--resume", "--no-progress")
     assert r.returncode == 2 and "--resume needs --out" in r.stderr
+
+
+CONVENTION = f"{Path(__file__).parent / 'convention_env.py'}:make"
+UNSEEDED = """
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+
+class Unseeded(ParallelEnv):
+    metadata = {"name": "unseeded_v0"}
+
+    def __init__(self):
+        self.possible_agents = ["a", "b"]
+        self.agents = []
+
+    def observation_space(self, agent):
+        return spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        self.t = 0
+        return {a: np.random.uniform(-1, 1, 2).astype(np.float32) for a in self.agents}, {a: {} for a in self.agents}
+
+    def step(self, actions):
+        self.t += 1
+        obs = {a: np.random.uniform(-1, 1, 2).astype(np.float32) for a in self.agents}
+        done = self.t >= 50
+        out = obs, {a: 0.0 for a in obs}, {a: False for a in obs}, {a: done for a in obs}, {a: {} for a in obs}
+        if done:
+            self.agents = []
+        return out
+
+
+def make():
+    return Unseeded()
+"""
+
+
+def _cut_back(run: Path, keep: str) -> None:
+    """Make a finished run look killed just after checkpoint ``keep``: later checkpoints, the final policies and
+    the DONE marker gone; episodes.csv and the periodic evaluations left longer than the checkpoint (resume cuts
+    them back)."""
+    import shutil
+
+    for ckpt in (run / "checkpoints").glob("step_*"):
+        if ckpt.name > keep:
+            shutil.rmtree(ckpt)
+    shutil.rmtree(run / "learners")
+    (run / "DONE").unlink()
+    (run / "summary.json").unlink()
+
+
+def test_env_run_resumes_exactly(tmp_path: Path) -> None:
+    """An --env run (a PettingZoo env the tests define) resumed from a checkpoint replays each copy's episode from
+    its reset seed and actions, and ends byte-equal to the uninterrupted run: episodes, periodic evaluations and
+    every learner's parameters."""
+    args = ["--env", CONVENTION, "--method", "rpt", "--timesteps", "900", "--num-envs", "3", "--checkpoint-every",
+            "700", "--eval-every", "600", "--eval-episodes", "5", "--no-progress", "--learner-processes", "0"]  # fmt: skip
+    ref = tmp_path / "ref"
+    r = rpt("train", *args, "--out", str(ref))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "cut"
+    import shutil
+
+    shutil.copytree(ref, out)
+    _cut_back(out, "step_0000000702")
+    assert [p.name for p in (out / "checkpoints").glob("step_*")] == ["step_0000000702"]
+    r = rpt("train", "--resume", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert (out / "episodes.csv").read_bytes() == (ref / "episodes.csv").read_bytes()
+    assert (out / "eval_during_training.csv").read_bytes() == (ref / "eval_during_training.csv").read_bytes()
+    got, want = params(out / "learners"), params(ref / "learners")
+    assert got.keys() == want.keys() and len(got) == 6
+    for name in want:
+        for key, tensor in want[name].items():
+            assert torch.equal(got[name][key], tensor), (name, key)
+
+
+def test_env_that_does_not_replay_is_refused_on_resume(tmp_path: Path) -> None:
+    env_file = tmp_path / "unseeded.py"
+    env_file.write_text(UNSEEDED)
+    out = tmp_path / "run"
+    r = rpt("train", "--env", f"{env_file}:make", "--timesteps", "300", "--num-envs", "2", "--checkpoint-every", "100",
+            "--eval-every", "0", "--no-progress", "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    _cut_back(out, "step_0000000100")
+    r = rpt("train", "--resume", "--out", str(out), "--no-progress")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "resuming needs an env whose episodes are a function of the reset seed and the actions" in r.stderr
