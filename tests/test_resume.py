@@ -164,8 +164,9 @@ def test_env_run_resumes_exactly(tmp_path: Path) -> None:
     """An --env run (a PettingZoo env the tests define) resumed from a checkpoint replays each copy's episode from
     its reset seed and actions, and ends byte-equal to the uninterrupted run: episodes, periodic evaluations and
     every learner's parameters."""
-    args = ["--env", CONVENTION, "--method", "rpt", "--timesteps", "900", "--num-envs", "3", "--checkpoint-every",
-            "700", "--eval-every", "600", "--eval-episodes", "5", "--no-progress", "--learner-processes", "0"]  # fmt: skip
+    args = ["--env", CONVENTION, "--method", "rpt", "--timesteps", "900", "--num-envs", "3",
+            "--checkpoint-every", "700", "--eval-every", "600", "--eval-episodes", "5", "--no-progress",
+            "--learner-processes", "0"]  # fmt: skip
     ref = tmp_path / "ref"
     r = rpt("train", *args, "--out", str(ref))
     assert r.returncode == 0, r.stderr
