@@ -301,11 +301,12 @@ def zsc_cmd(
         write_eval,
         zsc,
     )
+    from rpt_cli.runfolder import RunFolder
 
     d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
     pdet = d.partner_deterministic if partner_deterministic is None else partner_deterministic
     spec, which = partner or d.partner, slots or d.slots
-    team = load_team(run, None if checkpoint == "all" and (run / "DONE").exists() else
+    team = load_team(run, None if checkpoint == "all" and RunFolder(run).finished else
                      "latest" if checkpoint == "all" else checkpoint)  # fmt: skip
     swap_candidates(team, which)
     mate = resolve_partner(spec, team, partner_run, d.partner_seed if partner_seed is None else partner_seed)

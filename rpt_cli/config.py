@@ -11,6 +11,7 @@ from typing import Any
 
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
+from rpt_cli.runfolder import RunFolder, run_name
 
 PAPER_TOML = Path(__file__).resolve().parent.parent / "experiments" / "paper.toml"
 ALGO_SECTIONS: dict[str, type] = {"ppo": PPOConfig, "a2c": A2CConfig, "dqn": DQNConfig, "ddqn": DQNConfig}
@@ -183,7 +184,7 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
         given["horizon"] = 0  # copies given on the command line replace the derived ones
     train.update(given)
     if "out" not in train or train["out"] is None:
-        train["out"] = Path("runs") / f"{train.get('method', 'ippo').replace(':', '-')}_seed{train.get('seed', 0)}"
+        train["out"] = Path("runs") / run_name(str(train.get("method", "ippo")), int(train.get("seed", 0)))
     train["out"] = Path(train["out"])
     try:
         return TrainConfig(**train, hparams=hparams, scenario_overrides=scenario_overrides)
@@ -193,9 +194,9 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
 
 def load_run_config(out: Path) -> TrainConfig:
     """The resolved config a run folder recorded (for --resume); nothing from paper.toml or flags."""
-    path = out / "config.toml"
+    path = RunFolder(out).config
     if not path.is_file():
-        raise RptError(f"{out} holds no run to resume (no config.toml); start one with: rpt train --out {out}")
+        raise RptError(f"{out} holds no run to resume (no {path.name}); start one with: rpt train --out {out}")
     doc = read_toml(path)
     train: dict[str, Any] = {k: (None if v == NONE else v) for k, v in doc.get("train", {}).items()}
     for key in ("out", "force", "resume"):

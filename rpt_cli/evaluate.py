@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import tomllib
 from collections.abc import Sequence
 from importlib import metadata
@@ -31,14 +30,17 @@ from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodePlan, EpisodeRecord, RolloutLoop
+from rpt_cli.runfolder import (
+    RunFolder,
+    checkpoint_steps,
+    eval_stem,
+    normalize_checkpoint,
+    run_name,
+)
 from rpt_cli.seeding import SCHEME, SeedTree
 from rpt_cli.team import Member, Team, build_team, check_method, scripted_member
 from rpt_cli.vecenv import EnvSpec, slot_role
 
-EVAL_DIR = "eval"
-#: A run's checkpoint folders, ``checkpoints/step_<env steps>/``; one is complete once its loop state is written.
-CHECKPOINTS = "checkpoints"
-LOOP_STATE = "loop_state.pkl"
 SLOT_CHOICES = ("all", "drones", "observers")
 #: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
 #: cross-play and the curves. Their ε-greedy behaviour is a training device, not the policy.
@@ -63,9 +65,9 @@ def action_modes(team: Team, deterministic: bool) -> dict[str, str]:
 def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
     """The game a run folder was trained on (a HeMAC scenario with its overrides, or its --env factory) and its
     [train] table."""
-    path = run / "config.toml"
+    path = RunFolder(run).config
     if not path.is_file():
-        raise RptError(f"{run} is not a run folder (no config.toml); make one with: rpt train --out {run}")
+        raise RptError(f"{run} is not a run folder (no {path.name}); make one with: rpt train --out {run}")
     try:
         doc = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -83,28 +85,23 @@ def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
 
 def checkpoint_names(run: Path) -> list[str]:
     """The run's complete checkpoints, oldest first (step numbers are zero-padded, so names sort by step)."""
-    folder = Path(run) / CHECKPOINTS
-    if not folder.is_dir():
-        return []
-    return sorted(p.name for p in folder.glob("step_*") if (p / LOOP_STATE).is_file())
+    return RunFolder(run).checkpoint_names()
 
 
 def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | None]:
     if checkpoint is None:
-        if not (run / "DONE").exists():
+        if not RunFolder(run).finished:
             raise RptError(
                 f"{run} is an unfinished run (no DONE marker); resume it with: rpt train --resume --out {run} "
                 "(or evaluate a checkpoint with --checkpoint latest)"
             )
-        return run / "learners", None
-    folder = run / CHECKPOINTS
+        return RunFolder(run).learners, None
+    folder = RunFolder(run).checkpoints
     done = checkpoint_names(run)
     if not done:
         raise RptError(f"{run} has no complete checkpoint; train with --checkpoint-every N to make them")
     name = done[-1] if checkpoint == "latest" else checkpoint
-    digits = name.removeprefix("step_")
-    if digits.isdigit():
-        name = f"step_{int(digits):010d}"  # "500", "step_500" and "step_0000000500" name one checkpoint
+    name = normalize_checkpoint(name)
     if name not in done:
         raise RptError(
             f"{run} has no checkpoint '{checkpoint}'; {did_you_mean(name, done)}available: {', '.join(done)}"
@@ -118,9 +115,9 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> 
     run = Path(run)
     if not run.is_dir():
         raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
-    team_file = run / "team.json"
+    team_file = RunFolder(run).team
     if not team_file.is_file():
-        raise RptError(f"{run} is not a run folder (no team.json); make one with: rpt train --out {run}")
+        raise RptError(f"{run} is not a run folder (no {team_file.name}); make one with: rpt train --out {run}")
     try:
         doc = json.loads(team_file.read_text())
         slots, names, method = list(doc["slots"]), list(doc["targets"]), str(doc["method"])
@@ -229,9 +226,10 @@ def resolve_partner(
     check_method(spec)
     if partner_run is None:
         base = team.run.parent if team.run is not None else Path("runs")
-        partner_run = base / f"{spec}_seed{partner_seed}"
-    if not (partner_run / "team.json").is_file() or not (partner_run / "DONE").exists():
-        state = "is unfinished" if (partner_run / "team.json").is_file() else "does not exist"
+        partner_run = base / run_name(spec, partner_seed)
+    folder = RunFolder(partner_run)
+    if not folder.team.is_file() or not folder.finished:
+        state = "is unfinished" if folder.team.is_file() else "does not exist"
         raise RptError(
             f"partner run {partner_run} {state}; make it with: {train_command(spec, team, partner_seed, partner_run)}"
         )
@@ -437,9 +435,9 @@ def over_training(
     """Evaluate every checkpoint of a run, and its final policies when it finished, on the same episodes:
     one row per point (the columns of eval_during_training.csv)."""
     names = checkpoint_names(run)
-    points: list[tuple[int, str | None]] = [(int(n.split("_", 1)[1]), n) for n in names]
-    if (Path(run) / "DONE").exists():
-        summary = json.loads((Path(run) / "summary.json").read_text())
+    points: list[tuple[int, str | None]] = [(checkpoint_steps(n), n) for n in names]
+    if RunFolder(run).finished:
+        summary = json.loads(RunFolder(run).summary.read_text())
         final = int(summary["env_steps"])
         points = [p for p in points if p[0] != final] + [(final, None)]
     if not points:
@@ -459,7 +457,7 @@ def over_training(
 
 def default_curve_path(run: Path, condition: str, deterministic: bool, partner: str | None, slots: str) -> Path:
     """``RUN/eval/over_training_<stem>.csv``."""
-    return Path(run) / EVAL_DIR / f"over_training_{eval_stem(condition, deterministic, partner, slots)}.csv"
+    return RunFolder(run).curve_file(eval_stem(condition, deterministic, partner, slots))
 
 
 def write_curve(df: pd.DataFrame, meta: dict[str, Any], csv_path: Path, force: bool = False) -> tuple[Path, Path]:
@@ -470,26 +468,12 @@ def write_curve(df: pd.DataFrame, meta: dict[str, Any], csv_path: Path, force: b
 # ---------------------------------------------------------------------------------------------- output files
 
 
-def label_for(spec: str) -> str:
-    """A file-name-safe tag for a partner or checkpoint ('scripted:greedy' -> 'scripted-greedy')."""
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", spec).strip("-")
-
-
-def eval_stem(condition: str, deterministic: bool, partner: str | None = None, slots: str = "all") -> str:
-    """The name an evaluation's files share: ``selfplay_<mode>`` or ``zsc_<partner>_<slots>_<mode>``."""
-    mode = "deterministic" if deterministic else "stochastic"
-    return f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
-
-
 def default_eval_path(
     team: Team, condition: str, deterministic: bool, partner: str | None = None, slots: str = "all"
 ) -> Path:
     """``RUN/eval/selfplay_<mode>[@checkpoint].csv`` or ``RUN/eval/zsc_<partner>_<slots>_<mode>[@checkpoint].csv``."""
     assert team.run is not None
-    stem = eval_stem(condition, deterministic, partner, slots)
-    if team.checkpoint:
-        stem += f"@{team.checkpoint}"
-    return team.run / EVAL_DIR / f"{stem}.csv"
+    return RunFolder(team.run).eval_file(eval_stem(condition, deterministic, partner, slots), team.checkpoint)
 
 
 def refuse_overwrite(paths: Sequence[Path], force: bool) -> None:

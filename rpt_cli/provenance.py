@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from rpt_cli.errors import RptError
+from rpt_cli.runfolder import RunFolder
 
 #: The repository root (this package's parent).
 ROOT = Path(__file__).resolve().parent.parent
@@ -115,7 +116,7 @@ def _sidecars(folder: Path) -> list[dict[str, Any]]:
 
 
 def _run_entry(run: Path) -> dict[str, Any]:
-    versions = _read_json(run / "versions.json")
+    versions = _read_json(RunFolder(run).versions)
     if versions is None:
         raise RptError(f"{run} has no readable versions.json; is it a run folder (made by rpt train)?")
     return {

@@ -61,7 +61,6 @@ import pandas as pd
 from rpt_cli.crossplay import markdown_table
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
-    EVAL_DIR,
     load_team,
     read_eval,
     refuse_overwrite,
@@ -73,6 +72,7 @@ from rpt_cli.evaluate import (
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.provenance import write_provenance
+from rpt_cli.runfolder import RunFolder
 from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec
 
@@ -151,14 +151,15 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
     for run in map(Path, runs):
         if not run.is_dir():
             raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
-        if not (run / "team.json").is_file():
-            raise RptError(f"{run} is not a run folder (no team.json); make one with: rpt train --out {run}")
+        rf = RunFolder(run)
+        if not rf.team.is_file():
+            raise RptError(f"{run} is not a run folder (no {rf.team.name}); make one with: rpt train --out {run}")
         env, train = run_env(run)
-        team = json.loads((run / "team.json").read_text())
-        summary_file = run / "summary.json"
+        team = json.loads(rf.team.read_text())
+        summary_file = rf.summary
         summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
         info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), env, train, summary)
-        folder = run / EVAL_DIR
+        folder = rf.eval_dir
         for csv_path in sorted(folder.glob("*.csv")) if folder.is_dir() else []:
             json_path = csv_path.with_suffix(".json")
             if not json_path.is_file():
@@ -468,8 +469,8 @@ def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray
     """method -> per seed (x = target-policy agent steps per slot, y = team return) from episodes.csv."""
     curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for info in sorted(infos, key=lambda i: (_method_key(i.label), i.seed)):
-        path = info.path / "episodes.csv"
-        team = json.loads((info.path / "team.json").read_text())
+        path = RunFolder(info.path).episodes
+        team = json.loads(RunFolder(info.path).team.read_text())
         first = team["targets"][0]
         col = f"agent_steps_{first}"
         if not path.is_file():
@@ -488,7 +489,7 @@ def eval_points(infos: Sequence[RunInfo]) -> pd.DataFrame:
     frames = []
     names = {"selfplay": "self-play"}
     for info in infos:
-        sources = [info.path / "eval_during_training.csv", *info.curves]
+        sources = [RunFolder(info.path).eval_during_training, *info.curves]
         covered: set[tuple[str, bool]] = set()
         for path in sources:
             if not path.is_file():

@@ -41,7 +41,8 @@ from typing import Any, Protocol
 
 from rpt_cli.config import check_keys, load_eval_defaults, read_toml
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import checkpoint_names, eval_stem, write_atomic
+from rpt_cli.evaluate import checkpoint_names, write_atomic
+from rpt_cli.runfolder import RunFolder, eval_stem, parse_run_name, run_name
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -148,7 +149,7 @@ class Sweep:
 
     @property
     def partner_run(self) -> Path:
-        return self.out / f"{self.protocol.partner}_seed{self.protocol.partner_seed}"
+        return self.out / run_name(self.protocol.partner, self.protocol.partner_seed)
 
     @property
     def report_dir(self) -> Path:
@@ -159,7 +160,7 @@ class Sweep:
         DQN-family learners make a gradient step per transition), so the longest jobs do not start last."""
         cost = {"rpt": 0, "ddqn": 1, "dqn": 1}
         methods = sorted(self.protocol.methods, key=lambda m: cost.get(m, 2))
-        runs = [self.out / f"{m}_seed{s}" for m in methods for s in self.seeds]
+        runs = [self.out / run_name(m, s) for m in methods for s in self.seeds]
         return [self.partner_run, *(r for r in runs if r != self.partner_run)]
 
 
@@ -192,15 +193,15 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     partner = sweep.partner_run
     jobs: list[Job] = []
     for run in sweep.run_folders():
-        method, seed = run.name.rsplit("_seed", 1)
+        method, seed = parse_run_name(run.name)
         argv = ["train", "--config", str(config), "--method", method, "--seed", seed, "--timesteps", str(steps),
                 "--checkpoint-every", str(ckpt), "--eval-every", str(every), "--learner-processes", processes,
                 "--out", str(run), "--no-progress"]  # fmt: skip
-        jobs.append(Job(f"train:{run.name}", argv, [], [run / "DONE"], run=run))
+        jobs.append(Job(f"train:{run.name}", argv, [], [RunFolder(run).done], run=run))
     for run in sweep.run_folders():
         train_id = f"train:{run.name}"
-        ev_dir = run / "eval"
-        sp = ev_dir / f"{eval_stem('selfplay', ev.deterministic)}.csv"
+        folder = RunFolder(run)
+        sp = folder.eval_file(eval_stem("selfplay", ev.deterministic))
         eval_argv = [
             "eval",
             str(run),
@@ -214,12 +215,12 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
         jobs.append(Job(f"eval:{run.name}", eval_argv, [train_id], [sp, sp.with_suffix(".json")]))
         if run == partner:
             continue
-        z = ev_dir / f"{eval_stem('zsc', ev.deterministic, proto.partner)}.csv"
+        z = folder.eval_file(eval_stem("zsc", ev.deterministic, proto.partner))
         zargs = ["--partner", proto.partner, "--partner-run", str(partner), "--config", str(config)]
         deps = [train_id, f"train:{partner.name}"]
         jobs.append(Job(f"zsc:{run.name}", ["zsc", str(run), *zargs, "--episodes", str(proto.eval_episodes),
                         "--out", str(z)], deps, [z, z.with_suffix(".json")]))  # fmt: skip
-        c = ev_dir / f"over_training_{eval_stem('zsc', ev.deterministic, proto.partner)}.csv"
+        c = folder.curve_file(eval_stem("zsc", ev.deterministic, proto.partner))
         jobs.append(Job(f"zsc-curve:{run.name}", ["zsc", str(run), *zargs, "--checkpoint", "all", "--episodes",
                         str(proto.curve_episodes), "--out", str(c)], deps, [c, c.with_suffix(".json")]))  # fmt: skip
     runs = sweep.run_folders()
@@ -240,10 +241,10 @@ def check_existing_runs(sweep: Sweep) -> None:
 
     steps = _scaled(sweep.protocol.timesteps, sweep.scale)
     for job in sweep.jobs:
-        if job.run is None or not (job.run / "config.toml").is_file():
+        if job.run is None or not RunFolder(job.run).config.is_file():
             continue
-        train = tomllib.loads((job.run / "config.toml").read_text()).get("train", {})
-        method, seed = job.run.name.rsplit("_seed", 1)
+        train = tomllib.loads(RunFolder(job.run).config.read_text()).get("train", {})
+        method, seed = parse_run_name(job.run.name)
         have = (train.get("method"), int(train.get("seed", -1)), int(train.get("timesteps", -1)))
         if have != (method, int(seed), steps):
             raise RptError(
@@ -426,7 +427,7 @@ class RayBackend:
 
 def _argv_for_attempt(job: Job) -> list[str]:
     """Training jobs resume from their last checkpoint once a previous attempt made one."""
-    if job.run is not None and (job.run / "config.toml").is_file():
+    if job.run is not None and RunFolder(job.run).config.is_file():
         if checkpoint_names(job.run):
             return ["train", "--resume", "--out", str(job.run), "--no-progress"]
         return [*job.argv, "--force"]

@@ -38,10 +38,11 @@ import torch
 from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
-from rpt_cli.evaluate import CHECKPOINTS, CURVE_COLUMNS, LOOP_STATE, checkpoint_names
+from rpt_cli.evaluate import CURVE_COLUMNS, checkpoint_names
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
+from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
 from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory
@@ -110,9 +111,6 @@ def versions(cfg: TrainConfig) -> dict[str, Any]:
     return out
 
 
-LOCK_FILE = ".rpt.lock"
-
-
 class RunLock:
     """One writer per run folder: an exclusive ``flock`` on ``<out>/.rpt.lock`` for the whole run. The kernel
     drops it when the process ends, however it ends, so a killed run never leaves a stale lock."""
@@ -133,7 +131,7 @@ class RunLock:
             except OSError as exc:
                 raise RptError(f"cannot create run folder {self.out}: {exc.strerror}; choose another --out") from None
             self.created = True
-        path = self.out / LOCK_FILE
+        path = RunFolder(self.out).lock
         try:
             self._file = open(path, "a+")
         except OSError as exc:
@@ -159,19 +157,16 @@ class RunLock:
             self._file.close()
         # A folder this run created and left with nothing but the lock (it failed before writing) goes away.
         if self.created and exc_type is not None:
-            leftovers = [p for p in self.out.iterdir() if p.name != LOCK_FILE]
+            lock = RunFolder(self.out).lock
+            leftovers = [p for p in self.out.iterdir() if p != lock]
             if not leftovers:
-                (self.out / LOCK_FILE).unlink(missing_ok=True)
+                lock.unlink(missing_ok=True)
                 self.out.rmdir()
-
-
-def _holds_run(out: Path) -> bool:
-    return out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir())
 
 
 def refuse_existing_run(out: Path) -> None:
     """An existing run folder is only replaced with force: say what it holds and how to go on."""
-    if (out / "DONE").exists():
+    if RunFolder(out).finished:
         raise RptError(f"{out} already holds a finished run; choose another --out or pass --force to replace it")
     raise RptError(
         f"{out} already holds an unfinished run; choose another --out or resume it with --resume or pass --force"
@@ -182,10 +177,10 @@ def prepare_run_folder(out: Path, force: bool) -> None:
     """Refuse to mix two runs: an existing run folder is only replaced with force."""
     if out.exists() and not out.is_dir():
         raise RptError(f"--out {out} exists and is not a folder")
-    if _holds_run(out):
+    if RunFolder(out).holds_run:
         if not force:
             refuse_existing_run(out)
-        for child in ("episodes.csv", "checkpoints", "learners", "DONE", "team.json", EVAL_DURING_TRAINING, "eval"):
+        for child in RUN_OUTPUTS:
             p = out / child
             if p.is_dir():
                 shutil.rmtree(p)
@@ -228,9 +223,6 @@ def save_team(team: Team, folder: Path) -> None:
         os.replace(written, folder / f"{m.name}{suffix}")
 
 
-EVAL_DURING_TRAINING = "eval_during_training.csv"
-
-
 class TrainingEvaluator:
     """Periodic evaluation of the live target policies (self-play, and ZSC with a partner), on the same
     episode seeds every time. It reads the learners through ``predict`` with their own evaluation generators,
@@ -247,7 +239,7 @@ class TrainingEvaluator:
                 self.partner = scripted_team(spec.split(":", 1)[1], team.env)
             else:
                 path = Path(spec)
-                if not (path / "DONE").exists():
+                if not RunFolder(path).finished:
                     raise RptError(
                         f"eval_partner {path} is not a finished run; train it first, e.g. "
                         f"{train_command('ddqn', team, 0, path)}"
@@ -280,14 +272,14 @@ AUTO_PROCESSES_MIN_STEPS = 200_000
 def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
     """checkpoints/step_<env steps>/: every member (with its optimiser, normaliser, RNG and buffers) and the
     loop's state. Written into a temporary folder and renamed, so a checkpoint folder is always complete."""
-    final = out / CHECKPOINTS / f"step_{loop.env_steps:010d}"
-    tmp = out / CHECKPOINTS / f".tmp_step_{loop.env_steps:010d}"
+    final = RunFolder(out).checkpoint(loop.env_steps)
+    tmp = RunFolder(out).tmp_checkpoint(loop.env_steps)
     if tmp.exists():
         shutil.rmtree(tmp)
     save_team(team, tmp)
     state = loop.get_state()
     state["scripted"] = {m.name: cast(ScriptedMember, m.policy).get_state() for m in team.members if not m.trained}
-    with open(tmp / LOOP_STATE, "wb") as f:
+    with open(RunFolder.loop_state(tmp), "wb") as f:
         pickle.dump(state, f)
         f.flush()
         os.fsync(f.fileno())
@@ -299,7 +291,7 @@ def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
 
 def latest_checkpoint(out: Path) -> Path | None:
     done = checkpoint_names(out)
-    return out / CHECKPOINTS / done[-1] if done else None
+    return RunFolder(out).checkpoints / done[-1] if done else None
 
 
 def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, pool: Any = None) -> None:
@@ -307,7 +299,7 @@ def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, p
 
     load = Learner.load if pool is None else pool.load
     try:
-        with open(ckpt / LOOP_STATE, "rb") as f:
+        with open(RunFolder.loop_state(ckpt), "rb") as f:
             state = pickle.load(f)
         for m in team.members:
             if m.trained:
@@ -365,9 +357,9 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     cfg = resolve_copies(cfg)
     out = cfg.out
     if cfg.resume:
-        if (out / "DONE").exists():
+        if RunFolder(out).finished:
             raise RptError(f"{out} holds a finished run; nothing to resume")
-    elif _holds_run(out) and not cfg.force:
+    elif RunFolder(out).holds_run and not cfg.force:
         refuse_existing_run(out)  # before the lock and the team are made: a quick answer
     with RunLock(out):
         return _run_locked(cfg, progress, command)
@@ -395,6 +387,7 @@ def _train(
     cfg: TrainConfig, env: VecMultiAgentEnv, spec: EnvSpec, device: str, command: str | None, progress: bool, pool: Any
 ) -> TrainResult:
     out = cfg.out
+    folder = RunFolder(out)
     team = build_team(
         cfg.method,
         env.slots,
@@ -410,11 +403,11 @@ def _train(
     evaluator = TrainingEvaluator(cfg, team) if cfg.eval_every else None
     if not cfg.resume:
         prepare_run_folder(out, cfg.force)
-        (out / "config.toml").write_text(config_to_toml(cfg))
-        (out / "command.txt").write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-        (out / "versions.json").write_text(json.dumps(versions(cfg), indent=2) + "\n")
-        (out / "team.json").write_text(json.dumps(team.describe(), indent=2) + "\n")
-        (out / "episodes.columns.txt").write_text(EPISODE_COLUMNS_DOC)
+        folder.config.write_text(config_to_toml(cfg))
+        folder.command.write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
+        folder.versions.write_text(json.dumps(versions(cfg), indent=2) + "\n")
+        folder.team.write_text(json.dumps(team.describe(), indent=2) + "\n")
+        folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
@@ -423,9 +416,9 @@ def _train(
         restore_checkpoint(ckpt, team, loop, device, pool)
     if cfg.resume:
         # Recorded once the checkpoint has loaded: a refused resume leaves the folder as it was.
-        with open(out / "command.txt", "a") as f:
+        with open(folder.command, "a") as f:
             f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-    csv_path = out / "episodes.csv"
+    csv_path = folder.episodes
     if ckpt is not None and csv_path.is_file():
         _truncate_csv(csv_path, loop.episodes)
     budget = cfg.timesteps * pool_size(team)
@@ -436,7 +429,7 @@ def _train(
     recent: deque[float] = deque(maxlen=100)
     t0 = time.perf_counter()
     appending = ckpt is not None and csv_path.is_file()
-    eval_path = out / EVAL_DURING_TRAINING
+    eval_path = folder.eval_during_training
     eval_file = None
     next_eval = NEVER
     last_eval = -1
@@ -507,7 +500,7 @@ def _train(
     finally:
         if eval_file is not None and not eval_file.closed:
             eval_file.close()
-    save_team(team, out / "learners")
+    save_team(team, folder.learners)
     seconds = time.perf_counter() - t0
     summary = {
         "env_steps": loop.env_steps,
@@ -524,8 +517,8 @@ def _train(
         },
         "num_envs": cfg.num_envs,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out / "DONE").write_text("")
+    folder.summary.write_text(json.dumps(summary, indent=2) + "\n")
+    folder.done.write_text("")
     return TrainResult(out, loop.env_steps, loop.episodes, seconds)
 
 
