@@ -162,34 +162,11 @@ def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> No
     typer.echo(f"wrote {path} (+ .json)")
 
 
-def _curve(
-    run: Path,
-    condition: str,
-    episodes: int,
-    seed: int,
-    det: bool,
-    partner: Any,
-    pdet: bool | None,
-    slots: str,
-    out: Path | None,
-    force: bool,
-    num_envs: int,
-) -> None:
+def _print_curve(title: str, df: Any, path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from rpt_cli.evaluate import default_curve_path, over_training, refuse_overwrite, write_curve
-
-    label = partner.label if partner is not None else None
-    path = out or default_curve_path(run, condition, det, label, slots)
-    refuse_overwrite([path, path.with_suffix(".json")], force)
-    df = over_training(run, condition, episodes, seed, det, partner, pdet, slots, num_envs=num_envs)
-    meta = {"run": str(run.resolve()), "condition": condition, "partner": label,
-            "partner_run": str(partner.run.resolve()) if partner is not None and partner.run else None,
-            "episodes": episodes, "seed": seed, "deterministic": det, "partner_deterministic": pdet,
-            "slots": slots, "command": _command_line()}  # fmt: skip
-    write_curve(df, meta, path, force=True)
-    table = Table(title=f"{condition} over training: {run}", title_justify="left")
+    table = Table(title=title, title_justify="left")
     for col in ("env steps", "target agent steps", "mean", "95% CI"):
         table.add_column(col, justify="right")
     for r in df.itertuples():
@@ -199,23 +176,23 @@ def _curve(
     typer.echo(f"wrote {path} (+ .json)")
 
 
-def _eval_settings(
-    config: Path | None, episodes: int | None, seed: int | None, deterministic: bool | None
-) -> tuple[Any, int, int, bool]:
-    """The [eval] defaults, with the command line's values over them; sets torch's thread count for the
-    evaluation ([eval] torch_threads)."""
+def _eval_settings(config: Path | None, **options: Any) -> Any:
+    """The [eval] settings (paper.toml, then ``config``, then the command line's options), with torch's thread
+    count set for the evaluation ([eval] torch_threads)."""
     import torch
 
-    from rpt_cli.config import load_eval_defaults
+    from rpt_cli.config import load_eval_settings
 
-    d = load_eval_defaults(config)
-    torch.set_num_threads(d.torch_threads)
-    return (
-        d,
-        episodes or d.episodes,
-        d.seed if seed is None else seed,
-        d.deterministic if deterministic is None else deterministic,
-    )
+    settings = load_eval_settings(config, **options)
+    torch.set_num_threads(settings.torch_threads)
+    return settings
+
+
+def _show(result: Any) -> None:
+    if result.curve:
+        _print_curve(result.title, result.df, result.path)
+    else:
+        _print_summary(result.title, result.df, result.path, by_slot=result.by_slot)
 
 
 RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
@@ -249,20 +226,11 @@ def eval_cmd(
     force: ForceOpt = False,
 ) -> None:
     """Self-play evaluation of a run's target policies on fixed episode seeds; writes a per-episode CSV."""
-    from rpt_cli.evaluate import default_eval_path, eval_meta, load_team, refuse_overwrite, selfplay, write_eval
+    from rpt_cli.evaluate import evaluate_run
 
-    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
-    if checkpoint == "all":
-        _curve(run, "selfplay", episodes, seed, det, None, True, "all", out, force, d.num_envs)
-        return
-    team = load_team(run, checkpoint)
-    path = out or default_eval_path(team, "selfplay", det)
-    refuse_overwrite([path, path.with_suffix(".json")], force)
-    df = selfplay(team, episodes, seed, det, num_envs=d.num_envs)
-    meta = eval_meta(team, df, condition="selfplay", seed=seed, deterministic=det, command=_command_line())
-    write_eval(df, meta, path, force=True)
-    mode = "deterministic" if det else "stochastic"
-    _print_summary(f"self-play of {team.label} ({run}), {mode}, seeds {seed}..{seed + episodes - 1}", df, path)
+    settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
+    _show(evaluate_run(run, "selfplay", settings, checkpoint=checkpoint, out=out, force=force,
+                       command=_command_line()))  # fmt: skip
 
 
 @app.command("zsc")
@@ -291,38 +259,13 @@ def zsc_cmd(
     force: ForceOpt = False,
 ) -> None:
     """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy."""
-    from rpt_cli.evaluate import (
-        default_eval_path,
-        eval_meta,
-        load_team,
-        refuse_overwrite,
-        resolve_partner,
-        swap_candidates,
-        write_eval,
-        zsc,
-    )
-    from rpt_cli.runfolder import RunFolder
+    from rpt_cli.evaluate import evaluate_run
 
-    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
-    pdet = d.partner_deterministic if partner_deterministic is None else partner_deterministic
-    spec, which = partner or d.partner, slots or d.slots
-    team = load_team(run, None if checkpoint == "all" and RunFolder(run).finished else
-                     "latest" if checkpoint == "all" else checkpoint)  # fmt: skip
-    swap_candidates(team, which)
-    mate = resolve_partner(spec, team, partner_run, d.partner_seed if partner_seed is None else partner_seed)
-    if checkpoint == "all":
-        _curve(run, "zsc", episodes, seed, det, mate, pdet, which, out, force, d.num_envs)
-        return
-    path = out or default_eval_path(team, "zsc", det, mate.label, which)
-    refuse_overwrite([path, path.with_suffix(".json")], force)
-    df = zsc(team, mate, episodes, seed, det, pdet, which, num_envs=d.num_envs)
-    meta = eval_meta(team, df, condition="zsc", seed=seed, deterministic=det, partner=mate,
-                     partner_deterministic=pdet, slots=which, command=_command_line())  # fmt: skip
-    write_eval(df, meta, path, force=True)
-    title = (
-        f"ZSC of {team.label} ({run}) with {mate.label} in one of {which} slots, seeds {seed}..{seed + episodes - 1}"
-    )
-    _print_summary(title, df, path, by_slot=True)
+    settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic, partner=partner,
+                              partner_seed=partner_seed, partner_deterministic=partner_deterministic,
+                              slots=slots)  # fmt: skip
+    _show(evaluate_run(run, "zsc", settings, checkpoint=checkpoint, partner_run=partner_run, out=out, force=force,
+                       command=_command_line()))  # fmt: skip
 
 
 @app.command()
@@ -340,9 +283,9 @@ def crossplay(
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
     from rpt_cli.crossplay import run_crossplay
 
-    d, episodes, seed, det = _eval_settings(config, episodes, seed, deterministic)
-    result = run_crossplay(runs, out, episodes=episodes, seed=seed, deterministic=det, force=force,
-                           num_envs=d.num_envs, command=_command_line())  # fmt: skip
+    st = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
+    result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
+                           force=force, num_envs=st.num_envs, command=_command_line())  # fmt: skip
     typer.echo(result)
 
 

@@ -240,11 +240,13 @@ def config_to_toml(cfg: TrainConfig) -> str:
 
 
 @dataclass(frozen=True)
-class EvalDefaults:
-    """The [eval] table of ``experiments/paper.toml``: defaults of ``rpt eval``, ``rpt zsc`` and ``rpt crossplay``."""
+class EvalSettings:
+    """How ``rpt eval``, ``rpt zsc`` and ``rpt crossplay`` evaluate: the [eval] table of ``experiments/paper.toml``,
+    then a user file's, then the command line's options, resolved into one typed object the core takes whole."""
 
     episodes: int = 200
     seed: int = 0
+    """The first episode seed: episode ``j`` of every evaluation starts from ``reset(seed=seed + j)``."""
     deterministic: bool = False
     partner: str = "ddqn"
     partner_seed: int = 100
@@ -273,15 +275,18 @@ class EvalDefaults:
                 raise RptError(f"[eval] {name} must be a non-negative integer, got {value!r}")
 
 
-def load_eval_defaults(path: Path | None = None) -> EvalDefaults:
-    """paper.toml's [eval] table, then the user file's (unknown keys are refused with a suggestion)."""
+def load_eval_settings(path: Path | None = None, **options: Any) -> EvalSettings:
+    """paper.toml's [eval] table, then the user file's (unknown keys are refused with a suggestion), then the
+    ``options`` that are not None (the command line's)."""
     values: dict[str, Any] = {}
-    known = {f.name for f in dataclasses.fields(EvalDefaults)}
+    known = {f.name for f in dataclasses.fields(EvalSettings)}
     for src in [PAPER_TOML, *([path] if path else [])]:
         table = read_toml(src).get("eval", {})
         check_keys(table, known, f"{src} [eval]")
         values.update(table)
+    check_keys(options, known, "evaluation options")
+    values.update({k: v for k, v in options.items() if v is not None})
     try:
-        return EvalDefaults(**values)
+        return EvalSettings(**values)
     except TypeError as exc:
         raise RptError(f"bad [eval] table: {exc}") from None

@@ -17,6 +17,7 @@ import json
 import os
 import tomllib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ import pandas as pd
 
 from envs.hemac.config import ScenarioError, make_config
 from envs.hemac.scripted import SCRIPTED_POLICIES
+from rpt_cli.config import EvalSettings
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner
 from rpt_cli.provenance import code_revision
@@ -463,6 +465,80 @@ def default_curve_path(run: Path, condition: str, deterministic: bool, partner: 
 def write_curve(df: pd.DataFrame, meta: dict[str, Any], csv_path: Path, force: bool = False) -> tuple[Path, Path]:
     """An evaluation-over-training CSV and its sidecar (``kind`` rpt-eval-curve)."""
     return write_eval(df, {"kind": "rpt-eval-curve", **meta}, csv_path, force)
+
+
+# ------------------------------------------------------------------------------------------------ one command
+
+
+@dataclass
+class Evaluation:
+    """What one ``rpt eval``/``rpt zsc`` wrote: the per-episode table (or, for ``--checkpoint all``, the curve's
+    points) and its file, with a title to print it under."""
+
+    df: pd.DataFrame
+    path: Path
+    title: str
+    curve: bool = False
+    by_slot: bool = False
+
+
+def evaluate_run(
+    run: Path,
+    condition: str,
+    settings: EvalSettings,
+    *,
+    checkpoint: str | None = None,
+    partner_run: Path | None = None,
+    out: Path | None = None,
+    force: bool = False,
+    command: str | None = None,
+) -> Evaluation:
+    """Self-play (``condition`` "selfplay") or ZSC ("zsc") of a run's target policies, as ``settings`` say, written
+    to ``out`` (default ``RUN/eval/...``) with its sidecar. ``checkpoint``: None (the final policies), one
+    checkpoint, or "all" (every checkpoint and the final policies: an evaluation-over-training curve)."""
+    import torch
+
+    torch.set_num_threads(settings.torch_threads)
+    st = settings
+    det = st.deterministic
+    partner: Team | None = None
+    pdet: bool | None = None
+    if condition == "zsc":
+        folder = RunFolder(run)
+        probe = None if checkpoint == "all" and folder.finished else "latest" if checkpoint == "all" else checkpoint
+        team = load_team(run, probe)
+        swap_candidates(team, st.slots)
+        partner = resolve_partner(st.partner, team, partner_run, st.partner_seed)
+        pdet = st.partner_deterministic
+    elif condition != "selfplay":
+        raise ValueError(f"unknown evaluation condition {condition!r}")
+    label = partner.label if partner is not None else None
+    if checkpoint == "all":
+        path = out or default_curve_path(run, condition, det, label, st.slots)
+        refuse_overwrite([path, path.with_suffix(".json")], force)
+        df = over_training(run, condition, st.episodes, st.seed, det, partner, pdet, st.slots, num_envs=st.num_envs)
+        meta = {"run": str(Path(run).resolve()), "condition": condition, "partner": label,
+                "partner_run": str(partner.run.resolve()) if partner is not None and partner.run else None,
+                "episodes": st.episodes, "seed": st.seed, "deterministic": det, "partner_deterministic": pdet,
+                "slots": st.slots, "command": command}  # fmt: skip
+        write_curve(df, meta, path, force=True)
+        return Evaluation(df, path, f"{condition} over training: {run}", curve=True)
+    if condition == "selfplay":
+        team = load_team(run, checkpoint)
+    path = out or default_eval_path(team, condition, det, label, st.slots)
+    refuse_overwrite([path, path.with_suffix(".json")], force)
+    seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
+    if partner is None:
+        df = selfplay(team, st.episodes, st.seed, det, num_envs=st.num_envs)
+        meta = eval_meta(team, df, condition="selfplay", seed=st.seed, deterministic=det, command=command)
+        title = f"self-play of {team.label} ({run}), {'deterministic' if det else 'stochastic'}, {seeds}"
+    else:
+        df = zsc(team, partner, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
+        meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=partner,
+                         partner_deterministic=pdet, slots=st.slots, command=command)  # fmt: skip
+        title = f"ZSC of {team.label} ({run}) with {partner.label} in one of {st.slots} slots, {seeds}"
+    write_eval(df, meta, path, force=True)
+    return Evaluation(df, path, title, by_slot=partner is not None)
 
 
 # ---------------------------------------------------------------------------------------------- output files

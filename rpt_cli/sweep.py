@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from rpt_cli.config import check_keys, load_eval_defaults, read_toml
+from rpt_cli.config import check_keys, load_eval_settings, read_toml
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import checkpoint_names, write_atomic
 from rpt_cli.runfolder import RunFolder, eval_stem, parse_run_name, run_name
@@ -178,7 +178,7 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     proto = load_protocol(config)
     if report is not None:
         proto = dataclasses.replace(proto, report=str(report))
-    ev = load_eval_defaults(config)
+    ev = load_eval_settings(config)
     sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers)
     if proto.partner_seed in sweep.seeds:
         raise RptError(

@@ -204,15 +204,15 @@ def test_evaluations_run_on_one_torch_thread_unless_eval_says_otherwise(tmp_path
     before = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
-        _eval_settings(None, None, None, None)
+        _eval_settings(None)
         assert torch.get_num_threads() == 1
         two = tmp_path / "two.toml"
         two.write_text("[eval]\ntorch_threads = 2\n")
-        _eval_settings(two, None, None, None)
+        _eval_settings(two)
         assert torch.get_num_threads() == 2
         bad = tmp_path / "bad.toml"
         bad.write_text("[eval]\ntorch_threads = 0\n")
         with pytest.raises(RptError, match=r"\[eval\] torch_threads must be an integer in 1\.\.256, got 0"):
-            _eval_settings(bad, None, None, None)
+            _eval_settings(bad)
     finally:
         torch.set_num_threads(before)

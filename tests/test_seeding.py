@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from envs.hemac.config import make_config
-from rpt_cli.config import PAPER_TOML, load_eval_defaults
+from rpt_cli.config import PAPER_TOML, load_eval_settings
 from rpt_cli.seeding import SCHEME, SeedTree, env_copy_seeds, member_seed, rotation_seed, scripted_seed
 from rpt_cli.sweep import expand, load_protocol
 from rpt_cli.vecenv import HeMACVecEnv
@@ -32,7 +32,7 @@ def test_seeds_0_and_1_share_no_env_copy() -> None:
 def test_the_protocols_partner_shares_no_env_copy_with_any_method_run() -> None:
     proto = load_protocol(PAPER_TOML)
     assert proto.partner_seed not in proto.seeds
-    assert load_eval_defaults().partner_seed == proto.partner_seed  # rpt zsc finds the same partner folder
+    assert load_eval_settings().partner_seed == proto.partner_seed  # rpt zsc finds the same partner folder
     partner = first_states(proto.partner_seed, 64)
     for seed in proto.seeds:
         assert not partner & first_states(seed, 64), seed
