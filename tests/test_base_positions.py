@@ -1,9 +1,9 @@
 """Where the charging station ("base") lands at reset: off the roads, with the reference's mean position.
 
-The road graph's nodes are world coordinates, like the base's centre (spec section 2, no y flip). "On a road"
-here is the env's own rule for keeping the base off roads: the closed 100x100 base rect meets a road segment
-(``_kernels.rect_hits_roads``). The segments are built in this file from the spec's node list, not taken from the
-core, so a flipped graph in the core shows up. Reference mean of the base centre over resets of
+The road graph's nodes are world coordinates, like the base's centre (envs/hemac/SPEC.md section 2, no y flip).
+"On a road" here is the env's own rule for keeping the base off roads: the closed 100x100 base rect meets a road
+segment (``_kernels.rect_hits_roads``). The segments are built in this file from the spec's node list, not taken
+from the core, so a flipped graph in the core shows up. Reference mean of the base centre over resets of
 simple_fleet_2q2o: (423.8, 452.6). Measured over seeds 0..9999: 0 % on roads, mean (427.0 ± 2.0, 456.5 ± 1.7)
 (SE); the mirrored graph gave 24.3 % on roads and (409.7, 445.1), z = (−7.2, −4.3).
 """
@@ -21,7 +21,7 @@ from envs.hemac.core import HeMACCore, road_segments
 
 N_RESETS = 10_000
 REFERENCE_MEAN = (423.8, 452.6)
-#: spec section 2: nodes and edges, world frame (x east, y up)
+#: SPEC.md section 2: nodes and edges, world frame (x east, y up)
 SPEC_NODES = {1: (200, 200), 2: (200, 500), 3: (300, 500), 4: (400, 500), 5: (400, 650), 6: (400, 300), 7: (600, 650)}
 SPEC_EDGES = ((1, 2), (2, 3), (3, 4), (4, 5), (4, 6), (5, 7))
 SPEC_ROADS = np.array([(*SPEC_NODES[a], *SPEC_NODES[b]) for a, b in SPEC_EDGES], dtype=np.float64)

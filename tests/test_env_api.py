@@ -1,6 +1,6 @@
 """API-level tests of the HeMAC environment: PettingZoo's official checkers on every preset, determinism over
 long runs, the batched core against the Parallel facade step for step, the AEC form against the Parallel form,
-refusal of out-of-space actions, and silence on stdout (spec sections 1, 12 and 13)."""
+refusal of out-of-space actions, and silence on stdout (envs/hemac/SPEC.md sections 1, 12 and 13)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,8 @@ def test_aec_api(scenario: str, overrides: dict[str, Any]) -> None:
 
 
 def test_spaces_match_the_reference() -> None:
-    # Spec section 14: observers Box(11,) + Discrete(5); drones Box(13,) + Discrete(5); continuous Box(-10, 10, (3,)).
+    # SPEC.md section 14: observers Box(11,) + Discrete(5); drones Box(13,) + Discrete(5);
+    # continuous Box(-10, 10, (3,)).
     e = parallel_env()
     assert e.possible_agents == ["observer_0", "observer_1", "drone_0", "drone_1"]
     for a in ("observer_0", "observer_1"):
@@ -222,7 +223,7 @@ def test_missing_action_is_refused() -> None:
 
 
 def test_nothing_is_printed(capfd: pytest.CaptureFixture[str]) -> None:
-    # The reference prints a line per observer update once a target was seen (spec section 12); rpt prints nothing.
+    # The reference prints a line per observer update once a target was seen (SPEC.md section 12); rpt prints nothing.
     # capfd (not capsys) so that a print from inside a compiled kernel, which bypasses sys.stdout, is caught too.
     e = parallel_env()
     e.reset(seed=4)

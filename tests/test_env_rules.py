@@ -1,4 +1,4 @@
-"""Rule-by-rule oracle tests of HeMAC Simple Fleet (the rules of `/work/shared/hemac-spec.md`, sections 2–11 and
+"""Rule-by-rule oracle tests of HeMAC Simple Fleet (the rules of `envs/hemac/SPEC.md`, sections 2–11 and
 the project's decisions in section 13).
 
 Each test builds an exact situation by writing the batched core's public state arrays after a reset, steps one
@@ -29,10 +29,10 @@ from envs.hemac import (
 
 # ---------------------------------------------------------------- independent oracles
 
-#: Spec section 2, written out again here (not imported) so that the preset is checked against the spec.
+#: SPEC.md section 2, written out again here (not imported) so that the preset is checked against the spec.
 PENTAGON = ((100.0, 100.0), (250.0, 100.0), (820.0, 480.0), (600.0, 800.0), (100.0, 620.0))
 
-#: Spec section 2 road graph: the nodes are world coordinates as given (no vertical flip).
+#: SPEC.md section 2 road graph: the nodes are world coordinates as given (no vertical flip).
 _ROAD_NODES = {1: (200, 200), 2: (200, 500), 3: (300, 500), 4: (400, 500), 5: (400, 650), 6: (400, 300),
                7: (600, 650)}  # fmt: skip
 _ROAD_EDGES = ((1, 2), (2, 3), (3, 4), (4, 5), (4, 6), (5, 7))
@@ -133,7 +133,7 @@ def cycle(core: HeMACCore, observers: int | Sequence[int] = 2, drones: object = 
     return core.step(oa, da, auto_reset=False)
 
 
-# ---------------------------------------------------------------- presets (spec sections 3 and 13)
+# ---------------------------------------------------------------- presets (SPEC.md sections 3 and 13)
 
 
 def test_default_preset_is_the_seed_papers_simple_fleet_2q2o() -> None:
@@ -159,7 +159,7 @@ def test_default_preset_is_the_seed_papers_simple_fleet_2q2o() -> None:
     assert any(p.max_obstacles > 0 for name, p in PRESETS.items() if name.startswith("fleet_"))
 
 
-# ---------------------------------------------------------------- battery (spec section 6, base)
+# ---------------------------------------------------------------- battery (SPEC.md section 6, base)
 
 
 def test_battery_drains_one_per_flying_step_braking_included() -> None:
@@ -264,7 +264,7 @@ def test_continuous_recharge_component_above_zero_requests_charge() -> None:
     assert core.drone_charge[0].tolist() == [59.0, 49.0]  # 0.1 > 0 charges; 0.0 is no request
 
 
-# ---------------------------------------------------------------- kinematics (spec section 6, steps 1-5)
+# ---------------------------------------------------------------- kinematics (SPEC.md section 6, steps 1-5)
 
 
 def test_one_drone_step_from_rest_matches_the_hand_computation() -> None:
@@ -309,7 +309,7 @@ def test_second_drone_step_uses_drag_and_the_previous_acceleration() -> None:
 
 
 def test_diagonal_flight_overshoots_like_the_reference() -> None:
-    # Spec section 6, measured on the reference: |v| overshoots to about 15.4 at step 5, then settles near
+    # SPEC.md section 6, measured on the reference: |v| overshoots to about 15.4 at step 5, then settles near
     # the steady diagonal speed sqrt(2) * 10 = 14.1 (no wind here, so the numbers are exact for this code).
     core = quiet_core()
     core.drone_pos[0, 0] = (200.0, 200.0)
@@ -334,7 +334,7 @@ def test_discrete_drone_actions_are_the_four_diagonals(action: int, sx: int, sy:
 
 
 def test_discrete_magnitudes_do_not_depend_on_max_speed() -> None:
-    # Spec section 6: the discrete table is a fixed ±10 per axis whatever drone_max_speed is.
+    # SPEC.md section 6: the discrete table is a fixed ±10 per axis whatever drone_max_speed is.
     core = quiet_core(drone_max_speed=3.0)
     cycle(core, drones=[1, 0])
     assert (core.drone_pos[0, 0] - (300.0, 400.0)).tolist() == pytest.approx([0.848528, 1.167994], abs=1e-6)
@@ -388,7 +388,7 @@ def test_observer_turns_18_degrees_and_flies_10_per_step() -> None:
         assert core.observer_pos[0, 0].tolist() == pytest.approx([400.0, 410.0], abs=1e-9)
 
 
-# ---------------------------------------------------------------- targets (spec sections 4 and 8)
+# ---------------------------------------------------------------- targets (SPEC.md sections 4 and 8)
 
 
 @pytest.mark.parametrize(
@@ -436,7 +436,7 @@ def test_target_move_into_an_obstacle_is_refused_and_turns_90_degrees() -> None:
     assert core.target_heading[0, 0] == pytest.approx(math.pi / 2)
 
 
-# ---------------------------------------------------------------- capture (spec sections 8 and 9)
+# ---------------------------------------------------------------- capture (SPEC.md sections 8 and 9)
 
 
 @pytest.mark.parametrize(("gap", "captured"), [(49.9, True), (50.1, False)])
@@ -458,7 +458,7 @@ def test_capture_pays_every_agent_and_respawns_the_target_in_the_pentagon(drone:
     want = [0, 0]
     want[drone] = 1
     assert res.captures[0].tolist() == want
-    # +10 to each of the 4 agents: team return +40 (spec section 9).
+    # +10 to each of the 4 agents: team return +40 (SPEC.md section 9).
     assert res.rewards[0].tolist() == [10.0, 10.0, 10.0, 10.0]
     assert float(res.rewards[0].sum()) == 40.0
     assert not res.terminated[0] and res.end_reason[0] == 0
@@ -510,7 +510,7 @@ def test_reference_rules_give_no_charge_for_a_capture() -> None:
     assert core.drone_charge[0].tolist() == [49.0, 49.0]
 
 
-# ---------------------------------------------------------------- penalties and termination (sections 9, 10)
+# ---------------------------------------------------------------- penalties and termination (SPEC.md sections 9, 10)
 
 
 @pytest.mark.parametrize(
@@ -669,7 +669,7 @@ def test_facade_infos_while_running() -> None:
     assert env.agents == env.possible_agents
 
 
-# ---------------------------------------------------------------- truncation (section 10)
+# ---------------------------------------------------------------- truncation (SPEC.md section 10)
 
 
 def test_truncation_exactly_at_max_cycles() -> None:
@@ -685,7 +685,7 @@ def test_truncation_exactly_at_max_cycles() -> None:
 
 
 def test_facade_truncation_with_a_surviving_policy() -> None:
-    # "brake + circle" (spec section 14) survives: drones at rest without wind never move, observers circle.
+    # "brake + circle" (SPEC.md section 14) survives: drones at rest without wind never move, observers circle.
     env = parallel_env("simple_fleet_2q2o", max_cycles=5, drone_wind_std=0.0)
     env.reset(seed=11)
     policy = {"observer_0": 1, "observer_1": 1, "drone_0": 0, "drone_1": 0}
@@ -702,7 +702,7 @@ def test_facade_truncation_with_a_surviving_policy() -> None:
         env.step(policy)
 
 
-# ---------------------------------------------------------------- observations (sections 5 and 6)
+# ---------------------------------------------------------------- observations (SPEC.md sections 5 and 6)
 
 
 def test_observation_dimensions() -> None:
@@ -802,7 +802,7 @@ def test_drone_observation_sees_obstacle_edges() -> None:
     assert o1[5:9] == pytest.approx([20.0, 20.0, 50.0, 20.0], abs=1e-5)
 
 
-# ---------------------------------------------------------------- detection cone (section 5)
+# ---------------------------------------------------------------- detection cone (SPEC.md section 5)
 
 
 def _detect(bearing_deg: float, dist: float, heading: float = 0.0) -> bool:
@@ -861,13 +861,13 @@ def test_detection_uses_the_offset_target_point() -> None:
     assert res.observer_obs[0, 0, 0] == -1000.0
 
 
-# ---------------------------------------------------------------- broadcast (section 7)
+# ---------------------------------------------------------------- broadcast (SPEC.md section 7)
 
 
 def test_broadcast_slot_holds_the_centroid_at_reset() -> None:
     core = HeMACCore(make_config(), num_envs=3)
     _, drone_obs = core.reset(seeds=[0, 1, 2])
-    # Spec section 2: the pentagon's centroid is about (397.2, 458.2).
+    # SPEC.md section 2: the pentagon's centroid is about (397.2, 458.2).
     assert core.comm == pytest.approx(np.array([[397.2, 458.2]] * 3), abs=0.05)
     for i in range(3):
         for d in range(2):
@@ -948,7 +948,7 @@ def test_with_obstacles_an_observer_relays_only_near_an_obstacle_centre(start_y:
     assert core.comm[0].tolist() == ([111.0, 222.0] if sent else [397.0, 458.0])
 
 
-# ---------------------------------------------------------------- obstacles and spawning (sections 5, 6, 8, 11)
+# ---------------------------------------------------------------- obstacles and spawning (SPEC.md sections 5, 6, 8, 11)
 
 
 def test_obstacle_count_is_uniform_in_min_max_inclusive() -> None:
@@ -1018,7 +1018,7 @@ def test_spawns_are_spread_over_the_pentagon() -> None:
     assert mean.tolist() == pytest.approx([397.2, 458.2], abs=20.0)
 
 
-# ---------------------------------------------------------------- config validation (section 13)
+# ---------------------------------------------------------------- config validation (SPEC.md section 13)
 
 
 @pytest.mark.parametrize(
@@ -1063,7 +1063,7 @@ def test_unknown_preset_is_refused_with_a_suggestion() -> None:
         parallel_env("fleet_3q2o")
 
 
-# ---------------------------------------------------------------- decisions: seeding and carry-over (section 13)
+# --------------------------------------------------------------- decisions: seeding and carry-over (SPEC.md section 13)
 
 
 def _play(env, seed: int | None, action_seed: int, steps: int = 200) -> list[tuple]:
@@ -1133,7 +1133,7 @@ def test_copies_do_not_influence_each_other() -> None:
         assert ra_obs[2].tolist() == rb.rewards[0].tolist()
 
 
-# ---------------------------------------------------------------- reference figures (section 14), loose bands
+# ---------------------------------------------------------------- reference figures (SPEC.md section 14), loose bands
 
 
 def _team_returns(policy: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1162,8 +1162,8 @@ def _team_returns(policy: str, n: int, seed: int) -> tuple[np.ndarray, np.ndarra
 
 
 def test_statistics_land_near_the_reference_figures() -> None:
-    # Reference, large samples (spec section 14): uniform random actions, length 32.30 +- 0.30 SE over 6,000
-    # episodes (about 33.1 expected with this project's at-rest reset, section 13), every episode ends early.
+    # Reference, large samples (SPEC.md section 14): uniform random actions, length 32.30 +- 0.30 SE over 6,000
+    # episodes (about 33.1 expected with this project's at-rest reset, SPEC.md section 13), every episode ends early.
     # Coarse bands here; tests/test_fidelity.py holds the tight ones.
     ret, length, reason = _team_returns("random", 400, seed=10_000)
     assert -11.0 < ret.mean() < -2.0

@@ -1,4 +1,4 @@
-"""Fidelity against the reference code's measured behaviour (spec section 14, large-sample figures).
+"""Fidelity against the reference code's measured behaviour (envs/hemac/SPEC.md section 14, large-sample figures).
 
 Every mean and share is held within 3 combined standard errors of the reference figure: our SE from our sample,
 the reference's from its reported std (or, where the spec gives none, our sample's std) and its episode count.
@@ -6,7 +6,7 @@ Our samples are large (10,000 random 2q2o episodes, 2,000 brake-circle ones), so
 most of each band and a change of random stream does not flip the result; these sizes run in about 10 s.
 
 Two reference figures include the reference's carry-over of drone velocity and acceleration (and observer
-heading) from one episode to the next, which section 13 drops: the random 2q2o episode length (32.30 ± 0.30 SE;
+heading) from one episode to the next, which SPEC.md section 13 drops: the random 2q2o episode length (32.30 ± 0.30 SE;
 the spec expects about 33.1 with our reset, which is what is tested) and how the early ends split between drones
 and observers. Emulating the carry-over on our core (``test_carry_over_reproduces_raw_reference_figures``,
 slow) moves 0.6 ± 0.4 percentage points of ends from observers to drones, so the fast check compares the split
@@ -176,7 +176,7 @@ def _random_2q2o_with_carry_over(
 @pytest.mark.slow
 def test_carry_over_reproduces_raw_reference_figures() -> None:
     # With the reference's carry-over emulated, our random 2q2o figures meet the raw reference figures
-    # (length 32.30 ± 0.30 SE, ends 45.1 % drone / 54.4 % observer), and dropping it (section 13) lengthens
+    # (length 32.30 ± 0.30 SE, ends 45.1 % drone / 54.4 % observer), and dropping it (SPEC.md section 13) lengthens
     # episodes by about 0.8 cycles. Measured: 31.60 ± 0.13 with carry-over, 32.64 ± 0.13 without.
     n = 30_000
     length_c, reason_c = _random_2q2o_with_carry_over(True, n)

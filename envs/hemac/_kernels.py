@@ -5,7 +5,7 @@ All state lives in arrays whose first axis is the copy. Each function here works
 entry points loop over copies. Randomness comes only from each copy's own generator, a 64-bit SplitMix state in
 ``rng[i]``, so a copy's episode depends only on its seed and never on other copies or on global generators.
 
-Frames: everything is simulated in the world frame (x east, y up, origin bottom-left; spec section 2).
+Frames: everything is simulated in the world frame (x east, y up, origin bottom-left; envs/hemac/SPEC.md section 2).
 """
 
 from __future__ import annotations
@@ -211,7 +211,7 @@ def rect_hits_roads(x0, y0, x1, y1, roads):
 @_jit
 def spawn_target(rng, i, t, tgt_pos, prm, poly):
     """Reference 'random' spawn: integer x, y in [15, W-15) and [15, H-15), x shifted by +8, kept when inside
-    the search polygon (spec section 8). Obstacles are not avoided (a quirk kept from the reference)."""
+    the search polygon (SPEC.md section 8). Obstacles are not avoided (a quirk kept from the reference)."""
     w = int(prm[P_W])
     h = int(prm[P_H])
     x = 0.0
@@ -253,7 +253,7 @@ def reset_copy(
     frame,
 ):
     """Start a new episode in copy i, drawing everything from the copy's generator in a fixed order:
-    base, obstacles, observers, drones, targets (spec sections 5, 6, 8, 11)."""
+    base, obstacles, observers, drones, targets (SPEC.md sections 5, 6, 8, 11)."""
     bh = prm[P_BASE_HALF]
     # Base: centre uniform in the search area, redrawn while its rect crosses a road.
     for _ in range(MAX_SPAWN_TRIES):
@@ -300,7 +300,7 @@ def reset_copy(
                 break
         obs_pos[i, o, 0] = x
         obs_pos[i, o, 1] = y
-        # Decision (spec section 13): the heading is drawn at every reset instead of carried over.
+        # Decision (SPEC.md section 13): the heading is drawn at every reset instead of carried over.
         obs_head[i, o] = uniform(rng, i) * TWO_PI
         obs_has_est[i, o] = False
         obs_est[i, o, 0] = 0.0
@@ -335,7 +335,7 @@ def reset_copy(
                 break
         drn_pos[i, d, 0] = x
         drn_pos[i, d, 1] = y
-        # Decision (spec section 13): velocity and acceleration start at zero in every episode.
+        # Decision (SPEC.md section 13): velocity and acceleration start at zero in every episode.
         drn_vel[i, d, 0] = 0.0
         drn_vel[i, d, 1] = 0.0
         drn_acc[i, d, 0] = 0.0
@@ -344,7 +344,7 @@ def reset_copy(
         drn_charging[i, d] = False
     for t in range(tgt_pos.shape[1]):
         spawn_target(rng, i, t, tgt_pos, prm, poly)
-        # Decision (spec section 13): drawn per episode (the reference draws it once per env).
+        # Decision (SPEC.md section 13): drawn per episode (the reference draws it once per env).
         tgt_head[i, t] = uniform(rng, i) * TWO_PI
     comm[i, 0] = prm[P_CX]
     comm[i, 1] = prm[P_CY]
@@ -354,7 +354,7 @@ def reset_copy(
 # ---------------------------------------------------------------- dynamics
 @_jit
 def move_targets(i, rng, prm, poly, bbox, obst, n_obst, tgt_pos, tgt_head):
-    """One move of every target (done after each agent's turn, spec section 4 and 8)."""
+    """One move of every target (done after each agent's turn, SPEC.md section 4 and 8)."""
     step = prm[P_T_SPEED] * prm[P_DT]
     th = prm[P_T_HALF]
     for t in range(tgt_pos.shape[1]):
@@ -390,7 +390,7 @@ def perceive(i, o, prm, obs_pos, obs_head, tgt_pos, obs_est, obs_has_est):
 
     The reference tests the target rect's top-left pixel (render frame) against the observer's centre, an offset
     of (-size/2, +size/2) in the world frame that is kept here. A detection stores the target's true position
-    as the observer's estimate, which is kept until overwritten (spec section 7). Returns the target index or -1.
+    as the observer's estimate, which is kept until overwritten (SPEC.md section 7). Returns the target index or -1.
     """
     ox = obs_pos[i, o, 0]
     oy = obs_pos[i, o, 1]
@@ -416,7 +416,7 @@ def perceive(i, o, prm, obs_pos, obs_head, tgt_pos, obs_est, obs_has_est):
 
 @_jit
 def drone_fly(i, d, rng, prm, ux, uy, drn_pos, drn_vel, drn_acc):
-    """Second-order drone kinematics for one step (spec section 6)."""
+    """Second-order drone kinematics for one step (SPEC.md section 6)."""
     dt = prm[P_DT]
     drag = prm[P_D_DRAG]
     vx = drn_vel[i, d, 0]
@@ -472,7 +472,7 @@ def step_copy(
     captures,
 ):
     """One cycle of copy i: observers act, then drones, each followed by a move of every target; then the
-    end-of-cycle termination, truncation and team reward (spec section 4). Returns the end-reason bit mask."""
+    end-of-cycle termination, truncation and team reward (SPEC.md section 4). Returns the end-reason bit mask."""
     n_o = obs_pos.shape[1]
     n_d = drn_pos.shape[1]
     n_a = n_o + n_d
@@ -508,7 +508,7 @@ def step_copy(
             obs_pos[i, o, 0] = nx
             obs_pos[i, o, 1] = ny
         if obs_has_est[i, o]:
-            # Broadcast into the single shared slot; the last writer of the cycle wins (spec section 7).
+            # Broadcast into the single shared slot; the last writer of the cycle wins (SPEC.md section 7).
             send = n_obst[i] == 0  # no obstacles: infinite range
             if not send:
                 for k in range(n_obst[i]):
@@ -545,7 +545,7 @@ def step_copy(
             if drn_charge[i, d] > 0.0:
                 drone_fly(i, d, rng, prm, ux, uy, drn_pos, drn_vel, drn_acc)
                 drn_charge[i, d] = max(drn_charge[i, d] - 1.0, 0.0)
-            # At zero charge the drone is frozen: no move, no drain, no penalty (spec section 6).
+            # At zero charge the drone is frozen: no move, no drain, no penalty (SPEC.md section 6).
         move_targets(i, rng, prm, poly, bbox, obst, n_obst, tgt_pos, tgt_head)
         px = drn_pos[i, d, 0]
         py = drn_pos[i, d, 1]
@@ -586,7 +586,7 @@ def observe_copy(
     i, prm, poly, obst, n_obst, base, obs_pos, obs_head, obs_est, obs_has_est, drn_pos, drn_charge, tgt_pos, comm,
     out_o, out_d, seen,
 ):  # fmt: skip
-    """Write the observations of copy i (spec sections 5 and 6). Observers perceive here too, as the reference's
+    """Write the observations of copy i (SPEC.md sections 5 and 6). Observers perceive here too, as the reference's
     observe() does, so their estimate reflects the state after the cycle."""
     n_o = obs_pos.shape[1]
     n_d = drn_pos.shape[1]

@@ -1,6 +1,6 @@
 """Typed, validated scenario configs for HeMAC Simple Fleet and the presets rpt ships.
 
-Every number of the environment's rules is a field here (spec section 3); a preset is only a set of values.
+Every number of the environment's rules is a field here (SPEC.md section 3); a preset is only a set of values.
 A bad value is refused with a :class:`ScenarioError` whose message names the field, the value and what is allowed.
 """
 
@@ -15,11 +15,11 @@ from rpt_cli.errors import did_you_mean
 
 Point = tuple[float, float]
 
-#: Simple Fleet search area (spec section 2), world frame (x east, y up).
+#: Simple Fleet search area (SPEC.md section 2), world frame (x east, y up).
 PENTAGON: tuple[Point, ...] = ((100.0, 100.0), (250.0, 100.0), (820.0, 480.0), (600.0, 800.0), (100.0, 620.0))
 
 #: The reference's road graph, in world coordinates (x east, y up) like every other position here: no y flip
-#: (spec section 2). It exists in every scenario: the base and obstacles avoid it.
+#: (SPEC.md section 2). It exists in every scenario: the base and obstacles avoid it.
 ROAD_NODES: dict[int, Point] = {
     1: (200.0, 200.0),
     2: (200.0, 500.0),
@@ -61,7 +61,7 @@ class ScenarioConfig:
     min_obstacles: int = 0
     """Fewest obstacles drawn at reset (inclusive)."""
     max_obstacles: int = 0
-    """Most obstacles drawn at reset (inclusive; the reference's exclusive bound is fixed, spec section 13)."""
+    """Most obstacles drawn at reset (inclusive; the reference's exclusive bound is fixed, SPEC.md section 13)."""
     obstacle_min_size: int = 10
     """Smallest obstacle side (inclusive integer)."""
     obstacle_max_size: int = 149
@@ -233,7 +233,7 @@ class ScenarioConfig:
 
 
 OBSERVER_OBS_DIM = 11
-"""Observer observation length (spec section 5)."""
+"""Observer observation length (SPEC.md section 5)."""
 
 
 def polygon_area(poly: tuple[Point, ...]) -> float:
@@ -247,7 +247,7 @@ def polygon_area(poly: tuple[Point, ...]) -> float:
 
 
 def polygon_centroid(poly: tuple[Point, ...]) -> Point:
-    """Area centroid of a simple polygon (the broadcast slot's value at reset, spec section 6)."""
+    """Area centroid of a simple polygon (the broadcast slot's value at reset, SPEC.md section 6)."""
     a = cx = cy = 0.0
     for i in range(len(poly)):
         x0, y0 = poly[i]
@@ -274,7 +274,7 @@ def check_fields(values: dict[str, Any]) -> None:
 _SIMPLE = ScenarioConfig()
 
 PRESETS: dict[str, ScenarioConfig] = {
-    # The seed paper's team: Simple Fleet numbers with 2 drones + 2 observers (spec sections 3 and 13).
+    # The seed paper's team: Simple Fleet numbers with 2 drones + 2 observers (SPEC.md sections 3 and 13).
     "simple_fleet_2q2o": _SIMPLE,
     # The reference repository's Simple Fleet block as written (1 drone + 1 observer).
     "simple_fleet_1q1o": dataclasses.replace(_SIMPLE, name="simple_fleet_1q1o", n_observers=1, n_drones=1),

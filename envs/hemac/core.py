@@ -32,7 +32,7 @@ Float32Array = npt.NDArray[np.float32]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-#: Discrete drone action -> (desired vx, desired vy, recharge request) (spec section 6).
+#: Discrete drone action -> (desired vx, desired vy, recharge request) (SPEC.md section 6).
 DRONE_ACTION_TABLE = np.array(
     [
         [0.0, 0.0, 1.0],  # 0: brake and request recharge
@@ -132,7 +132,7 @@ def pack_params(cfg: ScenarioConfig) -> FloatArray:
 
 def road_segments(cfg: ScenarioConfig) -> FloatArray:
     """Road segments (x0, y0, x1, y1) in the world frame. The graph's nodes are world coordinates, used as they
-    are, with no y flip (spec section 2)."""
+    are, with no y flip (SPEC.md section 2)."""
     if not cfg.roads:
         return np.zeros((0, 4), dtype=np.float64)
     segs = [(*ROAD_NODES[a], *ROAD_NODES[b]) for a, b in ROAD_EDGES]
@@ -140,14 +140,14 @@ def road_segments(cfg: ScenarioConfig) -> FloatArray:
 
 
 def observation_spaces(cfg: ScenarioConfig) -> tuple[spaces.Box, spaces.Box]:
-    """(observer, drone) observation spaces (spec sections 5, 6)."""
+    """(observer, drone) observation spaces (SPEC.md sections 5, 6)."""
     obs = spaces.Box(-10000.0, 10000.0, (OBSERVER_OBS_DIM,), np.float32)
     drn = spaces.Box(-10000.0, 10000.0, (cfg.drone_obs_dim,), np.float32)
     return obs, drn
 
 
 def action_spaces(cfg: ScenarioConfig) -> tuple[spaces.Discrete, spaces.Discrete | spaces.Box]:
-    """(observer, drone) action spaces. Observers are always Discrete(5) (spec section 5)."""
+    """(observer, drone) action spaces. Observers are always Discrete(5) (SPEC.md section 5)."""
     drone: spaces.Discrete | spaces.Box
     if cfg.drone_discrete_actions:
         drone = spaces.Discrete(5)

@@ -22,7 +22,7 @@ any scenario field as a keyword override (e.g. ``drone_discrete_actions=False``)
 
 Seeding: ``reset(seed=s)`` makes the episode fully reproducible; a seedless reset continues the stream.
 
-Version history: v0 — first release (rules of the HeMAC reference, with the decisions of rpt's env spec).
+Version history: v0 — first release (rules of the HeMAC reference, with the decisions of envs/hemac/SPEC.md section 13).
 """
 
 from __future__ import annotations

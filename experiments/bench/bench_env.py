@@ -68,7 +68,7 @@ def main() -> None:
     facade_sample = bench_facade(args.seconds, sample=True)
     core64 = bench_core(64, args.seconds)
     core256 = bench_core(256, args.seconds)
-    reference = 1300.0  # cycles/s of the reference code, spec section 14 (not re-measured here)
+    reference = 1300.0  # cycles/s of the reference code, SPEC.md section 14 (not re-measured here)
     print(f"# make bench-env on {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
     print("| what | cycles/s | vs facade | vs reference 1,300 |")
     print("|---|---:|---:|---:|")
