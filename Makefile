@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full check-results clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full study-speaker-listener check-results clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -57,6 +57,9 @@ fuzz: $(STAMP) ## Random fuzzing of every preset and both action modes (~1 min):
 
 reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds (hours on 2 cores; resumable) -> experiments/results/reproduce
 	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-4 --workers 2 --out runs/reproduce --report experiments/results/reproduce
+
+study-speaker-listener: $(STAMP) ## The protocol on mpe2's speaker-listener, 5 seeds (about an hour on 2 cores; resumable) -> experiments/results/speaker_listener
+	$(BIN)/rpt sweep experiments/speaker_listener.toml --workers 2
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report
