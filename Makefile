@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train fuzz reproduce reproduce-full study-speaker-listener check-results clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener check-results clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -50,7 +50,10 @@ bench-env: $(STAMP) ## Env throughput: facade vs batched core (cycles/s)
 bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, RPT, DDQN, peak memory
 	$(BIN)/python experiments/bench/bench_train.py
 
-bench: bench-env bench-train ## Every benchmark
+bench-eval: $(STAMP) ## Evaluation: the one rollout loop vs the episode runner it replaced (same team, same episodes)
+	$(BIN)/python experiments/bench/bench_eval.py
+
+bench: bench-env bench-train bench-eval ## Every benchmark
 
 fuzz: $(STAMP) ## Random fuzzing of every preset and both action modes (~1 min): exceptions, NaN, bad actions
 	$(BIN)/python experiments/fuzz_env.py --strict
