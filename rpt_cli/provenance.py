@@ -59,9 +59,11 @@ REPORT_CODE_PATHS = ("envs/", "rpt_cli/", f":(exclude){SELF}", "experiments/pape
 PROVENANCE = "provenance.json"
 #: ``experiments/results/<name>`` as cited in a README (backticks, links or plain text).
 CITED = re.compile(r"experiments/results/([A-Za-z0-9_.-]+)")
-#: A dated citation: the folder, then ``(runs at <sha>)`` (after an optional ``/``, backtick or link target).
+#: A dated citation: the folder, then ``(runs at <sha>)`` (after an optional ``/``, backtick or link target), or
+#: ``(runs at <sha>, report at <sha>)`` for a folder whose report, too, is kept as an older revision made it.
 DATED = re.compile(
-    r"experiments/results/([A-Za-z0-9_.-]+?)\.?(?:/[^\s`()\[\]]*)?`?(?:\]\([^)]*\))?\)?\s*\(runs at ([0-9a-f]{7,40})\)"
+    r"experiments/results/([A-Za-z0-9_.-]+?)\.?(?:/[^\s`()\[\]]*)?`?(?:\]\([^)]*\))?\)?\s*"
+    r"\(runs at ([0-9a-f]{7,40})(?:, report at ([0-9a-f]{7,40}))?\)"
 )
 RUNS_FIX = "regenerate the folder (make reproduce)"
 REPORT_FIX = "rerun rpt report"
@@ -196,9 +198,19 @@ def cited_folders(root: Path, readmes: Sequence[str | Path] = ("README.md",)) ->
 
 def _citations(root: Path, readmes: Sequence[str | Path]) -> tuple[list[str], list[str], dict[str, set[str]]]:
     """(cited folders, problems, the revisions each folder is cited at when every citation of it is dated)."""
+    names, problems, dated, _ = _citations_with_reports(root, readmes)
+    return names, problems, dated
+
+
+def _citations_with_reports(
+    root: Path, readmes: Sequence[str | Path]
+) -> tuple[list[str], list[str], dict[str, set[str]], dict[str, set[str]]]:
+    """As :func:`_citations`, with the report revisions of the folders whose every citation dates the report."""
     names: dict[str, None] = {}
     problems: list[str] = []
     dated: dict[str, set[str]] = {}
+    reports: dict[str, set[str]] = {}
+    undated_report: set[str] = set()
     current: set[str] = set()
     for readme in readmes:
         path = Path(root, readme)
@@ -208,12 +220,17 @@ def _citations(root: Path, readmes: Sequence[str | Path]) -> tuple[list[str], li
             problems.append(f"{readme}: cannot read it; pass an existing README with --readme")
             continue
         # A citation inside a dated one's span (a link's target) is part of it.
-        spans = [(m.start(), m.end(), m.group(2)) for m in DATED.finditer(text)]
+        spans = [(m.start(), m.end(), m.group(2), m.group(3)) for m in DATED.finditer(text)]
         for match in CITED.finditer(text):
             rel_here = f"experiments/results/{match.group(1).rstrip('.')}"
-            revs = [rev for start, end, rev in spans if start <= match.start() < end]
-            if revs:
-                dated.setdefault(rel_here, set()).update(revs)
+            hits = [(rev, rep) for start, end, rev, rep in spans if start <= match.start() < end]
+            if hits:
+                dated.setdefault(rel_here, set()).update(rev for rev, _ in hits)
+                for _, rep in hits:
+                    if rep:
+                        reports.setdefault(rel_here, set()).add(rep)
+                    else:
+                        undated_report.add(rel_here)
             else:
                 current.add(rel_here)
             name = match.group(1).rstrip(".")
@@ -223,7 +240,9 @@ def _citations(root: Path, readmes: Sequence[str | Path]) -> tuple[list[str], li
             if not Path(root, rel).is_dir():
                 problems.append(f"{readme} cites {rel}, which does not exist; {RUNS_FIX} or drop the citation")
             names[rel] = None
-    return list(names), problems, {rel: revs for rel, revs in dated.items() if rel not in current}
+    dated = {rel: revs for rel, revs in dated.items() if rel not in current}
+    reports = {rel: revs for rel, revs in reports.items() if rel in dated and rel not in undated_report}
+    return list(names), problems, dated, reports
 
 
 def _known(root: Path, rev: str) -> bool:
@@ -251,9 +270,10 @@ def _stale(root: Path, rel: str, what: str, rev: Any, paths: Sequence[str], fix:
     return []
 
 
-def check_folder(root: Path, rel: str, dated: Sequence[str] = ()) -> list[str]:
+def check_folder(root: Path, rel: str, dated: Sequence[str] = (), report_dated: Sequence[str] = ()) -> list[str]:
     """The problems of one results folder (``rel`` relative to ``root``); empty when it matches ``HEAD``, or,
-    with ``dated`` (the revisions a README says its runs were made at), when its runs were made at that revision."""
+    with ``dated`` (the revisions a README says its runs were made at), when its runs were made at that revision;
+    with ``report_dated`` too, when its report was made at the revision the README gives for it."""
     path = Path(root, rel, PROVENANCE)
     if not path.is_file():
         return [f"{rel}: no {PROVENANCE} (which revision made it is unknown); {RUNS_FIX}"]
@@ -294,16 +314,24 @@ def check_folder(root: Path, rel: str, dated: Sequence[str] = ()) -> list[str]:
             problems += _stale(root, rel, "runs", rev, RUN_PATHS, RUNS_FIX)
     if meta.get("report_dirty") is not False:
         problems.append(f"{rel}: report made from uncommitted code (report_dirty); {REPORT_FIX} from a clean checkout")
-    problems += _stale(root, rel, "report", meta.get("report_revision"), REPORT_PATHS, REPORT_FIX)
+    if report_dated:
+        rep = meta.get("report_revision")
+        if not isinstance(rep, str) or not any(rep.startswith(d) for d in report_dated):
+            problems.append(
+                f"{rel}: cited as 'report at {', '.join(sorted(report_dated))}', but its report was made at "
+                f"{str(rep)[:12]}; cite the revision that made it"
+            )
+    else:
+        problems += _stale(root, rel, "report", meta.get("report_revision"), REPORT_PATHS, REPORT_FIX)
     return problems
 
 
 def check_results(repo_root: Path = ROOT, readmes: Sequence[str | Path] = ("README.md",)) -> list[str]:
     """Problems (one line each; empty = every results folder the README(s) cite matches the code at ``HEAD``)."""
-    folders, problems, dated = _citations(repo_root, readmes)
+    folders, problems, dated, reports = _citations_with_reports(repo_root, readmes)
     for rel in folders:
         if Path(repo_root, rel).is_dir():
-            problems += check_folder(repo_root, rel, sorted(dated.get(rel, ())))
+            problems += check_folder(repo_root, rel, sorted(dated.get(rel, ())), sorted(reports.get(rel, ())))
     if not folders and not problems:
         problems.append(f"{', '.join(map(str, readmes))} cites no experiments/results/<name> folder")
     return problems

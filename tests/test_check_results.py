@@ -220,3 +220,19 @@ def test_dated_citation_with_another_revision_fails(repo: Path) -> None:
     _cite(repo, f"Old study: `{FOLDER}` (runs at {head}).\n")
     problems = check_results(repo)
     assert len(problems) == 1 and f"cited as 'runs at {head}'" in problems[0] and "cite the revision" in problems[0]
+
+
+def test_dated_report_holds_the_report_to_its_revision(repo: Path) -> None:
+    """A folder whose report predates a change to the report code passes when the citation dates the report as
+    well ('report at <sha>'), fails with another report revision, and fails undated."""
+    meta = json.loads((repo / FOLDER / "provenance.json").read_text())
+    runs, report = meta["runs_revision"][:7], meta["report_revision"][:7]
+    commit(repo, {"rpt_cli/report.py": "TABLES = 2\n"}, "change the report")
+    problems = check_results(repo)
+    assert len(problems) == 1 and "report made at" in problems[0]
+    _cite(repo, f"Old study: `{FOLDER}/` (runs at {runs}, report at {report}).\n")
+    assert check_results(repo) == []
+    later = git(repo, "rev-parse", "HEAD")[:7]
+    _cite(repo, f"Old study: `{FOLDER}/` (runs at {runs}, report at {later}).\n")
+    problems = check_results(repo)
+    assert len(problems) == 1 and f"cited as 'report at {later}'" in problems[0]
