@@ -22,9 +22,31 @@ app = typer.Typer(
 _DEBUG = False
 
 
+def _version(value: bool) -> None:
+    if value:
+        from importlib import metadata
+
+        from rpt_cli.provenance import code_revision
+
+        try:
+            version = metadata.version("rpt")
+        except metadata.PackageNotFoundError:
+            version = "unknown (not installed)"
+        rev = code_revision()
+        where = ""
+        if rev["git_revision"]:
+            where = f" (git {rev['git_revision'][:12]}{', uncommitted changes' if rev['git_dirty'] else ''})"
+        typer.echo(f"rpt {version}{where}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _root(
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version (and git revision)."),
+    ] = False,
 ) -> None:
     global _DEBUG
     _DEBUG = debug

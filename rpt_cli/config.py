@@ -13,7 +13,9 @@ from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
 from rpt_cli.runfolder import RunFolder, run_name
 
-PAPER_TOML = Path(__file__).resolve().parent.parent / "experiments" / "paper.toml"
+#: The protocol defaults, shipped inside the package (so an installed rpt finds them from any directory);
+#: ``experiments/paper.toml`` in a checkout is a link to this file.
+PAPER_TOML = Path(__file__).resolve().parent / "paper.toml"
 ALGO_SECTIONS: dict[str, type] = {"ppo": PPOConfig, "a2c": A2CConfig, "dqn": DQNConfig, "ddqn": DQNConfig}
 
 

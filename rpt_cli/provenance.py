@@ -77,6 +77,12 @@ def code_revision(root: Path = ROOT, paths: Sequence[str] = CODE_PATHS) -> dict[
     """``{"git_revision": sha | None, "git_dirty": bool | None}`` (None outside a git checkout); dirty means a
     tracked file under ``paths`` (git pathspecs) differs from ``HEAD``."""
     try:
+        top = subprocess.run(
+            ["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, cwd=root, timeout=5, check=False
+        )
+        # An installed copy (site-packages inside some other checkout, say) has no revision of its own.
+        if not top.stdout.strip() or Path(top.stdout.strip()).resolve() != Path(root).resolve():
+            return {"git_revision": None, "git_dirty": None}
         rev = subprocess.run(
             ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=root, timeout=5, check=False
         )
