@@ -54,17 +54,37 @@ def _root(
 
 @app.command()
 def render(
-    scenario: Annotated[str, typer.Option(help="Scenario preset.")] = "simple_fleet_2q2o",
+    run: Annotated[
+        Path | None, typer.Argument(help="A trained run to watch (default: a scripted team, --policy).")
+    ] = None,
+    scenario: Annotated[str, typer.Option(help="Scenario preset (scripted teams).")] = "simple_fleet_2q2o",
     policy: Annotated[str, typer.Option(help="Scripted policy: random, brake-circle or greedy.")] = "brake-circle",
+    checkpoint: Annotated[str | None, typer.Option(help="The run's checkpoint (latest, step_N or N).")] = None,
+    partner_run: Annotated[
+        Path | None, typer.Option(help="A partner run whose policy plays one slot (the ZSC pairing).")
+    ] = None,
+    swap: Annotated[
+        str | None, typer.Option(help="The slot the partner plays (default: the one rpt zsc --seed swaps first).")
+    ] = None,
+    deterministic: Annotated[
+        bool, typer.Option("--deterministic/--stochastic", help="Most likely or sampled actions (trained runs).")
+    ] = False,
     out: Annotated[Path, typer.Option(help="Output GIF path.")] = Path("hemac.gif"),
-    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    seed: Annotated[int, typer.Option(help="Episode seed.", min=0)] = 0,
     max_frames: Annotated[int, typer.Option(help="Stop after this many cycles.", min=1)] = 600,
     every: Annotated[int, typer.Option(help="Keep one frame in this many.", min=1)] = 2,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output file.")] = False,
 ) -> None:
-    """Render one episode of a scripted policy to a GIF and print its summary."""
-    from rpt_cli.render import RenderConfig, render_episode
+    """Render one episode to a GIF and print its summary: a trained run's policies (self-play, or a ZSC pairing
+    with --partner-run), the episode rpt eval / rpt zsc play first on --seed; or a scripted team."""
+    from rpt_cli.render import RenderConfig, RunRenderConfig, render_episode, render_run
 
+    if run is not None:
+        typer.echo(render_run(RunRenderConfig(run, out, checkpoint, partner_run, swap, seed, deterministic, None,
+                                              max_frames, every, force)))  # fmt: skip
+        return
+    if checkpoint or partner_run or swap:
+        raise RptError("--checkpoint, --partner-run and --swap are for a trained run: rpt render RUN ...")
     summary = render_episode(
         RenderConfig(
             scenario=scenario,
@@ -77,6 +97,15 @@ def render(
         )
     )
     typer.echo(summary)
+
+
+@app.command()
+def show(run: Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]) -> None:
+    """What a run folder holds: method, game, budget done, checkpoint, recent return, learners, evaluations, and
+    the command that takes it further."""
+    from rpt_cli.show import render_summary, summarize_run
+
+    typer.echo(render_summary(summarize_run(run)))
 
 
 @app.command()

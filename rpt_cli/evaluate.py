@@ -272,7 +272,7 @@ def zsc_swaps(seed: int, episodes: int, candidates: Sequence[int]) -> np.ndarray
     return np.asarray(candidates, np.int64)[rng.integers(len(candidates), size=episodes)]
 
 
-def play(
+def evaluation_loop(
     host: Team,
     plan: EpisodePlan,
     seed: int,
@@ -280,11 +280,12 @@ def play(
     guest: Team | None = None,
     guest_deterministic: bool | None = None,
     num_envs: int = 64,
-) -> list[EpisodeRecord]:
-    """Play ``plan`` through the rollout loop with learning off. Slot ``k`` of episode ``j`` is played by the
-    host's target (``plan.choice[j, k] == 0``) or the guest's (``1``). Each policy's evaluation generator restarts
-    once from the evaluation seed tree: the host's from ``seed``, the guest's from its ``partner`` child, so a
-    policy met by itself is never in lock-step. DQN-family policies act greedily."""
+    render_mode: str | None = None,
+) -> RolloutLoop:
+    """The rollout loop that plays ``plan`` with learning off. Slot ``k`` of episode ``j`` is played by the host's
+    target (``plan.choice[j, k] == 0``) or the guest's (``1``). Each policy's evaluation generator restarts once
+    from the evaluation seed tree: the host's from ``seed``, the guest's from its ``partner`` child, so a policy
+    met by itself is never in lock-step. DQN-family policies act greedily."""
     gdet = deterministic if guest_deterministic is None else guest_deterministic
     members: list[Member] = []
     dets: list[bool] = []
@@ -304,9 +305,21 @@ def play(
             members[ids[id(m)]].slots.append(k)
             pools[k].append(ids[id(m)])
     team = Team(host.method, list(host.slots), members, pools, [p[0] for p in pools], host.label, host.env)
-    env = host.env.make(min(num_envs, len(plan.seeds)))
-    loop = RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
-    return loop.play()
+    env = host.env.make(min(num_envs, len(plan.seeds)), render_mode)
+    return RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
+
+
+def play(
+    host: Team,
+    plan: EpisodePlan,
+    seed: int,
+    deterministic: bool,
+    guest: Team | None = None,
+    guest_deterministic: bool | None = None,
+    num_envs: int = 64,
+) -> list[EpisodeRecord]:
+    """Play ``plan`` (see :func:`evaluation_loop`); the records in episode order."""
+    return evaluation_loop(host, plan, seed, deterministic, guest, guest_deterministic, num_envs).play()
 
 
 def _frame(

@@ -1,17 +1,20 @@
-"""``rpt render``: one episode of a scripted policy as a GIF, with a one-line summary."""
+"""``rpt render``: one episode as a GIF, with a one-line summary: of a scripted policy on a HeMAC scenario, or of
+a trained run's policies (self-play or a ZSC pairing) on any env it was trained on."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from envs.hemac.config import ScenarioError, get_preset
 from envs.hemac.parallel import parallel_env
-from envs.hemac.render import save_gif
+from envs.hemac.render import render_frame, save_gif
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_seed
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
+from rpt_cli.vecenv import HeMACVecEnv
 
 
 @dataclass(frozen=True)
@@ -90,4 +93,119 @@ def render_episode(cfg: RenderConfig) -> str:
     )
 
 
-__all__ = ["RenderConfig", "render_episode"]
+# ------------------------------------------------------------------------------------------ a trained team
+
+
+@dataclass(frozen=True)
+class RunRenderConfig:
+    """What ``rpt render RUN`` plays: the run's target policies in self-play, or with a partner's policy in one
+    slot (the ZSC pairing), on one episode seed, as ``rpt eval``/``rpt zsc`` would play that episode."""
+
+    run: Path
+    out: Path = Path("episode.gif")
+    checkpoint: str | None = None
+    partner_run: Path | None = None
+    swap: str | None = None
+    """The slot the partner plays; default: the slot ``rpt zsc --seed SEED`` swaps in its first episode."""
+    seed: int = 0
+    deterministic: bool = False
+    partner_deterministic: bool | None = None
+    max_frames: int = 600
+    every: int = 2
+    force: bool = False
+
+
+def _legend(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """The frame with a strip of text lines below it (agents, their policies, the swapped slot)."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(np.asarray(frame, np.uint8))
+    strip = 12 * len(lines) + 6
+    out = Image.new("RGB", (img.width, img.height + strip), (15, 15, 15))
+    out.paste(img, (0, 0))
+    draw = ImageDraw.Draw(out)
+    for i, line in enumerate(lines):
+        draw.text(
+            (4, img.height + 3 + 12 * i), line, fill=(240, 240, 240) if "<- partner" not in line else (250, 200, 60)
+        )
+    return np.asarray(out)
+
+
+def _frame_of(loop: Any) -> np.ndarray | None:
+    env = loop.env
+    if isinstance(env, HeMACVecEnv):
+        return render_frame(env.config, env.core.snapshot(0))
+    copy = env.envs[0]
+    try:
+        frame = copy.render()
+    except NotImplementedError:
+        return None
+    return None if frame is None else np.asarray(frame)
+
+
+def render_run(cfg: RunRenderConfig) -> str:
+    """Play and draw one episode of a trained run (and partner); returns the episode's summary line, the same
+    numbers ``rpt eval`` (or ``rpt zsc``) give for episode seed ``cfg.seed`` as their first episode."""
+    from rpt_cli.evaluate import check_partner, evaluation_loop, load_team, zsc_swaps
+    from rpt_cli.rollout import EpisodePlan
+
+    if cfg.out.exists() and not cfg.force:
+        raise RptError(f"{cfg.out} already exists; pass --force to overwrite it or choose another --out")
+    if cfg.out.suffix.lower() != ".gif":
+        raise RptError(f"--out must end in .gif, got '{cfg.out}'")
+    if not cfg.out.parent.exists():
+        raise RptError(f"output folder {cfg.out.parent} does not exist")
+    if cfg.swap is not None and cfg.partner_run is None:
+        raise RptError("--swap names the slot a partner plays; give the partner with --partner-run")
+    team = load_team(cfg.run, cfg.checkpoint)
+    partner = None
+    choice = np.zeros((1, len(team.slots)), np.int64)
+    swapped = ""
+    if cfg.partner_run is not None:
+        partner = load_team(cfg.partner_run)
+        check_partner(team, partner)
+        if cfg.swap is None:
+            k = int(zsc_swaps(cfg.seed, 1, list(range(len(team.slots))))[0])
+        elif cfg.swap in team.slots:
+            k = team.slots.index(cfg.swap)
+        else:
+            raise RptError(f"unknown --swap slot '{cfg.swap}'; {did_you_mean(cfg.swap, team.slots)}"
+                           f"slots: {', '.join(team.slots)}")  # fmt: skip
+        choice[0, k] = 1
+        swapped = team.slots[k]
+    plan = EpisodePlan(np.array([cfg.seed]), choice)
+    loop = evaluation_loop(team, plan, cfg.seed, cfg.deterministic, partner, cfg.partner_deterministic, num_envs=1,
+                           render_mode="rgb_array")  # fmt: skip
+    legend = []
+    for k, slot in enumerate(team.slots):
+        m = (partner if swapped == slot and partner is not None else team).target(k)
+        who = f"{partner.label} partner" if swapped == slot and partner is not None else team.label
+        legend.append(f"{slot}: {m.name} ({who}){'  <- partner' if swapped == slot else ''}")
+    frames: list[np.ndarray] = []
+    cycles = 0
+    records: list[Any] = []
+    while not loop.finished and cycles < cfg.max_frames:
+        if cycles % cfg.every == 0:
+            frame = _frame_of(loop)
+            if frame is None:
+                raise RptError(f"{team.env.describe()} gives no rgb_array frames; it cannot be rendered")
+            frames.append(_legend(frame, legend))
+        records += loop.step()
+        cycles += 1
+    tmp = cfg.out.with_name(cfg.out.name + ".tmp")
+    try:
+        save_gif(frames, str(tmp), fps=15)
+        tmp.replace(cfg.out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise RptError(f"cannot write {cfg.out}: {exc.strerror}") from None
+    pairing = f" with {partner.label} ({cfg.partner_run}) in {swapped}" if partner is not None else ""
+    if not records:
+        return (f"{team.label} ({cfg.run}){pairing} seed={cfg.seed}: stopped at --max-frames {cfg.max_frames} "
+                f"frames={len(frames)} -> {cfg.out}")  # fmt: skip
+    rec = records[0]
+    caps = f" captures={rec.captures}" if team.env.is_hemac else ""
+    return (
+        f"{team.label} ({cfg.run}){pairing} seed={cfg.seed}: team_return={rec.team_return:.1f}{caps} "
+        f"length={rec.length} end={rec.end_reason} frames={len(frames)} -> {cfg.out}"
+    )

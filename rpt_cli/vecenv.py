@@ -364,11 +364,22 @@ class EnvSpec:
     def action_spaces(self) -> list[spaces.Space[Any]]:
         return list(self._spaces()[2])
 
-    def make(self, num_envs: int) -> VecMultiAgentEnv:
-        """``num_envs`` copies of the game behind the rollout loop's interface."""
+    def make(self, num_envs: int, render_mode: str | None = None) -> VecMultiAgentEnv:
+        """``num_envs`` copies of the game behind the rollout loop's interface; ``render_mode`` is passed to an
+        --env factory that takes one (HeMAC copies are drawn from the core's state and need none)."""
         if self.scenario is not None:
             return HeMACVecEnv(self.scenario, num_envs)
-        return ParallelVecEnv(load_factory(str(self.factory)), num_envs)
+        plain: Callable[..., Any] = load_factory(str(self.factory))
+        if render_mode is None:
+            return ParallelVecEnv(plain, num_envs)
+
+        def drawn() -> Any:
+            try:
+                return plain(render_mode=render_mode)
+            except TypeError:  # a factory without the keyword: its env may still draw
+                return plain()
+
+        return ParallelVecEnv(drawn, num_envs)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, EnvSpec):

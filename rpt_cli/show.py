@@ -1,0 +1,176 @@
+"""``rpt show RUN``: what a run folder holds, read from its files alone (nothing is loaded or played).
+
+Method and game, budget done and total, the last checkpoint, recent training return, each learner (its
+algorithm, slots, own steps, updates and, where the run wrote them, its last diagnostics), the evaluations in
+``RUN/eval/`` with their means and intervals, and the command that takes the run further.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rpt_cli.errors import RptError
+from rpt_cli.runfolder import RunFolder, checkpoint_steps
+
+
+@dataclass
+class RunSummary:
+    """The facts ``rpt show`` prints."""
+
+    path: Path
+    method: str
+    game: str
+    seed: int
+    finished: bool
+    env_steps: int
+    budget: int
+    episodes: int
+    recent_return: float | None
+    recent_episodes: int
+    last_checkpoint: str | None
+    learners: list[dict[str, Any]] = field(default_factory=list)
+    evaluations: list[dict[str, Any]] = field(default_factory=list)
+    next_command: str = ""
+
+
+def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:
+    """(header, the last ``n`` rows, the number of rows) of a CSV file, read in one pass."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        tail: deque[list[str]] = deque(maxlen=n)
+        count = 0
+        for row in reader:
+            tail.append(row)
+            count += 1
+    return header, list(tail), count
+
+
+def summarize_run(run: Path, recent: int = 100) -> RunSummary:
+    """The summary of ``run``; a folder that is no run folder is refused in one line."""
+    folder = RunFolder(run)
+    if not folder.path.is_dir():
+        raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
+    if not folder.config.is_file() or not folder.team.is_file():
+        raise RptError(f"{run} is not a run folder (no {folder.config.name} or {folder.team.name})")
+    try:
+        train = tomllib.loads(folder.config.read_text()).get("train", {})
+        team = json.loads(folder.team.read_text())
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RptError(f"{run} has a damaged config or team file ({exc}); retrain the run") from None
+    env = train.get("env")
+    game = f"--env {env}" if env not in (None, "", "none") else f"scenario {train.get('scenario', 'simple_fleet_2q2o')}"
+    pool = max((len(p) for p in team.get("pools", [[None]])), default=1)
+    budget = int(train.get("timesteps", 0)) * pool
+    summary: dict[str, Any] = json.loads(folder.summary.read_text()) if folder.summary.is_file() else {}
+    episodes, env_steps, returns = 0, 0, []
+    header: list[str] = []
+    tail: list[list[str]] = []
+    if folder.episodes.is_file():
+        header, tail, episodes = _tail_rows(folder.episodes, recent)
+        if tail and "env_steps" in header and "team_return" in header:
+            i, j = header.index("env_steps"), header.index("team_return")
+            env_steps = max(int(r[i]) for r in tail)
+            returns = [float(r[j]) for r in tail]
+    if summary:
+        env_steps = int(summary.get("env_steps", env_steps))
+    ckpts = folder.checkpoint_names()
+    out = RunSummary(
+        path=folder.path,
+        method=str(team.get("method", train.get("method", "?"))),
+        game=game,
+        seed=int(train.get("seed", 0)),
+        finished=folder.finished,
+        env_steps=env_steps,
+        budget=budget,
+        episodes=episodes,
+        recent_return=sum(returns) / len(returns) if returns else None,
+        recent_episodes=len(returns),
+        last_checkpoint=ckpts[-1] if ckpts else None,
+    )
+    steps = summary.get("agent_steps", {})
+    updates = summary.get("updates", {})
+    last_steps = {}
+    if tail and header:
+        last_steps = {c.removeprefix("agent_steps_"): int(tail[-1][k]) for k, c in enumerate(header)
+                      if c.startswith("agent_steps_")}  # fmt: skip
+    for m in team.get("members", []):
+        name = str(m["name"])
+        out.learners.append({
+            "name": name,
+            "algo": m.get("algo"),
+            "slots": [team["slots"][k] for k in m.get("slots", [])],
+            "own_steps": steps.get(name, last_steps.get(name)),
+            "updates": updates.get(name),
+        })  # fmt: skip
+    if folder.eval_dir.is_dir():
+        for sidecar in sorted(folder.eval_dir.glob("*.json")):
+            try:
+                meta = json.loads(sidecar.read_text())
+            except (OSError, json.JSONDecodeError):
+                out.evaluations.append({"file": sidecar.name, "kind": "damaged"})
+                continue
+            s = meta.get("summary") or {}
+            out.evaluations.append({
+                "file": sidecar.with_suffix(".csv").name,
+                "kind": meta.get("kind"),
+                "condition": meta.get("condition"),
+                "partner": meta.get("partner"),
+                "episodes": meta.get("episodes"),
+                "mean": s.get("mean"),
+                "ci": (s.get("ci_low"), s.get("ci_high")) if "ci_low" in s else None,
+            })  # fmt: skip
+    out.next_command = _next_command(out)
+    return out
+
+
+def _next_command(s: RunSummary) -> str:
+    run = s.path
+    if not s.finished:
+        if s.last_checkpoint is not None:
+            steps = checkpoint_steps(s.last_checkpoint)
+            return f"rpt train --resume --out {run}   (from {s.last_checkpoint}, {steps:,} env steps)"
+        return f"rpt train --resume --out {run}   (no checkpoint yet: it starts again from step 0)"
+    conditions = {e.get("condition") for e in s.evaluations if e.get("kind") == "rpt-eval"}
+    if "selfplay" not in conditions:
+        return f"rpt eval {run}"
+    if "zsc" not in conditions and s.method != "ddqn":
+        return f"rpt zsc {run} --partner ddqn"
+    return f"rpt report {run} ... --out results/   (with the runs it is compared with)"
+
+
+def render_summary(s: RunSummary) -> str:
+    """The summary as the lines ``rpt show`` prints."""
+    state = "finished" if s.finished else "unfinished"
+    lines = [
+        f"{s.path}: {s.method} on {s.game}, seed {s.seed}, {state}",
+        f"  budget      {s.env_steps:,} of {s.budget:,} env steps ({100 * s.env_steps / max(s.budget, 1):.0f} %), "
+        f"{s.episodes:,} episodes",
+        f"  checkpoint  {s.last_checkpoint or 'none'}",
+    ]
+    if s.recent_return is not None:
+        lines.append(f"  return      {s.recent_return:.2f} (mean team return of the last {s.recent_episodes} episodes)")
+    lines.append("  learners")
+    for m in s.learners:
+        steps = f"{m['own_steps']:,} own steps" if isinstance(m["own_steps"], int) else "own steps unknown"
+        upd = f", {m['updates']:,} updates" if isinstance(m["updates"], int) else ""
+        lines.append(f"    {m['name']:<22} {m['algo']!s:<9} {'+'.join(m['slots']):<24} {steps}{upd}")
+    if s.evaluations:
+        lines.append("  evaluations (RUN/eval/)")
+        for e in s.evaluations:
+            if e.get("mean") is None:
+                lines.append(f"    {e['file']}")
+                continue
+            ci = e.get("ci")
+            ci_text = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci and None not in ci else ""
+            lines.append(f"    {e['file']:<44} {e['episodes']} episodes, mean {e['mean']:.2f}{ci_text}")
+    else:
+        lines.append("  evaluations none")
+    lines.append(f"  next        {s.next_command}")
+    return "\n".join(lines)

@@ -1,0 +1,88 @@
+"""``rpt render RUN`` plays a trained run's policies (self-play or a ZSC pairing) through the evaluation loop: the
+episode summary equals the first episode ``rpt eval``/``rpt zsc`` play on that seed. ``rpt show RUN`` summarises
+a run folder from its files."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from rpt_cli.config import load_train_config
+from rpt_cli.evaluate import load_team, selfplay, zsc
+from rpt_cli.train import run
+
+CONVENTION = f"{Path(__file__).parent / 'convention_env.py'}:make"
+
+
+def rpt(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rpt_cli.cli", *args], capture_output=True, text=True, timeout=600,
+                          check=False)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("render")
+    for method, seed in (("ippo", 0), ("ddqn", 100)):
+        cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": 1200, "num_envs": 4,
+                                       "eval_every": 0, "out": root / f"{method}_seed{seed}"})  # fmt: skip
+        run(cfg, progress=False)
+    return root
+
+
+def _summary(line: str) -> tuple[float, int]:
+    m = re.search(r"team_return=(-?[\d.]+).* length=(\d+)", line)
+    assert m, line
+    return float(m.group(1)), int(m.group(2))
+
+
+@pytest.mark.parametrize("det", [True, False])
+def test_render_equals_the_evaluated_episode(runs: Path, tmp_path: Path, det: bool) -> None:
+    ippo, ddqn = runs / "ippo_seed0", runs / "ddqn_seed100"
+    mode = "--deterministic" if det else "--stochastic"
+    for seed in (3,):
+        r = rpt("render", str(ippo), "--seed", str(seed), mode, "--out", str(tmp_path / f"sp{seed}.gif"),
+                "--max-frames", "2000")  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        sp = selfplay(load_team(ippo), 1, seed=seed, deterministic=det)
+        assert _summary(r.stdout) == (round(float(sp["team_return"][0]), 1), int(sp["length"][0]))
+        r = rpt("render", str(ippo), "--partner-run", str(ddqn), "--seed", str(seed), mode, "--out",
+                str(tmp_path / f"zsc{seed}.gif"), "--max-frames", "2000")  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        z = zsc(load_team(ippo), load_team(ddqn), 1, seed=seed, deterministic=det)
+        assert f"in {z['swapped_slot'][0]}" in r.stdout
+        assert _summary(r.stdout) == (round(float(z["team_return"][0]), 1), int(z["length"][0]))
+        with Image.open(tmp_path / f"zsc{seed}.gif") as im:
+            assert im.n_frames > 1 and im.size[1] > im.size[0]  # the legend strip below the map
+
+
+def test_render_errors(runs: Path, tmp_path: Path) -> None:
+    ippo = runs / "ippo_seed0"
+    r = rpt("render", str(ippo), "--swap", "drone_0", "--out", str(tmp_path / "a.gif"))
+    assert r.returncode == 2 and "--swap names the slot a partner plays" in r.stderr
+    r = rpt("render", str(ippo), "--partner-run", str(runs / "ddqn_seed100"), "--swap", "drone_9", "--out",
+            str(tmp_path / "b.gif"))  # fmt: skip
+    assert r.returncode == 2 and "unknown --swap slot 'drone_9'; did you mean 'drone_" in r.stderr
+    conv = tmp_path / "conv"
+    r = rpt("train", "--env", CONVENTION, "--timesteps", "100", "--num-envs", "2", "--eval-every", "0", "--out",
+            str(conv), "--no-progress")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = rpt("render", str(conv), "--out", str(tmp_path / "c.gif"))
+    assert r.returncode == 2 and "gives no rgb_array frames" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_show(runs: Path) -> None:
+    r = rpt("show", str(runs / "ippo_seed0"))
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "ippo on scenario simple_fleet_2q2o, seed 0, finished" in out
+    assert "1,200 of 1,200 env steps (100 %)" in out
+    for slot in ("observer_0", "observer_1", "drone_0", "drone_1"):
+        assert f"ppo_{slot}" in out
+    assert "next        rpt eval" in out
+    r = rpt("show", str(runs / "nope"))
+    assert r.returncode == 2 and "no run folder" in r.stderr
