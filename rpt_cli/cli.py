@@ -142,13 +142,21 @@ def train(
         str | None,
         typer.Option(help="ZSC partner of the periodic evaluations: a finished run folder or scripted:NAME."),
     ] = None,
+    diagnostics: Annotated[
+        bool | None,
+        typer.Option(
+            "--diagnostics/--no-diagnostics",
+            help="Write updates.csv, one row per learner update (default: [train] diagnostics, true).",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
     resume: Annotated[
         bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
     ] = False,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
-    """Train a method and write a run folder (config, command, versions, episodes.csv, checkpoints, learners)."""
+    """Train a method and write a run folder (config, command, versions, episodes.csv, updates.csv, checkpoints,
+    learners)."""
     from rpt_cli.config import load_run_config, load_train_config
     from rpt_cli.train import run
 
@@ -177,6 +185,7 @@ def train(
             "eval_every": eval_every,
             "eval_episodes": eval_episodes,
             "eval_partner": eval_partner,
+            "diagnostics": diagnostics,
             "force": force,
         },
     )

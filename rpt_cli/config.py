@@ -50,6 +50,10 @@ class TrainConfig:
     """Worker processes hosting the learners (0: all in this process; -1: auto, 2 when the run is long enough
     to repay their start-up, 200,000 env steps, and the machine has 2 cores or more). Updates that fall due
     together then run side by side; results are identical either way."""
+    diagnostics: bool = True
+    """Write updates.csv: one row per learner update (losses, entropy, KL, explained variance, gradient norm,
+    learning rate, horizon; DQN: TD loss, Q and target means, ε, replay size). Computed from values the update
+    has anyway, so training is the same either way; false writes none and computes none."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     eval_every: int = 0
@@ -90,6 +94,8 @@ class TrainConfig:
             raise RptError(
                 f"learner_processes must be -1 (auto) or an integer in 0..64, got {self.learner_processes!r}"
             )
+        if not isinstance(self.diagnostics, bool):
+            raise RptError(f"diagnostics must be true or false, got {self.diagnostics!r}")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
         if isinstance(self.eval_every, bool) or not isinstance(self.eval_every, int) or self.eval_every < 0:

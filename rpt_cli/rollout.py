@@ -8,6 +8,9 @@ a ZSC swap, a cross-play pairing), one per copy at a time, with learning off (me
 
 A *stream* is one (copy, slot) pair, id ``copy * n_slots + slot``; on-policy learners use it to keep each
 stream's segments apart.
+
+With ``diagnostics``, every ``maybe_update`` is told the loop's env steps (those of the step being finished), and
+:meth:`RolloutLoop.take_updates` collects the members' update records in the order the updates happened.
 """
 
 from __future__ import annotations
@@ -20,8 +23,9 @@ import numpy as np
 from gymnasium import spaces
 
 from rpt_cli.errors import RptError
+from rpt_cli.learners.base import UpdateRecord
 from rpt_cli.rotation import RotationScheduler
-from rpt_cli.team import Team
+from rpt_cli.team import Member, Team
 from rpt_cli.vecenv import VecMultiAgentEnv
 
 
@@ -84,7 +88,8 @@ class _PlanScheduler:
 class RolloutLoop:
     """Steps a vectorised env with a team. ``training``: members record transitions and update. With a ``plan``
     (evaluation), the loop plays exactly the plan's episodes: ``env`` needs ``min(num_envs, episodes)`` copies at
-    most, and ``deterministic`` may be given per member."""
+    most, and ``deterministic`` may be given per member. ``diagnostics`` (training): updates are tagged with the
+    loop's env steps for :meth:`take_updates` (the members' own diagnostics are switched on by the caller)."""
 
     def __init__(
         self,
@@ -95,6 +100,7 @@ class RolloutLoop:
         training: bool = True,
         deterministic: bool | Sequence[bool] = False,
         plan: EpisodePlan | None = None,
+        diagnostics: bool = False,
     ) -> None:
         if plan is not None and training:
             raise ValueError("an episode plan is for evaluation: pass training=False")
@@ -131,6 +137,9 @@ class RolloutLoop:
         self._groups = self._group()
         self.env_steps = 0
         self.episodes = 0
+        self.diagnostics = diagnostics and training
+        self.updates: int | None = 0
+        """Update records taken so far (None: restored from a checkpoint made before the loop counted them)."""
         self.ep_returns = np.zeros((self.n, self.n_slots))
         self.ep_captures = np.zeros(self.n, np.int64)
         self.ep_length = np.zeros(self.n, np.int64)
@@ -305,8 +314,27 @@ class RolloutLoop:
             )
 
     def _update(self) -> None:
+        if not self.diagnostics:
+            for mid, _ in self._groups:
+                self.team.members[mid].policy.maybe_update()
+            return
+        env_steps = self.env_steps + self.n  # the step being finished, as its episodes will record it
         for mid, _ in self._groups:
-            self.team.members[mid].policy.maybe_update()
+            self.team.members[mid].policy.maybe_update(env_steps)
+
+    def take_updates(self) -> list[tuple[Member, UpdateRecord]]:
+        """Every trained member's update records since the last call, in the order the updates happened (env
+        steps, then member order: one update per member per step at most), so the result does not depend on when
+        it is called. Waits for learners in worker processes to finish the updates sent to them."""
+        taken = [
+            (mid, record)
+            for mid, m in enumerate(self.team.members)
+            if m.trained
+            for record in m.policy.take_update_records()
+        ]
+        taken.sort(key=lambda t: (t[1].env_steps or 0, t[0]))
+        self.updates = (self.updates or 0) + len(taken)
+        return [(self.team.members[mid], record) for mid, record in taken]
 
     def get_state(self) -> dict[str, Any]:
         """The loop's own state (env copies, running episodes, assignment, scheduler); learners save theirs."""
@@ -317,6 +345,7 @@ class RolloutLoop:
             "env": get_env_state(),
             "env_steps": self.env_steps,
             "episodes": self.episodes,
+            "updates": self.updates,
             "assignment": self.assignment.copy(),
             "ep_returns": self.ep_returns.copy(),
             "ep_captures": self.ep_captures.copy(),
@@ -328,6 +357,8 @@ class RolloutLoop:
         self.obs = self.env.set_state(state["env"])  # type: ignore[attr-defined]
         self.env_steps = int(state["env_steps"])
         self.episodes = int(state["episodes"])
+        updates = state.get("updates")  # absent in checkpoints made before updates.csv
+        self.updates = None if updates is None else int(updates)
         self.assignment = np.array(state["assignment"])
         self.member_of = self._member_ids(self.assignment)
         self._groups = self._group()

@@ -5,6 +5,7 @@
     RUN/                               rpt train --out RUN
       config.toml  command.txt  versions.json  team.json
       episodes.csv  episodes.columns.txt  eval_during_training.csv
+      updates.csv  updates.columns.txt              one row per learner update ([train] diagnostics)
       checkpoints/step_<env steps, 10 digits>/{<member>.zip | <member>.json, loop_state.pkl}
       learners/<member>.zip | <member>.json         the final policies
       summary.json  DONE                            written last: the run is finished
@@ -27,6 +28,8 @@ VERSIONS = "versions.json"
 TEAM = "team.json"
 EPISODES = "episodes.csv"
 EPISODES_DOC = "episodes.columns.txt"
+UPDATES = "updates.csv"
+UPDATES_DOC = "updates.columns.txt"
 EVAL_DURING_TRAINING = "eval_during_training.csv"
 CHECKPOINTS = "checkpoints"
 LOOP_STATE = "loop_state.pkl"
@@ -36,7 +39,7 @@ DONE = "DONE"
 EVAL_DIR = "eval"
 LOCK = ".rpt.lock"
 #: What a finished or started run holds; ``rpt train --force`` clears these (and nothing else) before a new run.
-RUN_OUTPUTS = (EPISODES, CHECKPOINTS, LEARNERS, DONE, TEAM, EVAL_DURING_TRAINING, EVAL_DIR)
+RUN_OUTPUTS = (EPISODES, UPDATES, UPDATES_DOC, CHECKPOINTS, LEARNERS, DONE, TEAM, EVAL_DURING_TRAINING, EVAL_DIR)
 
 
 def run_name(method: str, seed: int) -> str:
@@ -109,6 +112,14 @@ class RunFolder:
     @property
     def episodes_doc(self) -> Path:
         return self.path / EPISODES_DOC
+
+    @property
+    def updates(self) -> Path:
+        return self.path / UPDATES
+
+    @property
+    def updates_doc(self) -> Path:
+        return self.path / UPDATES_DOC
 
     @property
     def eval_during_training(self) -> Path:

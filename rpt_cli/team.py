@@ -53,7 +53,8 @@ class Policy(Protocol):
     Learners (:class:`rpt_cli.learners.Learner`), learners in worker processes
     (:class:`rpt_cli.learners.remote.RemoteLearner`) and scripted policies (:class:`ScriptedMember`) keep it.
 
-    Training calls ``act`` on the rows a member owns, then ``record`` with what followed, then ``maybe_update``;
+    Training calls ``act`` on the rows a member owns, then ``record`` with what followed, then ``maybe_update``
+    (with the loop's env steps when the run keeps diagnostics, whose records ``take_update_records`` collects);
     evaluation calls ``seed_eval`` once and then only ``predict``, which changes no training state. ``save``
     writes the member's whole state (a checkpoint or the final policy)."""
 
@@ -76,7 +77,11 @@ class Policy(Protocol):
 
     def record(self, rewards: Any, next_obs: Any, terminated: Any, truncated: Any) -> None: ...
 
-    def maybe_update(self) -> Any: ...
+    def maybe_update(self, env_steps: int | None = None) -> Any: ...
+
+    def enable_diagnostics(self, on: bool = True) -> None: ...
+
+    def take_update_records(self) -> list[Any]: ...
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray: ...
 
@@ -116,8 +121,14 @@ class ScriptedMember:
     def record(self, rewards: Any, next_obs: Any, terminated: Any, truncated: Any) -> None:
         self.agent_steps += self._k
 
-    def maybe_update(self) -> None:
+    def maybe_update(self, env_steps: int | None = None) -> None:
         return None
+
+    def enable_diagnostics(self, on: bool = True) -> None:
+        return None
+
+    def take_update_records(self) -> list[Any]:
+        return []
 
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         policy = self.policy if self._eval_policy is None else self._eval_policy

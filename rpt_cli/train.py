@@ -8,6 +8,7 @@ Run folder::
     versions.json   python, packages, git revision, seed
     team.json       slots, members, pools and target policies
     episodes.csv    one row per finished episode (columns: see EPISODE_COLUMNS_DOC)
+    updates.csv     one row per learner update, with its diagnostics (columns: see UPDATE_COLUMNS_DOC)
     checkpoints/    step_<env steps>/<member>.zip every checkpoint_every env steps
     eval_during_training.csv   periodic evaluation (every eval_every env steps): self-play and ZSC summaries
     learners/       <member>.zip at the end (SB3's format: stable_baselines3.PPO.load reads them)
@@ -16,6 +17,7 @@ Run folder::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -39,12 +41,13 @@ from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import CURVE_COLUMNS, checkpoint_names
+from rpt_cli.learners.base import UpdateRecord
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
-from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
+from rpt_cli.team import Member, ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory
 
 EPISODE_COLUMNS_DOC = """\
@@ -59,6 +62,47 @@ member_<slot>      the pool member that played <slot> in this episode
 return_<slot>      <slot>'s own return
 agent_steps_<m>    transitions learner <m> had recorded when the episode finished
 """
+
+UPDATE_COLUMNS_DOC = """\
+env_steps          env steps of the whole run (all copies) at the end of the step after which the update ran
+learner            the member that updated (a learners/<learner>.zip)
+algo               its algorithm: ppo, a2c, dqn or ddqn
+slots              the slots it may play, joined by '+' (shared PPO: every slot of its role)
+own_steps          transitions the learner had recorded when it updated (its agent steps)
+update             its update count after this update. PPO, A2C: one per rollout, one row each. DQN: one per
+                   update round (every update_interval own steps); a row is one maybe_update call and covers
+                   the rounds since the previous row (more than one when a step gave the learner several rows)
+gradient_steps     optimiser steps in this update (PPO: epochs x minibatches; A2C: minibatches; DQN: rounds x
+                   gradient_steps)
+learning_rate      the optimiser's learning rate
+grad_norm          global L2 norm of the gradients before clipping (what clip_grad_norm_ returns; DQN without
+                   clipping: the same norm), mean over the gradient steps
+policy_loss        PPO: the clipped surrogate loss; A2C: the policy-gradient loss (means over the minibatches)
+value_loss         PPO, A2C: MSE of the value net against the lambda-returns, mean over the minibatches
+entropy            PPO, A2C: mean entropy of the policy (nats) on the minibatches (the negative of SB3's
+                   entropy_loss)
+approx_kl          PPO: SB3's estimate of KL(old || new), mean((ratio - 1) - log ratio), mean over the minibatches
+clip_fraction      PPO: fraction of samples whose probability ratio left [1 - clip_range, 1 + clip_range]
+explained_variance PPO, A2C: 1 - Var(returns - values) / Var(returns) over the rollout: act-time values against
+                   the lambda-returns, as SB3 computes it (1 is perfect, 0 no better than a constant)
+transitions        PPO, A2C: transitions in the rollout
+horizon            PPO, A2C: loop steps in which the learner acted since the previous update: the consecutive own
+                   steps of a stream it played throughout (summary.json's horizon_* summarise this column)
+streams            PPO, A2C: distinct streams (env copy, slot) in the rollout
+steps_per_stream   PPO, A2C: transitions per stream, transitions / streams
+loss               DQN: TD loss (MSE or Huber), mean over the gradient steps
+q_mean             DQN: mean Q(s, a) of the online net on the replayed actions
+target_mean        DQN: mean TD target r + gamma (1 - terminated) Q_target(s', a')
+epsilon            DQN: epsilon of the next epsilon-greedy action
+replay_size        DQN: transitions held in the replay buffer
+An empty cell: the column does not apply to the learner's algorithm. Floats have 6 significant digits.
+"""
+#: The columns of updates.csv: the loop's (env_steps, learner, algo, slots), then the record's.
+UPDATE_COLUMNS = ["env_steps", "learner", "algo", "slots", *UpdateRecord._fields[1:]]
+#: How often (env steps) the learners' update records are collected into updates.csv, besides every checkpoint
+#: and the end. Records of learners in worker processes come back then, not with every update, so that updates
+#: stay pipelined; the file's content does not depend on it.
+UPDATES_EVERY = 8192
 
 
 @dataclass
@@ -210,6 +254,21 @@ def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
     row += [round(r, 6) for r in rec.slot_returns]
     row += [rec.agent_steps[m.name] for m in team.trained_members]
     return row
+
+
+def update_row(member: Member, record: UpdateRecord, team: Team) -> list[Any]:
+    """One row of updates.csv (columns: UPDATE_COLUMNS)."""
+    slots = "+".join(team.slots[k] for k in member.slots)
+    cells = [_cell(v) for v in record[1:]]
+    return [record.env_steps, member.name, member.algo, slots, *cells]
+
+
+def _cell(value: float | int | None) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return value
 
 
 def save_team(team: Team, folder: Path) -> None:
@@ -410,10 +469,15 @@ def _train(
         folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
-    loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
+    loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True, diagnostics=cfg.diagnostics)
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
         restore_checkpoint(ckpt, team, loop, device, pool)
+    if cfg.diagnostics:
+        # After the restore: a loaded learner starts with its diagnostics off.
+        for m in team.trained_members:
+            m.policy.enable_diagnostics()
+        folder.updates_doc.write_text(UPDATE_COLUMNS_DOC)
     if cfg.resume:
         # Recorded once the checkpoint has loaded: a refused resume leaves the folder as it was.
         with open(folder.command, "a") as f:
@@ -429,6 +493,14 @@ def _train(
     recent: deque[float] = deque(maxlen=100)
     t0 = time.perf_counter()
     appending = ckpt is not None and csv_path.is_file()
+    updates_path = folder.updates
+    # A checkpoint made before updates.csv existed does not know its rows (loop.updates None): start the file anew.
+    updates_appending = appending and updates_path.is_file() and loop.updates is not None
+    if updates_appending:
+        _truncate_csv(updates_path, cast(int, loop.updates))
+    else:
+        loop.updates = 0
+    next_updates = (loop.env_steps // UPDATES_EVERY + 1) * UPDATES_EVERY
     eval_path = folder.eval_during_training
     eval_file = None
     next_eval = NEVER
@@ -453,12 +525,30 @@ def _train(
     try:
         with (
             open(csv_path, "a" if appending else "w", newline="") as fcsv,
+            (
+                open(updates_path, "a" if updates_appending else "w", newline="")
+                if cfg.diagnostics
+                else contextlib.nullcontext()
+            ) as fupd,
             _Progress(progress, budget, team) as bar,
             _StopSignals() as stop,
         ):
             writer = csv.writer(fcsv)
             if not appending:
                 writer.writerow(episode_columns(team))
+            upd_writer = csv.writer(fupd) if fupd is not None else None
+            if upd_writer is not None and not updates_appending:
+                upd_writer.writerow(UPDATE_COLUMNS)
+
+            def write_updates(sync: bool) -> None:
+                """The update records made so far into updates.csv; ``sync``: on disk too (a checkpoint follows)."""
+                if upd_writer is None or fupd is None:
+                    return
+                upd_writer.writerows(update_row(m, r, team) for m, r in loop.take_updates())
+                fupd.flush()
+                if sync:
+                    os.fsync(fupd.fileno())
+
             bar.update(loop.env_steps, recent)
             if loop.env_steps >= next_eval:
                 periodic_eval()
@@ -471,6 +561,7 @@ def _train(
                     # Between two steps the loop is at a clean cut: checkpoint it and leave.
                     fcsv.flush()
                     os.fsync(fcsv.fileno())
+                    write_updates(sync=True)
                     if eval_file is not None:
                         eval_file.flush()
                         eval_file.close()
@@ -488,10 +579,17 @@ def _train(
                 if loop.env_steps >= next_ckpt:
                     fcsv.flush()
                     os.fsync(fcsv.fileno())
+                    # The checkpoint records how many update rows exist: every update made so far is in them.
+                    write_updates(sync=True)
                     write_checkpoint(out, team, loop)
                     next_ckpt += every
+                elif loop.env_steps >= next_updates:
+                    write_updates(sync=False)
+                while next_updates <= loop.env_steps:
+                    next_updates += UPDATES_EVERY
                 bar.update(loop.env_steps, recent)
             fcsv.flush()
+            write_updates(sync=True)
         if eval_file is not None:
             if last_eval != loop.env_steps:
                 periodic_eval()

@@ -7,7 +7,11 @@ collects from many *streams* — one stream per (env copy, agent slot) — possi
     actions = learner.act(obs_rows, stream_ids)    # (k, *obs_shape) raw observations, k >= 1
     ...  env.step(...)  ...
     learner.record(rewards, next_obs, terminated, truncated)   # length-k arrays, same row order
-    stats = learner.maybe_update()                  # dict of float metrics when an update ran, else None
+    stats = learner.maybe_update(env_steps)         # dict of float metrics when an update ran, else None
+
+With ``enable_diagnostics()`` each update also leaves an :class:`UpdateRecord` (losses, entropy, KL, gradient
+norm, ...: a row of the run's ``updates.csv``), collected with ``take_update_records()``; ``env_steps`` is the
+caller's clock, copied into the record and read for nothing else.
 
 This module also holds:
 
@@ -59,6 +63,36 @@ ActionRows = npt.NDArray[Any]
 """Actions for the env: int64 ``(k,)`` for Discrete, float32 ``(k, *action_shape)`` for Box."""
 UpdateStats = dict[str, float]
 """Float metrics of the update(s) that ran in one ``maybe_update`` call."""
+
+
+class UpdateRecord(NamedTuple):
+    """What one ``maybe_update`` call that ran an update leaves with diagnostics on: a row of ``updates.csv`` less
+    the loop's columns (the column doc, ``UPDATE_COLUMNS_DOC`` in ``rpt_cli/train.py``, defines each field). None:
+    the field does not apply to the algorithm. Means are over the gradient steps of the update."""
+
+    env_steps: int | None
+    own_steps: int
+    update: int
+    gradient_steps: int
+    learning_rate: float
+    grad_norm: float | None
+    policy_loss: float | None = None
+    value_loss: float | None = None
+    entropy: float | None = None
+    approx_kl: float | None = None
+    clip_fraction: float | None = None
+    explained_variance: float | None = None
+    transitions: int | None = None
+    horizon: int | None = None
+    streams: int | None = None
+    steps_per_stream: float | None = None
+    loss: float | None = None
+    q_mean: float | None = None
+    target_mean: float | None = None
+    epsilon: float | None = None
+    replay_size: int | None = None
+
+
 LearnerState = dict[str, Any]
 """Plain picklable learner state (see ``Learner.get_state``)."""
 
@@ -212,6 +246,33 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
                 )
             return
     optimizer.step()
+
+
+@contextlib.contextmanager
+def captured_grad_norms(enabled: bool) -> Iterator[list[torch.Tensor]]:
+    """The total gradient norms ``torch.nn.utils.clip_grad_norm_`` returns while the body runs (SB3's ``train()``
+    computes them before clipping and drops them), in call order; nothing is captured unless ``enabled``.
+
+    SB3's PPO and A2C call it as ``th.nn.utils.clip_grad_norm_(...)``, looked up at call time, so putting a
+    recording wrapper on ``torch.nn.utils`` for the body sees every call; the wrapper returns what the original
+    returns and touches nothing else. ``tests/test_updates.py`` fails (no norm captured) if SB3 stops calling it so.
+    """
+    norms: list[torch.Tensor] = []
+    if not enabled:
+        yield norms
+        return
+    original = torch.nn.utils.clip_grad_norm_
+
+    def recording(*args: Any, **kwargs: Any) -> torch.Tensor:
+        norm = original(*args, **kwargs)
+        norms.append(norm.detach())
+        return norm
+
+    torch.nn.utils.clip_grad_norm_ = recording
+    try:
+        yield norms
+    finally:
+        torch.nn.utils.clip_grad_norm_ = original
 
 
 def read_logger(model: BaseAlgorithm) -> UpdateStats:
@@ -380,6 +441,10 @@ class Learner(abc.ABC):
         self._eval_rng = GlobalRngStream(derived_seed(self._seed, 1), self._device)
         self._agent_steps = 0
         self._n_updates = 0
+        # Diagnostics are off until asked for: no extra computation, no records piling up for callers that never
+        # take them. Not part of the saved state (a resumed run asks again).
+        self._diagnostics = False
+        self._records: list[UpdateRecord] = []
         with self._rng.active():
             self._model = self._build_model()
 
@@ -409,8 +474,25 @@ class Learner(abc.ABC):
         """Store the outcome of the last ``act``; ``next_obs`` is the true next (final) observation."""
 
     @abc.abstractmethod
-    def maybe_update(self) -> UpdateStats | None:
-        """Run the update(s) now due; return their metrics, or None when nothing ran."""
+    def maybe_update(self, env_steps: int | None = None) -> UpdateStats | None:
+        """Run the update(s) now due; return their metrics, or None when nothing ran. With diagnostics on, an update
+        also leaves an :class:`UpdateRecord` tagged with ``env_steps`` (the caller's clock, read for nothing else)."""
+
+    def enable_diagnostics(self, on: bool = True) -> None:
+        """Keep an :class:`UpdateRecord` of every update from now on (off: none, and no extra computation). The
+        diagnostics are reductions of detached values the update has computed anyway: they draw no random number
+        and change no operation of the update (``tests/test_updates.py`` holds learners bit-equal either way)."""
+        self._diagnostics = bool(on)
+
+    @property
+    def diagnostics(self) -> bool:
+        """Whether updates leave records (see :meth:`enable_diagnostics`)."""
+        return self._diagnostics
+
+    def take_update_records(self) -> list[UpdateRecord]:
+        """The records of the updates since the last call, oldest first (and forget them)."""
+        records, self._records = self._records, []
+        return records
 
     @abc.abstractmethod
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:

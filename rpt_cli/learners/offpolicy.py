@@ -36,6 +36,7 @@ from rpt_cli.learners.base import (
     AlgoName,
     Learner,
     LearnerState,
+    UpdateRecord,
     UpdateStats,
     build_sb3_algorithm,
     clear_grads,
@@ -94,8 +95,14 @@ def dqn_gradient_step(
     double: bool,
     loss: LossName,
     max_grad_norm: float | None,
+    diagnostics: list[torch.Tensor] | None = None,
 ) -> float:
-    """One optimiser step of the online Q-network on ``batch``; returns the loss value."""
+    """One optimiser step of the online Q-network on ``batch``; returns the loss value.
+
+    With a ``diagnostics`` list, appends ``[mean Q of the taken actions, mean TD target, gradient norm before
+    clipping]`` of this step: reductions of detached values (the norm is what ``clip_grad_norm_`` returns, or,
+    without clipping, the same ``get_total_norm`` of the gradients), so the step itself is unchanged.
+    """
     discounts: torch.Tensor | float = batch.discounts if batch.discounts is not None else gamma
     target = td_targets(
         policy.q_net, policy.q_net_target, batch.next_observations, batch.rewards, batch.dones, discounts, double=double
@@ -104,8 +111,14 @@ def dqn_gradient_step(
     value = F.smooth_l1_loss(current, target) if loss == "huber" else F.mse_loss(current, target)
     clear_grads(policy.optimizer)
     value.backward()
+    norm: torch.Tensor | None = None
     if max_grad_norm is not None:
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+        norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+    elif diagnostics is not None:
+        norm = torch.nn.utils.get_total_norm([p.grad for p in policy.parameters() if p.grad is not None])
+    if diagnostics is not None and norm is not None:
+        with torch.no_grad():
+            diagnostics.append(torch.stack([current.detach().mean(), target.mean(), norm.detach()]))
     optimizer_step(policy.optimizer)
     return float(value.item())
 
@@ -328,7 +341,7 @@ class OffPolicyLearner(Learner):
         self._pending = None
         self._agent_steps += k
 
-    def maybe_update(self) -> UpdateStats | None:
+    def maybe_update(self, env_steps: int | None = None) -> UpdateStats | None:
         if self._pending is not None:
             raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
         cfg = self._config
@@ -349,6 +362,7 @@ class OffPolicyLearner(Learner):
         if not blends and not rounds:
             return None
         losses: list[float] = []
+        probes: list[torch.Tensor] | None = [] if self._diagnostics else None
         n_rounds = 0
         self._policy.set_training_mode(True)
         # Replay sampling draws from numpy's global generator -> the learner's state.
@@ -368,6 +382,7 @@ class OffPolicyLearner(Learner):
                                 double=cfg.double,
                                 loss=cfg.loss,
                                 max_grad_norm=cfg.max_grad_norm,
+                                diagnostics=probes,
                             )
                         )
         self._policy.set_training_mode(False)
@@ -388,6 +403,24 @@ class OffPolicyLearner(Learner):
         if losses:
             stats["loss"] = float(np.mean(losses))
             self._check_finite(stats)
+            if probes:
+                q_mean, target_mean, grad_norm = torch.stack(probes).mean(dim=0).tolist()
+                buf = self._buffer
+                self._records.append(
+                    UpdateRecord(
+                        env_steps=env_steps,
+                        own_steps=now,
+                        update=self._n_updates,
+                        gradient_steps=n_steps,
+                        learning_rate=float(self._policy.optimizer.param_groups[0]["lr"]),
+                        grad_norm=grad_norm,
+                        loss=stats["loss"],
+                        q_mean=q_mean,
+                        target_mean=target_mean,
+                        epsilon=stats["epsilon"],
+                        replay_size=buf.buffer_size if buf.full else buf.pos,
+                    )
+                )
         return stats
 
     def seed_eval(self, seed: int) -> None:

@@ -33,6 +33,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners.base import (
@@ -41,8 +42,10 @@ from rpt_cli.learners.base import (
     Learner,
     LearnerState,
     StreamIds,
+    UpdateRecord,
     UpdateStats,
     build_sb3_algorithm,
+    captured_grad_norms,
     clear_grads,
     optimizer_step,
     read_logger,
@@ -368,7 +371,7 @@ class OnPolicyLearner(Learner):
         self._agent_steps += k
         self._window += 1
 
-    def maybe_update(self) -> UpdateStats | None:
+    def maybe_update(self, env_steps: int | None = None) -> UpdateStats | None:
         if self._pending is not None:
             raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
         cfg = self._config
@@ -382,13 +385,43 @@ class OnPolicyLearner(Learner):
                 orders = [np.random.permutation(n) for _ in range(cfg.n_epochs)]  # noqa: NPY002
             stats = self._ppo_update(batch, gae, cfg, orders)
         else:
-            with self._rng.active(torch_rng=True, numpy_rng=True):
+            with self._rng.active(torch_rng=True, numpy_rng=True), captured_grad_norms(self._diagnostics) as norms:
                 stats = self._train(batch, gae)
+            if norms:
+                stats.update(grad_norm=float(torch.stack(norms).mean()), n_gradient_steps=float(len(norms)))
         self._policy.set_training_mode(False)
         self._n_updates += 1
         stats.update(n_samples=float(n), agent_steps=float(self._agent_steps), n_updates=float(self._n_updates))
         self._check_finite(stats)
+        if self._diagnostics:
+            self._records.append(self._record(env_steps, batch, gae, stats))
         return stats
+
+    def _record(self, env_steps: int | None, batch: _Chunk, gae: GaeResult, stats: UpdateStats) -> UpdateRecord:
+        """The update's row of updates.csv: SB3's own metrics (PPO.train() and A2C.train() name the policy loss
+        differently), the explained variance of the rollout's act-time values against its λ-returns computed as
+        SB3's train() computes it, and the horizon this rollout had."""
+        window, streams, transitions = self._horizon_log[-1]
+        policy_loss = stats.get("policy_gradient_loss", stats.get("policy_loss"))
+        grad_norm = stats.get("grad_norm")
+        return UpdateRecord(
+            env_steps=env_steps,
+            own_steps=self._agent_steps,
+            update=self._n_updates,
+            gradient_steps=int(stats.get("n_gradient_steps", 1)),
+            learning_rate=float(self._policy.optimizer.param_groups[0]["lr"]),
+            grad_norm=None if grad_norm is None else float(grad_norm),
+            policy_loss=None if policy_loss is None else float(policy_loss),
+            value_loss=float(stats["value_loss"]),
+            entropy=-float(stats["entropy_loss"]),
+            approx_kl=float(stats["approx_kl"]) if self._algo == "ppo" else None,
+            clip_fraction=float(stats["clip_fraction"]) if self._algo == "ppo" else None,
+            explained_variance=float(explained_variance(batch.values, gae.returns)),
+            transitions=transitions,
+            horizon=window,
+            streams=streams,
+            steps_per_stream=transitions / streams,
+        )
 
     def _take_rollout(self) -> tuple[_Chunk, GaeResult]:
         batch = self._concat()
@@ -542,7 +575,8 @@ class OnPolicyLearner(Learner):
         returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
         min_real = torch.finfo(torch.float32).min
         clip = cfg.clip_range
-        sums = torch.zeros(5, device=dev)
+        diagnostics = self._diagnostics
+        sums = torch.zeros(6 if diagnostics else 5, device=dev)
         steps = 0
         for order in orders:
             for start in range(0, n, cfg.batch_size):
@@ -568,18 +602,20 @@ class OnPolicyLearner(Learner):
                 loss = policy_loss + cfg.ent_coef * entropy_loss + cfg.vf_coef * value_loss
                 clear_grads(policy.optimizer)
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
+                grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
                 optimizer_step(policy.optimizer)
                 with torch.no_grad():
                     log_ratio = log_prob - old_log_prob[idx]
                     approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
                     clip_fraction = torch.mean((torch.abs(ratio - 1) > clip).float())
-                    sums += torch.stack([policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction]).detach()
+                    metrics = [policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction]
+                    sums += torch.stack([*metrics, grad_norm] if diagnostics else metrics).detach()
                 steps += 1
         # Private SB3 field (see SB3_PRIVATE_FIELDS): PPO.train() counts epochs here.
         self._model._n_updates += cfg.n_epochs
         means = (sums / steps).tolist()
-        return {
+        stats = {
             "policy_gradient_loss": means[0],
             "value_loss": means[1],
             "entropy_loss": means[2],
@@ -587,6 +623,9 @@ class OnPolicyLearner(Learner):
             "clip_fraction": means[4],
             "n_gradient_steps": float(steps),
         }
+        if diagnostics:
+            stats["grad_norm"] = means[5]
+        return stats
 
     # ------------------------------------------------------------------ state
 

@@ -5,6 +5,10 @@ a worker process, built there from the same arguments (and so with the same seed
 in-process learner. Commands to one worker run in the order sent: ``record`` and ``maybe_update`` are sent
 without waiting, so a worker updates while the loop goes on with other learners; the next call that needs an
 answer (``act``) waits for it. Results are identical to in-process learners (``tests/test_remote_learners.py``).
+
+An update's diagnostics (``UpdateRecord``) stay in the worker until ``take_update_records`` asks for them: the
+training loop does so every few thousand env steps and before each checkpoint, not per update, so updates stay
+pipelined; the records are those an in-process learner makes (``tests/test_updates.py``).
 """
 
 from __future__ import annotations
@@ -169,8 +173,15 @@ class RemoteLearner:
         self._send("record", rewards, next_obs, terminated, truncated)
         self.agent_steps += self._k
 
-    def maybe_update(self) -> None:
-        self._send("maybe_update")
+    def maybe_update(self, env_steps: int | None = None) -> None:
+        self._send("maybe_update", env_steps)
+
+    def enable_diagnostics(self, on: bool = True) -> None:
+        self._call("enable_diagnostics", on)
+
+    def take_update_records(self) -> list[Any]:
+        """The worker's records since the last call (waits for the updates sent before it)."""
+        return list(self._call("take_update_records"))
 
     def predict(self, obs: Any, deterministic: bool = True) -> np.ndarray:
         return np.asarray(self._call("predict", obs, deterministic=deterministic))
