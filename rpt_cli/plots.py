@@ -266,6 +266,17 @@ def _require_columns(df: pd.DataFrame, needed: Iterable[str], what: str) -> None
         raise ValueError(f"{what}: missing column(s) {', '.join(missing)}")
 
 
+def curve_points(rows: pd.DataFrame) -> pd.DataFrame:
+    """One label's evaluation points, one row per evaluation step (``step`` when given, else ``x``): the seeds'
+    mean ``m``, their std ``s`` and count ``k``, the mean x ``xm`` and (with ``se``) the mean episode SE
+    ``se_col``; sorted by ``xm``."""
+    key = "step" if "step" in rows.columns else "x"
+    g = rows.groupby(key).agg(m=("mean", "mean"), s=("mean", "std"), k=("mean", "count"), xm=("x", "mean"))
+    if "se" in rows.columns:
+        g["se_col"] = rows.groupby(key)["se"].mean()
+    return g.sort_values("xm")
+
+
 def plot_eval_over_training(
     points: pd.DataFrame,
     out: Path,
@@ -277,7 +288,10 @@ def plot_eval_over_training(
     ylabel: str = "mean team return",
     colors: Mapping[str, str] | None = None,
 ) -> Path:
-    """One subplot per condition (shared y), one line per label: mean across seeds at each x, ± 1 SE band."""
+    """One subplot per condition (shared y), one line per label: mean across seeds at each x, ± 1 SE band. With a
+    ``step`` column (the env steps of the evaluation point, common to every seed), a point averages the seeds'
+    evaluations at that step and sits at their mean x: RPT's target policy reaches a checkpoint with a different
+    number of own steps in each seed, so grouping by x alone would draw one seed per point."""
     _require_columns(points, ("label", "seed", "condition", "x", "mean"), "plot_eval_over_training")
     df = points.dropna(subset=["x", "mean"])
     if df.empty:
@@ -298,11 +312,8 @@ def plot_eval_over_training(
             rows = sub[sub["label"] == label]
             if rows.empty:
                 continue
-            g = rows.groupby("x").agg(m=("mean", "mean"), s=("mean", "std"), k=("mean", "count"))
-            if has_se:
-                g["se_col"] = rows.groupby("x")["se"].mean()
-            g = g.sort_index()
-            xs = g.index.to_numpy(dtype=float)
+            g = curve_points(rows)
+            xs = g["xm"].to_numpy(dtype=float)
             m = g["m"].to_numpy(dtype=float)
             k = g["k"].to_numpy(dtype=float)
             band = np.where(k > 1, g["s"].to_numpy(dtype=float) / np.sqrt(k), np.nan)

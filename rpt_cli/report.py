@@ -505,8 +505,8 @@ def eval_points(infos: Sequence[RunInfo]) -> pd.DataFrame:
             if "deterministic" in df.columns and df["deterministic"].astype(str).eq("True").all():
                 df["condition"] = df["condition"] + " (deterministic)"
             frames.append(pd.DataFrame({"label": info.label, "seed": info.seed, "condition": df["condition"],
-                                        "x": df["target_agent_steps"], "mean": df["mean"],
-                                        "se": df["se"]}))  # fmt: skip
+                                        "x": df["target_agent_steps"], "mean": df["mean"], "se": df["se"],
+                                        "step": df["env_steps"]}))  # fmt: skip
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 

@@ -261,3 +261,16 @@ def test_no_pyplot_imported() -> None:
         "assert 'matplotlib.pyplot' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-W", "error", "-c", code], check=True, cwd=Path(__file__).resolve().parents[1])
+
+
+def test_curve_points_average_seeds_at_each_checkpoint() -> None:
+    """RPT's target policy reaches a checkpoint with different own steps in each seed: a point of the curve is the
+    seeds' mean at that checkpoint (placed at their mean x), not one seed per distinct x."""
+    from rpt_cli.plots import curve_points
+
+    rows = pd.DataFrame({"seed": [0, 1, 0, 1], "step": [1000, 1000, 2000, 2000], "x": [310, 350, 640, 700],
+                         "mean": [10.0, 20.0, 30.0, 50.0], "se": [1.0, 3.0, 2.0, 2.0]})  # fmt: skip
+    g = curve_points(rows)
+    assert list(g["xm"]) == [330.0, 670.0] and list(g["m"]) == [15.0, 40.0] and list(g["k"]) == [2, 2]
+    assert list(g["se_col"]) == [2.0, 2.0]
+    assert len(curve_points(rows.drop(columns="step"))) == 4  # without steps: grouped by x
