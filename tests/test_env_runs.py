@@ -126,6 +126,7 @@ def test_commands_by_hand_on_env_runs(sweep: Path, tmp_path: Path) -> None:
     assert not (run / "eval" / "zsc_ddqn_all_stochastic.csv").read_text() == ""  # the sweep's file is untouched
 
 
+@pytest.mark.slow  # the same path as the convention game's sweep, on a slower env (make test-slow)
 @pytest.mark.skipif(importlib.util.find_spec("mpe2") is None, reason="mpe2 is not installed (make install adds it)")
 def test_sweep_on_mpe2_speaker_listener(tmp_path: Path) -> None:
     out = _sweep(tmp_path, MPE, 500, 250)
