@@ -309,17 +309,9 @@ def evaluation_loop(
     return RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
 
 
-def play(
-    host: Team,
-    plan: EpisodePlan,
-    seed: int,
-    deterministic: bool,
-    guest: Team | None = None,
-    guest_deterministic: bool | None = None,
-    num_envs: int = 64,
-) -> list[EpisodeRecord]:
-    """Play ``plan`` (see :func:`evaluation_loop`); the records in episode order."""
-    return evaluation_loop(host, plan, seed, deterministic, guest, guest_deterministic, num_envs).play()
+def play(host: Team, plan: EpisodePlan, seed: int, deterministic: bool, **kwargs: Any) -> list[EpisodeRecord]:
+    """Play ``plan`` (``kwargs``: those of :func:`evaluation_loop`); the records in episode order."""
+    return evaluation_loop(host, plan, seed, deterministic, **kwargs).play()
 
 
 def _frame(
@@ -383,7 +375,8 @@ def zsc(
     choice = np.zeros((episodes, len(team.slots)), np.int64)
     choice[np.arange(episodes), swapped] = 1
     pdet = deterministic if partner_deterministic is None else partner_deterministic
-    records = play(team, EpisodePlan(np.asarray(seeds), choice), seed, deterministic, partner, pdet, num_envs)
+    plan = EpisodePlan(np.asarray(seeds), choice)
+    records = play(team, plan, seed, deterministic, guest=partner, guest_deterministic=pdet, num_envs=num_envs)
     swapped_names = [team.slots[k] for k in swapped]
     modes = action_modes(team, deterministic)
     return _frame(team, records, seeds, swapped_names, partner.label, modes, action_modes(partner, pdet))
@@ -406,7 +399,9 @@ def crossplay_pair(
     for k in range(n_slots):
         choice[k * episodes : (k + 1) * episodes, k] = 1
     all_seeds = seeds * n_slots
-    records = play(host, EpisodePlan(np.asarray(all_seeds), choice), seed, deterministic, guest, None, num_envs)
+    records = play(
+        host, EpisodePlan(np.asarray(all_seeds), choice), seed, deterministic, guest=guest, num_envs=num_envs
+    )
     swapped = [s for s in host.slots for _ in range(episodes)]
     modes, guest_modes = action_modes(host, deterministic), action_modes(guest, deterministic)
     df = _frame(host, records, all_seeds, swapped, guest.label, modes, guest_modes)

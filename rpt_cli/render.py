@@ -37,6 +37,16 @@ class RenderConfig:
     """Overwrite an existing file."""
 
 
+def _check_gif_path(out: Path, force: bool) -> None:
+    """Refuse an existing file (without force), another suffix than .gif, or a missing folder."""
+    if out.exists() and not force:
+        raise RptError(f"{out} already exists; pass --force to overwrite it or choose another --out")
+    if out.suffix.lower() != ".gif":
+        raise RptError(f"--out must end in .gif, got '{out}'")
+    if not out.parent.exists():
+        raise RptError(f"output folder {out.parent} does not exist")
+
+
 def render_episode(cfg: RenderConfig) -> str:
     """Play and draw one episode; returns its summary line."""
     try:
@@ -45,12 +55,7 @@ def render_episode(cfg: RenderConfig) -> str:
         raise RptError(str(exc)) from None
     if cfg.policy not in SCRIPTED_POLICIES:
         raise RptError(f"unknown policy '{cfg.policy}'; choices: {', '.join(SCRIPTED_POLICIES)}")
-    if cfg.out.exists() and not cfg.force:
-        raise RptError(f"{cfg.out} already exists; pass --force to overwrite it or choose another --out")
-    if cfg.out.suffix.lower() != ".gif":
-        raise RptError(f"--out must end in .gif, got '{cfg.out}'")
-    if not cfg.out.parent.exists():
-        raise RptError(f"output folder {cfg.out.parent} does not exist")
+    _check_gif_path(cfg.out, cfg.force)
     env = parallel_env(cfg.scenario, render_mode="rgb_array")
     policies = {}
     for agent in env.possible_agents:
@@ -149,12 +154,7 @@ def render_run(cfg: RunRenderConfig) -> str:
     from rpt_cli.evaluate import check_partner, evaluation_loop, load_team, zsc_swaps
     from rpt_cli.rollout import EpisodePlan
 
-    if cfg.out.exists() and not cfg.force:
-        raise RptError(f"{cfg.out} already exists; pass --force to overwrite it or choose another --out")
-    if cfg.out.suffix.lower() != ".gif":
-        raise RptError(f"--out must end in .gif, got '{cfg.out}'")
-    if not cfg.out.parent.exists():
-        raise RptError(f"output folder {cfg.out.parent} does not exist")
+    _check_gif_path(cfg.out, cfg.force)
     if cfg.swap is not None and cfg.partner_run is None:
         raise RptError("--swap names the slot a partner plays; give the partner with --partner-run")
     team = load_team(cfg.run, cfg.checkpoint)
