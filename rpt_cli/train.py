@@ -75,8 +75,9 @@ update             its update count after this update. PPO, A2C: one per rollout
 gradient_steps     optimiser steps in this update (PPO: epochs x minibatches; A2C: minibatches; DQN: rounds x
                    gradient_steps)
 learning_rate      the optimiser's learning rate
-grad_norm          global L2 norm of the gradients before clipping (what clip_grad_norm_ returns; DQN without
-                   clipping: the same norm), mean over the gradient steps
+grad_norm          global L2 norm of the gradients before clipping (what clip_grad_norm_ returns), mean over the
+                   gradient steps; DQN without clipping (max_grad_norm none, the paper's): the same norm at the
+                   update's last gradient step (a pass over the gradients at every step would cost ~3 %)
 policy_loss        PPO: the clipped surrogate loss; A2C: the policy-gradient loss (means over the minibatches)
 value_loss         PPO, A2C: MSE of the value net against the lambda-returns, mean over the minibatches
 entropy            PPO, A2C: mean entropy of the policy (nats) on the minibatches (the negative of SB3's

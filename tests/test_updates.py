@@ -123,6 +123,21 @@ def test_ppo_update_paths_report_the_same_diagnostics() -> None:
             assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-4, abs=1e-6), name
 
 
+def test_dqn_gradient_norm_without_clipping_is_what_clipping_would_see() -> None:
+    """Unclipped, DQN measures the norm itself (at an update's last gradient step); a clip that never bites
+    (max_grad_norm=1e9 scales every gradient by exactly 1.0) trains the same and returns clip_grad_norm_'s own norm.
+    With one gradient step per update the two are the same number."""
+    _, cfg, actions = CASES["dqn"]
+    records = {}
+    for clip in (None, 1e9):
+        learner = make_learner("dqn", OBS, actions, seed=3, config=dataclasses.replace(cfg, max_grad_norm=clip))
+        learner.enable_diagnostics()
+        drive(learner, k=1)
+        records[clip] = learner.take_update_records()
+    assert len(records[None]) == len(records[1e9]) == 20  # own steps 11..30
+    assert records[None] == records[1e9]
+
+
 def test_the_doc_names_every_column() -> None:
     lines = [line for line in UPDATE_COLUMNS_DOC.splitlines() if line and not line[0].isspace()]
     assert [line.split()[0] for line in lines[:-1]] == UPDATE_COLUMNS

@@ -95,13 +95,14 @@ def dqn_gradient_step(
     double: bool,
     loss: LossName,
     max_grad_norm: float | None,
-    diagnostics: list[torch.Tensor] | None = None,
+    diagnostics: list[StepProbe] | None = None,
+    measure_norm: bool = False,
 ) -> float:
     """One optimiser step of the online Q-network on ``batch``; returns the loss value.
 
-    With a ``diagnostics`` list, appends ``[mean Q of the taken actions, mean TD target, gradient norm before
-    clipping]`` of this step: reductions of detached values (the norm is what ``clip_grad_norm_`` returns, or,
-    without clipping, the same ``get_total_norm`` of the gradients), so the step itself is unchanged.
+    With a ``diagnostics`` list, appends this step's :class:`StepProbe`: references to detached values the step
+    computed (:func:`probe_means` reduces them later), so the step itself is unchanged. Its gradient norm is the
+    one ``clip_grad_norm_`` returns, or without clipping, if ``measure_norm``, the same norm computed for it.
     """
     discounts: torch.Tensor | float = batch.discounts if batch.discounts is not None else gamma
     target = td_targets(
@@ -114,13 +115,51 @@ def dqn_gradient_step(
     norm: torch.Tensor | None = None
     if max_grad_norm is not None:
         norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
-    elif diagnostics is not None:
-        norm = torch.nn.utils.get_total_norm([p.grad for p in policy.parameters() if p.grad is not None])
-    if diagnostics is not None and norm is not None:
-        with torch.no_grad():
-            diagnostics.append(torch.stack([current.detach().mean(), target.mean(), norm.detach()]))
+    if diagnostics is not None:
+        if norm is None and measure_norm:
+            # What clip_grad_norm_ computes (torch.nn.utils.get_total_norm on one device and dtype: the 2-norm of
+            # the per-tensor 2-norms), bit for bit, without its grouping of the tensors (3x its cost here); the
+            # optimiser's parameters are those with gradients.
+            grads = [q.grad for q in policy.optimizer.param_groups[0]["params"]]
+            norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        diagnostics.append(StepProbe(current.detach(), target, norm))
     optimizer_step(policy.optimizer)
     return float(value.item())
+
+
+class StepProbe(NamedTuple):
+    """What one DQN gradient step leaves for the diagnostics: no copies, references to tensors it made anyway."""
+
+    current: torch.Tensor
+    """Q(s, a) of the replayed actions, detached, (batch, 1)."""
+    target: torch.Tensor
+    """TD targets, (batch, 1)."""
+    norm: torch.Tensor | None
+    """The gradient norm before clipping, where it was taken (every step when clipping, else when measured)."""
+
+
+def probe_means(probes: list[StepProbe], update_of: list[int], n_updates: int) -> npt.NDArray[np.float64]:
+    """Per update, ``(mean Q of the replayed actions, mean TD target, mean gradient norm)`` over its gradient steps
+    (the norm over those that took one): ``probes`` are the steps of several updates, ``update_of[i]`` the update
+    of step ``i``; shape (n_updates, 3).
+
+    Batched over many updates, a handful of torch ops in all (per-update ones would add several per cent to a DQN
+    gradient step). Every step's minibatch has the same size, so the mean of its steps' means is the update's mean.
+    """
+    n = len(probes)
+    index = np.asarray(update_of, np.int64)
+    steps = np.bincount(index, minlength=n_updates).astype(np.float64)
+    with torch.no_grad():
+        currents = torch.cat([p.current for p in probes]).view(n, -1).mean(dim=1)
+        targets = torch.cat([p.target for p in probes]).view(n, -1).mean(dim=1)
+        per_step = torch.stack([currents, targets]).cpu().numpy().astype(np.float64)
+        measured = [(i, p.norm) for i, p in enumerate(probes) if p.norm is not None]
+        norms = torch.stack([norm for _, norm in measured]).cpu().numpy().astype(np.float64)
+    q = np.bincount(index, per_step[0], n_updates) / steps
+    target = np.bincount(index, per_step[1], n_updates) / steps
+    measured_of = index[[i for i, _ in measured]]
+    norm = np.bincount(measured_of, norms, n_updates) / np.bincount(measured_of, minlength=n_updates)
+    return np.stack([q, target, norm], axis=1)
 
 
 def sample_batches(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> Iterator[ReplayBufferSamples]:
@@ -228,6 +267,8 @@ class OffPolicyLearner(Learner):
         # 'sb3' exploration: random actions from a private action-space copy seeded like SB3 seeds its own.
         self._sb3_space = copy.deepcopy(action_space)
         self._sb3_space.seed(self._seed)
+        # Updates' records whose Q, target and norm means take_update_records() has yet to reduce, with the probes.
+        self._probed: list[tuple[UpdateRecord, list[StepProbe]]] = []
         self._steps_processed = 0  # agent_steps already handled by maybe_update()
         self._n_gradient_steps = 0
         self._n_target_updates = 0
@@ -362,12 +403,13 @@ class OffPolicyLearner(Learner):
         if not blends and not rounds:
             return None
         losses: list[float] = []
-        probes: list[torch.Tensor] | None = [] if self._diagnostics else None
+        probes: list[StepProbe] | None = [] if self._diagnostics else None
         n_rounds = 0
         self._policy.set_training_mode(True)
         # Replay sampling draws from numpy's global generator -> the learner's state.
         with self._rng.active(torch_rng=True, numpy_rng=True):
             batches = sample_batches(self._buffer, len(rounds) * cfg.gradient_steps, cfg.batch_size)
+            last_step = len(rounds) * cfg.gradient_steps
             for count in sorted(blends | rounds):
                 if count in blends:
                     self._blend_target()
@@ -383,6 +425,8 @@ class OffPolicyLearner(Learner):
                                 loss=cfg.loss,
                                 max_grad_norm=cfg.max_grad_norm,
                                 diagnostics=probes,
+                                # Unclipped, the norm costs a pass over the gradients: the update's last step's.
+                                measure_norm=len(losses) + 1 == last_step,
                             )
                         )
         self._policy.set_training_mode(False)
@@ -404,24 +448,31 @@ class OffPolicyLearner(Learner):
             stats["loss"] = float(np.mean(losses))
             self._check_finite(stats)
             if probes:
-                q_mean, target_mean, grad_norm = torch.stack(probes).mean(dim=0).tolist()
                 buf = self._buffer
-                self._records.append(
-                    UpdateRecord(
-                        env_steps=env_steps,
-                        own_steps=now,
-                        update=self._n_updates,
-                        gradient_steps=n_steps,
-                        learning_rate=float(self._policy.optimizer.param_groups[0]["lr"]),
-                        grad_norm=grad_norm,
-                        loss=stats["loss"],
-                        q_mean=q_mean,
-                        target_mean=target_mean,
-                        epsilon=stats["epsilon"],
-                        replay_size=buf.buffer_size if buf.full else buf.pos,
-                    )
+                record = UpdateRecord(
+                    env_steps=env_steps,
+                    own_steps=now,
+                    update=self._n_updates,
+                    gradient_steps=n_steps,
+                    learning_rate=float(self._policy.optimizer.param_groups[0]["lr"]),
+                    grad_norm=None,
+                    loss=stats["loss"],
+                    epsilon=stats["epsilon"],
+                    replay_size=buf.buffer_size if buf.full else buf.pos,
                 )
+                # Q, target and norm means are filled in when the records are taken, for many updates at once.
+                self._probed.append((record, probes))
         return stats
+
+    def take_update_records(self) -> list[UpdateRecord]:
+        if self._probed:
+            probes = [p for _, update in self._probed for p in update]
+            update_of = [i for i, (_, update) in enumerate(self._probed) for _ in update]
+            means = probe_means(probes, update_of, len(self._probed))
+            for (record, _), (q_mean, target_mean, grad_norm) in zip(self._probed, means.tolist(), strict=True):
+                self._records.append(record._replace(q_mean=q_mean, target_mean=target_mean, grad_norm=grad_norm))
+            self._probed = []
+        return super().take_update_records()
 
     def seed_eval(self, seed: int) -> None:
         super().seed_eval(seed)
