@@ -47,8 +47,8 @@ render: $(STAMP) ## Render a brake-circle episode to hemac.gif
 bench-env: $(STAMP) ## Env throughput: facade vs batched core (cycles/s)
 	$(BIN)/python experiments/bench/bench_env.py
 
-bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, RPT, DDQN, peak memory
-	$(BIN)/python experiments/bench/bench_train.py
+bench-train: $(STAMP) ## Training env steps/s: IPPO vs a naive plain-SB3 loop, RPT, DDQN, peak memory (BENCH_ARGS=...)
+	$(BIN)/python experiments/bench/bench_train.py $(BENCH_ARGS)
 
 bench-eval: $(STAMP) ## Evaluation: the one rollout loop vs the episode runner it replaced (same team, same episodes)
 	$(BIN)/python experiments/bench/bench_eval.py

@@ -1,6 +1,7 @@
 """Training cost: µs per gradient step and env steps/s, each against a baseline measured in the same run.
 
-Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E] [--baseline REV]   (or: make bench-train)
+Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E] [--baseline REV] [--cases ippo,rpt]
+       [--diagnostics on|off|both] [--repeats R]   (or: make bench-train BENCH_ARGS="...")
 
 Gradient steps (in this process, variants interleaved round by round, median of the rounds):
 * PPO minibatch: one paper-config PPO update of 512 transitions (3 epochs x 8 minibatches of 64) on a drone's
@@ -10,7 +11,8 @@ Gradient steps (in this process, variants interleaved round by round, median of 
 * Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
   (for-loop) Adam with one ``buffer.sample`` per gradient step (the code before these changes); the fused Adam
   kernel through ``optimizer.step()``; the fused kernel called directly (``optimizer_step``); all of a
-  ``maybe_update``'s minibatches drawn in one indexing pass (``sample_batches``: DQN only, rpt's default).
+  ``maybe_update``'s minibatches drawn in one indexing pass (``sample_batches``: DQN only, rpt's default); last,
+  the default with the learner's diagnostics on (the update records of updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -20,6 +22,10 @@ from a temporary git worktree with the same interpreter:
 * rpt: ``rpt train`` 's core (``rpt_cli.train.run``) on the batched core with E copies.
 Each case runs in its own process so that its peak RSS is its own; env steps/s is the training loop's own rate
 (process start-up, learner construction and learner-process start-up are excluded).
+
+``--diagnostics both`` runs every rpt case with ``[train] diagnostics`` on (updates.csv, the default) and off,
+alternating, ``--repeats`` times each, and prints the medians and their ratio: what the diagnostics cost. The
+baseline revision's cases run as that revision does (it has no diagnostics).
 """
 
 from __future__ import annotations
@@ -55,12 +61,13 @@ def _spaces() -> tuple[Any, Any]:
     return env.observation_space("drone_0"), env.action_space("drone_0")
 
 
-def _ppo_variant(adam_impl: str, direct: bool) -> Callable[[], float]:
+def _ppo_variant(adam_impl: str, direct: bool, diagnostics: bool = False) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call."""
     from rpt_cli.learners import PPOConfig, make_learner, onpolicy
 
     obs_space, act_space = _spaces()
     learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
+    learner.enable_diagnostics(diagnostics)
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -80,18 +87,22 @@ def _ppo_variant(adam_impl: str, direct: bool) -> Callable[[], float]:
         finally:
             onpolicy.optimizer_step = step
         assert stats is not None
+        learner.take_update_records()
         return seconds / stats["n_gradient_steps"]
 
     return once
 
 
-def _dqn_variant(double: bool, adam_impl: str, direct: bool, batched: bool) -> Callable[[], float]:
+def _dqn_variant(
+    double: bool, adam_impl: str, direct: bool, batched: bool, diagnostics: bool = False
+) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
     from rpt_cli.learners import DQNConfig, make_learner, offpolicy
 
     obs_space, act_space = _spaces()
     cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
     learner = make_learner("ddqn" if double else "dqn", obs_space, act_space, seed=0, config=cfg)
+    learner.enable_diagnostics(diagnostics)
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -125,6 +136,7 @@ def _dqn_variant(double: bool, adam_impl: str, direct: bool, batched: bool) -> C
                 offpolicy.optimizer_step, offpolicy.sample_batches = saved
             assert stats is not None
             steps += int(stats["n_gradient_steps"])
+        learner.take_update_records()
         return total / steps
 
     return once
@@ -136,17 +148,21 @@ def gradient_steps(rounds: int) -> list[tuple[str, str, float]]:
 
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
-    ppo_rows = [("for-loop Adam (before)", "for-loop", False), ("fused Adam via optimizer.step()", "fused", False),
-                ("fused Adam called directly (rpt default)", "fused", True)]  # fmt: skip
-    for name, impl, direct in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct)
-    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False),
+    # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
+    ppo_rows = [("for-loop Adam (before)", "for-loop", False, False),
                 ("fused Adam via optimizer.step()", "fused", False, False),
-                ("fused Adam called directly", "fused", True, False),
-                ("+ one sampling pass per update (rpt default)", "fused", True, True)]  # fmt: skip
+                ("fused Adam called directly (rpt default)", "fused", True, False),
+                ("+ diagnostics (updates.csv)", "fused", True, True)]  # fmt: skip
+    for name, impl, direct, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, diagnostics)
+    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False, False),
+                ("fused Adam via optimizer.step()", "fused", False, False, False),
+                ("fused Adam called directly", "fused", True, False, False),
+                ("+ one sampling pass per update (rpt default)", "fused", True, True, False),
+                ("+ diagnostics (updates.csv)", "fused", True, True, True)]  # fmt: skip
     for kind, double in (("DQN gradient step", False), ("DDQN gradient step", True)):
-        for name, impl, direct, batched in dqn_rows:
-            variants[kind, name] = _dqn_variant(double, impl, direct, batched)
+        for name, impl, direct, batched, diagnostics in dqn_rows:
+            variants[kind, name] = _dqn_variant(double, impl, direct, batched, diagnostics)
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
         timer()  # warm-up: first Adam step, allocator
@@ -207,39 +223,50 @@ def naive_ippo(steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def rpt_run(method: str, steps: int, num_envs: int, processes: int = 0) -> float:
+def rpt_run(method: str, steps: int, num_envs: int, processes: int = 0, diagnostics: bool | None = None) -> float:
     from rpt_cli.config import load_train_config
     from rpt_cli.train import run
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_train_config(
-            None,
-            {
-                "method": method,
-                "timesteps": steps,
-                "num_envs": num_envs,
-                "out": Path(tmp) / "run",
-                "learner_processes": processes,
-            },
-        )
-        result = run(cfg, progress=False)
+        overrides: dict[str, Any] = {
+            "method": method,
+            "timesteps": steps,
+            "num_envs": num_envs,
+            "out": Path(tmp) / "run",
+            "learner_processes": processes,
+        }
+        if diagnostics is not None:  # None: a revision from before [train] diagnostics
+            overrides["diagnostics"] = diagnostics
+        result = run(load_train_config(None, overrides), progress=False)
         return result.env_steps / result.seconds
 
 
-def child(case: str, steps: int, num_envs: int) -> None:
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (learner processes are joined when a run ends)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def child(case: str, steps: int, num_envs: int, diagnostics: bool | None) -> None:
+    cpu = _cpu_seconds()
     if case == "naive-ippo":
         rate = naive_ippo(steps)
+        env_steps = steps
     else:
         # rpt counts --timesteps per trained policy: RPT runs pool-size (3) x that many env steps.
         method, _, procs = case.partition("@")
         per_policy = steps // 3 if method == "rpt" else steps
-        rate = rpt_run(method, per_policy, num_envs, int(procs or 0))
+        rate = rpt_run(method, per_policy, num_envs, int(procs or 0), diagnostics)
+        env_steps = per_policy * (3 if method == "rpt" else 1)
+    # Env steps per CPU second (the run's set-up and final save included): a rate that other jobs on the machine
+    # disturb far less than the wall-clock one, which waits while they hold the cores.
+    per_cpu_s = env_steps / (_cpu_seconds() - cpu)
     # Peak RSS of this process; with learner processes, plus (number of workers x the largest worker's peak),
     # an upper bound of their sum.
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if "@" in case:
         rss_mb += resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 * int(case.partition("@")[2])
-    print(json.dumps({"case": case, "env_steps_per_s": rate, "peak_rss_mb": rss_mb}))
+    print(json.dumps({"case": case, "env_steps_per_s": rate, "env_steps_per_cpu_s": per_cpu_s, "peak_rss_mb": rss_mb}))
 
 
 @contextlib.contextmanager
@@ -260,11 +287,16 @@ def baseline_checkout(rev: str) -> Iterator[Path | None]:
         subprocess.run(["rm", "-rf", str(tmp)], check=False)
 
 
-def run_case(case: str, steps: int, args: argparse.Namespace, tree: Path | None = None) -> dict[str, Any]:
-    """One case in a child process, from this checkout or from the worktree ``tree``."""
+def run_case(
+    case: str, steps: int, args: argparse.Namespace, tree: Path | None = None, diagnostics: bool = True
+) -> dict[str, Any]:
+    """One case in a child process, from this checkout (with ``[train] diagnostics`` as given) or from the worktree
+    ``tree`` (as that revision trains)."""
     root = tree or ROOT
     cmd = [sys.executable, str(root / "experiments/bench/bench_train.py"), "--case", case, "--steps", str(steps)]
     cmd += ["--naive-steps", str(args.naive_steps), "--num-envs", str(args.num_envs)]
+    if tree is None:
+        cmd += ["--diagnostics", "on" if diagnostics else "off"]
     env = {**os.environ, "PYTHONPATH": str(root)}
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env, cwd=root)
     return cast(dict[str, Any], json.loads(out.stdout.strip().splitlines()[-1]))
@@ -282,15 +314,29 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the gradient-step timings")
     ap.add_argument("--baseline", default=BASELINE_REV, help="revision to compare env steps/s against ('' skips)")
     ap.add_argument("--only", choices=("gradient-steps", "env-steps"), help="run one of the two parts")
+    ap.add_argument("--cases", default=",".join(CASES), help=f"env-steps cases, comma-separated ({','.join(CASES)})")
+    ap.add_argument(
+        "--diagnostics",
+        choices=("on", "off", "both"),
+        default="on",
+        help="[train] diagnostics of the rpt cases; both: each case with it on and off, and the ratio",
+    )
+    ap.add_argument("--repeats", type=int, default=1, help="runs of each case (and setting), alternating; medians")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.case:
-        child(args.case, args.naive_steps if args.case == "naive-ippo" else args.steps, args.num_envs)
+        steps = args.naive_steps if args.case == "naive-ippo" else args.steps
+        child(args.case, steps, args.num_envs, {"on": True, "off": False}.get(args.diagnostics))
         return
+    cases = [c for c in args.cases.split(",") if c]
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown:
+        ap.error(f"unknown case(s) {', '.join(unknown)}; choose from {', '.join(CASES)}")
     print(
         f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, torch threads 1, --steps {args.steps}, "
         f"--rpt-steps {args.rpt_steps}, --ddqn-steps {args.ddqn_steps}, --num-envs {args.num_envs}, "
-        f"--rounds {args.rounds}, baseline {args.baseline or 'none'}"
+        f"--rounds {args.rounds}, baseline {args.baseline or 'none'}, --cases {','.join(cases)}, "
+        f"--diagnostics {args.diagnostics}, --repeats {args.repeats}"
     )
     if args.only != "env-steps":
         print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
@@ -304,30 +350,65 @@ def main() -> None:
     def steps_for(case: str) -> int:
         return {"ddqn": args.ddqn_steps, "rpt": args.rpt_steps}.get(case.partition("@")[0], args.steps)
 
-    cases = ("naive-ippo", "ippo", "ippo@2", "rpt", "ddqn", "ddqn@2")
+    settings = {"on": [True], "off": [False], "both": [True, False]}[args.diagnostics]
     # A short run first compiles the env kernels into the checkout's numba cache, outside any timed case.
     run_case("ippo", 256, args)
-    rows = {case: run_case(case, steps_for(case), args) for case in cases}
+    runs: dict[tuple[str, bool], list[dict[str, Any]]] = {}
+    for repeat in range(args.repeats):
+        for case in cases:
+            # The naive loop has no diagnostics: it runs once per repeat. Odd repeats run the settings in the other
+            # order (on, off, off, on, ...), so a drift in the machine's load does not favour either.
+            order = settings[:1] if case == "naive-ippo" else settings[:: -1 if repeat % 2 else 1]
+            for on in order:
+                runs.setdefault((case, on), []).append(run_case(case, steps_for(case), args, diagnostics=on))
+
+    def median(case: str, on: bool, key: str) -> float:
+        return float(np.median([r[key] for r in runs[case, on]]))
+
+    main_setting = settings[0]
     base_rows: dict[str, dict[str, Any]] = {}
     if args.baseline:
         with baseline_checkout(args.baseline) as tree:
             if tree is not None:
                 run_case("ippo", 256, args, tree)  # a fresh worktree has an empty numba cache
-                base_rows = {c: run_case(c, steps_for(c), args, tree) for c in ("ippo", "rpt", "ddqn", "ddqn@2")}
-    naive = rows["naive-ippo"]["env_steps_per_s"]
-    print(f"\n| case | env steps/s | at {args.baseline or '-'} | vs baseline | vs naive IPPO | peak RSS (MB) |")
-    print("|---|---:|---:|---:|---:|---:|")
-    for case, r in rows.items():
-        method, _, procs = case.partition("@")
-        if method == "naive-ippo":
-            name = "naive IPPO (plain SB3, 1 copy via the facade)"
-        else:
-            extra = f", --learner-processes {procs}" if procs else ""
-            name = f"rpt train --method {method} ({args.num_envs} copies, {steps_for(case):,} env steps{extra})"
-        rate = r["env_steps_per_s"]
+                base_cases = [c for c in ("ippo", "rpt", "ddqn", "ddqn@2") if c in cases]
+                base_rows = {c: run_case(c, steps_for(c), args, tree) for c in base_cases}
+    naive = median("naive-ippo", settings[0], "env_steps_per_s") if "naive-ippo" in cases else None
+    head = f"case (diagnostics {'on' if main_setting else 'off'}) | env steps/s | at {args.baseline or '-'}"
+    print(f"\n| {head} | vs baseline | vs naive IPPO | peak RSS (MB) |\n|---|---:|---:|---:|---:|---:|")
+    for case in cases:
+        name = _case_name(case, steps_for(case), args.num_envs)
+        rate = median(case, main_setting, "env_steps_per_s")
+        rss = median(case, main_setting, "peak_rss_mb")
         base = base_rows.get(case, {}).get("env_steps_per_s")
         then = f"{base:,.0f} | {rate / base:.2f}x" if base else "- | -"
-        print(f"| {name} | {rate:,.0f} | {then} | {rate / naive:.2f}x | {r['peak_rss_mb']:,.0f} |")
+        vs_naive = f"{rate / naive:.2f}x" if naive else "-"
+        print(f"| {name} | {rate:,.0f} | {then} | {vs_naive} | {rss:,.0f} |")
+    if len(settings) == 2:
+        for key, what in (("env_steps_per_s", "env steps/s"), ("env_steps_per_cpu_s", "env steps per CPU second")):
+            print(f"\n| case: {what} | diagnostics on | off | on / off | median of the {args.repeats} pairs' on / off "
+                  "| each pair, on / off |\n|---|---:|---:|---:|---:|---|")  # fmt: skip
+            for case in cases:
+                if case == "naive-ippo":
+                    continue
+                on, off = (median(case, s, key) for s in (True, False))
+                pairs = list(zip(runs[case, True], runs[case, False], strict=True))
+                ratio = float(np.median([a[key] / b[key] for a, b in pairs]))
+                each = ", ".join(f"{a[key]:,.0f}/{b[key]:,.0f}" for a, b in pairs)
+                name = _case_name(case, steps_for(case), args.num_envs)
+                print(f"| {name} | {on:,.0f} | {off:,.0f} | {on / off:.3f} | {ratio:.3f} | {each} |")
+
+
+#: The env-steps cases: the naive loop, then rpt train per method (``@2``: two learner processes).
+CASES = ("naive-ippo", "ippo", "ippo@2", "rpt", "ddqn", "ddqn@2")
+
+
+def _case_name(case: str, steps: int, num_envs: int) -> str:
+    method, _, procs = case.partition("@")
+    if method == "naive-ippo":
+        return "naive IPPO (plain SB3, 1 copy via the facade)"
+    extra = f", --learner-processes {procs}" if procs else ""
+    return f"rpt train --method {method} ({num_envs} copies, {steps:,} env steps{extra})"
 
 
 if __name__ == "__main__":
