@@ -109,6 +109,23 @@ def show(run: Annotated[Path, typer.Argument(help="Run folder written by rpt tra
 
 
 @app.command()
+def export(
+    run: Annotated[Path, typer.Argument(help="Run folder written by rpt train.")],
+    checkpoint: Annotated[str | None, typer.Option(help="Export a checkpoint (latest, step_N or N).")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default: RUN/export/final or RUN/export/step_N).")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing export.")] = False,
+) -> None:
+    """Write the run's learners as plain SB3 files that act on raw observations: PPO.load(file).predict(obs)
+    chooses rpt's action (the observation standardiser is inside the saved policy)."""
+    from rpt_cli.export import export_run
+
+    for line in export_run(run, checkpoint, out, force).lines():
+        typer.echo(line)
+
+
+@app.command()
 def train(
     method: Annotated[str, typer.Option(help="ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME.")] = "ippo",
     config: Annotated[Path | None, typer.Option(help="TOML file overriding experiments/paper.toml.")] = None,

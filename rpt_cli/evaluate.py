@@ -90,7 +90,9 @@ def checkpoint_names(run: Path) -> list[str]:
     return RunFolder(run).checkpoint_names()
 
 
-def _resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | None]:
+def resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | None]:
+    """The folder that holds a run's policies and the checkpoint's name: ``learners/`` and None for a finished
+    run's final policies, else ``checkpoints/step_N`` (``latest``, ``step_N`` or an env-step count)."""
     if checkpoint is None:
         if not RunFolder(run).finished:
             raise RptError(
@@ -126,7 +128,7 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> 
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise RptError(f"{team_file} is damaged ({exc}); retrain the run") from None
     env, train = run_env(run)
-    folder, ckpt_name = _resolve_checkpoint(run, checkpoint)
+    folder, ckpt_name = resolve_checkpoint(run, checkpoint)
     try:
         env_slots = env.slots
     except RptError as exc:

@@ -11,6 +11,7 @@
       summary.json  DONE                            written last: the run is finished
       eval/<stem>[@<checkpoint>].csv + .json        rpt eval / rpt zsc
       eval/over_training_<stem>.csv + .json         rpt eval / rpt zsc --checkpoint all
+      export/<final | step_N>/<member>.zip + export.json   rpt export: SB3-native copies of the policies
       .rpt.lock                                     held while a process trains the run
 
 A sweep names its runs ``<method>_seed<seed>`` (``scripted:greedy`` -> ``scripted-greedy_seed0``), as
@@ -37,9 +38,22 @@ LEARNERS = "learners"
 SUMMARY = "summary.json"
 DONE = "DONE"
 EVAL_DIR = "eval"
+EXPORT_DIR = "export"
+EXPORT_INDEX = "export.json"
 LOCK = ".rpt.lock"
 #: What a finished or started run holds; ``rpt train --force`` clears these (and nothing else) before a new run.
-RUN_OUTPUTS = (EPISODES, UPDATES, UPDATES_DOC, CHECKPOINTS, LEARNERS, DONE, TEAM, EVAL_DURING_TRAINING, EVAL_DIR)
+RUN_OUTPUTS = (
+    EPISODES,
+    UPDATES,
+    UPDATES_DOC,
+    CHECKPOINTS,
+    LEARNERS,
+    DONE,
+    TEAM,
+    EVAL_DURING_TRAINING,
+    EVAL_DIR,
+    EXPORT_DIR,
+)
 
 
 def run_name(method: str, seed: int) -> str:
@@ -144,6 +158,10 @@ class RunFolder:
     @property
     def eval_dir(self) -> Path:
         return self.path / EVAL_DIR
+
+    @property
+    def export_dir(self) -> Path:
+        return self.path / EXPORT_DIR
 
     @property
     def lock(self) -> Path:
