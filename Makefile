@@ -15,7 +15,7 @@ help: ## List the targets
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[dev,ray,mpe]'
+	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard]'
 	@touch $(STAMP)
 
 install: $(STAMP) ## Create .venv and install rpt with its dev tools

@@ -166,6 +166,13 @@ def train(
             help="Write updates.csv, one row per learner update (default: [train] diagnostics, true).",
         ),
     ] = None,
+    tensorboard: Annotated[
+        bool | None,
+        typer.Option(
+            "--tensorboard/--no-tensorboard",
+            help="Also write TensorBoard event files into RUN/tensorboard (default: [train] tensorboard, false).",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
     resume: Annotated[
         bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
@@ -203,6 +210,7 @@ def train(
             "eval_episodes": eval_episodes,
             "eval_partner": eval_partner,
             "diagnostics": diagnostics,
+            "tensorboard": tensorboard,
             "force": force,
         },
     )

@@ -54,6 +54,10 @@ class TrainConfig:
     """Write updates.csv: one row per learner update (losses, entropy, KL, explained variance, gradient norm,
     learning rate, horizon; DQN: TD loss, Q and target means, ε, replay size). Computed from values the update
     has anyway, so training is the same either way; false writes none and computes none."""
+    tensorboard: bool = False
+    """Also write TensorBoard event files into RUN/tensorboard/: episode returns and lengths, each slot's return,
+    each learner's update diagnostics, the periodic evaluations (tags: rpt_cli/tblog.py). Needs the tensorboard
+    package (pip install 'rpt[tensorboard]')."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     eval_every: int = 0
@@ -96,6 +100,8 @@ class TrainConfig:
             )
         if not isinstance(self.diagnostics, bool):
             raise RptError(f"diagnostics must be true or false, got {self.diagnostics!r}")
+        if not isinstance(self.tensorboard, bool):
+            raise RptError(f"tensorboard must be true or false, got {self.tensorboard!r}")
         if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
             raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
         if isinstance(self.eval_every, bool) or not isinstance(self.eval_every, int) or self.eval_every < 0:

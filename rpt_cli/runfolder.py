@@ -6,6 +6,7 @@
       config.toml  command.txt  versions.json  team.json
       episodes.csv  episodes.columns.txt  eval_during_training.csv
       updates.csv  updates.columns.txt              one row per learner update ([train] diagnostics)
+      tensorboard/events.out.tfevents.*             rpt train --tensorboard (tags: rpt_cli/tblog.py)
       checkpoints/step_<env steps, 10 digits>/{<member>.zip | <member>.json, loop_state.pkl}
       learners/<member>.zip | <member>.json         the final policies
       summary.json  DONE                            written last: the run is finished
@@ -39,6 +40,7 @@ SUMMARY = "summary.json"
 DONE = "DONE"
 EVAL_DIR = "eval"
 EXPORT_DIR = "export"
+TENSORBOARD = "tensorboard"
 EXPORT_INDEX = "export.json"
 LOCK = ".rpt.lock"
 #: What a finished or started run holds; ``rpt train --force`` clears these (and nothing else) before a new run.
@@ -53,6 +55,7 @@ RUN_OUTPUTS = (
     EVAL_DURING_TRAINING,
     EVAL_DIR,
     EXPORT_DIR,
+    TENSORBOARD,
 )
 
 
@@ -158,6 +161,10 @@ class RunFolder:
     @property
     def eval_dir(self) -> Path:
         return self.path / EVAL_DIR
+
+    @property
+    def tensorboard(self) -> Path:
+        return self.path / TENSORBOARD
 
     @property
     def export_dir(self) -> Path:

@@ -47,6 +47,7 @@ from rpt_cli.rollout import EpisodeRecord, RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
+from rpt_cli.tblog import TensorBoardLog, require_tensorboard
 from rpt_cli.team import Member, ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory
 
@@ -461,6 +462,8 @@ def _train(
     )
     team.env, team.run, team.run_seed = spec, out, cfg.seed
     evaluator = TrainingEvaluator(cfg, team) if cfg.eval_every else None
+    if cfg.tensorboard:
+        require_tensorboard()  # refused before anything is written
     if not cfg.resume:
         prepare_run_folder(out, cfg.force)
         folder.config.write_text(config_to_toml(cfg))
@@ -516,11 +519,19 @@ def _train(
             eval_writer.writerow(CURVE_COLUMNS)
         next_eval = (loop.env_steps // cfg.eval_every + 1) * cfg.eval_every if ckpt is not None else 0
 
+    # A resumed run's writer purges the points the interrupted process wrote after the checkpoint (TensorBoard drops
+    # steps >= purge_step; those at the checkpoint's step were written before it).
+    purge = loop.env_steps + 1 if ckpt is not None else None
+    tb = TensorBoardLog(folder.tensorboard, team, purge) if cfg.tensorboard else None
+
     def periodic_eval() -> None:
         nonlocal last_eval
         assert evaluator is not None and eval_file is not None
-        eval_writer.writerows(evaluator.evaluate(loop.env_steps))
+        rows = evaluator.evaluate(loop.env_steps)
+        eval_writer.writerows(rows)
         eval_file.flush()
+        if tb is not None:
+            tb.evaluation([dict(zip(CURVE_COLUMNS, row, strict=True)) for row in rows])
         last_eval = loop.env_steps
 
     try:
@@ -533,6 +544,7 @@ def _train(
             ) as fupd,
             _Progress(progress, budget, team) as bar,
             _StopSignals() as stop,
+            tb if tb is not None else contextlib.nullcontext(),
         ):
             writer = csv.writer(fcsv)
             if not appending:
@@ -542,13 +554,20 @@ def _train(
                 upd_writer.writerow(UPDATE_COLUMNS)
 
             def write_updates(sync: bool) -> None:
-                """The update records made so far into updates.csv; ``sync``: on disk too (a checkpoint follows)."""
-                if upd_writer is None or fupd is None:
-                    return
-                upd_writer.writerows(update_row(m, r, team) for m, r in loop.take_updates())
-                fupd.flush()
-                if sync:
-                    os.fsync(fupd.fileno())
+                """The update records made so far into updates.csv (and TensorBoard); ``sync``: on disk too (a
+                checkpoint follows)."""
+                # Diagnostics off: no records, and no wait for the learners in worker processes.
+                records = loop.take_updates() if cfg.diagnostics else []
+                if upd_writer is not None and fupd is not None:
+                    upd_writer.writerows(update_row(m, r, team) for m, r in records)
+                    fupd.flush()
+                    if sync:
+                        os.fsync(fupd.fileno())
+                bar.learner_stats(records)
+                if tb is not None:
+                    tb.updates(records)
+                    if sync:
+                        tb.flush()  # every point up to a checkpoint is on disk before it
 
             bar.update(loop.env_steps, recent)
             if loop.env_steps >= next_eval:
@@ -558,6 +577,8 @@ def _train(
                 for rec in loop.step():
                     writer.writerow(episode_row(rec, team))
                     recent.append(rec.team_return)
+                    if tb is not None:
+                        tb.episode(rec)
                 if stop.requested:
                     # Between two steps the loop is at a clean cut: checkpoint it and leave.
                     fcsv.flush()
@@ -648,7 +669,8 @@ class _StopSignals:
 
 
 class _Progress:
-    """A rich progress bar: env steps, per-learner agent steps, recent team return, ETA."""
+    """A rich progress bar: env steps, recent team return, per learner its agent steps and latest entropy or ε (seen
+    as the run collects update records, every 8,192 env steps), ETA."""
 
     def __init__(self, enabled: bool, total: int, team: Team) -> None:
         self.enabled = enabled
@@ -656,6 +678,7 @@ class _Progress:
         self.team = team
         self._last = 0.0
         self._closed = False
+        self._stats: dict[str, str] = {}
 
     def __enter__(self) -> _Progress:
         if self.enabled:
@@ -675,6 +698,14 @@ class _Progress:
             self.task = self.progress.add_task("train", total=self.total, info="")
         return self
 
+    def learner_stats(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        """Keep each learner's latest entropy (PPO, A2C) or epsilon (DQN family) from its update records."""
+        for member, record in records:
+            if record.entropy is not None:
+                self._stats[member.name] = f"H={record.entropy:.2f}"
+            elif record.epsilon is not None:
+                self._stats[member.name] = f"eps={record.epsilon:.2f}"
+
     def update(self, steps: int, recent: deque[float]) -> None:
         if not self.enabled:
             return
@@ -682,10 +713,17 @@ class _Progress:
         if now - self._last < 0.5 and steps < self.total:
             return
         self._last = now
+        self.progress.update(self.task, completed=min(steps, self.total), info=self.info(recent))
+
+    def info(self, recent: deque[float]) -> str:
+        """Recent return, then per learner (the first four): agent steps and latest entropy or epsilon."""
         ret = f"return {np.mean(recent):.1f}" if recent else "return -"
-        learners = " ".join(f"{m.name}:{m.policy.agent_steps:,}" for m in self.team.trained_members[:4])
+        learners = " ".join(
+            f"{m.name}:{m.policy.agent_steps:,}" + (f" {self._stats[m.name]}" if m.name in self._stats else "")
+            for m in self.team.trained_members[:4]
+        )
         more = " …" if len(self.team.trained_members) > 4 else ""
-        self.progress.update(self.task, completed=min(steps, self.total), info=f"{ret} | {learners}{more}")
+        return f"{ret} | {learners}{more}"
 
     def __exit__(self, *exc: object) -> None:
         if self.enabled and not self._closed:
