@@ -11,6 +11,7 @@ import contextlib
 import os
 import textwrap
 import uuid
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -545,5 +546,91 @@ def plot_matrix(
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
+    _draw_note(fig, lines)
+    return _save(fig, out)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# learner diagnostics
+
+#: The panels of a diagnostics figure: (updates.csv column, panel title), drawn where some learner reports it.
+DIAGNOSTIC_PANELS: tuple[tuple[str, str], ...] = (
+    ("entropy", "policy entropy (PPO, A2C)"),
+    ("approx_kl", "approx. KL per update (PPO)"),
+    ("value_loss", "value loss (PPO, A2C)"),
+    ("explained_variance", "explained variance (PPO, A2C)"),
+    ("loss", "TD loss (DQN, DDQN)"),
+    ("epsilon", "epsilon (DQN, DDQN)"),
+)
+
+
+def diagnostic_bins(rows: pd.DataFrame, column: str, bins: int = 60) -> pd.DataFrame:
+    """Per group, ``column`` on ``bins`` equal own-step bins: each learner's mean in each bin (bins it skipped
+    are interpolated within its own range), averaged over the group's learners in each seed, then over the seeds,
+    with the SE across seeds.
+
+    ``rows``: columns ``group``, ``seed``, ``learner``, ``own_steps`` and ``column``. Returns ``group``, ``x`` (bin
+    centre), ``mean``, ``se`` (NaN with one seed) and ``seeds``."""
+    data = rows[["group", "seed", "learner", "own_steps", column]].dropna()
+    out = []
+    for group, sub in data.groupby("group", sort=True):
+        hi = float(sub["own_steps"].max())
+        edges = np.linspace(0.0, hi, bins + 1) if hi > 0 else np.array([0.0, 1.0])
+        centres = (edges[:-1] + edges[1:]) / 2
+        per_seed: dict[Any, list[np.ndarray]] = {}
+        for (seed, _), one in sub.groupby(["seed", "learner"], sort=True):
+            steps = one["own_steps"].to_numpy(float)
+            idx = np.clip(np.searchsorted(edges, steps, side="right") - 1, 0, len(centres) - 1)
+            means = pd.Series(one[column].to_numpy(float)).groupby(idx).mean()
+            line = np.full(len(centres), np.nan)
+            filled = means.index.to_numpy()
+            span = np.arange(filled.min(), filled.max() + 1)
+            line[span] = np.interp(centres[span], centres[filled], means.to_numpy())
+            per_seed.setdefault(seed, []).append(line)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a bin no learner of a seed reached: NaN
+            seeds = np.vstack([np.nanmean(np.vstack(lines), axis=0) for lines in per_seed.values()])
+            count = np.isfinite(seeds).sum(axis=0)
+            mean = np.nanmean(seeds, axis=0)
+            se = np.nanstd(seeds, axis=0, ddof=1) / np.sqrt(count)
+        keep = count > 0
+        se[count < 2] = np.nan
+        out.append(pd.DataFrame({"group": group, "x": centres[keep], "mean": mean[keep], "se": se[keep],
+                                 "seeds": count[keep]}))  # fmt: skip
+    return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=["group", "x", "mean", "se", "seeds"])
+
+
+def plot_diagnostics(rows: pd.DataFrame, out: Path, *, title: str, note: str | None = None, bins: int = 60) -> Path:
+    """One panel per diagnostic any learner reports (``DIAGNOSTIC_PANELS``), over the learner's own steps: a line
+    per learner group (the member names less their slot index, e.g. ``ppo_drone``), binned and averaged over the
+    group's learners and then over seeds, with ± 1 SE across seeds as a band."""
+    panels = [(c, t) for c, t in DIAGNOSTIC_PANELS if c in rows.columns and rows[c].notna().any()]
+    if not panels:
+        raise ValueError("plot_diagnostics: no learner reports any of the plotted diagnostics")
+    ncols = 2 if len(panels) > 1 else 1
+    nrows = (len(panels) + ncols - 1) // ncols
+    fig, lines = _new_figure(note, (FIGSIZE[0] * (1.0 if ncols == 1 else 1.5), 2.6 * nrows + 0.8))
+    palette = label_colors(rows["group"].unique())
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    for k, (column, panel_title) in enumerate(panels):
+        ax = axes[k // ncols][k % ncols]
+        binned = diagnostic_bins(rows, column, bins)
+        for group, sub in binned.groupby("group", sort=True):
+            seeds = int(sub["seeds"].max())
+            color = palette[str(group)]
+            ax.plot(sub["x"], sub["mean"], color=color, linewidth=1.4, label=f"{group} ({_seeds_text(seeds)})")
+            if seeds > 1:
+                ax.fill_between(sub["x"], sub["mean"] - sub["se"], sub["mean"] + sub["se"], color=color,
+                                alpha=BAND_ALPHA, linewidth=0)  # fmt: skip
+        if column in ("loss", "value_loss", "approx_kl") and (binned["mean"] > 0).all():
+            ax.set_yscale("log")
+        _style_axes(ax)
+        _eng_xaxis(ax, nbins=5)
+        ax.set_title(panel_title, fontsize=LEGEND_FONTSIZE + 1)
+        ax.set_xlabel("own steps of the learner")
+        _legend(ax, loc="best")
+    for k in range(len(panels), nrows * ncols):
+        axes[k // ncols][k % ncols].set_visible(False)
+    fig.suptitle(title)
     _draw_note(fig, lines)
     return _save(fig, out)

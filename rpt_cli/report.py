@@ -34,6 +34,8 @@ Files written into the output folder::
     report.md                    the tables with their caveats and the plots
     training_curves.png          team return vs target-policy agent steps (moving average), seeds as a band
     eval_over_training.png       periodic evaluations (self-play, ZSC) vs target-policy agent steps
+    diagnostics_<method>.png     per method whose runs wrote updates.csv: entropy, KL, value loss, explained
+                                 variance, TD loss, epsilon over each learner's own steps (rpt_cli.plots)
     bars_<mode>.png              self-play and ZSC means with 95% CIs (Tables 1-2), baselines hatched
     bars_zsc_slots_<mode>.png    ZSC per swapped slot
     crossplay*.csv, .png         with ``crossplay=DIR`` (``rpt report --crossplay DIR``): the cross-play tables
@@ -72,7 +74,7 @@ from rpt_cli.evaluate import (
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.provenance import write_provenance
-from rpt_cli.runfolder import RunFolder
+from rpt_cli.runfolder import RunFolder, label_for
 from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec
 
@@ -483,6 +485,26 @@ def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray
     return curves
 
 
+def diagnostic_rows(infos: Sequence[RunInfo]) -> dict[str, pd.DataFrame]:
+    """label -> the updates.csv rows of its runs (seed, learner, group, algo, own steps, the plotted diagnostics);
+    runs trained without diagnostics have none. ``group``: the learner's name less its slot index (``ppo_drone``)."""
+    from rpt_cli.plots import DIAGNOSTIC_PANELS
+
+    wanted = ["learner", "algo", "own_steps", *(c for c, _ in DIAGNOSTIC_PANELS)]
+    frames: dict[str, list[pd.DataFrame]] = {}
+    for info in sorted(infos, key=lambda i: (_method_key(i.label), i.seed)):
+        path = RunFolder(info.path).updates
+        if not path.is_file():
+            continue
+        df = pd.read_csv(path, usecols=lambda c: c in wanted)
+        if df.empty:
+            continue
+        df.insert(0, "seed", info.seed)
+        df.insert(2, "group", df["learner"].str.replace(r"_\d+$", "", regex=True))
+        frames.setdefault(info.label, []).append(df)
+    return {label: pd.concat(parts, ignore_index=True) for label, parts in frames.items()}
+
+
 def eval_points(infos: Sequence[RunInfo]) -> pd.DataFrame:
     """Evaluation-over-training points: eval_during_training.csv, or the run's checkpoint evaluations
     (eval/over_training_*.csv) for the conditions the periodic evaluation did not cover."""
@@ -521,7 +543,7 @@ def build_report(
     crossplay: Path | None = None,
 ) -> str:
     """Write the report files; returns a short text summary."""
-    from rpt_cli.plots import label_colors, plot_bars, plot_eval_over_training, plot_training_curves
+    from rpt_cli.plots import label_colors, plot_bars, plot_diagnostics, plot_eval_over_training, plot_training_curves
 
     xp_meta, xp_md = read_crossplay(crossplay) if crossplay is not None else (None, None)
     infos = load_runs(runs)
@@ -531,7 +553,9 @@ def build_report(
             f"none of the {len(infos)} runs has evaluations in eval/; run rpt eval RUN and rpt zsc RUN first"
         )
     modes = sorted({c.mode for c in conditions})
+    diagnostics = diagnostic_rows(infos)
     planned = [out / f for f in REPORT_FILES] + [out / f"bars_{m}.png" for m in modes]
+    planned += [out / f"diagnostics_{label_for(label)}.png" for label in diagnostics]
     if crossplay is not None:
         planned += [out / f for f in CROSSPLAY_COPIED]
     refuse_overwrite(planned, force)
@@ -569,6 +593,11 @@ def build_report(
                                 baselines={"brake-circle (self-play)": brake} if brake is not None else None,
                                 note=caveat_runs, colors=colors)  # fmt: skip
         plots.append("eval_over_training.png")
+    for label, rows in sorted(diagnostics.items(), key=lambda kv: _method_key(kv[0])):
+        name = f"diagnostics_{label_for(label)}.png"
+        plot_diagnostics(rows, out / name, title=f"Learner diagnostics: {label}",
+                         note=f"updates.csv of each run, binned over own steps; {caveat_runs}")  # fmt: skip
+        plots.append(name)
     for mode in modes:
         sub = results[(results["mode"] == mode) & (results["swapped_slot"] == "any")]
         table = pd.DataFrame({"label": sub["label"], "condition": sub["condition"], "mean": sub["mean"],

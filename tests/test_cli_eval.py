@@ -75,11 +75,12 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
     comps = pd.read_csv(report / "comparisons.csv")
     assert {"p_paired_t", "p_wilcoxon", "p_holm", "verdict", "d_z"} <= set(comps.columns)
     for png in ("training_curves.png", "eval_over_training.png", "bars_stochastic.png",
-                "bars_deterministic.png", "bars_zsc_slots_stochastic.png"):  # fmt: skip
+                "bars_deterministic.png", "bars_zsc_slots_stochastic.png", "diagnostics_ippo.png"):  # fmt: skip
         with Image.open(report / png) as im:
             assert im.size[0] > 500, png
     md = (report / "report.md").read_text()
     assert "## self-play, stochastic actions" in md and "Pairwise comparisons" in md and "seeds 0, 1" in md
+    assert "![diagnostics_ippo.png](diagnostics_ippo.png)" in md  # from the runs' updates.csv
     # The report refuses to overwrite itself.
     before = (report / "results.csv").read_bytes()
     code, _, err = rpt(capsys, "report", str(runs / "ippo_seed0"), "--out", str(report))

@@ -274,3 +274,26 @@ def test_curve_points_average_seeds_at_each_checkpoint() -> None:
     assert list(g["xm"]) == [330.0, 670.0] and list(g["m"]) == [15.0, 40.0] and list(g["k"]) == [2, 2]
     assert list(g["se_col"]) == [2.0, 2.0]
     assert len(curve_points(rows.drop(columns="step"))) == 4  # without steps: grouped by x
+
+
+def test_diagnostic_bins_against_hand_computed_values() -> None:
+    from rpt_cli.plots import diagnostic_bins
+
+    rows = pd.DataFrame({
+        "group": ["g"] * 7,
+        "seed": [0, 0, 0, 0, 1, 1, 1],
+        "learner": ["g_0", "g_0", "g_1", "g_1", "g_0", "g_0", "g_0"],
+        "own_steps": [1, 3, 1, 3, 0.5, 1.0, 3.0],
+        "v": [2.0, 4.0, 6.0, 8.0, 1.0, -1.0, 0.0],
+    })  # fmt: skip
+    got = diagnostic_bins(rows, "v", bins=2)  # edges 0, 1.5, 3; centres 0.75, 2.25
+    # Seed 0: learners (2, 4) and (6, 8) -> (4, 6). Seed 1: bin 0 holds 1 and -1 -> 0; bin 1 -> 0.
+    np.testing.assert_allclose(got["x"], [0.75, 2.25])
+    np.testing.assert_allclose(got["mean"], [2.0, 3.0])
+    np.testing.assert_allclose(got["se"], [np.std([4, 0], ddof=1) / np.sqrt(2), np.std([6, 0], ddof=1) / np.sqrt(2)])
+    assert list(got["seeds"]) == [2, 2]
+    # A bin a learner skipped is interpolated within its range; bins outside it are left out of its mean.
+    gap = pd.DataFrame({"group": "h", "seed": 0, "learner": "h_0", "own_steps": [0.5, 5.5], "v": [0.0, 4.0]})
+    got = diagnostic_bins(gap, "v", bins=3)  # bins of width 5.5 / 3: the points fall in the first and the last
+    np.testing.assert_allclose(got["mean"], [0.0, 2.0, 4.0])
+    assert got["se"].isna().all() and list(got["seeds"]) == [1, 1, 1]
