@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from rpt_cli.errors import RptError
+from rpt_cli.options import train_help
 
 app = typer.Typer(
     name="rpt",
@@ -127,56 +128,29 @@ def export(
 
 @app.command()
 def train(
-    method: Annotated[str, typer.Option(help="ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME.")] = "ippo",
+    method: Annotated[str, typer.Option(help=train_help("method"), show_default=False)] = "ippo",
     config: Annotated[Path | None, typer.Option(help="TOML file overriding experiments/paper.toml.")] = None,
-    scenario: Annotated[str | None, typer.Option(help="HeMAC scenario preset.")] = None,
-    env: Annotated[str | None, typer.Option(help="Any PettingZoo ParallelEnv factory, 'module:function'.")] = None,
-    timesteps: Annotated[
-        int | None, typer.Option(help="Env steps per trained policy (RPT: x pool size). Default 3,000,000.")
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help="Run seed.")] = None,
-    num_envs: Annotated[
-        int | None, typer.Option(help="Env copies stepped together (given, it replaces the copies --horizon derives).")
-    ] = None,
-    horizon: Annotated[
-        int | None,
-        typer.Option(
-            help="Consecutive own steps per stream between on-policy updates; derives the copies (0: use --num-envs)."
-        ),
-    ] = None,
-    out: Annotated[Path | None, typer.Option(help="Run folder (default runs/<method>_seed<seed>).")] = None,
-    device: Annotated[str | None, typer.Option(help="auto, cpu or cuda.")] = None,
-    checkpoint_every: Annotated[int | None, typer.Option(help="Env steps between checkpoints (0: none).")] = None,
-    learner_processes: Annotated[
-        int | None,
-        typer.Option(help="Worker processes for the learners: 0 in this process, 2 uses both cores, -1 auto."),
-    ] = None,
-    eval_every: Annotated[
-        int | None, typer.Option(help="Evaluate the target policies every N env steps during training (0: never).")
-    ] = None,
-    eval_episodes: Annotated[int | None, typer.Option(help="Episodes per periodic evaluation.")] = None,
-    eval_partner: Annotated[
-        str | None,
-        typer.Option(help="ZSC partner of the periodic evaluations: a finished run folder or scripted:NAME."),
-    ] = None,
+    scenario: Annotated[str | None, typer.Option(help=train_help("scenario"))] = None,
+    env: Annotated[str | None, typer.Option(help=train_help("env"))] = None,
+    timesteps: Annotated[int | None, typer.Option(help=train_help("timesteps"))] = None,
+    seed: Annotated[int | None, typer.Option(help=train_help("seed"))] = None,
+    num_envs: Annotated[int | None, typer.Option(help=train_help("num_envs"))] = None,
+    horizon: Annotated[int | None, typer.Option(help=train_help("horizon"))] = None,
+    out: Annotated[Path | None, typer.Option(help=train_help("out"))] = None,
+    device: Annotated[str | None, typer.Option(help=train_help("device"))] = None,
+    checkpoint_every: Annotated[int | None, typer.Option(help=train_help("checkpoint_every"))] = None,
+    learner_processes: Annotated[int | None, typer.Option(help=train_help("learner_processes"))] = None,
+    eval_every: Annotated[int | None, typer.Option(help=train_help("eval_every"))] = None,
+    eval_episodes: Annotated[int | None, typer.Option(help=train_help("eval_episodes"))] = None,
+    eval_partner: Annotated[str | None, typer.Option(help=train_help("eval_partner"))] = None,
     diagnostics: Annotated[
-        bool | None,
-        typer.Option(
-            "--diagnostics/--no-diagnostics",
-            help="Write updates.csv, one row per learner update (default: [train] diagnostics, true).",
-        ),
+        bool | None, typer.Option("--diagnostics/--no-diagnostics", help=train_help("diagnostics"))
     ] = None,
     tensorboard: Annotated[
-        bool | None,
-        typer.Option(
-            "--tensorboard/--no-tensorboard",
-            help="Also write TensorBoard event files into RUN/tensorboard (default: [train] tensorboard, false).",
-        ),
+        bool | None, typer.Option("--tensorboard/--no-tensorboard", help=train_help("tensorboard"))
     ] = None,
-    force: Annotated[bool, typer.Option(help="Replace a run already in --out.")] = False,
-    resume: Annotated[
-        bool, typer.Option(help="Continue the unfinished run in --out from its last checkpoint (its own config).")
-    ] = False,
+    force: Annotated[bool, typer.Option(help=train_help("force"), show_default=False)] = False,
+    resume: Annotated[bool, typer.Option(help=train_help("resume"), show_default=False)] = False,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
 ) -> None:
     """Train a method and write a run folder (config, command, versions, episodes.csv, updates.csv, checkpoints,

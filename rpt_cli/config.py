@@ -34,7 +34,8 @@ class TrainConfig:
     seed: int = 0
     """Run seed: env copies, rotation and every learner derive their generators from it."""
     num_envs: int = 64
-    """Env copies stepped together (derived from ``horizon`` when that is set)."""
+    """Env copies stepped together (derived from ``horizon`` when that is set; given on the command line or in a
+    user config without ``horizon``, it sets ``horizon`` to 0)."""
     horizon: int = 0
     """Consecutive own steps per stream that each on-policy learner gets between two update cuts (its rollout of
     ``n_steps`` transitions is spread over the streams it plays). When > 0, ``num_envs`` is derived so that every
@@ -62,8 +63,7 @@ class TrainConfig:
     """Save every learner each time this many env steps have passed (0: only at the end)."""
     eval_every: int = 0
     """Evaluate the target policies every this many env steps during training (0: never), into
-    eval_during_training.csv: self-play, and ZSC against ``eval_partner`` when one is given. HeMAC runs only
-    (runs on ``env`` skip it)."""
+    eval_during_training.csv: self-play, and ZSC against ``eval_partner`` when one is given."""
     eval_episodes: int = 50
     """Episodes per condition at each periodic evaluation (episode seeds eval_seed, eval_seed + 1, ...)."""
     eval_seed: int = 0
