@@ -40,6 +40,8 @@ Files written into the output folder::
     bars_zsc_slots_<mode>.png    ZSC per swapped slot
     crossplay*.csv, .png         with ``crossplay=DIR`` (``rpt report --crossplay DIR``): the cross-play tables
                                  and heatmap of ``rpt crossplay``, copied, and their section in report.md
+    crossplay_seeds.csv          with ``crossplay=DIR``: per method, self-play, cross-play between its seeds and
+                                 the gap with seed-level (jackknife) intervals (CROSSPLAY_SEED_COLUMNS)
     report.json                  inputs, command, versions
     provenance.json              the git revision of the runs, their evaluations and this report
                                  (``make check-results`` compares it with the code)
@@ -557,7 +559,7 @@ def build_report(
     planned = [out / f for f in REPORT_FILES] + [out / f"bars_{m}.png" for m in modes]
     planned += [out / f"diagnostics_{label_for(label)}.png" for label in diagnostics]
     if crossplay is not None:
-        planned += [out / f for f in CROSSPLAY_COPIED]
+        planned += [out / f for f in (*CROSSPLAY_COPIED, "crossplay_seeds.csv")]
     refuse_overwrite(planned, force)
     base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
     results, comps = build_tables(conditions, base)
@@ -618,7 +620,10 @@ def build_report(
     md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps)
     if crossplay is not None and xp_meta is not None and xp_md is not None:
         copy_crossplay(crossplay, out)
+        seeds_table = crossplay_seed_table(crossplay, xp_meta)
+        write_atomic(out / "crossplay_seeds.csv", seeds_table.to_csv(index=False))
         md += "\n" + _crossplay_markdown(xp_meta, xp_md, {str(i.path.resolve()) for i in infos})
+        md += "\n".join(_crossplay_seed_markdown(seeds_table))
     write_atomic(out / "results.md", _results_markdown(results))
     write_atomic(out / "report.md", md)
     meta = {
@@ -668,6 +673,78 @@ def copy_crossplay(folder: Path, out: Path) -> None:
         except OSError as exc:
             tmp.unlink(missing_ok=True)
             raise RptError(f"cannot write {dest}: {exc.strerror}") from None
+
+
+#: The columns of crossplay_seeds.csv (``crossplay_seed_table``).
+CROSSPLAY_SEED_COLUMNS = [
+    "method", "seeds", "unit", "df", "self_play", "self_play_ci_low", "self_play_ci_high", "cross_play",
+    "cross_play_se", "cross_play_ci_low", "cross_play_ci_high", "gap", "gap_se", "gap_ci_low", "gap_ci_high",
+]  # fmt: skip
+
+
+def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
+    """Per method: self-play, cross-play between its seeds and the gap (cross-play minus self-play), with
+    seed-level intervals (``rpt_cli.stats.crossplay_jackknife``: t over the seeds' self-play, jackknife over seeds
+    for cross-play and the gap, ``seeds - 1`` df). Methods with fewer than 3 seeds get the means only."""
+    from rpt_cli.stats import crossplay_jackknife
+
+    matrix = pd.read_csv(folder / "crossplay_matrix.csv", index_col=0)
+    labels = [str(x) for x in meta.get("labels", matrix.columns)]
+    methods: dict[str, str] = {}
+    for label, run in zip(labels, meta.get("runs", [None] * len(labels)), strict=True):
+        team_file = RunFolder(run).team if run else None
+        try:
+            methods[label] = str(json.loads(team_file.read_text())["method"]) if team_file else ""
+        except (OSError, ValueError, KeyError):
+            methods[label] = ""
+        methods[label] = methods[label] or label.split("/")[0]
+    rows = []
+    for method in dict.fromkeys(methods[lab] for lab in labels):
+        mine = [lab for lab in labels if methods[lab] == method]
+        if len(mine) < 2:
+            continue
+        m = matrix.loc[mine, mine].to_numpy(float)
+        row: dict[str, Any] = {"method": method, "seeds": len(mine)}
+        if len(mine) >= 3:
+            e = crossplay_jackknife(m)
+            row.update(unit="seeds (jackknife)", df=e.df, self_play=e.self_play, self_play_ci_low=e.self_play_ci[0],
+                       self_play_ci_high=e.self_play_ci[1], cross_play=e.cross_play, cross_play_se=e.cross_play_se,
+                       cross_play_ci_low=e.cross_play_ci[0], cross_play_ci_high=e.cross_play_ci[1], gap=e.gap,
+                       gap_se=e.gap_se, gap_ci_low=e.gap_ci[0], gap_ci_high=e.gap_ci[1])  # fmt: skip
+        else:
+            off = ~np.eye(len(mine), dtype=bool)
+            cross, self_play = float(m[off].mean()), float(np.diag(m).mean())
+            row.update(unit="none (fewer than 3 seeds)", self_play=self_play, cross_play=cross, gap=cross - self_play)
+        rows.append(row)
+    return pd.DataFrame(rows, columns=CROSSPLAY_SEED_COLUMNS)
+
+
+def _crossplay_seed_markdown(table: pd.DataFrame) -> list[str]:
+    if table.empty:
+        return []
+
+    def ci(lo: Any, hi: Any) -> str:
+        return f"[{lo:.2f}, {hi:.2f}]" if pd.notna(lo) else ""
+
+    lines = [
+        "### Cross-play between seeds, with seed-level intervals",
+        "",
+        "Per method, from the matrix above: self-play (the diagonal; t interval over seeds), cross-play between "
+        "its seeds (the off-diagonal cells) and the gap, cross-play minus self-play. A seed is a row and a "
+        "column, so the cells are not independent: the intervals are a jackknife over seeds (each seed's row and "
+        "column left out in turn) with seeds - 1 df, checked by simulation (coverage 0.94-0.99). "
+        "`crossplay_seeds.csv` holds the table.",
+        "",
+        "| method | seeds | self-play [95 % CI] | cross-play [95 % CI] | gap [95 % CI] |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for r in table.itertuples():
+        lines.append(
+            f"| {r.method} | {r.seeds} | {r.self_play:.2f} {ci(r.self_play_ci_low, r.self_play_ci_high)} | "
+            f"{r.cross_play:.2f} {ci(r.cross_play_ci_low, r.cross_play_ci_high)} | "
+            f"{r.gap:.2f} {ci(r.gap_ci_low, r.gap_ci_high)} |"
+        )
+    return [*lines, ""]
 
 
 def _crossplay_markdown(meta: dict[str, Any], md: str, report_runs: set[str]) -> str:

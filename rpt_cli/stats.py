@@ -57,6 +57,15 @@ Minimum detectable difference (MDE, the power of a design)
     and noncentrality ``λ`` (``scipy.stats.nct``; exact power of the t test when the observed SD is the true one,
     not the normal approximation ``(z_{1 - alpha/2} + z_power) * SE``). ``λ`` is 16.3 with 2 seeds (df 1), 5.65
     with 3, 3.76 with 5, and tends to 2.80 as df grows.
+Cross-play between seeds (seed-level jackknife)
+    ``M[g, h]`` is the cross-play matrix of ``n`` seeds of one method (guest ``g``'s policy in host ``h``'s team;
+    the diagonal is self-play). Cross-play ``C`` is the mean of the off-diagonal cells, self-play ``S`` the mean of
+    the diagonal, and the gap ``C - S``. A seed plays in a row and a column, so cells sharing a seed are not
+    independent and no t over cells or over hosts applies. The jackknife leaves out one seed at a time (its row
+    and its column): ``SE = sqrt((n - 1) / n * sum_i (T_(-i) - mean_i T_(-i))^2)``, with a t interval on ``n - 1``
+    df. Needs 3 seeds. Under a model with host, guest and pair effects it covers 0.94-0.99 (conservative when
+    the pair noise dominates) for 3-8 seeds, where a t over the hosts' means covers 0.31-0.83 when the guests
+    differ and the hosts do not (``tests/test_calibration.py``).
 Holm-Bonferroni
     Step-down correction for a family of ``m`` tests: with the p-values sorted ascending, ``p_(i) * (m - i)`` for
     ``i = 0 .. m - 1``, made monotone by a running maximum and capped at 1.
@@ -897,6 +906,61 @@ def seed_comparison(
 
 # ----------------------------------------------------------------------------------------------------------------------
 # multiple comparisons and labels
+
+
+@dataclass(frozen=True)
+class CrossplayEstimate:
+    """Seed-level self-play, cross-play and their gap from one method's cross-play matrix (see the module doc)."""
+
+    seeds: int
+    df: float
+    self_play: float
+    self_play_ci: tuple[float, float]
+    cross_play: float
+    cross_play_se: float
+    cross_play_ci: tuple[float, float]
+    gap: float
+    """Cross-play minus self-play: negative when seeds do worse with each other than with themselves."""
+    gap_se: float
+    gap_ci: tuple[float, float]
+
+
+def _cross_and_gap(m: FloatArray) -> tuple[float, float]:
+    off = ~np.eye(m.shape[0], dtype=bool)
+    cross = float(m[off].mean())
+    return cross, cross - float(np.diag(m).mean())
+
+
+def crossplay_jackknife(matrix: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
+    """Self-play (t interval over the diagonal), cross-play and the gap (seed-level jackknife intervals) of an
+    ``n x n`` cross-play matrix of ``n >= 3`` seeds of one method; rows and columns in the same seed order."""
+    m = np.asarray(matrix, dtype=float)
+    if m.ndim != 2 or m.shape[0] != m.shape[1]:
+        raise ValueError(f"a cross-play matrix must be square, got shape {m.shape}")
+    n = m.shape[0]
+    if n < 3:
+        raise ValueError(f"the seed-level jackknife needs at least 3 seeds, got {n}")
+    if not np.isfinite(m).all():
+        raise ValueError("the cross-play matrix has non-finite cells")
+    _check_confidence(confidence)
+    cross, gap = _cross_and_gap(m)
+    keep = np.arange(n)
+    loo = np.array([_cross_and_gap(m[np.ix_(keep != i, keep != i)]) for i in range(n)])
+    se = np.sqrt((n - 1) / n * ((loo - loo.mean(axis=0)) ** 2).sum(axis=0))
+    df = float(n - 1)
+    diag = np.diag(m)
+    return CrossplayEstimate(
+        seeds=n,
+        df=df,
+        self_play=float(diag.mean()),
+        self_play_ci=t_interval(diag, confidence),
+        cross_play=cross,
+        cross_play_se=float(se[0]),
+        cross_play_ci=_t_bounds(cross, float(se[0]), df, confidence),
+        gap=gap,
+        gap_se=float(se[1]),
+        gap_ci=_t_bounds(gap, float(se[1]), df, confidence),
+    )
 
 
 def holm(pvalues: ArrayLike) -> np.ndarray:

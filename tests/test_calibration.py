@@ -203,3 +203,54 @@ def test_report_uses_the_calibrated_tests_on_simulated_studies() -> None:
         expected_gap = seed_paired_comparison((zsc - ippo).mean(axis=1))
         assert (gap["unit"], gap["df"]) == ("seeds", 2.0)
         assert gap["p"] == pytest.approx(expected_gap.p) and gap["gap"] == pytest.approx(expected_gap.mean_diff)
+
+
+def _crossplay_matrix(rng: np.random.Generator, n: int, sd_host: float, sd_guest: float, sd_pair: float,
+                      self_bonus: float) -> np.ndarray:  # fmt: skip
+    """Rows guests, columns hosts: mu 0, host and guest effects, pair noise; the diagonal gets ``self_bonus``."""
+    host, guest = rng.normal(0, sd_host, n), rng.normal(0, sd_guest, n)
+    m = guest[:, None] + host[None, :] + rng.normal(0, sd_pair, (n, n))
+    m[np.diag_indices(n)] += self_bonus
+    return m
+
+
+@pytest.mark.parametrize(("n", "sd_host", "sd_guest", "sd_pair"), [(3, 0, 1, 0.3), (5, 0, 1, 0.3), (5, 1, 1, 0.3),
+                                                                    (5, 0.2, 0.2, 1)])  # fmt: skip
+def test_crossplay_jackknife_covers(n: int, sd_host: float, sd_guest: float, sd_pair: float) -> None:
+    """The seed-level jackknife intervals of cross-play and of its gap to self-play cover at least nominally
+    (measured, 2,000 replications: 0.949-0.987 for cross-play, 0.960-0.976 for the gap), where a t interval over
+    the hosts' means misses badly when guests differ (0.83 with 3 seeds, 0.53 with 5)."""
+    from rpt_cli.stats import crossplay_jackknife, t_interval
+
+    rng = np.random.default_rng(11)
+    reps, cross, gap, hosts = 2000, 0, 0, 0
+    for _ in range(reps):
+        m = _crossplay_matrix(rng, n, sd_host, sd_guest, sd_pair, self_bonus=0.5)
+        est = crossplay_jackknife(m)
+        cross += est.cross_play_ci[0] <= 0.0 <= est.cross_play_ci[1]
+        gap += est.gap_ci[0] <= -0.5 <= est.gap_ci[1]
+        lo, hi = t_interval([np.delete(m[:, h], h).mean() for h in range(n)])
+        hosts += lo <= 0.0 <= hi
+    assert 0.93 <= cross / reps <= 0.995 and 0.93 <= gap / reps <= 0.995, (cross / reps, gap / reps)
+    if sd_host == 0:
+        assert hosts / reps < 0.9  # the naive interval ignores that every host mean shares the guests
+
+
+def test_crossplay_jackknife_against_hand_computed_values() -> None:
+    from rpt_cli.stats import crossplay_jackknife
+
+    m = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 10.0]])
+    est = crossplay_jackknife(m)
+    # Off-diagonal 2, 3, 4, 6, 7, 8: mean 5; diagonal 1, 5, 10: mean 16/3; gap -1/3.
+    assert est.cross_play == pytest.approx(5.0) and est.self_play == pytest.approx(16 / 3)
+    assert est.gap == pytest.approx(-1 / 3)
+    # Leave out seed 0: [[5, 6], [8, 10]] -> cross 7, gap 7 - 7.5 = -0.5; seed 1: [[1, 3], [7, 10]] -> 5, -0.5;
+    # seed 2: [[1, 2], [4, 5]] -> 3, 0.
+    loo_cross, loo_gap = np.array([7.0, 5.0, 3.0]), np.array([-0.5, -0.5, 0.0])
+    se_cross = math.sqrt(2 / 3 * ((loo_cross - loo_cross.mean()) ** 2).sum())
+    se_gap = math.sqrt(2 / 3 * ((loo_gap - loo_gap.mean()) ** 2).sum())
+    assert est.cross_play_se == pytest.approx(se_cross) and est.gap_se == pytest.approx(se_gap)
+    half = st.t.ppf(0.975, 2) * se_cross
+    assert est.cross_play_ci == pytest.approx((5.0 - half, 5.0 + half)) and est.df == 2
+    with pytest.raises(ValueError, match="at least 3 seeds"):
+        crossplay_jackknife(m[:2, :2])

@@ -103,6 +103,8 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
     assert "## Cross-play" in md and "### Self-play vs cross-play" in md and "![crossplay.png](crossplay.png)" in md
     assert "rpt crossplay" in md and "not this report's" in md  # its 2 runs of the report's 3
     assert json.loads((with_xp / "report.json").read_text())["crossplay"] == str((tmp_path / "xp").resolve())
+    # One seed per method: no seed-level cross-play rows (tests/test_report.py checks the table itself).
+    assert pd.read_csv(with_xp / "crossplay_seeds.csv").empty
     # A folder that is not a cross-play output is refused in one line, before anything is written.
     code, _, err = rpt(capsys, "report", str(runs / "ippo_seed0"), "--out", str(tmp_path / "report_bad"),
                        "--crossplay", str(report))  # fmt: skip

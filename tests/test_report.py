@@ -231,3 +231,25 @@ def test_zsc_gap_against_hand_computed_values() -> None:
     assert gaps["p_holm"].min() == pytest.approx(min(1.0, 3 * p.min()))
     # ippo's p over 2 seeds is 0.126 and rpt's 0.225: none is significant.
     assert set(gaps["verdict"]) == {"no significant gap"}
+
+
+def test_crossplay_seed_table(tmp_path: Path) -> None:
+    """Seed-level cross-play per method from a cross-play folder: the jackknife with 3 seeds, means only with 2,
+    nothing for a one-seed method."""
+    from rpt_cli.report import crossplay_seed_table
+    from rpt_cli.stats import crossplay_jackknife
+
+    labels = ["ippo/s0", "ippo/s1", "ippo/s2", "rpt/s0", "rpt/s1", "ddqn/s100"]
+    rng = np.random.default_rng(3)
+    matrix = pd.DataFrame(rng.normal(0, 5, (6, 6)), index=labels, columns=labels)
+    matrix.to_csv(tmp_path / "crossplay_matrix.csv")
+    table = crossplay_seed_table(tmp_path, {"labels": labels, "runs": [None] * 6}).set_index("method")
+    assert list(table.index) == ["ippo", "rpt"]
+    want = crossplay_jackknife(matrix.iloc[:3, :3].to_numpy())
+    assert table.loc["ippo", "cross_play"] == pytest.approx(want.cross_play)
+    assert (table.loc["ippo", "gap_ci_low"], table.loc["ippo", "gap_ci_high"]) == pytest.approx(want.gap_ci)
+    assert table.loc["ippo", "df"] == 2 and table.loc["ippo", "unit"] == "seeds (jackknife)"
+    two = matrix.iloc[3:5, 3:5].to_numpy()
+    assert table.loc["rpt", "cross_play"] == pytest.approx((two[0, 1] + two[1, 0]) / 2)
+    assert table.loc["rpt", "gap"] == pytest.approx((two[0, 1] + two[1, 0]) / 2 - np.trace(two) / 2)
+    assert pd.isna(table.loc["rpt", "cross_play_ci_low"]) and table.loc["rpt", "unit"] == "none (fewer than 3 seeds)"
