@@ -8,7 +8,8 @@ each goal has its own word). For the DQN-family partner the greedy word is used 
 Whether the listener uses the word comes from the run's evaluations: self-play minus ZSC with a random speaker
 (``rpt zsc RUN --partner scripted:random --slots speakers``), paired on the same episode seeds.
 
-    python experiments/speaker_messages.py runs/speaker_listener/*_seed* --out experiments/results/speaker_listener/messages.csv
+    python experiments/speaker_messages.py runs/speaker_listener/*_seed* \
+        --out experiments/results/speaker_listener/messages.csv
 """
 
 from __future__ import annotations
