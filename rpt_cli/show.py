@@ -52,6 +52,33 @@ def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:
     return header, list(tail), count
 
 
+#: The diagnostics ``rpt show`` prints from each learner's last row of updates.csv, where they apply.
+SHOWN_DIAGNOSTICS = ("entropy", "approx_kl", "value_loss", "explained_variance", "loss", "q_mean", "epsilon")
+
+
+def _last_update_rows(path: Path, learners: set[str], chunk: int = 1 << 16) -> dict[str, dict[str, str]]:
+    """Each learner's last row of updates.csv, read from the end of the file backwards (a DQN run's file holds
+    millions of rows), as column -> cell."""
+    with open(path, "rb") as f:
+        header = next(csv.reader([f.readline().decode()]), [])
+        start = f.tell()
+        end = f.seek(0, 2)
+        found: dict[str, dict[str, str]] = {}
+        size = chunk
+        while True:
+            begin = max(start, end - size)
+            f.seek(begin)
+            lines = f.read(end - begin).decode().splitlines()
+            if begin > start:
+                lines = lines[1:]  # the first line may be cut
+            for row in csv.reader(reversed(lines)):
+                if len(row) == len(header) and "learner" in header:
+                    found.setdefault(row[header.index("learner")], dict(zip(header, row, strict=True)))
+            if learners <= found.keys() or begin == start:
+                return found
+            size *= 4
+
+
 def summarize_run(run: Path, recent: int = 100) -> RunSummary:
     """The summary of ``run``; a folder that is no run folder is refused in one line."""
     folder = RunFolder(run)
@@ -100,14 +127,19 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
     if tail and header:
         last_steps = {c.removeprefix("agent_steps_"): int(tail[-1][k]) for k, c in enumerate(header)
                       if c.startswith("agent_steps_")}  # fmt: skip
+    names = {str(m["name"]) for m in team.get("members", []) if m.get("trained", True)}
+    last_rows = _last_update_rows(folder.updates, names) if folder.updates.is_file() else {}
     for m in team.get("members", []):
         name = str(m["name"])
+        row = last_rows.get(name, {})
         out.learners.append({
             "name": name,
             "algo": m.get("algo"),
             "slots": [team["slots"][k] for k in m.get("slots", [])],
             "own_steps": steps.get(name, last_steps.get(name)),
             "updates": updates.get(name),
+            "last": {k: float(row[k]) for k in SHOWN_DIAGNOSTICS if row.get(k, "") != ""},
+            "last_env_steps": int(row["env_steps"]) if row.get("env_steps") else None,
         })  # fmt: skip
     if folder.eval_dir.is_dir():
         for sidecar in sorted(folder.eval_dir.glob("*.json")):
@@ -161,6 +193,9 @@ def render_summary(s: RunSummary) -> str:
         steps = f"{m['own_steps']:,} own steps" if isinstance(m["own_steps"], int) else "own steps unknown"
         upd = f", {m['updates']:,} updates" if isinstance(m["updates"], int) else ""
         lines.append(f"    {m['name']:<22} {m['algo']!s:<9} {'+'.join(m['slots']):<24} {steps}{upd}")
+        if m.get("last"):
+            values = ", ".join(f"{k} {v:.4g}" for k, v in m["last"].items())
+            lines.append(f"      last update (env step {m['last_env_steps']:,}): {values}")
     if s.evaluations:
         lines.append("  evaluations (RUN/eval/)")
         for e in s.evaluations:

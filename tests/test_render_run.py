@@ -4,6 +4,7 @@ a run folder from its files."""
 
 from __future__ import annotations
 
+import csv
 import re
 import subprocess
 import sys
@@ -84,5 +85,23 @@ def test_show(runs: Path) -> None:
     for slot in ("observer_0", "observer_1", "drone_0", "drone_1"):
         assert f"ppo_{slot}" in out
     assert "next        rpt eval" in out
+    # Each learner's last update, from the end of updates.csv.
+    with open(runs / "ippo_seed0" / "updates.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = [r for r in rows if r["learner"] == "ppo_drone_1"][-1]
+    assert f"last update (env step {int(last['env_steps']):,}): entropy {float(last['entropy']):.4g}" in out
     r = rpt("show", str(runs / "nope"))
     assert r.returncode == 2 and "no run folder" in r.stderr
+
+
+def test_last_update_rows_read_backwards_equal_a_full_read(runs: Path) -> None:
+    from rpt_cli.show import _last_update_rows
+
+    path = runs / "ippo_seed0" / "updates.csv"
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    want = {r["learner"]: r for r in rows}
+    assert len(want) == 4
+    for chunk in (64, 1000, 1 << 16):  # tiny chunks: many reads, lines cut at every boundary
+        assert _last_update_rows(path, set(want), chunk=chunk) == want
+    assert _last_update_rows(path, {"no_such_learner"}, chunk=64).keys() == want.keys()
