@@ -1,13 +1,16 @@
 """Shared pytest setup for rpt's tests (kept minimal: helpers live in the test modules that use them, except those
 that several modules share, below).
 
-The sweep helpers serve tests/test_sweep.py and tests/test_ray_cluster.py: the tiny protocol, the local backend's
-sweep that the other backends are compared with (made once per session), and that comparison.
+``SMALL`` is the learner config of runs whose every RPT member must update; ``rpt_in_process`` runs the console
+entry point in the test's process. The sweep helpers serve tests/test_sweep.py and tests/test_ray_cluster.py: the
+tiny protocol, the local backend's sweep that the other backends are compared with (made once per session), and
+that comparison.
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -40,6 +43,26 @@ crossplay_episodes = 2
 out = "{out}"
 """
 
+#: Small learners and DQN thresholds, so that every member of RPT updates within a budget of seconds
+#: (tests/test_updates.py, tests/test_tensorboard.py).
+SMALL = """
+[ppo]
+n_steps = 128
+batch_size = 32
+net_arch = [32, 32]
+
+[a2c]
+n_steps = 128
+minibatch_size = 32
+net_arch = [32, 32]
+
+[dqn]
+random_steps = 40
+learning_starts = 150
+buffer_size = 400
+net_arch = [32, 32]
+"""
+
 #: The result files of the tiny sweep that every backend must write byte for byte alike.
 SAME_RESULT_FILES = (
     "ddqn_seed100/episodes.csv",
@@ -52,6 +75,24 @@ SAME_RESULT_FILES = (
     "report/results.csv",
     "report/comparisons.csv",
 )
+
+
+def rpt_in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run ``rpt ARGS`` through the console entry point in this process: (exit code, stdout, stderr)."""
+    from rpt_cli import cli
+
+    old = sys.argv
+    sys.argv = ["rpt", *args]
+    code = 0
+    try:
+        cli.main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        sys.argv = old
+        cli._DEBUG = False
+    out = capsys.readouterr()
+    return code, out.out, out.err
 
 
 def tiny_config(tmp_path: Path, methods: Sequence[str] = ("ippo",), name: str = "sweep") -> Path:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import rpt_in_process
 
 from rpt_cli import cli
 from rpt_cli.config import load_train_config
@@ -93,16 +94,8 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def rpt(capsys: pytest.CaptureFixture[str], args: list[str]) -> tuple[int, str]:
-    old = sys.argv
-    sys.argv = ["rpt", *args]
-    try:
-        cli.main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        sys.argv = old
-    return code, capsys.readouterr().err
+    code, _, err = rpt_in_process(capsys, *args)
+    return code, err
 
 
 def snapshot(folder: Path) -> dict[str, bytes]:

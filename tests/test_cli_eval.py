@@ -7,30 +7,14 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import rpt_in_process
 from PIL import Image
 
-from rpt_cli import cli
-
-
-def rpt(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """Run the console entry point in this process; (exit code, stdout, stderr)."""
-    old = sys.argv
-    sys.argv = ["rpt", *args]
-    code = 0
-    try:
-        cli.main()
-    except SystemExit as exc:
-        code = int(exc.code or 0) if not isinstance(exc.code, str) else 1
-    finally:
-        sys.argv = old
-        cli._DEBUG = False
-    out = capsys.readouterr()
-    return code, out.out, out.err
+rpt = rpt_in_process  # (exit code, stdout, stderr)
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import rpt_in_process
 
 from envs.hemac import parallel_env
-from rpt_cli import cli
 from rpt_cli.learners.base import Learner
 
 N_OBS = 1000
@@ -60,16 +60,8 @@ def raw_observations(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def rpt(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
-    old = sys.argv
-    sys.argv = ["rpt", *args]
-    try:
-        cli.main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        sys.argv = old
-    return code, capsys.readouterr().out
+    code, out, _ = rpt_in_process(capsys, *args)
+    return code, out
 
 
 @pytest.fixture(scope="module")

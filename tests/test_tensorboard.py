@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SMALL
 
 from rpt_cli.config import load_run_config, load_train_config
 from rpt_cli.tblog import UPDATE_TAGS
@@ -17,25 +18,6 @@ from rpt_cli.train import run
 event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-
-# Small learners and early DQN updates, so every RPT member updates within seconds.
-SMALL = """
-[ppo]
-n_steps = 128
-batch_size = 32
-net_arch = [32, 32]
-
-[a2c]
-n_steps = 128
-minibatch_size = 32
-net_arch = [32, 32]
-
-[dqn]
-random_steps = 40
-learning_starts = 150
-buffer_size = 400
-net_arch = [32, 32]
-"""
 
 
 def train(root: Path, name: str) -> Path:

@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL
 from typer.testing import CliRunner
 
 from rpt_cli.cli import app
@@ -146,25 +147,6 @@ def test_the_doc_names_every_column() -> None:
 
 
 # ------------------------------------------------------------------------------------------- runs
-
-# Small learners and DQN thresholds, so that every member of RPT updates within a budget of seconds.
-SMALL = """
-[ppo]
-n_steps = 128
-batch_size = 32
-net_arch = [32, 32]
-
-[a2c]
-n_steps = 128
-minibatch_size = 32
-net_arch = [32, 32]
-
-[dqn]
-random_steps = 40
-learning_starts = 150
-buffer_size = 400
-net_arch = [32, 32]
-"""
 
 
 def train(tmp_path: Path, name: str, method: str, timesteps: int, **kw: Any) -> Path:
