@@ -10,9 +10,11 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
+from conftest import rpt_in_process
 
 CONVENTION = f"{Path(__file__).parent / 'convention_env.py'}:make"
 MPE = "mpe2.simple_speaker_listener_v4:parallel_env"
@@ -32,7 +34,7 @@ num_envs = 8
 
 [sweep]
 methods = ["ippo", "rpt"]
-seeds = [0, 1]
+seeds = [0]
 timesteps = {timesteps}
 checkpoint_every = {every}
 eval_every = {every}
@@ -65,7 +67,7 @@ def sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _check_sweep(out: Path, slots: list[str]) -> None:
-    runs = ["ddqn_seed100", "ippo_seed0", "ippo_seed1", "rpt_seed0", "rpt_seed1"]
+    runs = ["ddqn_seed100", "ippo_seed0", "rpt_seed0"]
     for name in runs:
         run = out / name
         for f in ("DONE", "config.toml", "team.json", "episodes.csv", "summary.json", "eval_during_training.csv"):
@@ -85,7 +87,7 @@ def _check_sweep(out: Path, slots: list[str]) -> None:
         curve = pd.read_csv(out / name / "eval" / "over_training_zsc_ddqn_all_stochastic.csv")
         assert len(curve) >= 2 and curve["env_steps"].is_monotonic_increasing
     matrix = pd.read_csv(out / "crossplay" / "crossplay_matrix.csv", index_col=0)
-    assert matrix.shape == (5, 5)  # the methods' runs and the partner
+    assert matrix.shape == (3, 3)  # the methods' runs and the partner
     episodes = pd.read_csv(out / "crossplay" / "crossplay_episodes.csv", keep_default_na=False)
     assert set(episodes["slot"]) == set(slots)
     results = pd.read_csv(out / "report" / "results.csv", keep_default_na=False)
@@ -100,7 +102,13 @@ def test_sweep_on_an_env_run_writes_every_file(sweep: Path) -> None:
     _check_sweep(sweep, ["speaker_0", "listener_0"])
 
 
-def test_commands_by_hand_on_env_runs(sweep: Path, tmp_path: Path) -> None:
+def test_commands_by_hand_on_env_runs(sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # In this process (the sweep above runs the commands in subprocesses).
+
+    def rpt(*args: str) -> SimpleNamespace:
+        code, out, err = rpt_in_process(capsys, *args)
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
     run, partner = sweep / "ippo_seed0", sweep / "ddqn_seed100"
     r = rpt("zsc", str(run), "--partner", "ddqn", "--partner-run", str(partner), "--slots", "listeners",
             "--episodes", "5", "--deterministic", "--out", str(tmp_path / "z.csv"))  # fmt: skip

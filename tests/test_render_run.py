@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import csv
 import re
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
+from conftest import rpt_in_process
 from PIL import Image
 
 from rpt_cli.config import load_train_config
@@ -20,9 +21,15 @@ from rpt_cli.train import run
 CONVENTION = f"{Path(__file__).parent / 'convention_env.py'}:make"
 
 
-def rpt(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rpt_cli.cli", *args], capture_output=True, text=True, timeout=600,
-                          check=False)  # fmt: skip
+@pytest.fixture
+def rpt(capsys: pytest.CaptureFixture[str]) -> Callable[..., SimpleNamespace]:
+    """``rpt ARGS`` in this process: an object with returncode, stdout and stderr."""
+
+    def call(*args: str) -> SimpleNamespace:
+        code, out, err = rpt_in_process(capsys, *args)
+        return SimpleNamespace(returncode=code, stdout=out, stderr=err)
+
+    return call
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +49,9 @@ def _summary(line: str) -> tuple[float, int]:
 
 
 @pytest.mark.parametrize("det", [True, False])
-def test_render_equals_the_evaluated_episode(runs: Path, tmp_path: Path, det: bool) -> None:
+def test_render_equals_the_evaluated_episode(
+    runs: Path, tmp_path: Path, det: bool, rpt: Callable[..., SimpleNamespace]
+) -> None:
     ippo, ddqn = runs / "ippo_seed0", runs / "ddqn_seed100"
     mode = "--deterministic" if det else "--stochastic"
     for seed in (3,):
@@ -61,7 +70,7 @@ def test_render_equals_the_evaluated_episode(runs: Path, tmp_path: Path, det: bo
             assert im.n_frames > 1 and im.size[1] > im.size[0]  # the legend strip below the map
 
 
-def test_render_errors(runs: Path, tmp_path: Path) -> None:
+def test_render_errors(runs: Path, tmp_path: Path, rpt: Callable[..., SimpleNamespace]) -> None:
     ippo = runs / "ippo_seed0"
     r = rpt("render", str(ippo), "--swap", "drone_0", "--out", str(tmp_path / "a.gif"))
     assert r.returncode == 2 and "--swap names the slot a partner plays" in r.stderr
@@ -76,7 +85,7 @@ def test_render_errors(runs: Path, tmp_path: Path) -> None:
     assert r.returncode == 2 and "gives no rgb_array frames" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_show(runs: Path) -> None:
+def test_show(runs: Path, rpt: Callable[..., SimpleNamespace]) -> None:
     r = rpt("show", str(runs / "ippo_seed0"))
     assert r.returncode == 0, r.stderr
     out = r.stdout

@@ -207,6 +207,7 @@ def test_existing_run_with_other_settings_is_refused(local_sweep: Path) -> None:
         run_sweep(local_sweep.parent / "local.toml", scale=2.0, echo=lambda _: None)
 
 
+@pytest.mark.slow  # about 75 s of Ray start-up on 2 cores (make test-slow, beside the two-node cluster test)
 def test_ray_backend_gives_the_local_results(local_sweep: Path, tmp_path: Path) -> None:
     cfg = tiny_config(tmp_path, name="ray")
     run_sweep(cfg, workers=2, backend="ray", echo=lambda _: None)

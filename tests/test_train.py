@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 import stable_baselines3 as sb3
 import torch
+from conftest import rpt_in_process
 
 from rpt_cli.config import load_train_config
 from rpt_cli.errors import RptError
@@ -95,7 +96,7 @@ def rpt(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_cli_train_and_errors(tmp_path: Path) -> None:
+def test_cli_train_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
     r = rpt("train", "--method", "ippo", "--timesteps", "300", "--num-envs", "2", "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
@@ -118,13 +119,13 @@ def test_cli_train_and_errors(tmp_path: Path) -> None:
         )
         if "--out" not in args:
             full += ["--out", str(tmp_path / "x")]
-        r = rpt(*full)
+        code, _, err = rpt_in_process(capsys, *full)  # the first run above went through the console script
         if needle is None:
-            assert r.returncode == 0, r.stderr
+            assert code == 0, err
             continue
-        assert r.returncode == 2, (args, r.stderr)
-        assert needle in r.stderr, (args, r.stderr)
-        assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+        assert code == 2, (args, err)
+        assert needle in err, (args, err)
+        assert err.count("\n") == 1 and "Traceback" not in err
     assert (out / "episodes.csv").read_bytes() == before
 
 
