@@ -143,7 +143,7 @@ def _frame_of(loop: Any) -> np.ndarray | None:
     copy = env.envs[0]
     try:
         frame = copy.render()
-    except NotImplementedError:
+    except NotImplementedError:  # PettingZoo's ParallelEnv.render, for an env that defines none
         return None
     return None if frame is None else np.asarray(frame)
 

@@ -9,8 +9,9 @@ a ZSC swap, a cross-play pairing), one per copy at a time, with learning off (me
 A *stream* is one (copy, slot) pair, id ``copy * n_slots + slot``; on-policy learners use it to keep each
 stream's segments apart.
 
-With ``diagnostics``, every ``maybe_update`` is told the loop's env steps (those of the step being finished), and
-:meth:`RolloutLoop.take_updates` collects the members' update records in the order the updates happened.
+Every ``maybe_update`` is told the loop's env steps (those of the step being finished), which a member with its
+diagnostics on copies into its update records; :meth:`RolloutLoop.take_updates` collects those records in the
+order the updates happened.
 """
 
 from __future__ import annotations
@@ -88,8 +89,7 @@ class _PlanScheduler:
 class RolloutLoop:
     """Steps a vectorised env with a team. ``training``: members record transitions and update. With a ``plan``
     (evaluation), the loop plays exactly the plan's episodes: ``env`` needs ``min(num_envs, episodes)`` copies at
-    most, and ``deterministic`` may be given per member. ``diagnostics`` (training): updates are tagged with the
-    loop's env steps for :meth:`take_updates` (the members' own diagnostics are switched on by the caller)."""
+    most, and ``deterministic`` may be given per member."""
 
     def __init__(
         self,
@@ -100,7 +100,6 @@ class RolloutLoop:
         training: bool = True,
         deterministic: bool | Sequence[bool] = False,
         plan: EpisodePlan | None = None,
-        diagnostics: bool = False,
     ) -> None:
         if plan is not None and training:
             raise ValueError("an episode plan is for evaluation: pass training=False")
@@ -137,7 +136,6 @@ class RolloutLoop:
         self._groups = self._group()
         self.env_steps = 0
         self.episodes = 0
-        self.diagnostics = diagnostics and training
         self.updates: int | None = 0
         """Update records taken so far (None: restored from a checkpoint made before the loop counted them)."""
         self.ep_returns = np.zeros((self.n, self.n_slots))
@@ -314,10 +312,6 @@ class RolloutLoop:
             )
 
     def _update(self) -> None:
-        if not self.diagnostics:
-            for mid, _ in self._groups:
-                self.team.members[mid].policy.maybe_update()
-            return
         env_steps = self.env_steps + self.n  # the step being finished, as its episodes will record it
         for mid, _ in self._groups:
             self.team.members[mid].policy.maybe_update(env_steps)

@@ -56,7 +56,7 @@ class TensorBoardLog:
         from torch.utils.tensorboard import SummaryWriter
 
         self.team = team
-        self.hemac = team.env is not None and team.env.factory is None
+        self.hemac = team.env is not None and team.env.is_hemac
         self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge_step, flush_secs=30)
 
     def __enter__(self) -> TensorBoardLog:

@@ -473,7 +473,7 @@ def _train(
         folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
-    loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True, diagnostics=cfg.diagnostics)
+    loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     ckpt = latest_checkpoint(out) if cfg.resume else None
     if ckpt is not None:
         restore_checkpoint(ckpt, team, loop, device, pool)

@@ -71,7 +71,7 @@ class Recorder:
             self.rows.append((int(s), bool(terminated[i]), bool(truncated[i])))
         self.agent_steps += len(self._streams)
 
-    def maybe_update(self) -> None:
+    def maybe_update(self, env_steps: int | None = None) -> None:
         return None
 
 
