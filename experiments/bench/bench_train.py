@@ -61,7 +61,7 @@ def _spaces() -> tuple[Any, Any]:
     return env.observation_space("drone_0"), env.action_space("drone_0")
 
 
-def _ppo_variant(adam_impl: str, direct: bool, diagnostics: bool = False) -> Callable[[], float]:
+def _ppo_variant(adam_impl: str, direct: bool, dense: bool, diagnostics: bool = False) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call."""
     from rpt_cli.learners import PPOConfig, make_learner, onpolicy
 
@@ -77,15 +77,17 @@ def _ppo_variant(adam_impl: str, direct: bool, diagnostics: bool = False) -> Cal
             obs = rng.normal(size=(4, dim)).astype(np.float32)
             learner.act(obs, ids)
             learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
-        step = onpolicy.optimizer_step
+        saved = onpolicy.optimizer_step, onpolicy._actor_critic_chains
         if not direct:
             onpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
+        if not dense:
+            onpolicy._actor_critic_chains = lambda policy: None  # type: ignore[assignment]
         try:
             t0 = time.perf_counter()
             stats = learner.maybe_update()
             seconds = time.perf_counter() - t0
         finally:
-            onpolicy.optimizer_step = step
+            onpolicy.optimizer_step, onpolicy._actor_critic_chains = saved
         assert stats is not None
         learner.take_update_records()
         return seconds / stats["n_gradient_steps"]
@@ -94,7 +96,7 @@ def _ppo_variant(adam_impl: str, direct: bool, diagnostics: bool = False) -> Cal
 
 
 def _dqn_variant(
-    double: bool, adam_impl: str, direct: bool, batched: bool, diagnostics: bool = False
+    double: bool, adam_impl: str, direct: bool, batched: bool, dense: bool, diagnostics: bool = False
 ) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
     from rpt_cli.learners import DQNConfig, make_learner, offpolicy
@@ -123,7 +125,9 @@ def _dqn_variant(
         total, steps = 0.0, 0
         for _ in range(25):
             feed()
-            saved = offpolicy.optimizer_step, offpolicy.sample_batches
+            saved = offpolicy.optimizer_step, offpolicy.sample_batches, offpolicy._q_chains
+            if not dense:
+                offpolicy._q_chains = lambda policy: None  # type: ignore[assignment]
             if not direct:
                 offpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
             if not batched:
@@ -133,7 +137,7 @@ def _dqn_variant(
                 stats = learner.maybe_update()
                 total += time.perf_counter() - t0
             finally:
-                offpolicy.optimizer_step, offpolicy.sample_batches = saved
+                offpolicy.optimizer_step, offpolicy.sample_batches, offpolicy._q_chains = saved
             assert stats is not None
             steps += int(stats["n_gradient_steps"])
         learner.take_update_records()
@@ -149,20 +153,22 @@ def gradient_steps(rounds: int) -> list[tuple[str, str, float]]:
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
-    ppo_rows = [("for-loop Adam (before)", "for-loop", False, False),
-                ("fused Adam via optimizer.step()", "fused", False, False),
-                ("fused Adam called directly (rpt default)", "fused", True, False),
-                ("+ diagnostics (updates.csv)", "fused", True, True)]  # fmt: skip
-    for name, impl, direct, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, diagnostics)
-    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False, False),
+    ppo_rows = [("for-loop Adam (before)", "for-loop", False, False, False),
                 ("fused Adam via optimizer.step()", "fused", False, False, False),
                 ("fused Adam called directly", "fused", True, False, False),
-                ("+ one sampling pass per update (rpt default)", "fused", True, True, False),
+                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, False),
                 ("+ diagnostics (updates.csv)", "fused", True, True, True)]  # fmt: skip
+    for name, impl, direct, dense, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, diagnostics)
+    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False, False, False),
+                ("fused Adam via optimizer.step()", "fused", False, False, False, False),
+                ("fused Adam called directly", "fused", True, False, False, False),
+                ("+ one sampling pass per update", "fused", True, True, False, False),
+                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, True, False),
+                ("+ diagnostics (updates.csv)", "fused", True, True, True, True)]  # fmt: skip
     for kind, double in (("DQN gradient step", False), ("DDQN gradient step", True)):
-        for name, impl, direct, batched, diagnostics in dqn_rows:
-            variants[kind, name] = _dqn_variant(double, impl, direct, batched, diagnostics)
+        for name, impl, direct, batched, dense, diagnostics in dqn_rows:
+            variants[kind, name] = _dqn_variant(double, impl, direct, batched, dense, diagnostics)
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
         timer()  # warm-up: first Adam step, allocator

@@ -501,7 +501,10 @@ class Learner(abc.ABC):
     def _check_finite(self, stats: dict[str, float]) -> None:
         """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint)."""
         bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
-        if not bad and all(bool(torch.isfinite(p).all()) for p in self._model.policy.parameters()):
+        # The weights are finite iff their extremes are (aminmax propagates NaN): one pass over all of them
+        # (an isfinite per tensor cost a DQN update ~10 %).
+        weights = [p.detach().reshape(-1) for p in self._model.policy.parameters()]
+        if not bad and (not weights or bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all())):
             return
         what = f"the {bad[0]}" if bad else "a weight"
         raise RptError(

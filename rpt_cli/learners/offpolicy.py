@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+import weakref
 from collections.abc import Iterator
 from typing import Any, ClassVar, NamedTuple, cast
 
@@ -31,6 +32,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
+from rpt_cli.learners import densegrad
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -105,6 +107,12 @@ def dqn_gradient_step(
     one ``clip_grad_norm_`` returns, or without clipping, if ``measure_norm``, the same norm computed for it.
     """
     discounts: torch.Tensor | float = batch.discounts if batch.discounts is not None else gamma
+    chains = _q_chains(policy)
+    if chains is not None:
+        return _dense_dqn_step(
+            policy, chains, batch, discounts, double=double, loss=loss, max_grad_norm=max_grad_norm,
+            diagnostics=diagnostics, measure_norm=measure_norm,
+        )  # fmt: skip
     target = td_targets(
         policy.q_net, policy.q_net_target, batch.next_observations, batch.rewards, batch.dones, discounts, double=double
     )
@@ -125,6 +133,90 @@ def dqn_gradient_step(
         diagnostics.append(StepProbe(current.detach(), target, norm))
     optimizer_step(policy.optimizer)
     return float(value.item())
+
+
+class _QChains(NamedTuple):
+    q_net: torch.nn.Module
+    q_net_target: torch.nn.Module
+    online: densegrad.DenseChain
+    target: densegrad.DenseChain
+    params: list[torch.Tensor]
+
+
+_Q_CHAINS: weakref.WeakKeyDictionary[DQNPolicy, _QChains | None] = weakref.WeakKeyDictionary()
+
+
+def _q_chains(policy: DQNPolicy) -> _QChains | None:
+    """The online and target Q-networks as dense chains (:mod:`densegrad`), or None where autograd must run:
+    another network shape, a features extractor that is not the identity, an optimiser over other parameters."""
+    q_net, q_net_target = policy.q_net, policy.q_net_target
+    if policy in _Q_CHAINS:
+        cached = _Q_CHAINS[policy]
+        if cached is None or (cached.q_net is q_net and cached.q_net_target is q_net_target):
+            return cached
+    chains: _QChains | None = None
+    space = policy.observation_space
+    extractors = (q_net.features_extractor, q_net_target.features_extractor)
+    if all(densegrad.flat_features(e, space) for e in extractors):
+        online, target = densegrad.dense_chain(q_net.q_net), densegrad.dense_chain(q_net_target.q_net)
+        if online is not None and target is not None:
+            params = policy.optimizer.param_groups[0]["params"]
+            if len(policy.optimizer.param_groups) == 1 and [id(p) for p in params] == [
+                id(p) for p in online.parameters()
+            ]:
+                chains = _QChains(q_net, q_net_target, online, target, list(params))
+    _Q_CHAINS[policy] = chains
+    return chains
+
+
+def _dense_dqn_step(
+    policy: DQNPolicy,
+    chains: _QChains,
+    batch: ReplayBufferSamples,
+    discounts: torch.Tensor | float,
+    *,
+    double: bool,
+    loss: LossName,
+    max_grad_norm: float | None,
+    diagnostics: list[StepProbe] | None,
+    measure_norm: bool,
+) -> float:
+    """:func:`dqn_gradient_step` without autograd (:mod:`densegrad`): the same kernels, the same bits."""
+    with torch.no_grad():
+        next_q_target = densegrad.output(chains.target, batch.next_observations)
+        if double:
+            greedy = densegrad.output(chains.online, batch.next_observations).argmax(dim=1, keepdim=True)
+            next_q = next_q_target.gather(1, greedy)
+        else:
+            # max(dim=1).values.reshape(-1, 1), one op: a selection, so the same values.
+            next_q = next_q_target.amax(dim=1, keepdim=True)
+        target = batch.rewards + (1 - batch.dones) * discounts * next_q
+        out, inputs = densegrad.forward(chains.online, batch.observations)
+        index = batch.actions if batch.actions.dtype == torch.int64 else batch.actions.long()
+        current = torch.gather(out, dim=1, index=index)
+        seed = densegrad.unit_seed(current)
+        if loss == "huber":
+            value = torch._C._nn.smooth_l1_loss(current, target, _MEAN, 1.0)  # type: ignore[arg-type]
+            grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, _MEAN, 1.0)
+        else:
+            value = torch._C._nn.mse_loss(current, target, _MEAN)  # type: ignore[arg-type]
+            grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, _MEAN)
+        # gather's backward: zeros scattered-added at the gathered places.
+        grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
+        grads = densegrad.backward(chains.online, inputs, out, grad_out)
+        norm = densegrad.clip_grad_norm(grads, max_grad_norm) if max_grad_norm is not None else None
+        if diagnostics is not None:
+            if norm is None and measure_norm:
+                norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+            diagnostics.append(StepProbe(current, target, norm))
+        densegrad.set_grads(chains.params, grads)
+    optimizer_step(policy.optimizer)
+    return float(value.item())
+
+
+_MEAN = 1
+"""torch's reduction enum for ``reduction="mean"`` (``torch.nn._reduction.get_enum("mean")``): what
+``F.mse_loss``/``F.smooth_l1_loss`` pass to the ``torch._C._nn`` kernels (whose stubs say ``str``)."""
 
 
 class StepProbe(NamedTuple):
@@ -405,9 +497,13 @@ class OffPolicyLearner(Learner):
         losses: list[float] = []
         probes: list[StepProbe] | None = [] if self._diagnostics else None
         n_rounds = 0
-        self._policy.set_training_mode(True)
+        # The dense step (no autograd, no modules called) draws nothing from torch's generator, and its
+        # layers (Linear, ReLU, Tanh) compute the same in either training mode: neither needs switching.
+        dense = _q_chains(self._policy) is not None
+        if not dense:
+            self._policy.set_training_mode(True)
         # Replay sampling draws from numpy's global generator -> the learner's state.
-        with self._rng.active(torch_rng=True, numpy_rng=True):
+        with self._rng.active(torch_rng=not dense, numpy_rng=True):
             batches = sample_batches(self._buffer, len(rounds) * cfg.gradient_steps, cfg.batch_size)
             last_step = len(rounds) * cfg.gradient_steps
             for count in sorted(blends | rounds):
@@ -429,7 +525,8 @@ class OffPolicyLearner(Learner):
                                 measure_norm=len(losses) + 1 == last_step,
                             )
                         )
-        self._policy.set_training_mode(False)
+        if not dense:
+            self._policy.set_training_mode(False)
         n_steps = len(losses)
         self._n_gradient_steps += n_steps
         self._n_updates += n_rounds
@@ -511,7 +608,18 @@ class OffPolicyLearner(Learner):
         return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
 
     def _blend_target(self) -> None:
-        polyak_update(self._policy.q_net.parameters(), self._policy.q_net_target.parameters(), self._config.tau)
+        online: list[torch.Tensor] = list(self._policy.q_net.parameters())
+        target: list[torch.Tensor] = list(self._policy.q_net_target.parameters())
+        if len(online) == len(target) and all(
+            p.shape == q.shape and p.dtype == q.dtype for p, q in zip(online, target, strict=True)
+        ):
+            # SB3's polyak_update (``target.mul_(1 - tau)``, then ``target + tau * online``) as two foreach calls:
+            # on the CPU each runs the same per-tensor kernel, so the same bits, without a Python loop.
+            with torch.no_grad():
+                torch._foreach_mul_(target, 1 - self._config.tau)
+                torch._foreach_add_(target, online, alpha=self._config.tau)
+        else:
+            polyak_update(online, target, self._config.tau)
         # Running statistics (batch norm) are copied, not blended, as SB3 does; empty for MLPs.
         polyak_update(self._model.batch_norm_stats, self._model.batch_norm_stats_target, 1.0)
         self._n_target_updates += 1

@@ -22,6 +22,7 @@ the whole rollout (:func:`standardize_over_rollout`) before it is cut into minib
 
 from __future__ import annotations
 
+import weakref
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -36,6 +37,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
+from rpt_cli.learners import densegrad
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -192,6 +194,138 @@ def standardize_over_rollout(advantages: npt.ArrayLike) -> Float32Array:
     if adv.ndim != 1 or adv.shape[0] < 2:
         raise RptError(f"standardize_over_rollout needs a 1-D array of at least 2 advantages; got shape {adv.shape}")
     return ((adv - adv.mean()) / (adv.std() + ADVANTAGE_STD_EPS)).numpy()
+
+
+class _ActorCriticChains(NamedTuple):
+    actor: densegrad.DenseChain
+    """The policy MLP and ``action_net``: observation to raw logits."""
+    critic: densegrad.DenseChain
+    """The value MLP and ``value_net``: observation to value."""
+    params: list[torch.Tensor]
+    """``policy.parameters()``: the optimiser's order, and the order the gradient norm is taken in."""
+    slots: list[tuple[int, int]]
+    """Per entry of ``params``: (0 actor / 1 critic, index among that chain's parameters)."""
+
+
+_AC_CHAINS: weakref.WeakKeyDictionary[ActorCriticPolicy, _ActorCriticChains | None] = weakref.WeakKeyDictionary()
+
+
+def _actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None:
+    """The actor and critic as dense chains (:mod:`densegrad`), or None where autograd must run (another
+    extractor or layer type, a Box action's ``log_std``, an optimiser over other parameters)."""
+    if policy in _AC_CHAINS:
+        return _AC_CHAINS[policy]
+    chains: _ActorCriticChains | None = None
+    extractors = [policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor]
+    if all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
+        mlp = policy.mlp_extractor
+        actor = densegrad.dense_chain(mlp.policy_net, policy.action_net)
+        critic = densegrad.dense_chain(mlp.value_net, policy.value_net)
+        params: list[torch.Tensor] = list(policy.parameters())
+        groups = policy.optimizer.param_groups
+        same = len(groups) == 1 and [id(p) for p in groups[0]["params"]] == [id(p) for p in params]
+        if actor is not None and critic is not None and same:
+            where = {id(p): (0, i) for i, p in enumerate(actor.parameters())}
+            where.update({id(p): (1, i) for i, p in enumerate(critic.parameters())})
+            if len(where) == len(params) and all(id(p) in where for p in params):
+                chains = _ActorCriticChains(actor, critic, params, [where[id(p)] for p in params])
+    _AC_CHAINS[policy] = chains
+    return chains
+
+
+def _dense_ppo_minibatch(
+    policy: ActorCriticPolicy,
+    chains: _ActorCriticChains,
+    cfg: PPOConfig,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """One minibatch of :meth:`OnPolicyLearner._ppo_update` without autograd (:mod:`densegrad`), under
+    ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
+    it (``derivatives.yaml``), in the engine's order; returns the five metrics and the gradient norm."""
+    clip = cfg.clip_range
+    min_real = torch.finfo(torch.float32).min
+    raw, actor_inputs = densegrad.forward(chains.actor, obs)
+    value_out, critic_inputs = densegrad.forward(chains.critic, obs)
+    lse = raw.logsumexp(dim=-1, keepdim=True)
+    logits = raw - lse
+    index = actions.unsqueeze(-1)
+    log_prob = logits.gather(-1, index).squeeze(-1)
+    clamped = torch.clamp(logits, min=min_real)
+    probs = torch.softmax(logits, dim=-1)
+    entropy = -(clamped * probs).sum(-1)
+    values = value_out.flatten()
+    if cfg.normalize_advantage and len(advantages) > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    log_ratio = log_prob - old_log_prob
+    ratio = torch.exp(log_ratio)
+    unclipped = advantages * ratio
+    clipped_ratio = torch.clamp(ratio, 1 - clip, 1 + clip)
+    clipped = advantages * clipped_ratio
+    policy_loss = -torch.min(unclipped, clipped).mean()
+    value_loss = torch._C._nn.mse_loss(returns, values, _MEAN)  # type: ignore[arg-type]
+    entropy_loss = -torch.mean(entropy)
+
+    # Backward, from d loss = 1 (loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss).
+    one = densegrad.unit_seed(raw)
+    n = ratio.shape[0]
+    # policy_loss = -mean(min(unclipped, clipped)): neg, then mean's expand / n.
+    grad_min = (-one).expand(n) / n
+    ties = unclipped == clipped
+    half = torch.where(ties, grad_min / 2, grad_min)
+    grad_unclipped = half.masked_fill(unclipped > clipped, 0)
+    grad_clipped = half.masked_fill(unclipped < clipped, 0)
+    inside = (ratio >= 1 - clip).logical_and_(ratio <= 1 + clip)
+    grad_ratio = grad_unclipped * advantages + torch.where(inside, grad_clipped * advantages, _zero(raw))
+    grad_log_prob = grad_ratio * ratio
+    # entropy_loss = -mean(entropy), entropy = -sum(clamped * probs): the ent_coef scale, neg, mean, neg, sum.
+    grad_entropy = (-(one * cfg.ent_coef)).expand(n) / n
+    grad_prod = (-grad_entropy).unsqueeze(-1).expand(logits.shape)
+    grad_clamped = grad_prod * probs
+    grad_probs = grad_prod * clamped
+    grad_logits = _accumulate(
+        logits.new_zeros(logits.shape).scatter_add_(-1, index, grad_log_prob.unsqueeze(-1)),
+        torch.where(logits >= min_real, grad_clamped, _zero(raw)),
+        torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32),
+    )
+    # logits = raw - lse, lse = logsumexp(raw): raw gets the direct gradient and lse's, times exp(raw - lse).
+    grad_lse = (-grad_logits).sum(dim=-1, keepdim=True)
+    grad_raw = grad_logits + grad_lse * (raw - lse).exp()
+    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, values, returns, _MEAN)
+    actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
+    critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
+    per_chain = (actor_grads, critic_grads)
+    grads = [per_chain[chain][i] for chain, i in chains.slots]
+    grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
+    densegrad.set_grads(chains.params, grads)
+    optimizer_step(policy.optimizer)
+    approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
+    clip_fraction = torch.mean((torch.abs(ratio - 1) > clip).float())
+    return [policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction], grad_norm
+
+
+def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.Tensor) -> torch.Tensor:
+    """The logits' three gradients summed as autograd's engine sums them: the entropy's two (clamp, softmax)
+    first, the log-probability's last (``tests/test_learner_fast_update.py`` tells the orders apart)."""
+    return clamped + softmaxed + gathered
+
+
+_MEAN = 1
+"""torch's reduction enum for ``reduction="mean"``."""
+
+_ZEROS: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+
+
+def _zero(like: torch.Tensor) -> torch.Tensor:
+    """The 0-d zero of ``where(..., grad, 0)`` in torch's backward formulas, one per dtype and device."""
+    key = (like.dtype, like.device)
+    zero = _ZEROS.get(key)
+    if zero is None:
+        zero = _ZEROS[key] = torch.zeros((), dtype=like.dtype, device=like.device)
+    return zero
 
 
 class _PendingAct(NamedTuple):
@@ -578,9 +712,19 @@ class OnPolicyLearner(Learner):
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
         steps = 0
+        chains = _actor_critic_chains(policy)
         for order in orders:
             for start in range(0, n, cfg.batch_size):
                 idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
+                if chains is not None:
+                    with torch.no_grad():
+                        metrics, grad_norm = _dense_ppo_minibatch(
+                            policy, chains, cfg, obs[idx], actions[idx], old_log_prob[idx], advantages_all[idx],
+                            returns_all[idx],
+                        )  # fmt: skip
+                        sums += torch.stack([*metrics, grad_norm] if diagnostics else metrics)
+                    steps += 1
+                    continue
                 features = policy.extract_features(obs[idx])
                 # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
                 pi_features, vf_features = features if isinstance(features, tuple) else (features, features)

@@ -1,0 +1,169 @@
+"""Gradient steps of SB3's MLPs without autograd: the same aten kernels autograd would call, in the same order.
+
+A DQN gradient step or a PPO minibatch on a [256, 256] network is bound by per-op overhead as much as by
+arithmetic: autograd records a graph node per op, the engine walks it back, ``nn.Module.__call__`` runs hooks
+machinery per layer. For a chain of ``nn.Linear`` layers with ReLU or Tanh between them (SB3's ``create_mlp``
+on a flat Box observation), the backward pass is a handful of matrix products this module writes out by hand:
+
+* ``F.linear(x, W, b)`` is ``addmm(b, x, W.t())``. Autograd's ``addmm`` backward (``mm_mat1_backward`` /
+  ``mm_mat2_backward`` in torch's ``FunctionsManual.cpp``, with ``W.t()`` column-major) computes
+  ``grad_x = g.mm(W)``, ``grad_W = g.t().mm(x)`` and ``grad_b = g.sum(0)``; so does :func:`backward`.
+* ReLU's backward is ``threshold_backward(g, relu_output, 0)``, Tanh's ``tanh_backward(g, tanh_output)``
+  (torch's ``derivatives.yaml``); the losses' backward kernels are aten's own (``smooth_l1_loss_backward``,
+  ``mse_loss_backward``, ``_softmax_backward_data``, ...).
+
+Same kernels on the same operands give the same bits: ``tests/test_densegrad.py`` holds every step of this
+module equal, parameter for parameter and step after step, to the autograd step it replaces, and the
+equivalence tests with SB3's own ``learn()`` run through it. Anything this module does not recognise (another
+layer type, a frozen parameter, an image or dict observation) returns ``None`` from :func:`dense_chain`, and the
+caller keeps autograd.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import FlattenExtractor
+
+Activation = str
+"""``"relu"`` or ``"tanh"``: the activations SB3's MLPs use (``nn.ReLU`` for DQN, ``nn.Tanh`` for PPO/A2C)."""
+
+_ACTIVATIONS: dict[type[torch.nn.Module], Activation] = {torch.nn.ReLU: "relu", torch.nn.Tanh: "tanh"}
+
+
+class DenseChain(NamedTuple):
+    """``Linear, act, Linear, act, ..., Linear[, act]``: the layers and, after each, its activation (or None)."""
+
+    layers: tuple[torch.nn.Linear, ...]
+    activations: tuple[Activation | None, ...]
+
+    def parameters(self) -> list[torch.Tensor]:
+        """``W0, b0, W1, b1, ...``: the order ``nn.Sequential.parameters()`` gives."""
+        return [p for layer in self.layers for p in (layer.weight, layer.bias)]
+
+
+def dense_chain(*modules: torch.nn.Module) -> DenseChain | None:
+    """The modules, flattened through ``nn.Sequential``, as one :class:`DenseChain`; None if any part is not a
+    biased ``nn.Linear`` whose parameters all train, an ``nn.ReLU`` / ``nn.Tanh`` after a layer, or an empty
+    ``nn.Sequential``/``nn.Identity`` (SB3's empty MLP)."""
+    layers: list[torch.nn.Linear] = []
+    activations: list[Activation | None] = []
+    stack = list(reversed(modules))
+    while stack:
+        module = stack.pop()
+        kind = type(module)
+        if kind is torch.nn.Sequential:
+            stack.extend(reversed(list(module.children())))
+        elif kind is torch.nn.Identity:
+            continue
+        elif kind is torch.nn.Linear:
+            linear = module
+            assert isinstance(linear, torch.nn.Linear)
+            if linear.bias is None or not (linear.weight.requires_grad and linear.bias.requires_grad):
+                return None
+            layers.append(linear)
+            activations.append(None)
+        elif kind in _ACTIVATIONS and activations and activations[-1] is None:
+            activations[-1] = _ACTIVATIONS[kind]
+        else:
+            return None
+    if not layers:
+        return None
+    return DenseChain(tuple(layers), tuple(activations))
+
+
+def flat_features(extractor: torch.nn.Module, observation_space: object) -> bool:
+    """Whether SB3's ``extract_features`` is the identity on float32 batches here: a ``FlattenExtractor`` over a
+    1-D float32 Box (``preprocess_obs`` of a Box is ``.float()``, a no-op on float32; flattening (B, n) returns it)."""
+    return (
+        type(extractor) is FlattenExtractor
+        and isinstance(observation_space, spaces.Box)
+        and len(observation_space.shape) == 1
+        and observation_space.dtype == np.float32
+    )
+
+
+def forward(chain: DenseChain, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The chain's output on ``x`` and the inputs of each layer (``x`` first) that :func:`backward` needs.
+
+    Call under ``torch.no_grad()``: nothing is recorded.
+    """
+    inputs = [x]
+    h = x
+    for layer, act in zip(chain.layers, chain.activations, strict=True):
+        h = torch.addmm(layer.bias, h, layer.weight.t())
+        if act == "relu":
+            h = torch.relu(h)
+        elif act == "tanh":
+            h = torch.tanh(h)
+        inputs.append(h)
+    inputs.pop()
+    return h, inputs
+
+
+def output(chain: DenseChain, x: torch.Tensor) -> torch.Tensor:
+    """The chain's output on ``x`` (no saved inputs), under ``torch.no_grad()``."""
+    h = x
+    for layer, act in zip(chain.layers, chain.activations, strict=True):
+        h = torch.addmm(layer.bias, h, layer.weight.t())
+        if act == "relu":
+            h = torch.relu(h)
+        elif act == "tanh":
+            h = torch.tanh(h)
+    return h
+
+
+def backward(
+    chain: DenseChain, inputs: list[torch.Tensor], out: torch.Tensor, grad: torch.Tensor
+) -> list[torch.Tensor]:
+    """Gradients ``W0, b0, W1, b1, ...`` of a scalar whose gradient at the chain's output ``out`` is ``grad``.
+
+    ``inputs`` and ``out`` come from :func:`forward`; the chain's own input gets no gradient (an observation).
+    """
+    n = len(chain.layers)
+    grads: list[torch.Tensor] = [grad] * (2 * n)
+    g = grad
+    for i in range(n - 1, -1, -1):
+        act = chain.activations[i]
+        # The activation's output: the next layer's input, or the chain's output after the last layer.
+        y = inputs[i + 1] if i + 1 < n else out
+        if act == "relu":
+            g = torch.ops.aten.threshold_backward(g, y, 0)
+        elif act == "tanh":
+            g = torch.ops.aten.tanh_backward(g, y)
+        grads[2 * i] = g.t().mm(inputs[i])
+        grads[2 * i + 1] = g.sum(0)
+        if i > 0:
+            g = g.mm(chain.layers[i].weight)
+    return grads
+
+
+def clip_grad_norm(grads: list[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """``torch.nn.utils.clip_grad_norm_`` on these gradients (CPU, one dtype, norm 2), op for op: the 2-norm of
+    the per-tensor 2-norms, then every gradient times ``min(max_norm / (norm + 1e-6), 1)``; returns the norm."""
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+    coef = torch.clamp(float(max_norm) / (total + 1e-6), max=1.0)
+    torch._foreach_mul_(grads, coef)
+    return total
+
+
+_UNIT_SEEDS: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+
+
+def unit_seed(like: torch.Tensor) -> torch.Tensor:
+    """The 0-d ``1`` that ``loss.backward()`` starts from, one per dtype and device (read, never written)."""
+    key = (like.dtype, like.device)
+    seed = _UNIT_SEEDS.get(key)
+    if seed is None:
+        seed = _UNIT_SEEDS[key] = torch.ones((), dtype=like.dtype, device=like.device)
+    return seed
+
+
+def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor]) -> None:
+    """Hand the gradients to the parameters, as autograd's accumulation into ``.grad = None`` leaves them."""
+    for p, g in zip(params, grads, strict=True):
+        p.grad = g

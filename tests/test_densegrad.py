@@ -1,0 +1,171 @@
+"""The hand-derived gradient steps (``rpt_cli.learners.densegrad``) leave the same bits as autograd's.
+
+Each test trains two copies of one network on the same batches for many steps, one with the dense step and one
+with the autograd step it replaces (the dense path switched off), and compares every parameter and optimiser
+state as raw bits (``torch.equal`` would let ``-0.0 == 0.0`` through). The equivalence tests with SB3's own
+``learn()``/``train()`` (``test_learners_equivalence.py``, ``test_learner_fast_update.py``, ``test_ddqn.py``)
+run through the dense path too.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.utils import polyak_update
+
+from rpt_cli.errors import RptError
+from rpt_cli.learners import DQNConfig, PPOConfig, densegrad, make_learner, offpolicy, onpolicy
+from rpt_cli.learners.offpolicy import dqn_gradient_step
+
+
+def _bits(t: torch.Tensor) -> torch.Tensor:
+    t = t.detach().contiguous()
+    return t.view(torch.int32) if t.dtype == torch.float32 else t
+
+
+def assert_same_bits(a: torch.nn.Module, b: torch.nn.Module, opt_a: Any = None, opt_b: Any = None) -> None:
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+        assert torch.equal(_bits(x), _bits(y)), name
+    if opt_a is not None:
+        sa, sb = opt_a.state_dict()["state"], opt_b.state_dict()["state"]
+        assert sa.keys() == sb.keys()
+        for k in sa:
+            for field in ("exp_avg", "exp_avg_sq", "step"):
+                assert torch.equal(_bits(sa[k][field]), _bits(sb[k][field])), (k, field)
+
+
+def test_dense_chain_recognises_only_what_it_can_differentiate() -> None:
+    relu = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    chain = densegrad.dense_chain(relu)
+    assert chain is not None and chain.activations == ("relu", None)
+    assert chain.parameters() == list(relu.parameters())
+    tanh = densegrad.dense_chain(torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh()), torch.nn.Linear(4, 1))
+    assert tanh is not None and tanh.activations == ("tanh", None)
+    assert densegrad.dense_chain(torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ELU())) is None
+    assert densegrad.dense_chain(torch.nn.Linear(3, 4, bias=False)) is None
+    assert densegrad.dense_chain(torch.nn.Sequential(torch.nn.ReLU(), torch.nn.Linear(3, 4))) is None
+    frozen = torch.nn.Linear(3, 4)
+    frozen.weight.requires_grad_(False)
+    assert densegrad.dense_chain(frozen) is None
+    assert densegrad.dense_chain(torch.nn.Sequential()) is None
+
+
+@pytest.mark.parametrize("activation", [torch.nn.ReLU, torch.nn.Tanh])
+def test_backward_equals_autograd_on_hand_sized_chains(activation: type[torch.nn.Module]) -> None:
+    torch.manual_seed(0)
+    # Odd sizes, an activation after the last layer, a batch of one and of 37.
+    net = torch.nn.Sequential(torch.nn.Linear(7, 33), activation(), torch.nn.Linear(33, 5), activation())
+    chain = densegrad.dense_chain(net)
+    assert chain is not None
+    for rows in (1, 37):
+        x = torch.randn(rows, 7)
+        weight = torch.randn(rows, 5)
+        net.zero_grad(set_to_none=True)
+        (net(x) * weight).sum().backward()
+        with torch.no_grad():
+            out, inputs = densegrad.forward(chain, x)
+            grads = densegrad.backward(chain, inputs, out, weight)
+        assert torch.equal(_bits(out), _bits(net(x)))
+        for p, g in zip(net.parameters(), grads, strict=True):
+            assert p.grad is not None and torch.equal(_bits(p.grad), _bits(g))
+
+
+DQN_CASES = [(False, "mse", None), (True, "mse", None), (False, "huber", 10.0), (True, "huber", 0.5)]
+
+
+@pytest.mark.parametrize(("double", "loss", "max_grad_norm"), DQN_CASES)
+def test_dqn_steps_equal_autograd_bit_for_bit(
+    double: bool, loss: str, max_grad_norm: float | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    space = gym.spaces.Box(-5.0, 5.0, (9,), np.float32)
+    cfg = DQNConfig(net_arch=(48, 31), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
+                    learning_rate=3e-3, buffer_size=500, batch_size=23)  # fmt: skip
+    learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(4), seed=3, config=cfg)
+    dense = learner.model.policy
+    assert offpolicy._q_chains(dense) is not None
+    with torch.no_grad():  # a target that differs from the online net
+        for p in dense.q_net_target.parameters():
+            p.add_(0.05)
+    auto = copy.deepcopy(dense)
+    rng = np.random.default_rng(0)
+    probes_dense: list[offpolicy.StepProbe] = []
+    probes_auto: list[offpolicy.StepProbe] = []
+    for step in range(60):
+        batch = offpolicy.ReplayBufferSamples(
+            torch.as_tensor(rng.normal(size=(23, 9)), dtype=torch.float32),
+            torch.as_tensor(rng.integers(0, 4, size=(23, 1))),
+            torch.as_tensor(rng.normal(size=(23, 9)), dtype=torch.float32),
+            torch.as_tensor(rng.random((23, 1)) < 0.2, dtype=torch.float32),
+            torch.as_tensor(rng.normal(size=(23, 1)), dtype=torch.float32),
+        )
+        kwargs = {"gamma": 0.97, "double": double, "loss": loss, "max_grad_norm": max_grad_norm}
+        v_dense = dqn_gradient_step(dense, batch, diagnostics=probes_dense, measure_norm=True, **kwargs)  # type: ignore[arg-type]
+        with monkeypatch.context() as m:
+            m.setattr(offpolicy, "_q_chains", lambda policy: None)
+            v_auto = dqn_gradient_step(auto, batch, diagnostics=probes_auto, measure_norm=True, **kwargs)  # type: ignore[arg-type]
+        assert v_dense == v_auto, step
+        if step % 10 == 9:
+            polyak_update(auto.q_net.parameters(), auto.q_net_target.parameters(), 0.3)
+            polyak_update(dense.q_net.parameters(), dense.q_net_target.parameters(), 0.3)
+    assert_same_bits(dense, auto, dense.optimizer, auto.optimizer)
+    for a, b in zip(probes_dense, probes_auto, strict=True):
+        assert torch.equal(a.current, b.current) and torch.equal(a.target, b.target)
+        assert a.norm is not None and b.norm is not None and torch.equal(a.norm, b.norm)
+
+
+def test_target_blend_equals_sb3_polyak_update() -> None:
+    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
+    learner = make_learner("dqn", space, gym.spaces.Discrete(3), seed=1, config=DQNConfig(net_arch=(17,), tau=0.37))
+    policy = learner.model.policy
+    with torch.no_grad():
+        for p in policy.q_net.parameters():
+            p.add_(torch.randn_like(p))
+    reference = copy.deepcopy(policy)
+    for _ in range(5):
+        learner._blend_target()
+        polyak_update(reference.q_net.parameters(), reference.q_net_target.parameters(), 0.37)
+    assert_same_bits(policy, reference)
+
+
+def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Also with a minibatch of one row (advantages left unnormalised) and one that does not divide the rollout."""
+
+    def drive(dense: bool) -> torch.nn.Module:
+        cfg = PPOConfig(n_steps=41, batch_size=20, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
+        learner = make_learner("ppo", gym.spaces.Box(-9.0, 9.0, (7,), np.float32), gym.spaces.Discrete(5), seed=5,
+                               config=cfg)  # fmt: skip
+        assert (onpolicy._actor_critic_chains(learner.model.policy) is not None) is True
+        rng = np.random.default_rng(1)
+        with monkeypatch.context() as m:
+            if not dense:
+                m.setattr(onpolicy, "_actor_critic_chains", lambda policy: None)
+            for _ in range(130):
+                obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
+                learner.act(obs, np.zeros(1, np.int64))
+                learner.record(rng.normal(size=1) * 4, obs, rng.random(1) < 0.05, np.zeros(1, bool))
+                learner.maybe_update()
+        return learner.model.policy  # type: ignore[no-any-return]
+
+    fast, slow = drive(True), drive(False)
+    assert_same_bits(fast, slow, fast.optimizer, slow.optimizer)  # type: ignore[attr-defined]
+
+
+def test_weight_check_catches_inf_and_nan_in_any_weight() -> None:
+    space = gym.spaces.Box(-5.0, 5.0, (4,), np.float32)
+    learner = make_learner("dqn", space, gym.spaces.Discrete(2), seed=0, config=DQNConfig(net_arch=(8,)))
+    learner._check_finite({"loss": 1.0})
+    for bad in (float("inf"), float("-inf"), float("nan")):
+        params = list(learner.model.policy.parameters())
+        with torch.no_grad():
+            saved = params[-3].clone()
+            params[-3].view(-1)[2] = bad  # a target-net weight
+        with pytest.raises(RptError, match="a weight became NaN/inf"):
+            learner._check_finite({"loss": 1.0})
+        with torch.no_grad():
+            params[-3].copy_(saved)
+    learner._check_finite({"loss": 1.0})
