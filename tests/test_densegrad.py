@@ -10,6 +10,7 @@ run through the dense path too.
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -19,8 +20,17 @@ import torch
 from stable_baselines3.common.utils import polyak_update
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import DQNConfig, PPOConfig, densegrad, make_learner, offpolicy, onpolicy
+from rpt_cli.learners import DQNConfig, OffPolicyLearner, PPOConfig, densegrad, make_learner, offpolicy, onpolicy
 from rpt_cli.learners.offpolicy import dqn_gradient_step
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread() -> Iterator[None]:
+    # As rpt train runs its learners; torch's OpenMP threads beside a busy core slow these steps 100-fold.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def _bits(t: torch.Tensor) -> torch.Tensor:
@@ -155,17 +165,56 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(monkeypatch: pytest.Mo
     assert_same_bits(fast, slow, fast.optimizer, slow.optimizer)  # type: ignore[attr-defined]
 
 
-def test_weight_check_catches_inf_and_nan_in_any_weight() -> None:
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_weight_check_catches_inf_and_nan_in_every_checked_weight(algo: str) -> None:
+    """PPO: every policy weight. DQN: every online weight (the target net only takes blends of checked ones)."""
     space = gym.spaces.Box(-5.0, 5.0, (4,), np.float32)
-    learner = make_learner("dqn", space, gym.spaces.Discrete(2), seed=0, config=DQNConfig(net_arch=(8,)))
+    cfg = DQNConfig(net_arch=(8,)) if algo == "dqn" else PPOConfig(net_arch=(8,))
+    learner = make_learner(algo, space, gym.spaces.Discrete(2), seed=0, config=cfg)
+    policy = learner.model.policy
+    checked = list(policy.q_net.parameters()) if algo == "dqn" else list(policy.parameters())
     learner._check_finite({"loss": 1.0})
-    for bad in (float("inf"), float("-inf"), float("nan")):
-        params = list(learner.model.policy.parameters())
-        with torch.no_grad():
-            saved = params[-3].clone()
-            params[-3].view(-1)[2] = bad  # a target-net weight
-        with pytest.raises(RptError, match="a weight became NaN/inf"):
-            learner._check_finite({"loss": 1.0})
-        with torch.no_grad():
-            params[-3].copy_(saved)
+    for param in checked:
+        for bad in (float("inf"), float("-inf"), float("nan")):
+            with torch.no_grad():
+                saved = param.clone()
+                param.view(-1)[-1] = bad
+            with pytest.raises(RptError, match="a weight became NaN/inf"):
+                learner._check_finite({"loss": 1.0})
+            with torch.no_grad():
+                param.copy_(saved)
     learner._check_finite({"loss": 1.0})
+    with pytest.raises(RptError, match="the loss became NaN/inf"):
+        learner._check_finite({"loss": float("nan")})
+
+
+@pytest.mark.parametrize(("double", "loss", "max_grad_norm"), DQN_CASES)
+def test_dqn_updates_with_blends_equal_autograd_steps(
+    double: bool, loss: str, max_grad_norm: float | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Whole ``maybe_update`` calls: several rounds of two steps each, target blends between them, minibatches of
+    an odd size; the dense update (one target pass per segment) against autograd's steps one by one."""
+
+    def drive(dense: bool) -> OffPolicyLearner:
+        cfg = DQNConfig(net_arch=(40, 24), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
+                        learning_rate=2e-3, buffer_size=300, batch_size=13, learning_starts=50, random_steps=20,
+                        target_update_interval=3, gradient_steps=2, tau=0.2)  # fmt: skip
+        learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(3), seed=4, config=cfg)
+        learner.enable_diagnostics(True)
+        rng = np.random.default_rng(2)
+        with monkeypatch.context() as m:
+            if not dense:
+                m.setattr(offpolicy, "_q_chains", lambda policy: None)
+            for _ in range(60):
+                obs = rng.normal(size=(5, 6)).astype(np.float32)
+                learner.act(obs, np.arange(5))
+                learner.record(rng.normal(size=5), obs + 0.1, rng.random(5) < 0.1, np.zeros(5, bool))
+                learner.maybe_update()
+        return learner  # type: ignore[return-value]
+
+    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
+    fast, slow = drive(True), drive(False)
+    assert fast.n_gradient_steps == slow.n_gradient_steps > 100
+    assert fast.n_target_updates == slow.n_target_updates > 30
+    assert_same_bits(fast.model.policy, slow.model.policy, fast.model.policy.optimizer, slow.model.policy.optimizer)
+    assert fast.take_update_records() == slow.take_update_records()

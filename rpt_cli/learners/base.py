@@ -503,7 +503,7 @@ class Learner(abc.ABC):
         bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
         # The weights are finite iff their extremes are (aminmax propagates NaN): one pass over all of them
         # (an isfinite per tensor cost a DQN update ~10 %).
-        weights = [p.detach().reshape(-1) for p in self._model.policy.parameters()]
+        weights = [p.detach().reshape(-1) for p in self._weights_to_check()]
         if not bad and (not weights or bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all())):
             return
         what = f"the {bad[0]}" if bad else "a weight"
@@ -511,6 +511,10 @@ class Learner(abc.ABC):
             f"{self._describe()}: {what} became NaN/inf at update {self._n_updates}; training stopped and the last "
             "checkpoint is intact (try a lower learning_rate or max_grad_norm, or check the env's rewards)"
         )
+
+    def _weights_to_check(self) -> list[torch.Tensor]:
+        """The weights :meth:`_check_finite` looks at: the policy's, unless a learner knows fewer suffice."""
+        return list(self._model.policy.parameters())
 
     def seed_eval(self, seed: int) -> None:
         """Restart the evaluation generators (those ``predict`` samples from) at ``seed``, so an evaluation is

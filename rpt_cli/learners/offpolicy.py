@@ -191,27 +191,47 @@ def _dense_dqn_step(
             # max(dim=1).values.reshape(-1, 1), one op: a selection, so the same values.
             next_q = next_q_target.amax(dim=1, keepdim=True)
         target = batch.rewards + (1 - batch.dones) * discounts * next_q
-        out, inputs = densegrad.forward(chains.online, batch.observations)
-        index = batch.actions if batch.actions.dtype == torch.int64 else batch.actions.long()
-        current = torch.gather(out, dim=1, index=index)
-        seed = densegrad.unit_seed(current)
-        if loss == "huber":
-            value = torch._C._nn.smooth_l1_loss(current, target, _MEAN, 1.0)  # type: ignore[arg-type]
-            grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, _MEAN, 1.0)
-        else:
-            value = torch._C._nn.mse_loss(current, target, _MEAN)  # type: ignore[arg-type]
-            grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, _MEAN)
-        # gather's backward: zeros scattered-added at the gathered places.
-        grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
-        grads = densegrad.backward(chains.online, inputs, out, grad_out)
-        norm = densegrad.clip_grad_norm(grads, max_grad_norm) if max_grad_norm is not None else None
-        if diagnostics is not None:
-            if norm is None and measure_norm:
-                norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-            diagnostics.append(StepProbe(current, target, norm))
-        densegrad.set_grads(chains.params, grads)
-    optimizer_step(policy.optimizer)
+        value = _dense_fit(
+            policy, chains, batch.observations, batch.actions, target, loss=loss, max_grad_norm=max_grad_norm,
+            diagnostics=diagnostics, measure_norm=measure_norm,
+        )  # fmt: skip
     return float(value.item())
+
+
+def _dense_fit(
+    policy: DQNPolicy,
+    chains: _QChains,
+    observations: torch.Tensor,
+    actions: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    loss: LossName,
+    max_grad_norm: float | None,
+    diagnostics: list[StepProbe] | None,
+    measure_norm: bool,
+) -> torch.Tensor:
+    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the loss."""
+    out, inputs = densegrad.forward(chains.online, observations)
+    index = actions if actions.dtype == torch.int64 else actions.long()
+    current = torch.gather(out, dim=1, index=index)
+    seed = densegrad.unit_seed(current)
+    if loss == "huber":
+        value = torch._C._nn.smooth_l1_loss(current, target, _MEAN, 1.0)  # type: ignore[arg-type]
+        grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, _MEAN, 1.0)
+    else:
+        value = torch._C._nn.mse_loss(current, target, _MEAN)  # type: ignore[arg-type]
+        grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, _MEAN)
+    # gather's backward: zeros scattered-added at the gathered places.
+    grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
+    grads = densegrad.backward(chains.online, inputs, out, grad_out)
+    norm = densegrad.clip_grad_norm(grads, max_grad_norm) if max_grad_norm is not None else None
+    if diagnostics is not None:
+        if norm is None and measure_norm:
+            norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        diagnostics.append(StepProbe(current, target, norm))
+    densegrad.set_grads(chains.params, grads)
+    optimizer_step(policy.optimizer)
+    return value
 
 
 _MEAN = 1
@@ -254,6 +274,24 @@ def probe_means(probes: list[StepProbe], update_of: list[int], n_updates: int) -
     return np.stack([q, target, norm], axis=1)
 
 
+def sample_block(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> ReplayBufferSamples | None:
+    """The rows of :func:`sample_batches`' minibatches as one block (minibatch ``i`` is rows
+    ``i * batch_size`` to ``(i + 1) * batch_size``), or None for a layout it leaves to SB3's sampler."""
+    if n_batches == 0 or buffer.n_envs != 1 or buffer.optimize_memory_usage:
+        return None
+    upper = buffer.buffer_size if buffer.full else buffer.pos
+    rows = np.random.randint(0, upper, size=n_batches * batch_size)  # noqa: NPY002
+    done = buffer.dones[rows, 0] * (1 - buffer.timeouts[rows, 0])
+    fields = (
+        buffer.observations[rows, 0],
+        buffer.actions[rows, 0],
+        buffer.next_observations[rows, 0],
+        done.reshape(-1, 1),
+        buffer.rewards[rows, 0].reshape(-1, 1),
+    )
+    return ReplayBufferSamples(*(torch.as_tensor(field, device=buffer.device) for field in fields))
+
+
 def sample_batches(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> Iterator[ReplayBufferSamples]:
     """``n_batches`` minibatches, exactly those ``n_batches`` successive ``buffer.sample(batch_size)`` calls
     would return (same draws from numpy's global generator, same tensors), gathered in one indexing pass.
@@ -266,21 +304,12 @@ def sample_batches(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> Ite
     """
     if n_batches == 0:
         return iter(())
-    if buffer.n_envs != 1 or buffer.optimize_memory_usage:
+    block = sample_block(buffer, n_batches, batch_size)
+    if block is None:
         # Not a layout this learner builds; fall back to SB3's own sampler, call by call.
         return (buffer.sample(batch_size) for _ in range(n_batches))
-    upper = buffer.buffer_size if buffer.full else buffer.pos
-    rows = np.random.randint(0, upper, size=n_batches * batch_size)  # noqa: NPY002
-    done = buffer.dones[rows, 0] * (1 - buffer.timeouts[rows, 0])
-    fields = (
-        buffer.observations[rows, 0],
-        buffer.actions[rows, 0],
-        buffer.next_observations[rows, 0],
-        done.reshape(-1, 1),
-        buffer.rewards[rows, 0].reshape(-1, 1),
-    )
-    tensors = [torch.as_tensor(field, device=buffer.device) for field in fields]
-    return (ReplayBufferSamples(*(t[i * batch_size : (i + 1) * batch_size] for t in tensors)) for i in range(n_batches))
+    fields = block[:5]  # all but discounts (None: no n-step returns)
+    return (ReplayBufferSamples(*(t[i * batch_size : (i + 1) * batch_size] for t in fields)) for i in range(n_batches))
 
 
 class DoubleDQN(DQN):
@@ -504,9 +533,20 @@ class OffPolicyLearner(Learner):
             self._policy.set_training_mode(True)
         # Replay sampling draws from numpy's global generator -> the learner's state.
         with self._rng.active(torch_rng=not dense, numpy_rng=True):
-            batches = sample_batches(self._buffer, len(rounds) * cfg.gradient_steps, cfg.batch_size)
             last_step = len(rounds) * cfg.gradient_steps
-            for count in sorted(blends | rounds):
+            block = sample_block(self._buffer, last_step, cfg.batch_size) if dense else None
+            if block is not None:
+                # Blend before the round of the same count, then that round's steps (as the loop below).
+                schedule = [
+                    event
+                    for count in sorted(blends | rounds)
+                    for event in (["blend"] if count in blends else [])
+                    + (["step"] * cfg.gradient_steps) * (count in rounds)
+                ]
+                n_rounds = len(rounds)
+                losses = self._dense_update(block, schedule, probes)
+            batches = sample_batches(self._buffer, last_step, cfg.batch_size) if block is None else iter(())
+            for count in sorted(blends | rounds) if block is None else ():
                 if count in blends:
                     self._blend_target()
                 if count in rounds:
@@ -606,6 +646,73 @@ class OffPolicyLearner(Learner):
             return self._explore_rng.integers(self._n_actions, size=k)
         # SB3-compatible: one action_space.sample() per row, as SB3's warm-up and ε-branch do.
         return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
+
+    def _dense_update(
+        self, block: ReplayBufferSamples, schedule: list[str], probes: list[StepProbe] | None
+    ) -> list[float]:
+        """The update's gradient steps and blends (``schedule``) on the minibatches of ``block`` (batch ``i`` is
+        rows ``i * batch_size ...``), by :mod:`densegrad`: the same values as one :func:`dqn_gradient_step` per
+        minibatch, with what does not change between steps computed once.
+
+        The TD coefficient ``(1 - done) * γ`` is one elementwise op over the block, and the target net's forward
+        pass one matrix product per layer over all minibatches up to the next blend. That relies on a row of a
+        matrix product coming out the same whatever rows stand beside it, which MKL's kernels give on the CPUs
+        we run; ``tests/test_densegrad.py`` holds such updates bit-equal to autograd's steps, one by one.
+        """
+        cfg = self._config
+        policy = self._policy
+        chains = _q_chains(policy)
+        assert chains is not None
+        size = cfg.batch_size
+        coef = (1 - block.dones) * cfg.gamma
+        total = schedule.count("step")
+        values: list[torch.Tensor] = []
+        segment_start = segment_end = 0
+        next_q_target = targets = None
+        with torch.no_grad():
+            for position, event in enumerate(schedule):
+                if event == "blend":
+                    self._blend_target()
+                    segment_end = 0
+                    continue
+                k = len(values)
+                if k >= segment_end:
+                    # The steps from here to the next blend use one target net.
+                    upcoming = schedule[position:]
+                    length = upcoming.index("blend") if "blend" in upcoming else len(upcoming)
+                    segment_start, segment_end = k, k + length
+                    rows = slice(k * size, segment_end * size)
+                    next_q_target = densegrad.output(chains.target, block.next_observations[rows])
+                    if not cfg.double:
+                        targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
+                assert next_q_target is not None
+                rows = slice(k * size, (k + 1) * size)
+                local = slice((k - segment_start) * size, (k - segment_start + 1) * size)
+                if cfg.double:
+                    greedy = densegrad.output(chains.online, block.next_observations[rows]).argmax(dim=1, keepdim=True)
+                    target = block.rewards[rows] + coef[rows] * next_q_target[local].gather(1, greedy)
+                else:
+                    assert targets is not None
+                    target = targets[local]
+                values.append(
+                    _dense_fit(
+                        policy,
+                        chains,
+                        block.observations[rows],
+                        block.actions[rows],
+                        target,
+                        loss=cfg.loss,
+                        max_grad_norm=cfg.max_grad_norm,
+                        diagnostics=probes,
+                        measure_norm=k + 1 == total,
+                    )
+                )
+        return torch.stack(values).tolist() if values else []
+
+    def _weights_to_check(self) -> list[torch.Tensor]:
+        # The online net's: the target net only ever takes blends of online weights that passed this check
+        # (and of its own earlier, checked values), so it is finite whenever they are.
+        return list(self._policy.q_net.parameters())
 
     def _blend_target(self) -> None:
         online: list[torch.Tensor] = list(self._policy.q_net.parameters())
