@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import pytest
@@ -108,6 +108,19 @@ def assert_same_results(out: Path, local: Path) -> None:
     assert {j["status"] for j in record["jobs"]} == {"done"}, record["jobs"]
     for rel in SAME_RESULT_FILES:
         assert (out / rel).read_bytes() == (local / rel).read_bytes(), rel
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread() -> Iterator[None]:
+    """Each test in one torch thread, as rpt train and rpt eval run (``torch_threads = 1``): with two pytest
+    workers on two cores, torch's default of a thread per core oversubscribes them, and its OpenMP threads then
+    wait on each other (a fused Adam step on a small net took 16 ms instead of 20 µs)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,6 @@ run through the dense path too.
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -22,15 +21,6 @@ from stable_baselines3.common.utils import polyak_update
 from rpt_cli.errors import RptError
 from rpt_cli.learners import DQNConfig, OffPolicyLearner, PPOConfig, densegrad, make_learner, offpolicy, onpolicy
 from rpt_cli.learners.offpolicy import dqn_gradient_step
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread() -> Iterator[None]:
-    # As rpt train runs its learners; torch's OpenMP threads beside a busy core slow these steps 100-fold.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def _bits(t: torch.Tensor) -> torch.Tensor:
@@ -218,3 +208,31 @@ def test_dqn_updates_with_blends_equal_autograd_steps(
     assert fast.n_target_updates == slow.n_target_updates > 30
     assert_same_bits(fast.model.policy, slow.model.policy, fast.model.policy.optimizer, slow.model.policy.optimizer)
     assert fast.take_update_records() == slow.take_update_records()
+
+
+def test_own_numpy_draws_what_the_swapped_in_global_generator_draws() -> None:
+    """A learner's numpy stream drawn through ``own_numpy`` (the dense DQN update's replay rows) and through the
+    global generator inside ``active`` (SB3's sampler) continue one sequence; the global state is untouched."""
+    from rpt_cli.learners.base import GlobalRngStream
+
+    a, b = GlobalRngStream(7, torch.device("cpu")), GlobalRngStream(7, torch.device("cpu"))
+    np.random.seed(123)  # noqa: NPY002 - the caller's global state, which neither stream may move
+    outer = np.random.get_state(legacy=True)  # noqa: NPY002
+    seq_a, seq_b = [], []
+    for i in range(6):
+        if i % 3 == 2:
+            with a.active(torch_rng=False, numpy_rng=True):
+                seq_a.append(np.random.randint(0, 1000, size=5))  # noqa: NPY002
+        else:
+            seq_a.append(a.own_numpy().randint(0, 1000, size=5))
+        with b.active(torch_rng=False, numpy_rng=True):
+            seq_b.append(np.random.randint(0, 1000, size=5))  # noqa: NPY002
+        if i == 3:
+            snapshot = a.get_state()
+    assert all(np.array_equal(x, y) for x, y in zip(seq_a, seq_b, strict=True))
+    after = np.random.get_state(legacy=True)  # noqa: NPY002
+    assert after[0] == outer[0] and np.array_equal(after[1], outer[1]) and after[2:] == outer[2:]
+    a.set_state(snapshot)  # back to after draw 3: the next draws repeat draws 4 and 5
+    assert np.array_equal(a.own_numpy().randint(0, 1000, size=5), seq_b[4])
+    with a.active(torch_rng=False, numpy_rng=True):
+        assert np.array_equal(np.random.randint(0, 1000, size=5), seq_b[5])  # noqa: NPY002

@@ -9,10 +9,13 @@ Gradient steps (in this process, variants interleaved round by round, median of 
 * DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128), divided by
   its gradient steps; the replay holds 10,000 transitions.
 * Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
-  (for-loop) Adam with one ``buffer.sample`` per gradient step (the code before these changes); the fused Adam
-  kernel through ``optimizer.step()``; the fused kernel called directly (``optimizer_step``); all of a
-  ``maybe_update``'s minibatches drawn in one indexing pass (``sample_batches``: DQN only, rpt's default); last,
-  the default with the learner's diagnostics on (the update records of updates.csv), what they cost per step.
+  (for-loop) Adam with one ``buffer.sample`` per gradient step and an ``isfinite`` per weight tensor after each
+  update (the code before these changes); the fused Adam kernel through ``optimizer.step()``; the fused kernel
+  called directly (``optimizer_step``); all of a ``maybe_update``'s minibatches drawn in one indexing pass
+  (``sample_batches``: DQN only); the NaN/inf weight check as one pass (DQN: over the online net only); the
+  hand-derived backward without autograd (``densegrad``; for DQN also the target net's forward pass once per
+  run of steps between blends, replay rows from the learner's own numpy state, no training-mode switch: rpt's
+  default); last, the default with the learner's diagnostics on (updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -61,13 +64,29 @@ def _spaces() -> tuple[Any, Any]:
     return env.observation_space("drone_0"), env.action_space("drone_0")
 
 
-def _ppo_variant(adam_impl: str, direct: bool, dense: bool, diagnostics: bool = False) -> Callable[[], float]:
+def _per_tensor_weight_check(learner: Any) -> Callable[[dict[str, float]], None]:
+    """The NaN/inf check as it was before: one ``isfinite`` per tensor of the whole policy (target net included)."""
+    import torch
+
+    def check(stats: dict[str, float]) -> None:
+        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
+        if bad or not all(bool(torch.isfinite(p).all()) for p in learner.model.policy.parameters()):
+            raise RuntimeError("non-finite")
+
+    return check
+
+
+def _ppo_variant(
+    adam_impl: str, direct: bool, dense: bool, one_check: bool, diagnostics: bool = False
+) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call."""
     from rpt_cli.learners import PPOConfig, make_learner, onpolicy
 
     obs_space, act_space = _spaces()
     learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
     learner.enable_diagnostics(diagnostics)
+    if not one_check:
+        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -96,7 +115,7 @@ def _ppo_variant(adam_impl: str, direct: bool, dense: bool, diagnostics: bool = 
 
 
 def _dqn_variant(
-    double: bool, adam_impl: str, direct: bool, batched: bool, dense: bool, diagnostics: bool = False
+    double: bool, adam_impl: str, direct: bool, batched: bool, one_check: bool, dense: bool, diagnostics: bool = False
 ) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
     from rpt_cli.learners import DQNConfig, make_learner, offpolicy
@@ -105,6 +124,8 @@ def _dqn_variant(
     cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
     learner = make_learner("ddqn" if double else "dqn", obs_space, act_space, seed=0, config=cfg)
     learner.enable_diagnostics(diagnostics)
+    if not one_check:
+        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -153,22 +174,25 @@ def gradient_steps(rounds: int) -> list[tuple[str, str, float]]:
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
-    ppo_rows = [("for-loop Adam (before)", "for-loop", False, False, False),
-                ("fused Adam via optimizer.step()", "fused", False, False, False),
-                ("fused Adam called directly", "fused", True, False, False),
-                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, False),
-                ("+ diagnostics (updates.csv)", "fused", True, True, True)]  # fmt: skip
-    for name, impl, direct, dense, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, diagnostics)
-    dqn_rows = [("for-loop Adam, one sample per step (before)", "for-loop", False, False, False, False),
+    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", False, False, False, False),
                 ("fused Adam via optimizer.step()", "fused", False, False, False, False),
                 ("fused Adam called directly", "fused", True, False, False, False),
-                ("+ one sampling pass per update", "fused", True, True, False, False),
+                ("+ one weight check pass", "fused", True, True, False, False),
                 ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, True, False),
                 ("+ diagnostics (updates.csv)", "fused", True, True, True, True)]  # fmt: skip
+    for name, impl, direct, one_check, dense, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, one_check, diagnostics)
+    before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
+    dqn_rows = [(before, "for-loop", False, False, False, False, False),
+                ("fused Adam via optimizer.step()", "fused", False, False, False, False, False),
+                ("fused Adam called directly", "fused", True, False, False, False, False),
+                ("+ one sampling pass per update", "fused", True, True, False, False, False),
+                ("+ one weight check pass, online net only", "fused", True, True, True, False, False),
+                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, True, True, False),
+                ("+ diagnostics (updates.csv)", "fused", True, True, True, True, True)]  # fmt: skip
     for kind, double in (("DQN gradient step", False), ("DDQN gradient step", True)):
-        for name, impl, direct, batched, dense, diagnostics in dqn_rows:
-            variants[kind, name] = _dqn_variant(double, impl, direct, batched, dense, diagnostics)
+        for name, impl, direct, batched, one_check, dense, diagnostics in dqn_rows:
+            variants[kind, name] = _dqn_variant(double, impl, direct, batched, one_check, dense, diagnostics)
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
         timer()  # warm-up: first Adam step, allocator

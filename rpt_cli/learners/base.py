@@ -309,6 +309,25 @@ class GlobalRngStream:
             self._torch_cuda = cuda_gen.get_state()
         self._torch_depth = 0
         self._numpy_depth = 0
+        # Holds the numpy state instead of ``_numpy`` while ``_numpy_in_own`` (see ``own_numpy``).
+        self._numpy_own = np.random.RandomState()
+        self._numpy_in_own = False
+
+    def own_numpy(self) -> np.random.RandomState:
+        """This stream's numpy state in a ``RandomState`` of its own: its draws are those numpy's global generator
+        would make inside ``active(numpy_rng=True)``, without the swap (two legacy get/set pairs, ~250 µs here,
+        a quarter of a DQN update's overhead). The state moves back on the next ``active``/``get_state``."""
+        if self._numpy_depth:
+            raise RptError("RNG own_numpy() called while the learner's numpy state is swapped in")
+        if not self._numpy_in_own:
+            self._numpy_own.set_state(self._numpy)
+            self._numpy_in_own = True
+        return self._numpy_own
+
+    def _take_numpy_back(self) -> None:
+        if self._numpy_in_own:
+            self._numpy = self._numpy_own.get_state(legacy=True)  # type: ignore[assignment]
+            self._numpy_in_own = False
 
     @contextlib.contextmanager
     def active(self, *, torch_rng: bool = True, numpy_rng: bool = True) -> Iterator[None]:
@@ -324,6 +343,7 @@ class GlobalRngStream:
                 outer_cuda = torch.cuda.get_rng_state(self._cuda_device)
                 torch.cuda.set_rng_state(self._torch_cuda, self._cuda_device)
         if swap_numpy:
+            self._take_numpy_back()
             # SB3 draws from numpy's legacy global generator, so that is the state to swap.
             outer_numpy = np.random.get_state(legacy=True)  # noqa: NPY002
             np.random.set_state(self._numpy)  # noqa: NPY002
@@ -347,6 +367,7 @@ class GlobalRngStream:
     def get_state(self) -> dict[str, Any]:
         """Plain copy: numpy uint8 arrays for torch states, numpy's legacy state tuple."""
         self._require_idle("get_state")
+        self._take_numpy_back()
         return {
             "torch_cpu": self._torch_cpu.numpy().copy(),
             "torch_cuda": None if self._torch_cuda is None else self._torch_cuda.cpu().numpy().copy(),
@@ -361,6 +382,7 @@ class GlobalRngStream:
         if self._cuda_device is not None and cuda_state is not None:
             self._torch_cuda = torch.from_numpy(np.array(cuda_state, dtype=np.uint8))
         self._numpy = copy.deepcopy(tuple(state["numpy"]))
+        self._numpy_in_own = False
 
     def _require_idle(self, what: str) -> None:
         if self._torch_depth or self._numpy_depth:

@@ -13,6 +13,7 @@ way, so the sampled value is ``terminated`` either way.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import weakref
@@ -274,13 +275,19 @@ def probe_means(probes: list[StepProbe], update_of: list[int], n_updates: int) -
     return np.stack([q, target, norm], axis=1)
 
 
-def sample_block(buffer: ReplayBuffer, n_batches: int, batch_size: int) -> ReplayBufferSamples | None:
+def sample_block(
+    buffer: ReplayBuffer, n_batches: int, batch_size: int, random_state: np.random.RandomState | None = None
+) -> ReplayBufferSamples | None:
     """The rows of :func:`sample_batches`' minibatches as one block (minibatch ``i`` is rows
-    ``i * batch_size`` to ``(i + 1) * batch_size``), or None for a layout it leaves to SB3's sampler."""
+    ``i * batch_size`` to ``(i + 1) * batch_size``), or None for a layout it leaves to SB3's sampler.
+
+    The rows are drawn from ``random_state`` where given (a learner's own, ``GlobalRngStream.own_numpy``),
+    else from numpy's global generator as SB3 draws them; the same state gives the same rows either way."""
     if n_batches == 0 or buffer.n_envs != 1 or buffer.optimize_memory_usage:
         return None
     upper = buffer.buffer_size if buffer.full else buffer.pos
-    rows = np.random.randint(0, upper, size=n_batches * batch_size)  # noqa: NPY002
+    generator = np.random if random_state is None else random_state
+    rows = generator.randint(0, upper, size=n_batches * batch_size)
     done = buffer.dones[rows, 0] * (1 - buffer.timeouts[rows, 0])
     fields = (
         buffer.observations[rows, 0],
@@ -531,10 +538,11 @@ class OffPolicyLearner(Learner):
         dense = _q_chains(self._policy) is not None
         if not dense:
             self._policy.set_training_mode(True)
-        # Replay sampling draws from numpy's global generator -> the learner's state.
-        with self._rng.active(torch_rng=not dense, numpy_rng=True):
-            last_step = len(rounds) * cfg.gradient_steps
-            block = sample_block(self._buffer, last_step, cfg.batch_size) if dense else None
+        last_step = len(rounds) * cfg.gradient_steps
+        # The dense update draws its replay rows from the learner's own numpy state, without swapping it into
+        # numpy's global generator; SB3's sampler (the other path) draws from the global one -> the swap.
+        block = sample_block(self._buffer, last_step, cfg.batch_size, self._rng.own_numpy()) if dense else None
+        with self._rng.active(torch_rng=not dense, numpy_rng=True) if block is None else contextlib.nullcontext():
             if block is not None:
                 # Blend before the round of the same count, then that round's steps (as the loop below).
                 schedule = [
@@ -664,49 +672,50 @@ class OffPolicyLearner(Learner):
         chains = _q_chains(policy)
         assert chains is not None
         size = cfg.batch_size
+        # (blend first?, steps) per run of steps that share one target net.
+        segments: list[list[Any]] = [[False, 0]]
+        for event in schedule:
+            if event == "blend":
+                segments.append([True, 0])
+            else:
+                segments[-1][1] += 1
         coef = (1 - block.dones) * cfg.gamma
         total = schedule.count("step")
         values: list[torch.Tensor] = []
-        segment_start = segment_end = 0
-        next_q_target = targets = None
+        k = 0
         with torch.no_grad():
-            for position, event in enumerate(schedule):
-                if event == "blend":
+            for blend, length in segments:
+                if blend:
                     self._blend_target()
-                    segment_end = 0
+                if not length:
                     continue
-                k = len(values)
-                if k >= segment_end:
-                    # The steps from here to the next blend use one target net.
-                    upcoming = schedule[position:]
-                    length = upcoming.index("blend") if "blend" in upcoming else len(upcoming)
-                    segment_start, segment_end = k, k + length
-                    rows = slice(k * size, segment_end * size)
-                    next_q_target = densegrad.output(chains.target, block.next_observations[rows])
-                    if not cfg.double:
-                        targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
-                assert next_q_target is not None
-                rows = slice(k * size, (k + 1) * size)
-                local = slice((k - segment_start) * size, (k - segment_start + 1) * size)
-                if cfg.double:
-                    greedy = densegrad.output(chains.online, block.next_observations[rows]).argmax(dim=1, keepdim=True)
-                    target = block.rewards[rows] + coef[rows] * next_q_target[local].gather(1, greedy)
-                else:
-                    assert targets is not None
-                    target = targets[local]
-                values.append(
-                    _dense_fit(
-                        policy,
-                        chains,
-                        block.observations[rows],
-                        block.actions[rows],
-                        target,
-                        loss=cfg.loss,
-                        max_grad_norm=cfg.max_grad_norm,
-                        diagnostics=probes,
-                        measure_norm=k + 1 == total,
+                rows = slice(k * size, (k + length) * size)
+                next_q_target = densegrad.output(chains.target, block.next_observations[rows])
+                if not cfg.double:
+                    targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
+                for j in range(length):
+                    start, stop = (k + j) * size, (k + j + 1) * size
+                    if cfg.double:
+                        next_obs = block.next_observations[start:stop]
+                        greedy = densegrad.output(chains.online, next_obs).argmax(dim=1, keepdim=True)
+                        chosen = next_q_target[j * size : (j + 1) * size].gather(1, greedy)
+                        target = block.rewards[start:stop] + coef[start:stop] * chosen
+                    else:
+                        target = targets[j * size : (j + 1) * size]
+                    values.append(
+                        _dense_fit(
+                            policy,
+                            chains,
+                            block.observations[start:stop],
+                            block.actions[start:stop],
+                            target,
+                            loss=cfg.loss,
+                            max_grad_norm=cfg.max_grad_norm,
+                            diagnostics=probes,
+                            measure_norm=k + j + 1 == total,
+                        )
                     )
-                )
+                k += length
         return torch.stack(values).tolist() if values else []
 
     def _weights_to_check(self) -> list[torch.Tensor]:
