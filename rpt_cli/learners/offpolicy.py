@@ -645,8 +645,11 @@ class OffPolicyLearner(Learner):
         )
 
     def _greedy(self, obs_n: npt.NDArray[np.float32]) -> npt.NDArray[np.int64]:
+        chains = _q_chains(self._policy)
         with torch.no_grad():
-            q_values = self._policy.q_net(self._to_tensor(obs_n))
+            obs = self._to_tensor(obs_n)
+            # The dense chain runs the q_net's own kernels (addmm, relu) without module calls.
+            q_values = densegrad.output(chains.online, obs) if chains is not None else self._policy.q_net(obs)
         return q_values.argmax(dim=1).cpu().numpy()
 
     def _random_actions(self, k: int) -> npt.NDArray[np.int64]:

@@ -157,12 +157,18 @@ def categorical_forward(
     ``torch.multinomial`` draw per row from torch's global generator (as ``Categorical.sample``), log-probs
     gathered from the normalised logits.  ``tests/test_learner_fast_update.py`` holds it bit-equal, RNG included.
     """
-    features = policy.extract_features(obs)
-    pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
-    latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-    latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-    values = policy.value_net(latent_vf)
-    raw = policy.action_net(latent_pi)
+    chains = _actor_critic_chains(policy)
+    if chains is not None:
+        # The same layers' kernels (nn.Linear on a 2-D batch is addmm; nn.Tanh is tanh), without module calls.
+        values = densegrad.output(chains.critic, obs)
+        raw = densegrad.output(chains.actor, obs)
+    else:
+        features = policy.extract_features(obs)
+        pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
+        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        values = policy.value_net(latent_vf)
+        raw = policy.action_net(latent_pi)
     logits = raw - raw.logsumexp(dim=-1, keepdim=True)
     probs = torch.softmax(logits, dim=-1)
     actions = torch.multinomial(probs, 1, True).T.reshape(-1)
@@ -174,8 +180,12 @@ def categorical_actions(policy: ActorCriticPolicy, obs: torch.Tensor, determinis
     """``policy.get_distribution(obs).get_actions(deterministic)`` for a Discrete action space, op for op: the
     actor alone (no value net), the mode as ``argmax`` of the probabilities, a sample as one ``torch.multinomial``
     draw per row.  Bit-equal, torch's generator included (``tests/test_learner_fast_update.py``)."""
-    features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
-    raw = policy.action_net(policy.mlp_extractor.forward_actor(features))
+    chains = _actor_critic_chains(policy)
+    if chains is not None:
+        raw = densegrad.output(chains.actor, obs)
+    else:
+        features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
+        raw = policy.action_net(policy.mlp_extractor.forward_actor(features))
     logits = raw - raw.logsumexp(dim=-1, keepdim=True)
     probs = torch.softmax(logits, dim=-1)
     if deterministic:
