@@ -87,33 +87,31 @@ def flat_features(extractor: torch.nn.Module, observation_space: object) -> bool
     )
 
 
+def _layer(layer: torch.nn.Linear, act: Activation | None, h: torch.Tensor) -> torch.Tensor:
+    h = torch.addmm(layer.bias, h, layer.weight.t())
+    if act == "relu":
+        return torch.relu(h)
+    if act == "tanh":
+        return torch.tanh(h)
+    return h
+
+
 def forward(chain: DenseChain, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
     """The chain's output on ``x`` and the inputs of each layer (``x`` first) that :func:`backward` needs.
 
     Call under ``torch.no_grad()``: nothing is recorded.
     """
     inputs = [x]
-    h = x
     for layer, act in zip(chain.layers, chain.activations, strict=True):
-        h = torch.addmm(layer.bias, h, layer.weight.t())
-        if act == "relu":
-            h = torch.relu(h)
-        elif act == "tanh":
-            h = torch.tanh(h)
-        inputs.append(h)
-    inputs.pop()
-    return h, inputs
+        inputs.append(_layer(layer, act, inputs[-1]))
+    return inputs.pop(), inputs
 
 
 def output(chain: DenseChain, x: torch.Tensor) -> torch.Tensor:
     """The chain's output on ``x`` (no saved inputs), under ``torch.no_grad()``."""
     h = x
     for layer, act in zip(chain.layers, chain.activations, strict=True):
-        h = torch.addmm(layer.bias, h, layer.weight.t())
-        if act == "relu":
-            h = torch.relu(h)
-        elif act == "tanh":
-            h = torch.tanh(h)
+        h = _layer(layer, act, h)
     return h
 
 
@@ -151,16 +149,21 @@ def clip_grad_norm(grads: list[torch.Tensor], max_norm: float) -> torch.Tensor:
     return total
 
 
-_UNIT_SEEDS: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
+MEAN = 1
+"""torch's reduction enum for ``reduction="mean"`` (``torch.nn._reduction.get_enum("mean")``): what
+``F.mse_loss``/``F.smooth_l1_loss`` pass to the ``torch._C._nn`` kernels (whose stubs say ``str``)."""
+
+_CONSTANTS: dict[tuple[float, torch.dtype, torch.device], torch.Tensor] = {}
 
 
-def unit_seed(like: torch.Tensor) -> torch.Tensor:
-    """The 0-d ``1`` that ``loss.backward()`` starts from, one per dtype and device (read, never written)."""
-    key = (like.dtype, like.device)
-    seed = _UNIT_SEEDS.get(key)
-    if seed is None:
-        seed = _UNIT_SEEDS[key] = torch.ones((), dtype=like.dtype, device=like.device)
-    return seed
+def constant(value: float, like: torch.Tensor) -> torch.Tensor:
+    """A 0-d tensor of ``value`` in ``like``'s dtype and device, made once (read, never written): the ``1`` that
+    ``loss.backward()`` starts from, the ``0`` of ``where(..., grad, 0)`` in torch's backward formulas."""
+    key = (value, like.dtype, like.device)
+    tensor = _CONSTANTS.get(key)
+    if tensor is None:
+        tensor = _CONSTANTS[key] = torch.full((), value, dtype=like.dtype, device=like.device)
+    return tensor
 
 
 def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor]) -> None:

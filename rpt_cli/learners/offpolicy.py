@@ -215,13 +215,13 @@ def _dense_fit(
     out, inputs = densegrad.forward(chains.online, observations)
     index = actions if actions.dtype == torch.int64 else actions.long()
     current = torch.gather(out, dim=1, index=index)
-    seed = densegrad.unit_seed(current)
+    seed = densegrad.constant(1.0, current)
     if loss == "huber":
-        value = torch._C._nn.smooth_l1_loss(current, target, _MEAN, 1.0)  # type: ignore[arg-type]
-        grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, _MEAN, 1.0)
+        value = torch._C._nn.smooth_l1_loss(current, target, densegrad.MEAN, 1.0)  # type: ignore[arg-type]
+        grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, densegrad.MEAN, 1.0)
     else:
-        value = torch._C._nn.mse_loss(current, target, _MEAN)  # type: ignore[arg-type]
-        grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, _MEAN)
+        value = torch._C._nn.mse_loss(current, target, densegrad.MEAN)  # type: ignore[arg-type]
+        grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, densegrad.MEAN)
     # gather's backward: zeros scattered-added at the gathered places.
     grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
     grads = densegrad.backward(chains.online, inputs, out, grad_out)
@@ -233,11 +233,6 @@ def _dense_fit(
     densegrad.set_grads(chains.params, grads)
     optimizer_step(policy.optimizer)
     return value
-
-
-_MEAN = 1
-"""torch's reduction enum for ``reduction="mean"`` (``torch.nn._reduction.get_enum("mean")``): what
-``F.mse_loss``/``F.smooth_l1_loss`` pass to the ``torch._C._nn`` kernels (whose stubs say ``str``)."""
 
 
 class StepProbe(NamedTuple):

@@ -276,11 +276,11 @@ def _dense_ppo_minibatch(
     clipped_ratio = torch.clamp(ratio, 1 - clip, 1 + clip)
     clipped = advantages * clipped_ratio
     policy_loss = -torch.min(unclipped, clipped).mean()
-    value_loss = torch._C._nn.mse_loss(returns, values, _MEAN)  # type: ignore[arg-type]
+    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.MEAN)  # type: ignore[arg-type]
     entropy_loss = -torch.mean(entropy)
 
     # Backward, from d loss = 1 (loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss).
-    one = densegrad.unit_seed(raw)
+    one = densegrad.constant(1.0, raw)
     n = ratio.shape[0]
     # policy_loss = -mean(min(unclipped, clipped)): neg, then mean's expand / n.
     grad_min = (-one).expand(n) / n
@@ -289,7 +289,9 @@ def _dense_ppo_minibatch(
     grad_unclipped = half.masked_fill(unclipped > clipped, 0)
     grad_clipped = half.masked_fill(unclipped < clipped, 0)
     inside = (ratio >= 1 - clip).logical_and_(ratio <= 1 + clip)
-    grad_ratio = grad_unclipped * advantages + torch.where(inside, grad_clipped * advantages, _zero(raw))
+    grad_ratio = grad_unclipped * advantages + torch.where(
+        inside, grad_clipped * advantages, densegrad.constant(0.0, raw)
+    )
     grad_log_prob = grad_ratio * ratio
     # entropy_loss = -mean(entropy), entropy = -sum(clamped * probs): the ent_coef scale, neg, mean, neg, sum.
     grad_entropy = (-(one * cfg.ent_coef)).expand(n) / n
@@ -298,13 +300,13 @@ def _dense_ppo_minibatch(
     grad_probs = grad_prod * clamped
     grad_logits = _accumulate(
         logits.new_zeros(logits.shape).scatter_add_(-1, index, grad_log_prob.unsqueeze(-1)),
-        torch.where(logits >= min_real, grad_clamped, _zero(raw)),
+        torch.where(logits >= min_real, grad_clamped, densegrad.constant(0.0, raw)),
         torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32),
     )
     # logits = raw - lse, lse = logsumexp(raw): raw gets the direct gradient and lse's, times exp(raw - lse).
     grad_lse = (-grad_logits).sum(dim=-1, keepdim=True)
     grad_raw = grad_logits + grad_lse * (raw - lse).exp()
-    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, values, returns, _MEAN)
+    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, values, returns, densegrad.MEAN)
     actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
     critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
     per_chain = (actor_grads, critic_grads)
@@ -321,21 +323,6 @@ def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.
     """The logits' three gradients summed as autograd's engine sums them: the entropy's two (clamp, softmax)
     first, the log-probability's last (``tests/test_learner_fast_update.py`` tells the orders apart)."""
     return clamped + softmaxed + gathered
-
-
-_MEAN = 1
-"""torch's reduction enum for ``reduction="mean"``."""
-
-_ZEROS: dict[tuple[torch.dtype, torch.device], torch.Tensor] = {}
-
-
-def _zero(like: torch.Tensor) -> torch.Tensor:
-    """The 0-d zero of ``where(..., grad, 0)`` in torch's backward formulas, one per dtype and device."""
-    key = (like.dtype, like.device)
-    zero = _ZEROS.get(key)
-    if zero is None:
-        zero = _ZEROS[key] = torch.zeros((), dtype=like.dtype, device=like.device)
-    return zero
 
 
 class _PendingAct(NamedTuple):
