@@ -236,3 +236,31 @@ def test_own_numpy_draws_what_the_swapped_in_global_generator_draws() -> None:
     assert np.array_equal(a.own_numpy().randint(0, 1000, size=5), seq_b[4])
     with a.active(torch_rng=False, numpy_rng=True):
         assert np.array_equal(np.random.randint(0, 1000, size=5), seq_b[5])  # noqa: NPY002
+
+
+def test_a_hook_on_any_module_keeps_the_modules_and_autograd() -> None:
+    """The dense path calls no module, so a forward hook (on a layer, a container or globally) would never fire:
+    the learner then keeps SB3's modules, and goes back to the dense path once the hook is removed."""
+    space = gym.spaces.Box(-5.0, 5.0, (4,), np.float32)
+    dqn = make_learner("dqn", space, gym.spaces.Discrete(2), seed=0, config=DQNConfig(net_arch=(8,)))
+    ppo = make_learner("ppo", space, gym.spaces.Discrete(2), seed=0, config=PPOConfig(net_arch=(8,)))
+    assert offpolicy._q_chains(dqn.model.policy) is not None
+    assert onpolicy._actor_critic_chains(ppo.model.policy) is not None
+    calls: list[int] = []
+    hooks = [
+        dqn.model.policy.q_net.register_forward_hook(lambda m, a, o: calls.append(1)),
+        ppo.model.policy.action_net.register_forward_hook(lambda m, a, o: calls.append(2)),
+    ]
+    assert offpolicy._q_chains(dqn.model.policy) is None
+    assert onpolicy._actor_critic_chains(ppo.model.policy) is None
+    ppo.act(np.zeros((3, 4), np.float32), np.arange(3))
+    assert calls == [2]
+    for hook in hooks:
+        hook.remove()
+    assert offpolicy._q_chains(dqn.model.policy) is not None
+    handle = torch.nn.modules.module.register_module_forward_hook(lambda m, a, o: None)
+    try:
+        assert onpolicy._actor_critic_chains(ppo.model.policy) is None
+    finally:
+        handle.remove()
+    assert onpolicy._actor_critic_chains(ppo.model.policy) is not None

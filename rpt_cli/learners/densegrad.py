@@ -16,7 +16,7 @@ Same kernels on the same operands give the same bits: ``tests/test_densegrad.py`
 module equal, parameter for parameter and step after step, to the autograd step it replaces, and the
 equivalence tests with SB3's own ``learn()`` run through it. Anything this module does not recognise (another
 layer type, a frozen parameter, an image or dict observation) returns ``None`` from :func:`dense_chain`, and the
-caller keeps autograd.
+caller keeps autograd; so do modules someone has put a hook on (:func:`observed`).
 """
 
 from __future__ import annotations
@@ -74,6 +74,21 @@ def dense_chain(*modules: torch.nn.Module) -> DenseChain | None:
     if not layers:
         return None
     return DenseChain(tuple(layers), tuple(activations))
+
+
+def observed(modules: Sequence[torch.nn.Module]) -> bool:
+    """Whether anyone watches these modules' calls: a forward or backward hook on one of them, or a global one.
+    The dense path calls no module, so it would skip them: callers then keep the modules and autograd."""
+    from torch.nn.modules import module as nn_module
+
+    if (
+        nn_module._global_forward_hooks
+        or nn_module._global_forward_pre_hooks
+        or nn_module._global_backward_hooks
+        or nn_module._global_backward_pre_hooks
+    ):
+        return True
+    return any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks for m in modules)
 
 
 def flat_features(extractor: torch.nn.Module, observation_space: object) -> bool:

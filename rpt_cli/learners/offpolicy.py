@@ -142,6 +142,8 @@ class _QChains(NamedTuple):
     online: densegrad.DenseChain
     target: densegrad.DenseChain
     params: list[torch.Tensor]
+    modules: tuple[torch.nn.Module, ...]
+    """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
 
 
 _Q_CHAINS: weakref.WeakKeyDictionary[DQNPolicy, _QChains | None] = weakref.WeakKeyDictionary()
@@ -154,7 +156,7 @@ def _q_chains(policy: DQNPolicy) -> _QChains | None:
     if policy in _Q_CHAINS:
         cached = _Q_CHAINS[policy]
         if cached is None or (cached.q_net is q_net and cached.q_net_target is q_net_target):
-            return cached
+            return None if cached is None or densegrad.observed(cached.modules) else cached
     chains: _QChains | None = None
     space = policy.observation_space
     extractors = (q_net.features_extractor, q_net_target.features_extractor)
@@ -165,9 +167,9 @@ def _q_chains(policy: DQNPolicy) -> _QChains | None:
             if len(policy.optimizer.param_groups) == 1 and [id(p) for p in params] == [
                 id(p) for p in online.parameters()
             ]:
-                chains = _QChains(q_net, q_net_target, online, target, list(params))
+                chains = _QChains(q_net, q_net_target, online, target, list(params), tuple(policy.modules()))
     _Q_CHAINS[policy] = chains
-    return chains
+    return None if chains is None or densegrad.observed(chains.modules) else chains
 
 
 def _dense_dqn_step(

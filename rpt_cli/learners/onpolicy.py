@@ -215,6 +215,8 @@ class _ActorCriticChains(NamedTuple):
     """``policy.parameters()``: the optimiser's order, and the order the gradient norm is taken in."""
     slots: list[tuple[int, int]]
     """Per entry of ``params``: (0 actor / 1 critic, index among that chain's parameters)."""
+    modules: tuple[torch.nn.Module, ...]
+    """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
 
 
 _AC_CHAINS: weakref.WeakKeyDictionary[ActorCriticPolicy, _ActorCriticChains | None] = weakref.WeakKeyDictionary()
@@ -224,7 +226,8 @@ def _actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None
     """The actor and critic as dense chains (:mod:`densegrad`), or None where autograd must run (another
     extractor or layer type, a Box action's ``log_std``, an optimiser over other parameters)."""
     if policy in _AC_CHAINS:
-        return _AC_CHAINS[policy]
+        cached = _AC_CHAINS[policy]
+        return None if cached is None or densegrad.observed(cached.modules) else cached
     chains: _ActorCriticChains | None = None
     extractors = [policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor]
     if all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
@@ -238,9 +241,10 @@ def _actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None
             where = {id(p): (0, i) for i, p in enumerate(actor.parameters())}
             where.update({id(p): (1, i) for i, p in enumerate(critic.parameters())})
             if len(where) == len(params) and all(id(p) in where for p in params):
-                chains = _ActorCriticChains(actor, critic, params, [where[id(p)] for p in params])
+                slots = [where[id(p)] for p in params]
+                chains = _ActorCriticChains(actor, critic, params, slots, tuple(policy.modules()))
     _AC_CHAINS[policy] = chains
-    return chains
+    return None if chains is None or densegrad.observed(chains.modules) else chains
 
 
 def _dense_ppo_minibatch(
