@@ -21,8 +21,9 @@ caller keeps autograd; so do modules someone has put a hook on (:func:`observed`
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple
+import weakref
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple, Protocol, TypeVar, cast
 
 import numpy as np
 import torch
@@ -89,6 +90,30 @@ def observed(modules: Sequence[torch.nn.Module]) -> bool:
     ):
         return True
     return any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks for m in modules)
+
+
+ChainsT = TypeVar("ChainsT", bound="WatchedChains")
+
+
+class WatchedChains(Protocol):
+    """What a learner keeps of its policy's chains: at least every module of the policy, watched for hooks."""
+
+    @property
+    def modules(self) -> tuple[torch.nn.Module, ...]: ...
+
+
+_CHAINS: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
+
+
+def cached_chains(
+    policy: torch.nn.Module, build: Callable[[], ChainsT | None], fresh: Callable[[ChainsT], bool] | None = None
+) -> ChainsT | None:
+    """A policy's chains, made by ``build`` once per policy (again where ``fresh`` says the cached ones no longer
+    describe it; a policy found unfit stays so); None while a hook watches any of its modules (:func:`observed`)."""
+    chains = _CHAINS.get(policy, _CHAINS)
+    if chains is _CHAINS or (chains is not None and fresh is not None and not fresh(chains)):
+        chains = _CHAINS[policy] = build()
+    return None if chains is None or observed(chains.modules) else cast(ChainsT, chains)
 
 
 def flat_features(extractor: torch.nn.Module, observation_space: object) -> bool:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
-import weakref
 from collections.abc import Iterator
 from typing import Any, ClassVar, NamedTuple, cast
 
@@ -146,30 +145,27 @@ class _QChains(NamedTuple):
     """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
 
 
-_Q_CHAINS: weakref.WeakKeyDictionary[DQNPolicy, _QChains | None] = weakref.WeakKeyDictionary()
-
-
 def _q_chains(policy: DQNPolicy) -> _QChains | None:
     """The online and target Q-networks as dense chains (:mod:`densegrad`), or None where autograd must run:
     another network shape, a features extractor that is not the identity, an optimiser over other parameters."""
     q_net, q_net_target = policy.q_net, policy.q_net_target
-    if policy in _Q_CHAINS:
-        cached = _Q_CHAINS[policy]
-        if cached is None or (cached.q_net is q_net and cached.q_net_target is q_net_target):
-            return None if cached is None or densegrad.observed(cached.modules) else cached
-    chains: _QChains | None = None
-    space = policy.observation_space
+    return densegrad.cached_chains(
+        policy, lambda: _build_q_chains(policy), lambda c: c.q_net is q_net and c.q_net_target is q_net_target
+    )
+
+
+def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
+    q_net, q_net_target = policy.q_net, policy.q_net_target
     extractors = (q_net.features_extractor, q_net_target.features_extractor)
-    if all(densegrad.flat_features(e, space) for e in extractors):
-        online, target = densegrad.dense_chain(q_net.q_net), densegrad.dense_chain(q_net_target.q_net)
-        if online is not None and target is not None:
-            params = policy.optimizer.param_groups[0]["params"]
-            if len(policy.optimizer.param_groups) == 1 and [id(p) for p in params] == [
-                id(p) for p in online.parameters()
-            ]:
-                chains = _QChains(q_net, q_net_target, online, target, list(params), tuple(policy.modules()))
-    _Q_CHAINS[policy] = chains
-    return None if chains is None or densegrad.observed(chains.modules) else chains
+    if not all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
+        return None
+    online, target = densegrad.dense_chain(q_net.q_net), densegrad.dense_chain(q_net_target.q_net)
+    groups = policy.optimizer.param_groups
+    if online is None or target is None or len(groups) != 1:
+        return None
+    if [id(p) for p in groups[0]["params"]] != [id(p) for p in online.parameters()]:
+        return None
+    return _QChains(q_net, q_net_target, online, target, list(groups[0]["params"]), tuple(policy.modules()))
 
 
 def _dense_dqn_step(

@@ -22,7 +22,6 @@ the whole rollout (:func:`standardize_over_rollout`) before it is cut into minib
 
 from __future__ import annotations
 
-import weakref
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -219,32 +218,31 @@ class _ActorCriticChains(NamedTuple):
     """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
 
 
-_AC_CHAINS: weakref.WeakKeyDictionary[ActorCriticPolicy, _ActorCriticChains | None] = weakref.WeakKeyDictionary()
-
-
 def _actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None:
     """The actor and critic as dense chains (:mod:`densegrad`), or None where autograd must run (another
     extractor or layer type, a Box action's ``log_std``, an optimiser over other parameters)."""
-    if policy in _AC_CHAINS:
-        cached = _AC_CHAINS[policy]
-        return None if cached is None or densegrad.observed(cached.modules) else cached
-    chains: _ActorCriticChains | None = None
+    return densegrad.cached_chains(policy, lambda: _build_actor_critic_chains(policy))
+
+
+def _build_actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None:
     extractors = [policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor]
-    if all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
-        mlp = policy.mlp_extractor
-        actor = densegrad.dense_chain(mlp.policy_net, policy.action_net)
-        critic = densegrad.dense_chain(mlp.value_net, policy.value_net)
-        params: list[torch.Tensor] = list(policy.parameters())
-        groups = policy.optimizer.param_groups
-        same = len(groups) == 1 and [id(p) for p in groups[0]["params"]] == [id(p) for p in params]
-        if actor is not None and critic is not None and same:
-            where = {id(p): (0, i) for i, p in enumerate(actor.parameters())}
-            where.update({id(p): (1, i) for i, p in enumerate(critic.parameters())})
-            if len(where) == len(params) and all(id(p) in where for p in params):
-                slots = [where[id(p)] for p in params]
-                chains = _ActorCriticChains(actor, critic, params, slots, tuple(policy.modules()))
-    _AC_CHAINS[policy] = chains
-    return None if chains is None or densegrad.observed(chains.modules) else chains
+    if not all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
+        return None
+    mlp = policy.mlp_extractor
+    actor = densegrad.dense_chain(mlp.policy_net, policy.action_net)
+    critic = densegrad.dense_chain(mlp.value_net, policy.value_net)
+    params: list[torch.Tensor] = list(policy.parameters())
+    groups = policy.optimizer.param_groups
+    if actor is None or critic is None or len(groups) != 1:
+        return None
+    if [id(p) for p in groups[0]["params"]] != [id(p) for p in params]:
+        return None
+    where = {id(p): (0, i) for i, p in enumerate(actor.parameters())}
+    where.update({id(p): (1, i) for i, p in enumerate(critic.parameters())})
+    if len(where) != len(params) or not all(id(p) in where for p in params):
+        return None
+    slots = [where[id(p)] for p in params]
+    return _ActorCriticChains(actor, critic, params, slots, tuple(policy.modules()))
 
 
 def _dense_ppo_minibatch(
