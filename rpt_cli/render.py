@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pettingzoo.utils.env import AECEnv, ParallelEnv
 
 from envs.hemac.config import ScenarioError, get_preset
 from envs.hemac.parallel import parallel_env
@@ -141,10 +142,12 @@ def _frame_of(loop: Any) -> np.ndarray | None:
     if isinstance(env, HeMACVecEnv):
         return render_frame(env.config, env.core.snapshot(0))
     copy = env.envs[0]
-    try:
-        frame = copy.render()
-    except NotImplementedError:  # PettingZoo's ParallelEnv.render, for an env that defines none
+    # PettingZoo's base classes define render() as raising NotImplementedError: an env (under any wrappers, which
+    # all pass render on) that keeps theirs has no frames. Asked of the class, not by catching the error, so a
+    # NotImplementedError from inside an env's own render() is not mistaken for "no frames".
+    if type(getattr(copy, "unwrapped", copy)).render in (ParallelEnv.render, AECEnv.render):
         return None
+    frame = copy.render()
     return None if frame is None else np.asarray(frame)
 
 

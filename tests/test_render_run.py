@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 from conftest import rpt_in_process
 from PIL import Image
@@ -114,3 +115,39 @@ def test_last_update_rows_read_backwards_equal_a_full_read(runs: Path) -> None:
     for chunk in (64, 1000, 1 << 16):  # tiny chunks: many reads, lines cut at every boundary
         assert _last_update_rows(path, set(want), chunk=chunk) == want
     assert _last_update_rows(path, {"no_such_learner"}, chunk=64).keys() == want.keys()
+
+
+def test_frames_come_from_a_defined_render_only() -> None:
+    """No frames where the env keeps PettingZoo's unimplemented render (also under a wrapper); an error raised
+    inside an env's own render() is the env's error, not a missing-frames one."""
+    from types import SimpleNamespace as NS
+
+    from pettingzoo.utils.env import ParallelEnv
+
+    from rpt_cli.render import _frame_of
+
+    class Plain(ParallelEnv):  # type: ignore[misc]
+        pass
+
+    class Broken(ParallelEnv):  # type: ignore[misc]
+        def render(self) -> None:
+            raise NotImplementedError("a mode this env does not draw")
+
+    class Drawn(ParallelEnv):  # type: ignore[misc]
+        def render(self) -> np.ndarray:
+            return np.zeros((2, 3, 3), np.uint8)
+
+    class Wrapper:
+        def __init__(self, env: object) -> None:
+            self.unwrapped = env
+
+        def render(self) -> object:
+            return self.unwrapped.render()  # type: ignore[attr-defined]
+
+    def loop(env: object) -> NS:
+        return NS(env=NS(envs=[env]))
+
+    assert _frame_of(loop(Plain())) is None and _frame_of(loop(Wrapper(Plain()))) is None
+    assert _frame_of(loop(Wrapper(Drawn()))).shape == (2, 3, 3)
+    with pytest.raises(NotImplementedError, match="a mode this env does not draw"):
+        _frame_of(loop(Broken()))
