@@ -21,7 +21,7 @@ from rpt_cli.learners import (
     make_learner,
     td_targets,
 )
-from rpt_cli.learners.offpolicy import sample_batches
+from rpt_cli.learners.offpolicy import due_counts, sample_batches, update_segments
 
 
 def _linear(weight: list[list[float]], bias: list[float]) -> torch.nn.Linear:
@@ -261,3 +261,19 @@ def test_dqn_family_refuses_box_actions() -> None:
     box = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
     with pytest.raises(RptError, match=r"Discrete action space; slot 'drone_0' has Box"):
         make_learner("ddqn", box, box, seed=0, slot="drone_0")
+
+
+def test_due_counts_and_update_segments_by_hand() -> None:
+    # Multiples of the interval in (low, now].
+    assert due_counts(0, 10, 4) == [4, 8]
+    assert due_counts(4, 8, 4) == [8]
+    assert due_counts(5, 7, 4) == []
+    assert due_counts(3, 3, 1) == []
+    # Rounds every 4 own steps (2 gradient steps each), blends every 6, over (0, 12]: counts 4 (round),
+    # 6 (blend), 8 (round), 12 (blend, then round). The blend of a count comes before its round.
+    blends, rounds = due_counts(0, 12, 6), due_counts(0, 12, 4)
+    assert update_segments(blends, rounds, 2) == [(False, 2), (True, 2), (True, 2)]
+    # Two blends with no round between leave an empty run; no rounds at all leave only blends.
+    assert update_segments([2, 3], [4], 1) == [(False, 0), (True, 0), (True, 1)]
+    assert update_segments([5], [], 3) == [(False, 0), (True, 0)]
+    assert update_segments([], [1, 2, 3], 1) == [(False, 3)]

@@ -13,7 +13,6 @@ way, so the sampled value is ``terminated`` either way.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 from collections.abc import Iterator
@@ -268,6 +267,26 @@ def probe_means(probes: list[StepProbe], update_of: list[int], n_updates: int) -
     return np.stack([q, target, norm], axis=1)
 
 
+def due_counts(low: int, now: int, interval: int) -> list[int]:
+    """The multiples of ``interval`` in ``(low, now]``: the own-step counts at which something falls due."""
+    return list(range((low // interval + 1) * interval, now + 1, interval))
+
+
+def update_segments(blends: list[int], rounds: list[int], gradient_steps: int) -> list[tuple[bool, int]]:
+    """An update's runs of gradient steps that share one target net, as ``(blend first?, steps)``: at each due
+    count in order, the target blend (if due) comes before that count's round of ``gradient_steps`` steps (if
+    due). The first run has no blend before it; a run may have no steps (two blends with no round between)."""
+    segments = [(False, 0)]
+    blend_at, round_at = set(blends), set(rounds)
+    for count in sorted(blend_at | round_at):
+        if count in blend_at:
+            segments.append((True, 0))
+        if count in round_at:
+            blend, steps = segments[-1]
+            segments[-1] = (blend, steps + gradient_steps)
+    return segments
+
+
 def sample_block(
     buffer: ReplayBuffer, n_batches: int, batch_size: int, random_state: np.random.RandomState | None = None
 ) -> ReplayBufferSamples | None:
@@ -513,61 +532,25 @@ class OffPolicyLearner(Learner):
         if now <= low:
             return None
         # Own-step counts in (low, now] at which a target blend / an update round is due.
-        blends = set(
-            range(
-                (low // cfg.target_update_interval + 1) * cfg.target_update_interval,
-                now + 1,
-                cfg.target_update_interval,
-            )
-        )
-        rounds = set(range((low // cfg.update_interval + 1) * cfg.update_interval, now + 1, cfg.update_interval))
+        blends = due_counts(low, now, cfg.target_update_interval)
+        rounds = due_counts(low, now, cfg.update_interval)
         if not blends and not rounds:
             return None
-        losses: list[float] = []
         probes: list[StepProbe] | None = [] if self._diagnostics else None
-        n_rounds = 0
-        # The dense step (no autograd, no modules called) draws nothing from torch's generator, and its
-        # layers (Linear, ReLU, Tanh) compute the same in either training mode: neither needs switching.
-        dense = _q_chains(self._policy) is not None
-        if not dense:
-            self._policy.set_training_mode(True)
-        last_step = len(rounds) * cfg.gradient_steps
+        chains = _q_chains(self._policy)
+        n_steps_due = len(rounds) * cfg.gradient_steps
         # The dense update draws its replay rows from the learner's own numpy state, without swapping it into
-        # numpy's global generator; SB3's sampler (the other path) draws from the global one -> the swap.
-        block = sample_block(self._buffer, last_step, cfg.batch_size, self._rng.own_numpy()) if dense else None
-        with self._rng.active(torch_rng=not dense, numpy_rng=True) if block is None else contextlib.nullcontext():
-            if block is not None:
-                # Blend before the round of the same count, then that round's steps (as the loop below).
-                schedule = [
-                    event
-                    for count in sorted(blends | rounds)
-                    for event in (["blend"] if count in blends else [])
-                    + (["step"] * cfg.gradient_steps) * (count in rounds)
-                ]
-                n_rounds = len(rounds)
-                losses = self._dense_update(block, schedule, probes)
-            batches = sample_batches(self._buffer, last_step, cfg.batch_size) if block is None else iter(())
-            for count in sorted(blends | rounds) if block is None else ():
-                if count in blends:
-                    self._blend_target()
-                if count in rounds:
-                    n_rounds += 1
-                    for _ in range(cfg.gradient_steps):
-                        losses.append(
-                            dqn_gradient_step(
-                                self._policy,
-                                next(batches),
-                                gamma=cfg.gamma,
-                                double=cfg.double,
-                                loss=cfg.loss,
-                                max_grad_norm=cfg.max_grad_norm,
-                                diagnostics=probes,
-                                # Unclipped, the norm costs a pass over the gradients: the update's last step's.
-                                measure_norm=len(losses) + 1 == last_step,
-                            )
-                        )
-        if not dense:
-            self._policy.set_training_mode(False)
+        # numpy's global generator (SB3's sampler, on the stepwise path, draws from the global one).
+        block = (
+            sample_block(self._buffer, n_steps_due, cfg.batch_size, self._rng.own_numpy())
+            if chains is not None
+            else None
+        )
+        if chains is not None and block is not None:
+            losses = self._dense_update(chains, block, update_segments(blends, rounds, cfg.gradient_steps), probes)
+        else:
+            losses = self._stepwise_update(blends, rounds, dense_steps=chains is not None, probes=probes)
+        n_rounds = len(rounds)
         n_steps = len(losses)
         self._n_gradient_steps += n_steps
         self._n_updates += n_rounds
@@ -651,32 +634,67 @@ class OffPolicyLearner(Learner):
         # SB3-compatible: one action_space.sample() per row, as SB3's warm-up and ε-branch do.
         return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
 
-    def _dense_update(
-        self, block: ReplayBufferSamples, schedule: list[str], probes: list[StepProbe] | None
+    def _stepwise_update(
+        self, blends: list[int], rounds: list[int], *, dense_steps: bool, probes: list[StepProbe] | None
     ) -> list[float]:
-        """The update's gradient steps and blends (``schedule``) on the minibatches of ``block`` (batch ``i`` is
-        rows ``i * batch_size ...``), by :mod:`densegrad`: the same values as one :func:`dqn_gradient_step` per
-        minibatch, with what does not change between steps computed once.
+        """The update one :func:`dqn_gradient_step` at a time on SB3's replay sampling (``sample_batches``), for
+        layouts :func:`sample_block` leaves to SB3 or networks without dense chains (``dense_steps`` False: then
+        SB3's modules and autograd run, in training mode, with this learner's torch generator swapped in)."""
+        cfg = self._config
+        last_step = len(rounds) * cfg.gradient_steps
+        blend_at, round_at = set(blends), set(rounds)
+        losses: list[float] = []
+        if not dense_steps:
+            self._policy.set_training_mode(True)
+        with self._rng.active(torch_rng=not dense_steps, numpy_rng=True):
+            batches = sample_batches(self._buffer, last_step, cfg.batch_size)
+            for count in sorted(blend_at | round_at):
+                if count in blend_at:
+                    self._blend_target()
+                if count not in round_at:
+                    continue
+                for _ in range(cfg.gradient_steps):
+                    losses.append(
+                        dqn_gradient_step(
+                            self._policy,
+                            next(batches),
+                            gamma=cfg.gamma,
+                            double=cfg.double,
+                            loss=cfg.loss,
+                            max_grad_norm=cfg.max_grad_norm,
+                            diagnostics=probes,
+                            # Unclipped, the norm costs a pass over the gradients: the update's last step's.
+                            measure_norm=len(losses) + 1 == last_step,
+                        )
+                    )
+        if not dense_steps:
+            self._policy.set_training_mode(False)
+        return losses
+
+    def _dense_update(
+        self,
+        chains: _QChains,
+        block: ReplayBufferSamples,
+        segments: list[tuple[bool, int]],
+        probes: list[StepProbe] | None,
+    ) -> list[float]:
+        """The update's target blends and gradient steps (``segments``, see :func:`update_segments`) on the
+        minibatches of ``block`` (batch ``i`` is rows ``i * batch_size ...``), by :mod:`densegrad`: the same values
+        as one :func:`dqn_gradient_step` per minibatch, with what does not change between steps computed once.
 
         The TD coefficient ``(1 - done) * γ`` is one elementwise op over the block, and the target net's forward
-        pass one matrix product per layer over all minibatches up to the next blend. That relies on a row of a
-        matrix product coming out the same whatever rows stand beside it, which MKL's kernels give on the CPUs
-        we run; ``tests/test_densegrad.py`` holds such updates bit-equal to autograd's steps, one by one.
+        pass one matrix product per layer over all minibatches of a segment. That relies on a row of a matrix
+        product coming out the same whatever rows stand beside it, which MKL's kernels give on the CPUs we run;
+        ``tests/test_densegrad.py`` holds such updates bit-equal to autograd's steps, one by one.
+
+        Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
+        torch's generator, so neither is switched.
         """
         cfg = self._config
         policy = self._policy
-        chains = _q_chains(policy)
-        assert chains is not None
         size = cfg.batch_size
-        # (blend first?, steps) per run of steps that share one target net.
-        segments: list[list[Any]] = [[False, 0]]
-        for event in schedule:
-            if event == "blend":
-                segments.append([True, 0])
-            else:
-                segments[-1][1] += 1
         coef = (1 - block.dones) * cfg.gamma
-        total = schedule.count("step")
+        total = sum(steps for _, steps in segments)
         values: list[torch.Tensor] = []
         k = 0
         with torch.no_grad():

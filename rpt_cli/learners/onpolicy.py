@@ -262,34 +262,18 @@ def _dense_ppo_minibatch(
     min_real = torch.finfo(torch.float32).min
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
-    lse = raw.logsumexp(dim=-1, keepdim=True)
-    logits = raw - lse
-    index = actions.unsqueeze(-1)
-    log_prob = logits.gather(-1, index).squeeze(-1)
-    clamped = torch.clamp(logits, min=min_real)
-    probs = torch.softmax(logits, dim=-1)
-    entropy = -(clamped * probs).sum(-1)
-    values = value_out.flatten()
-    if cfg.normalize_advantage and len(advantages) > 1:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    log_ratio = log_prob - old_log_prob
-    ratio = torch.exp(log_ratio)
-    unclipped = advantages * ratio
-    clipped_ratio = torch.clamp(ratio, 1 - clip, 1 + clip)
-    clipped = advantages * clipped_ratio
-    policy_loss = -torch.min(unclipped, clipped).mean()
-    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.MEAN)  # type: ignore[arg-type]
-    entropy_loss = -torch.mean(entropy)
+    t = _ppo_terms(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
+    logits, probs, ratio, advantages = t.logits, t.probs, t.ratio, t.advantages
 
     # Backward, from d loss = 1 (loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss).
     one = densegrad.constant(1.0, raw)
     n = ratio.shape[0]
     # policy_loss = -mean(min(unclipped, clipped)): neg, then mean's expand / n.
     grad_min = (-one).expand(n) / n
-    ties = unclipped == clipped
+    ties = t.unclipped == t.clipped
     half = torch.where(ties, grad_min / 2, grad_min)
-    grad_unclipped = half.masked_fill(unclipped > clipped, 0)
-    grad_clipped = half.masked_fill(unclipped < clipped, 0)
+    grad_unclipped = half.masked_fill(t.unclipped > t.clipped, 0)
+    grad_clipped = half.masked_fill(t.unclipped < t.clipped, 0)
     inside = (ratio >= 1 - clip).logical_and_(ratio <= 1 + clip)
     grad_ratio = grad_unclipped * advantages + torch.where(
         inside, grad_clipped * advantages, densegrad.constant(0.0, raw)
@@ -299,16 +283,16 @@ def _dense_ppo_minibatch(
     grad_entropy = (-(one * cfg.ent_coef)).expand(n) / n
     grad_prod = (-grad_entropy).unsqueeze(-1).expand(logits.shape)
     grad_clamped = grad_prod * probs
-    grad_probs = grad_prod * clamped
+    grad_probs = grad_prod * t.clamped
     grad_logits = _accumulate(
-        logits.new_zeros(logits.shape).scatter_add_(-1, index, grad_log_prob.unsqueeze(-1)),
+        logits.new_zeros(logits.shape).scatter_add_(-1, t.action_index, grad_log_prob.unsqueeze(-1)),
         torch.where(logits >= min_real, grad_clamped, densegrad.constant(0.0, raw)),
         torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32),
     )
     # logits = raw - lse, lse = logsumexp(raw): raw gets the direct gradient and lse's, times exp(raw - lse).
     grad_lse = (-grad_logits).sum(dim=-1, keepdim=True)
-    grad_raw = grad_logits + grad_lse * (raw - lse).exp()
-    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, values, returns, densegrad.MEAN)
+    grad_raw = grad_logits + grad_lse * (raw - t.lse).exp()
+    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, t.values, returns, densegrad.MEAN)
     actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
     critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
     per_chain = (actor_grads, critic_grads)
@@ -316,9 +300,73 @@ def _dense_ppo_minibatch(
     grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
     densegrad.set_grads(chains.params, grads)
     optimizer_step(policy.optimizer)
-    approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
-    clip_fraction = torch.mean((torch.abs(ratio - 1) > clip).float())
-    return [policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction], grad_norm
+    return t.metrics(clip), grad_norm
+
+
+class _PPOTerms(NamedTuple):
+    """The forward terms of PPO's clipped loss for one minibatch (:func:`_ppo_terms`)."""
+
+    lse: torch.Tensor
+    logits: torch.Tensor
+    action_index: torch.Tensor
+    log_prob: torch.Tensor
+    clamped: torch.Tensor
+    probs: torch.Tensor
+    values: torch.Tensor
+    advantages: torch.Tensor
+    log_ratio: torch.Tensor
+    ratio: torch.Tensor
+    unclipped: torch.Tensor
+    clipped: torch.Tensor
+    policy_loss: torch.Tensor
+    value_loss: torch.Tensor
+    entropy_loss: torch.Tensor
+
+    def metrics(self, clip: float) -> list[torch.Tensor]:
+        """The five per-minibatch figures ``PPO.train()`` logs: the three losses, approximate KL, clip fraction."""
+        with torch.no_grad():
+            log_ratio = self.log_ratio
+            approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
+            clip_fraction = torch.mean((torch.abs(self.ratio - 1) > clip).float())
+            return [self.policy_loss, self.value_loss, self.entropy_loss, approx_kl, clip_fraction]
+
+
+def _ppo_terms(
+    raw: torch.Tensor,
+    value_out: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    cfg: PPOConfig,
+) -> _PPOTerms:
+    """PPO's loss terms from the actor's raw logits and the critic's output, with SB3's arithmetic op for op
+    (``Categorical`` via ``logits - logsumexp``, its entropy over logits clamped at the float32 minimum,
+    advantages normalised per minibatch). Under autograd the ops record the graph ``loss.backward()`` runs; the
+    dense minibatch differentiates the same ops by hand."""
+    clip = cfg.clip_range
+    lse = raw.logsumexp(dim=-1, keepdim=True)
+    logits = raw - lse
+    index = actions.unsqueeze(-1)
+    log_prob = logits.gather(-1, index).squeeze(-1)
+    clamped = torch.clamp(logits, min=torch.finfo(torch.float32).min)
+    probs = torch.softmax(logits, dim=-1)
+    entropy = -(clamped * probs).sum(-1)
+    values = value_out.flatten()
+    if cfg.normalize_advantage and len(advantages) > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    log_ratio = log_prob - old_log_prob
+    ratio = torch.exp(log_ratio)
+    unclipped = advantages * ratio
+    clipped = advantages * torch.clamp(ratio, 1 - clip, 1 + clip)
+    policy_loss = -torch.min(unclipped, clipped).mean()
+    # F.mse_loss's kernel, without its Python checks (same shapes here).
+    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.MEAN)  # type: ignore[arg-type]
+    entropy_loss = -torch.mean(entropy)
+    return _PPOTerms(
+        lse, logits, index, log_prob, clamped, probs, values, advantages, log_ratio, ratio, unclipped, clipped,
+        policy_loss, value_loss, entropy_loss,
+    )  # fmt: skip
 
 
 def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.Tensor) -> torch.Tensor:
@@ -706,7 +754,6 @@ class OnPolicyLearner(Learner):
         old_log_prob = torch.as_tensor(batch.log_probs.reshape(n), device=dev)
         advantages_all = torch.as_tensor(gae.advantages.reshape(n), device=dev)
         returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
-        min_real = torch.finfo(torch.float32).min
         clip = cfg.clip_range
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
@@ -729,30 +776,18 @@ class OnPolicyLearner(Learner):
                 pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
                 latent_pi = policy.mlp_extractor.forward_actor(pi_features)
                 latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-                raw_logits = policy.action_net(latent_pi)
-                logits = raw_logits - raw_logits.logsumexp(dim=-1, keepdim=True)
-                act = actions[idx]
-                log_prob = logits.gather(-1, act.unsqueeze(-1)).squeeze(-1)
-                entropy = -(torch.clamp(logits, min=min_real) * torch.softmax(logits, dim=-1)).sum(-1)
-                values = policy.value_net(latent_vf).flatten()
-                advantages = advantages_all[idx]
-                if cfg.normalize_advantage and len(advantages) > 1:
-                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-                ratio = torch.exp(log_prob - old_log_prob[idx])
-                policy_loss = -torch.min(advantages * ratio, advantages * torch.clamp(ratio, 1 - clip, 1 + clip)).mean()
-                value_loss = torch.nn.functional.mse_loss(returns_all[idx], values)
-                entropy_loss = -torch.mean(entropy)
-                loss = policy_loss + cfg.ent_coef * entropy_loss + cfg.vf_coef * value_loss
+                t = _ppo_terms(
+                    policy.action_net(latent_pi), policy.value_net(latent_vf), actions[idx], old_log_prob[idx],
+                    advantages_all[idx], returns_all[idx], cfg,
+                )  # fmt: skip
+                loss = t.policy_loss + cfg.ent_coef * t.entropy_loss + cfg.vf_coef * t.value_loss
                 clear_grads(policy.optimizer)
                 loss.backward()
                 # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
                 grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
                 optimizer_step(policy.optimizer)
                 with torch.no_grad():
-                    log_ratio = log_prob - old_log_prob[idx]
-                    approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
-                    clip_fraction = torch.mean((torch.abs(ratio - 1) > clip).float())
-                    metrics = [policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction]
+                    metrics = t.metrics(clip)
                     sums += torch.stack([*metrics, grad_norm] if diagnostics else metrics).detach()
                 steps += 1
         # Private SB3 field (see SB3_PRIVATE_FIELDS): PPO.train() counts epochs here.
