@@ -40,13 +40,16 @@ CODE_PATHS = ("rpt_cli", "envs", "experiments")
 REPORT_MODULES = ("rpt_cli/report.py", "rpt_cli/stats.py", "rpt_cli/plots.py")
 #: This module only records and checks revisions; changing it changes no number, so it is in neither group.
 SELF = "rpt_cli/provenance.py"
+#: Modules that make no number at all, so in neither group either: ``render.py`` draws episode frames for ``rpt
+#: render``, and nothing that trains, evaluates or reports imports it (``tests/test_check_results.py`` holds that).
+NO_NUMBERS = (SELF, "rpt_cli/render.py")
 #: What training and evaluation produce depends on (git pathspecs): the environment, rpt_cli except the
 #: report-only modules and this one, and the study's config. A change here since a folder's runs means the runs
 #: must be made again (``make reproduce``).
 RUN_PATHS = (
     "envs/",
     "rpt_cli/",
-    *(f":(exclude){p}" for p in (*REPORT_MODULES, SELF)),
+    *(f":(exclude){p}" for p in (*REPORT_MODULES, *NO_NUMBERS)),
     "experiments/paper.toml",
 )
 #: What a report depends on beyond its runs (git pathspecs). A change here since a folder's report means the
@@ -54,7 +57,7 @@ RUN_PATHS = (
 REPORT_PATHS = REPORT_MODULES
 #: The code a report runs (RUN_PATHS and REPORT_PATHS in one; two lists can't be joined, as git drops a path that
 #: any ``:(exclude)`` matches). ``report_dirty`` looks at these, never at the results folder the report writes.
-REPORT_CODE_PATHS = ("envs/", "rpt_cli/", f":(exclude){SELF}", "experiments/paper.toml")
+REPORT_CODE_PATHS = ("envs/", "rpt_cli/", *(f":(exclude){p}" for p in NO_NUMBERS), "experiments/paper.toml")
 
 PROVENANCE = "provenance.json"
 #: ``experiments/results/<name>`` as cited in a README (backticks, links or plain text).
@@ -151,26 +154,50 @@ def _records(runs: Sequence[dict[str, Any]], evaluations: Sequence[dict[str, Any
     return out
 
 
+def same_run_code(root: Path, revisions: Sequence[str]) -> str | None:
+    """The newest of ``revisions`` if the code that makes runs (``RUN_PATHS``) is the same at every one of them and
+    it descends from all the others; else None (also where git or a revision is missing)."""
+    if len(revisions) == 1:
+        return revisions[0]
+    if not revisions or not all(_known(root, rev) for rev in revisions):
+        return None
+    newest = [rev for rev in revisions if all(_descends(root, rev, other) for other in revisions)]
+    if not newest:
+        return None
+    for other in revisions:
+        if _git(root, "diff", "--quiet", other, newest[0], "--", *RUN_PATHS).returncode != 0:
+            return None
+    return newest[0]
+
+
+def _descends(root: Path, rev: str, ancestor: str) -> bool:
+    return _git(root, "merge-base", "--is-ancestor", ancestor, rev).returncode == 0
+
+
 def write_provenance(
     folder: Path, run_folders: Sequence[Path], *, evaluations: Sequence[Path] = (), root: Path = ROOT
 ) -> Path:
     """Write ``folder/provenance.json``: the revision the runs (and their evaluations, and the evaluation folders
     in ``evaluations``, e.g. a crossplay folder) were made at, and the revision of the report being made now.
 
-    ``runs_revision`` is the one revision they all agree on; where they differ, one is unknown or any was made
-    from uncommitted code, it is None and ``consistent`` false (every revision is still listed)."""
+    ``runs_revision`` is the one revision they all agree on. Runs made at several revisions (a study resumed after
+    a commit) agree when the code that makes runs (``RUN_PATHS``) is the same at all of them: ``runs_revision`` is
+    then the newest, which descends from the others. Where that code differs, a revision is unknown or any run
+    was made from uncommitted code, it is None and ``consistent`` false (every revision is still listed)."""
     if not run_folders:
         raise RptError("give at least one run folder")
     runs = [_run_entry(Path(r)) for r in run_folders]
     evals = [{"folder": Path(f).name, "files": _sidecars(Path(f))} for f in evaluations]
     records = _records(runs, evals)
     revisions = {rev for _, rev, _ in records}
-    consistent = len(revisions) == 1 and None not in revisions and all(dirty is False for _, _, dirty in records)
+    clean = all(isinstance(rev, str) and rev for rev in revisions) and all(d is False for _, _, d in records)
+    runs_revision = same_run_code(root, sorted(revisions)) if clean else None
     report = code_revision(root, REPORT_CODE_PATHS)
     meta: dict[str, Any] = {
         "kind": "rpt-provenance",
-        "runs_revision": next(iter(revisions)) if consistent else None,
-        "consistent": consistent,
+        "runs_revision": runs_revision,
+        "runs_revisions": sorted(rev for rev in revisions if isinstance(rev, str) and rev),
+        "consistent": runs_revision is not None,
         "runs": runs,
         "evaluations": evals,
         "report_revision": report["git_revision"],
@@ -301,13 +328,15 @@ def check_folder(root: Path, rel: str, dated: Sequence[str] = (), report_dated: 
             f"{rel}: made from uncommitted code (git_dirty) or dirtiness unknown: {', '.join(dirty)}; "
             f"{RUNS_FIX} from a clean checkout"
         )
-    if len(revisions) > 1:
+    unknown = [rev for rev in revisions if not _known(root, rev)]
+    shared = same_run_code(root, revisions) if len(revisions) > 1 and not unknown else None
+    if len(revisions) > 1 and shared is None and not unknown:
         by_rev = {rev: [what for what, r, _ in records if r == rev] for rev in revisions}
         listed = "; ".join(f"{rev[:12]}: {', '.join(whats)}" for rev, whats in by_rev.items())
-        problems.append(f"{rel}: runs made at different revisions ({listed}); {RUNS_FIX}")
+        problems.append(f"{rel}: runs made at different revisions of the run code ({listed}); {RUNS_FIX}")
     if meta.get("consistent") is not True and not (missing or dirty or len(revisions) > 1):
         problems.append(f"{rel}: {PROVENANCE} marks its runs inconsistent; {RUNS_FIX}")
-    made = [meta["runs_revision"]] if meta.get("runs_revision") else revisions
+    made = [meta["runs_revision"]] if meta.get("runs_revision") else [shared] if shared else revisions
     if dated:
         for rev in made:
             if not isinstance(rev, str) or not any(rev.startswith(d) for d in dated):

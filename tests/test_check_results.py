@@ -5,6 +5,7 @@ report), and passes while only other files changed. Each test builds a throwaway
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -129,13 +130,54 @@ def test_dirty_run_fails(repo: Path) -> None:
     assert len(problems) == 1 and "dirty_seed0" in problems[0] and "uncommitted" in problems[0]
 
 
-def test_runs_at_two_revisions_fail(repo: Path) -> None:
+@pytest.mark.parametrize("between", ["README.md", "rpt_cli/render.py"])
+def test_runs_at_two_revisions_of_the_same_run_code_pass(repo: Path, between: str) -> None:
+    """A study resumed after a commit that changed no run code (docs; the frame-drawing module): one study,
+    dated by its newest revision."""
     old = git(repo, "rev-parse", "HEAD~1")
-    new = commit(repo, {"README.md": f"`{FOLDER}`\n"}, "reword")
+    text = f"Reworded, still citing `{FOLDER}`.\n" if between == "README.md" else "DRAWN = 2\n"
+    new = commit(repo, {between: text}, "no run code")
     runs = make_runs(repo, old, names=("a_seed0",)) + make_runs(repo, new, names=("b_seed0",))
     write_provenance(repo / FOLDER, runs, root=repo)
+    meta = json.loads((repo / FOLDER / "provenance.json").read_text())
+    assert meta["consistent"] is True and meta["runs_revision"] == new
+    assert meta["runs_revisions"] == sorted([old, new])
+    git(repo, "add", "-A")
+    git(repo, "commit", "-q", "-m", "results")
+    assert check_results(repo) == []
+
+
+def test_runs_at_two_revisions_of_different_run_code_fail(repo: Path) -> None:
+    old = git(repo, "rev-parse", "HEAD~1")
+    new = commit(repo, {"rpt_cli/train.py": "STEPS = 2\n"}, "change training")
+    runs = make_runs(repo, old, names=("a_seed0",)) + make_runs(repo, new, names=("b_seed0",))
+    write_provenance(repo / FOLDER, runs, root=repo)
+    meta = json.loads((repo / FOLDER / "provenance.json").read_text())
+    assert meta["consistent"] is False and meta["runs_revision"] is None
     problems = check_results(repo)
-    assert len(problems) == 1 and "different revisions" in problems[0] and "a_seed0" in problems[0]
+    assert any("different revisions of the run code" in p and "a_seed0" in p and "b_seed0" in p for p in problems)
+    assert provenance.same_run_code(repo, [old, new]) is None
+    assert provenance.same_run_code(repo, [new]) == new
+
+
+IMPORTS_RENDER = (
+    r"^\s*(from rpt_cli\.render import|from rpt_cli import render|import rpt_cli\.render|from \.render import"
+    r"|from \. import render)"
+)
+
+
+def test_only_the_cli_imports_the_frame_drawing_module() -> None:
+    """``rpt_cli/render.py`` is left out of the run code (``NO_NUMBERS``) because nothing that trains, evaluates
+    or reports imports it; this fails the day something does."""
+    root = Path(provenance.ROOT)
+    importers = sorted(
+        str(path.relative_to(root))
+        for folder in ("rpt_cli", "envs")
+        for path in (root / folder).rglob("*.py")
+        if re.search(IMPORTS_RENDER, path.read_text(), re.MULTILINE)
+    )
+    assert importers == ["rpt_cli/cli.py"]
+    assert ":(exclude)rpt_cli/render.py" in provenance.RUN_PATHS
 
 
 def test_report_made_from_uncommitted_report_code_fails(repo: Path) -> None:
