@@ -338,13 +338,21 @@ def crossplay(
     deterministic: ModeOpt = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
+    part: Annotated[
+        str | None,
+        typer.Option(
+            help="Play part I/N only (host teams I, I+N, ...) into OUT/parts; a run without --part then uses the "
+            "parts made the same way and plays the rest."
+        ),
+    ] = None,
 ) -> None:
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
-    from rpt_cli.crossplay import run_crossplay
+    from rpt_cli.crossplay import parse_part, run_crossplay
 
+    which = parse_part(part) if part is not None else None
     st = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
     result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
-                           force=force, num_envs=st.num_envs, command=_command_line())  # fmt: skip
+                           force=force, num_envs=st.num_envs, command=_command_line(), part=which)  # fmt: skip
     typer.echo(result)
 
 

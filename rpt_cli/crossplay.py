@@ -14,6 +14,12 @@ Files written into the output folder::
     crossplay.md             the matrix and the split as Markdown, with their caveats
     crossplay.png            the matrix as a heatmap
     crossplay.json           inputs, command and versions
+
+A big matrix can be played in parts, side by side (``rpt sweep`` does, one part per worker): ``--part I/N`` plays
+the host teams ``I, I + N, ...`` (1-based) and writes only ``parts/part-I-of-N.csv`` (their episodes) and
+``parts/part-I-of-N.json`` (how they were made). A run without ``--part`` then takes every host's episodes from a
+part made with the same runs, episodes, seeds, mode, copies and code revision, plays the hosts no part covers, and
+writes the files above: the same bytes as playing the whole matrix in one go (``tests/test_evaluate.py``).
 """
 
 from __future__ import annotations
@@ -37,6 +43,9 @@ from rpt_cli.evaluate import (
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.team import Team
+
+PARTS = "parts"
+"""The subfolder of the output folder that holds the parts of a matrix played in parts."""
 
 FILES = (
     "crossplay_episodes.csv",
@@ -84,8 +93,10 @@ def run_crossplay(
     force: bool = False,
     num_envs: int = 64,
     command: str | None = None,
+    part: tuple[int, int] | None = None,
 ) -> str:
-    """Play the matrix and write its files; returns a one-paragraph summary."""
+    """Play the matrix and write its files; returns a one-paragraph summary. With ``part = (I, N)``, play only
+    part I of N (the module's docstring) and write it under ``out/parts``."""
     from rpt_cli.plots import plot_matrix
     from rpt_cli.stats import summarize
 
@@ -97,9 +108,11 @@ def run_crossplay(
     for t in teams[1:]:
         check_partner(teams[0], t)
     labels = run_labels(teams)
-    refuse_overwrite([out / f for f in FILES], force)
-    frames = []
-    for h, host in enumerate(teams):
+    made = _settings(runs, episodes=episodes, seed=seed, deterministic=deterministic, num_envs=num_envs)
+
+    def host_rows(h: int) -> pd.DataFrame:
+        """Every guest (the host itself on the diagonal) in every slot of host ``h``'s team."""
+        host, frames = teams[h], []
         for g, guest in enumerate(teams):
             if g == h:
                 sp = selfplay(host, episodes, seed, deterministic, num_envs=num_envs)
@@ -110,10 +123,27 @@ def run_crossplay(
             df.insert(0, "guest", labels[g])
             df.insert(0, "host", labels[h])
             frames.append(df)
+        return pd.concat(frames, ignore_index=True)
+
+    if part is not None:
+        index, count = part
+        stem = out / PARTS / f"part-{index}-of-{count}"
+        refuse_overwrite([stem.with_suffix(".csv"), stem.with_suffix(".json")], force)
+        hosts = list(range(index - 1, len(teams), count))
+        rows = pd.concat([host_rows(h) for h in hosts], ignore_index=True) if hosts else pd.DataFrame()
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(stem.with_suffix(".csv"), rows.to_csv(index=False))
+        meta = {**made, "part": [index, count], "hosts": [labels[h] for h in hosts], "command": command}
+        write_atomic(stem.with_suffix(".json"), json.dumps(meta, indent=2) + "\n")
+        return f"cross-play part {index}/{count}: {len(hosts)} of {len(teams)} host teams -> {stem}.csv"
+
+    refuse_overwrite([out / f for f in FILES], force)
+    played, part_files = _played_parts(out, made)
+    frames = [played[label] if label in played else host_rows(h) for h, label in enumerate(labels)]
     episodes_df = pd.concat(frames, ignore_index=True).rename(columns={"swapped_slot": "slot"})
     cells = []
-    for (host_label, guest_label, slot), part in episodes_df.groupby(["host", "guest", "slot"], sort=False):
-        s = summarize([part["team_return"].to_numpy()], n_boot=2000)
+    for (host_label, guest_label, slot), group in episodes_df.groupby(["host", "guest", "slot"], sort=False):
+        s = summarize([group["team_return"].to_numpy()], n_boot=2000)
         cells.append({"host": host_label, "guest": guest_label, "slot": slot, "episodes": s.episodes, "mean": s.mean,
                       "std": s.std, "se": s.se, "ci_low": s.ci_low, "ci_high": s.ci_high})  # fmt: skip
     cells_df = pd.DataFrame(cells)
@@ -174,6 +204,7 @@ def run_crossplay(
                 ylabel="guest policy (one slot)", note=caveat)  # fmt: skip
     meta = {
         "runs": [str(Path(r).resolve()) for r in runs],
+        "parts": [str(p.resolve()) for p in part_files],
         "labels": labels,
         "episodes": episodes,
         "seed": seed,
@@ -189,3 +220,53 @@ def run_crossplay(
             f"{row['cross_play_same_method']:.1f}, other methods {row['cross_play_other_methods']:.1f}"
         )
     return "\n".join(lines)
+
+
+def parse_part(text: str) -> tuple[int, int]:
+    """``"I/N"`` -> ``(I, N)`` with ``1 <= I <= N``; an RptError otherwise."""
+    index, sep, count = text.partition("/")
+    try:
+        i, n = int(index), int(count)
+    except ValueError:
+        i = n = 0
+    if not sep or not 1 <= i <= n:
+        raise RptError(f"--part must be I/N with 1 <= I <= N (part I of N), got {text!r}")
+    return i, n
+
+
+def _settings(runs: Sequence[Path], *, episodes: int, seed: int, deterministic: bool, num_envs: int) -> dict[str, Any]:
+    """What decides a matrix's episodes: a part is used only where all of it matches."""
+    return {
+        "runs": [str(Path(r).resolve()) for r in runs],
+        "episodes": episodes,
+        "seed": seed,
+        "deterministic": deterministic,
+        "num_envs": num_envs,
+        "versions": package_versions(),
+    }
+
+
+def _played_parts(out: Path, made: dict[str, Any]) -> tuple[dict[str, pd.DataFrame], list[Path]]:
+    """(host label -> its episodes, the part files they came from) for every host that a part under
+    ``out/parts`` made with the settings ``made`` holds. Parts made otherwise (other runs or episodes, other
+    code) are left alone and their hosts played again."""
+    played: dict[str, pd.DataFrame] = {}
+    files: list[Path] = []
+    folder = out / PARTS
+    for sidecar in sorted(folder.glob("part-*-of-*.json")) if folder.is_dir() else []:
+        try:
+            meta = json.loads(sidecar.read_text())
+        except (OSError, ValueError):
+            continue
+        table = sidecar.with_suffix(".csv")
+        if not isinstance(meta, dict) or {k: meta.get(k) for k in made} != made or not table.is_file():
+            continue
+        hosts = [h for h in meta.get("hosts", []) if h not in played]
+        if not hosts:
+            continue
+        # pandas writes floats by repr and reads them back to the same bits; labels stay strings ("NA" is one).
+        rows = pd.read_csv(table, keep_default_na=False, na_values=[""])
+        for host in hosts:
+            played[host] = rows[rows["host"] == host].reset_index(drop=True)
+        files.append(table)
+    return played, files

@@ -8,7 +8,8 @@ Jobs, each one ``rpt`` command run as its own process::
     eval:<run>                       self-play of each trained run            (after its training)
     zsc:<run>                        ZSC with the partner                     (after the run and the partner)
     zsc-curve:<run>                  ZSC of every checkpoint (Figure 3)       (after the run and the partner)
-    crossplay                        the cross-play matrix of every run       (after every training)
+    crossplay-part:I-of-N            part I of the cross-play matrix          (after every training; one per worker)
+    crossplay                        the cross-play matrix of every run       (from its parts)
     report                           rpt report over every run                (last, over what completed)
 
 A job is complete when its outputs exist (a training run's DONE marker, an evaluation's CSV and JSON); a sweep
@@ -133,7 +134,12 @@ class Job:
     started: float | None = None
     """perf_counter() when the running attempt started (None while not running)."""
 
+    moot_if: list[Path] = field(default_factory=list)
+    """Files that make the job unnecessary when they exist (a part of a result that is already whole)."""
+
     def complete(self) -> bool:
+        if self.moot_if and all(p.exists() for p in self.moot_if):
+            return True
         return all(p.exists() for p in self.outputs)
 
 
@@ -226,9 +232,18 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     runs = sweep.run_folders()
     if proto.crossplay and len(runs) > 1:
         xp = sweep.out / "crossplay"
-        jobs.append(Job("crossplay", ["crossplay", *map(str, runs), "--config", str(config), "--episodes",
-                        str(proto.crossplay_episodes), "--out", str(xp)], [f"train:{r.name}" for r in runs],
-                        [xp / "crossplay.json"]))  # fmt: skip
+        xp_argv = ["crossplay", *map(str, runs), "--config", str(config), "--episodes", str(proto.crossplay_episodes),
+                   "--out", str(xp)]  # fmt: skip
+        trained = [f"train:{r.name}" for r in runs]
+        # One part of the matrix per worker, side by side, then the whole from the parts: the matrix is the
+        # sweep's last long job, which alone would leave every other worker idle.
+        n_parts = min(workers, len(runs))
+        parts = [f"crossplay-part:{i}-of-{n_parts}" for i in range(1, n_parts + 1)] if n_parts > 1 else []
+        for i, part_id in enumerate(parts, start=1):
+            stem = xp / "parts" / f"part-{i}-of-{n_parts}"
+            jobs.append(Job(part_id, [*xp_argv, "--part", f"{i}/{n_parts}"], trained, [stem.with_suffix(".json")],
+                            moot_if=[xp / "crossplay.json"]))  # fmt: skip
+        jobs.append(Job("crossplay", xp_argv, [*trained, *parts], [xp / "crossplay.json"]))
     for job in jobs:
         job.log = sweep.out / "logs" / f"{job.id.replace(':', '_')}.log"
     sweep.jobs = jobs

@@ -232,6 +232,57 @@ def test_crossplay_pair_and_diagonal(runs: dict[str, Path], tmp_path: Path) -> N
         assert (out / f).is_file()
 
 
+def test_crossplay_in_parts_writes_the_same_files(
+    runs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Parts played one by one, then the whole from them, write the bytes of the matrix played in one go (sampled
+    actions); the whole plays nothing the parts hold, and parts made another way are not used."""
+    from rpt_cli import crossplay as xp
+
+    three = [runs["ippo"], runs["ippo1"], runs["shared"]]
+    whole, parted = tmp_path / "whole", tmp_path / "parted"
+    run_crossplay(three, whole, episodes=3, seed=5)
+    for i in (1, 2):
+        assert f"part {i}/2" in run_crossplay(three, parted, episodes=3, seed=5, part=(i, 2))
+    assert not (parted / "crossplay.json").exists()
+    meta = json.loads((parted / "parts" / "part-1-of-2.json").read_text())
+    assert meta["hosts"] == ["ippo/s0", "shared-ppo/s0"] and meta["part"] == [1, 2] and meta["episodes"] == 3
+    with pytest.raises(RptError, match="exist"):  # a part is not overwritten unless forced
+        run_crossplay(three, parted, episodes=3, seed=5, part=(2, 2))
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("played a host that a part holds")
+
+    with monkeypatch.context() as m:
+        m.setattr(xp, "crossplay_pair", refuse)
+        m.setattr(xp, "selfplay", refuse)
+        run_crossplay(three, parted, episodes=3, seed=5)
+    for f in xp.FILES:
+        if f != "crossplay.json":
+            assert (parted / f).read_bytes() == (whole / f).read_bytes(), f
+    a, b = (json.loads((d / "crossplay.json").read_text()) for d in (whole, parted))
+    assert a["parts"] == [] and len(b["parts"]) == 2
+    assert {k: v for k, v in a.items() if k != "parts"} == {k: v for k, v in b.items() if k != "parts"}
+    # Parts of another matrix (other episodes, other runs) are left alone.
+    other = xp._settings(three, episodes=4, seed=5, deterministic=False, num_envs=64)
+    assert xp._played_parts(parted, other) == ({}, [])
+    assert xp._played_parts(parted, xp._settings(three[:2], episodes=3, seed=5, deterministic=False, num_envs=64))[
+        1] == []  # fmt: skip
+    # Two parts of three: the whole plays the third host itself, and still matches.
+    (parted / "parts" / "part-2-of-2.json").unlink()
+    run_crossplay(three, parted, episodes=3, seed=5, force=True)
+    assert (parted / "crossplay_episodes.csv").read_bytes() == (whole / "crossplay_episodes.csv").read_bytes()
+
+
+@pytest.mark.parametrize("text", ["0/2", "3/2", "1", "a/b", "1/0", "/2"])
+def test_crossplay_part_must_be_i_of_n(text: str) -> None:
+    from rpt_cli.crossplay import parse_part
+
+    with pytest.raises(RptError, match="--part must be I/N"):
+        parse_part(text)
+    assert parse_part("2/3") == (2, 3)
+
+
 def test_checkpoint_evaluation(runs: dict[str, Path]) -> None:
     team = load_team(runs["ddqn"], checkpoint="latest")
     assert team.checkpoint is not None and team.checkpoint.startswith("step_")

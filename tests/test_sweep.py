@@ -34,7 +34,21 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     for r in runs[1:]:
         assert f"zsc:{r}" in ids and f"zsc-curve:{r}" in ids
     assert "zsc:ddqn_seed100" not in ids and ids[-1] == "crossplay"
-    assert len(ids) == 5 + 5 + 2 * 4 + 1
+    # The cross-play matrix in one part per worker, side by side, then the whole from them.
+    assert ids[-3:-1] == ["crossplay-part:1-of-2", "crossplay-part:2-of-2"]
+    assert len(ids) == 5 + 5 + 2 * 4 + 2 + 1
+    jobs = {j.id: j for j in sweep.jobs}
+    whole, part = jobs["crossplay"], jobs["crossplay-part:2-of-2"]
+    assert part.argv == [*whole.argv, "--part", "2/2"] and set(part.deps) == {f"train:{r}" for r in runs}
+    assert set(whole.deps) == set(part.deps) | {"crossplay-part:1-of-2", "crossplay-part:2-of-2"}
+    assert part.outputs[0].name == "part-2-of-2.json"
+    # A part is moot once the whole matrix exists (a sweep resumed after it was made), not before.
+    assert not part.complete()
+    whole.outputs[0].parent.mkdir(parents=True)
+    whole.outputs[0].write_text("{}")
+    assert part.complete() and whole.complete()
+    # One worker: the matrix in one job.
+    assert [j.id for j in expand(cfg, seeds=(0, 1), scale=0.5, workers=1).jobs if "crossplay" in j.id] == ["crossplay"]
     position = {j: i for i, j in enumerate(ids)}
     for job in sweep.jobs:
         for dep in job.deps:
@@ -94,7 +108,8 @@ def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
     assert status["eval:ippo_seed0"].status == "done" and status["eval:ippo_seed0"].attempts == 2
     # A job failing every time is tried 1 + retries times, reported, and what needs it is not started.
     assert status["train:ddqn_seed100"].status == "failed" and calls["train_ddqn_seed100"] == 2
-    for blocked in ("eval:ddqn_seed100", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay"):
+    blocked_jobs = ("eval:ddqn_seed100", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay-part:1-of-2", "crossplay")
+    for blocked in blocked_jobs:
         assert status[blocked].status == "blocked", blocked
         assert blocked.replace(":", "_") not in calls
     assert status["train:ippo_seed0"].status == "done"
