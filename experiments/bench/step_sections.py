@@ -1,0 +1,182 @@
+"""Where a gradient step's time goes: CPU time per part of a DQN gradient step and of a PPO minibatch.
+
+Usage: python experiments/bench/step_sections.py [--reps N]
+
+The learners are those of ``bench_train.py`` (a drone's spaces, the paper's configs, one torch thread; the DQN
+member after 4 own transitions per ``maybe_update``, its replay holding 10,000). Each part is called ``--reps``
+times on fixed tensors and timed by ``time.process_time`` (this process's CPU time, so another job on the other
+core does not count as ours, though it still slows the shared caches). Parts:
+
+* DQN: the whole ``maybe_update`` per gradient step; one step's fit (``_dense_fit``: forward, loss, backward,
+  clip, Adam); the online net's forward, and forward + backward; the fused Adam step; the target net's forward
+  over one update's 4 minibatches; drawing them from the replay; the NaN/inf weight check.
+* PPO: the whole update per minibatch; one dense minibatch (``_dense_ppo_minibatch``); the actor's and critic's
+  forward, and forward + backward; the fused Adam step.
+
+The share column is each part over the whole step; parts nest (a fit holds a forward), so shares do not add up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_train
+
+
+def cpu_us(fn: Callable[[], object], reps: int) -> float:
+    for _ in range(max(5, reps // 50)):
+        fn()
+    start = time.process_time()
+    for _ in range(reps):
+        fn()
+    return (time.process_time() - start) / reps * 1e6
+
+
+def dqn_sections(reps: int) -> list[tuple[str, float]]:
+    from rpt_cli.learners import DQNConfig, densegrad, make_learner, offpolicy
+    from rpt_cli.learners.base import optimizer_step
+
+    obs_space, act_space = bench_train._spaces()
+    cfg = DQNConfig(learning_starts=10_000, random_steps=0)
+    learner = make_learner("dqn", obs_space, act_space, seed=0, config=cfg)
+    rng = np.random.default_rng(0)
+    ids, dim = np.arange(4), obs_space.shape[0]
+
+    def feed() -> None:
+        obs = rng.normal(size=(4, dim)).astype(np.float32)
+        learner.act(obs, ids)
+        learner.record(rng.normal(size=4), obs, rng.random(4) < 0.01, np.zeros(4, bool))
+
+    for _ in range(10_000 // 4):
+        feed()
+        learner.maybe_update()
+    policy = learner._policy
+    chains = offpolicy._q_chains(policy)
+    assert chains is not None
+    block = offpolicy.sample_block(learner._buffer, 4, cfg.batch_size)
+    assert block is not None
+    obs, actions = block.observations[: cfg.batch_size], block.actions[: cfg.batch_size]
+    target = torch.randn(cfg.batch_size, 1)
+    grad_out = torch.randn(cfg.batch_size, act_space.n)
+
+    def update() -> None:
+        feed()
+        learner.maybe_update()
+
+    def fit() -> None:
+        with torch.no_grad():
+            offpolicy._dense_fit(policy, chains, obs, actions, target, loss=cfg.loss, max_grad_norm=cfg.max_grad_norm,
+                                 diagnostics=None, measure_norm=False)  # fmt: skip
+
+    def forward() -> None:
+        with torch.no_grad():
+            densegrad.forward(chains.online, obs)
+
+    def forward_backward() -> None:
+        with torch.no_grad():
+            out, inputs = densegrad.forward(chains.online, obs)
+            densegrad.backward(chains.online, inputs, out, grad_out)
+
+    def target_forward() -> None:
+        with torch.no_grad():
+            densegrad.output(chains.target, block.next_observations)
+
+    steps_per_update = 4 * cfg.gradient_steps // cfg.update_interval
+
+    def sample() -> None:
+        offpolicy.sample_block(learner._buffer, 4, cfg.batch_size, learner._rng.own_numpy())
+
+    feed_us = cpu_us(feed, reps // 4)
+    return [
+        ("maybe_update, per gradient step", (cpu_us(update, reps // 4) - feed_us) / steps_per_update),
+        ("one step's fit (forward, loss, backward, clip, Adam)", cpu_us(fit, reps)),
+        ("online forward", cpu_us(forward, reps)),
+        ("online forward + backward", cpu_us(forward_backward, reps)),
+        ("fused Adam step", cpu_us(lambda: optimizer_step(policy.optimizer), reps)),
+        ("target forward, 4 minibatches, per step", cpu_us(target_forward, reps) / 4),
+        ("replay rows of 4 minibatches, per step", cpu_us(sample, reps) / 4),
+        ("weight check, per step", cpu_us(lambda: learner._check_finite({"loss": 0.0}), reps) / 4),
+    ]  # fmt: skip
+
+
+def ppo_sections(reps: int) -> list[tuple[str, float]]:
+    from rpt_cli.learners import PPOConfig, densegrad, make_learner, onpolicy
+    from rpt_cli.learners.base import optimizer_step
+
+    obs_space, act_space = bench_train._spaces()
+    cfg = PPOConfig()
+    learner = make_learner("ppo", obs_space, act_space, seed=0, config=cfg)
+    rng = np.random.default_rng(0)
+    ids, dim = np.arange(4), obs_space.shape[0]
+
+    def rollout() -> None:
+        for _ in range(128):
+            obs = rng.normal(size=(4, dim)).astype(np.float32)
+            learner.act(obs, ids)
+            learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
+
+    per_minibatch: list[float] = []
+    for _ in range(max(3, reps // 200)):
+        rollout()
+        start = time.process_time()
+        stats = learner.maybe_update()
+        assert stats is not None
+        per_minibatch.append((time.process_time() - start) / stats["n_gradient_steps"] * 1e6)
+    policy = learner._policy
+    chains = onpolicy._actor_critic_chains(policy)
+    assert chains is not None
+    n = cfg.batch_size
+    obs = torch.as_tensor(rng.normal(size=(n, dim)).astype(np.float32))
+    actions = torch.as_tensor(rng.integers(act_space.n, size=n))
+    old_log_prob = torch.full((n,), -float(np.log(act_space.n)))
+    advantages, returns = torch.randn(n), torch.randn(n)
+    grad_raw, grad_value = torch.randn(n, act_space.n), torch.randn(n, 1)
+
+    def minibatch() -> None:
+        with torch.no_grad():
+            onpolicy._dense_ppo_minibatch(policy, chains, cfg, obs, actions, old_log_prob, advantages, returns)
+
+    def forward() -> None:
+        with torch.no_grad():
+            densegrad.forward(chains.actor, obs)
+            densegrad.forward(chains.critic, obs)
+
+    def forward_backward() -> None:
+        with torch.no_grad():
+            raw, actor_inputs = densegrad.forward(chains.actor, obs)
+            value, critic_inputs = densegrad.forward(chains.critic, obs)
+            densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
+            densegrad.backward(chains.critic, critic_inputs, value, grad_value)
+
+    return [
+        ("update, per minibatch (median)", float(np.median(per_minibatch))),
+        ("one dense minibatch (forward, loss, backward, clip, Adam)", cpu_us(minibatch, reps)),
+        ("actor + critic forward", cpu_us(forward, reps)),
+        ("actor + critic forward + backward", cpu_us(forward_backward, reps)),
+        ("fused Adam step", cpu_us(lambda: optimizer_step(policy.optimizer), reps)),
+    ]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--reps", type=int, default=1000, help="calls per part (default 1000)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    print(f"torch {torch.__version__}, one thread, CPU time per call, {args.reps} calls per part")
+    for title, rows in (("DQN gradient step", dqn_sections(args.reps)), ("PPO minibatch", ppo_sections(args.reps))):
+        whole = rows[0][1]
+        print(f"\n| {title}: part | µs | share |\n|---|---:|---:|")
+        for name, us in rows:
+            print(f"| {name} | {us:,.0f} | {us / whole:.0%} |")
+
+
+if __name__ == "__main__":
+    main()
