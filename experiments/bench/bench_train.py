@@ -114,18 +114,13 @@ def _ppo_variant(
     return once
 
 
-def _dqn_variant(
-    double: bool, adam_impl: str, direct: bool, batched: bool, one_check: bool, dense: bool, diagnostics: bool = False
-) -> Callable[[], float]:
-    """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
-    from rpt_cli.learners import DQNConfig, make_learner, offpolicy
+def filled_dqn_learner(cfg: Any) -> tuple[Any, Callable[[], None]]:
+    """A DQN-family learner (``cfg.double`` picks DDQN) on a drone's spaces with 10,000 own transitions in its
+    replay, 4 per act/record as from 4 copies, and the function that adds 4 more."""
+    from rpt_cli.learners import make_learner
 
     obs_space, act_space = _spaces()
-    cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
-    learner = make_learner("ddqn" if double else "dqn", obs_space, act_space, seed=0, config=cfg)
-    learner.enable_diagnostics(diagnostics)
-    if not one_check:
-        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
+    learner = make_learner("ddqn" if cfg.double else "dqn", obs_space, act_space, seed=0, config=cfg)
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -138,6 +133,20 @@ def _dqn_variant(
     for _ in range(10_000 // 4):
         feed()
         learner.maybe_update()
+    return learner, feed
+
+
+def _dqn_variant(
+    double: bool, adam_impl: str, direct: bool, batched: bool, one_check: bool, dense: bool, diagnostics: bool = False
+) -> Callable[[], float]:
+    """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
+    from rpt_cli.learners import DQNConfig, offpolicy
+
+    cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
+    learner, feed = filled_dqn_learner(cfg)
+    learner.enable_diagnostics(diagnostics)
+    if not one_check:
+        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
 
     def one_by_one(buffer: Any, n: int, batch_size: int) -> Any:
         return (buffer.sample(batch_size) for _ in range(n))

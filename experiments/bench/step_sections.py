@@ -41,23 +41,12 @@ def cpu_us(fn: Callable[[], object], reps: int) -> float:
 
 
 def dqn_sections(reps: int) -> list[tuple[str, float]]:
-    from rpt_cli.learners import DQNConfig, densegrad, make_learner, offpolicy
+    from rpt_cli.learners import DQNConfig, densegrad, offpolicy
     from rpt_cli.learners.base import optimizer_step
 
-    obs_space, act_space = bench_train._spaces()
     cfg = DQNConfig(learning_starts=10_000, random_steps=0)
-    learner = make_learner("dqn", obs_space, act_space, seed=0, config=cfg)
-    rng = np.random.default_rng(0)
-    ids, dim = np.arange(4), obs_space.shape[0]
-
-    def feed() -> None:
-        obs = rng.normal(size=(4, dim)).astype(np.float32)
-        learner.act(obs, ids)
-        learner.record(rng.normal(size=4), obs, rng.random(4) < 0.01, np.zeros(4, bool))
-
-    for _ in range(10_000 // 4):
-        feed()
-        learner.maybe_update()
+    learner, feed = bench_train.filled_dqn_learner(cfg)
+    _, act_space = bench_train._spaces()
     policy = learner._policy
     chains = offpolicy._q_chains(policy)
     assert chains is not None
