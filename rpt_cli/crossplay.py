@@ -128,7 +128,8 @@ def run_crossplay(
     if part is not None:
         index, count = part
         stem = out / PARTS / f"part-{index}-of-{count}"
-        refuse_overwrite([stem.with_suffix(".csv"), stem.with_suffix(".json")], force)
+        # The sidecar, written last, marks a finished part; a table without one is left from an interrupted part.
+        refuse_overwrite([stem.with_suffix(".json")], force)
         hosts = list(range(index - 1, len(teams), count))
         rows = pd.concat([host_rows(h) for h in hosts], ignore_index=True) if hosts else pd.DataFrame()
         stem.parent.mkdir(parents=True, exist_ok=True)
@@ -265,7 +266,12 @@ def _played_parts(out: Path, made: dict[str, Any]) -> tuple[dict[str, pd.DataFra
         if not hosts:
             continue
         # pandas writes floats by repr and reads them back to the same bits; labels stay strings ("NA" is one).
-        rows = pd.read_csv(table, keep_default_na=False, na_values=[""])
+        try:
+            rows = pd.read_csv(table, keep_default_na=False, na_values=[""])
+        except (OSError, ValueError):
+            continue
+        if "host" not in rows.columns or not set(hosts) <= set(rows["host"]):
+            continue
         for host in hosts:
             played[host] = rows[rows["host"] == host].reset_index(drop=True)
         files.append(table)

@@ -247,8 +247,15 @@ def test_crossplay_in_parts_writes_the_same_files(
     assert not (parted / "crossplay.json").exists()
     meta = json.loads((parted / "parts" / "part-1-of-2.json").read_text())
     assert meta["hosts"] == ["ippo/s0", "shared-ppo/s0"] and meta["part"] == [1, 2] and meta["episodes"] == 3
-    with pytest.raises(RptError, match="exist"):  # a part is not overwritten unless forced
+    with pytest.raises(RptError, match="exist"):  # a finished part is not overwritten unless forced
         run_crossplay(three, parted, episodes=3, seed=5, part=(2, 2))
+    # A table without its sidecar (an interrupted part) is played again; a broken table is not used.
+    (parted / "parts" / "part-2-of-2.json").rename(parted / "part-2-of-2.json")
+    run_crossplay(three, parted, episodes=3, seed=5, part=(2, 2))
+    (parted / "part-2-of-2.json").unlink()
+    broken = parted / "parts" / "part-0-of-9"  # read first, and skipped
+    broken.with_suffix(".csv").write_text("no,host,column\n1,2,3\n")
+    broken.with_suffix(".json").write_text(json.dumps({**meta, "hosts": ["ippo/s0"]}))
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("played a host that a part holds")
