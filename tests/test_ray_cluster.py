@@ -187,7 +187,10 @@ class JobWatcher:
                 raylet = _parent(worker) if worker else None
                 if raylet in self.raylets and "--out" in argv:
                     command, output = argv[argv.index("rpt_cli.cli") + 1], argv[argv.index("--out") + 1]
-                    self.jobs[pid] = (f"{command} {os.path.relpath(output, self.root)}", self.raylets[raylet])
+                    job = f"{command} {os.path.relpath(output, self.root)}"
+                    if "--part" in argv:  # the cross-play matrix's parts share its output folder
+                        job += f" part {argv[argv.index('--part') + 1]}"
+                    self.jobs[pid] = (job, self.raylets[raylet])
             self._stop.wait(0.2)
 
     def __enter__(self) -> JobWatcher:
@@ -214,7 +217,8 @@ def test_sweep_on_a_two_node_cluster_gives_the_local_results(
         proc = subprocess.run(argv, cwd=tmp_path, env=ray_cluster.env, capture_output=True, text=True, timeout=600,
                               check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "sweep complete: 7 jobs" in proc.stdout
+    # 7 jobs, with the cross-play matrix in one part per worker (2) before the whole.
+    assert "sweep complete: 9 jobs" in proc.stdout
     record = json.loads((out / "sweep.json").read_text())
     assert record["backend"] == "ray" and record["report"] == "done" and record["workers"] == 2
     assert_same_results(out, local_sweep)
@@ -225,5 +229,6 @@ def test_sweep_on_a_two_node_cluster_gives_the_local_results(
     assert set(by_node) == ray_cluster.node_ids, by_node
     # Each job seen, once (none retried).
     assert sorted(job for job, _ in watcher.jobs.values()) == sorted({job for job, _ in watcher.jobs.values()})
-    assert len(watcher.jobs) == len(record["jobs"]) == 7, by_node
+    assert len(watcher.jobs) == len(record["jobs"]) == 9, by_node
+    assert {j["id"] for j in record["jobs"]} >= {"crossplay-part:1-of-2", "crossplay-part:2-of-2", "crossplay"}
     assert ray_cluster.alive_nodes() == ray_cluster.node_ids
