@@ -546,10 +546,11 @@ class OffPolicyLearner(Learner):
             if chains is not None
             else None
         )
+        segments = update_segments(blends, rounds, cfg.gradient_steps)
         if chains is not None and block is not None:
-            losses = self._dense_update(chains, block, update_segments(blends, rounds, cfg.gradient_steps), probes)
+            losses = self._dense_update(chains, block, segments, probes)
         else:
-            losses = self._stepwise_update(blends, rounds, dense_steps=chains is not None, probes=probes)
+            losses = self._stepwise_update(segments, dense_steps=chains is not None, probes=probes)
         n_rounds = len(rounds)
         n_steps = len(losses)
         self._n_gradient_steps += n_steps
@@ -635,25 +636,23 @@ class OffPolicyLearner(Learner):
         return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
 
     def _stepwise_update(
-        self, blends: list[int], rounds: list[int], *, dense_steps: bool, probes: list[StepProbe] | None
+        self, segments: list[tuple[bool, int]], *, dense_steps: bool, probes: list[StepProbe] | None
     ) -> list[float]:
-        """The update one :func:`dqn_gradient_step` at a time on SB3's replay sampling (``sample_batches``), for
-        layouts :func:`sample_block` leaves to SB3 or networks without dense chains (``dense_steps`` False: then
-        SB3's modules and autograd run, in training mode, with this learner's torch generator swapped in)."""
+        """The update's target blends and gradient steps (``segments``, see :func:`update_segments`), one
+        :func:`dqn_gradient_step` at a time on SB3's replay sampling (``sample_batches``), for layouts
+        :func:`sample_block` leaves to SB3 or networks without dense chains (``dense_steps`` False: then SB3's
+        modules and autograd run, in training mode, with this learner's torch generator swapped in)."""
         cfg = self._config
-        last_step = len(rounds) * cfg.gradient_steps
-        blend_at, round_at = set(blends), set(rounds)
+        last_step = sum(steps for _, steps in segments)
         losses: list[float] = []
         if not dense_steps:
             self._policy.set_training_mode(True)
         with self._rng.active(torch_rng=not dense_steps, numpy_rng=True):
             batches = sample_batches(self._buffer, last_step, cfg.batch_size)
-            for count in sorted(blend_at | round_at):
-                if count in blend_at:
+            for blend, steps in segments:
+                if blend:
                     self._blend_target()
-                if count not in round_at:
-                    continue
-                for _ in range(cfg.gradient_steps):
+                for _ in range(steps):
                     losses.append(
                         dqn_gradient_step(
                             self._policy,

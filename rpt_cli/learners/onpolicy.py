@@ -323,12 +323,11 @@ class _PPOTerms(NamedTuple):
     entropy_loss: torch.Tensor
 
     def metrics(self, clip: float) -> list[torch.Tensor]:
-        """The five per-minibatch figures ``PPO.train()`` logs: the three losses, approximate KL, clip fraction."""
-        with torch.no_grad():
-            log_ratio = self.log_ratio
-            approx_kl = torch.mean((torch.exp(log_ratio) - 1) - log_ratio)
-            clip_fraction = torch.mean((torch.abs(self.ratio - 1) > clip).float())
-            return [self.policy_loss, self.value_loss, self.entropy_loss, approx_kl, clip_fraction]
+        """The five per-minibatch figures ``PPO.train()`` logs: the three losses, approximate KL, clip fraction.
+        Call under ``torch.no_grad()`` (both minibatch paths do)."""
+        approx_kl = torch.mean((torch.exp(self.log_ratio) - 1) - self.log_ratio)
+        clip_fraction = torch.mean((torch.abs(self.ratio - 1) > clip).float())
+        return [self.policy_loss, self.value_loss, self.entropy_loss, approx_kl, clip_fraction]
 
 
 def _ppo_terms(
