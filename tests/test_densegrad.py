@@ -210,6 +210,69 @@ def test_dqn_updates_with_blends_equal_autograd_steps(
     assert fast.take_update_records() == slow.take_update_records()
 
 
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("independent", [None, False])
+def test_small_minibatches_on_wide_layers_equal_autograd_steps(
+    double: bool, independent: bool | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Minibatches of 4 rows through a 256-wide layer, 6 steps per ``maybe_update``: a size at which a BLAS may
+    give a row other bits beside other rows (MKL does on the CPU rpt is developed on: this test failed there while
+    the dense update stacked minibatches without asking :func:`densegrad.rows_independent`). ``None``: the probe
+    decides; ``False``: the probe's answer forced, so the one-minibatch-at-a-time passes run on any CPU."""
+
+    def drive(dense: bool) -> OffPolicyLearner:
+        cfg = DQNConfig(net_arch=(256,), double=double, learning_rate=2e-3, buffer_size=300, batch_size=4,
+                        learning_starts=50, random_steps=20, target_update_interval=7, tau=0.2)  # fmt: skip
+        learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(3), seed=4, config=cfg)
+        rng = np.random.default_rng(2)
+        with monkeypatch.context() as m:
+            if not dense:
+                m.setattr(offpolicy, "_q_chains", lambda policy: None)
+            elif independent is not None:
+                m.setattr(densegrad, "rows_independent", lambda chain, rows: independent)
+            for _ in range(40):
+                obs = rng.normal(size=(6, 6)).astype(np.float32)
+                learner.act(obs, np.arange(6))
+                learner.record(rng.normal(size=6), obs + 0.1, rng.random(6) < 0.1, np.zeros(6, bool))
+                learner.maybe_update()
+        return learner  # type: ignore[return-value]
+
+    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
+    fast, slow = drive(True), drive(False)
+    assert fast.n_gradient_steps == slow.n_gradient_steps > 150
+    assert_same_bits(fast.model.policy, slow.model.policy, fast.model.policy.optimizer, slow.model.policy.optimizer)
+
+
+def test_rows_independent_is_measured_once_without_touching_the_generators(monkeypatch: pytest.MonkeyPatch) -> None:
+    chain = densegrad.dense_chain(torch.nn.Sequential(torch.nn.Linear(5, 33), torch.nn.Tanh(), torch.nn.Linear(33, 2)))
+    assert chain is not None
+    monkeypatch.setattr(densegrad, "_INDEPENDENT", {})
+    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state(legacy=True)  # noqa: NPY002
+    answer = densegrad.rows_independent(chain, 7)
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    after = np.random.get_state(legacy=True)  # noqa: NPY002
+    assert np.array_equal(after[1], numpy_state[1]) and after[2:] == numpy_state[2:]
+    assert len(densegrad._INDEPENDENT) == 1
+    monkeypatch.setattr(densegrad, "_probe_rows", lambda *args: pytest.fail("probed twice"))
+    assert densegrad.rows_independent(chain, 7) is answer
+
+
+def test_rows_independent_sees_a_product_whose_rows_depend_on_their_neighbours(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A product that rounds by the number of rows (a stand-in whose rows depend on their own first entry only,
+    nudged in products of more than 9 rows) is told apart from one that does not."""
+    chain = densegrad.dense_chain(torch.nn.Sequential(torch.nn.Linear(5, 33), torch.nn.ReLU(), torch.nn.Linear(33, 2)))
+    assert chain is not None
+    monkeypatch.setattr(densegrad, "_INDEPENDENT", {})
+
+    def by_rows(bias: torch.Tensor, x: torch.Tensor, weight_t: torch.Tensor) -> torch.Tensor:
+        out = bias + x[:, :1].expand(x.shape[0], weight_t.shape[1])
+        return out + 1e-3 if x.shape[0] > 9 else out
+
+    monkeypatch.setattr(torch, "addmm", by_rows)
+    assert densegrad.rows_independent(chain, 3) is False  # 4 blocks of 3 rows are nudged, one block is not
+    assert densegrad.rows_independent(chain, 10) is True  # one block or many: all nudged alike
+
+
 def test_own_numpy_draws_what_the_swapped_in_global_generator_draws() -> None:
     """A learner's numpy stream drawn through ``own_numpy`` (the dense DQN update's replay rows) and through the
     global generator inside ``active`` (SB3's sampler) continue one sequence; the global state is untouched."""

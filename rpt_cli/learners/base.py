@@ -197,6 +197,19 @@ def clear_grads(optimizer: torch.optim.Optimizer) -> None:
             param.grad = None
 
 
+_ONES: dict[tuple[int, torch.dtype, torch.device], list[torch.Tensor]] = {}
+
+
+def _ones_like_steps(steps: list[torch.Tensor]) -> list[torch.Tensor]:
+    """A 0-d ``1`` per step counter, in the counters' dtype and device; made once, never written."""
+    first = steps[0]
+    key = (len(steps), first.dtype, first.device)
+    ones = _ONES.get(key)
+    if ones is None:
+        ones = _ONES[key] = [torch.ones((), dtype=first.dtype, device=first.device) for _ in steps]
+    return ones
+
+
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
 
@@ -226,7 +239,9 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
             states = [state[p] for p in params]
             steps = [st["step"] for st in states]
             with torch.no_grad():
-                torch._foreach_add_(steps, 1)
+                # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each
+                # counter and skips the conversion of the Python 1 (a few µs per parameter on the CPU).
+                torch._foreach_add_(steps, _ones_like_steps(steps))
                 torch._fused_adam_(
                     params,
                     [p.grad for p in params],

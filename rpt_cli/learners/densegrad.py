@@ -155,6 +155,54 @@ def output(chain: DenseChain, x: torch.Tensor) -> torch.Tensor:
     return h
 
 
+MAX_STACKED = 16
+"""The most blocks of rows that one forward pass takes at once where :func:`rows_independent` allows it."""
+
+_INDEPENDENT: dict[tuple[Any, ...], bool] = {}
+
+
+def rows_independent(chain: DenseChain, rows: int) -> bool:
+    """Whether every layer of ``chain`` gives a block of ``rows`` rows the same bits alone as with up to
+    :data:`MAX_STACKED` - 1 such blocks stacked around it: whether forward passes over several minibatches at once
+    (a DQN target over a run of steps, the online net over observations and next observations) give each
+    minibatch what its own pass would.
+
+    A row of ``addmm`` need not come out the same whatever rows stand beside it: the BLAS picks its kernel and
+    blocking by the number of rows. With one thread and MKL on an AVX-512 CPU, for instance, [256, 256] layers
+    keep their bits for minibatches of 64 rows and change them in the last bits for 10 rows or fewer. So this
+    is measured, once per layer shapes, dtype, ``rows`` and thread count, on random operands from a private
+    generator (the global ones are not touched), with the call :func:`forward` makes (``addmm`` against the
+    transposed weight); where it fails, callers pass one minibatch at a time, as the autograd step does.
+    """
+    first = chain.layers[0].weight
+    shapes = tuple((layer.in_features, layer.out_features) for layer in chain.layers)
+    key = (shapes, first.dtype, first.device, rows, torch.get_num_threads())
+    known = _INDEPENDENT.get(key)
+    if known is None:
+        known = _INDEPENDENT[key] = _probe_rows(shapes, first.dtype, first.device, rows)
+    return known
+
+
+def _probe_rows(shapes: tuple[tuple[int, int], ...], dtype: torch.dtype, device: torch.device, rows: int) -> bool:
+    gen = torch.Generator(device=device).manual_seed(0)
+    with torch.no_grad():
+        for n_in, n_out in set(shapes):
+            weight = torch.randn(n_out, n_in, generator=gen, dtype=dtype, device=device)
+            bias = torch.randn(n_out, generator=gen, dtype=dtype, device=device)
+            x = torch.randn(MAX_STACKED * rows, n_in, generator=gen, dtype=dtype, device=device)
+            alone = [torch.addmm(bias, x[j * rows : (j + 1) * rows], weight.t()) for j in range(MAX_STACKED)]
+            for blocks in range(2, MAX_STACKED + 1):
+                stacked = torch.addmm(bias, x[: blocks * rows], weight.t())
+                if not all(_same_bits(stacked[j * rows : (j + 1) * rows], alone[j]) for j in range(blocks)):
+                    return False
+    return True
+
+
+def _same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Bit for bit (``torch.equal`` would take ``-0.0`` for ``0.0``); both contiguous."""
+    return torch.equal(a.view(torch.uint8), b.view(torch.uint8))
+
+
 def backward(
     chain: DenseChain, inputs: list[torch.Tensor], out: torch.Tensor, grad: torch.Tensor
 ) -> list[torch.Tensor]:

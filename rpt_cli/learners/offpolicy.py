@@ -182,8 +182,10 @@ def _dense_dqn_step(
     """:func:`dqn_gradient_step` without autograd (:mod:`densegrad`): the same kernels, the same bits."""
     with torch.no_grad():
         next_q_target = densegrad.output(chains.target, batch.next_observations)
+        online = None
         if double:
-            greedy = densegrad.output(chains.online, batch.next_observations).argmax(dim=1, keepdim=True)
+            together = densegrad.rows_independent(chains.online, batch.observations.shape[0])
+            online, greedy = _online_and_greedy(chains, batch.observations, batch.next_observations, together)
             next_q = next_q_target.gather(1, greedy)
         else:
             # max(dim=1).values.reshape(-1, 1), one op: a selection, so the same values.
@@ -191,9 +193,27 @@ def _dense_dqn_step(
         target = batch.rewards + (1 - batch.dones) * discounts * next_q
         value = _dense_fit(
             policy, chains, batch.observations, batch.actions, target, loss=loss, max_grad_norm=max_grad_norm,
-            diagnostics=diagnostics, measure_norm=measure_norm,
+            diagnostics=diagnostics, measure_norm=measure_norm, online=online,
         )  # fmt: skip
     return float(value.item())
+
+
+OnlinePass = tuple[torch.Tensor, list[torch.Tensor]]
+"""The online net's output on a minibatch's observations and the inputs of its layers (:func:`densegrad.forward`)."""
+
+
+def _online_and_greedy(
+    chains: _QChains, observations: torch.Tensor, next_observations: torch.Tensor, together: bool
+) -> tuple[OnlinePass | None, torch.Tensor]:
+    """The double-Q target's greedy next actions, ``argmax_a Q_online(s', a)`` as (batch, 1), and, ``together``
+    (where the layers' rows are independent, :func:`densegrad.rows_independent`), the online pass on the
+    observations that the gradient step needs, made in the same matrix products (one pass over both halves);
+    else None, and the step makes its own."""
+    n = observations.shape[0]
+    if not together:
+        return None, densegrad.output(chains.online, next_observations).argmax(dim=1, keepdim=True)
+    out, inputs = densegrad.forward(chains.online, torch.cat([observations, next_observations]))
+    return (out[:n], [x[:n] for x in inputs]), out[n:].argmax(dim=1, keepdim=True)
 
 
 def _dense_fit(
@@ -207,9 +227,11 @@ def _dense_fit(
     max_grad_norm: float | None,
     diagnostics: list[StepProbe] | None,
     measure_norm: bool,
+    online: OnlinePass | None = None,
 ) -> torch.Tensor:
-    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the loss."""
-    out, inputs = densegrad.forward(chains.online, observations)
+    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the loss.
+    ``online``: the online pass on ``observations`` where the caller made it already (:func:`_online_and_greedy`)."""
+    out, inputs = online if online is not None else densegrad.forward(chains.online, observations)
     index = actions if actions.dtype == torch.int64 else actions.long()
     current = torch.gather(out, dim=1, index=index)
     seed = densegrad.constant(1.0, current)
@@ -681,9 +703,11 @@ class OffPolicyLearner(Learner):
         minibatches of ``block`` (batch ``i`` is rows ``i * batch_size ...``), by :mod:`densegrad`: the same values
         as one :func:`dqn_gradient_step` per minibatch, with what does not change between steps computed once.
 
-        The TD coefficient ``(1 - done) * γ`` is one elementwise op over the block, and the target net's forward
-        pass one matrix product per layer over all minibatches of a segment. That relies on a row of a matrix
-        product coming out the same whatever rows stand beside it, which MKL's kernels give on the CPUs we run;
+        The TD coefficient ``(1 - done) * γ`` is one elementwise op over the block. Where the layers' rows are
+        independent (:func:`densegrad.rows_independent`: a minibatch's rows come out of a matrix product with the
+        same bits whatever rows stand beside them), the target net's forward pass is one matrix product per layer
+        over up to :data:`densegrad.MAX_STACKED` minibatches of a segment, and a double-Q step's online pass
+        takes its observations and next observations together; elsewhere each minibatch has its own passes.
         ``tests/test_densegrad.py`` holds such updates bit-equal to autograd's steps, one by one.
 
         Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
@@ -692,6 +716,10 @@ class OffPolicyLearner(Learner):
         cfg = self._config
         policy = self._policy
         size = cfg.batch_size
+        independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(
+            chains.online, size
+        )
+        stacked = densegrad.MAX_STACKED if independent else 1
         coef = (1 - block.dones) * cfg.gamma
         total = sum(steps for _, steps in segments)
         values: list[torch.Tensor] = []
@@ -700,34 +728,37 @@ class OffPolicyLearner(Learner):
             for blend, length in segments:
                 if blend:
                     self._blend_target()
-                if not length:
-                    continue
-                rows = slice(k * size, (k + length) * size)
-                next_q_target = densegrad.output(chains.target, block.next_observations[rows])
-                if not cfg.double:
-                    targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
-                for j in range(length):
-                    start, stop = (k + j) * size, (k + j + 1) * size
-                    if cfg.double:
-                        next_obs = block.next_observations[start:stop]
-                        greedy = densegrad.output(chains.online, next_obs).argmax(dim=1, keepdim=True)
-                        chosen = next_q_target[j * size : (j + 1) * size].gather(1, greedy)
-                        target = block.rewards[start:stop] + coef[start:stop] * chosen
-                    else:
-                        target = targets[j * size : (j + 1) * size]
-                    values.append(
-                        _dense_fit(
-                            policy,
-                            chains,
-                            block.observations[start:stop],
-                            block.actions[start:stop],
-                            target,
-                            loss=cfg.loss,
-                            max_grad_norm=cfg.max_grad_norm,
-                            diagnostics=probes,
-                            measure_norm=k + j + 1 == total,
+                for first in range(k, k + length, stacked):
+                    count = min(stacked, k + length - first)
+                    rows = slice(first * size, (first + count) * size)
+                    next_q_target = densegrad.output(chains.target, block.next_observations[rows])
+                    if not cfg.double:
+                        targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
+                    for j in range(count):
+                        start, stop = (first + j) * size, (first + j + 1) * size
+                        observations = block.observations[start:stop]
+                        online = None
+                        if cfg.double:
+                            next_obs = block.next_observations[start:stop]
+                            online, greedy = _online_and_greedy(chains, observations, next_obs, independent)
+                            chosen = next_q_target[j * size : (j + 1) * size].gather(1, greedy)
+                            target = block.rewards[start:stop] + coef[start:stop] * chosen
+                        else:
+                            target = targets[j * size : (j + 1) * size]
+                        values.append(
+                            _dense_fit(
+                                policy,
+                                chains,
+                                observations,
+                                block.actions[start:stop],
+                                target,
+                                loss=cfg.loss,
+                                max_grad_norm=cfg.max_grad_norm,
+                                diagnostics=probes,
+                                measure_norm=first + j + 1 == total,
+                                online=online,
+                            )
                         )
-                    )
                 k += length
         return torch.stack(values).tolist() if values else []
 
