@@ -530,7 +530,7 @@ def evaluate_run(
         meta = {"run": str(Path(run).resolve()), "condition": condition, "partner": label,
                 "partner_run": str(partner.run.resolve()) if partner is not None and partner.run else None,
                 "episodes": st.episodes, "seed": st.seed, "deterministic": det, "partner_deterministic": pdet,
-                "slots": st.slots, "command": command}  # fmt: skip
+                "slots": st.slots, "num_envs": st.num_envs, "command": command}  # fmt: skip
         write_curve(df, meta, path, force=True)
         return Evaluation(df, path, f"{condition} over training: {run}", curve=True)
     if condition == "selfplay":
@@ -540,12 +540,14 @@ def evaluate_run(
     seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
     if partner is None:
         df = selfplay(team, st.episodes, st.seed, det, num_envs=st.num_envs)
-        meta = eval_meta(team, df, condition="selfplay", seed=st.seed, deterministic=det, command=command)
+        meta = eval_meta(team, df, condition="selfplay", seed=st.seed, deterministic=det, num_envs=st.num_envs,
+                         command=command)  # fmt: skip
         title = f"self-play of {team.label} ({run}), {'deterministic' if det else 'stochastic'}, {seeds}"
     else:
         df = zsc(team, partner, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
         meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=partner,
-                         partner_deterministic=pdet, slots=st.slots, command=command)  # fmt: skip
+                         partner_deterministic=pdet, slots=st.slots, num_envs=st.num_envs,
+                         command=command)  # fmt: skip
         title = f"ZSC of {team.label} ({run}) with {partner.label} in one of {st.slots} slots, {seeds}"
     write_eval(df, meta, path, force=True)
     return Evaluation(df, path, title, by_slot=partner is not None)
@@ -611,9 +613,12 @@ def eval_meta(
     partner: Team | None = None,
     partner_deterministic: bool | None = None,
     slots: str | None = None,
+    num_envs: int | None = None,
     command: str | None = None,
 ) -> dict[str, Any]:
-    """What an evaluation file records about how it was made, with its summary statistics."""
+    """What an evaluation file records about how it was made, with its summary statistics. ``num_envs``: the copies
+    asked for (``min(num_envs, episodes)`` play together); with sampled actions the draws an episode gets depend on
+    which other episodes run beside it, so it is part of how the file was made."""
     from rpt_cli.stats import summarize
 
     summary = summarize([df["team_return"].to_numpy()]).as_dict()
@@ -641,6 +646,7 @@ def eval_meta(
             else None
         ),
         "slots": slots,
+        "num_envs": num_envs,
         "command": command,
         "versions": versions(),
         "summary": summary,

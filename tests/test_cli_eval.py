@@ -14,6 +14,8 @@ import pytest
 from conftest import rpt_in_process
 from PIL import Image
 
+from rpt_cli.config import load_eval_settings
+
 rpt = rpt_in_process  # (exit code, stdout, stderr)
 
 
@@ -43,6 +45,8 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
         assert len(df) == 6 and set(df["swapped_slot"]) <= {"observer_0", "observer_1", "drone_0", "drone_1"}
         meta = json.loads((runs / name / "eval" / "zsc_ddqn_all_stochastic.json").read_text())
         assert meta["partner_run"] == str((runs / "ddqn_seed100").resolve()) and meta["episodes"] == 6
+        # Sampled draws depend on the episodes played side by side: the sidecar says how many copies were asked.
+        assert meta["num_envs"] == load_eval_settings().num_envs
     code, out, err = rpt(capsys, "zsc", str(runs / "ippo_seed0"), "--partner", "scripted:greedy", "--episodes", "6",
                          "--deterministic")  # fmt: skip
     assert code == 0, err
