@@ -178,6 +178,37 @@ def test_weight_check_catches_inf_and_nan_in_every_checked_weight(algo: str) -> 
         learner._check_finite({"loss": float("nan")})
 
 
+def _drive_dqn(
+    cfg: DQNConfig,
+    monkeypatch: pytest.MonkeyPatch,
+    *,
+    dense: bool,
+    rows: int,
+    rounds: int,
+    independent: bool | None = None,
+    diagnostics: bool = False,
+) -> OffPolicyLearner:
+    """A DQN-family learner on a 6-dimensional Box with 3 actions, fed ``rows`` transitions per act/record and
+    updated after each, ``rounds`` times; ``dense`` False switches the dense path off (autograd's steps, one by
+    one), ``independent`` forces :func:`densegrad.rows_independent`'s answer."""
+    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
+    learner = make_learner("ddqn" if cfg.double else "dqn", space, gym.spaces.Discrete(3), seed=4, config=cfg)
+    learner.enable_diagnostics(diagnostics)
+    rng = np.random.default_rng(2)
+    with monkeypatch.context() as m:
+        if not dense:
+            m.setattr(offpolicy, "_q_chains", lambda policy: None)
+        elif independent is not None:
+            m.setattr(densegrad, "rows_independent", lambda chain, n: independent)
+        for _ in range(rounds):
+            obs = rng.normal(size=(rows, 6)).astype(np.float32)
+            learner.act(obs, np.arange(rows))
+            learner.record(rng.normal(size=rows), obs + 0.1, rng.random(rows) < 0.1, np.zeros(rows, bool))
+            learner.maybe_update()
+    assert isinstance(learner, OffPolicyLearner)
+    return learner
+
+
 @pytest.mark.parametrize(("double", "loss", "max_grad_norm"), DQN_CASES)
 def test_dqn_updates_with_blends_equal_autograd_steps(
     double: bool, loss: str, max_grad_norm: float | None, monkeypatch: pytest.MonkeyPatch
@@ -185,25 +216,12 @@ def test_dqn_updates_with_blends_equal_autograd_steps(
     """Whole ``maybe_update`` calls: several rounds of two steps each, target blends between them, minibatches of
     an odd size; the dense update (one target pass per segment) against autograd's steps one by one."""
 
-    def drive(dense: bool) -> OffPolicyLearner:
-        cfg = DQNConfig(net_arch=(40, 24), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
-                        learning_rate=2e-3, buffer_size=300, batch_size=13, learning_starts=50, random_steps=20,
-                        target_update_interval=3, gradient_steps=2, tau=0.2)  # fmt: skip
-        learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(3), seed=4, config=cfg)
-        learner.enable_diagnostics(True)
-        rng = np.random.default_rng(2)
-        with monkeypatch.context() as m:
-            if not dense:
-                m.setattr(offpolicy, "_q_chains", lambda policy: None)
-            for _ in range(60):
-                obs = rng.normal(size=(5, 6)).astype(np.float32)
-                learner.act(obs, np.arange(5))
-                learner.record(rng.normal(size=5), obs + 0.1, rng.random(5) < 0.1, np.zeros(5, bool))
-                learner.maybe_update()
-        return learner  # type: ignore[return-value]
-
-    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
-    fast, slow = drive(True), drive(False)
+    cfg = DQNConfig(net_arch=(40, 24), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
+                    learning_rate=2e-3, buffer_size=300, batch_size=13, learning_starts=50, random_steps=20,
+                    target_update_interval=3, gradient_steps=2, tau=0.2)  # fmt: skip
+    fast, slow = (
+        _drive_dqn(cfg, monkeypatch, dense=dense, rows=5, rounds=60, diagnostics=True) for dense in (True, False)
+    )
     assert fast.n_gradient_steps == slow.n_gradient_steps > 100
     assert fast.n_target_updates == slow.n_target_updates > 30
     assert_same_bits(fast.model.policy, slow.model.policy, fast.model.policy.optimizer, slow.model.policy.optimizer)
@@ -220,25 +238,10 @@ def test_small_minibatches_on_wide_layers_equal_autograd_steps(
     the dense update stacked minibatches without asking :func:`densegrad.rows_independent`). ``None``: the probe
     decides; ``False``: the probe's answer forced, so the one-minibatch-at-a-time passes run on any CPU."""
 
-    def drive(dense: bool) -> OffPolicyLearner:
-        cfg = DQNConfig(net_arch=(256,), double=double, learning_rate=2e-3, buffer_size=300, batch_size=4,
-                        learning_starts=50, random_steps=20, target_update_interval=7, tau=0.2)  # fmt: skip
-        learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(3), seed=4, config=cfg)
-        rng = np.random.default_rng(2)
-        with monkeypatch.context() as m:
-            if not dense:
-                m.setattr(offpolicy, "_q_chains", lambda policy: None)
-            elif independent is not None:
-                m.setattr(densegrad, "rows_independent", lambda chain, rows: independent)
-            for _ in range(40):
-                obs = rng.normal(size=(6, 6)).astype(np.float32)
-                learner.act(obs, np.arange(6))
-                learner.record(rng.normal(size=6), obs + 0.1, rng.random(6) < 0.1, np.zeros(6, bool))
-                learner.maybe_update()
-        return learner  # type: ignore[return-value]
-
-    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
-    fast, slow = drive(True), drive(False)
+    cfg = DQNConfig(net_arch=(256,), double=double, learning_rate=2e-3, buffer_size=300, batch_size=4,
+                    learning_starts=50, random_steps=20, target_update_interval=7, tau=0.2)  # fmt: skip
+    fast = _drive_dqn(cfg, monkeypatch, dense=True, rows=6, rounds=40, independent=independent)
+    slow = _drive_dqn(cfg, monkeypatch, dense=False, rows=6, rounds=40)
     assert fast.n_gradient_steps == slow.n_gradient_steps > 150
     assert_same_bits(fast.model.policy, slow.model.policy, fast.model.policy.optimizer, slow.model.policy.optimizer)
 
