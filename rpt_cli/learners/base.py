@@ -49,6 +49,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from rpt_cli.errors import RptError
+from rpt_cli.learners import densegrad
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
 
 AlgoName = Literal["ppo", "a2c", "dqn", "ddqn"]
@@ -197,19 +198,6 @@ def clear_grads(optimizer: torch.optim.Optimizer) -> None:
             param.grad = None
 
 
-_ONES: dict[tuple[int, torch.dtype, torch.device], list[torch.Tensor]] = {}
-
-
-def _ones_like_steps(steps: list[torch.Tensor]) -> list[torch.Tensor]:
-    """A 0-d ``1`` per step counter, in the counters' dtype and device; made once, never written."""
-    first = steps[0]
-    key = (len(steps), first.dtype, first.device)
-    ones = _ONES.get(key)
-    if ones is None:
-        ones = _ONES[key] = [torch.ones((), dtype=first.dtype, device=first.device) for _ in steps]
-    return ones
-
-
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
 
@@ -241,7 +229,7 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
             with torch.no_grad():
                 # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each
                 # counter and skips the conversion of the Python 1 (a few µs per parameter on the CPU).
-                torch._foreach_add_(steps, _ones_like_steps(steps))
+                torch._foreach_add_(steps, [densegrad.constant(1.0, steps[0])] * len(steps))
                 torch._fused_adam_(
                     params,
                     [p.grad for p in params],
