@@ -276,6 +276,55 @@ def test_rows_independent_sees_a_product_whose_rows_depend_on_their_neighbours(m
     assert densegrad.rows_independent(chain, 10) is True  # one block or many: all nudged alike
 
 
+def _each_steps_loss(loss: str, currents: list[torch.Tensor], targets: list[torch.Tensor]) -> list[float]:
+    fn = torch.nn.functional.smooth_l1_loss if loss == "huber" else torch.nn.functional.mse_loss
+    return [fn(c, t).item() for c, t in zip(currents, targets, strict=True)]
+
+
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+@pytest.mark.parametrize(("rows", "steps"), [(1, 3), (13, 1), (13, 70), (64, 64), (64, 130)])
+def test_loss_values_are_each_steps_own_loss(loss: str, rows: int, steps: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The logged loss of each step, taken after the update in passes over up to 64 steps: what the step's own
+    ``F.mse_loss``/``F.smooth_l1_loss`` returns, bit for bit; and the same with the probe's answer forced False
+    (one loss per step). 70 and 130 steps make passes of 64 and a remainder; values far apart exercise both
+    branches of the Huber loss."""
+    gen = torch.Generator().manual_seed(rows * 1000 + steps)
+    currents = [torch.randn(rows, 1, generator=gen) * 3 for _ in range(steps)]
+    # Views into one block, as the update's targets are.
+    targets = list(torch.randn(steps, rows, 1, generator=gen).unbind(0))
+    expected = _each_steps_loss(loss, currents, targets)
+    assert offpolicy.loss_values(loss, currents, targets) == expected  # type: ignore[arg-type]
+    monkeypatch.setattr(offpolicy, "_row_means_exact", lambda *args: False)
+    assert offpolicy.loss_values(loss, currents, targets) == expected  # type: ignore[arg-type]
+
+
+def test_loss_values_fall_back_where_row_means_are_not_the_kernels_means(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stand-in loss kernel whose mean is not the mean of its elementwise values is found out by the probe,
+    which leaves torch's and numpy's generators alone and runs once per key; the losses then come from the
+    kernel's own mean, step by step."""
+    real = offpolicy._loss_kernel
+
+    def nudged(loss: str, current: torch.Tensor, target: torch.Tensor, reduction: int) -> torch.Tensor:
+        out = real(loss, current, target, reduction)  # type: ignore[arg-type]
+        return out * (1 + 2**-20) if reduction == densegrad.MEAN else out
+
+    monkeypatch.setattr(offpolicy, "_LOSS_MEANS", {})
+    monkeypatch.setattr(offpolicy, "_loss_kernel", nudged)
+    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state(legacy=True)  # noqa: NPY002
+    gen = torch.Generator().manual_seed(5)
+    currents = [torch.randn(8, 1, generator=gen) for _ in range(5)]
+    targets = [torch.randn(8, 1, generator=gen) for _ in range(5)]
+    values = offpolicy.loss_values("mse", currents, targets)
+    assert values == [nudged("mse", c, t, densegrad.MEAN).item() for c, t in zip(currents, targets, strict=True)]
+    assert values != _each_steps_loss("mse", currents, targets)
+    assert offpolicy._LOSS_MEANS == {("mse", 8, torch.float32, torch.device("cpu"), torch.get_num_threads()): False}
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    after = np.random.get_state(legacy=True)  # noqa: NPY002
+    assert np.array_equal(after[1], numpy_state[1]) and after[2:] == numpy_state[2:]
+    monkeypatch.setattr(offpolicy, "_loss_kernel", lambda *args: pytest.fail("probed twice"))
+    assert offpolicy._row_means_exact("mse", 8, torch.float32, torch.device("cpu")) is False
+
+
 def test_own_numpy_draws_what_the_swapped_in_global_generator_draws() -> None:
     """A learner's numpy stream drawn through ``own_numpy`` (the dense DQN update's replay rows) and through the
     global generator inside ``active`` (SB3's sampler) continue one sequence; the global state is untouched."""

@@ -226,7 +226,8 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
         if plain and all(p.grad is not None and p in state for p in params):
             states = [state[p] for p in params]
             steps = [st["step"] for st in states]
-            with torch.no_grad():
+            # The dense gradient steps call this under no_grad already; entering it again costs a few µs.
+            with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
                 # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each
                 # counter and skips the conversion of the Python 1 (a few µs per parameter on the CPU).
                 torch._foreach_add_(steps, [densegrad.constant(1.0, steps[0])] * len(steps))

@@ -129,10 +129,12 @@ def flat_features(extractor: torch.nn.Module, observation_space: object) -> bool
 
 def _layer(layer: torch.nn.Linear, act: Activation | None, h: torch.Tensor) -> torch.Tensor:
     h = torch.addmm(layer.bias, h, layer.weight.t())
+    # In place on the product, which nothing else holds: the same kernel as nn.ReLU's / nn.Tanh's, elementwise,
+    # so the same values, without allocating a second output.
     if act == "relu":
-        return torch.relu(h)
+        return torch.relu_(h)
     if act == "tanh":
-        return torch.tanh(h)
+        return torch.tanh_(h)
     return h
 
 
@@ -193,12 +195,12 @@ def _probe_rows(shapes: tuple[tuple[int, int], ...], dtype: torch.dtype, device:
             alone = [torch.addmm(bias, x[j * rows : (j + 1) * rows], weight.t()) for j in range(MAX_STACKED)]
             for blocks in range(2, MAX_STACKED + 1):
                 stacked = torch.addmm(bias, x[: blocks * rows], weight.t())
-                if not all(_same_bits(stacked[j * rows : (j + 1) * rows], alone[j]) for j in range(blocks)):
+                if not all(same_bits(stacked[j * rows : (j + 1) * rows], alone[j]) for j in range(blocks)):
                     return False
     return True
 
 
-def _same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
+def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
     """Bit for bit (``torch.equal`` would take ``-0.0`` for ``0.0``); both contiguous."""
     return torch.equal(a.view(torch.uint8), b.view(torch.uint8))
 
@@ -240,6 +242,9 @@ def clip_grad_norm(grads: list[torch.Tensor], max_norm: float) -> torch.Tensor:
 MEAN = 1
 """torch's reduction enum for ``reduction="mean"`` (``torch.nn._reduction.get_enum("mean")``): what
 ``F.mse_loss``/``F.smooth_l1_loss`` pass to the ``torch._C._nn`` kernels (whose stubs say ``str``)."""
+
+NONE = 0
+"""torch's reduction enum for ``reduction="none"``: the elementwise losses."""
 
 _CONSTANTS: dict[tuple[float, torch.dtype, torch.device], torch.Tensor] = {}
 

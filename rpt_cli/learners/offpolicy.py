@@ -191,11 +191,70 @@ def _dense_dqn_step(
             # max(dim=1).values.reshape(-1, 1), one op: a selection, so the same values.
             next_q = next_q_target.amax(dim=1, keepdim=True)
         target = batch.rewards + (1 - batch.dones) * discounts * next_q
-        value = _dense_fit(
+        current = _dense_fit(
             policy, chains, batch.observations, batch.actions, target, loss=loss, max_grad_norm=max_grad_norm,
             diagnostics=diagnostics, measure_norm=measure_norm, online=online,
         )  # fmt: skip
+        value = _loss_kernel(loss, current, target, densegrad.MEAN)
     return float(value.item())
+
+
+def _loss_kernel(loss: LossName, current: torch.Tensor, target: torch.Tensor, reduction: int) -> torch.Tensor:
+    """``F.smooth_l1_loss`` / ``F.mse_loss`` (``reduction``: torch's enum) by their kernels, without the Python
+    checks (same shapes here)."""
+    if loss == "huber":
+        return torch._C._nn.smooth_l1_loss(current, target, reduction, 1.0)  # type: ignore[arg-type]
+    return torch._C._nn.mse_loss(current, target, reduction)  # type: ignore[arg-type]
+
+
+MAX_LOSS_BLOCKS = 64
+"""The most minibatches whose loss values :func:`loss_values` takes in one pass."""
+
+_LOSS_MEANS: dict[tuple[Any, ...], bool] = {}
+
+
+def loss_values(loss: LossName, currents: list[torch.Tensor], targets: list[torch.Tensor]) -> list[float]:
+    """The loss of each step (its ``current`` Q values against its ``targets``, both (rows, 1)), what the step's
+    ``F.mse_loss``/``F.smooth_l1_loss`` would have returned: logged, never differentiated, so taken after the
+    update. Where the kernels allow it (:func:`_row_means_exact`), one elementwise pass and one row mean per up to
+    :data:`MAX_LOSS_BLOCKS` steps; else one loss per step."""
+    if not currents:
+        return []
+    rows = currents[0].shape[0]
+    uniform = all(c.shape == (rows, 1) and t.shape == (rows, 1) for c, t in zip(currents, targets, strict=True))
+    if not (uniform and _row_means_exact(loss, rows, currents[0].dtype, currents[0].device)):
+        pairs = zip(currents, targets, strict=True)
+        return torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs]).tolist()
+    means = []
+    for first in range(0, len(currents), MAX_LOSS_BLOCKS):
+        chunk = slice(first, first + MAX_LOSS_BLOCKS)
+        elementwise = _loss_kernel(loss, torch.cat(currents[chunk]), torch.cat(targets[chunk]), densegrad.NONE)
+        means.append(elementwise.view(-1, rows).mean(1))
+    return torch.cat(means).tolist()
+
+
+def _row_means_exact(loss: LossName, rows: int, dtype: torch.dtype, device: torch.device) -> bool:
+    """Whether the loss kernel's elementwise values averaged per block of ``rows`` (``.view(-1, rows).mean(1)``,
+    for 1 to :data:`MAX_LOSS_BLOCKS` blocks) give each block the bits of the kernel's own mean over that block.
+    The reductions' order depends on the sizes, not on the values, so this is measured once per loss, ``rows``,
+    dtype, device and thread count, on random operands from a private generator."""
+    key = (loss, rows, dtype, device, torch.get_num_threads())
+    known = _LOSS_MEANS.get(key)
+    if known is None:
+        gen = torch.Generator(device=device).manual_seed(0)
+        shape = (MAX_LOSS_BLOCKS, rows, 1)
+        current = torch.randn(shape, generator=gen, dtype=dtype, device=device) * 4
+        target = torch.randn(shape, generator=gen, dtype=dtype, device=device)
+        with torch.no_grad():
+            pairs = zip(current, target, strict=True)
+            alone = torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs])
+            elementwise = _loss_kernel(loss, current.view(-1, 1), target.view(-1, 1), densegrad.NONE)
+            known = all(
+                densegrad.same_bits(elementwise[: blocks * rows].view(blocks, rows).mean(1), alone[:blocks])
+                for blocks in range(1, MAX_LOSS_BLOCKS + 1)
+            )
+        _LOSS_MEANS[key] = known
+    return known
 
 
 OnlinePass = tuple[torch.Tensor, list[torch.Tensor]]
@@ -203,16 +262,23 @@ OnlinePass = tuple[torch.Tensor, list[torch.Tensor]]
 
 
 def _online_and_greedy(
-    chains: _QChains, observations: torch.Tensor, next_observations: torch.Tensor, together: bool
+    chains: _QChains,
+    observations: torch.Tensor,
+    next_observations: torch.Tensor,
+    together: bool,
+    both: torch.Tensor | None = None,
 ) -> tuple[OnlinePass | None, torch.Tensor]:
     """The double-Q target's greedy next actions, ``argmax_a Q_online(s', a)`` as (batch, 1), and, ``together``
     (where the layers' rows are independent, :func:`densegrad.rows_independent`), the online pass on the
     observations that the gradient step needs, made in the same matrix products (one pass over both halves);
-    else None, and the step makes its own."""
+    else None, and the step makes its own. ``both``: the two halves' rows one after the other, where the caller
+    has them already."""
     n = observations.shape[0]
     if not together:
         return None, densegrad.output(chains.online, next_observations).argmax(dim=1, keepdim=True)
-    out, inputs = densegrad.forward(chains.online, torch.cat([observations, next_observations]))
+    if both is None:
+        both = torch.cat([observations, next_observations])
+    out, inputs = densegrad.forward(chains.online, both)
     return (out[:n], [x[:n] for x in inputs]), out[n:].argmax(dim=1, keepdim=True)
 
 
@@ -229,17 +295,16 @@ def _dense_fit(
     measure_norm: bool,
     online: OnlinePass | None = None,
 ) -> torch.Tensor:
-    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the loss.
-    ``online``: the online pass on ``observations`` where the caller made it already (:func:`_online_and_greedy`)."""
+    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the Q values
+    it fitted (``current``, from which the loss value is taken afterwards: :func:`loss_values`). ``online``: the
+    online pass on ``observations`` where the caller made it already (:func:`_online_and_greedy`)."""
     out, inputs = online if online is not None else densegrad.forward(chains.online, observations)
     index = actions if actions.dtype == torch.int64 else actions.long()
     current = torch.gather(out, dim=1, index=index)
     seed = densegrad.constant(1.0, current)
     if loss == "huber":
-        value = torch._C._nn.smooth_l1_loss(current, target, densegrad.MEAN, 1.0)  # type: ignore[arg-type]
         grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, densegrad.MEAN, 1.0)
     else:
-        value = torch._C._nn.mse_loss(current, target, densegrad.MEAN)  # type: ignore[arg-type]
         grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, densegrad.MEAN)
     # gather's backward: zeros scattered-added at the gathered places.
     grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
@@ -251,7 +316,7 @@ def _dense_fit(
         diagnostics.append(StepProbe(current, target, norm))
     densegrad.set_grads(chains.params, grads)
     optimizer_step(policy.optimizer)
-    return value
+    return current
 
 
 class StepProbe(NamedTuple):
@@ -707,8 +772,10 @@ class OffPolicyLearner(Learner):
         independent (:func:`densegrad.rows_independent`: a minibatch's rows come out of a matrix product with the
         same bits whatever rows stand beside them), the target net's forward pass is one matrix product per layer
         over up to :data:`densegrad.MAX_STACKED` minibatches of a segment, and a double-Q step's online pass
-        takes its observations and next observations together; elsewhere each minibatch has its own passes.
-        ``tests/test_densegrad.py`` holds such updates bit-equal to autograd's steps, one by one.
+        takes its observations and next observations together (their rows put side by side once per update);
+        elsewhere each minibatch has its own passes. The logged loss values are taken after the last step
+        (:func:`loss_values`), from the Q values each step fitted. ``tests/test_densegrad.py`` holds such updates
+        bit-equal to autograd's steps, one by one.
 
         Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
         torch's generator, so neither is switched.
@@ -722,7 +789,18 @@ class OffPolicyLearner(Learner):
         stacked = densegrad.MAX_STACKED if independent else 1
         coef = (1 - block.dones) * cfg.gamma
         total = sum(steps for _, steps in segments)
-        values: list[torch.Tensor] = []
+        # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows.
+        obs, next_obs, actions, rewards, coefs = (
+            t.view(total, size, *t.shape[1:]).unbind(0)
+            for t in (block.observations, block.next_observations, block.actions, block.rewards, coef)
+        )
+        both: tuple[torch.Tensor, ...] = ()
+        if cfg.double and independent:
+            # Each minibatch's observations, then its next observations: the rows of its online pass.
+            halves = [block.observations.view(total, size, -1), block.next_observations.view(total, size, -1)]
+            both = tuple(rows.view(2 * size, -1) for rows in torch.cat(halves, 1).unbind(0))
+        currents: list[torch.Tensor] = []
+        targets: list[torch.Tensor] = []
         k = 0
         with torch.no_grad():
             for blend, length in segments:
@@ -732,35 +810,38 @@ class OffPolicyLearner(Learner):
                     count = min(stacked, k + length - first)
                     rows = slice(first * size, (first + count) * size)
                     next_q_target = densegrad.output(chains.target, block.next_observations[rows])
-                    if not cfg.double:
-                        targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
+                    if cfg.double:
+                        next_q = next_q_target.view(count, size, -1).unbind(0)
+                    else:
+                        stacked_targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
+                        next_q = stacked_targets.view(count, size, 1).unbind(0)
                     for j in range(count):
-                        start, stop = (first + j) * size, (first + j + 1) * size
-                        observations = block.observations[start:stop]
+                        i = first + j
                         online = None
                         if cfg.double:
-                            next_obs = block.next_observations[start:stop]
-                            online, greedy = _online_and_greedy(chains, observations, next_obs, independent)
-                            chosen = next_q_target[j * size : (j + 1) * size].gather(1, greedy)
-                            target = block.rewards[start:stop] + coef[start:stop] * chosen
+                            online, greedy = _online_and_greedy(
+                                chains, obs[i], next_obs[i], independent, both[i] if both else None
+                            )
+                            target = rewards[i] + coefs[i] * next_q[j].gather(1, greedy)
                         else:
-                            target = targets[j * size : (j + 1) * size]
-                        values.append(
+                            target = next_q[j]
+                        currents.append(
                             _dense_fit(
                                 policy,
                                 chains,
-                                observations,
-                                block.actions[start:stop],
+                                obs[i],
+                                actions[i],
                                 target,
                                 loss=cfg.loss,
                                 max_grad_norm=cfg.max_grad_norm,
                                 diagnostics=probes,
-                                measure_norm=first + j + 1 == total,
+                                measure_norm=i + 1 == total,
                                 online=online,
                             )
                         )
+                        targets.append(target)
                 k += length
-        return torch.stack(values).tolist() if values else []
+        return loss_values(cfg.loss, currents, targets)
 
     def _weights_to_check(self) -> list[torch.Tensor]:
         # The online net's: the target net only ever takes blends of online weights that passed this check
