@@ -132,27 +132,71 @@ def test_target_blend_equals_sb3_polyak_update() -> None:
     assert_same_bits(policy, reference)
 
 
-def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Also with a minibatch of one row (advantages left unnormalised) and one that does not divide the rollout."""
+@pytest.mark.parametrize("stacked_metrics", [None, False])
+def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
+    stacked_metrics: bool | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Also with a minibatch of one row (advantages left unnormalised) and one that does not divide the rollout;
+    the logged figures too (losses, KL, clip fraction, gradient norm), which the dense update takes after its last
+    minibatch: for the minibatches of each size in one pass where the probe allows it (None), or one by one
+    (the probe's answer forced False)."""
 
-    def drive(dense: bool) -> torch.nn.Module:
+    def drive(dense: bool) -> tuple[torch.nn.Module, list[Any]]:
         cfg = PPOConfig(n_steps=41, batch_size=20, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
         learner = make_learner("ppo", gym.spaces.Box(-9.0, 9.0, (7,), np.float32), gym.spaces.Discrete(5), seed=5,
                                config=cfg)  # fmt: skip
+        learner.enable_diagnostics(True)
         assert (onpolicy._actor_critic_chains(learner.model.policy) is not None) is True
         rng = np.random.default_rng(1)
+        stats = []
         with monkeypatch.context() as m:
             if not dense:
                 m.setattr(onpolicy, "_actor_critic_chains", lambda policy: None)
+            elif stacked_metrics is not None:
+                m.setattr(onpolicy, "_stacked_metrics_exact", lambda *args: stacked_metrics)
             for _ in range(130):
                 obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
                 learner.act(obs, np.zeros(1, np.int64))
                 learner.record(rng.normal(size=1) * 4, obs, rng.random(1) < 0.05, np.zeros(1, bool))
-                learner.maybe_update()
-        return learner.model.policy  # type: ignore[no-any-return]
+                stats.append(learner.maybe_update())
+        return learner.model.policy, stats
 
-    fast, slow = drive(True), drive(False)
+    (fast, fast_stats), (slow, slow_stats) = drive(True), drive(False)
     assert_same_bits(fast, slow, fast.optimizer, slow.optimizer)  # type: ignore[attr-defined]
+    assert sum(s is not None for s in fast_stats) == 3
+    assert fast_stats == slow_stats
+    assert all("grad_norm" in s for s in fast_stats if s is not None)
+
+
+def test_stacked_ppo_metrics_fall_back_where_they_lose_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stand-in for the stacked metrics that is off in the last bits is found out by the probe, which leaves
+    torch's and numpy's generators alone and runs once per key; the metrics then come one minibatch at a time."""
+    real = onpolicy._ppo_metrics_stacked
+    monkeypatch.setattr(onpolicy, "_METRIC_ROWS", {})
+    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", lambda terms, clip: real(terms, clip) * (1 + 2**-20))
+    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state(legacy=True)  # noqa: NPY002
+    assert onpolicy._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
+    assert torch.equal(torch.get_rng_state(), torch_state)
+    after = np.random.get_state(legacy=True)  # noqa: NPY002
+    assert np.array_equal(after[1], numpy_state[1]) and after[2:] == numpy_state[2:]
+    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", lambda *args: pytest.fail("probed twice"))
+    assert onpolicy._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
+    # With the real function restored, the probe passes on this machine's kernels or falls back: either way the
+    # rows are each minibatch's own metrics.
+    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", real)
+    monkeypatch.setattr(onpolicy, "_METRIC_ROWS", {})
+    gen = torch.Generator().manual_seed(3)
+    terms = []
+    for _ in range(5):
+        logits = torch.log_softmax(torch.randn(6, 3, generator=gen), -1)
+        ratio = torch.exp(torch.randn(6, generator=gen) * 0.3)
+        adv = torch.randn(6, generator=gen)
+        fields = {"clamped": logits, "probs": logits.exp(), "unclipped": adv * ratio,
+                  "clipped": adv * ratio.clamp(0.8, 1.2), "returns": torch.randn(6, generator=gen),
+                  "values": torch.randn(6, generator=gen), "log_ratio": ratio.log(), "ratio": ratio}  # fmt: skip
+        terms.append(onpolicy._PPOTerms(**{f: fields.get(f, torch.zeros(0)) for f in onpolicy._PPOTerms._fields}))
+    rows = onpolicy._metric_rows(terms, 0.2)
+    assert all(densegrad.same_bits(r, onpolicy._ppo_metrics(t, 0.2)) for r, t in zip(rows, terms, strict=True))
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])

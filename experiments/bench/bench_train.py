@@ -1,21 +1,24 @@
 """Training cost: µs per gradient step and env steps/s, each against a baseline measured in the same run.
 
 Usage: python experiments/bench/bench_train.py [--steps N] [--num-envs E] [--baseline REV] [--cases ippo,rpt]
-       [--diagnostics on|off|both] [--repeats R]   (or: make bench-train BENCH_ARGS="...")
+       [--diagnostics on|off|both] [--repeats R] [--dqn-rows K]   (or: make bench-train BENCH_ARGS="...")
 
 Gradient steps (in this process, variants interleaved round by round, median of the rounds):
 * PPO minibatch: one paper-config PPO update of 512 transitions (3 epochs x 8 minibatches of 64) on a drone's
   spaces, divided by its 24 minibatches; GAE and the minibatch orders included.
-* DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128), divided by
-  its gradient steps; the replay holds 10,000 transitions.
+* DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128; ``--dqn-rows``
+  sets another count, 64 for a study run's 64 copies), divided by its gradient steps; the replay holds 10,000
+  transitions.
 * Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
   (for-loop) Adam with one ``buffer.sample`` per gradient step and an ``isfinite`` per weight tensor after each
   update (the code before these changes); the fused Adam kernel through ``optimizer.step()``; the fused kernel
   called directly (``optimizer_step``); all of a ``maybe_update``'s minibatches drawn in one indexing pass
   (``sample_batches``: DQN only); the NaN/inf weight check as one pass (DQN: over the online net only); the
   hand-derived backward without autograd (``densegrad``; for DQN also the target net's forward pass once per
-  run of steps between blends, replay rows from the learner's own numpy state, no training-mode switch: rpt's
-  default); last, the default with the learner's diagnostics on (updates.csv), what they cost per step.
+  run of steps between blends, replay rows from the learner's own numpy state, no training-mode switch); the
+  figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
+  minibatch size, a DQN update's losses in one pass: rpt's default); last, the default with the learner's
+  diagnostics on (updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -77,9 +80,10 @@ def _per_tensor_weight_check(learner: Any) -> Callable[[dict[str, float]], None]
 
 
 def _ppo_variant(
-    adam_impl: str, direct: bool, dense: bool, one_check: bool, diagnostics: bool = False
+    adam_impl: str, direct: bool, dense: bool, one_check: bool, after: bool, diagnostics: bool = False
 ) -> Callable[[], float]:
-    """A timer of one PPO update (per minibatch) with the given Adam kernel and step call."""
+    """A timer of one PPO update (per minibatch) with the given Adam kernel and step call; ``after``: the dense
+    path's metrics taken after the update for all minibatches at once (else one minibatch at a time)."""
     from rpt_cli.learners import PPOConfig, make_learner, onpolicy
 
     obs_space, act_space = _spaces()
@@ -96,17 +100,19 @@ def _ppo_variant(
             obs = rng.normal(size=(4, dim)).astype(np.float32)
             learner.act(obs, ids)
             learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
-        saved = onpolicy.optimizer_step, onpolicy._actor_critic_chains
+        saved = onpolicy.optimizer_step, onpolicy._actor_critic_chains, onpolicy._stacked_metrics_exact
         if not direct:
             onpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
         if not dense:
             onpolicy._actor_critic_chains = lambda policy: None  # type: ignore[assignment]
+        if not after:
+            onpolicy._stacked_metrics_exact = lambda *args: False  # type: ignore[assignment]
         try:
             t0 = time.perf_counter()
             stats = learner.maybe_update()
             seconds = time.perf_counter() - t0
         finally:
-            onpolicy.optimizer_step, onpolicy._actor_critic_chains = saved
+            onpolicy.optimizer_step, onpolicy._actor_critic_chains, onpolicy._stacked_metrics_exact = saved
         assert stats is not None
         learner.take_update_records()
         return seconds / stats["n_gradient_steps"]
@@ -114,36 +120,45 @@ def _ppo_variant(
     return once
 
 
-def filled_dqn_learner(cfg: Any) -> tuple[Any, Callable[[], None]]:
+def filled_dqn_learner(cfg: Any, rows: int = 4) -> tuple[Any, Callable[[], None]]:
     """A DQN-family learner (``cfg.double`` picks DDQN) on a drone's spaces with 10,000 own transitions in its
-    replay, 4 per act/record as from 4 copies, and the function that adds 4 more."""
+    replay, ``rows`` per act/record as from that many copies, and the function that adds ``rows`` more."""
     from rpt_cli.learners import make_learner
 
     obs_space, act_space = _spaces()
     learner = make_learner("ddqn" if cfg.double else "dqn", obs_space, act_space, seed=0, config=cfg)
     rng = np.random.default_rng(0)
-    ids = np.arange(4)
+    ids = np.arange(rows)
     dim = obs_space.shape[0]
 
     def feed() -> None:
-        obs = rng.normal(size=(4, dim)).astype(np.float32)
+        obs = rng.normal(size=(rows, dim)).astype(np.float32)
         learner.act(obs, ids)
-        learner.record(rng.normal(size=4), obs, rng.random(4) < 0.01, np.zeros(4, bool))
+        learner.record(rng.normal(size=rows), obs, rng.random(rows) < 0.01, np.zeros(rows, bool))
 
-    for _ in range(10_000 // 4):
+    for _ in range(-(-10_000 // rows)):
         feed()
         learner.maybe_update()
     return learner, feed
 
 
 def _dqn_variant(
-    double: bool, adam_impl: str, direct: bool, batched: bool, one_check: bool, dense: bool, diagnostics: bool = False
+    double: bool,
+    adam_impl: str,
+    direct: bool,
+    batched: bool,
+    one_check: bool,
+    dense: bool,
+    after: bool,
+    diagnostics: bool = False,
+    rows: int = 4,
 ) -> Callable[[], float]:
-    """A timer of one ``maybe_update`` after 4 own transitions (per gradient step)."""
+    """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step); ``after``: the dense
+    update's logged losses taken after its last step in one pass (else one loss kernel per step)."""
     from rpt_cli.learners import DQNConfig, offpolicy
 
     cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
-    learner, feed = filled_dqn_learner(cfg)
+    learner, feed = filled_dqn_learner(cfg, rows)
     learner.enable_diagnostics(diagnostics)
     if not one_check:
         learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
@@ -153,9 +168,12 @@ def _dqn_variant(
 
     def once() -> float:
         total, steps = 0.0, 0
-        for _ in range(25):
+        for _ in range(max(2, 100 // rows)):
             feed()
-            saved = offpolicy.optimizer_step, offpolicy.sample_batches, offpolicy._q_chains
+            patched = ("optimizer_step", "sample_batches", "_q_chains", "_row_means_exact")
+            saved = tuple(getattr(offpolicy, name) for name in patched)
+            if not after:
+                offpolicy._row_means_exact = lambda *args: False  # type: ignore[assignment]
             if not dense:
                 offpolicy._q_chains = lambda policy: None  # type: ignore[assignment]
             if not direct:
@@ -167,7 +185,8 @@ def _dqn_variant(
                 stats = learner.maybe_update()
                 total += time.perf_counter() - t0
             finally:
-                offpolicy.optimizer_step, offpolicy.sample_batches, offpolicy._q_chains = saved
+                for name, value in zip(patched, saved, strict=True):
+                    setattr(offpolicy, name, value)
             assert stats is not None
             steps += int(stats["n_gradient_steps"])
         learner.take_update_records()
@@ -176,32 +195,38 @@ def _dqn_variant(
     return once
 
 
-def gradient_steps(rounds: int) -> list[tuple[str, str, float]]:
-    """(kind, variant, µs per step), medians over ``rounds`` interleaved rounds."""
+def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float]]:
+    """(kind, variant, µs per step), medians over ``rounds`` interleaved rounds; the DQN timers' updates come after
+    ``dqn_rows`` own transitions (as from that many copies)."""
     import torch
 
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
-    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", False, False, False, False),
-                ("fused Adam via optimizer.step()", "fused", False, False, False, False),
-                ("fused Adam called directly", "fused", True, False, False, False),
-                ("+ one weight check pass", "fused", True, True, False, False),
-                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, True, False),
-                ("+ diagnostics (updates.csv)", "fused", True, True, True, True)]  # fmt: skip
-    for name, impl, direct, one_check, dense, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, one_check, diagnostics)
-    before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
-    dqn_rows = [(before, "for-loop", False, False, False, False, False),
+    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", False, False, False, False, False),
                 ("fused Adam via optimizer.step()", "fused", False, False, False, False, False),
                 ("fused Adam called directly", "fused", True, False, False, False, False),
-                ("+ one sampling pass per update", "fused", True, True, False, False, False),
-                ("+ one weight check pass, online net only", "fused", True, True, True, False, False),
-                ("+ hand-derived backward, no autograd (rpt default)", "fused", True, True, True, True, False),
+                ("+ one weight check pass", "fused", True, True, False, False, False),
+                ("+ hand-derived backward, no autograd", "fused", True, True, True, False, False),
+                ("+ metrics after the update, a pass per size (rpt default)", "fused", True, True, True, True, False),
                 ("+ diagnostics (updates.csv)", "fused", True, True, True, True, True)]  # fmt: skip
-    for kind, double in (("DQN gradient step", False), ("DDQN gradient step", True)):
-        for name, impl, direct, batched, one_check, dense, diagnostics in dqn_rows:
-            variants[kind, name] = _dqn_variant(double, impl, direct, batched, one_check, dense, diagnostics)
+    for name, impl, direct, one_check, dense, after, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, one_check, after, diagnostics)
+    before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
+    dqn_variants = [(before, "for-loop", False, False, False, False, False, False),
+                ("fused Adam via optimizer.step()", "fused", False, False, False, False, False, False),
+                ("fused Adam called directly", "fused", True, False, False, False, False, False),
+                ("+ one sampling pass per update", "fused", True, True, False, False, False, False),
+                ("+ one weight check pass, online net only", "fused", True, True, True, False, False, False),
+                ("+ hand-derived backward, no autograd", "fused", True, True, True, True, False, False),
+                ("+ losses after the update, one pass (rpt default)", "fused", True, True, True, True, True, False),
+                ("+ diagnostics (updates.csv)", "fused", True, True, True, True, True, True)]  # fmt: skip
+    per = "" if dqn_rows == 4 else f" ({dqn_rows} own transitions per update)"
+    for kind, double in ((f"DQN gradient step{per}", False), (f"DDQN gradient step{per}", True)):
+        for name, impl, direct, batched, one_check, dense, after, diagnostics in dqn_variants:
+            variants[kind, name] = _dqn_variant(
+                double, impl, direct, batched, one_check, dense, after, diagnostics, dqn_rows
+            )
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
         timer()  # warm-up: first Adam step, allocator
@@ -351,6 +376,9 @@ def main() -> None:
     ap.add_argument("--naive-steps", type=int, default=6_000, help="env steps of the naive baseline")
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--rounds", type=int, default=7, help="interleaved rounds of the gradient-step timings")
+    ap.add_argument(
+        "--dqn-rows", type=int, default=4, help="own transitions per DQN update in the gradient-step timings"
+    )
     ap.add_argument("--baseline", default=BASELINE_REV, help="revision to compare env steps/s against ('' skips)")
     ap.add_argument("--only", choices=("gradient-steps", "env-steps"), help="run one of the two parts")
     ap.add_argument("--cases", default=",".join(CASES), help=f"env-steps cases, comma-separated ({','.join(CASES)})")
@@ -374,13 +402,14 @@ def main() -> None:
     print(
         f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, torch threads 1, --steps {args.steps}, "
         f"--rpt-steps {args.rpt_steps}, --ddqn-steps {args.ddqn_steps}, --num-envs {args.num_envs}, "
-        f"--rounds {args.rounds}, baseline {args.baseline or 'none'}, --cases {','.join(cases)}, "
+        f"--rounds {args.rounds}, --dqn-rows {args.dqn_rows}, baseline {args.baseline or 'none'}, "
+        f"--cases {','.join(cases)}, "
         f"--diagnostics {args.diagnostics}, --repeats {args.repeats}"
     )
     if args.only != "env-steps":
         print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
         before: dict[str, float] = {}
-        for kind, name, us in gradient_steps(args.rounds):
+        for kind, name, us in gradient_steps(args.rounds, args.dqn_rows):
             before.setdefault(kind, us)
             print(f"| {kind} | {name} | {us:,.0f} | {before[kind] / us:.2f}x |", flush=True)
     if args.only == "gradient-steps":

@@ -254,10 +254,11 @@ def _dense_ppo_minibatch(
     old_log_prob: torch.Tensor,
     advantages: torch.Tensor,
     returns: torch.Tensor,
-) -> tuple[list[torch.Tensor], torch.Tensor]:
+) -> tuple[_PPOTerms, torch.Tensor]:
     """One minibatch of :meth:`OnPolicyLearner._ppo_update` without autograd (:mod:`densegrad`), under
     ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
-    it (``derivatives.yaml``), in the engine's order; returns the five metrics and the gradient norm."""
+    it (``derivatives.yaml``), in the engine's order; returns the loss's forward terms (from which the logged
+    metrics are taken after the update, :func:`_metric_rows`) and the gradient norm."""
     clip = cfg.clip_range
     min_real = torch.finfo(torch.float32).min
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
@@ -300,11 +301,11 @@ def _dense_ppo_minibatch(
     grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
     densegrad.set_grads(chains.params, grads)
     optimizer_step(policy.optimizer)
-    return t.metrics(clip), grad_norm
+    return t, grad_norm
 
 
 class _PPOTerms(NamedTuple):
-    """The forward terms of PPO's clipped loss for one minibatch (:func:`_ppo_terms`)."""
+    """The forward terms of PPO's clipped loss for one minibatch that its gradient needs (:func:`_ppo_terms`)."""
 
     lse: torch.Tensor
     logits: torch.Tensor
@@ -313,21 +314,12 @@ class _PPOTerms(NamedTuple):
     clamped: torch.Tensor
     probs: torch.Tensor
     values: torch.Tensor
+    returns: torch.Tensor
     advantages: torch.Tensor
     log_ratio: torch.Tensor
     ratio: torch.Tensor
     unclipped: torch.Tensor
     clipped: torch.Tensor
-    policy_loss: torch.Tensor
-    value_loss: torch.Tensor
-    entropy_loss: torch.Tensor
-
-    def metrics(self, clip: float) -> list[torch.Tensor]:
-        """The five per-minibatch figures ``PPO.train()`` logs: the three losses, approximate KL, clip fraction.
-        Call under ``torch.no_grad()`` (both minibatch paths do)."""
-        approx_kl = torch.mean((torch.exp(self.log_ratio) - 1) - self.log_ratio)
-        clip_fraction = torch.mean((torch.abs(self.ratio - 1) > clip).float())
-        return [self.policy_loss, self.value_loss, self.entropy_loss, approx_kl, clip_fraction]
 
 
 def _ppo_terms(
@@ -341,8 +333,8 @@ def _ppo_terms(
 ) -> _PPOTerms:
     """PPO's loss terms from the actor's raw logits and the critic's output, with SB3's arithmetic op for op
     (``Categorical`` via ``logits - logsumexp``, its entropy over logits clamped at the float32 minimum,
-    advantages normalised per minibatch). Under autograd the ops record the graph ``loss.backward()`` runs; the
-    dense minibatch differentiates the same ops by hand."""
+    advantages normalised per minibatch). Under autograd the ops record the graph ``loss.backward()`` runs
+    (with :func:`_ppo_losses`); the dense minibatch differentiates the same ops by hand."""
     clip = cfg.clip_range
     lse = raw.logsumexp(dim=-1, keepdim=True)
     logits = raw - lse
@@ -350,7 +342,6 @@ def _ppo_terms(
     log_prob = logits.gather(-1, index).squeeze(-1)
     clamped = torch.clamp(logits, min=torch.finfo(torch.float32).min)
     probs = torch.softmax(logits, dim=-1)
-    entropy = -(clamped * probs).sum(-1)
     values = value_out.flatten()
     if cfg.normalize_advantage and len(advantages) > 1:
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
@@ -358,14 +349,116 @@ def _ppo_terms(
     ratio = torch.exp(log_ratio)
     unclipped = advantages * ratio
     clipped = advantages * torch.clamp(ratio, 1 - clip, 1 + clip)
-    policy_loss = -torch.min(unclipped, clipped).mean()
-    # F.mse_loss's kernel, without its Python checks (same shapes here).
-    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.MEAN)  # type: ignore[arg-type]
-    entropy_loss = -torch.mean(entropy)
     return _PPOTerms(
-        lse, logits, index, log_prob, clamped, probs, values, advantages, log_ratio, ratio, unclipped, clipped,
-        policy_loss, value_loss, entropy_loss,
-    )  # fmt: skip
+        lse, logits, index, log_prob, clamped, probs, values, returns, advantages, log_ratio, ratio, unclipped, clipped
+    )
+
+
+def _ppo_losses(t: _PPOTerms) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The policy, value and entropy losses of one minibatch's terms (their sum, weighted, is PPO's loss)."""
+    entropy = -(t.clamped * t.probs).sum(-1)
+    policy_loss = -torch.min(t.unclipped, t.clipped).mean()
+    # F.mse_loss's kernel, without its Python checks (same shapes here).
+    value_loss = torch._C._nn.mse_loss(t.returns, t.values, densegrad.MEAN)  # type: ignore[arg-type]
+    entropy_loss = -torch.mean(entropy)
+    return policy_loss, value_loss, entropy_loss
+
+
+def _ppo_metrics(
+    t: _PPOTerms, clip: float, losses: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+) -> torch.Tensor:
+    """The five per-minibatch figures ``PPO.train()`` logs, in one tensor: the three losses (``losses`` where the
+    caller has them), approximate KL, clip fraction. Call under ``torch.no_grad()``."""
+    approx_kl = torch.mean((torch.exp(t.log_ratio) - 1) - t.log_ratio)
+    clip_fraction = torch.mean((torch.abs(t.ratio - 1) > clip).float())
+    return torch.stack([*(losses or _ppo_losses(t)), approx_kl, clip_fraction])
+
+
+MAX_METRIC_BLOCKS = 64
+"""The most minibatches whose metrics :func:`_metric_rows` takes in one pass."""
+
+_METRIC_ROWS: dict[tuple[Any, ...], bool] = {}
+
+
+def _ppo_metrics_stacked(terms: list[_PPOTerms], clip: float) -> torch.Tensor:
+    """:func:`_ppo_metrics` of minibatches of one size as the rows of one (len(terms), 5) tensor: each figure's
+    elementwise ops over all of them at once, then a row mean (for the entropy first a row sum) per minibatch."""
+    clamped = torch.stack([t.clamped for t in terms])
+    probs = torch.stack([t.probs for t in terms])
+    unclipped = torch.stack([t.unclipped for t in terms])
+    clipped = torch.stack([t.clipped for t in terms])
+    returns = torch.stack([t.returns for t in terms])
+    values = torch.stack([t.values for t in terms])
+    log_ratio = torch.stack([t.log_ratio for t in terms])
+    ratio = torch.stack([t.ratio for t in terms])
+    entropy = -(clamped * probs).sum(-1)
+    policy_loss = -torch.min(unclipped, clipped).mean(1)
+    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.NONE).mean(1)  # type: ignore[arg-type]
+    entropy_loss = -entropy.mean(1)
+    approx_kl = ((torch.exp(log_ratio) - 1) - log_ratio).mean(1)
+    clip_fraction = (torch.abs(ratio - 1) > clip).float().mean(1)
+    return torch.stack([policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction], dim=1)
+
+
+def _metric_rows(terms: list[_PPOTerms], clip: float) -> list[torch.Tensor]:
+    """:func:`_ppo_metrics` of each minibatch, in order: those of one size with the same bits in passes over up
+    to :data:`MAX_METRIC_BLOCKS` of them (:func:`_ppo_metrics_stacked`) where :func:`_stacked_metrics_exact`
+    finds that it gives them, the others one by one. The metrics are logged, never differentiated, so an update
+    takes them after its last minibatch."""
+    out: list[torch.Tensor | None] = [None] * len(terms)
+    by_size: dict[tuple[int, ...], list[int]] = {}
+    for i, t in enumerate(terms):
+        by_size.setdefault(tuple(t.probs.shape), []).append(i)
+    for shape, where in by_size.items():
+        first = terms[where[0]].probs
+        if len(where) > 1 and len(shape) == 2 and _stacked_metrics_exact(*shape, first.dtype, first.device, clip):
+            for start in range(0, len(where), MAX_METRIC_BLOCKS):
+                chunk = where[start : start + MAX_METRIC_BLOCKS]
+                for i, row in zip(chunk, _ppo_metrics_stacked([terms[i] for i in chunk], clip).unbind(0), strict=True):
+                    out[i] = row
+        else:
+            for i in where:
+                out[i] = _ppo_metrics(terms[i], clip)
+    return cast(list[torch.Tensor], out)
+
+
+def _stacked_metrics_exact(rows: int, n_actions: int, dtype: torch.dtype, device: torch.device, clip: float) -> bool:
+    """Whether :func:`_ppo_metrics_stacked` gives every one of 1 to :data:`MAX_METRIC_BLOCKS` minibatches of
+    ``rows`` rows the bits :func:`_ppo_metrics` gives it alone. A row's reductions need not be ordered as a whole
+    tensor's; the order depends on the sizes, not on the values, so this is measured once per size, dtype, device,
+    clip range and thread count, on random terms from a private generator (one minibatch of zeros among them)."""
+    key = (rows, n_actions, dtype, device, clip, torch.get_num_threads())
+    known = _METRIC_ROWS.get(key)
+    if known is None:
+        gen = torch.Generator(device=device).manual_seed(0)
+
+        def draw(*shape: int) -> torch.Tensor:
+            return torch.randn((MAX_METRIC_BLOCKS, *shape), generator=gen, dtype=dtype, device=device)
+
+        with torch.no_grad():
+            logits = torch.log_softmax(draw(rows, n_actions) * 3, dim=-1)
+            log_ratio = draw(rows) * clip
+            advantages = draw(rows)
+            ratio = torch.exp(log_ratio)
+            fields = {
+                "clamped": logits, "probs": logits.exp(), "unclipped": advantages * ratio,
+                "clipped": advantages * torch.clamp(ratio, 1 - clip, 1 + clip), "returns": draw(rows),
+                "values": draw(rows), "log_ratio": log_ratio, "ratio": ratio,
+            }  # fmt: skip
+            for tensor in fields.values():
+                tensor[-1] = 0.0
+            blank = torch.zeros(0, dtype=dtype, device=device)
+            terms = [
+                _PPOTerms(**{f: fields[f][j] if f in fields else blank for f in _PPOTerms._fields})
+                for j in range(MAX_METRIC_BLOCKS)
+            ]
+            alone = torch.stack([_ppo_metrics(t, clip) for t in terms])
+            known = all(
+                densegrad.same_bits(_ppo_metrics_stacked(terms[:blocks], clip), alone[:blocks])
+                for blocks in range(1, MAX_METRIC_BLOCKS + 1)
+            )
+        _METRIC_ROWS[key] = known
+    return known
 
 
 def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.Tensor) -> torch.Tensor:
@@ -756,19 +849,22 @@ class OnPolicyLearner(Learner):
         clip = cfg.clip_range
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
-        steps = 0
         chains = _actor_critic_chains(policy)
+        # Per minibatch, in order: its metrics, or (dense path) the terms they are taken from after the update.
+        metric_rows: list[torch.Tensor] = []
+        dense_terms: list[_PPOTerms] = []
+        norms: list[torch.Tensor] = []
         for order in orders:
             for start in range(0, n, cfg.batch_size):
                 idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
                 if chains is not None:
                     with torch.no_grad():
-                        metrics, grad_norm = _dense_ppo_minibatch(
+                        terms, grad_norm = _dense_ppo_minibatch(
                             policy, chains, cfg, obs[idx], actions[idx], old_log_prob[idx], advantages_all[idx],
                             returns_all[idx],
                         )  # fmt: skip
-                        sums += torch.stack([*metrics, grad_norm] if diagnostics else metrics)
-                    steps += 1
+                    dense_terms.append(terms)
+                    norms.append(grad_norm)
                     continue
                 features = policy.extract_features(obs[idx])
                 # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
@@ -779,16 +875,22 @@ class OnPolicyLearner(Learner):
                     policy.action_net(latent_pi), policy.value_net(latent_vf), actions[idx], old_log_prob[idx],
                     advantages_all[idx], returns_all[idx], cfg,
                 )  # fmt: skip
-                loss = t.policy_loss + cfg.ent_coef * t.entropy_loss + cfg.vf_coef * t.value_loss
+                losses = _ppo_losses(t)
+                loss = losses[0] + cfg.ent_coef * losses[2] + cfg.vf_coef * losses[1]
                 clear_grads(policy.optimizer)
                 loss.backward()
                 # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
                 grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
                 optimizer_step(policy.optimizer)
                 with torch.no_grad():
-                    metrics = t.metrics(clip)
-                    sums += torch.stack([*metrics, grad_norm] if diagnostics else metrics).detach()
-                steps += 1
+                    metric_rows.append(_ppo_metrics(t, clip, losses))
+                norms.append(grad_norm.detach())
+        with torch.no_grad():
+            metric_rows.extend(_metric_rows(dense_terms, clip))
+            # Summed minibatch by minibatch, as PPO.train()'s figures are gathered.
+            for metrics, grad_norm in zip(metric_rows, norms, strict=True):
+                sums += torch.cat([metrics, grad_norm.view(1)]) if diagnostics else metrics
+        steps = len(metric_rows)
         # Private SB3 field (see SB3_PRIVATE_FIELDS): PPO.train() counts epochs here.
         self._model._n_updates += cfg.n_epochs
         means = (sums / steps).tolist()
