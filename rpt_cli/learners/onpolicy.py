@@ -263,7 +263,7 @@ def _dense_ppo_minibatch(
     min_real = torch.finfo(torch.float32).min
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
-    t = _ppo_terms(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
+    t, _ = _ppo_terms(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
     logits, probs, ratio, advantages = t.logits, t.probs, t.ratio, t.advantages
 
     # Backward, from d loss = 1 (loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss).
@@ -330,11 +330,15 @@ def _ppo_terms(
     advantages: torch.Tensor,
     returns: torch.Tensor,
     cfg: PPOConfig,
-) -> _PPOTerms:
+    *,
+    with_losses: bool = False,
+) -> tuple[_PPOTerms, _Losses | None]:
     """PPO's loss terms from the actor's raw logits and the critic's output, with SB3's arithmetic op for op
     (``Categorical`` via ``logits - logsumexp``, its entropy over logits clamped at the float32 minimum,
-    advantages normalised per minibatch). Under autograd the ops record the graph ``loss.backward()`` runs
-    (with :func:`_ppo_losses`); the dense minibatch differentiates the same ops by hand."""
+    advantages normalised per minibatch), and ``with_losses`` the policy, value and entropy losses. Under
+    autograd the ops record the graph ``loss.backward()`` runs, each op in the place it has in ``PPO.train()``
+    (the engine's order of accumulating gradients follows the order ops were recorded in); the dense minibatch
+    differentiates the same ops by hand and takes the losses later (:func:`_ppo_losses`)."""
     clip = cfg.clip_range
     lse = raw.logsumexp(dim=-1, keepdim=True)
     logits = raw - lse
@@ -342,6 +346,7 @@ def _ppo_terms(
     log_prob = logits.gather(-1, index).squeeze(-1)
     clamped = torch.clamp(logits, min=torch.finfo(torch.float32).min)
     probs = torch.softmax(logits, dim=-1)
+    entropy = _entropy(clamped, probs) if with_losses else None
     values = value_out.flatten()
     if cfg.normalize_advantage and len(advantages) > 1:
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
@@ -349,14 +354,24 @@ def _ppo_terms(
     ratio = torch.exp(log_ratio)
     unclipped = advantages * ratio
     clipped = advantages * torch.clamp(ratio, 1 - clip, 1 + clip)
-    return _PPOTerms(
+    terms = _PPOTerms(
         lse, logits, index, log_prob, clamped, probs, values, returns, advantages, log_ratio, ratio, unclipped, clipped
     )
+    return terms, (_ppo_losses(terms, entropy) if entropy is not None else None)
 
 
-def _ppo_losses(t: _PPOTerms) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The policy, value and entropy losses of one minibatch's terms (their sum, weighted, is PPO's loss)."""
-    entropy = -(t.clamped * t.probs).sum(-1)
+_Losses = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+"""A minibatch's policy, value and entropy losses."""
+
+
+def _entropy(clamped: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
+    return -(clamped * probs).sum(-1)
+
+
+def _ppo_losses(t: _PPOTerms, entropy: torch.Tensor | None = None) -> _Losses:
+    """The policy, value and entropy losses of one minibatch's terms (``entropy`` where the caller has it)."""
+    if entropy is None:
+        entropy = _entropy(t.clamped, t.probs)
     policy_loss = -torch.min(t.unclipped, t.clipped).mean()
     # F.mse_loss's kernel, without its Python checks (same shapes here).
     value_loss = torch._C._nn.mse_loss(t.returns, t.values, densegrad.MEAN)  # type: ignore[arg-type]
@@ -364,9 +379,7 @@ def _ppo_losses(t: _PPOTerms) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]
     return policy_loss, value_loss, entropy_loss
 
 
-def _ppo_metrics(
-    t: _PPOTerms, clip: float, losses: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
-) -> torch.Tensor:
+def _ppo_metrics(t: _PPOTerms, clip: float, losses: _Losses | None = None) -> torch.Tensor:
     """The five per-minibatch figures ``PPO.train()`` logs, in one tensor: the three losses (``losses`` where the
     caller has them), approximate KL, clip fraction. Call under ``torch.no_grad()``."""
     approx_kl = torch.mean((torch.exp(t.log_ratio) - 1) - t.log_ratio)
@@ -871,11 +884,11 @@ class OnPolicyLearner(Learner):
                 pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
                 latent_pi = policy.mlp_extractor.forward_actor(pi_features)
                 latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-                t = _ppo_terms(
+                t, losses = _ppo_terms(
                     policy.action_net(latent_pi), policy.value_net(latent_vf), actions[idx], old_log_prob[idx],
-                    advantages_all[idx], returns_all[idx], cfg,
+                    advantages_all[idx], returns_all[idx], cfg, with_losses=True,
                 )  # fmt: skip
-                losses = _ppo_losses(t)
+                assert losses is not None
                 loss = losses[0] + cfg.ent_coef * losses[2] + cfg.vf_coef * losses[1]
                 clear_grads(policy.optimizer)
                 loss.backward()
