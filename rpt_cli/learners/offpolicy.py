@@ -810,11 +810,13 @@ class OffPolicyLearner(Learner):
                     count = min(stacked, k + length - first)
                     rows = slice(first * size, (first + count) * size)
                     next_q_target = densegrad.output(chains.target, block.next_observations[rows])
+                    # Per minibatch of the stack: DDQN, the target net's Q values of its next observations; DQN,
+                    # its TD targets, made for the whole stack at once.
                     if cfg.double:
-                        next_q = next_q_target.view(count, size, -1).unbind(0)
+                        per_step = next_q_target.view(count, size, -1).unbind(0)
                     else:
                         stacked_targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
-                        next_q = stacked_targets.view(count, size, 1).unbind(0)
+                        per_step = stacked_targets.view(count, size, 1).unbind(0)
                     for j in range(count):
                         i = first + j
                         online = None
@@ -822,9 +824,9 @@ class OffPolicyLearner(Learner):
                             online, greedy = _online_and_greedy(
                                 chains, obs[i], next_obs[i], independent, both[i] if both else None
                             )
-                            target = rewards[i] + coefs[i] * next_q[j].gather(1, greedy)
+                            target = rewards[i] + coefs[i] * per_step[j].gather(1, greedy)
                         else:
-                            target = next_q[j]
+                            target = per_step[j]
                         currents.append(
                             _dense_fit(
                                 policy,
