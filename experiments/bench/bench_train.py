@@ -7,7 +7,7 @@ Gradient steps (in this process, variants interleaved round by round, median of 
 * PPO minibatch: one paper-config PPO update of 512 transitions (3 epochs x 8 minibatches of 64) on a drone's
   spaces, divided by its 24 minibatches; GAE and the minibatch orders included.
 * DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128; ``--dqn-rows``
-  sets another count, 64 for a study run's 64 copies), divided by its gradient steps; the replay holds 10,000
+  sets another count, 64 for a run on 64 copies), divided by its gradient steps; the replay holds 10,000
   transitions.
 * Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
   (for-loop) Adam with one ``buffer.sample`` per gradient step and an ``isfinite`` per weight tensor after each
