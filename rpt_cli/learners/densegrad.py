@@ -178,25 +178,44 @@ def rows_independent(chain: DenseChain, rows: int) -> bool:
     """
     first = chain.layers[0].weight
     shapes = tuple((layer.in_features, layer.out_features) for layer in chain.layers)
-    key = (shapes, first.dtype, first.device, rows, torch.get_num_threads())
-    known = _INDEPENDENT.get(key)
+    return measured_once(
+        _INDEPENDENT,
+        (shapes, first.dtype, first.device, rows),
+        first.device,
+        lambda gen: _probe_rows(shapes, first.dtype, first.device, rows, gen),
+    )
+
+
+def measured_once(
+    cache: dict[tuple[Any, ...], bool],
+    key: tuple[Any, ...],
+    device: torch.device,
+    check: Callable[[torch.Generator], bool],
+) -> bool:
+    """``check``'s answer for ``key`` and torch's thread count (appended to the key in ``cache``), computed the
+    first time only: whether a kernel gives the bits an exact shortcut relies on, measured on random operands that
+    ``check`` draws from the private generator it is given (torch's and numpy's global ones are not touched),
+    under ``torch.no_grad()``."""
+    full = (*key, torch.get_num_threads())
+    known = cache.get(full)
     if known is None:
-        known = _INDEPENDENT[key] = _probe_rows(shapes, first.dtype, first.device, rows)
+        with torch.no_grad():
+            known = cache[full] = check(torch.Generator(device=device).manual_seed(0))
     return known
 
 
-def _probe_rows(shapes: tuple[tuple[int, int], ...], dtype: torch.dtype, device: torch.device, rows: int) -> bool:
-    gen = torch.Generator(device=device).manual_seed(0)
-    with torch.no_grad():
-        for n_in, n_out in set(shapes):
-            weight = torch.randn(n_out, n_in, generator=gen, dtype=dtype, device=device)
-            bias = torch.randn(n_out, generator=gen, dtype=dtype, device=device)
-            x = torch.randn(MAX_STACKED * rows, n_in, generator=gen, dtype=dtype, device=device)
-            alone = [torch.addmm(bias, x[j * rows : (j + 1) * rows], weight.t()) for j in range(MAX_STACKED)]
-            for blocks in range(2, MAX_STACKED + 1):
-                stacked = torch.addmm(bias, x[: blocks * rows], weight.t())
-                if not all(same_bits(stacked[j * rows : (j + 1) * rows], alone[j]) for j in range(blocks)):
-                    return False
+def _probe_rows(
+    shapes: tuple[tuple[int, int], ...], dtype: torch.dtype, device: torch.device, rows: int, gen: torch.Generator
+) -> bool:
+    for n_in, n_out in set(shapes):
+        weight = torch.randn(n_out, n_in, generator=gen, dtype=dtype, device=device)
+        bias = torch.randn(n_out, generator=gen, dtype=dtype, device=device)
+        x = torch.randn(MAX_STACKED * rows, n_in, generator=gen, dtype=dtype, device=device)
+        alone = [torch.addmm(bias, x[j * rows : (j + 1) * rows], weight.t()) for j in range(MAX_STACKED)]
+        for blocks in range(2, MAX_STACKED + 1):
+            stacked = torch.addmm(bias, x[: blocks * rows], weight.t())
+            if not all(same_bits(stacked[j * rows : (j + 1) * rows], alone[j]) for j in range(blocks)):
+                return False
     return True
 
 

@@ -214,15 +214,14 @@ _LOSS_MEANS: dict[tuple[Any, ...], bool] = {}
 
 
 def loss_values(loss: LossName, currents: list[torch.Tensor], targets: list[torch.Tensor]) -> list[float]:
-    """The loss of each step (its ``current`` Q values against its ``targets``, both (rows, 1)), what the step's
-    ``F.mse_loss``/``F.smooth_l1_loss`` would have returned: logged, never differentiated, so taken after the
-    update. Where the kernels allow it (:func:`_row_means_exact`), one elementwise pass and one row mean per up to
-    :data:`MAX_LOSS_BLOCKS` steps; else one loss per step."""
+    """The loss of each step (its ``current`` Q values against its ``targets``, all of one shape (rows, 1)), what
+    the step's ``F.mse_loss``/``F.smooth_l1_loss`` would have returned: logged, never differentiated, so taken
+    after the update. Where the kernels allow it (:func:`_row_means_exact`), one elementwise pass and one row mean
+    per up to :data:`MAX_LOSS_BLOCKS` steps; else one loss per step."""
     if not currents:
         return []
     rows = currents[0].shape[0]
-    uniform = all(c.shape == (rows, 1) and t.shape == (rows, 1) for c, t in zip(currents, targets, strict=True))
-    if not (uniform and _row_means_exact(loss, rows, currents[0].dtype, currents[0].device)):
+    if not _row_means_exact(loss, rows, currents[0].dtype, currents[0].device):
         pairs = zip(currents, targets, strict=True)
         return torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs]).tolist()
     means = []
@@ -237,24 +236,21 @@ def _row_means_exact(loss: LossName, rows: int, dtype: torch.dtype, device: torc
     """Whether the loss kernel's elementwise values averaged per block of ``rows`` (``.view(-1, rows).mean(1)``,
     for 1 to :data:`MAX_LOSS_BLOCKS` blocks) give each block the bits of the kernel's own mean over that block.
     The reductions' order depends on the sizes, not on the values, so this is measured once per loss, ``rows``,
-    dtype, device and thread count, on random operands from a private generator."""
-    key = (loss, rows, dtype, device, torch.get_num_threads())
-    known = _LOSS_MEANS.get(key)
-    if known is None:
-        gen = torch.Generator(device=device).manual_seed(0)
+    dtype, device and thread count (:func:`densegrad.measured_once`)."""
+
+    def check(gen: torch.Generator) -> bool:
         shape = (MAX_LOSS_BLOCKS, rows, 1)
         current = torch.randn(shape, generator=gen, dtype=dtype, device=device) * 4
         target = torch.randn(shape, generator=gen, dtype=dtype, device=device)
-        with torch.no_grad():
-            pairs = zip(current, target, strict=True)
-            alone = torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs])
-            elementwise = _loss_kernel(loss, current.view(-1, 1), target.view(-1, 1), densegrad.NONE)
-            known = all(
-                densegrad.same_bits(elementwise[: blocks * rows].view(blocks, rows).mean(1), alone[:blocks])
-                for blocks in range(1, MAX_LOSS_BLOCKS + 1)
-            )
-        _LOSS_MEANS[key] = known
-    return known
+        pairs = zip(current, target, strict=True)
+        alone = torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs])
+        elementwise = _loss_kernel(loss, current.view(-1, 1), target.view(-1, 1), densegrad.NONE)
+        return all(
+            densegrad.same_bits(elementwise[: blocks * rows].view(blocks, rows).mean(1), alone[:blocks])
+            for blocks in range(1, MAX_LOSS_BLOCKS + 1)
+        )
+
+    return densegrad.measured_once(_LOSS_MEANS, (loss, rows, dtype, device), device, check)
 
 
 OnlinePass = tuple[torch.Tensor, list[torch.Tensor]]

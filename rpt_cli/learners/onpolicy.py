@@ -439,39 +439,36 @@ def _stacked_metrics_exact(rows: int, n_actions: int, dtype: torch.dtype, device
     """Whether :func:`_ppo_metrics_stacked` gives every one of 1 to :data:`MAX_METRIC_BLOCKS` minibatches of
     ``rows`` rows the bits :func:`_ppo_metrics` gives it alone. A row's reductions need not be ordered as a whole
     tensor's; the order depends on the sizes, not on the values, so this is measured once per size, dtype, device,
-    clip range and thread count, on random terms from a private generator (one minibatch of zeros among them)."""
-    key = (rows, n_actions, dtype, device, clip, torch.get_num_threads())
-    known = _METRIC_ROWS.get(key)
-    if known is None:
-        gen = torch.Generator(device=device).manual_seed(0)
+    clip range and thread count, on random terms, one minibatch of zeros among them
+    (:func:`densegrad.measured_once`)."""
 
+    def check(gen: torch.Generator) -> bool:
         def draw(*shape: int) -> torch.Tensor:
             return torch.randn((MAX_METRIC_BLOCKS, *shape), generator=gen, dtype=dtype, device=device)
 
-        with torch.no_grad():
-            logits = torch.log_softmax(draw(rows, n_actions) * 3, dim=-1)
-            log_ratio = draw(rows) * clip
-            advantages = draw(rows)
-            ratio = torch.exp(log_ratio)
-            fields = {
-                "clamped": logits, "probs": logits.exp(), "unclipped": advantages * ratio,
-                "clipped": advantages * torch.clamp(ratio, 1 - clip, 1 + clip), "returns": draw(rows),
-                "values": draw(rows), "log_ratio": log_ratio, "ratio": ratio,
-            }  # fmt: skip
-            for tensor in fields.values():
-                tensor[-1] = 0.0
-            blank = torch.zeros(0, dtype=dtype, device=device)
-            terms = [
-                _PPOTerms(**{f: fields[f][j] if f in fields else blank for f in _PPOTerms._fields})
-                for j in range(MAX_METRIC_BLOCKS)
-            ]
-            alone = torch.stack([_ppo_metrics(t, clip) for t in terms])
-            known = all(
-                densegrad.same_bits(_ppo_metrics_stacked(terms[:blocks], clip), alone[:blocks])
-                for blocks in range(1, MAX_METRIC_BLOCKS + 1)
-            )
-        _METRIC_ROWS[key] = known
-    return known
+        logits = torch.log_softmax(draw(rows, n_actions) * 3, dim=-1)
+        log_ratio = draw(rows) * clip
+        advantages = draw(rows)
+        ratio = torch.exp(log_ratio)
+        fields = {
+            "clamped": logits, "probs": logits.exp(), "unclipped": advantages * ratio,
+            "clipped": advantages * torch.clamp(ratio, 1 - clip, 1 + clip), "returns": draw(rows),
+            "values": draw(rows), "log_ratio": log_ratio, "ratio": ratio,
+        }  # fmt: skip
+        for tensor in fields.values():
+            tensor[-1] = 0.0
+        blank = torch.zeros(0, dtype=dtype, device=device)
+        terms = [
+            _PPOTerms(**{f: fields[f][j] if f in fields else blank for f in _PPOTerms._fields})
+            for j in range(MAX_METRIC_BLOCKS)
+        ]
+        alone = torch.stack([_ppo_metrics(t, clip) for t in terms])
+        return all(
+            densegrad.same_bits(_ppo_metrics_stacked(terms[:blocks], clip), alone[:blocks])
+            for blocks in range(1, MAX_METRIC_BLOCKS + 1)
+        )
+
+    return densegrad.measured_once(_METRIC_ROWS, (rows, n_actions, dtype, device, clip), device, check)
 
 
 def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.Tensor) -> torch.Tensor:
