@@ -132,17 +132,21 @@ def test_target_blend_equals_sb3_polyak_update() -> None:
     assert_same_bits(policy, reference)
 
 
+@pytest.mark.parametrize("batch_size", [20, 16])
+@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("stacked_metrics", [None, False])
 def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
-    stacked_metrics: bool | None, monkeypatch: pytest.MonkeyPatch
+    stacked_metrics: bool | None, fused: bool, batch_size: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Also with a minibatch of one row (advantages left unnormalised) and one that does not divide the rollout;
     the logged figures too (losses, KL, clip fraction, gradient norm), which the dense update takes after its last
     minibatch: for the minibatches of each size in one pass where the probe allows it (None), or one by one
-    (the probe's answer forced False)."""
+    (the probe's answer forced False). The loss's head runs as compiled loops (``fused``, the CPU default) or as
+    torch ops (the path of other devices). Minibatches of 16 rows are sliced from each epoch's rows gathered once
+    (the last one 9 rows), those of 20 gathered one by one."""
 
     def drive(dense: bool) -> tuple[torch.nn.Module, list[Any]]:
-        cfg = PPOConfig(n_steps=41, batch_size=20, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
+        cfg = PPOConfig(n_steps=41, batch_size=batch_size, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
         learner = make_learner("ppo", gym.spaces.Box(-9.0, 9.0, (7,), np.float32), gym.spaces.Discrete(5), seed=5,
                                config=cfg)  # fmt: skip
         learner.enable_diagnostics(True)
@@ -154,6 +158,8 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
                 m.setattr(onpolicy, "_actor_critic_chains", lambda policy: None)
             elif stacked_metrics is not None:
                 m.setattr(onpolicy, "_stacked_metrics_exact", lambda *args: stacked_metrics)
+            if dense and not fused:
+                m.setattr(onpolicy, "_fits_kernels", lambda *args: False)
             for _ in range(130):
                 obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
                 learner.act(obs, np.zeros(1, np.int64))
@@ -220,6 +226,15 @@ def test_weight_check_catches_inf_and_nan_in_every_checked_weight(algo: str) -> 
     learner._check_finite({"loss": 1.0})
     with pytest.raises(RptError, match="the loss became NaN/inf"):
         learner._check_finite({"loss": float("nan")})
+    # Finite weights whose sum overflows float32 pass (the sums only send them to the elementwise pass); an inf
+    # and a -inf in one tensor, whose sum is NaN, do not.
+    with torch.no_grad():
+        checked[0].fill_(3e38)
+    learner._check_finite({"loss": 1.0})
+    with torch.no_grad():
+        checked[0].view(-1)[:2] = torch.tensor([float("inf"), float("-inf")])
+    with pytest.raises(RptError, match="a weight became NaN/inf"):
+        learner._check_finite({"loss": 1.0})
 
 
 def _drive_dqn(

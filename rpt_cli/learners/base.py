@@ -35,7 +35,7 @@ import copy
 import json
 import pickle
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal, NamedTuple, TypeVar, cast
 
@@ -196,6 +196,20 @@ def clear_grads(optimizer: torch.optim.Optimizer) -> None:
     for group in optimizer.param_groups:
         for param in group["params"]:
             param.grad = None
+
+
+def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
+    """Whether every element of the tensors is finite. A tensor's sum is NaN or inf whenever one of its elements
+    is, and finite whenever all are, unless it overflows: so one sum per tensor decides, and only a sum that is not
+    finite sends to the pass that tells an overflow from a NaN/inf (the extremes of all elements at once, which
+    ``aminmax`` keeps NaN in). An ``isfinite`` per tensor cost a DQN update ~10 %, the extremes pass ~4 %."""
+    if not tensors:
+        return True
+    with torch.no_grad():
+        if bool(torch.stack([t.sum() for t in tensors]).isfinite().all()):
+            return True
+        flat = torch.cat([t.reshape(-1) for t in tensors])
+        return bool(torch.isfinite(torch.stack(torch.aminmax(flat))).all())
 
 
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
@@ -527,10 +541,7 @@ class Learner(abc.ABC):
     def _check_finite(self, stats: dict[str, float]) -> None:
         """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint)."""
         bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
-        # The weights are finite iff their extremes are (aminmax propagates NaN): one pass over all of them
-        # (an isfinite per tensor cost a DQN update ~10 %).
-        weights = [p.detach().reshape(-1) for p in self._weights_to_check()]
-        if not bad and (not weights or bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all())):
+        if not bad and all_finite(self._weights_to_check()):
             return
         what = f"the {bad[0]}" if bad else "a weight"
         raise RptError(

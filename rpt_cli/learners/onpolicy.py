@@ -36,7 +36,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad
+from rpt_cli.learners import densegrad, kernels
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -97,7 +97,7 @@ def compute_rotation_gae(
 
     Arithmetic is float32 in the same operation order as SB3's
     ``RolloutBuffer.compute_returns_and_advantage``, so a single contiguous stream gives identical bits.
-    The recursion runs backwards along each stream's chain, vectorised across streams.
+    The recursion runs backwards along each stream's chain (``kernels.gae_recursion``).
     """
     ids = np.asarray(stream_ids, dtype=np.int64)
     rew = np.asarray(rewards, dtype=np.float32)
@@ -120,25 +120,8 @@ def compute_rotation_gae(
     delta = (rew + (gamma32 * next_values) * next_non_terminal) - val
     carry = gamma_lambda32 * next_non_terminal
 
-    # depth = how many later transitions the same stream has; depth-0 rows end their chain.
-    order = np.argsort(ids, kind="stable")
-    sorted_ids = ids[order]
-    is_last = np.ones(n, dtype=bool)
-    is_last[:-1] = sorted_ids[1:] != sorted_ids[:-1]
-    positions = np.arange(n)
-    chain_end = np.minimum.accumulate(np.where(is_last, positions, n)[::-1])[::-1]
-    depth = np.empty(n, dtype=np.int64)
-    depth[order] = chain_end - positions
-
-    advantages = np.zeros(n, dtype=np.float32)
-    by_depth = np.argsort(depth, kind="stable")
-    start = 0
-    for count in np.bincount(depth):
-        rows = by_depth[start : start + count]
-        start += count
-        nxt = succ[rows]
-        following = np.where(nxt >= 0, advantages[np.where(nxt >= 0, nxt, 0)], np.float32(0.0))
-        advantages[rows] = delta[rows] + carry[rows] * following
+    advantages = np.empty(n, dtype=np.float32)
+    kernels.gae_recursion(delta, carry, succ, advantages)
     return GaeResult(advantages, advantages + val)
 
 
@@ -259,16 +242,47 @@ def _dense_ppo_minibatch(
     ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
     it (``derivatives.yaml``), in the engine's order; returns the loss's forward terms (from which the logged
     metrics are taken after the update, :func:`_metric_rows`) and the gradient norm."""
-    clip = cfg.clip_range
-    min_real = torch.finfo(torch.float32).min
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
+    head = _fused_head if _fits_kernels(raw, value_out, actions, old_log_prob, advantages, returns) else _torch_head
+    t, grad_raw = head(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
+    # value_loss = mse(returns, values), scaled by vf_coef.
+    grad_values = torch.ops.aten.mse_loss_backward(
+        densegrad.constant(cfg.vf_coef, raw), t.values, returns, densegrad.MEAN
+    )
+    actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
+    critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
+    per_chain = (actor_grads, critic_grads)
+    grads = [per_chain[chain][i] for chain, i in chains.slots]
+    grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
+    densegrad.set_grads(chains.params, grads)
+    optimizer_step(policy.optimizer)
+    return t, grad_norm
+
+
+_Head = tuple["_PPOTerms", torch.Tensor]
+"""A minibatch's loss terms and the gradient of its loss at the actor's raw logits."""
+
+
+def _torch_head(
+    raw: torch.Tensor,
+    value_out: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    cfg: PPOConfig,
+) -> _Head:
+    """The loss's forward ops as in ``PPO.train()`` (:func:`_ppo_terms`), then the backward of each op from
+    ``d loss = 1`` to the raw logits as torch's autograd computes it (``derivatives.yaml``), in the engine's order;
+    under ``torch.no_grad()``. :func:`_fused_head` does the same arithmetic in fewer calls."""
+    clip = cfg.clip_range
+    min_real = torch.finfo(torch.float32).min
     t, _ = _ppo_terms(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
     logits, probs, ratio, advantages = t.logits, t.probs, t.ratio, t.advantages
-
-    # Backward, from d loss = 1 (loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss).
     one = densegrad.constant(1.0, raw)
     n = ratio.shape[0]
+    # loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss.
     # policy_loss = -mean(min(unclipped, clipped)): neg, then mean's expand / n.
     grad_min = (-one).expand(n) / n
     ties = t.unclipped == t.clipped
@@ -292,16 +306,70 @@ def _dense_ppo_minibatch(
     )
     # logits = raw - lse, lse = logsumexp(raw): raw gets the direct gradient and lse's, times exp(raw - lse).
     grad_lse = (-grad_logits).sum(dim=-1, keepdim=True)
-    grad_raw = grad_logits + grad_lse * (raw - t.lse).exp()
-    grad_values = torch.ops.aten.mse_loss_backward(one * cfg.vf_coef, t.values, returns, densegrad.MEAN)
-    actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
-    critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
-    per_chain = (actor_grads, critic_grads)
-    grads = [per_chain[chain][i] for chain, i in chains.slots]
-    grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
-    densegrad.set_grads(chains.params, grads)
-    optimizer_step(policy.optimizer)
-    return t, grad_norm
+    return t, grad_logits + grad_lse * (raw - t.lse).exp()
+
+
+def _fits_kernels(*tensors: torch.Tensor) -> bool:
+    """Whether :func:`_fused_head` takes these: contiguous CPU tensors, float32 but for the int64 actions."""
+    return all(
+        x.device.type == "cpu" and x.is_contiguous() and x.dtype == (torch.int64 if i == 2 else torch.float32)
+        for i, x in enumerate(tensors)
+    )
+
+
+def _fused_head(
+    raw: torch.Tensor,
+    value_out: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    cfg: PPOConfig,
+) -> _Head:
+    """:func:`_torch_head`'s values, bit for bit: its elementwise ops as four compiled loops (:mod:`kernels`)
+    between torch's ``logsumexp``, ``softmax``, ``exp``, ``mean``, ``std``, ``_softmax_backward_data`` and row sum,
+    which stay torch's. The constants of the backward (``-1/n``, its half, ``ent_coef / n``) depend on no value, so
+    they are rounded once here, in float32 as torch's ops round them."""
+    n = raw.shape[0]
+    f32 = np.float32
+    f32_min = f32(torch.finfo(torch.float32).min)
+    lse = raw.logsumexp(dim=-1, keepdim=True)
+    normalize = bool(cfg.normalize_advantage and n > 1)
+    mean = std_eps = f32(1.0)
+    if normalize:
+        mean, std_eps = f32(advantages.mean().item()), f32((advantages.std() + 1e-8).item())
+    logits, clamped = torch.empty_like(raw), torch.empty_like(raw)
+    log_prob, log_ratio, normalized = (torch.empty_like(old_log_prob) for _ in range(3))
+    acts = actions.numpy()
+    kernels.ppo_logits(
+        raw.numpy(), lse.numpy(), acts, old_log_prob.numpy(), advantages.numpy(), mean, std_eps, normalize, f32_min,
+        logits.numpy(), clamped.numpy(), log_prob.numpy(), log_ratio.numpy(), normalized.numpy(),
+    )  # fmt: skip
+    probs = torch.softmax(logits, dim=-1)
+    ratio = torch.exp(log_ratio)
+    clip = cfg.clip_range
+    grad_min = f32(-1.0) / f32(n)
+    grad_entropy = -(-(f32(1.0) * f32(cfg.ent_coef)) / f32(n))
+    unclipped, clipped, grad_log_prob = (torch.empty_like(old_log_prob) for _ in range(3))
+    grad_probs, grad_clamp = torch.empty_like(raw), torch.empty_like(raw)
+    kernels.ppo_objective_grads(
+        normalized.numpy(), ratio.numpy(), probs.numpy(), clamped.numpy(), logits.numpy(), f32(1 - clip),
+        f32(1 + clip), grad_min, grad_min / f32(2), grad_entropy, f32_min, unclipped.numpy(), clipped.numpy(),
+        grad_probs.numpy(), grad_clamp.numpy(), grad_log_prob.numpy(),
+    )  # fmt: skip
+    grad_softmax = torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32)
+    grad_logits, negated = torch.empty_like(raw), torch.empty_like(raw)
+    kernels.ppo_logit_grads(
+        grad_clamp.numpy(), grad_softmax.numpy(), grad_log_prob.numpy(), acts, grad_logits.numpy(), negated.numpy()
+    )
+    grad_lse = negated.sum(dim=-1, keepdim=True)
+    grad_raw = torch.empty_like(raw)
+    kernels.ppo_raw_grads(grad_logits.numpy(), grad_lse.numpy(), logits.exp().numpy(), grad_raw.numpy())
+    t = _PPOTerms(
+        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
+        log_ratio, ratio, unclipped, clipped,
+    )  # fmt: skip
+    return t, grad_raw
 
 
 class _PPOTerms(NamedTuple):
@@ -864,15 +932,20 @@ class OnPolicyLearner(Learner):
         metric_rows: list[torch.Tensor] = []
         dense_terms: list[_PPOTerms] = []
         norms: list[torch.Tensor] = []
+        fields = (obs, actions, old_log_prob, advantages_all, returns_all)
+        # The dense path gathers each epoch's rows once and takes its minibatches as slices where every slice starts
+        # 64-byte aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers), so
+        # that no kernel sees an operand it would not have seen gathered on its own.
+        by_epoch = chains is not None and cfg.batch_size % 16 == 0
         for order in orders:
+            shuffled = tuple(f[torch.as_tensor(order, device=dev)] for f in fields) if by_epoch else ()
             for start in range(0, n, cfg.batch_size):
-                idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
+                rows = slice(start, start + cfg.batch_size)
+                idx = None if by_epoch else torch.as_tensor(order[rows], device=dev)
                 if chains is not None:
+                    minibatch = [f[rows] for f in shuffled] if by_epoch else [f[idx] for f in fields]
                     with torch.no_grad():
-                        terms, grad_norm = _dense_ppo_minibatch(
-                            policy, chains, cfg, obs[idx], actions[idx], old_log_prob[idx], advantages_all[idx],
-                            returns_all[idx],
-                        )  # fmt: skip
+                        terms, grad_norm = _dense_ppo_minibatch(policy, chains, cfg, *minibatch)
                     dense_terms.append(terms)
                     norms.append(grad_norm)
                     continue
