@@ -13,12 +13,14 @@ Gradient steps (in this process, variants interleaved round by round, median of 
   (for-loop) Adam with one ``buffer.sample`` per gradient step and an ``isfinite`` per weight tensor after each
   update (the code before these changes); the fused Adam kernel through ``optimizer.step()``; the fused kernel
   called directly (``optimizer_step``); all of a ``maybe_update``'s minibatches drawn in one indexing pass
-  (``sample_batches``: DQN only); the NaN/inf weight check as one pass (DQN: over the online net only); the
-  hand-derived backward without autograd (``densegrad``; for DQN also the target net's forward pass once per
-  run of steps between blends, replay rows from the learner's own numpy state, no training-mode switch); the
-  figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
-  minibatch size, a DQN update's losses in one pass: rpt's default); last, the default with the learner's
-  diagnostics on (updates.csv), what they cost per step.
+  (``sample_batches``: DQN only); the NaN/inf weight check as one pass over the extremes of all weights (DQN:
+  over the online net only); the hand-derived backward without autograd (``densegrad``; for DQN also the
+  target net's forward pass once per run of steps between blends, replay rows from the learner's own numpy
+  state, no training-mode switch; for PPO also GAE's recursion compiled and each epoch's rows gathered once);
+  the figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
+  minibatch size, a DQN update's losses in one pass); the weight check by one sum per tensor
+  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``; rpt's default); last, the default
+  with the learner's diagnostics on (updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -79,18 +81,47 @@ def _per_tensor_weight_check(learner: Any) -> Callable[[dict[str, float]], None]
     return check
 
 
+def _extremes_weight_check(learner: Any) -> Callable[[dict[str, float]], None]:
+    """The NaN/inf check as it was before the sums: the extremes of all checked weights at once (``aminmax`` over
+    their concatenation)."""
+    import torch
+
+    def check(stats: dict[str, float]) -> None:
+        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
+        weights = [p.detach().reshape(-1) for p in learner._weights_to_check()]
+        if bad or not bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all()):
+            raise RuntimeError("non-finite")
+
+    return check
+
+
+def _patch_check(learner: Any, check: str) -> None:
+    """``check``: "per-tensor" (an ``isfinite`` per policy tensor), "extremes" (one ``aminmax`` pass over the
+    checked weights), or "sums" (rpt's: one sum per checked tensor, ``base.all_finite``)."""
+    if check == "per-tensor":
+        learner._check_finite = _per_tensor_weight_check(learner)
+    elif check == "extremes":
+        learner._check_finite = _extremes_weight_check(learner)
+
+
 def _ppo_variant(
-    adam_impl: str, direct: bool, dense: bool, one_check: bool, after: bool, diagnostics: bool = False
+    adam_impl: str,
+    direct: bool,
+    dense: bool,
+    check: str,
+    after: bool,
+    fused: bool,
+    diagnostics: bool = False,
 ) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call; ``after``: the dense
-    path's metrics taken after the update for all minibatches at once (else one minibatch at a time)."""
+    path's metrics taken after the update for all minibatches at once (else one minibatch at a time);
+    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``check``: see ``_patch_check``."""
     from rpt_cli.learners import PPOConfig, make_learner, onpolicy
 
     obs_space, act_space = _spaces()
     learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
     learner.enable_diagnostics(diagnostics)
-    if not one_check:
-        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
+    _patch_check(learner, check)
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -100,19 +131,23 @@ def _ppo_variant(
             obs = rng.normal(size=(4, dim)).astype(np.float32)
             learner.act(obs, ids)
             learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
-        saved = onpolicy.optimizer_step, onpolicy._actor_critic_chains, onpolicy._stacked_metrics_exact
+        patched = ("optimizer_step", "_actor_critic_chains", "_stacked_metrics_exact", "_fits_kernels")
+        saved = tuple(getattr(onpolicy, name) for name in patched)
         if not direct:
             onpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
         if not dense:
             onpolicy._actor_critic_chains = lambda policy: None  # type: ignore[assignment]
         if not after:
             onpolicy._stacked_metrics_exact = lambda *args: False  # type: ignore[assignment]
+        if not fused:
+            onpolicy._fits_kernels = lambda *args: False  # type: ignore[assignment]
         try:
             t0 = time.perf_counter()
             stats = learner.maybe_update()
             seconds = time.perf_counter() - t0
         finally:
-            onpolicy.optimizer_step, onpolicy._actor_critic_chains, onpolicy._stacked_metrics_exact = saved
+            for name, value in zip(patched, saved, strict=True):
+                setattr(onpolicy, name, value)
         assert stats is not None
         learner.take_update_records()
         return seconds / stats["n_gradient_steps"]
@@ -147,21 +182,21 @@ def _dqn_variant(
     adam_impl: str,
     direct: bool,
     batched: bool,
-    one_check: bool,
+    check: str,
     dense: bool,
     after: bool,
     diagnostics: bool = False,
     rows: int = 4,
 ) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step); ``after``: the dense
-    update's logged losses taken after its last step in one pass (else one loss kernel per step)."""
+    update's logged losses taken after its last step in one pass (else one loss kernel per step); ``check``: see
+    ``_patch_check``."""
     from rpt_cli.learners import DQNConfig, offpolicy
 
     cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
     learner, feed = filled_dqn_learner(cfg, rows)
     learner.enable_diagnostics(diagnostics)
-    if not one_check:
-        learner._check_finite = _per_tensor_weight_check(learner)  # type: ignore[method-assign]
+    _patch_check(learner, check)
 
     def one_by_one(buffer: Any, n: int, batch_size: int) -> Any:
         return (buffer.sample(batch_size) for _ in range(n))
@@ -203,29 +238,33 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
-    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", False, False, False, False, False),
-                ("fused Adam via optimizer.step()", "fused", False, False, False, False, False),
-                ("fused Adam called directly", "fused", True, False, False, False, False),
-                ("+ one weight check pass", "fused", True, True, False, False, False),
-                ("+ hand-derived backward, no autograd", "fused", True, True, True, False, False),
-                ("+ metrics after the update, a pass per size (rpt default)", "fused", True, True, True, True, False),
-                ("+ diagnostics (updates.csv)", "fused", True, True, True, True, True)]  # fmt: skip
-    for name, impl, direct, one_check, dense, after, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, one_check, after, diagnostics)
+    t, f, pt, ex, su = True, False, "per-tensor", "extremes", "sums"
+    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", f, f, pt, f, f, f),
+                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f),
+                ("fused Adam called directly", "fused", t, f, pt, f, f, f),
+                ("+ one weight check pass", "fused", t, f, ex, f, f, f),
+                ("+ hand-derived backward, no autograd", "fused", t, t, ex, f, f, f),
+                ("+ metrics after the update, a pass per size", "fused", t, t, ex, t, f, f),
+                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, f, f),
+                ("+ the loss head as compiled loops (rpt default)", "fused", t, t, su, t, t, f),
+                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t)]  # fmt: skip
+    for name, impl, direct, dense, check, after, fused, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, check, after, fused, diagnostics)
     before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
-    dqn_variants = [(before, "for-loop", False, False, False, False, False, False),
-                ("fused Adam via optimizer.step()", "fused", False, False, False, False, False, False),
-                ("fused Adam called directly", "fused", True, False, False, False, False, False),
-                ("+ one sampling pass per update", "fused", True, True, False, False, False, False),
-                ("+ one weight check pass, online net only", "fused", True, True, True, False, False, False),
-                ("+ hand-derived backward, no autograd", "fused", True, True, True, True, False, False),
-                ("+ losses after the update, one pass (rpt default)", "fused", True, True, True, True, True, False),
-                ("+ diagnostics (updates.csv)", "fused", True, True, True, True, True, True)]  # fmt: skip
+    dqn_variants = [(before, "for-loop", f, f, pt, f, f, f),
+                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f),
+                ("fused Adam called directly", "fused", t, f, pt, f, f, f),
+                ("+ one sampling pass per update", "fused", t, t, pt, f, f, f),
+                ("+ one weight check pass, online net only", "fused", t, t, ex, f, f, f),
+                ("+ hand-derived backward, no autograd", "fused", t, t, ex, t, f, f),
+                ("+ losses after the update, one pass", "fused", t, t, ex, t, t, f),
+                ("+ the weight check by one sum per tensor (rpt default)", "fused", t, t, su, t, t, f),
+                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t)]  # fmt: skip
     per = "" if dqn_rows == 4 else f" ({dqn_rows} own transitions per update)"
     for kind, double in ((f"DQN gradient step{per}", False), (f"DDQN gradient step{per}", True)):
-        for name, impl, direct, batched, one_check, dense, after, diagnostics in dqn_variants:
+        for name, impl, direct, batched, check, dense, after, diagnostics in dqn_variants:
             variants[kind, name] = _dqn_variant(
-                double, impl, direct, batched, one_check, dense, after, diagnostics, dqn_rows
+                double, impl, direct, batched, check, dense, after, diagnostics, dqn_rows
             )
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
