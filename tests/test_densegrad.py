@@ -138,12 +138,12 @@ def test_target_blend_equals_sb3_polyak_update() -> None:
 def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
     stacked_metrics: bool | None, fused: bool, batch_size: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Also with a minibatch of one row (advantages left unnormalised) and one that does not divide the rollout;
-    the logged figures too (losses, KL, clip fraction, gradient norm), which the dense update takes after its last
-    minibatch: for the minibatches of each size in one pass where the probe allows it (None), or one by one
-    (the probe's answer forced False). The loss's head runs as compiled loops (``fused``, the CPU default) or as
-    torch ops (the path of other devices). Minibatches of 16 rows are sliced from each epoch's rows gathered once
-    (the last one 9 rows), those of 20 gathered one by one."""
+    """Weights, Adam states and the logged figures (losses, KL, clip fraction, gradient norm) of dense PPO updates
+    equal autograd's. A rollout of 41 leaves a last minibatch of one row (advantages left unnormalised) at 20 rows,
+    of 9 at 16; minibatches of 16 rows are sliced from each epoch's rows gathered once, those of 20 gathered one by
+    one. The dense update takes the figures after its last minibatch: for the minibatches of each size in one pass
+    where the probe allows it (None), or one by one (the probe's answer forced False). The loss's head runs as
+    compiled loops (``fused``, the CPU default) or as torch ops (the path of other devices)."""
 
     def drive(dense: bool) -> tuple[torch.nn.Module, list[Any]]:
         cfg = PPOConfig(n_steps=41, batch_size=batch_size, n_epochs=2, net_arch=(19, 23), clip_range=0.1)

@@ -21,7 +21,7 @@ from rpt_cli.learners import Learner
 from rpt_cli.train import run
 
 ROOT = Path(__file__).resolve().parent.parent
-TRAIN = ["train", "--method", "ippo", "--timesteps", "6000", "--num-envs", "4", "--checkpoint-every", "1000",
+TRAIN = ["train", "--method", "ippo", "--timesteps", "16000", "--num-envs", "4", "--checkpoint-every", "1000",
          "--learner-processes", "0", "--no-progress"]  # fmt: skip
 
 

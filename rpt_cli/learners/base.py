@@ -202,7 +202,7 @@ def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
     """Whether every element of the tensors is finite. A tensor's sum is NaN or inf whenever one of its elements
     is, and finite whenever all are, unless it overflows: so one sum per tensor decides, and only a sum that is not
     finite sends to the pass that tells an overflow from a NaN/inf (the extremes of all elements at once, which
-    ``aminmax`` keeps NaN in). An ``isfinite`` per tensor cost a DQN update ~10 %, the extremes pass ~4 %."""
+    ``aminmax`` keeps NaN in). An ``isfinite`` per tensor cost a DQN update ~10 %, the extremes pass a few %."""
     if not tensors:
         return True
     with torch.no_grad():

@@ -240,8 +240,10 @@ def _dense_ppo_minibatch(
 ) -> tuple[_PPOTerms, torch.Tensor]:
     """One minibatch of :meth:`OnPolicyLearner._ppo_update` without autograd (:mod:`densegrad`), under
     ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
-    it (``derivatives.yaml``), in the engine's order; returns the loss's forward terms (from which the logged
-    metrics are taken after the update, :func:`_metric_rows`) and the gradient norm."""
+    it (``derivatives.yaml``), in the engine's order; the loss's head, from the raw logits to their gradient, as
+    compiled loops where the tensors allow it (:func:`_fused_head`, the same bits), else as torch ops
+    (:func:`_torch_head`). Returns the loss's forward terms (from which the logged metrics are taken after the
+    update, :func:`_metric_rows`) and the gradient norm."""
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
     head = _fused_head if _fits_kernels(raw, value_out, actions, old_log_prob, advantages, returns) else _torch_head
@@ -938,7 +940,8 @@ class OnPolicyLearner(Learner):
         # that no kernel sees an operand it would not have seen gathered on its own.
         by_epoch = chains is not None and cfg.batch_size % 16 == 0
         for order in orders:
-            shuffled = tuple(f[torch.as_tensor(order, device=dev)] for f in fields) if by_epoch else ()
+            perm = torch.as_tensor(order, device=dev)
+            shuffled = tuple(f[perm] for f in fields) if by_epoch else ()
             for start in range(0, n, cfg.batch_size):
                 rows = slice(start, start + cfg.batch_size)
                 idx = None if by_epoch else torch.as_tensor(order[rows], device=dev)
