@@ -785,11 +785,15 @@ class OffPolicyLearner(Learner):
         stacked = densegrad.MAX_STACKED if independent else 1
         coef = (1 - block.dones) * cfg.gamma
         total = sum(steps for _, steps in segments)
-        # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows.
-        obs, next_obs, actions, rewards, coefs = (
-            t.view(total, size, *t.shape[1:]).unbind(0)
-            for t in (block.observations, block.next_observations, block.actions, block.rewards, coef)
-        )
+        # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows. The next
+        # observations, rewards and TD coefficients are needed per minibatch by a double-Q target only (DQN's
+        # targets are made for a stack of minibatches at once, below).
+        fields = [block.observations, block.actions]
+        if cfg.double:
+            fields += [block.next_observations, block.rewards, coef]
+        views = [t.view(total, size, *t.shape[1:]).unbind(0) for t in fields]
+        obs, actions = views[:2]
+        next_obs, rewards, coefs = views[2:] if cfg.double else ((), (), ())
         both: tuple[torch.Tensor, ...] = ()
         if cfg.double and independent:
             # Each minibatch's observations, then its next observations: the rows of its online pass.

@@ -940,8 +940,10 @@ class OnPolicyLearner(Learner):
         # that no kernel sees an operand it would not have seen gathered on its own.
         by_epoch = chains is not None and cfg.batch_size % 16 == 0
         for order in orders:
-            perm = torch.as_tensor(order, device=dev)
-            shuffled = tuple(f[perm] for f in fields) if by_epoch else ()
+            shuffled: tuple[torch.Tensor, ...] = ()
+            if by_epoch:
+                perm = torch.as_tensor(order, device=dev)
+                shuffled = tuple(f[perm] for f in fields)
             for start in range(0, n, cfg.batch_size):
                 rows = slice(start, start + cfg.batch_size)
                 idx = None if by_epoch else torch.as_tensor(order[rows], device=dev)
