@@ -16,6 +16,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
 	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard]'
+	@# The C++ gradient steps, built once into the cache (without a C++ compiler the Python path runs).
+	-$(BIN)/python -c "from rpt_cli.learners import native; native.main()"
 	@touch $(STAMP)
 
 install: $(STAMP) ## Create .venv and install rpt with its dev tools

@@ -19,8 +19,29 @@ import torch
 from stable_baselines3.common.utils import polyak_update
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import DQNConfig, OffPolicyLearner, PPOConfig, densegrad, make_learner, offpolicy, onpolicy
+from rpt_cli.learners import (
+    DQNConfig,
+    OffPolicyLearner,
+    PPOConfig,
+    densegrad,
+    make_learner,
+    native,
+    offpolicy,
+    onpolicy,
+)
 from rpt_cli.learners.offpolicy import dqn_gradient_step
+
+
+@pytest.fixture(params=["c++", "python"])
+def dense_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The dense path's two implementations: the C++ steps (:mod:`native`, skipped where they are not built) and
+    the Python one (the C++ module set aside)."""
+    if request.param == "c++":
+        if native.module() is None:
+            pytest.skip("the C++ gradient steps are not built here")
+    else:
+        monkeypatch.setattr(native, "_MODULE", None)
+    return str(request.param)
 
 
 def _bits(t: torch.Tensor) -> torch.Tensor:
@@ -136,14 +157,15 @@ def test_target_blend_equals_sb3_polyak_update() -> None:
 @pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("stacked_metrics", [None, False])
 def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
-    stacked_metrics: bool | None, fused: bool, batch_size: int, monkeypatch: pytest.MonkeyPatch
+    stacked_metrics: bool | None, fused: bool, batch_size: int, dense_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Weights, Adam states and the logged figures (losses, KL, clip fraction, gradient norm) of dense PPO updates
     equal autograd's. A rollout of 41 leaves a last minibatch of one row (advantages left unnormalised) at 20 rows,
     of 9 at 16; minibatches of 16 rows are sliced from each epoch's rows gathered once, those of 20 gathered one by
     one. The dense update takes the figures after its last minibatch: for the minibatches of each size in one pass
     where the probe allows it (None), or one by one (the probe's answer forced False). The loss's head runs as
-    compiled loops (``fused``, the CPU default) or as torch ops (the path of other devices)."""
+    compiled loops (``fused``, the CPU default) or as torch ops (the path of other devices); with the C++ steps,
+    ``fused`` runs the whole minibatch in C++ and not ``fused`` the torch ops."""
 
     def drive(dense: bool) -> tuple[torch.nn.Module, list[Any]]:
         cfg = PPOConfig(n_steps=41, batch_size=batch_size, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
@@ -270,10 +292,11 @@ def _drive_dqn(
 
 @pytest.mark.parametrize(("double", "loss", "max_grad_norm"), DQN_CASES)
 def test_dqn_updates_with_blends_equal_autograd_steps(
-    double: bool, loss: str, max_grad_norm: float | None, monkeypatch: pytest.MonkeyPatch
+    double: bool, loss: str, max_grad_norm: float | None, dense_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Whole ``maybe_update`` calls: several rounds of two steps each, target blends between them, minibatches of
-    an odd size; the dense update (one target pass per segment) against autograd's steps one by one."""
+    an odd size; the dense update (one target pass per segment), in C++ or in Python, against autograd's steps
+    one by one."""
 
     cfg = DQNConfig(net_arch=(40, 24), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
                     learning_rate=2e-3, buffer_size=300, batch_size=13, learning_starts=50, random_steps=20,
@@ -290,7 +313,7 @@ def test_dqn_updates_with_blends_equal_autograd_steps(
 @pytest.mark.parametrize("double", [False, True])
 @pytest.mark.parametrize("independent", [None, False])
 def test_small_minibatches_on_wide_layers_equal_autograd_steps(
-    double: bool, independent: bool | None, monkeypatch: pytest.MonkeyPatch
+    double: bool, independent: bool | None, dense_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Minibatches of 4 rows through a 256-wide layer, 6 steps per ``maybe_update``: a size at which a BLAS may
     give a row other bits beside other rows (MKL does on the CPU rpt is developed on: this test failed there while

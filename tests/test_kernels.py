@@ -1,6 +1,6 @@
 """The compiled loops of ``rpt_cli.learners.kernels`` give the bits of the torch ops they stand for.
 
-The PPO head (``onpolicy._fused_head``) is compared, output by output and bit for bit (``-0.0`` told from
+The PPO head (``onpolicy._fused_head``, and its C++ twin ``onpolicy._native_head``) is compared, output by output and bit for bit (``-0.0`` told from
 ``0.0``), with the torch ops of ``onpolicy._torch_head`` on random minibatches and on the cases where a branch
 decides: ratios inside, outside and exactly at the clip bounds (ties of the two surrogates), zero advantages,
 logits of ``-inf``, a minibatch of one row (advantages not normalised), no entropy bonus. The PPO updates built on
@@ -9,11 +9,13 @@ it are held to autograd's in ``tests/test_densegrad.py``, with either head.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
 
-from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, onpolicy
+from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, native, onpolicy
 
 
 def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -43,16 +45,25 @@ def _minibatch(gen: torch.Generator, n: int, n_actions: int, case: int) -> tuple
     return raw, torch.randn(n, 1, generator=gen), actions, old, advantages, torch.randn(n, generator=gen)
 
 
+def _head(name: str) -> Any:
+    """The head under test: the compiled loops, or the C++ head (skipped where the C++ steps are not built)."""
+    if name == "c++" and native.module() is None:
+        pytest.skip("the C++ gradient steps are not built here")
+    return onpolicy._native_head if name == "c++" else onpolicy._fused_head
+
+
+@pytest.mark.parametrize("head", ["numba", "c++"])
 @pytest.mark.parametrize("cfg", [PPOConfig(), PPOConfig(clip_range=0.1, ent_coef=0.0, normalize_advantage=False)])
-def test_fused_ppo_head_gives_the_torch_ops_bits(cfg: PPOConfig) -> None:
+def test_fused_ppo_head_gives_the_torch_ops_bits(cfg: PPOConfig, head: str) -> None:
     gen = torch.Generator().manual_seed(11)
     fields = onpolicy._PPOTerms._fields
+    fused_head = _head(head)
     for trial in range(400):
         n = (64, 20, 1, 2, 7)[trial % 5]
         inputs = _minibatch(gen, n, (5, 3, 1)[trial % 3], trial % 4)
         assert onpolicy._fits_kernels(*inputs)
         with torch.no_grad():
-            t_fused, g_fused = onpolicy._fused_head(*inputs, cfg)
+            t_fused, g_fused = fused_head(*inputs, cfg)
             t_torch, g_torch = onpolicy._torch_head(*inputs, cfg)
         assert _same(g_fused, g_torch), trial
         for name, x, y in zip(fields, t_fused, t_torch, strict=True):
@@ -84,11 +95,12 @@ def test_the_torch_head_takes_what_the_kernels_do_not() -> None:
     assert not onpolicy._fits_kernels(raw, values, actions.int(), old, advantages, returns)
 
 
-def test_an_action_out_of_range_is_refused_not_read() -> None:
+@pytest.mark.parametrize("head", ["numba", "c++"])
+def test_an_action_out_of_range_is_refused_not_read(head: str) -> None:
     raw, values, actions, old, advantages, returns = _minibatch(torch.Generator().manual_seed(2), 8, 5, 0)
     actions[3] = 5
-    with pytest.raises(IndexError):
-        onpolicy._fused_head(raw, values, actions, old, advantages, returns, PPOConfig())
+    with pytest.raises(IndexError, match="out of range"):
+        _head(head)(raw, values, actions, old, advantages, returns, PPOConfig())
 
 
 def test_gae_recursion_is_the_hand_written_recursion() -> None:

@@ -19,8 +19,9 @@ Gradient steps (in this process, variants interleaved round by round, median of 
   state, no training-mode switch; for PPO also GAE's recursion compiled and each epoch's rows gathered once);
   the figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
   minibatch size, a DQN update's losses in one pass); the weight check by one sum per tensor
-  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``; rpt's default); last, the default
-  with the learner's diagnostics on (updates.csv), what they cost per step.
+  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``); the dense update (DQN) or minibatch
+  (PPO) as one call into the C++ steps (``native``, rpt's default); last, the default with the learner's
+  diagnostics on (updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -111,12 +112,14 @@ def _ppo_variant(
     check: str,
     after: bool,
     fused: bool,
+    cpp: bool,
     diagnostics: bool = False,
 ) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call; ``after``: the dense
     path's metrics taken after the update for all minibatches at once (else one minibatch at a time);
-    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``check``: see ``_patch_check``."""
-    from rpt_cli.learners import PPOConfig, make_learner, onpolicy
+    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``cpp``: the dense minibatch as one
+    C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
+    from rpt_cli.learners import PPOConfig, make_learner, native, onpolicy
 
     obs_space, act_space = _spaces()
     learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
@@ -141,6 +144,9 @@ def _ppo_variant(
             onpolicy._stacked_metrics_exact = lambda *args: False  # type: ignore[assignment]
         if not fused:
             onpolicy._fits_kernels = lambda *args: False  # type: ignore[assignment]
+        ext = native._MODULE
+        if not cpp:
+            native._MODULE = None
         try:
             t0 = time.perf_counter()
             stats = learner.maybe_update()
@@ -148,6 +154,7 @@ def _ppo_variant(
         finally:
             for name, value in zip(patched, saved, strict=True):
                 setattr(onpolicy, name, value)
+            native._MODULE = ext
         assert stats is not None
         learner.take_update_records()
         return seconds / stats["n_gradient_steps"]
@@ -185,13 +192,14 @@ def _dqn_variant(
     check: str,
     dense: bool,
     after: bool,
+    cpp: bool,
     diagnostics: bool = False,
     rows: int = 4,
 ) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step); ``after``: the dense
-    update's logged losses taken after its last step in one pass (else one loss kernel per step); ``check``: see
-    ``_patch_check``."""
-    from rpt_cli.learners import DQNConfig, offpolicy
+    update's logged losses taken after its last step in one pass (else one loss kernel per step); ``cpp``: the
+    dense update as one C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
+    from rpt_cli.learners import DQNConfig, native, offpolicy
 
     cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
     learner, feed = filled_dqn_learner(cfg, rows)
@@ -215,6 +223,9 @@ def _dqn_variant(
                 offpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
             if not batched:
                 offpolicy.sample_batches = one_by_one  # type: ignore[assignment]
+            ext = native._MODULE
+            if not cpp:
+                native._MODULE = None
             try:
                 t0 = time.perf_counter()
                 stats = learner.maybe_update()
@@ -222,6 +233,7 @@ def _dqn_variant(
             finally:
                 for name, value in zip(patched, saved, strict=True):
                     setattr(offpolicy, name, value)
+                native._MODULE = ext
             assert stats is not None
             steps += int(stats["n_gradient_steps"])
         learner.take_update_records()
@@ -239,32 +251,34 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
     t, f, pt, ex, su = True, False, "per-tensor", "extremes", "sums"
-    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", f, f, pt, f, f, f),
-                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f),
-                ("fused Adam called directly", "fused", t, f, pt, f, f, f),
-                ("+ one weight check pass", "fused", t, f, ex, f, f, f),
-                ("+ hand-derived backward, no autograd", "fused", t, t, ex, f, f, f),
-                ("+ metrics after the update, a pass per size", "fused", t, t, ex, t, f, f),
-                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, f, f),
-                ("+ the loss head as compiled loops (rpt default)", "fused", t, t, su, t, t, f),
-                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t)]  # fmt: skip
-    for name, impl, direct, dense, check, after, fused, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, check, after, fused, diagnostics)
+    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", f, f, pt, f, f, f, f),
+                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f, f),
+                ("fused Adam called directly", "fused", t, f, pt, f, f, f, f),
+                ("+ one weight check pass", "fused", t, f, ex, f, f, f, f),
+                ("+ hand-derived backward, no autograd", "fused", t, t, ex, f, f, f, f),
+                ("+ metrics after the update, a pass per size", "fused", t, t, ex, t, f, f, f),
+                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, f, f, f),
+                ("+ the loss head as compiled loops", "fused", t, t, su, t, t, f, f),
+                ("+ the minibatch as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
+                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t, t)]  # fmt: skip
+    for name, impl, direct, dense, check, after, fused, cpp, diagnostics in ppo_rows:
+        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, check, after, fused, cpp, diagnostics)
     before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
-    dqn_variants = [(before, "for-loop", f, f, pt, f, f, f),
-                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f),
-                ("fused Adam called directly", "fused", t, f, pt, f, f, f),
-                ("+ one sampling pass per update", "fused", t, t, pt, f, f, f),
-                ("+ one weight check pass, online net only", "fused", t, t, ex, f, f, f),
-                ("+ hand-derived backward, no autograd", "fused", t, t, ex, t, f, f),
-                ("+ losses after the update, one pass", "fused", t, t, ex, t, t, f),
-                ("+ the weight check by one sum per tensor (rpt default)", "fused", t, t, su, t, t, f),
-                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t)]  # fmt: skip
+    dqn_variants = [(before, "for-loop", f, f, pt, f, f, f, f),
+                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f, f),
+                ("fused Adam called directly", "fused", t, f, pt, f, f, f, f),
+                ("+ one sampling pass per update", "fused", t, t, pt, f, f, f, f),
+                ("+ one weight check pass, online net only", "fused", t, t, ex, f, f, f, f),
+                ("+ hand-derived backward, no autograd", "fused", t, t, ex, t, f, f, f),
+                ("+ losses after the update, one pass", "fused", t, t, ex, t, t, f, f),
+                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, t, f, f),
+                ("+ the update as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
+                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t, t)]  # fmt: skip
     per = "" if dqn_rows == 4 else f" ({dqn_rows} own transitions per update)"
     for kind, double in ((f"DQN gradient step{per}", False), (f"DDQN gradient step{per}", True)):
-        for name, impl, direct, batched, check, dense, after, diagnostics in dqn_variants:
+        for name, impl, direct, batched, check, dense, after, cpp, diagnostics in dqn_variants:
             variants[kind, name] = _dqn_variant(
-                double, impl, direct, batched, check, dense, after, diagnostics, dqn_rows
+                double, impl, direct, batched, check, dense, after, cpp, diagnostics, dqn_rows
             )
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():

@@ -7,11 +7,12 @@ member after 4 own transitions per ``maybe_update``, its replay holding 10,000).
 times on fixed tensors and timed by ``time.process_time`` (this process's CPU time, so another job on the other
 core does not count as ours, though it still slows the shared caches). Parts:
 
-* DQN: the whole ``maybe_update`` per gradient step; one step's fit (``_dense_fit``: forward, loss, backward,
-  clip, Adam); the online net's forward, and forward + backward; the fused Adam step; the target net's forward
-  over one update's 4 minibatches; drawing them from the replay; the NaN/inf weight check.
-* PPO: the whole update per minibatch; one dense minibatch (``_dense_ppo_minibatch``); the actor's and critic's
-  forward, and forward + backward; the fused Adam step.
+* DQN: the whole ``maybe_update`` per gradient step, with the update in C++ (``native``, the default) and on
+  the Python path; the Python path's parts: one step's fit (``_dense_fit``: forward, loss, backward, clip,
+  Adam); the online net's forward, and forward + backward; the fused Adam step; the target net's forward over
+  one update's 4 minibatches; drawing them from the replay; the NaN/inf weight check.
+* PPO: the whole update per minibatch; one dense minibatch (``_dense_ppo_minibatch``) in C++ and in Python; the
+  actor's and critic's forward, and forward + backward; the fused Adam step.
 
 The share column is each part over the whole step; parts nest (a fit holds a forward), so shares do not add up.
 """
@@ -41,7 +42,7 @@ def cpu_us(fn: Callable[[], object], reps: int) -> float:
 
 
 def dqn_sections(reps: int) -> list[tuple[str, float]]:
-    from rpt_cli.learners import DQNConfig, densegrad, offpolicy
+    from rpt_cli.learners import DQNConfig, densegrad, native, offpolicy
     from rpt_cli.learners.base import optimizer_step
 
     cfg = DQNConfig(learning_starts=10_000, random_steps=0)
@@ -59,6 +60,13 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
     def update() -> None:
         feed()
         learner.maybe_update()
+
+    def python_update() -> None:
+        ext, native._MODULE = native._MODULE, None
+        try:
+            update()
+        finally:
+            native._MODULE = ext
 
     def fit() -> None:
         with torch.no_grad():
@@ -84,9 +92,14 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
         offpolicy.sample_block(learner._buffer, 4, cfg.batch_size, learner._rng.own_numpy())
 
     feed_us = cpu_us(feed, reps // 4)
+
+    def per_step(fn: Callable[[], None]) -> float:
+        return (cpu_us(fn, reps // 4) - feed_us) / steps_per_update
+
     return [
-        ("maybe_update, per gradient step", (cpu_us(update, reps // 4) - feed_us) / steps_per_update),
-        ("one step's fit (forward, loss, backward, clip, Adam)", cpu_us(fit, reps)),
+        ("maybe_update, per gradient step (the update in C++)", per_step(update)),
+        ("maybe_update, per gradient step, Python path", per_step(python_update)),
+        ("Python path's parts: one step's fit (forward, loss, backward, clip, Adam)", cpu_us(fit, reps)),
         ("online forward", cpu_us(forward, reps)),
         ("online forward + backward", cpu_us(forward_backward, reps)),
         ("fused Adam step", cpu_us(lambda: optimizer_step(policy.optimizer), reps)),
@@ -97,8 +110,8 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
 
 
 def ppo_sections(reps: int) -> list[tuple[str, float]]:
-    from rpt_cli.learners import PPOConfig, densegrad, make_learner, onpolicy
-    from rpt_cli.learners.base import optimizer_step
+    from rpt_cli.learners import PPOConfig, densegrad, make_learner, native, onpolicy
+    from rpt_cli.learners.base import fused_adam_state, optimizer_step
 
     obs_space, act_space = bench_train._spaces()
     cfg = PPOConfig()
@@ -133,6 +146,13 @@ def ppo_sections(reps: int) -> list[tuple[str, float]]:
         with torch.no_grad():
             onpolicy._dense_ppo_minibatch(policy, chains, cfg, obs, actions, old_log_prob, advantages, returns)
 
+    def cpp_minibatch() -> None:
+        ext, adam = native.module(), fused_adam_state(policy.optimizer)
+        with torch.no_grad():
+            onpolicy._dense_ppo_minibatch(
+                policy, chains, cfg, obs, actions, old_log_prob, advantages, returns, ext=ext, adam=adam
+            )
+
     def forward() -> None:
         with torch.no_grad():
             densegrad.forward(chains.actor, obs)
@@ -147,7 +167,8 @@ def ppo_sections(reps: int) -> list[tuple[str, float]]:
 
     return [
         ("update, per minibatch (median)", float(np.median(per_minibatch))),
-        ("one dense minibatch (forward, loss, backward, clip, Adam)", cpu_us(minibatch, reps)),
+        ("one dense minibatch in C++ (forward, loss, backward, clip, Adam)", cpu_us(cpp_minibatch, reps)),
+        ("one dense minibatch in Python", cpu_us(minibatch, reps)),
         ("actor + critic forward", cpu_us(forward, reps)),
         ("actor + critic forward + backward", cpu_us(forward_backward, reps)),
         ("fused Adam step", cpu_us(lambda: optimizer_step(policy.optimizer), reps)),

@@ -212,58 +212,90 @@ def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
         return bool(torch.isfinite(torch.stack(torch.aminmax(flat))).all())
 
 
+class FusedAdamState(NamedTuple):
+    """What ``Adam.step`` hands ``torch._fused_adam_`` for a plain fused Adam (:func:`fused_adam_state`)."""
+
+    params: list[torch.Tensor]
+    exp_avgs: list[torch.Tensor]
+    exp_avg_sqs: list[torch.Tensor]
+    steps: list[torch.Tensor]
+    lr: float
+    beta1: float
+    beta2: float
+    eps: float
+
+
+def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
+    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (one group, no hooks, no amsgrad,
+    maximize, weight decay or capturable) whose parameters all have a state (it has stepped once); else None."""
+    if type(optimizer) is not torch.optim.Adam or len(optimizer.param_groups) != 1:
+        return None
+    group = optimizer.param_groups[0]
+    plain = group.get("fused") and not (
+        group["amsgrad"]
+        or group["maximize"]
+        or group["capturable"]
+        or group["differentiable"]
+        or group.get("decoupled_weight_decay")
+        or group["weight_decay"]
+        or optimizer._optimizer_step_pre_hooks
+        or optimizer._optimizer_step_post_hooks
+        or _torch_optimizer._global_optimizer_pre_hooks
+        or _torch_optimizer._global_optimizer_post_hooks
+    )
+    params = group["params"]
+    state = optimizer.state
+    if not plain or not all(p in state for p in params):
+        return None
+    states = [state[p] for p in params]
+    return FusedAdamState(
+        params,
+        [st["exp_avg"] for st in states],
+        [st["exp_avg_sq"] for st in states],
+        [st["step"] for st in states],
+        group["lr"],
+        group["betas"][0],
+        group["betas"][1],
+        group["eps"],
+    )
+
+
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
 
     ``Optimizer.step`` spends about as long in Python (hooks, profiler records, per-parameter state checks) as
-    the fused kernel takes on a [256, 256] actor-critic.  For a plain fused ``torch.optim.Adam`` (one group, no
-    hooks, no amsgrad, maximize, weight decay or capturable) whose parameters all have a gradient and a state,
-    this makes the two calls ``Adam.step`` ends in: the step counters' increment and ``torch._fused_adam_``.
-    Anything else goes through ``optimizer.step()``.  ``tests/test_learner_io.py`` holds it bit-equal.
+    the fused kernel takes on a [256, 256] actor-critic.  For a plain fused Adam (:func:`fused_adam_state`) whose
+    parameters all have a gradient, this makes the two calls ``Adam.step`` ends in: the step counters' increment
+    and ``torch._fused_adam_``. Anything else goes through ``optimizer.step()``.  ``tests/test_learner_io.py``
+    holds it bit-equal.
     """
-    if type(optimizer) is torch.optim.Adam and len(optimizer.param_groups) == 1:
-        group = optimizer.param_groups[0]
-        params = group["params"]
-        plain = group.get("fused") and not (
-            group["amsgrad"]
-            or group["maximize"]
-            or group["capturable"]
-            or group["differentiable"]
-            or group.get("decoupled_weight_decay")
-            or group["weight_decay"]
-            or optimizer._optimizer_step_pre_hooks
-            or optimizer._optimizer_step_post_hooks
-            or _torch_optimizer._global_optimizer_pre_hooks
-            or _torch_optimizer._global_optimizer_post_hooks
+    adam = fused_adam_state(optimizer)
+    grads = [] if adam is None else [p.grad for p in adam.params]
+    if adam is None or not all(g is not None for g in grads):
+        optimizer.step()
+        return
+    # The dense gradient steps call this under no_grad already; entering it again costs a few µs.
+    with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
+        # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each counter and
+        # skips the conversion of the Python 1 (a few µs per parameter on the CPU).
+        torch._foreach_add_(adam.steps, [densegrad.constant(1.0, adam.steps[0])] * len(adam.steps))
+        torch._fused_adam_(
+            adam.params,
+            cast(list[torch.Tensor], grads),
+            adam.exp_avgs,
+            adam.exp_avg_sqs,
+            [],
+            adam.steps,
+            amsgrad=False,
+            lr=adam.lr,
+            beta1=adam.beta1,
+            beta2=adam.beta2,
+            weight_decay=0.0,
+            eps=adam.eps,
+            maximize=False,
+            grad_scale=None,
+            found_inf=None,
         )
-        state = optimizer.state
-        if plain and all(p.grad is not None and p in state for p in params):
-            states = [state[p] for p in params]
-            steps = [st["step"] for st in states]
-            # The dense gradient steps call this under no_grad already; entering it again costs a few µs.
-            with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
-                # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each
-                # counter and skips the conversion of the Python 1 (a few µs per parameter on the CPU).
-                torch._foreach_add_(steps, [densegrad.constant(1.0, steps[0])] * len(steps))
-                torch._fused_adam_(
-                    params,
-                    [p.grad for p in params],
-                    [st["exp_avg"] for st in states],
-                    [st["exp_avg_sq"] for st in states],
-                    [],
-                    steps,
-                    amsgrad=False,
-                    lr=group["lr"],
-                    beta1=group["betas"][0],
-                    beta2=group["betas"][1],
-                    weight_decay=0.0,
-                    eps=group["eps"],
-                    maximize=False,
-                    grad_scale=None,
-                    found_inf=None,
-                )
-            return
-    optimizer.step()
 
 
 @contextlib.contextmanager

@@ -31,7 +31,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad
+from rpt_cli.learners import densegrad, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -42,6 +42,7 @@ from rpt_cli.learners.base import (
     build_sb3_algorithm,
     clear_grads,
     derived_seed,
+    fused_adam_state,
     optimizer_step,
     register_learner,
 )
@@ -142,6 +143,13 @@ class _QChains(NamedTuple):
     params: list[torch.Tensor]
     modules: tuple[torch.nn.Module, ...]
     """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
+    codes: list[int]
+    """The online chain's activations as the C++ steps' codes (:mod:`native`)."""
+    target_codes: list[int]
+    """The target chain's."""
+    paired: bool
+    """Whether the online and target parameters pair up in shape and dtype, so that a target blend is two foreach
+    calls (:meth:`OffPolicyLearner._blend_target`; dense chains have no running statistics to copy)."""
 
 
 def _q_chains(policy: DQNPolicy) -> _QChains | None:
@@ -164,7 +172,21 @@ def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
         return None
     if [id(p) for p in groups[0]["params"]] != [id(p) for p in online.parameters()]:
         return None
-    return _QChains(q_net, q_net_target, online, target, list(groups[0]["params"]), tuple(policy.modules()))
+    return _QChains(
+        q_net,
+        q_net_target,
+        online,
+        target,
+        list(groups[0]["params"]),
+        tuple(policy.modules()),
+        native.activation_codes(online.activations),
+        native.activation_codes(target.activations),
+        len(online.layers) == len(target.layers)
+        and all(
+            p.shape == q.shape and p.dtype == q.dtype
+            for p, q in zip(online.parameters(), target.parameters(), strict=True)
+        ),
+    )
 
 
 def _dense_dqn_step(
@@ -785,6 +807,21 @@ class OffPolicyLearner(Learner):
         stacked = densegrad.MAX_STACKED if independent else 1
         coef = (1 - block.dones) * cfg.gamma
         total = sum(steps for _, steps in segments)
+        ext = native.module()
+        adam = fused_adam_state(policy.optimizer) if ext is not None and chains.paired else None
+        if adam is not None:
+            # The same aten calls in C++ (:mod:`native`), the whole update in one call.
+            stepped, fitted, norms = ext.dqn_update(
+                chains.params, chains.codes, chains.target.parameters(), chains.target_codes, block.observations,
+                block.actions, block.next_observations, block.rewards, coef, [blend for blend, _ in segments],
+                [length for _, length in segments], size, stacked, cfg.double, independent, cfg.loss == "huber",
+                cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau, adam.exp_avgs, adam.exp_avg_sqs,
+                adam.steps, densegrad.constant(1.0, coef), adam.lr, adam.beta1, adam.beta2, adam.eps,
+            )  # fmt: skip
+            self._n_target_updates += sum(blend for blend, _ in segments)
+            if probes is not None:
+                probes.extend(map(StepProbe, stepped, fitted, norms))
+            return loss_values(cfg.loss, stepped, fitted)
         # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows. The next
         # observations, rewards and TD coefficients are needed per minibatch by a double-Q target only (DQN's
         # targets are made for a stack of minibatches at once, below).

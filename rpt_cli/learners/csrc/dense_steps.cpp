@@ -1,0 +1,382 @@
+// rpt's dense gradient steps in C++: the aten calls of rpt_cli/learners/densegrad.py, offpolicy._dense_fit and
+// onpolicy._dense_ppo_minibatch, made in the same order with the same arguments, without Python between them.
+//
+// Nothing here computes a float itself: every value comes out of an aten kernel that the Python path calls too,
+// so the bits are the Python path's (tests/test_native.py holds them equal). What goes away is the interpreter's
+// share of each call: argument parsing, attribute lookups, the loops over layers. Built on first use by
+// rpt_cli/learners/native.py; where it cannot be built, the Python path runs.
+
+#include <torch/extension.h>
+
+#include <limits>
+#include <optional>
+#include <tuple>
+#include <vector>
+
+namespace {
+
+using at::Tensor;
+using TensorList = std::vector<Tensor>;
+
+constexpr int64_t kNone = 0;  // activation codes, as native.ACTIVATION_CODES
+constexpr int64_t kRelu = 1;
+constexpr int64_t kTanh = 2;
+constexpr int64_t kMean = 1;  // torch's reduction enum for "mean"
+
+// A dense chain: W0, b0, W1, b1, ... and the activation after each layer.
+struct Chain {
+  const TensorList& params;
+  const std::vector<int64_t>& acts;
+  size_t layers() const { return acts.size(); }
+  const Tensor& weight(size_t i) const { return params[2 * i]; }
+  const Tensor& bias(size_t i) const { return params[2 * i + 1]; }
+};
+
+Tensor layer(const Chain& c, size_t i, const Tensor& h) {
+  Tensor y = at::addmm(c.bias(i), h, c.weight(i).t());
+  if (c.acts[i] == kRelu) {
+    at::relu_(y);
+  } else if (c.acts[i] == kTanh) {
+    at::tanh_(y);
+  }
+  return y;
+}
+
+// densegrad.forward: the output and the inputs of each layer (x first).
+std::pair<Tensor, TensorList> forward(const Chain& c, const Tensor& x) {
+  TensorList inputs{x};
+  inputs.reserve(c.layers() + 1);
+  for (size_t i = 0; i < c.layers(); ++i) inputs.push_back(layer(c, i, inputs.back()));
+  Tensor out = inputs.back();
+  inputs.pop_back();
+  return {out, inputs};
+}
+
+// densegrad.output
+Tensor output(const Chain& c, const Tensor& x) {
+  Tensor h = x;
+  for (size_t i = 0; i < c.layers(); ++i) h = layer(c, i, h);
+  return h;
+}
+
+// densegrad.backward
+TensorList backward(const Chain& c, const TensorList& inputs, const Tensor& out, const Tensor& grad) {
+  const size_t n = c.layers();
+  TensorList grads(2 * n);
+  Tensor g = grad;
+  for (size_t k = n; k-- > 0;) {
+    const Tensor& y = k + 1 < n ? inputs[k + 1] : out;
+    if (c.acts[k] == kRelu) {
+      g = at::threshold_backward(g, y, 0);
+    } else if (c.acts[k] == kTanh) {
+      g = at::tanh_backward(g, y);
+    }
+    grads[2 * k] = g.t().mm(inputs[k]);
+    grads[2 * k + 1] = g.sum(0);
+    if (k > 0) g = g.mm(c.weight(k));
+  }
+  return grads;
+}
+
+// densegrad.clip_grad_norm: the 2-norm of the per-tensor 2-norms; every gradient times min(max_norm / (norm +
+// 1e-6), 1), the division as Python's float / tensor makes it (the tensor's reciprocal times the float).
+Tensor clip_grad_norm(TensorList& grads, double max_norm) {
+  Tensor total = at::linalg_vector_norm(at::stack(at::_foreach_norm(grads, 2.0)), 2.0);
+  Tensor coef = at::clamp(at::reciprocal(at::add(total, 1e-6)) * max_norm, std::nullopt, 1.0);
+  at::_foreach_mul_(grads, coef);
+  return total;
+}
+
+// The norm taken unclipped for the diagnostics (offpolicy._dense_fit's measure_norm).
+Tensor measured_norm(const TensorList& grads) { return at::linalg_vector_norm(at::stack(at::_foreach_norm(grads))); }
+
+// Adam's fused step, as base.optimizer_step makes it: the counters' increment by a tensor 1, then the kernel.
+// The gradients are handed to the parameters first, as densegrad.set_grads does.
+struct Adam {
+  TensorList exp_avgs, exp_avg_sqs, steps;
+  Tensor one;
+  double lr, beta1, beta2, eps;
+};
+
+void adam_step(TensorList& params, const TensorList& grads, Adam& a) {
+  for (size_t j = 0; j < params.size(); ++j) params[j].mutable_grad() = grads[j];
+  at::_foreach_add_(a.steps, TensorList(a.steps.size(), a.one));
+  at::_fused_adam_(params, grads, a.exp_avgs, a.exp_avg_sqs, {}, a.steps, a.lr, a.beta1, a.beta2, 0.0, a.eps,
+                   /*amsgrad=*/false, /*maximize=*/false, std::nullopt, std::nullopt);
+}
+
+// offpolicy._dense_fit: the online net's step towards target, from its forward pass (out, inputs) on the
+// observations. Returns current (Q of the replayed actions) and the norm where one is taken.
+std::pair<Tensor, std::optional<Tensor>> fit(TensorList& params, const Chain& chain, const Tensor& out,
+                                             const TensorList& inputs, const Tensor& actions, const Tensor& target,
+                                             bool huber, std::optional<double> max_grad_norm, bool measure_norm,
+                                             Adam& adam) {
+  Tensor index = actions.scalar_type() == at::kLong ? actions : actions.to(at::kLong);
+  Tensor current = at::gather(out, 1, index);
+  // d loss = 1: the same 0-d float32 1 as the counters' increment.
+  Tensor grad_current = huber ? at::smooth_l1_loss_backward(adam.one, current, target, kMean, 1.0)
+                              : at::mse_loss_backward(adam.one, current, target, kMean);
+  Tensor grad_out = at::zeros(out.sizes(), out.options()).scatter_add_(1, index, grad_current);
+  TensorList grads = backward(chain, inputs, out, grad_out);
+  std::optional<Tensor> norm;
+  if (max_grad_norm.has_value()) {
+    norm = clip_grad_norm(grads, *max_grad_norm);
+  } else if (measure_norm) {
+    norm = measured_norm(grads);
+  }
+  adam_step(params, grads, adam);
+  return {current, norm};
+}
+
+// offpolicy.OffPolicyLearner._dense_update: an update's target blends and gradient steps on the minibatches of
+// one replay block (minibatch i is rows i * size ...). segments: per run of steps sharing one target net, whether
+// a blend comes first (blend_first) and its steps (lengths). stacked: how many minibatches one target pass takes
+// (densegrad.rows_independent); together: a double-Q step's online pass takes observations and next observations
+// in one pass. coef: (1 - done) * gamma, made by the caller. Returns, per step, current, target and the norm
+// (undefined where none was taken: norms only when clipping, or on the last step when measure_last).
+std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>> dqn_update(
+    TensorList online, std::vector<int64_t> codes, TensorList target_params, std::vector<int64_t> target_codes,
+    Tensor observations, Tensor actions, Tensor next_observations, Tensor rewards, Tensor coef,
+    std::vector<bool> blend_first, std::vector<int64_t> lengths, int64_t size, int64_t stacked, bool double_q,
+    bool together, bool huber, std::optional<double> max_grad_norm, bool measure_last, double keep, double tau,
+    TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps, Tensor one, double lr, double beta1,
+    double beta2, double eps) {
+  at::NoGradGuard no_grad;
+  Chain chain{online, codes};
+  Chain target_chain{target_params, target_codes};
+  Adam adam{std::move(exp_avgs), std::move(exp_avg_sqs), std::move(steps), one, lr, beta1, beta2, eps};
+  int64_t total = 0;
+  for (int64_t length : lengths) total += length;
+  auto per_minibatch = [&](const Tensor& t) {
+    std::vector<int64_t> shape{total, size};
+    for (int64_t d = 1; d < t.dim(); ++d) shape.push_back(t.size(d));
+    return t.view(shape).unbind(0);
+  };
+  TensorList obs = per_minibatch(observations), acts = per_minibatch(actions);
+  TensorList next_obs, rews, coefs, both;
+  if (double_q) {
+    next_obs = per_minibatch(next_observations);
+    rews = per_minibatch(rewards);
+    coefs = per_minibatch(coef);
+    if (together) {
+      // Each minibatch's observations, then its next observations: the rows of its online pass.
+      Tensor halves = at::cat({observations.view({total, size, -1}), next_observations.view({total, size, -1})}, 1);
+      for (const Tensor& rows : halves.unbind(0)) both.push_back(rows.view({2 * size, -1}));
+    }
+  }
+  TensorList currents, targets;
+  std::vector<std::optional<Tensor>> norms;
+  int64_t k = 0;
+  for (size_t s = 0; s < lengths.size(); ++s) {
+    if (blend_first[s]) {
+      // SB3's polyak_update as two foreach calls (offpolicy._blend_target).
+      at::_foreach_mul_(target_params, keep);
+      at::_foreach_add_(target_params, online, tau);
+    }
+    for (int64_t first = k; first < k + lengths[s]; first += stacked) {
+      const int64_t count = std::min(stacked, k + lengths[s] - first);
+      Tensor next_q_target = output(target_chain, next_observations.slice(0, first * size, (first + count) * size));
+      TensorList per_step;
+      if (double_q) {
+        per_step = next_q_target.view({count, size, -1}).unbind(0);
+      } else {
+        Tensor rows_rewards = rewards.slice(0, first * size, (first + count) * size);
+        Tensor rows_coef = coef.slice(0, first * size, (first + count) * size);
+        Tensor stacked_targets = rows_rewards + rows_coef * next_q_target.amax(1, true);
+        per_step = stacked_targets.view({count, size, 1}).unbind(0);
+      }
+      for (int64_t j = 0; j < count; ++j) {
+        const int64_t i = first + j;
+        Tensor out, target;
+        TensorList inputs;
+        if (double_q) {
+          Tensor greedy;
+          if (together) {
+            auto [both_out, both_inputs] = forward(chain, both[i]);
+            out = both_out.slice(0, 0, size);
+            for (const Tensor& x : both_inputs) inputs.push_back(x.slice(0, 0, size));
+            greedy = both_out.slice(0, size).argmax(1, true);
+          } else {
+            greedy = output(chain, next_obs[i]).argmax(1, true);
+          }
+          target = rews[i] + coefs[i] * per_step[j].gather(1, greedy);
+        } else {
+          target = per_step[j];
+        }
+        if (!out.defined()) std::tie(out, inputs) = forward(chain, obs[i]);
+        auto [current, norm] =
+            fit(online, chain, out, inputs, acts[i], target, huber, max_grad_norm, measure_last && i + 1 == total, adam);
+        currents.push_back(current);
+        targets.push_back(target);
+        norms.push_back(norm);
+      }
+    }
+    k += lengths[s];
+  }
+  return {currents, targets, norms};
+}
+
+// onpolicy._fused_head / _torch_head: PPO's loss head, from the actor's raw logits to their gradient. Its torch
+// kernels (logsumexp, mean, std, softmax and its backward, exp, row sums) are torch's; the elementwise ops between
+// them are loops here, in float32, each line the op it stands for, with only operations whose result IEEE 754
+// fixes (+ - * /, comparisons, selections), compiled without fast-math or contraction (native.py's flags).
+struct Head {
+  Tensor lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw;
+};
+
+Head ppo_head(const Tensor& raw, const Tensor& actions, const Tensor& old_log_prob, const Tensor& advantages,
+              bool normalize_advantage, double clip_range, double ent_coef) {
+  const int64_t n = raw.size(0), n_actions = raw.size(1);
+  const float f32_min = std::numeric_limits<float>::lowest();
+  Head h;
+  h.lse = at::logsumexp(raw, {-1}, true);
+  const bool normalize = normalize_advantage && n > 1;
+  float mean = 1.0f, std_eps = 1.0f;
+  if (normalize) {
+    mean = advantages.mean().item<float>();
+    std_eps = (advantages.std() + 1e-8).item<float>();
+  }
+  h.logits = at::empty_like(raw);
+  h.clamped = at::empty_like(raw);
+  h.log_prob = at::empty_like(old_log_prob);
+  h.log_ratio = at::empty_like(old_log_prob);
+  h.normalized = at::empty_like(old_log_prob);
+  const float* r = raw.data_ptr<float>();
+  const float* lse = h.lse.data_ptr<float>();
+  const int64_t* act = actions.data_ptr<int64_t>();
+  const float* old = old_log_prob.data_ptr<float>();
+  const float* adv = advantages.data_ptr<float>();
+  float* logits = h.logits.data_ptr<float>();
+  float* clamped = h.clamped.data_ptr<float>();
+  float* log_prob = h.log_prob.data_ptr<float>();
+  float* log_ratio = h.log_ratio.data_ptr<float>();
+  float* normalized = h.normalized.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    // logits = raw - lse; clamped = clamp(logits, min=f32_min), NaN kept.
+    for (int64_t j = 0; j < n_actions; ++j) {
+      const float x = r[i * n_actions + j] - lse[i];
+      logits[i * n_actions + j] = x;
+      clamped[i * n_actions + j] = (x != x || x >= f32_min) ? x : f32_min;
+    }
+    const int64_t a = act[i];
+    TORCH_CHECK_INDEX(a >= 0 && a < n_actions, "action index out of range");
+    log_prob[i] = logits[i * n_actions + a];
+    log_ratio[i] = logits[i * n_actions + a] - old[i];
+    normalized[i] = normalize ? (adv[i] - mean) / std_eps : adv[i];
+  }
+  h.probs = at::softmax(h.logits, -1);
+  h.ratio = at::exp(h.log_ratio);
+  // The backward's constants: -mean's gradient at each element, minimum's share at a tie, and the gradient at each
+  // product clamped * probs of the entropy's sum, -(-ent_coef / n); rounded in float32 as torch's ops round them.
+  const float grad_min = -1.0f / static_cast<float>(n);
+  const float grad_half = grad_min / 2.0f;
+  const float grad_entropy = -(-(1.0f * static_cast<float>(ent_coef)) / static_cast<float>(n));
+  const float low = static_cast<float>(1.0 - clip_range), high = static_cast<float>(1.0 + clip_range);
+  h.unclipped = at::empty_like(old_log_prob);
+  h.clipped = at::empty_like(old_log_prob);
+  Tensor grad_log_prob = at::empty_like(old_log_prob);
+  Tensor grad_probs = at::empty_like(raw), grad_clamp = at::empty_like(raw);
+  const float* ratio = h.ratio.data_ptr<float>();
+  const float* probs = h.probs.data_ptr<float>();
+  float* unclipped = h.unclipped.data_ptr<float>();
+  float* clipped = h.clipped.data_ptr<float>();
+  float* g_log_prob = grad_log_prob.data_ptr<float>();
+  float* g_probs = grad_probs.data_ptr<float>();
+  float* g_clamp = grad_clamp.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    const float q = ratio[i], b = normalized[i];
+    const float kept = q != q ? q : (q < low ? low : (q > high ? high : q));
+    const float u = b * q, c = b * kept;
+    unclipped[i] = u;
+    clipped[i] = c;
+    const float share = u == c ? grad_half : grad_min;
+    const float g_u = u > c ? 0.0f : share;
+    const float g_c = u < c ? 0.0f : share;
+    const float g_ratio = g_u * b + ((q >= low && q <= high) ? g_c * b : 0.0f);
+    g_log_prob[i] = g_ratio * q;
+    for (int64_t j = 0; j < n_actions; ++j) {
+      const int64_t k = i * n_actions + j;
+      g_probs[k] = grad_entropy * clamped[k];
+      g_clamp[k] = logits[k] >= f32_min ? grad_entropy * probs[k] : 0.0f;
+    }
+  }
+  Tensor grad_softmax = at::_softmax_backward_data(grad_probs, h.probs, -1, at::kFloat);
+  // The logits' three gradients in autograd's order, (clamp's + softmax's) + gather's (0 + g at the taken action,
+  // as its scatter_add into zeros gives), and their negation, whose row sums are the logsumexp's gradient.
+  Tensor grad_logits = at::empty_like(raw), negated = at::empty_like(raw);
+  const float* g_soft = grad_softmax.data_ptr<float>();
+  float* g_logits = grad_logits.data_ptr<float>();
+  float* neg = negated.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    for (int64_t j = 0; j < n_actions; ++j) {
+      const int64_t k = i * n_actions + j;
+      const float g = (g_clamp[k] + g_soft[k]) + (j == act[i] ? 0.0f + g_log_prob[i] : 0.0f);
+      g_logits[k] = g;
+      neg[k] = -g;
+    }
+  }
+  Tensor grad_lse = negated.sum({-1}, true);
+  Tensor exp_logits = h.logits.exp();
+  h.grad_raw = at::empty_like(raw);
+  const float* g_lse = grad_lse.data_ptr<float>();
+  const float* e = exp_logits.data_ptr<float>();
+  float* out = h.grad_raw.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    for (int64_t j = 0; j < n_actions; ++j) {
+      const int64_t k = i * n_actions + j;
+      out[k] = g_logits[k] + g_lse[i] * e[k];
+    }
+  }
+  return h;
+}
+
+// onpolicy._dense_ppo_minibatch in one call: forward, the loss head, the backward, the clip and Adam. Returns the
+// head's terms (lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped), the
+// critic's output and the norm before clipping. vf_coef: the value loss's 0-d scale; slots: per optimiser
+// parameter, its chain (0 actor, 1 critic) and index there.
+std::tuple<TensorList, Tensor, Tensor> ppo_minibatch(
+    const TensorList& actor, const std::vector<int64_t>& actor_codes, const TensorList& critic,
+    const std::vector<int64_t>& critic_codes, const Tensor& obs, const Tensor& actions, const Tensor& old_log_prob,
+    const Tensor& advantages, const Tensor& returns, bool normalize_advantage, double clip_range, double ent_coef,
+    const Tensor& vf_coef, const std::vector<int64_t>& slot_chain, const std::vector<int64_t>& slot_index,
+    TensorList params, double max_grad_norm, TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps,
+    Tensor one, double lr, double beta1, double beta2, double eps) {
+  at::NoGradGuard no_grad;
+  Chain actor_chain{actor, actor_codes}, critic_chain{critic, critic_codes};
+  auto [raw, actor_inputs] = forward(actor_chain, obs);
+  auto [value_out, critic_inputs] = forward(critic_chain, obs);
+  Head h = ppo_head(raw, actions, old_log_prob, advantages, normalize_advantage, clip_range, ent_coef);
+  // value_loss = mse(returns, values), scaled by vf_coef.
+  Tensor values = value_out.flatten();
+  Tensor grad_values = at::mse_loss_backward(vf_coef, values, returns, kMean);
+  TensorList per_chain[2] = {backward(actor_chain, actor_inputs, raw, h.grad_raw),
+                             backward(critic_chain, critic_inputs, value_out, grad_values.reshape(value_out.sizes()))};
+  TensorList grads;
+  grads.reserve(slot_chain.size());
+  for (size_t j = 0; j < slot_chain.size(); ++j) grads.push_back(per_chain[slot_chain[j]][slot_index[j]]);
+  Tensor norm = clip_grad_norm(grads, max_grad_norm);
+  Adam adam{std::move(exp_avgs), std::move(exp_avg_sqs), std::move(steps), one, lr, beta1, beta2, eps};
+  adam_step(params, grads, adam);
+  TensorList terms{h.lse, h.logits, h.log_prob, h.clamped, h.probs, h.normalized, h.log_ratio, h.ratio,
+                   h.unclipped, h.clipped};
+  return {terms, values, norm};
+}
+
+}  // namespace
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.doc() = "rpt's dense gradient steps: the Python path's aten calls, without Python between them";
+  m.def("dqn_update", &dqn_update);
+  m.def("ppo_minibatch", &ppo_minibatch);
+  m.def("ppo_head", [](const Tensor& raw, const Tensor& actions, const Tensor& old_log_prob, const Tensor& advantages,
+                       bool normalize_advantage, double clip_range, double ent_coef) {
+    at::NoGradGuard no_grad;
+    Head h = ppo_head(raw, actions, old_log_prob, advantages, normalize_advantage, clip_range, ent_coef);
+    return TensorList{h.lse,       h.logits, h.log_prob, h.clamped,  h.probs,   h.normalized,
+                      h.log_ratio, h.ratio,  h.unclipped, h.clipped, h.grad_raw};
+  });
+  m.def("output", [](const TensorList& params, const std::vector<int64_t>& acts, const Tensor& x) {
+    at::NoGradGuard no_grad;
+    return output(Chain{params, acts}, x);
+  });
+}

@@ -1,0 +1,126 @@
+"""The C++ gradient steps (``rpt_cli.learners.native``): built where a compiler is, used by training, cached, and
+off (with one warning, the Python path running) where they cannot be built or ``RPT_NATIVE=0`` says so.
+
+That they give the Python path's bits is held in ``tests/test_densegrad.py`` (every dense update test runs both
+implementations against autograd's steps) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from rpt_cli.learners import DQNConfig, PPOConfig, make_learner, native
+
+HAVE_COMPILER = shutil.which("c++") is not None or shutil.which("g++") is not None
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+def test_the_extension_is_built_and_cached_where_a_compiler_is() -> None:
+    ext = native.module()
+    assert ext is not None
+    cached = native.cache_dir() / f"{native._name()}.so"
+    assert cached.is_file()
+    # A process that finds it cached imports it from there, with the same functions.
+    again = native._import(native._name(), cached)
+    assert {"dqn_update", "ppo_minibatch", "ppo_head"} <= set(dir(again))
+
+
+class _Counting:
+    """The extension, counting the calls made to it."""
+
+    def __init__(self, ext: Any) -> None:
+        self.ext, self.calls = ext, dict[str, int]()
+
+    def __getattr__(self, name: str) -> Any:
+        fn = getattr(self.ext, name)
+
+        def counted(*args: Any) -> Any:
+            self.calls[name] = self.calls.get(name, 0) + 1
+            return fn(*args)
+
+        return counted
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.MonkeyPatch) -> None:
+    """After a fresh optimiser's first step (which creates Adam's state, in Python), DQN updates and PPO
+    minibatches are one C++ call each."""
+    ext = native.module()
+    assert ext is not None
+    counting = _Counting(ext)
+    monkeypatch.setattr(native, "_MODULE", counting)
+    space, acts = gym.spaces.Box(-5.0, 5.0, (6,), np.float32), gym.spaces.Discrete(3)
+    dqn = make_learner("dqn", space, acts, seed=0, config=DQNConfig(net_arch=(16,), learning_starts=40,
+                                                                   random_steps=10, batch_size=8))  # fmt: skip
+    ppo = make_learner("ppo", space, acts, seed=0, config=PPOConfig(net_arch=(16,), n_steps=32, batch_size=16,
+                                                                   n_epochs=2))  # fmt: skip
+    rng = np.random.default_rng(0)
+    for _ in range(64):
+        for learner in (dqn, ppo):
+            obs = rng.normal(size=(1, 6)).astype(np.float32)
+            learner.act(obs, np.zeros(1, np.int64))
+            learner.record(rng.normal(size=1), obs, np.zeros(1, bool), np.zeros(1, bool))
+            learner.maybe_update()
+    # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates of 4 minibatches, the first in Python.
+    assert counting.calls == {"dqn_update": 23, "ppo_minibatch": 7}
+
+
+def test_rpt_native_0_turns_the_extension_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(native, "_MODULE", native._UNSET)
+    monkeypatch.setenv("RPT_NATIVE", "0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert native.module() is None
+        assert native.module() is None
+
+
+def test_a_failed_build_warns_once_and_leaves_the_python_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A source that does not compile (here: an ``#error``, as a missing compiler would fail) gives one
+    RuntimeWarning and None for the rest of the process; no half-built library is left in the cache."""
+    bad = tmp_path / "dense_steps.cpp"
+    bad.write_text('#error "this file does not compile"\n')
+    monkeypatch.setattr(native, "SOURCE", bad)
+    monkeypatch.setattr(native, "_MODULE", native._UNSET)
+    monkeypatch.setenv("RPT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("RPT_NATIVE", raising=False)
+    with pytest.warns(RuntimeWarning, match="could not be built"):
+        assert native.module() is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert native.module() is None
+    assert list((tmp_path / "cache").iterdir()) == []
+
+
+def test_the_library_name_follows_the_source(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A changed source is a new name, so a cached library of an older source is never loaded for it."""
+    first = native._name()
+    copy = tmp_path / "dense_steps.cpp"
+    copy.write_text(native.SOURCE.read_text() + "\n// changed\n")
+    monkeypatch.setattr(native, "SOURCE", copy)
+    assert native._name() != first
+    assert native._name().startswith("rpt_dense_steps_")
+
+
+def test_the_cache_folder_follows_the_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("RPT_CACHE_DIR", str(tmp_path / "a"))
+    assert native.cache_dir() == tmp_path / "a"
+    monkeypatch.delenv("RPT_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "b"))
+    assert native.cache_dir() == tmp_path / "b" / "rpt"
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+def test_an_out_of_range_action_in_a_cpp_minibatch_raises_a_python_error() -> None:
+    ext = native.module()
+    assert ext is not None
+    raw = torch.randn(4, 3)
+    with pytest.raises(IndexError, match="out of range"):
+        ext.ppo_head(raw, torch.tensor([0, 1, 3, 2]), torch.zeros(4), torch.randn(4), True, 0.2, 0.01)
