@@ -1,10 +1,11 @@
 """The compiled loops of ``rpt_cli.learners.kernels`` give the bits of the torch ops they stand for.
 
-The PPO head (``onpolicy._fused_head``, and its C++ twin ``onpolicy._native_head``) is compared, output by output and bit for bit (``-0.0`` told from
-``0.0``), with the torch ops of ``onpolicy._torch_head`` on random minibatches and on the cases where a branch
-decides: ratios inside, outside and exactly at the clip bounds (ties of the two surrogates), zero advantages,
-logits of ``-inf``, a minibatch of one row (advantages not normalised), no entropy bonus. The PPO updates built on
-it are held to autograd's in ``tests/test_densegrad.py``, with either head.
+The PPO head (``onpolicy._fused_head``, and its C++ twin ``onpolicy._native_head``) is compared, output by
+output and bit for bit (``-0.0`` told from ``0.0``), with the torch ops of ``onpolicy._torch_head`` on random
+minibatches and on the cases where a branch decides: ratios inside, outside and exactly at the clip bounds (ties
+of the two surrogates), zero advantages, logits of ``-inf``, a minibatch of one row (advantages not normalised),
+no entropy bonus. The PPO updates built on it are held to autograd's in ``tests/test_densegrad.py``, with either
+head.
 """
 
 from __future__ import annotations

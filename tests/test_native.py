@@ -52,7 +52,7 @@ class _Counting:
 @pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.MonkeyPatch) -> None:
     """After a fresh optimiser's first step (which creates Adam's state, in Python), DQN updates and PPO
-    minibatches are one C++ call each."""
+    minibatches are one C++ call each; every update's NaN/inf weight check is one more."""
     ext = native.module()
     assert ext is not None
     counting = _Counting(ext)
@@ -69,8 +69,9 @@ def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.Mon
             learner.act(obs, np.zeros(1, np.int64))
             learner.record(rng.normal(size=1), obs, np.zeros(1, bool), np.zeros(1, bool))
             learner.maybe_update()
-    # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates of 4 minibatches, the first in Python.
-    assert counting.calls == {"dqn_update": 23, "ppo_minibatch": 7}
+    # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates of 4 minibatches, the first in
+    # Python; a weight check after each of the 26 updates.
+    assert counting.calls == {"dqn_update": 23, "ppo_minibatch": 7, "all_finite": 26}
 
 
 def test_rpt_native_0_turns_the_extension_off(monkeypatch: pytest.MonkeyPatch) -> None:

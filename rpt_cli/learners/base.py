@@ -33,6 +33,7 @@ import abc
 import contextlib
 import copy
 import json
+import math
 import pickle
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
@@ -49,7 +50,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad
+from rpt_cli.learners import densegrad, native
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
 
 AlgoName = Literal["ppo", "a2c", "dqn", "ddqn"]
@@ -205,6 +206,12 @@ def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
     ``aminmax`` keeps NaN in). An ``isfinite`` per tensor cost a DQN update ~10 %, the extremes pass a few %."""
     if not tensors:
         return True
+    ext = native.module()
+    if ext is not None:
+        # One pass over the exponent bits in C++ (:mod:`native`), where the tensors are contiguous CPU float32.
+        verdict = ext.all_finite(tensors)
+        if verdict >= 0:
+            return bool(verdict)
     with torch.no_grad():
         if bool(torch.stack([t.sum() for t in tensors]).isfinite().all()):
             return True
@@ -572,7 +579,7 @@ class Learner(abc.ABC):
 
     def _check_finite(self, stats: dict[str, float]) -> None:
         """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint)."""
-        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
+        bad = [k for k, v in stats.items() if "loss" in k and not math.isfinite(v)]
         if not bad and all_finite(self._weights_to_check()):
             return
         what = f"the {bad[0]}" if bad else "a weight"

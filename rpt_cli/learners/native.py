@@ -81,7 +81,7 @@ def _build(name: str, target: Path) -> ModuleType:
         # on PATH (a venv's rpt run without activating the venv).
         os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), path])
         # No fast-math and no contraction into fused multiply-adds: the head's loops must round as torch's ops.
-        flags = ["-O2", "-fno-fast-math", "-ffp-contract=off"]
+        flags = ["-O3", "-fno-fast-math", "-ffp-contract=off"]
         mod = cpp_extension.load(name, [str(SOURCE)], extra_cflags=flags, build_directory=str(build), verbose=False)
         os.replace(build / f"{name}.so", target)
         return mod

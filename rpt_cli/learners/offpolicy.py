@@ -811,17 +811,19 @@ class OffPolicyLearner(Learner):
         adam = fused_adam_state(policy.optimizer) if ext is not None and chains.paired else None
         if adam is not None:
             # The same aten calls in C++ (:mod:`native`), the whole update in one call.
-            stepped, fitted, norms = ext.dqn_update(
+            row_means = _row_means_exact(cfg.loss, size, coef.dtype, coef.device)
+            stepped, fitted, norms, losses = ext.dqn_update(
                 chains.params, chains.codes, chains.target.parameters(), chains.target_codes, block.observations,
                 block.actions, block.next_observations, block.rewards, coef, [blend for blend, _ in segments],
                 [length for _, length in segments], size, stacked, cfg.double, independent, cfg.loss == "huber",
-                cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau, adam.exp_avgs, adam.exp_avg_sqs,
-                adam.steps, densegrad.constant(1.0, coef), adam.lr, adam.beta1, adam.beta2, adam.eps,
+                cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau, row_means, MAX_LOSS_BLOCKS,
+                adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, coef), adam.lr, adam.beta1,
+                adam.beta2, adam.eps,
             )  # fmt: skip
             self._n_target_updates += sum(blend for blend, _ in segments)
             if probes is not None:
                 probes.extend(map(StepProbe, stepped, fitted, norms))
-            return loss_values(cfg.loss, stepped, fitted)
+            return cast(list[float], losses.tolist())
         # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows. The next
         # observations, rewards and TD coefficients are needed per minibatch by a double-Q target only (DQN's
         # targets are made for a stack of minibatches at once, below).

@@ -807,16 +807,17 @@ class OnPolicyLearner(Learner):
         batch, gae = self._take_rollout()
         n = batch.stream_ids.shape[0]
         if isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete):
-            with self._rng.active(torch_rng=False, numpy_rng=True):
-                # The same draws RolloutBuffer.get makes in PPO.train(): one permutation per epoch.
-                orders = [np.random.permutation(n) for _ in range(cfg.n_epochs)]  # noqa: NPY002
+            # The same draws RolloutBuffer.get makes in PPO.train(), one permutation per epoch, from the learner's
+            # numpy state without swapping it into numpy's global generator (``own_numpy``).
+            numpy_rng = self._rng.own_numpy()
+            orders = [numpy_rng.permutation(n) for _ in range(cfg.n_epochs)]
             stats = self._ppo_update(batch, gae, cfg, orders)
         else:
             with self._rng.active(torch_rng=True, numpy_rng=True), captured_grad_norms(self._diagnostics) as norms:
                 stats = self._train(batch, gae)
             if norms:
                 stats.update(grad_norm=float(torch.stack(norms).mean()), n_gradient_steps=float(len(norms)))
-        self._policy.set_training_mode(False)
+            self._policy.set_training_mode(False)
         self._n_updates += 1
         stats.update(n_samples=float(n), agent_steps=float(self._agent_steps), n_updates=float(self._n_updates))
         self._check_finite(stats)
@@ -904,7 +905,8 @@ class OnPolicyLearner(Learner):
         return np.clip(actions, box.low, box.high)
 
     def _concat(self) -> _Chunk:
-        return _Chunk._make(np.concatenate([getattr(c, f) for c in self._chunks]) for f in _CHUNK_FIELDS)
+        # The chunks' fields side by side (zip of the named tuples), one concatenation per field.
+        return _Chunk._make(map(np.concatenate, zip(*self._chunks, strict=True)))
 
     def _values_of(self, raw_obs: Float32Array) -> Float32Array:
         with torch.no_grad():
@@ -991,7 +993,11 @@ class OnPolicyLearner(Learner):
         to ``PPO.train()``.
         """
         policy = self._policy
-        policy.set_training_mode(True)
+        chains = _actor_critic_chains(policy)
+        if chains is None:
+            # SB3's modules run: in training mode, as PPO.train() runs them (and back to evaluation mode at the
+            # end). The dense path's layers (Linear, Tanh) compute the same in either mode, so it switches none.
+            policy.set_training_mode(True)
         dev = self._device
         n = batch.stream_ids.shape[0]
         obs = torch.as_tensor(batch.obs, device=dev)
@@ -1003,7 +1009,6 @@ class OnPolicyLearner(Learner):
         clip = cfg.clip_range
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
-        chains = _actor_critic_chains(policy)
         # Per minibatch, in order: its metrics, or (dense path) the terms they are taken from after the update.
         metric_rows: list[torch.Tensor] = []
         dense_terms: list[_PPOTerms] = []
@@ -1053,6 +1058,8 @@ class OnPolicyLearner(Learner):
                 with torch.no_grad():
                     metric_rows.append(_ppo_metrics(t, clip, losses))
                 norms.append(grad_norm.detach())
+        if chains is None:
+            policy.set_training_mode(False)
         with torch.no_grad():
             metric_rows.extend(_metric_rows(dense_terms, clip))
             # Summed minibatch by minibatch, as PPO.train()'s figures are gathered.

@@ -8,6 +8,8 @@
 
 #include <torch/extension.h>
 
+#include <algorithm>
+#include <cstdint>
 #include <limits>
 #include <optional>
 #include <tuple>
@@ -21,7 +23,8 @@ using TensorList = std::vector<Tensor>;
 constexpr int64_t kNone = 0;  // activation codes, as native.ACTIVATION_CODES
 constexpr int64_t kRelu = 1;
 constexpr int64_t kTanh = 2;
-constexpr int64_t kMean = 1;  // torch's reduction enum for "mean"
+constexpr int64_t kNoReduction = 0;  // torch's reduction enum: "none"
+constexpr int64_t kMean = 1;         // "mean"
 
 // A dense chain: W0, b0, W1, b1, ... and the activation after each layer.
 struct Chain {
@@ -128,19 +131,63 @@ std::pair<Tensor, std::optional<Tensor>> fit(TensorList& params, const Chain& ch
   return {current, norm};
 }
 
+Tensor loss_kernel(bool huber, const Tensor& current, const Tensor& target, int64_t reduction) {
+  return huber ? at::smooth_l1_loss(current, target, reduction, 1.0) : at::mse_loss(current, target, reduction);
+}
+
+// offpolicy.loss_values: each step's loss, taken after the update. row_means: one elementwise pass and one row
+// mean per up to max_blocks steps (where offpolicy._row_means_exact found they give each step the kernel's own
+// mean); else one mean per step.
+Tensor loss_values(const TensorList& currents, const TensorList& targets, bool huber, bool row_means,
+                   int64_t max_blocks) {
+  if (currents.empty()) return at::empty({0});
+  if (!row_means) {
+    TensorList each;
+    for (size_t i = 0; i < currents.size(); ++i) each.push_back(loss_kernel(huber, currents[i], targets[i], kMean));
+    return at::stack(each);
+  }
+  const int64_t rows = currents[0].size(0), n = static_cast<int64_t>(currents.size());
+  TensorList means;
+  for (int64_t first = 0; first < n; first += max_blocks) {
+    const int64_t last = std::min(n, first + max_blocks);
+    TensorList c(currents.begin() + first, currents.begin() + last), t(targets.begin() + first, targets.begin() + last);
+    means.push_back(loss_kernel(huber, at::cat(c), at::cat(t), kNoReduction).view({-1, rows}).mean(1));
+  }
+  return at::cat(means);
+}
+
+// base.all_finite for float32 CPU tensors: 1 where no element is NaN or inf (an exponent of all ones), 0 where one
+// is, -1 where a tensor is not contiguous float32 on the CPU (the caller then checks in Python). A decision, not a
+// value: any exact test gives the same answer.
+int64_t all_finite(const TensorList& tensors) {
+  for (const Tensor& t : tensors) {
+    if (t.device().type() != at::kCPU || t.scalar_type() != at::kFloat || !t.is_contiguous()) return -1;
+  }
+  constexpr uint32_t kExponent = 0x7f800000u;
+  for (const Tensor& t : tensors) {
+    const uint32_t* bits = reinterpret_cast<const uint32_t*>(t.data_ptr<float>());
+    // An OR of comparisons, which compilers vectorise on any target (a max of unsigned ints needs SSE4.1).
+    uint32_t bad = 0;
+    for (int64_t i = 0, n = t.numel(); i < n; ++i) bad |= static_cast<uint32_t>((bits[i] & kExponent) == kExponent);
+    if (bad != 0) return 0;
+  }
+  return 1;
+}
+
 // offpolicy.OffPolicyLearner._dense_update: an update's target blends and gradient steps on the minibatches of
 // one replay block (minibatch i is rows i * size ...). segments: per run of steps sharing one target net, whether
 // a blend comes first (blend_first) and its steps (lengths). stacked: how many minibatches one target pass takes
 // (densegrad.rows_independent); together: a double-Q step's online pass takes observations and next observations
 // in one pass. coef: (1 - done) * gamma, made by the caller. Returns, per step, current, target and the norm
-// (undefined where none was taken: norms only when clipping, or on the last step when measure_last).
-std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>> dqn_update(
+// (undefined where none was taken: norms only when clipping, or on the last step when measure_last), and the
+// steps' loss values (loss_values: row_means and max_loss_blocks as offpolicy.loss_values decides them).
+std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>, Tensor> dqn_update(
     TensorList online, std::vector<int64_t> codes, TensorList target_params, std::vector<int64_t> target_codes,
     Tensor observations, Tensor actions, Tensor next_observations, Tensor rewards, Tensor coef,
     std::vector<bool> blend_first, std::vector<int64_t> lengths, int64_t size, int64_t stacked, bool double_q,
     bool together, bool huber, std::optional<double> max_grad_norm, bool measure_last, double keep, double tau,
-    TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps, Tensor one, double lr, double beta1,
-    double beta2, double eps) {
+    bool row_means, int64_t max_loss_blocks, TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps,
+    Tensor one, double lr, double beta1, double beta2, double eps) {
   at::NoGradGuard no_grad;
   Chain chain{online, codes};
   Chain target_chain{target_params, target_codes};
@@ -213,7 +260,7 @@ std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>> dqn_updat
     }
     k += lengths[s];
   }
-  return {currents, targets, norms};
+  return {currents, targets, norms, loss_values(currents, targets, huber, row_means, max_loss_blocks)};
 }
 
 // onpolicy._fused_head / _torch_head: PPO's loss head, from the actor's raw logits to their gradient. Its torch
@@ -367,6 +414,7 @@ std::tuple<TensorList, Tensor, Tensor> ppo_minibatch(
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.doc() = "rpt's dense gradient steps: the Python path's aten calls, without Python between them";
   m.def("dqn_update", &dqn_update);
+  m.def("all_finite", &all_finite);
   m.def("ppo_minibatch", &ppo_minibatch);
   m.def("ppo_head", [](const Tensor& raw, const Tensor& actions, const Tensor& old_log_prob, const Tensor& advantages,
                        bool normalize_advantage, double clip_range, double ent_coef) {
