@@ -30,7 +30,7 @@ def test_the_extension_is_built_and_cached_where_a_compiler_is() -> None:
     assert cached.is_file()
     # A process that finds it cached imports it from there, with the same functions.
     again = native._import(native._name(), cached)
-    assert {"dqn_update", "ppo_minibatch", "ppo_head"} <= set(dir(again))
+    assert {"dqn_update", "ppo_update", "ppo_head", "all_finite"} <= set(dir(again))
 
 
 class _Counting:
@@ -51,8 +51,8 @@ class _Counting:
 
 @pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.MonkeyPatch) -> None:
-    """After a fresh optimiser's first step (which creates Adam's state, in Python), DQN updates and PPO
-    minibatches are one C++ call each; every update's NaN/inf weight check is one more."""
+    """After a fresh optimiser's first update (which creates Adam's state, in Python), a DQN or PPO update is one
+    C++ call; every update's NaN/inf weight check is one more."""
     ext = native.module()
     assert ext is not None
     counting = _Counting(ext)
@@ -69,9 +69,9 @@ def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.Mon
             learner.act(obs, np.zeros(1, np.int64))
             learner.record(rng.normal(size=1), obs, np.zeros(1, bool), np.zeros(1, bool))
             learner.maybe_update()
-    # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates of 4 minibatches, the first in
-    # Python; a weight check after each of the 26 updates.
-    assert counting.calls == {"dqn_update": 23, "ppo_minibatch": 7, "all_finite": 26}
+    # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates, the first in Python; a weight
+    # check after each of the 26 updates.
+    assert counting.calls == {"dqn_update": 23, "ppo_update": 1, "all_finite": 26}
 
 
 def test_rpt_native_0_turns_the_extension_off(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -146,12 +146,20 @@ def ppo_sections(reps: int) -> list[tuple[str, float]]:
         with torch.no_grad():
             onpolicy._dense_ppo_minibatch(policy, chains, cfg, obs, actions, old_log_prob, advantages, returns)
 
+    ext = native.module()
+    one_order = [torch.arange(n)]
+
     def cpp_minibatch() -> None:
-        ext, adam = native.module(), fused_adam_state(policy.optimizer)
-        with torch.no_grad():
-            onpolicy._dense_ppo_minibatch(
-                policy, chains, cfg, obs, actions, old_log_prob, advantages, returns, ext=ext, adam=adam
-            )
+        # One epoch of one minibatch: the C++ update's work per minibatch.
+        adam = fused_adam_state(policy.optimizer)
+        assert ext is not None and adam is not None
+        ext.ppo_update(
+            chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes,
+            [obs, actions, old_log_prob, advantages, returns], one_order, n, True, cfg.normalize_advantage,
+            cfg.clip_range, cfg.ent_coef, densegrad.constant(cfg.vf_coef, obs), chains.slot_chains,
+            chains.slot_indices, chains.params, cfg.max_grad_norm, adam.exp_avgs, adam.exp_avg_sqs, adam.steps,
+            densegrad.constant(1.0, obs), adam.lr, adam.beta1, adam.beta2, adam.eps,
+        )  # fmt: skip
 
     def forward() -> None:
         with torch.no_grad():

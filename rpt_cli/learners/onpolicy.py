@@ -40,7 +40,6 @@ from rpt_cli.learners import densegrad, kernels, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
-    FusedAdamState,
     Learner,
     LearnerState,
     StreamIds,
@@ -263,30 +262,14 @@ def _dense_ppo_minibatch(
     old_log_prob: torch.Tensor,
     advantages: torch.Tensor,
     returns: torch.Tensor,
-    *,
-    ext: Any = None,
-    adam: FusedAdamState | None = None,
 ) -> tuple[_PPOTerms, torch.Tensor]:
     """One minibatch of :meth:`OnPolicyLearner._ppo_update` without autograd (:mod:`densegrad`), under
     ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
     it (``derivatives.yaml``), in the engine's order; the loss's head, from the raw logits to their gradient, as
     compiled loops where the tensors allow it (:func:`_fused_head`, the same bits), else as torch ops
     (:func:`_torch_head`). Returns the loss's forward terms (from which the logged metrics are taken after the
-    update, :func:`_metric_rows`) and the gradient norm.
-
-    ``ext`` and ``adam``: the C++ steps (:mod:`native`) and the fused Adam's state (``base.fused_adam_state``),
-    where the caller found that both exist and that the minibatch's tensors are contiguous CPU float32 (int64
-    actions); then one C++ call makes the same aten calls and loops."""
-    if ext is not None and adam is not None:
-        # The whole minibatch as the same aten calls and loops in C++ (:mod:`native`).
-        terms, values, grad_norm = ext.ppo_minibatch(
-            chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, obs, actions,
-            old_log_prob, advantages, returns, cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef,
-            densegrad.constant(cfg.vf_coef, obs), chains.slot_chains, chains.slot_indices, chains.params,
-            cfg.max_grad_norm, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, obs), adam.lr,
-            adam.beta1, adam.beta2, adam.eps,
-        )  # fmt: skip
-        return _native_terms(terms, actions, values, returns), grad_norm
+    update, :func:`_metric_rows`) and the gradient norm. The C++ steps make the same calls (:mod:`native`,
+    ``ppo_update``, whole epochs at a time)."""
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
     head = _fused_head if _fits_kernels(raw, value_out, actions, old_log_prob, advantages, returns) else _torch_head
@@ -417,18 +400,6 @@ def _fused_head(
     return t, grad_raw
 
 
-def _native_terms(
-    terms: list[torch.Tensor], actions: torch.Tensor, values: torch.Tensor, returns: torch.Tensor
-) -> _PPOTerms:
-    """The C++ head's terms (``lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped,
-    clipped``) as :class:`_PPOTerms`."""
-    lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped = terms
-    return _PPOTerms(
-        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, values, returns, normalized, log_ratio, ratio,
-        unclipped, clipped,
-    )  # fmt: skip
-
-
 def _native_head(
     raw: torch.Tensor,
     value_out: torch.Tensor,
@@ -438,14 +409,18 @@ def _native_head(
     returns: torch.Tensor,
     cfg: PPOConfig,
 ) -> _Head:
-    """:func:`_torch_head`'s values from the C++ head (:mod:`native`; the loops of :func:`_fused_head`), which
-    :func:`_dense_ppo_minibatch` runs inside its one C++ call; here on its own, for the tests."""
+    """:func:`_torch_head`'s values from the C++ head (:mod:`native`; the loops of :func:`_fused_head`), which the
+    C++ update runs inside each minibatch; here on its own, for the tests."""
     ext = native.module()
     assert ext is not None, "the C++ gradient steps are not built"
-    *terms, grad_raw = ext.ppo_head(
+    lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw = ext.ppo_head(
         raw, actions, old_log_prob, advantages, cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef
     )
-    return _native_terms(terms, actions, value_out.flatten(), returns), grad_raw
+    terms = _PPOTerms(
+        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
+        log_ratio, ratio, unclipped, clipped,
+    )  # fmt: skip
+    return terms, grad_raw
 
 
 class _PPOTerms(NamedTuple):
@@ -1018,11 +993,20 @@ class OnPolicyLearner(Learner):
         # 64-byte aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers), so
         # that no kernel sees an operand it would not have seen gathered on its own.
         by_epoch = chains is not None and cfg.batch_size % 16 == 0
-        # The C++ minibatch (:mod:`native`) wherever the fields fit it (then so do their rows) and Adam has its
-        # state (after the first step of a fresh optimiser).
+        # The epochs in one C++ call (:mod:`native`: the same aten calls and loops) wherever the fields fit it (then
+        # so do their rows) and Adam has its state (after a fresh optimiser's first update).
         ext = native.module() if chains is not None and _fits_kernels(obs, obs, *fields[1:]) else None
         adam = fused_adam_state(policy.optimizer) if ext is not None else None
-        for order in orders:
+        if ext is not None and chains is not None and adam is not None:
+            per_minibatch, norms = ext.ppo_update(
+                chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, fields,
+                [torch.as_tensor(order, device=dev) for order in orders], cfg.batch_size, by_epoch,
+                cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef, densegrad.constant(cfg.vf_coef, obs),
+                chains.slot_chains, chains.slot_indices, chains.params, cfg.max_grad_norm, adam.exp_avgs,
+                adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, obs), adam.lr, adam.beta1, adam.beta2, adam.eps,
+            )  # fmt: skip
+            dense_terms = list(map(_PPOTerms._make, per_minibatch))
+        for order in orders if not dense_terms else ():
             shuffled: tuple[torch.Tensor, ...] = ()
             if by_epoch:
                 perm = torch.as_tensor(order, device=dev)
@@ -1033,9 +1017,7 @@ class OnPolicyLearner(Learner):
                 if chains is not None:
                     minibatch = [f[rows] for f in shuffled] if by_epoch else [f[idx] for f in fields]
                     with torch.no_grad():
-                        terms, grad_norm = _dense_ppo_minibatch(policy, chains, cfg, *minibatch, ext=ext, adam=adam)
-                    if ext is not None and adam is None:
-                        adam = fused_adam_state(policy.optimizer)
+                        terms, grad_norm = _dense_ppo_minibatch(policy, chains, cfg, *minibatch)
                     dense_terms.append(terms)
                     norms.append(grad_norm)
                     continue

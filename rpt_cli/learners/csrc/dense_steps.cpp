@@ -377,36 +377,83 @@ Head ppo_head(const Tensor& raw, const Tensor& actions, const Tensor& old_log_pr
   return h;
 }
 
-// onpolicy._dense_ppo_minibatch in one call: forward, the loss head, the backward, the clip and Adam. Returns the
-// head's terms (lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped), the
-// critic's output and the norm before clipping. vf_coef: the value loss's 0-d scale; slots: per optimiser
-// parameter, its chain (0 actor, 1 critic) and index there.
-std::tuple<TensorList, Tensor, Tensor> ppo_minibatch(
-    const TensorList& actor, const std::vector<int64_t>& actor_codes, const TensorList& critic,
-    const std::vector<int64_t>& critic_codes, const Tensor& obs, const Tensor& actions, const Tensor& old_log_prob,
-    const Tensor& advantages, const Tensor& returns, bool normalize_advantage, double clip_range, double ent_coef,
-    const Tensor& vf_coef, const std::vector<int64_t>& slot_chain, const std::vector<int64_t>& slot_index,
-    TensorList params, double max_grad_norm, TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps,
-    Tensor one, double lr, double beta1, double beta2, double eps) {
-  at::NoGradGuard no_grad;
-  Chain actor_chain{actor, actor_codes}, critic_chain{critic, critic_codes};
+// PPO's settings that a minibatch needs, and where its gradients go.
+struct PPOSetup {
+  const TensorList& actor;
+  const std::vector<int64_t>& actor_codes;
+  const TensorList& critic;
+  const std::vector<int64_t>& critic_codes;
+  bool normalize_advantage;
+  double clip_range, ent_coef;
+  const Tensor& vf_coef;  // the value loss's 0-d scale
+  const std::vector<int64_t>& slot_chain;  // per optimiser parameter: its chain (0 actor, 1 critic) ...
+  const std::vector<int64_t>& slot_index;  // ... and its index there
+  double max_grad_norm;
+};
+
+// onpolicy._dense_ppo_minibatch: forward, the loss head, the backward, the clip and Adam. Returns the loss's
+// terms in onpolicy._PPOTerms' order (lse, logits, action_index, log_prob, clamped, probs, values, returns,
+// advantages as normalised, log_ratio, ratio, unclipped, clipped) and the norm before clipping.
+std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, TensorList& params, Adam& adam,
+                                                 const Tensor& obs, const Tensor& actions, const Tensor& old_log_prob,
+                                                 const Tensor& advantages, const Tensor& returns) {
+  Chain actor_chain{ppo.actor, ppo.actor_codes}, critic_chain{ppo.critic, ppo.critic_codes};
   auto [raw, actor_inputs] = forward(actor_chain, obs);
   auto [value_out, critic_inputs] = forward(critic_chain, obs);
-  Head h = ppo_head(raw, actions, old_log_prob, advantages, normalize_advantage, clip_range, ent_coef);
+  Head h = ppo_head(raw, actions, old_log_prob, advantages, ppo.normalize_advantage, ppo.clip_range, ppo.ent_coef);
   // value_loss = mse(returns, values), scaled by vf_coef.
   Tensor values = value_out.flatten();
-  Tensor grad_values = at::mse_loss_backward(vf_coef, values, returns, kMean);
+  Tensor grad_values = at::mse_loss_backward(ppo.vf_coef, values, returns, kMean);
   TensorList per_chain[2] = {backward(actor_chain, actor_inputs, raw, h.grad_raw),
                              backward(critic_chain, critic_inputs, value_out, grad_values.reshape(value_out.sizes()))};
   TensorList grads;
-  grads.reserve(slot_chain.size());
-  for (size_t j = 0; j < slot_chain.size(); ++j) grads.push_back(per_chain[slot_chain[j]][slot_index[j]]);
-  Tensor norm = clip_grad_norm(grads, max_grad_norm);
-  Adam adam{std::move(exp_avgs), std::move(exp_avg_sqs), std::move(steps), one, lr, beta1, beta2, eps};
+  grads.reserve(ppo.slot_chain.size());
+  for (size_t j = 0; j < ppo.slot_chain.size(); ++j) grads.push_back(per_chain[ppo.slot_chain[j]][ppo.slot_index[j]]);
+  Tensor norm = clip_grad_norm(grads, ppo.max_grad_norm);
   adam_step(params, grads, adam);
-  TensorList terms{h.lse, h.logits, h.log_prob, h.clamped, h.probs, h.normalized, h.log_ratio, h.ratio,
-                   h.unclipped, h.clipped};
-  return {terms, values, norm};
+  TensorList terms{h.lse,     h.logits,     actions.unsqueeze(-1), h.log_prob, h.clamped,   h.probs,  values,
+                   returns,   h.normalized, h.log_ratio,           h.ratio,    h.unclipped, h.clipped};
+  return {terms, norm};
+}
+
+// onpolicy.OnPolicyLearner._ppo_update's epochs on the dense path: per epoch's order (an int64 permutation of the
+// rollout's rows), its minibatches of batch_size rows, either sliced from the epoch's rows gathered once (by_epoch)
+// or gathered one by one. fields: observations, actions, old log-probabilities, advantages, returns. Returns each
+// minibatch's terms and norm (as minibatch()), in order.
+std::pair<std::vector<TensorList>, TensorList> ppo_update(
+    const TensorList& actor, const std::vector<int64_t>& actor_codes, const TensorList& critic,
+    const std::vector<int64_t>& critic_codes, const TensorList& fields, const TensorList& orders, int64_t batch_size,
+    bool by_epoch, bool normalize_advantage, double clip_range, double ent_coef, const Tensor& vf_coef,
+    const std::vector<int64_t>& slot_chain, const std::vector<int64_t>& slot_index, TensorList params,
+    double max_grad_norm, TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps, Tensor one, double lr,
+    double beta1, double beta2, double eps) {
+  at::NoGradGuard no_grad;
+  PPOSetup ppo{actor, actor_codes, critic, critic_codes, normalize_advantage, clip_range, ent_coef, vf_coef,
+               slot_chain, slot_index, max_grad_norm};
+  Adam adam{std::move(exp_avgs), std::move(exp_avg_sqs), std::move(steps), one, lr, beta1, beta2, eps};
+  const int64_t n = fields[0].size(0);
+  std::vector<TensorList> terms;
+  TensorList norms;
+  for (const Tensor& order : orders) {
+    TensorList shuffled;
+    if (by_epoch) {
+      for (const Tensor& f : fields) shuffled.push_back(f.index({order}));
+    }
+    for (int64_t start = 0; start < n; start += batch_size) {
+      const int64_t end = std::min(n, start + batch_size);
+      TensorList rows;
+      if (by_epoch) {
+        for (const Tensor& f : shuffled) rows.push_back(f.slice(0, start, end));
+      } else {
+        Tensor idx = order.slice(0, start, end);
+        for (const Tensor& f : fields) rows.push_back(f.index({idx}));
+      }
+      auto [t, norm] = minibatch(ppo, params, adam, rows[0], rows[1], rows[2], rows[3], rows[4]);
+      terms.push_back(std::move(t));
+      norms.push_back(norm);
+    }
+  }
+  return {terms, norms};
 }
 
 }  // namespace
@@ -415,7 +462,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.doc() = "rpt's dense gradient steps: the Python path's aten calls, without Python between them";
   m.def("dqn_update", &dqn_update);
   m.def("all_finite", &all_finite);
-  m.def("ppo_minibatch", &ppo_minibatch);
+  m.def("ppo_update", &ppo_update);
   m.def("ppo_head", [](const Tensor& raw, const Tensor& actions, const Tensor& old_log_prob, const Tensor& advantages,
                        bool normalize_advantage, double clip_range, double ent_coef) {
     at::NoGradGuard no_grad;
