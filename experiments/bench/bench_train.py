@@ -19,9 +19,10 @@ Gradient steps (in this process, variants interleaved round by round, median of 
   state, no training-mode switch; for PPO also GAE's recursion compiled and each epoch's rows gathered once);
   the figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
   minibatch size, a DQN update's losses in one pass); the weight check by one sum per tensor
-  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``); the dense update (DQN) or minibatch
-  (PPO) as one call into the C++ steps (``native``, rpt's default); last, the default with the learner's
-  diagnostics on (updates.csv), what they cost per step.
+  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``); the dense update as one call into the
+  C++ steps (``native``, rpt's default: for DQN the update's steps, its loss values and the weight check's pass;
+  for PPO all its epochs); last, the default with the learner's diagnostics on (updates.csv), what they cost per
+  step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -117,8 +118,8 @@ def _ppo_variant(
 ) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch) with the given Adam kernel and step call; ``after``: the dense
     path's metrics taken after the update for all minibatches at once (else one minibatch at a time);
-    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``cpp``: the dense minibatch as one
-    C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
+    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``cpp``: the dense update's epochs
+    as one C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
     from rpt_cli.learners import PPOConfig, make_learner, native, onpolicy
 
     obs_space, act_space = _spaces()
@@ -259,7 +260,7 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
                 ("+ metrics after the update, a pass per size", "fused", t, t, ex, t, f, f, f),
                 ("+ the weight check by one sum per tensor", "fused", t, t, su, t, f, f, f),
                 ("+ the loss head as compiled loops", "fused", t, t, su, t, t, f, f),
-                ("+ the minibatch as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
+                ("+ the update's epochs as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
                 ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t, t)]  # fmt: skip
     for name, impl, direct, dense, check, after, fused, cpp, diagnostics in ppo_rows:
         variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, check, after, fused, cpp, diagnostics)
