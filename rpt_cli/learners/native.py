@@ -1,9 +1,12 @@
 """rpt's dense gradient steps in C++ (``csrc/dense_steps.cpp``), built on first use and cached.
 
-The C++ functions make the aten calls of the Python dense path (:mod:`densegrad`, ``offpolicy._dense_fit``) in
-the same order with the same arguments; they compute no float themselves, so they give the same bits
-(``tests/test_native.py``). What they save is the interpreter between those calls: about a third of a DQN
-gradient step on a [256, 256] network is Python, not arithmetic.
+A DQN update and a PPO update's epochs are one call each. The C++ functions make the aten calls of the Python
+dense path (:mod:`densegrad`, ``offpolicy._dense_update``, ``onpolicy._ppo_update``) in the same order with the
+same arguments, and PPO's loss-head loops (:mod:`kernels`' loops, in C++) do only float32 operations whose
+result IEEE 754 fixes, compiled without fast-math or contraction; so they give the Python path's bits
+(``tests/test_densegrad.py`` runs the dense update tests on both, ``tests/test_kernels.py`` holds the head to
+torch's ops). What they save is the interpreter between those calls: about a third of a DQN gradient step on a
+[256, 256] network was Python, not arithmetic.
 
 The extension is compiled once per source, torch and Python version by torch's ``cpp_extension`` (a C++
 compiler and ``ninja``, a dependency of rpt), in a private temporary folder, then moved into the cache

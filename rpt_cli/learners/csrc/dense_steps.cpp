@@ -1,10 +1,14 @@
-// rpt's dense gradient steps in C++: the aten calls of rpt_cli/learners/densegrad.py, offpolicy._dense_fit and
-// onpolicy._dense_ppo_minibatch, made in the same order with the same arguments, without Python between them.
+// rpt's dense gradient steps in C++: a DQN update (offpolicy.OffPolicyLearner._dense_update with _dense_fit) and
+// a PPO update's epochs (onpolicy.OnPolicyLearner._ppo_update with _dense_ppo_minibatch) in one call each, and
+// the NaN/inf weight check.
 //
-// Nothing here computes a float itself: every value comes out of an aten kernel that the Python path calls too,
-// so the bits are the Python path's (tests/test_native.py holds them equal). What goes away is the interpreter's
-// share of each call: argument parsing, attribute lookups, the loops over layers. Built on first use by
-// rpt_cli/learners/native.py; where it cannot be built, the Python path runs.
+// Two kinds of work are done here. Aten calls, made in the order and with the arguments of the Python dense path
+// (rpt_cli/learners/densegrad.py and the functions above), so that their values come out of the same kernels.
+// And PPO's loss-head loops (rpt_cli/learners/kernels.py's, written again here), float32 operations whose result
+// IEEE 754 fixes, compiled without fast-math or contraction into fused multiply-adds (native.py's flags). So the
+// bits are the Python path's: tests/test_densegrad.py runs every dense update test on both against autograd, and
+// tests/test_kernels.py holds the head to torch's ops. What goes away is the interpreter's share of each call.
+// Built on first use by rpt_cli/learners/native.py; where it cannot be built, the Python path runs.
 
 #include <torch/extension.h>
 
@@ -20,7 +24,7 @@ namespace {
 using at::Tensor;
 using TensorList = std::vector<Tensor>;
 
-constexpr int64_t kNone = 0;  // activation codes, as native.ACTIVATION_CODES
+// Activation codes, as native.ACTIVATION_CODES (0: none).
 constexpr int64_t kRelu = 1;
 constexpr int64_t kTanh = 2;
 constexpr int64_t kNoReduction = 0;  // torch's reduction enum: "none"
