@@ -884,8 +884,12 @@ class OnPolicyLearner(Learner):
         return _Chunk._make(map(np.concatenate, zip(*self._chunks, strict=True)))
 
     def _values_of(self, raw_obs: Float32Array) -> Float32Array:
+        obs = self._to_tensor(self._normalize_frozen(raw_obs))
+        chains = _actor_critic_chains(self._policy)
         with torch.no_grad():
-            values = self._policy.predict_values(self._to_tensor(self._normalize_frozen(raw_obs)))
+            # predict_values' kernels (nn.Linear on a 2-D batch is addmm; nn.Tanh is tanh) without module calls,
+            # where the critic is a dense chain, as categorical_forward runs them.
+            values = densegrad.output(chains.critic, obs) if chains is not None else self._policy.predict_values(obs)
         return values.flatten().cpu().numpy()
 
     def _advantages(self, batch: _Chunk) -> GaeResult:
