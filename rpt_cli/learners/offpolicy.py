@@ -797,6 +797,10 @@ class OffPolicyLearner(Learner):
 
         Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
         torch's generator, so neither is switched.
+
+        Where the C++ steps are built (:mod:`native`), Adam has its state and a blend is two foreach calls, the
+        whole update is one call that makes these same aten calls, in this order (``tests/test_densegrad.py``
+        runs its tests on both).
         """
         cfg = self._config
         policy = self._policy
