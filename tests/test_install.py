@@ -39,6 +39,10 @@ def test_wheel_installs_into_a_fresh_venv_and_trains_from_elsewhere(tmp_path: Pa
     where = subprocess.run([str(py), "-c", "import rpt_cli, envs; print(rpt_cli.__file__, envs.__file__)"],
                            capture_output=True, text=True, cwd=elsewhere, env=env, check=True).stdout  # fmt: skip
     assert str(ROOT) not in where and str(venv) in where
+    # The C++ gradient steps' source ships too: the installed copy builds them on first use.
+    shipped = subprocess.run([str(py), "-c", "from rpt_cli.learners import native; print(native.SOURCE.is_file())"],
+                             capture_output=True, text=True, cwd=elsewhere, env=env, check=True).stdout  # fmt: skip
+    assert shipped.strip() == "True"
     rpt = venv / "bin" / "rpt"
     version = subprocess.run([str(rpt), "--version"], capture_output=True, text=True, cwd=elsewhere, env=env,
                              check=False)  # fmt: skip

@@ -99,9 +99,9 @@ def module() -> Any:
     if _MODULE is _UNSET:
         _MODULE = None
         if enabled():
-            name = _name()
-            target = cache_dir() / f"{name}.so"
             try:
+                name = _name()
+                target = cache_dir() / f"{name}.so"
                 _MODULE = _import(name, target) if target.exists() else _build(name, target)
             except Exception as exc:  # any failure to build leaves the Python path, which gives the same bits
                 warnings.warn(
