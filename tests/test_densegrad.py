@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from native_steps import cpp_steps
 from stable_baselines3.common.utils import polyak_update
 
 from rpt_cli.errors import RptError
@@ -34,11 +35,10 @@ from rpt_cli.learners.offpolicy import dqn_gradient_step
 
 @pytest.fixture(params=["c++", "python"])
 def dense_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """The dense path's two implementations: the C++ steps (:mod:`native`, skipped where they are not built) and
-    the Python one (the C++ module set aside)."""
+    """The dense path's two implementations: the C++ steps (:mod:`native`; skipped only where they cannot be
+    built here, ``native_steps.cpp_steps``) and the Python one (the C++ module set aside)."""
     if request.param == "c++":
-        if native.module() is None:
-            pytest.skip("the C++ gradient steps are not built here")
+        cpp_steps()
     else:
         monkeypatch.setattr(native, "_MODULE", None)
     return str(request.param)
@@ -181,7 +181,7 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
             elif stacked_metrics is not None:
                 m.setattr(onpolicy, "_stacked_metrics_exact", lambda *args: stacked_metrics)
             if dense and not fused:
-                m.setattr(onpolicy, "_fits_kernels", lambda *args: False)
+                m.setattr(onpolicy, "_fits_kernels", lambda *args, **kwargs: False)
             for _ in range(130):
                 obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
                 learner.act(obs, np.zeros(1, np.int64))

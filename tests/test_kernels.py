@@ -1,6 +1,6 @@
 """The compiled loops of ``rpt_cli.learners.kernels`` give the bits of the torch ops they stand for.
 
-The PPO head (``onpolicy._fused_head``, and its C++ twin ``onpolicy._native_head``) is compared, output by
+The PPO head (``onpolicy._fused_head``, and its C++ twin, ``ppo_head`` of the C++ steps) is compared, output by
 output and bit for bit (``-0.0`` told from ``0.0``), with the torch ops of ``onpolicy._torch_head`` on random
 minibatches and on the cases where a branch decides: ratios inside, outside and exactly at the clip bounds (ties
 of the two surrogates), zero advantages, logits of ``-inf``, a minibatch of one row (advantages not normalised),
@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from native_steps import cpp_steps
 
-from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, native, onpolicy
+from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, onpolicy
 
 
 def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -46,11 +47,33 @@ def _minibatch(gen: torch.Generator, n: int, n_actions: int, case: int) -> tuple
     return raw, torch.randn(n, 1, generator=gen), actions, old, advantages, torch.randn(n, generator=gen)
 
 
+def _cpp_head(
+    raw: torch.Tensor,
+    value_out: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    cfg: PPOConfig,
+) -> tuple[onpolicy._PPOTerms, torch.Tensor]:
+    """The C++ head on its own (the C++ update runs it inside each minibatch), as ``onpolicy._fused_head``'s terms."""
+    lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw = (
+        cpp_steps().ppo_head(raw, actions, old_log_prob, advantages, cfg.normalize_advantage, cfg.clip_range,
+                             cfg.ent_coef)
+    )  # fmt: skip
+    terms = onpolicy._PPOTerms(
+        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
+        log_ratio, ratio, unclipped, clipped,
+    )  # fmt: skip
+    return terms, grad_raw
+
+
 def _head(name: str) -> Any:
-    """The head under test: the compiled loops, or the C++ head (skipped where the C++ steps are not built)."""
-    if name == "c++" and native.module() is None:
-        pytest.skip("the C++ gradient steps are not built here")
-    return onpolicy._native_head if name == "c++" else onpolicy._fused_head
+    """The head under test: the compiled loops, or the C++ head (skipped only where it cannot be built here)."""
+    if name == "c++":
+        cpp_steps()
+        return _cpp_head
+    return onpolicy._fused_head
 
 
 @pytest.mark.parametrize("head", ["numba", "c++"])
@@ -62,7 +85,8 @@ def test_fused_ppo_head_gives_the_torch_ops_bits(cfg: PPOConfig, head: str) -> N
     for trial in range(400):
         n = (64, 20, 1, 2, 7)[trial % 5]
         inputs = _minibatch(gen, n, (5, 3, 1)[trial % 3], trial % 4)
-        assert onpolicy._fits_kernels(*inputs)
+        raw, values, actions, old, advantages, returns = inputs
+        assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
         with torch.no_grad():
             t_fused, g_fused = fused_head(*inputs, cfg)
             t_torch, g_torch = onpolicy._torch_head(*inputs, cfg)
@@ -90,10 +114,10 @@ def test_the_cases_the_head_branches_on_are_reached() -> None:
 
 def test_the_torch_head_takes_what_the_kernels_do_not() -> None:
     raw, values, actions, old, advantages, returns = _minibatch(torch.Generator().manual_seed(2), 8, 5, 0)
-    assert onpolicy._fits_kernels(raw, values, actions, old, advantages, returns)
-    assert not onpolicy._fits_kernels(raw.t().contiguous().t(), values, actions, old, advantages, returns)
-    assert not onpolicy._fits_kernels(raw.double(), values, actions, old, advantages, returns)
-    assert not onpolicy._fits_kernels(raw, values, actions.int(), old, advantages, returns)
+    assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
+    assert not onpolicy._fits_kernels(raw.t().contiguous().t(), values, old, advantages, returns, actions=actions)
+    assert not onpolicy._fits_kernels(raw.double(), values, old, advantages, returns, actions=actions)
+    assert not onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions.int())
 
 
 @pytest.mark.parametrize("head", ["numba", "c++"])

@@ -7,7 +7,6 @@ implementations against autograd's steps) and ``tests/test_kernels.py`` (the PPO
 
 from __future__ import annotations
 
-import shutil
 import warnings
 from pathlib import Path
 from typing import Any
@@ -16,10 +15,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from native_steps import HAVE_COMPILER
 
 from rpt_cli.learners import DQNConfig, PPOConfig, make_learner, native
-
-HAVE_COMPILER = shutil.which("c++") is not None or shutil.which("g++") is not None
 
 
 @pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")

@@ -144,7 +144,7 @@ def _ppo_variant(
         if not after:
             onpolicy._stacked_metrics_exact = lambda *args: False  # type: ignore[assignment]
         if not fused:
-            onpolicy._fits_kernels = lambda *args: False  # type: ignore[assignment]
+            onpolicy._fits_kernels = lambda *args, **kwargs: False  # type: ignore[assignment]
         ext = native._MODULE
         if not cpp:
             native._MODULE = None

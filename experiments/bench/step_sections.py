@@ -153,13 +153,7 @@ def ppo_sections(reps: int) -> list[tuple[str, float]]:
         # One epoch of one minibatch: the C++ update's work per minibatch.
         adam = fused_adam_state(policy.optimizer)
         assert ext is not None and adam is not None
-        ext.ppo_update(
-            chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes,
-            [obs, actions, old_log_prob, advantages, returns], one_order, n, True, cfg.normalize_advantage,
-            cfg.clip_range, cfg.ent_coef, densegrad.constant(cfg.vf_coef, obs), chains.slot_chains,
-            chains.slot_indices, chains.params, cfg.max_grad_norm, adam.exp_avgs, adam.exp_avg_sqs, adam.steps,
-            densegrad.constant(1.0, obs), adam.lr, adam.beta1, adam.beta2, adam.eps,
-        )  # fmt: skip
+        onpolicy.cpp_epochs(ext, chains, cfg, adam, [obs, actions, old_log_prob, advantages, returns], one_order, True)
 
     def forward() -> None:
         with torch.no_grad():

@@ -22,6 +22,7 @@ the whole rollout (:func:`standardize_over_rollout`) before it is cut into minib
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -40,6 +41,7 @@ from rpt_cli.learners import densegrad, kernels, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
+    FusedAdamState,
     Learner,
     LearnerState,
     StreamIds,
@@ -272,7 +274,8 @@ def _dense_ppo_minibatch(
     ``ppo_update``, whole epochs at a time)."""
     raw, actor_inputs = densegrad.forward(chains.actor, obs)
     value_out, critic_inputs = densegrad.forward(chains.critic, obs)
-    head = _fused_head if _fits_kernels(raw, value_out, actions, old_log_prob, advantages, returns) else _torch_head
+    fits = _fits_kernels(raw, value_out, old_log_prob, advantages, returns, actions=actions)
+    head = _fused_head if fits else _torch_head
     t, grad_raw = head(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
     # value_loss = mse(returns, values), scaled by vf_coef.
     grad_values = torch.ops.aten.mse_loss_backward(
@@ -337,12 +340,37 @@ def _torch_head(
     return t, grad_logits + grad_lse * (raw - t.lse).exp()
 
 
-def _fits_kernels(*tensors: torch.Tensor) -> bool:
-    """Whether :func:`_fused_head` takes these: contiguous CPU tensors, float32 but for the int64 actions."""
+def _fits_kernels(*floats: torch.Tensor, actions: torch.Tensor) -> bool:
+    """Whether the compiled loops (:func:`_fused_head`, the C++ steps) take these: contiguous CPU tensors, float32
+    ones and int64 actions."""
     return all(
-        x.device.type == "cpu" and x.is_contiguous() and x.dtype == (torch.int64 if i == 2 else torch.float32)
-        for i, x in enumerate(tensors)
+        x.device.type == "cpu" and x.is_contiguous() and x.dtype == dtype
+        for x, dtype in [*((f, torch.float32) for f in floats), (actions, torch.int64)]
     )
+
+
+def cpp_epochs(
+    ext: Any,
+    chains: _ActorCriticChains,
+    cfg: PPOConfig,
+    adam: FusedAdamState,
+    fields: Sequence[torch.Tensor],
+    orders: Sequence[torch.Tensor],
+    by_epoch: bool,
+) -> tuple[list[_PPOTerms], list[torch.Tensor]]:
+    """A dense PPO update's epochs in one call into the C++ steps (:mod:`native`): per order (an int64 permutation
+    of the rows of ``fields``: observations, actions, old log-probabilities, advantages, returns) its minibatches,
+    sliced from the epoch's rows gathered once (``by_epoch``) or gathered one by one, each as
+    :func:`_dense_ppo_minibatch` makes it. Returns each minibatch's terms and gradient norm, in order."""
+    obs = fields[0]
+    per_minibatch, norms = ext.ppo_update(
+        chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, list(fields), list(orders),
+        cfg.batch_size, by_epoch, cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef,
+        densegrad.constant(cfg.vf_coef, obs), chains.slot_chains, chains.slot_indices, chains.params,
+        cfg.max_grad_norm, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, obs), adam.lr,
+        adam.beta1, adam.beta2, adam.eps,
+    )  # fmt: skip
+    return list(map(_PPOTerms._make, per_minibatch)), norms
 
 
 def _fused_head(
@@ -398,29 +426,6 @@ def _fused_head(
         log_ratio, ratio, unclipped, clipped,
     )  # fmt: skip
     return t, grad_raw
-
-
-def _native_head(
-    raw: torch.Tensor,
-    value_out: torch.Tensor,
-    actions: torch.Tensor,
-    old_log_prob: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: torch.Tensor,
-    cfg: PPOConfig,
-) -> _Head:
-    """:func:`_torch_head`'s values from the C++ head (:mod:`native`; the loops of :func:`_fused_head`), which the
-    C++ update runs inside each minibatch; here on its own, for the tests."""
-    ext = native.module()
-    assert ext is not None, "the C++ gradient steps are not built"
-    lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw = ext.ppo_head(
-        raw, actions, old_log_prob, advantages, cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef
-    )
-    terms = _PPOTerms(
-        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
-        log_ratio, ratio, unclipped, clipped,
-    )  # fmt: skip
-    return terms, grad_raw
 
 
 class _PPOTerms(NamedTuple):
@@ -998,19 +1003,16 @@ class OnPolicyLearner(Learner):
         # that no kernel sees an operand it would not have seen gathered on its own.
         by_epoch = chains is not None and cfg.batch_size % 16 == 0
         # The epochs in one C++ call (:mod:`native`: the same aten calls and loops) wherever the fields fit it (then
-        # so do their rows) and Adam has its state (after a fresh optimiser's first update).
-        ext = native.module() if chains is not None and _fits_kernels(obs, obs, *fields[1:]) else None
+        # so do their rows) and Adam has its state (after a fresh optimiser's first update); else one by one here.
+        fits = chains is not None and _fits_kernels(obs, old_log_prob, advantages_all, returns_all, actions=actions)
+        ext = native.module() if fits else None
         adam = fused_adam_state(policy.optimizer) if ext is not None else None
+        python_epochs = orders
         if ext is not None and chains is not None and adam is not None:
-            per_minibatch, norms = ext.ppo_update(
-                chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, fields,
-                [torch.as_tensor(order, device=dev) for order in orders], cfg.batch_size, by_epoch,
-                cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef, densegrad.constant(cfg.vf_coef, obs),
-                chains.slot_chains, chains.slot_indices, chains.params, cfg.max_grad_norm, adam.exp_avgs,
-                adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, obs), adam.lr, adam.beta1, adam.beta2, adam.eps,
-            )  # fmt: skip
-            dense_terms = list(map(_PPOTerms._make, per_minibatch))
-        for order in orders if not dense_terms else ():
+            perms = [torch.as_tensor(order, device=dev) for order in orders]
+            dense_terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
+            python_epochs = []
+        for order in python_epochs:
             shuffled: tuple[torch.Tensor, ...] = ()
             if by_epoch:
                 perm = torch.as_tensor(order, device=dev)

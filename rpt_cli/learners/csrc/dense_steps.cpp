@@ -474,8 +474,4 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
     return TensorList{h.lse,       h.logits, h.log_prob, h.clamped,  h.probs,   h.normalized,
                       h.log_ratio, h.ratio,  h.unclipped, h.clipped, h.grad_raw};
   });
-  m.def("output", [](const TensorList& params, const std::vector<int64_t>& acts, const Tensor& x) {
-    at::NoGradGuard no_grad;
-    return output(Chain{params, acts}, x);
-  });
 }
