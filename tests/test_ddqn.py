@@ -21,7 +21,7 @@ from rpt_cli.learners import (
     make_learner,
     td_targets,
 )
-from rpt_cli.learners.offpolicy import due_counts, sample_batches, update_segments
+from rpt_cli.learners.offpolicy import due_counts, mean_of, sample_batches, update_segments
 
 
 def _linear(weight: list[list[float]], bias: list[float]) -> torch.nn.Linear:
@@ -277,3 +277,14 @@ def test_due_counts_and_update_segments_by_hand() -> None:
     assert update_segments([2, 3], [4], 1) == [(False, 0), (True, 0), (True, 1)]
     assert update_segments([5], [], 3) == [(False, 0), (True, 0)]
     assert update_segments([], [1, 2, 3], 1) == [(False, 3)]
+
+
+def test_mean_of_is_np_mean_bit_for_bit() -> None:
+    """The update's logged loss: ``mean_of`` against ``np.mean``, at the lengths where numpy's summation changes
+    its order (below 8, pairwise blocks of 8 up to 128, halves above) and values of many magnitudes."""
+    rng = np.random.default_rng(0)
+    for n in [*range(1, 40), 63, 64, 65, 127, 128, 129, 255, 256, 257, 1000, 4096]:
+        for _ in range(20):
+            values = (rng.standard_normal(n) * 10.0 ** rng.integers(-8, 9, size=n)).tolist()
+            assert mean_of(values) == float(np.mean(values))
+    assert mean_of([0.1, 0.2, 0.3]) == float(np.mean([0.1, 0.2, 0.3]))

@@ -28,7 +28,7 @@ def test_the_extension_is_built_and_cached_where_a_compiler_is() -> None:
     assert cached.is_file()
     # A process that finds it cached imports it from there, with the same functions.
     again = native._import(native._name(), cached)
-    assert {"dqn_update", "ppo_update", "ppo_head", "all_finite"} <= set(dir(again))
+    assert {"dqn_update", "replay_rows", "ppo_update", "ppo_head", "all_finite"} <= set(dir(again))
 
 
 class _Counting:
@@ -69,7 +69,8 @@ def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.Mon
             learner.maybe_update()
     # DQN: 24 updates after learning_starts, the first in Python; PPO: 2 updates, the first in Python; a weight
     # check after each of the 26 updates.
-    assert counting.calls == {"dqn_update": 23, "ppo_update": 1, "all_finite": 26}
+    # DQN's replay rows are one call before each C++ update.
+    assert counting.calls == {"replay_rows": 23, "dqn_update": 23, "ppo_update": 1, "all_finite": 26}
 
 
 def test_rpt_native_0_turns_the_extension_off(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -123,3 +124,57 @@ def test_an_out_of_range_action_in_a_cpp_minibatch_raises_a_python_error() -> No
     raw = torch.randn(4, 3)
     with pytest.raises(IndexError, match="out of range"):
         ext.ppo_head(raw, torch.tensor([0, 1, 3, 2]), torch.zeros(4), torch.randn(4), True, 0.2, 0.01)
+
+
+def _filled_buffer(full: bool) -> Any:
+    """A DQN learner's replay buffer (50 rows) holding random values in every field, the dones and timeouts
+    included (not only 0 and 1, so that the TD coefficient's arithmetic shows), written up to row 37 or full."""
+    space = gym.spaces.Box(-5.0, 5.0, (6,), np.float32)
+    learner = make_learner("dqn", space, gym.spaces.Discrete(3), seed=0, config=DQNConfig(buffer_size=50, batch_size=8))
+    buffer = learner.replay_buffer
+    rng = np.random.default_rng(7)
+    for name in ("observations", "next_observations", "rewards", "dones", "timeouts"):
+        array = getattr(buffer, name)
+        array[...] = rng.normal(size=array.shape).astype(array.dtype)
+    buffer.actions[...] = rng.integers(3, size=buffer.actions.shape)
+    buffer.pos, buffer.full = (0, True) if full else (37, False)
+    return buffer
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+@pytest.mark.parametrize("full", [False, True])
+@pytest.mark.parametrize(("n_batches", "batch_size"), [(1, 1), (3, 13), (4, 64)])
+def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: int, batch_size: int) -> None:
+    """The C++ gather of the DQN update's replay rows against ``offpolicy.sample_block`` (numpy's gathers) and the
+    Python update's ``(1 - done) * gamma``: the same dtypes, shapes and bits, from the same draws."""
+    from rpt_cli.learners.offpolicy import sample_block
+
+    ext = native.module()
+    assert ext is not None
+    buffer = _filled_buffer(full)
+    gamma = 0.97
+    block = sample_block(buffer, n_batches, batch_size, np.random.RandomState(3))
+    assert block is not None
+    upper = buffer.buffer_size if full else buffer.pos
+    rows = np.random.RandomState(3).randint(0, upper, size=n_batches * batch_size)
+    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+              buffer.rewards)  # fmt: skip
+    got = ext.replay_rows(*map(torch.from_numpy, arrays), torch.from_numpy(rows), gamma)
+    want = (block.observations, block.actions, block.next_observations, block.dones, block.rewards,
+            (1 - block.dones) * gamma)  # fmt: skip
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype and g.shape == w.shape
+        bits = (lambda t: t.view(torch.int32)) if w.dtype == torch.float32 else (lambda t: t)
+        assert torch.equal(bits(g), bits(w))
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+def test_a_replay_row_out_of_range_raises_a_python_error() -> None:
+    ext = native.module()
+    assert ext is not None
+    buffer = _filled_buffer(full=True)
+    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+              buffer.rewards)  # fmt: skip
+    for row in (50, -1):
+        with pytest.raises(IndexError, match="out of range"):
+            ext.replay_rows(*map(torch.from_numpy, arrays), torch.tensor([0, row]), 0.99)

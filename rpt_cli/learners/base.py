@@ -577,10 +577,11 @@ class Learner(abc.ABC):
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
         """Evaluation actions: no storage, normaliser frozen, training RNG untouched."""
 
-    def _check_finite(self, stats: dict[str, float]) -> None:
-        """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint)."""
+    def _check_finite(self, stats: dict[str, float], weights: list[torch.Tensor] | None = None) -> None:
+        """Stop training when an update left a NaN/inf loss or weight (nothing bad reaches a checkpoint). ``weights``:
+        :meth:`_weights_to_check`'s list where the caller has it at hand."""
         bad = [k for k, v in stats.items() if "loss" in k and not math.isfinite(v)]
-        if not bad and all_finite(self._weights_to_check()):
+        if not bad and all_finite(self._weights_to_check() if weights is None else weights):
             return
         what = f"the {bad[0]}" if bad else "a weight"
         raise RptError(

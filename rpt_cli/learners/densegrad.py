@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from torch.nn.modules import module as nn_module
 
 Activation = str
 """``"relu"`` or ``"tanh"``: the activations SB3's MLPs use (``nn.ReLU`` for DQN, ``nn.Tanh`` for PPO/A2C)."""
@@ -80,8 +81,6 @@ def dense_chain(*modules: torch.nn.Module) -> DenseChain | None:
 def observed(modules: Sequence[torch.nn.Module]) -> bool:
     """Whether anyone watches these modules' calls: a forward or backward hook on one of them, or a global one.
     The dense path calls no module, so it would skip them: callers then keep the modules and autograd."""
-    from torch.nn.modules import module as nn_module
-
     if (
         nn_module._global_forward_hooks
         or nn_module._global_forward_pre_hooks
@@ -89,7 +88,10 @@ def observed(modules: Sequence[torch.nn.Module]) -> bool:
         or nn_module._global_backward_pre_hooks
     ):
         return True
-    return any(m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks for m in modules)
+    for m in modules:  # a loop, not any() over a generator: this runs before every update and every act
+        if m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks:
+            return True
+    return False
 
 
 ChainsT = TypeVar("ChainsT", bound="WatchedChains")

@@ -147,9 +147,13 @@ class _QChains(NamedTuple):
     """The online chain's activations as the C++ steps' codes (:mod:`native`)."""
     target_codes: list[int]
     """The target chain's."""
+    target_params: list[torch.Tensor]
+    """The target chain's parameters (``DenseChain.parameters``), listed once."""
     paired: bool
     """Whether the online and target parameters pair up in shape and dtype, so that a target blend is two foreach
     calls (:meth:`OffPolicyLearner._blend_target`; dense chains have no running statistics to copy)."""
+    stacking: dict[tuple[Any, ...], tuple[bool, int]]
+    """:func:`_stacking`'s answers, by minibatch size, dtype, device and thread count."""
 
 
 def _q_chains(policy: DQNPolicy) -> _QChains | None:
@@ -181,11 +185,13 @@ def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
         tuple(policy.modules()),
         native.activation_codes(online.activations),
         native.activation_codes(target.activations),
+        target.parameters(),
         len(online.layers) == len(target.layers)
         and all(
             p.shape == q.shape and p.dtype == q.dtype
             for p, q in zip(online.parameters(), target.parameters(), strict=True)
         ),
+        {},
     )
 
 
@@ -392,6 +398,32 @@ def update_segments(blends: list[int], rounds: list[int], gradient_steps: int) -
     return segments
 
 
+def _stacking(chains: _QChains, size: int) -> tuple[bool, int]:
+    """Whether both chains' rows are independent at minibatches of ``size`` rows (:func:`densegrad.rows_independent`),
+    and so how many minibatches one target pass takes; asked once per size, dtype, device and thread count (the
+    key of ``rows_independent``'s own cache, less the layer shapes, which are the chains')."""
+    first = chains.params[0]
+    key = (size, first.dtype, first.device, torch.get_num_threads())
+    known = chains.stacking.get(key)
+    if known is None:
+        independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(
+            chains.online, size
+        )
+        known = chains.stacking[key] = (independent, densegrad.MAX_STACKED if independent else 1)
+    return known
+
+
+def mean_of(values: list[float]) -> float:
+    """``float(np.mean(values))`` without ``np.mean``'s Python layers: the same float64 sum (``np.add.reduce``, the
+    reduction ``np.mean`` makes) divided by the count, so the same bits (``tests/test_ddqn.py``)."""
+    return float(np.add.reduce(values)) / len(values)
+
+
+def _flat_replay(buffer: ReplayBuffer) -> bool:
+    """Whether the buffer has the layout :func:`sample_block` draws from: one env column, next observations kept."""
+    return buffer.n_envs == 1 and not buffer.optimize_memory_usage
+
+
 def sample_block(
     buffer: ReplayBuffer, n_batches: int, batch_size: int, random_state: np.random.RandomState | None = None
 ) -> ReplayBufferSamples | None:
@@ -400,7 +432,7 @@ def sample_block(
 
     The rows are drawn from ``random_state`` where given (a learner's own, ``GlobalRngStream.own_numpy``),
     else from numpy's global generator as SB3 draws them; the same state gives the same rows either way."""
-    if n_batches == 0 or buffer.n_envs != 1 or buffer.optimize_memory_usage:
+    if n_batches == 0 or not _flat_replay(buffer):
         return None
     upper = buffer.buffer_size if buffer.full else buffer.pos
     generator = np.random if random_state is None else random_state
@@ -644,36 +676,40 @@ class OffPolicyLearner(Learner):
         probes: list[StepProbe] | None = [] if self._diagnostics else None
         chains = _q_chains(self._policy)
         n_steps_due = len(rounds) * cfg.gradient_steps
-        # The dense update draws its replay rows from the learner's own numpy state, without swapping it into
-        # numpy's global generator (SB3's sampler, on the stepwise path, draws from the global one).
-        block = (
-            sample_block(self._buffer, n_steps_due, cfg.batch_size, self._rng.own_numpy())
-            if chains is not None
-            else None
-        )
         segments = update_segments(blends, rounds, cfg.gradient_steps)
-        if chains is not None and block is not None:
-            losses = self._dense_update(chains, block, segments, probes)
-        else:
-            losses = self._stepwise_update(segments, dense_steps=chains is not None, probes=probes)
+        losses = self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None
+        if losses is None:
+            # The dense update draws its replay rows from the learner's own numpy state, without swapping it into
+            # numpy's global generator (SB3's sampler, on the stepwise path, draws from the global one).
+            block = (
+                sample_block(self._buffer, n_steps_due, cfg.batch_size, self._rng.own_numpy())
+                if chains is not None
+                else None
+            )
+            if chains is not None and block is not None:
+                losses = self._dense_update(chains, block, segments, probes)
+            else:
+                losses = self._stepwise_update(segments, dense_steps=chains is not None, probes=probes)
         n_rounds = len(rounds)
         n_steps = len(losses)
         self._n_gradient_steps += n_steps
         self._n_updates += n_rounds
         # Protected SB3 counter (see SB3_PRIVATE_FIELDS): keep the saved zip's update count truthful.
         self._model._n_updates += n_steps
+        epsilon = self.epsilon
         # Public SB3 attribute, so a plain SB3 user of the zip sees the ε in force.
-        self._model.exploration_rate = self.epsilon
+        self._model.exploration_rate = epsilon
         stats: UpdateStats = {
-            "epsilon": self.epsilon,
+            "epsilon": epsilon,
             "n_gradient_steps": float(n_steps),
             "n_target_updates": float(self._n_target_updates),
             "n_updates": float(self._n_updates),
             "agent_steps": float(now),
         }
         if losses:
-            stats["loss"] = float(np.mean(losses))
-            self._check_finite(stats)
+            stats["loss"] = mean_of(losses)
+            # The dense chains list the online weights (_weights_to_check's) once.
+            self._check_finite(stats, chains.params if chains is not None else None)
             if probes:
                 buf = self._buffer
                 record = UpdateRecord(
@@ -775,6 +811,46 @@ class OffPolicyLearner(Learner):
             self._policy.set_training_mode(False)
         return losses
 
+    def _native_update(
+        self, chains: _QChains, n_steps: int, segments: list[tuple[bool, int]], probes: list[StepProbe] | None
+    ) -> list[float] | None:
+        """:meth:`_dense_update` in two calls into the C++ steps (:mod:`native`): the replay rows with their TD
+        coefficients (``replay_rows``: :func:`sample_block`'s rows, drawn here from the same numpy state, and
+        ``(1 - done) * gamma``), then the whole update (``dqn_update``). The same values, without the interpreter
+        between the steps' aten calls. None, with nothing drawn, where they do not apply: no C++ steps, target and
+        online parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain
+        fused one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due."""
+        ext = native.module()
+        buffer = self._buffer
+        if ext is None or n_steps == 0 or not chains.paired or not _flat_replay(buffer):
+            return None
+        adam = fused_adam_state(self._policy.optimizer)
+        if adam is None:
+            return None
+        cfg = self._config
+        size = cfg.batch_size
+        upper = buffer.buffer_size if buffer.full else buffer.pos
+        rows = self._rng.own_numpy().randint(0, upper, size=n_steps * size)
+        arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+                  buffer.rewards)  # fmt: skip
+        observations, actions, next_observations, _, rewards, coef = ext.replay_rows(
+            *map(torch.from_numpy, arrays), torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
+        )
+        independent, stacked = _stacking(chains, size)
+        row_means = _row_means_exact(cfg.loss, size, coef.dtype, coef.device)
+        blend_first = [blend for blend, _ in segments]
+        stepped, fitted, norms, losses = ext.dqn_update(
+            chains.params, chains.codes, chains.target_params, chains.target_codes, observations, actions,
+            next_observations, rewards, coef, blend_first, [length for _, length in segments], size, stacked,
+            cfg.double, independent, cfg.loss == "huber", cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau,
+            row_means, MAX_LOSS_BLOCKS, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, coef),
+            adam.lr, adam.beta1, adam.beta2, adam.eps,
+        )  # fmt: skip
+        self._n_target_updates += sum(blend_first)
+        if probes is not None:
+            probes.extend(map(StepProbe, stepped, fitted, norms))
+        return cast(list[float], losses.tolist())
+
     def _dense_update(
         self,
         chains: _QChains,
@@ -798,36 +874,15 @@ class OffPolicyLearner(Learner):
         Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
         torch's generator, so neither is switched.
 
-        Where the C++ steps are built (:mod:`native`), Adam has its state and a blend is two foreach calls, the
-        whole update is one call that makes these same aten calls, in this order (``tests/test_densegrad.py``
-        runs its tests on both).
+        Where the C++ steps are built, :meth:`_native_update` runs instead: these same aten calls, in this order
+        (``tests/test_densegrad.py`` runs its tests on both).
         """
         cfg = self._config
         policy = self._policy
         size = cfg.batch_size
-        independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(
-            chains.online, size
-        )
-        stacked = densegrad.MAX_STACKED if independent else 1
+        independent, stacked = _stacking(chains, size)
         coef = (1 - block.dones) * cfg.gamma
         total = sum(steps for _, steps in segments)
-        ext = native.module()
-        adam = fused_adam_state(policy.optimizer) if ext is not None and chains.paired else None
-        if adam is not None:
-            # The same aten calls in C++ (:mod:`native`), the whole update in one call.
-            row_means = _row_means_exact(cfg.loss, size, coef.dtype, coef.device)
-            stepped, fitted, norms, losses = ext.dqn_update(
-                chains.params, chains.codes, chains.target.parameters(), chains.target_codes, block.observations,
-                block.actions, block.next_observations, block.rewards, coef, [blend for blend, _ in segments],
-                [length for _, length in segments], size, stacked, cfg.double, independent, cfg.loss == "huber",
-                cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau, row_means, MAX_LOSS_BLOCKS,
-                adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, coef), adam.lr, adam.beta1,
-                adam.beta2, adam.eps,
-            )  # fmt: skip
-            self._n_target_updates += sum(blend for blend, _ in segments)
-            if probes is not None:
-                probes.extend(map(StepProbe, stepped, fitted, norms))
-            return cast(list[float], losses.tolist())
         # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows. The next
         # observations, rewards and TD coefficients are needed per minibatch by a double-Q target only (DQN's
         # targets are made for a stack of minibatches at once, below).

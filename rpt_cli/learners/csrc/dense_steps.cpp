@@ -13,6 +13,7 @@
 #include <torch/extension.h>
 
 #include <algorithm>
+#include <cstring>
 #include <cstdint>
 #include <limits>
 #include <optional>
@@ -267,6 +268,55 @@ std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>, Tensor> d
   return {currents, targets, norms, loss_values(currents, targets, huber, row_means, max_loss_blocks)};
 }
 
+// offpolicy.sample_block's rows of a replay buffer, and the TD coefficient the update makes of them. The buffer's
+// arrays, (buffer_size, 1, ...) each, C-contiguous, come as tensors that share their memory (torch.from_numpy);
+// rows are the draws (numpy's, as SB3's sampler makes them). Returns observations, actions and next observations
+// (row r of each array, its own dtype), done = dones * (1 - timeouts), rewards, and coef = (1 - done) * gamma, the
+// last three as (n, 1) float32. Copies of rows, and float32 operations whose result IEEE 754 fixes (the float32
+// ops numpy and torch make, gamma rounded to float32 as torch rounds a Python scalar): the same values.
+Tensor gather_rows(const Tensor& array, const int64_t* rows, int64_t n) {
+  TORCH_CHECK(array.is_contiguous() && array.dim() >= 2 && array.size(1) == 1,
+              "a replay array: (buffer_size, 1, ...), contiguous");
+  std::vector<int64_t> shape{n};
+  for (int64_t d = 2; d < array.dim(); ++d) shape.push_back(array.size(d));
+  if (array.dim() == 2) shape.push_back(1);
+  Tensor out = at::empty(shape, array.options());
+  const int64_t bytes = array.stride(0) * static_cast<int64_t>(array.element_size());
+  const int64_t upper = array.size(0);
+  const char* from = static_cast<const char*>(array.const_data_ptr());
+  char* to = static_cast<char*>(out.data_ptr());
+  for (int64_t i = 0; i < n; ++i) {
+    TORCH_CHECK_INDEX(rows[i] >= 0 && rows[i] < upper, "replay row out of range");
+    std::memcpy(to + i * bytes, from + rows[i] * bytes, bytes);
+  }
+  return out;
+}
+
+std::tuple<Tensor, Tensor, Tensor, Tensor, Tensor, Tensor> replay_rows(
+    const Tensor& observations, const Tensor& actions, const Tensor& next_observations, const Tensor& dones,
+    const Tensor& timeouts, const Tensor& rewards, const Tensor& rows, double gamma) {
+  TORCH_CHECK(rows.scalar_type() == at::kLong && rows.is_contiguous() && rows.dim() == 1, "rows: 1-D int64");
+  for (const Tensor* t : {&dones, &timeouts, &rewards}) {
+    TORCH_CHECK(t->scalar_type() == at::kFloat && t->dim() == 2, "dones, timeouts, rewards: (size, 1) float32");
+  }
+  const int64_t n = rows.size(0);
+  const int64_t* r = rows.const_data_ptr<int64_t>();
+  Tensor obs = gather_rows(observations, r, n), acts = gather_rows(actions, r, n);
+  Tensor next_obs = gather_rows(next_observations, r, n), rews = gather_rows(rewards, r, n);
+  Tensor terminal = gather_rows(dones, r, n), timeout = gather_rows(timeouts, r, n);
+  Tensor done = at::empty({n, 1}, terminal.options()), coef = at::empty({n, 1}, terminal.options());
+  const float g = static_cast<float>(gamma);
+  const float* d = terminal.const_data_ptr<float>();
+  const float* t = timeout.const_data_ptr<float>();
+  float* done_out = done.data_ptr<float>();
+  float* coef_out = coef.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    done_out[i] = d[i] * (1.0f - t[i]);
+    coef_out[i] = (1.0f - done_out[i]) * g;
+  }
+  return {obs, acts, next_obs, done, rews, coef};
+}
+
 // onpolicy._fused_head / _torch_head: PPO's loss head, from the actor's raw logits to their gradient. Its torch
 // kernels (logsumexp, mean, std, softmax and its backward, exp, row sums) are torch's; the elementwise ops between
 // them are loops here, in float32, each line the op it stands for, with only operations whose result IEEE 754
@@ -466,6 +516,7 @@ PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.doc() = "rpt's dense gradient steps: the Python path's aten calls, without Python between them";
   m.def("dqn_update", &dqn_update);
   m.def("all_finite", &all_finite);
+  m.def("replay_rows", &replay_rows);
   m.def("ppo_update", &ppo_update);
   m.def("ppo_head", [](const Tensor& raw, const Tensor& actions, const Tensor& old_log_prob, const Tensor& advantages,
                        bool normalize_advantage, double clip_range, double ent_coef) {
