@@ -7,10 +7,12 @@ member after 4 own transitions per ``maybe_update``, its replay holding 10,000).
 times on fixed tensors and timed by ``time.process_time`` (this process's CPU time, so another job on the other
 core does not count as ours, though it still slows the shared caches). Parts:
 
-* DQN: the whole ``maybe_update`` per gradient step, with the update in C++ (``native``, the default) and on
-  the Python path; the Python path's parts: one step's fit (``_dense_fit``: forward, loss, backward, clip,
+* DQN: the whole ``maybe_update`` per gradient step, with the update in C++ (``native``, the default), and of
+  that the CPU time outside its C++ ``dqn_update`` call (the update's Python work); the whole on the Python
+  path, and its parts: one step's fit (``_dense_fit``: forward, loss, backward, clip,
   Adam); the online net's forward, and forward + backward; the fused Adam step; the target net's forward over
-  one update's 4 minibatches; drawing them from the replay; the NaN/inf weight check.
+  one update's 4 minibatches; drawing them from the replay (numpy's gathers, and the C++ update's); the NaN/inf
+  weight check (with its list of weights made, and on the chains' list, as the update calls it).
 * PPO: the whole update per minibatch; one dense minibatch (``_dense_ppo_minibatch``) in C++ and in Python; the
   actor's and critic's forward, and forward + backward; the fused Adam step.
 
@@ -91,13 +93,62 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
     def sample() -> None:
         offpolicy.sample_block(learner._buffer, 4, cfg.batch_size, learner._rng.own_numpy())
 
+    buffer = learner._buffer
+
+    def sample_cpp() -> None:
+        # The C++ update's draw (OffPolicyLearner._native_update): numpy's rows, gathered in C++.
+        rows = learner._rng.own_numpy().randint(0, buffer.buffer_size, size=4 * cfg.batch_size)
+        arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+                  buffer.rewards)  # fmt: skip
+        ext = native.module()
+        assert ext is not None
+        ext.replay_rows(*map(torch.from_numpy, arrays), torch.from_numpy(rows), cfg.gamma)
+
     feed_us = cpu_us(feed, reps // 4)
 
     def per_step(fn: Callable[[], None]) -> float:
         return (cpu_us(fn, reps // 4) - feed_us) / steps_per_update
 
+    def outside_the_call() -> float:
+        """Per gradient step, ``maybe_update``'s CPU time less that inside its C++ ``dqn_update`` call: the
+        update's Python work (the replay draw, the weight check, the bookkeeping)."""
+        ext = native.module()
+        if ext is None:
+            return float("nan")
+        inside = [0.0]
+
+        class Timed:
+            def __getattr__(self, name: str) -> object:
+                fn = getattr(ext, name)
+                if name != "dqn_update":
+                    return fn
+
+                def timed(*args: object) -> object:
+                    start = time.process_time()
+                    try:
+                        return fn(*args)
+                    finally:
+                        inside[0] += time.process_time() - start
+
+                return timed
+
+        calls = reps // 4
+        native._MODULE = Timed()
+        try:
+            for _ in range(max(5, calls // 50)):
+                update()
+            inside[0] = 0.0
+            start = time.process_time()
+            for _ in range(calls):
+                update()
+            whole = time.process_time() - start
+        finally:
+            native._MODULE = ext
+        return ((whole - inside[0]) / calls * 1e6 - feed_us) / steps_per_update
+
     return [
         ("maybe_update, per gradient step (the update in C++)", per_step(update)),
+        ("of which outside the C++ update call (Python: replay draw, weight check, bookkeeping)", outside_the_call()),
         ("maybe_update, per gradient step, Python path", per_step(python_update)),
         ("Python path's parts: one step's fit (forward, loss, backward, clip, Adam)", cpu_us(fit, reps)),
         ("online forward", cpu_us(forward, reps)),
@@ -105,7 +156,11 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
         ("fused Adam step", cpu_us(lambda: optimizer_step(policy.optimizer), reps)),
         ("target forward, 4 minibatches, per step", cpu_us(target_forward, reps) / 4),
         ("replay rows of 4 minibatches, per step", cpu_us(sample, reps) / 4),
+        ("the same rows gathered in C++ (the C++ update's), per step",
+         cpu_us(sample_cpp, reps) / 4 if native.module() is not None else float("nan")),
         ("weight check, per step", cpu_us(lambda: learner._check_finite({"loss": 0.0}), reps) / 4),
+        ("weight check on the chains' listed weights (the update's), per step",
+         cpu_us(lambda: learner._check_finite({"loss": 0.0}, chains.params), reps) / 4),
     ]  # fmt: skip
 
 
