@@ -45,7 +45,7 @@ def cpu_us(fn: Callable[[], object], reps: int) -> float:
 
 def dqn_sections(reps: int) -> list[tuple[str, float]]:
     from rpt_cli.learners import DQNConfig, densegrad, native, offpolicy
-    from rpt_cli.learners.base import optimizer_step
+    from rpt_cli.learners.base import all_finite, optimizer_step
 
     cfg = DQNConfig(learning_starts=10_000, random_steps=0)
     learner, feed = bench_train.filled_dqn_learner(cfg)
@@ -157,10 +157,10 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
         ("target forward, 4 minibatches, per step", cpu_us(target_forward, reps) / 4),
         ("replay rows of 4 minibatches, per step", cpu_us(sample, reps) / 4),
         ("the same rows gathered in C++ (the C++ update's), per step",
-         cpu_us(sample_cpp, reps) / 4 if native.module() is not None else float("nan")),
+         cpu_us(sample_cpp, reps) / 4 if hasattr(native.module(), "replay_rows") else float("nan")),
         ("weight check, per step", cpu_us(lambda: learner._check_finite({"loss": 0.0}), reps) / 4),
-        ("weight check on the chains' listed weights (the update's), per step",
-         cpu_us(lambda: learner._check_finite({"loss": 0.0}, chains.params), reps) / 4),
+        ("its pass on the chains' listed weights (as the update calls it), per step",
+         cpu_us(lambda: all_finite(chains.params), reps) / 4),
     ]  # fmt: skip
 
 
