@@ -64,6 +64,33 @@ ROOT = Path(__file__).resolve().parents[2]
 # ------------------------------------------------------------------------------------------- gradient steps
 
 
+def cpu_model() -> str:
+    """The CPU's model name as the kernel reports it (``/proc/cpuinfo``), else ``platform.processor()``."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown CPU"
+
+
+def cpu_line() -> str:
+    """What the figures' machine is, for comparing them with another's: the CPU, the vector instructions torch
+    uses there, and one 64 x 256 x 256 float32 product on one thread (the size of a [256, 256] layer at batch 64;
+    median of 200 after a warm-up), which bounds every gradient step of the paper's networks."""
+    import torch
+
+    torch.set_num_threads(1)
+    a, b = torch.randn(64, 256), torch.randn(256, 256)
+    times = []
+    for i in range(250):
+        start = time.perf_counter()
+        torch.mm(a, b)
+        if i >= 50:
+            times.append(time.perf_counter() - start)
+    product = f"a 64x256x256 product {np.median(times) * 1e6:.0f} µs"
+    return f"CPU {cpu_model()}, torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()}): {product}"
+
+
 def _spaces() -> tuple[Any, Any]:
     from envs.hemac import parallel_env
 
@@ -71,11 +98,12 @@ def _spaces() -> tuple[Any, Any]:
     return env.observation_space("drone_0"), env.action_space("drone_0")
 
 
-def _per_tensor_weight_check(learner: Any) -> Callable[[dict[str, float]], None]:
-    """The NaN/inf check as it was before: one ``isfinite`` per tensor of the whole policy (target net included)."""
+def _per_tensor_weight_check(learner: Any) -> Callable[..., None]:
+    """The NaN/inf check as it was before: one ``isfinite`` per tensor of the whole policy (target net included);
+    the list of weights an update may hand the check is not used."""
     import torch
 
-    def check(stats: dict[str, float]) -> None:
+    def check(stats: dict[str, float], weights: Any = None) -> None:
         bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
         if bad or not all(bool(torch.isfinite(p).all()) for p in learner.model.policy.parameters()):
             raise RuntimeError("non-finite")
@@ -83,14 +111,14 @@ def _per_tensor_weight_check(learner: Any) -> Callable[[dict[str, float]], None]
     return check
 
 
-def _extremes_weight_check(learner: Any) -> Callable[[dict[str, float]], None]:
+def _extremes_weight_check(learner: Any) -> Callable[..., None]:
     """The NaN/inf check as it was before the sums: the extremes of all checked weights at once (``aminmax`` over
-    their concatenation)."""
+    their concatenation); of the weights an update hands it, or else of ``_weights_to_check``'s."""
     import torch
 
-    def check(stats: dict[str, float]) -> None:
+    def check(stats: dict[str, float], checked: Any = None) -> None:
         bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
-        weights = [p.detach().reshape(-1) for p in learner._weights_to_check()]
+        weights = [p.detach().reshape(-1) for p in (learner._weights_to_check() if checked is None else checked)]
         if bad or not bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all()):
             raise RuntimeError("non-finite")
 
@@ -453,6 +481,7 @@ def main() -> None:
     unknown = sorted(set(cases) - set(CASES))
     if unknown:
         ap.error(f"unknown case(s) {', '.join(unknown)}; choose from {', '.join(CASES)}")
+    print(f"# {cpu_line()}")
     print(
         f"# make bench-train on {platform.machine()}, {os.cpu_count()} cores, torch threads 1, --steps {args.steps}, "
         f"--rpt-steps {args.rpt_steps}, --ddqn-steps {args.ddqn_steps}, --num-envs {args.num_envs}, "

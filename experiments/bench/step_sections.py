@@ -237,7 +237,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=1000, help="calls per part (default 1000)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    print(f"torch {torch.__version__}, one thread, CPU time per call, {args.reps} calls per part")
+    print(f"{bench_train.cpu_line()}; one thread, CPU time per call, {args.reps} calls per part")
     for title, rows in (("DQN gradient step", dqn_sections(args.reps)), ("PPO minibatch", ppo_sections(args.reps))):
         whole = rows[0][1]
         print(f"\n| {title}: part | µs | share |\n|---|---:|---:|")
