@@ -147,7 +147,7 @@ def _filled_buffer(full: bool) -> Any:
 def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: int, batch_size: int) -> None:
     """The C++ gather of the DQN update's replay rows against ``offpolicy.sample_block`` (numpy's gathers) and the
     Python update's ``(1 - done) * gamma``: the same dtypes, shapes and bits, from the same draws."""
-    from rpt_cli.learners.offpolicy import sample_block
+    from rpt_cli.learners.offpolicy import replay_tensors, sample_block
 
     ext = native.module()
     assert ext is not None
@@ -157,9 +157,7 @@ def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: i
     assert block is not None
     upper = buffer.buffer_size if full else buffer.pos
     rows = np.random.RandomState(3).randint(0, upper, size=n_batches * batch_size)
-    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-              buffer.rewards)  # fmt: skip
-    got = ext.replay_rows(*map(torch.from_numpy, arrays), torch.from_numpy(rows), gamma)
+    got = ext.replay_rows(*replay_tensors(buffer), torch.from_numpy(rows), gamma)
     want = (block.observations, block.actions, block.next_observations, block.dones, block.rewards,
             (1 - block.dones) * gamma)  # fmt: skip
     for g, w in zip(got, want, strict=True):
@@ -172,9 +170,9 @@ def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: i
 def test_a_replay_row_out_of_range_raises_a_python_error() -> None:
     ext = native.module()
     assert ext is not None
+    from rpt_cli.learners.offpolicy import replay_tensors
+
     buffer = _filled_buffer(full=True)
-    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-              buffer.rewards)  # fmt: skip
     for row in (50, -1):
         with pytest.raises(IndexError, match="out of range"):
-            ext.replay_rows(*map(torch.from_numpy, arrays), torch.tensor([0, row]), 0.99)
+            ext.replay_rows(*replay_tensors(buffer), torch.tensor([0, row]), 0.99)

@@ -98,11 +98,9 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
     def sample_cpp() -> None:
         # The C++ update's draw (OffPolicyLearner._native_update): numpy's rows, gathered in C++.
         rows = learner._rng.own_numpy().randint(0, buffer.buffer_size, size=4 * cfg.batch_size)
-        arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-                  buffer.rewards)  # fmt: skip
         ext = native.module()
         assert ext is not None
-        ext.replay_rows(*map(torch.from_numpy, arrays), torch.from_numpy(rows), cfg.gamma)
+        ext.replay_rows(*offpolicy.replay_tensors(buffer), torch.from_numpy(rows), cfg.gamma)
 
     feed_us = cpu_us(feed, reps // 4)
 

@@ -152,8 +152,6 @@ class _QChains(NamedTuple):
     paired: bool
     """Whether the online and target parameters pair up in shape and dtype, so that a target blend is two foreach
     calls (:meth:`OffPolicyLearner._blend_target`; dense chains have no running statistics to copy)."""
-    stacking: dict[tuple[Any, ...], tuple[bool, int]]
-    """:func:`_stacking`'s answers, by minibatch size, dtype, device and thread count."""
 
 
 def _q_chains(policy: DQNPolicy) -> _QChains | None:
@@ -191,7 +189,6 @@ def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
             p.shape == q.shape and p.dtype == q.dtype
             for p, q in zip(online.parameters(), target.parameters(), strict=True)
         ),
-        {},
     )
 
 
@@ -399,24 +396,24 @@ def update_segments(blends: list[int], rounds: list[int], gradient_steps: int) -
 
 
 def _stacking(chains: _QChains, size: int) -> tuple[bool, int]:
-    """Whether both chains' rows are independent at minibatches of ``size`` rows (:func:`densegrad.rows_independent`),
-    and so how many minibatches one target pass takes; asked once per size, dtype, device and thread count (the
-    key of ``rows_independent``'s own cache, less the layer shapes, which are the chains')."""
-    first = chains.params[0]
-    key = (size, first.dtype, first.device, torch.get_num_threads())
-    known = chains.stacking.get(key)
-    if known is None:
-        independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(
-            chains.online, size
-        )
-        known = chains.stacking[key] = (independent, densegrad.MAX_STACKED if independent else 1)
-    return known
+    """Whether both chains' rows are independent at minibatches of ``size`` rows (:func:`densegrad.rows_independent`,
+    measured once and cached there), and so how many minibatches one target pass takes."""
+    independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(chains.online, size)
+    return independent, densegrad.MAX_STACKED if independent else 1
 
 
 def mean_of(values: list[float]) -> float:
     """``float(np.mean(values))`` without ``np.mean``'s Python layers: the same float64 sum (``np.add.reduce``, the
     reduction ``np.mean`` makes) divided by the count, so the same bits (``tests/test_ddqn.py``)."""
     return float(np.add.reduce(values)) / len(values)
+
+
+def replay_tensors(buffer: ReplayBuffer) -> list[torch.Tensor]:
+    """The buffer's arrays as tensors sharing their memory (``torch.from_numpy``), in the order the C++
+    ``replay_rows`` takes them: observations, actions, next observations, dones, timeouts, rewards."""
+    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+              buffer.rewards)  # fmt: skip
+    return [torch.from_numpy(array) for array in arrays]
 
 
 def _flat_replay(buffer: ReplayBuffer) -> bool:
@@ -831,10 +828,8 @@ class OffPolicyLearner(Learner):
         size = cfg.batch_size
         upper = buffer.buffer_size if buffer.full else buffer.pos
         rows = self._rng.own_numpy().randint(0, upper, size=n_steps * size)
-        arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-                  buffer.rewards)  # fmt: skip
         observations, actions, next_observations, _, rewards, coef = ext.replay_rows(
-            *map(torch.from_numpy, arrays), torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
+            *replay_tensors(buffer), torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
         )
         independent, stacked = _stacking(chains, size)
         row_means = _row_means_exact(cfg.loss, size, coef.dtype, coef.device)
