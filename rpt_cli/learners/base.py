@@ -50,8 +50,11 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, native
+from rpt_cli.learners import densegrad, native, startup
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
+
+# Optimizer methods run without importing torch's compiler stack until something imports it (startup).
+startup.defer_dynamo()
 
 AlgoName = Literal["ppo", "a2c", "dqn", "ddqn"]
 #: Algorithm names accepted by the factory, in the order error messages list them.
@@ -232,9 +235,9 @@ class FusedAdamState(NamedTuple):
     eps: float
 
 
-def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
-    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (one group, no hooks, no amsgrad,
-    maximize, weight decay or capturable) whose parameters all have a state (it has stepped once); else None."""
+def _plain_fused_group(optimizer: torch.optim.Optimizer) -> dict[str, Any] | None:
+    """The one param group of a plain fused ``torch.optim.Adam`` (one group, no hooks, no amsgrad, maximize,
+    weight decay or capturable), else None."""
     if type(optimizer) is not torch.optim.Adam or len(optimizer.param_groups) != 1:
         return None
     group = optimizer.param_groups[0]
@@ -250,9 +253,18 @@ def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
         or _torch_optimizer._global_optimizer_pre_hooks
         or _torch_optimizer._global_optimizer_post_hooks
     )
+    return group if plain else None
+
+
+def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
+    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (:func:`_plain_fused_group`) whose
+    parameters all have a state (it has stepped once, or :func:`optimizer_step` started it); else None."""
+    group = _plain_fused_group(optimizer)
+    if group is None:
+        return None
     params = group["params"]
     state = optimizer.state
-    if not plain or not all(p in state for p in params):
+    if not all(p in state for p in params):
         return None
     states = [state[p] for p in params]
     return FusedAdamState(
@@ -267,19 +279,49 @@ def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
     )
 
 
+def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
+    """A plain fused Adam's state, made as its first ``step()`` makes it (``Adam._init_group``): per parameter,
+    in the group's order, a float32 zero step counter on the parameter's device and zero moments shaped like it.
+    Only where no parameter has a state yet and each has a gradient, on real floating-point CPU tensors (what
+    torch's fused CPU kernel takes); elsewhere ``step()`` does it. ``tests/test_startup.py`` holds the state and
+    the steps after it equal to ``step()``'s."""
+    group = _plain_fused_group(optimizer)
+    if group is None:
+        return
+    params, state = group["params"], optimizer.state
+    if not params or any(p in state for p in params):
+        return
+    if not all(
+        p.grad is not None and p.device.type == "cpu" and torch.is_floating_point(p) and not torch.is_complex(p)
+        for p in params
+    ):
+        return
+    for p in params:
+        state[p] = {
+            "step": torch.zeros((), dtype=torch.float32, device=p.device),
+            "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
+            "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
+        }
+
+
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
 
     ``Optimizer.step`` spends about as long in Python (hooks, profiler records, per-parameter state checks) as
-    the fused kernel takes on a [256, 256] actor-critic.  For a plain fused Adam (:func:`fused_adam_state`) whose
-    parameters all have a gradient, this makes the two calls ``Adam.step`` ends in: the step counters' increment
-    and ``torch._fused_adam_``. Anything else goes through ``optimizer.step()``.  ``tests/test_learner_io.py``
-    holds it bit-equal.
+    the fused kernel takes on a [256, 256] actor-critic, and its first call imports torch's compiler stack
+    (:mod:`startup`). For a plain fused Adam (:func:`fused_adam_state`) whose parameters all have a gradient,
+    this makes the two calls ``Adam.step`` ends in: the step counters' increment and ``torch._fused_adam_``, after
+    starting the state as the first ``Adam.step`` does (:func:`_start_fused_adam_state`). Anything else goes
+    through ``optimizer.step()``.  ``tests/test_learner_io.py`` and ``tests/test_startup.py`` hold it bit-equal.
     """
     adam = fused_adam_state(optimizer)
+    if adam is None:
+        _start_fused_adam_state(optimizer)
+        adam = fused_adam_state(optimizer)
     grads = [] if adam is None else [p.grad for p in adam.params]
     if adam is None or not all(g is not None for g in grads):
-        optimizer.step()
+        # The class's step: inside direct_optimizer_steps, the instance's own is this function.
+        type(optimizer).step(optimizer)
         return
     # The dense gradient steps call this under no_grad already; entering it again costs a few µs.
     with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
@@ -303,6 +345,17 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
             grad_scale=None,
             found_inf=None,
         )
+
+
+@contextlib.contextmanager
+def direct_optimizer_steps(optimizer: torch.optim.Optimizer) -> Iterator[None]:
+    """While the body runs, ``optimizer.step()`` is :func:`optimizer_step` (the same bits): for SB3's own
+    ``train()``, which calls ``self.policy.optimizer.step()``. An attribute of the instance, removed after."""
+    optimizer.step = lambda: optimizer_step(optimizer)  # type: ignore[method-assign,assignment]
+    try:
+        yield
+    finally:
+        del optimizer.step
 
 
 @contextlib.contextmanager

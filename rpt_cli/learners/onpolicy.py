@@ -50,6 +50,7 @@ from rpt_cli.learners.base import (
     build_sb3_algorithm,
     captured_grad_norms,
     clear_grads,
+    direct_optimizer_steps,
     fused_adam_state,
     optimizer_step,
     read_logger,
@@ -793,7 +794,11 @@ class OnPolicyLearner(Learner):
             orders = [numpy_rng.permutation(n) for _ in range(cfg.n_epochs)]
             stats = self._ppo_update(batch, gae, cfg, orders)
         else:
-            with self._rng.active(torch_rng=True, numpy_rng=True), captured_grad_norms(self._diagnostics) as norms:
+            with (
+                self._rng.active(torch_rng=True, numpy_rng=True),
+                captured_grad_norms(self._diagnostics) as norms,
+                direct_optimizer_steps(self._policy.optimizer),
+            ):
                 stats = self._train(batch, gae)
             if norms:
                 stats.update(grad_norm=float(torch.stack(norms).mean()), n_gradient_steps=float(len(norms)))
