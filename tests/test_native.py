@@ -7,6 +7,7 @@ implementations against autograd's steps) and ``tests/test_kernels.py`` (the PPO
 
 from __future__ import annotations
 
+import pickle
 import warnings
 from pathlib import Path
 from typing import Any
@@ -176,3 +177,53 @@ def test_a_replay_row_out_of_range_raises_a_python_error() -> None:
     for row in (50, -1):
         with pytest.raises(IndexError, match="out of range"):
             ext.replay_rows(*replay_tensors(buffer), torch.tensor([0, row]), 0.99)
+
+
+def _dqn_pair() -> tuple[Any, Any, Any]:
+    space, acts = gym.spaces.Box(-5.0, 5.0, (6,), np.float32), gym.spaces.Discrete(3)
+    cfg = DQNConfig(net_arch=(16,), learning_starts=40, random_steps=10, batch_size=8)
+    a, b = (make_learner("dqn", space, acts, seed=0, config=cfg) for _ in range(2))
+    rng = np.random.default_rng(0)
+
+    def steps(n: int) -> None:
+        for _ in range(n):
+            obs = rng.normal(size=(1, 6)).astype(np.float32)
+            reward = rng.normal(size=1)
+            for learner in (a, b):
+                learner.act(obs, np.zeros(1, np.int64))
+                learner.record(reward, obs, np.zeros(1, bool), np.zeros(1, bool))
+                learner.maybe_update()
+
+    return a, b, steps
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
+def test_the_cpp_updates_arguments_are_read_again_when_their_sources_change() -> None:
+    """The C++ update's unchanging arguments are read once (``OffPolicyLearner._plan``) and again where what they
+    were read from changed: an optimiser reloaded from its own state dict (new moment tensors), torch's thread
+    count. The reloaded learner ends with the weights and Adam state of its twin that was never reloaded."""
+    a, b, steps = _dqn_pair()
+    steps(60)
+    plan = b._native_plan
+    assert plan is not None and plan.state is b._policy.optimizer.state
+    optimizer = b._policy.optimizer
+    optimizer.load_state_dict(pickle.loads(pickle.dumps(optimizer.state_dict())))
+    threads = torch.get_num_threads()
+    steps(20)
+    assert b._native_plan is not plan and b._native_plan.state is optimizer.state
+    plan = b._native_plan
+    torch.set_num_threads(threads + 1)
+    try:
+        steps(8)
+        assert b._native_plan is not plan and b._native_plan.threads == threads + 1
+    finally:
+        torch.set_num_threads(threads)
+    steps(8)
+    assert b._native_plan.threads == threads
+    for p, q in zip(a._policy.parameters(), b._policy.parameters(), strict=True):
+        assert torch.equal(p, q)
+    mine, theirs = a._policy.optimizer.state_dict()["state"], optimizer.state_dict()["state"]
+    assert mine.keys() == theirs.keys()
+    for index, entries in mine.items():
+        for key, value in entries.items():
+            assert torch.equal(value, theirs[index][key]), (index, key)

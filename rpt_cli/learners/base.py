@@ -235,7 +235,7 @@ class FusedAdamState(NamedTuple):
     eps: float
 
 
-def _plain_fused_group(optimizer: torch.optim.Optimizer) -> dict[str, Any] | None:
+def plain_fused_group(optimizer: torch.optim.Optimizer) -> dict[str, Any] | None:
     """The one param group of a plain fused ``torch.optim.Adam`` (one group, no hooks, no amsgrad, maximize,
     weight decay or capturable), else None."""
     if type(optimizer) is not torch.optim.Adam or len(optimizer.param_groups) != 1:
@@ -257,9 +257,9 @@ def _plain_fused_group(optimizer: torch.optim.Optimizer) -> dict[str, Any] | Non
 
 
 def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
-    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (:func:`_plain_fused_group`) whose
+    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (:func:`plain_fused_group`) whose
     parameters all have a state (it has stepped once, or :func:`optimizer_step` started it); else None."""
-    group = _plain_fused_group(optimizer)
+    group = plain_fused_group(optimizer)
     if group is None:
         return None
     params = group["params"]
@@ -285,7 +285,7 @@ def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
     Only where no parameter has a state yet and each has a gradient, on real floating-point CPU tensors (what
     torch's fused CPU kernel takes); elsewhere ``step()`` does it. ``tests/test_startup.py`` holds the state and
     the steps after it equal to ``step()``'s."""
-    group = _plain_fused_group(optimizer)
+    group = plain_fused_group(optimizer)
     if group is None:
         return
     params, state = group["params"], optimizer.state

@@ -44,6 +44,7 @@ from rpt_cli.learners.base import (
     derived_seed,
     fused_adam_state,
     optimizer_step,
+    plain_fused_group,
     register_learner,
 )
 from rpt_cli.learners.hparams import DQNConfig, EpsilonSchedule, LossName, adam_kwargs, config_from_dict
@@ -152,6 +153,30 @@ class _QChains(NamedTuple):
     paired: bool
     """Whether the online and target parameters pair up in shape and dtype, so that a target blend is two foreach
     calls (:meth:`OffPolicyLearner._blend_target`; dense chains have no running statistics to copy)."""
+
+
+class _NativePlan(NamedTuple):
+    """What the C++ update takes that stays the same from one update to the next (:meth:`OffPolicyLearner._plan`):
+    read once, and used while the objects it was read from are the ones the learner holds."""
+
+    chains: _QChains
+    group: dict[str, Any]
+    """The fused Adam's param group (its learning rate and betas are read from it at every update)."""
+    state: object
+    """The optimiser's state mapping the Adam lists were read from (``load_state_dict`` puts a new one)."""
+    exp_avgs: list[torch.Tensor]
+    exp_avg_sqs: list[torch.Tensor]
+    steps: list[torch.Tensor]
+    buffer: ReplayBuffer
+    arrays: tuple[npt.NDArray[Any], ...]
+    """The buffer's arrays (:func:`replay_arrays`) that ``tensors`` view."""
+    tensors: list[torch.Tensor]
+    threads: int
+    """torch's thread count, which the two measured answers below hold for."""
+    independent: bool
+    stacked: int
+    row_means: bool
+    one: torch.Tensor
 
 
 def _q_chains(policy: DQNPolicy) -> _QChains | None:
@@ -405,15 +430,21 @@ def _stacking(chains: _QChains, size: int) -> tuple[bool, int]:
 def mean_of(values: list[float]) -> float:
     """``float(np.mean(values))`` without ``np.mean``'s Python layers: the same float64 sum (``np.add.reduce``, the
     reduction ``np.mean`` makes) divided by the count, so the same bits (``tests/test_ddqn.py``)."""
+    if len(values) == 1:  # a sum of one value is that value, and x / 1 is x
+        return float(values[0])
     return float(np.add.reduce(values)) / len(values)
 
 
+def replay_arrays(buffer: ReplayBuffer) -> tuple[npt.NDArray[Any], ...]:
+    """The buffer's arrays in the order the C++ ``replay_rows`` takes them: observations, actions, next
+    observations, dones, timeouts, rewards."""
+    return (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
+            buffer.rewards)  # fmt: skip
+
+
 def replay_tensors(buffer: ReplayBuffer) -> list[torch.Tensor]:
-    """The buffer's arrays as tensors sharing their memory (``torch.from_numpy``), in the order the C++
-    ``replay_rows`` takes them: observations, actions, next observations, dones, timeouts, rewards."""
-    arrays = (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-              buffer.rewards)  # fmt: skip
-    return [torch.from_numpy(array) for array in arrays]
+    """:func:`replay_arrays` as tensors sharing their memory (``torch.from_numpy``)."""
+    return [torch.from_numpy(array) for array in replay_arrays(buffer)]
 
 
 def _flat_replay(buffer: ReplayBuffer) -> bool:
@@ -546,6 +577,7 @@ class OffPolicyLearner(Learner):
         self._steps_processed = 0  # agent_steps already handled by maybe_update()
         self._n_gradient_steps = 0
         self._n_target_updates = 0
+        self._native_plan: _NativePlan | None = None
 
     @classmethod
     def _algo_for(cls, config: Any) -> AlgoName:
@@ -808,6 +840,42 @@ class OffPolicyLearner(Learner):
             self._policy.set_training_mode(False)
         return losses
 
+    def _plan(self, chains: _QChains, buffer: ReplayBuffer) -> _NativePlan | None:
+        """The update's unchanging arguments (:class:`_NativePlan`), read again where the chains, the optimiser's
+        param group or state, the buffer or its arrays, or torch's thread count are not those it was read from;
+        None where the optimiser is not a plain fused Adam with a state (checked at every update: a hook may have
+        come since)."""
+        optimizer = self._policy.optimizer
+        group = plain_fused_group(optimizer)
+        if group is None:
+            return None
+        plan = self._native_plan
+        threads = torch.get_num_threads()
+        if (
+            plan is not None
+            and plan.chains is chains
+            and plan.group is group
+            and plan.state is optimizer.state
+            and plan.buffer is buffer
+            and plan.threads == threads
+            and all(a is b for a, b in zip(plan.arrays, replay_arrays(buffer), strict=True))
+        ):
+            return plan
+        adam = fused_adam_state(optimizer)
+        if adam is None:
+            return None
+        size = self._config.batch_size
+        independent, stacked = _stacking(chains, size)
+        arrays = replay_arrays(buffer)
+        tensors = [torch.from_numpy(array) for array in arrays]
+        dones = tensors[3]  # replay_rows' done flags and TD coefficients have its dtype and device (float32, CPU)
+        plan = self._native_plan = _NativePlan(
+            chains, group, optimizer.state, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, buffer, arrays, tensors,
+            threads, independent, stacked, _row_means_exact(self._config.loss, size, dones.dtype, dones.device),
+            densegrad.constant(1.0, dones),
+        )  # fmt: skip
+        return plan
+
     def _native_update(
         self, chains: _QChains, n_steps: int, segments: list[tuple[bool, int]], probes: list[StepProbe] | None
     ) -> list[float] | None:
@@ -816,30 +884,31 @@ class OffPolicyLearner(Learner):
         ``(1 - done) * gamma``), then the whole update (``dqn_update``). The same values, without the interpreter
         between the steps' aten calls. None, with nothing drawn, where they do not apply: no C++ steps, target and
         online parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain
-        fused one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due."""
+        fused one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due. The
+        arguments that do not change between updates come from :meth:`_plan`, read once."""
         ext = native.module()
         buffer = self._buffer
         if ext is None or n_steps == 0 or not chains.paired or not _flat_replay(buffer):
             return None
-        adam = fused_adam_state(self._policy.optimizer)
-        if adam is None:
+        plan = self._plan(chains, buffer)
+        if plan is None:
             return None
         cfg = self._config
         size = cfg.batch_size
         upper = buffer.buffer_size if buffer.full else buffer.pos
         rows = self._rng.own_numpy().randint(0, upper, size=n_steps * size)
         observations, actions, next_observations, _, rewards, coef = ext.replay_rows(
-            *replay_tensors(buffer), torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
+            *plan.tensors, torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
         )
-        independent, stacked = _stacking(chains, size)
-        row_means = _row_means_exact(cfg.loss, size, coef.dtype, coef.device)
+        group = plan.group
+        beta1, beta2 = group["betas"]
         blend_first = [blend for blend, _ in segments]
         stepped, fitted, norms, losses = ext.dqn_update(
             chains.params, chains.codes, chains.target_params, chains.target_codes, observations, actions,
-            next_observations, rewards, coef, blend_first, [length for _, length in segments], size, stacked,
-            cfg.double, independent, cfg.loss == "huber", cfg.max_grad_norm, probes is not None, 1 - cfg.tau, cfg.tau,
-            row_means, MAX_LOSS_BLOCKS, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, coef),
-            adam.lr, adam.beta1, adam.beta2, adam.eps,
+            next_observations, rewards, coef, blend_first, [length for _, length in segments], size, plan.stacked,
+            cfg.double, plan.independent, cfg.loss == "huber", cfg.max_grad_norm, probes is not None, 1 - cfg.tau,
+            cfg.tau, plan.row_means, MAX_LOSS_BLOCKS, plan.exp_avgs, plan.exp_avg_sqs, plan.steps, plan.one,
+            group["lr"], beta1, beta2, group["eps"],
         )  # fmt: skip
         self._n_target_updates += sum(blend_first)
         if probes is not None:
