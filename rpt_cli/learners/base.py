@@ -282,9 +282,9 @@ def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
 def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
     """A plain fused Adam's state, made as its first ``step()`` makes it (``Adam._init_group``): per parameter,
     in the group's order, a float32 zero step counter on the parameter's device and zero moments shaped like it.
-    Only where no parameter has a state yet and each has a gradient, on real floating-point CPU tensors (what
-    torch's fused CPU kernel takes); elsewhere ``step()`` does it. ``tests/test_startup.py`` holds the state and
-    the steps after it equal to ``step()``'s."""
+    Only where no parameter has a state yet and each has a dense gradient, on real floating-point CPU tensors
+    (what torch's fused CPU kernel takes); elsewhere ``step()`` does it (and raises where it must).
+    ``tests/test_startup.py`` holds the state and the steps after it equal to ``step()``'s."""
     group = plain_fused_group(optimizer)
     if group is None:
         return
@@ -292,7 +292,11 @@ def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
     if not params or any(p in state for p in params):
         return
     if not all(
-        p.grad is not None and p.device.type == "cpu" and torch.is_floating_point(p) and not torch.is_complex(p)
+        p.grad is not None
+        and not p.grad.is_sparse
+        and p.device.type == "cpu"
+        and torch.is_floating_point(p)
+        and not torch.is_complex(p)
         for p in params
     ):
         return

@@ -32,8 +32,9 @@ def _deferred(fn: Callable[..., Any], wrapper: Callable[..., Any]) -> Callable[.
     def call(*args: Any, **kwargs: Any) -> Any:
         if "torch._dynamo" not in sys.modules:
             return fn(*args, **kwargs)
-        # Imported since: hand over to torch's wrapper, which builds and caches its own.
-        delattr(fn, _CACHE)
+        # Imported since: hand over to torch's wrapper, which builds and caches its own (pop: another thread
+        # may have handed over already).
+        vars(fn).pop(_CACHE, None)
         return wrapper(*args, **kwargs)
 
     return call
