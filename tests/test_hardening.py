@@ -54,7 +54,9 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_signal_checkpoints_and_resume_is_exact(sig: int, reference: Path, tmp_path: Path) -> None:
+def test_signal_checkpoints_and_resume_is_exact(sig: int, request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    """Either signal checkpoints and exits 130 with a one-line message; the run resumes to the uninterrupted run's
+    files and weights. Both signals set the same stop flag, so the (long) resume is compared after Ctrl-C only."""
     out = tmp_path / "run"
     proc = start(out)
     wait_for_episodes(out, proc, 30)
@@ -69,6 +71,9 @@ def test_signal_checkpoints_and_resume_is_exact(sig: int, reference: Path, tmp_p
     word = "interrupted" if sig == signal.SIGINT else "terminated"
     assert err.startswith(f"{word} at env step") and "rpt train --resume --out" in err and "Traceback" not in err
     assert not (out / "DONE").exists() and list((out / "checkpoints").glob("step_*"))
+    if sig != signal.SIGINT:
+        return
+    reference: Path = request.getfixturevalue("reference")
     r = rpt("train", "--resume", "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
     assert (out / "episodes.csv").read_bytes() == (reference / "episodes.csv").read_bytes()
