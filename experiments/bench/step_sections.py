@@ -8,7 +8,9 @@ times on fixed tensors and timed by ``time.process_time`` (this process's CPU ti
 core does not count as ours, though it still slows the shared caches). Parts:
 
 * DQN: the whole ``maybe_update`` per gradient step, with the update in C++ (``native``, the default), and of
-  that the CPU time outside its C++ ``dqn_update`` call (the update's Python work); the whole on the Python
+  that the CPU time outside its C++ ``dqn_update`` call (the update's Python work: the whole less the call, less
+  a separately timed act and record), and that work timed by itself with the call answered from a saved result
+  (``maybe_update`` alone, after each act and record); the whole on the Python
   path, and its parts: one step's fit (``_dense_fit``: forward, loss, backward, clip,
   Adam); the online net's forward, and forward + backward; the fused Adam step; the target net's forward over
   one update's 4 minibatches; drawing them from the replay (numpy's gathers, and the C++ update's); the NaN/inf
@@ -144,9 +146,49 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
             native._MODULE = ext
         return ((whole - inside[0]) / calls * 1e6 - feed_us) / steps_per_update
 
+    def python_in_the_loop() -> float:
+        """Per gradient step, ``maybe_update`` alone (not the act and record before it) with the C++
+        ``dqn_update`` call answered from a saved result: the update's Python work as it runs in the loop, after
+        the act and record calls have evicted its code and data. The weights are cold for the NaN/inf pass here,
+        where the real update has just written them, so this overstates that pass a little."""
+        ext = native.module()
+        if ext is None:
+            return float("nan")
+        saved: list[object] = []
+
+        class Saved:
+            def __getattr__(self, name: str) -> object:
+                fn = getattr(ext, name)
+                if name != "dqn_update":
+                    return fn
+
+                def answer(*args: object) -> object:
+                    if not saved:
+                        saved.append(fn(*args))
+                    return saved[0]
+
+                return answer
+
+        calls = reps // 4
+        native._MODULE = Saved()
+        try:
+            for _ in range(max(5, calls // 50)):
+                update()
+            spent = 0.0
+            for _ in range(calls):
+                feed()
+                start = time.process_time()
+                learner.maybe_update()
+                spent += time.process_time() - start
+        finally:
+            native._MODULE = ext
+        return spent / calls * 1e6 / steps_per_update
+
     return [
         ("maybe_update, per gradient step (the update in C++)", per_step(update)),
         ("of which outside the C++ update call (Python: replay draw, weight check, bookkeeping)", outside_the_call()),
+        ("the same Python work timed by itself in the loop (the C++ call answered from a saved result)",
+         python_in_the_loop()),
         ("maybe_update, per gradient step, Python path", per_step(python_update)),
         ("Python path's parts: one step's fit (forward, loss, backward, clip, Adam)", cpu_us(fit, reps)),
         ("online forward", cpu_us(forward, reps)),
