@@ -24,9 +24,10 @@ The share column is each part over the whole step; parts nest (a fit holds a for
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -109,32 +110,44 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
     def per_step(fn: Callable[[], None]) -> float:
         return (cpu_us(fn, reps // 4) - feed_us) / steps_per_update
 
-    def outside_the_call() -> float:
-        """Per gradient step, ``maybe_update``'s CPU time less that inside its C++ ``dqn_update`` call: the
-        update's Python work (the replay draw, the weight check, the bookkeeping)."""
+    @contextlib.contextmanager
+    def dqn_update_replaced(wrap: Callable[[Callable[..., object]], Callable[..., object]]) -> Iterator[None]:
+        """The C++ module, while the body runs, with its ``dqn_update`` replaced by ``wrap(dqn_update)``."""
         ext = native.module()
-        if ext is None:
+        assert ext is not None
+        replacement = wrap(ext.dqn_update)
+
+        class Replaced:
+            def __getattr__(self, name: str) -> object:
+                return replacement if name == "dqn_update" else getattr(ext, name)
+
+        native._MODULE = Replaced()
+        try:
+            yield
+        finally:
+            native._MODULE = ext
+
+    calls = reps // 4
+
+    def outside_the_call() -> float:
+        """Per gradient step, ``maybe_update``'s CPU time less that inside its C++ ``dqn_update`` call, less a
+        separately timed act and record: the update's Python work (the replay draw, the weight check, the
+        bookkeeping), plus what the act and record cost more after a real update."""
+        if native.module() is None:
             return float("nan")
         inside = [0.0]
 
-        class Timed:
-            def __getattr__(self, name: str) -> object:
-                fn = getattr(ext, name)
-                if name != "dqn_update":
-                    return fn
+        def timing(fn: Callable[..., object]) -> Callable[..., object]:
+            def timed(*args: object) -> object:
+                start = time.process_time()
+                try:
+                    return fn(*args)
+                finally:
+                    inside[0] += time.process_time() - start
 
-                def timed(*args: object) -> object:
-                    start = time.process_time()
-                    try:
-                        return fn(*args)
-                    finally:
-                        inside[0] += time.process_time() - start
+            return timed
 
-                return timed
-
-        calls = reps // 4
-        native._MODULE = Timed()
-        try:
+        with dqn_update_replaced(timing):
             for _ in range(max(5, calls // 50)):
                 update()
             inside[0] = 0.0
@@ -142,8 +155,6 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
             for _ in range(calls):
                 update()
             whole = time.process_time() - start
-        finally:
-            native._MODULE = ext
         return ((whole - inside[0]) / calls * 1e6 - feed_us) / steps_per_update
 
     def python_in_the_loop() -> float:
@@ -151,27 +162,19 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
         ``dqn_update`` call answered from a saved result: the update's Python work as it runs in the loop, after
         the act and record calls have evicted its code and data. The weights are cold for the NaN/inf pass here,
         where the real update has just written them, so this overstates that pass a little."""
-        ext = native.module()
-        if ext is None:
+        if native.module() is None:
             return float("nan")
         saved: list[object] = []
 
-        class Saved:
-            def __getattr__(self, name: str) -> object:
-                fn = getattr(ext, name)
-                if name != "dqn_update":
-                    return fn
+        def saving(fn: Callable[..., object]) -> Callable[..., object]:
+            def answer(*args: object) -> object:
+                if not saved:
+                    saved.append(fn(*args))
+                return saved[0]
 
-                def answer(*args: object) -> object:
-                    if not saved:
-                        saved.append(fn(*args))
-                    return saved[0]
+            return answer
 
-                return answer
-
-        calls = reps // 4
-        native._MODULE = Saved()
-        try:
+        with dqn_update_replaced(saving):
             for _ in range(max(5, calls // 50)):
                 update()
             spent = 0.0
@@ -180,8 +183,6 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
                 start = time.process_time()
                 learner.maybe_update()
                 spent += time.process_time() - start
-        finally:
-            native._MODULE = ext
         return spent / calls * 1e6 / steps_per_update
 
     return [
