@@ -279,18 +279,18 @@ def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
     )
 
 
-def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
+def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> bool:
     """A plain fused Adam's state, made as its first ``step()`` makes it (``Adam._init_group``): per parameter,
     in the group's order, a float32 zero step counter on the parameter's device and zero moments shaped like it.
     Only where no parameter has a state yet and each has a dense gradient, on real floating-point CPU tensors
     (what torch's fused CPU kernel takes); elsewhere ``step()`` does it (and raises where it must).
-    ``tests/test_startup.py`` holds the state and the steps after it equal to ``step()``'s."""
+    ``tests/test_startup.py`` holds the state and the steps after it equal to ``step()``'s. Whether it started it."""
     group = plain_fused_group(optimizer)
     if group is None:
-        return
+        return False
     params, state = group["params"], optimizer.state
     if not params or any(p in state for p in params):
-        return
+        return False
     if not all(
         p.grad is not None
         and not p.grad.is_sparse
@@ -299,13 +299,14 @@ def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> None:
         and not torch.is_complex(p)
         for p in params
     ):
-        return
+        return False
     for p in params:
         state[p] = {
             "step": torch.zeros((), dtype=torch.float32, device=p.device),
             "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
             "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
         }
+    return True
 
 
 def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
@@ -319,8 +320,7 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
     through ``optimizer.step()``.  ``tests/test_learner_io.py`` and ``tests/test_startup.py`` hold it bit-equal.
     """
     adam = fused_adam_state(optimizer)
-    if adam is None:
-        _start_fused_adam_state(optimizer)
+    if adam is None and _start_fused_adam_state(optimizer):
         adam = fused_adam_state(optimizer)
     grads = [] if adam is None else [p.grad for p in adam.params]
     if adam is None or not all(g is not None for g in grads):

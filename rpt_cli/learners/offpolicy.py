@@ -866,13 +866,12 @@ class OffPolicyLearner(Learner):
             return None
         size = self._config.batch_size
         independent, stacked = _stacking(chains, size)
-        arrays = replay_arrays(buffer)
-        tensors = [torch.from_numpy(array) for array in arrays]
+        tensors = replay_tensors(buffer)
         dones = tensors[3]  # replay_rows' done flags and TD coefficients have its dtype and device (float32, CPU)
         plan = self._native_plan = _NativePlan(
-            chains, group, optimizer.state, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, buffer, arrays, tensors,
-            threads, independent, stacked, _row_means_exact(self._config.loss, size, dones.dtype, dones.device),
-            densegrad.constant(1.0, dones),
+            chains, group, optimizer.state, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, buffer,
+            replay_arrays(buffer), tensors, threads, independent, stacked,
+            _row_means_exact(self._config.loss, size, dones.dtype, dones.device), densegrad.constant(1.0, dones),
         )  # fmt: skip
         return plan
 
