@@ -4,10 +4,12 @@
 //
 // Two kinds of work are done here. Aten calls, made in the order and with the arguments of the Python dense path
 // (rpt_cli/learners/densegrad.py and the functions above), so that their values come out of the same kernels.
-// And PPO's loss-head loops (rpt_cli/learners/kernels.py's, written again here), float32 operations whose result
-// IEEE 754 fixes, compiled without fast-math or contraction into fused multiply-adds (native.py's flags). So the
-// bits are the Python path's: tests/test_densegrad.py runs every dense update test on both against autograd, and
-// tests/test_kernels.py holds the head to torch's ops. What goes away is the interpreter's share of each call.
+// And loops in place of small kernels: PPO's loss head (rpt_cli/learners/kernels.py's, written again here), the
+// DQN step's MSE head (mse_head) and Adam's step counters (count_steps): float32 operations whose result IEEE 754
+// fixes, in the kernels' order, compiled without fast-math or contraction into fused multiply-adds (native.py's
+// flags). So the bits are the Python path's: tests/test_densegrad.py runs every dense update test on both against
+// autograd, and tests/test_kernels.py holds the head to torch's ops. What goes away is the interpreter's share of
+// each call, and the dispatch of kernels that each touch a few dozen numbers.
 // Built on first use by rpt_cli/learners/native.py; where it cannot be built, the Python path runs.
 
 #include <torch/extension.h>
@@ -31,17 +33,27 @@ constexpr int64_t kTanh = 2;
 constexpr int64_t kNoReduction = 0;  // torch's reduction enum: "none"
 constexpr int64_t kMean = 1;         // "mean"
 
-// A dense chain: W0, b0, W1, b1, ... and the activation after each layer.
+// A dense chain: W0, b0, W1, b1, ... and the activation after each layer; each weight's transposed view, the
+// operand of its layer's addmm, made once per chain rather than once per pass (a view: the same operand).
 struct Chain {
   const TensorList& params;
   const std::vector<int64_t>& acts;
+  TensorList transposed;
+  Chain(const TensorList& p, const std::vector<int64_t>& a) : params(p), acts(a) {
+    transposed.reserve(acts.size());
+    for (size_t i = 0; i < acts.size(); ++i) transposed.push_back(params[2 * i].t());
+  }
   size_t layers() const { return acts.size(); }
   const Tensor& weight(size_t i) const { return params[2 * i]; }
   const Tensor& bias(size_t i) const { return params[2 * i + 1]; }
 };
 
+bool plain_float(const Tensor& t) {
+  return t.device().type() == at::kCPU && t.scalar_type() == at::kFloat && t.is_contiguous();
+}
+
 Tensor layer(const Chain& c, size_t i, const Tensor& h) {
-  Tensor y = at::addmm(c.bias(i), h, c.weight(i).t());
+  Tensor y = at::addmm(c.bias(i), h, c.transposed[i]);
   if (c.acts[i] == kRelu) {
     at::relu_(y);
   } else if (c.acts[i] == kTanh) {
@@ -106,11 +118,67 @@ struct Adam {
   double lr, beta1, beta2, eps;
 };
 
+// The counters' increment, _foreach_add_(steps, one): each counter plus one's value (float32 plus float32, or
+// float64 plus the float32 widened, one addition either way), in place where every counter is a 0-d float32 or
+// float64 CPU tensor and one a 0-d float32 CPU tensor, with the version bump an in-place op makes; else the call.
+void count_steps(TensorList& steps, const Tensor& one) {
+  bool plain = one.device().type() == at::kCPU && one.scalar_type() == at::kFloat && one.dim() == 0;
+  for (const Tensor& s : steps) {
+    plain = plain && s.device().type() == at::kCPU && s.dim() == 0 &&
+            (s.scalar_type() == at::kFloat || s.scalar_type() == at::kDouble);
+  }
+  if (!plain) {
+    at::_foreach_add_(steps, TensorList(steps.size(), one));
+    return;
+  }
+  const float inc = *one.const_data_ptr<float>();
+  for (Tensor& s : steps) {
+    if (s.scalar_type() == at::kFloat) {
+      *s.data_ptr<float>() += inc;
+    } else {
+      *s.data_ptr<double>() += static_cast<double>(inc);
+    }
+    s.unsafeGetTensorImpl()->bump_version();
+  }
+}
+
 void adam_step(TensorList& params, const TensorList& grads, Adam& a) {
   for (size_t j = 0; j < params.size(); ++j) params[j].mutable_grad() = grads[j];
-  at::_foreach_add_(a.steps, TensorList(a.steps.size(), a.one));
+  count_steps(a.steps, a.one);
   at::_fused_adam_(params, grads, a.exp_avgs, a.exp_avg_sqs, {}, a.steps, a.lr, a.beta1, a.beta2, 0.0, a.eps,
                    /*amsgrad=*/false, /*maximize=*/false, std::nullopt, std::nullopt);
+}
+
+// offpolicy._dense_fit's head for the MSE loss as one loop, on contiguous float32 CPU tensors (out (n, A), index
+// (n, 1) int64, target (n, 1), one 0-d): current = gather(out, 1, index); its gradient mse_loss_backward(one,
+// current, target, mean) = ((current - target) * float32(2 / n)) * one, the kernel's float32 operations in its
+// order; and gather's backward, zeros with that gradient scatter-added at each row's action (0 + v, so a -0.0
+// becomes +0.0 as it does there). Undefined tensors where the inputs are not of that kind (the caller then makes
+// the kernels' calls). An action out of range raises, as gather does.
+std::pair<Tensor, Tensor> mse_head(const Tensor& out, const Tensor& index, const Tensor& target, const Tensor& one) {
+  const int64_t n = out.dim() == 2 ? out.size(0) : -1;
+  if (!plain_float(out) || !plain_float(target) || !plain_float(one) || one.dim() != 0 || n < 1 ||
+      target.dim() != 2 || target.size(0) != n || target.size(1) != 1 || index.scalar_type() != at::kLong ||
+      !index.is_contiguous() || index.device().type() != at::kCPU || index.dim() != 2 || index.size(0) != n ||
+      index.size(1) != 1) {
+    return {};
+  }
+  const int64_t n_actions = out.size(1);
+  Tensor current = at::empty({n, 1}, out.options());
+  Tensor grad_out = at::zeros(out.sizes(), out.options());
+  const float norm = static_cast<float>(2.0 / static_cast<double>(n));
+  const float seed = *one.const_data_ptr<float>();
+  const float* q = out.const_data_ptr<float>();
+  const int64_t* a = index.const_data_ptr<int64_t>();
+  const float* t = target.const_data_ptr<float>();
+  float* c = current.data_ptr<float>();
+  float* g = grad_out.data_ptr<float>();
+  for (int64_t i = 0; i < n; ++i) {
+    TORCH_CHECK_INDEX(a[i] >= 0 && a[i] < n_actions, "action index out of range");
+    c[i] = q[i * n_actions + a[i]];
+    g[i * n_actions + a[i]] = 0.0f + ((c[i] - t[i]) * norm) * seed;
+  }
+  return {current, grad_out};
 }
 
 // offpolicy._dense_fit: the online net's step towards target, from its forward pass (out, inputs) on the
@@ -120,11 +188,15 @@ std::pair<Tensor, std::optional<Tensor>> fit(TensorList& params, const Chain& ch
                                              bool huber, std::optional<double> max_grad_norm, bool measure_norm,
                                              Adam& adam) {
   Tensor index = actions.scalar_type() == at::kLong ? actions : actions.to(at::kLong);
-  Tensor current = at::gather(out, 1, index);
-  // d loss = 1: the same 0-d float32 1 as the counters' increment.
-  Tensor grad_current = huber ? at::smooth_l1_loss_backward(adam.one, current, target, kMean, 1.0)
-                              : at::mse_loss_backward(adam.one, current, target, kMean);
-  Tensor grad_out = at::zeros(out.sizes(), out.options()).scatter_add_(1, index, grad_current);
+  Tensor current, grad_out;
+  if (!huber) std::tie(current, grad_out) = mse_head(out, index, target, adam.one);
+  if (!current.defined()) {
+    current = at::gather(out, 1, index);
+    // d loss = 1: the same 0-d float32 1 as the counters' increment.
+    Tensor grad_current = huber ? at::smooth_l1_loss_backward(adam.one, current, target, kMean, 1.0)
+                                : at::mse_loss_backward(adam.one, current, target, kMean);
+    grad_out = at::zeros(out.sizes(), out.options()).scatter_add_(1, index, grad_current);
+  }
   TensorList grads = backward(chain, inputs, out, grad_out);
   std::optional<Tensor> norm;
   if (max_grad_norm.has_value()) {
@@ -433,10 +505,6 @@ Head ppo_head(const Tensor& raw, const Tensor& actions, const Tensor& old_log_pr
 
 // PPO's settings that a minibatch needs, and where its gradients go.
 struct PPOSetup {
-  const TensorList& actor;
-  const std::vector<int64_t>& actor_codes;
-  const TensorList& critic;
-  const std::vector<int64_t>& critic_codes;
   bool normalize_advantage;
   double clip_range, ent_coef;
   const Tensor& vf_coef;  // the value loss's 0-d scale
@@ -448,10 +516,9 @@ struct PPOSetup {
 // onpolicy._dense_ppo_minibatch: forward, the loss head, the backward, the clip and Adam. Returns the loss's
 // terms in onpolicy._PPOTerms' order (lse, logits, action_index, log_prob, clamped, probs, values, returns,
 // advantages as normalised, log_ratio, ratio, unclipped, clipped) and the norm before clipping.
-std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, TensorList& params, Adam& adam,
-                                                 const Tensor& obs, const Tensor& actions, const Tensor& old_log_prob,
-                                                 const Tensor& advantages, const Tensor& returns) {
-  Chain actor_chain{ppo.actor, ppo.actor_codes}, critic_chain{ppo.critic, ppo.critic_codes};
+std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, const Chain& actor_chain, const Chain& critic_chain,
+                                        TensorList& params, Adam& adam, const Tensor& obs, const Tensor& actions,
+                                        const Tensor& old_log_prob, const Tensor& advantages, const Tensor& returns) {
   auto [raw, actor_inputs] = forward(actor_chain, obs);
   auto [value_out, critic_inputs] = forward(critic_chain, obs);
   Head h = ppo_head(raw, actions, old_log_prob, advantages, ppo.normalize_advantage, ppo.clip_range, ppo.ent_coef);
@@ -482,9 +549,9 @@ std::pair<std::vector<TensorList>, TensorList> ppo_update(
     double max_grad_norm, TensorList exp_avgs, TensorList exp_avg_sqs, TensorList steps, Tensor one, double lr,
     double beta1, double beta2, double eps) {
   at::NoGradGuard no_grad;
-  PPOSetup ppo{actor, actor_codes, critic, critic_codes, normalize_advantage, clip_range, ent_coef, vf_coef,
-               slot_chain, slot_index, max_grad_norm};
+  PPOSetup ppo{normalize_advantage, clip_range, ent_coef, vf_coef, slot_chain, slot_index, max_grad_norm};
   Adam adam{std::move(exp_avgs), std::move(exp_avg_sqs), std::move(steps), one, lr, beta1, beta2, eps};
+  Chain actor_chain{actor, actor_codes}, critic_chain{critic, critic_codes};
   const int64_t n = fields[0].size(0);
   std::vector<TensorList> terms;
   TensorList norms;
@@ -502,7 +569,8 @@ std::pair<std::vector<TensorList>, TensorList> ppo_update(
         Tensor idx = order.slice(0, start, end);
         for (const Tensor& f : fields) rows.push_back(f.index({idx}));
       }
-      auto [t, norm] = minibatch(ppo, params, adam, rows[0], rows[1], rows[2], rows[3], rows[4]);
+      auto [t, norm] =
+          minibatch(ppo, actor_chain, critic_chain, params, adam, rows[0], rows[1], rows[2], rows[3], rows[4]);
       terms.push_back(std::move(t));
       norms.push_back(norm);
     }
