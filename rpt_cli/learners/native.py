@@ -55,10 +55,11 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "rpt"
 
 
-def _name() -> str:
-    """The extension's module name: one per source, torch and Python version (a change of any rebuilds it)."""
+def _name(source: Path | None = None) -> str:
+    """The extension's module name: one per source (``SOURCE`` by default), torch and Python version (a change of
+    any rebuilds it)."""
     digest = hashlib.sha256()
-    digest.update(SOURCE.read_bytes())
+    digest.update((source or SOURCE).read_bytes())
     digest.update(f"{torch.__version__} {sys.version_info[:2]} {sys.platform}".encode())
     return f"rpt_dense_steps_{digest.hexdigest()[:16]}"
 
@@ -72,7 +73,7 @@ def _import(name: str, path: Path) -> ModuleType:
     return mod
 
 
-def _build(name: str, target: Path) -> ModuleType:
+def _build(name: str, target: Path, source: Path) -> ModuleType:
     """Compile into a fresh temporary folder, then move the library into ``target`` in one rename."""
     from torch.utils import cpp_extension
 
@@ -85,7 +86,7 @@ def _build(name: str, target: Path) -> ModuleType:
         os.environ["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), path])
         # No fast-math and no contraction into fused multiply-adds: the head's loops must round as torch's ops.
         flags = ["-O3", "-fno-fast-math", "-ffp-contract=off"]
-        mod = cpp_extension.load(name, [str(SOURCE)], extra_cflags=flags, build_directory=str(build), verbose=False)
+        mod = cpp_extension.load(name, [str(source)], extra_cflags=flags, build_directory=str(build), verbose=False)
         os.replace(build / f"{name}.so", target)
         return mod
     finally:
@@ -100,9 +101,7 @@ def module() -> Any:
         _MODULE = None
         if enabled():
             try:
-                name = _name()
-                target = cache_dir() / f"{name}.so"
-                _MODULE = _import(name, target) if target.exists() else _build(name, target)
+                _MODULE = load()
             except Exception as exc:  # any failure to build leaves the Python path, which gives the same bits
                 warnings.warn(
                     f"rpt: the C++ gradient steps could not be built ({type(exc).__name__}: {exc}); "
@@ -111,6 +110,16 @@ def module() -> Any:
                     stacklevel=2,
                 )
     return _MODULE
+
+
+def load(source: Path | None = None) -> ModuleType:
+    """The extension built from ``source`` (``SOURCE`` by default): from the cache, else built into it first.
+    :func:`module` loads this checkout's; ``experiments/bench/native_ab.py`` also loads another revision's, to
+    time the two in one process."""
+    source = source or SOURCE
+    name = _name(source)
+    target = cache_dir() / f"{name}.so"
+    return _import(name, target) if target.exists() else _build(name, target, source)
 
 
 def activation_codes(activations: tuple[str | None, ...]) -> list[int]:
