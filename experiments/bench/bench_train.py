@@ -213,6 +213,40 @@ def filled_dqn_learner(cfg: Any, rows: int = 4) -> tuple[Any, Callable[[], None]
     return learner, feed
 
 
+def update_cpu_seconds(learner: Any, feed: Callable[[], None], calls: int, warmup: int) -> float:
+    """This process's CPU time in ``calls`` calls of ``learner.maybe_update`` alone, each after a ``feed()`` (an
+    act and record, not timed), after ``warmup`` such updates untimed."""
+    for _ in range(warmup):
+        feed()
+        learner.maybe_update()
+    spent = 0.0
+    for _ in range(calls):
+        feed()
+        start = time.process_time()
+        learner.maybe_update()
+        spent += time.process_time() - start
+    return spent
+
+
+def ppo_learner_with_rollout(cfg: Any = None) -> tuple[Any, Callable[[], None]]:
+    """A PPO learner (the paper's config unless ``cfg``) on a drone's spaces, and the function that plays it one
+    rollout: 128 steps on 4 streams (512 transitions, so its next ``maybe_update`` updates)."""
+    from rpt_cli.learners import PPOConfig, make_learner
+
+    obs_space, act_space = _spaces()
+    learner = make_learner("ppo", obs_space, act_space, seed=0, config=cfg if cfg is not None else PPOConfig())
+    rng = np.random.default_rng(0)
+    ids, dim = np.arange(4), obs_space.shape[0]
+
+    def rollout() -> None:
+        for _ in range(128):
+            obs = rng.normal(size=(4, dim)).astype(np.float32)
+            learner.act(obs, ids)
+            learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
+
+    return learner, rollout
+
+
 def _dqn_variant(
     double: bool,
     adam_impl: str,

@@ -12,9 +12,10 @@ there yet (about a minute), and both builds are loaded into this process. The le
   minibatch.
 
 The two builds train the same learners, switching between blocks, and which goes first alternates round by
-round, so a drift of the machine's speed falls on both. CPU time is ``time.process_time`` (this process's own).
-The Python side is this checkout's for both builds, so REV's C++ functions must take the arguments this checkout
-passes; where they do not, the first call fails with pybind11's error naming the function.
+round, so a drift of the machine's speed falls on both; one untimed round comes first. CPU time is
+``time.process_time`` (this process's own). The Python side is this checkout's for both builds, so REV's C++
+functions must take the arguments this checkout passes; where they do not, the first call fails with
+pybind11's error naming the function.
 
 Prints, per case, each build's median and 10th percentile over the rounds, and the base's median over this
 checkout's.
@@ -32,7 +33,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -63,33 +63,18 @@ def dqn_case(double: bool, block: int) -> Callable[[], float]:
     steps = 4 * cfg.gradient_steps // cfg.update_interval
 
     def run() -> float:
-        for _ in range(max(2, block // 10)):  # a few updates first: the other build's data leaves the caches
-            feed()
-            learner.maybe_update()
-        spent = 0.0
-        for _ in range(block):
-            feed()
-            start = time.process_time()
-            learner.maybe_update()
-            spent += time.process_time() - start
+        # A few updates untimed first, so that the other build's code and data leave the caches.
+        spent = bench_train.update_cpu_seconds(learner, feed, block, warmup=max(2, block // 10))
         return spent / (block * steps) * 1e6
 
     return run
 
 
 def ppo_case() -> Callable[[], float]:
-    from rpt_cli.learners import PPOConfig, make_learner
-
-    obs_space, act_space = bench_train._spaces()
-    learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig())
-    rng = np.random.default_rng(0)
-    ids, dim = np.arange(4), obs_space.shape[0]
+    learner, rollout = bench_train.ppo_learner_with_rollout()
 
     def run() -> float:
-        for _ in range(128):
-            obs = rng.normal(size=(4, dim)).astype(np.float32)
-            learner.act(obs, ids)
-            learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
+        rollout()
         start = time.process_time()
         stats = learner.maybe_update()
         assert stats is not None
@@ -119,6 +104,10 @@ def main() -> None:
         "PPO minibatch": ppo_case(),
     }
     times: dict[str, dict[str, list[float]]] = {case: {b: [] for b in builds} for case in cases}
+    for run in cases.values():  # untimed: each case's first update with each build (plans, caches, lazy imports)
+        for mod in builds.values():
+            native._MODULE = mod
+            run()
     for rnd in range(args.rounds):
         order = list(builds.items()) if rnd % 2 == 0 else list(reversed(builds.items()))
         for case, run in cases.items():

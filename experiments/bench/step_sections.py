@@ -175,14 +175,7 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
             return answer
 
         with dqn_update_replaced(saving):
-            for _ in range(max(5, calls // 50)):
-                update()
-            spent = 0.0
-            for _ in range(calls):
-                feed()
-                start = time.process_time()
-                learner.maybe_update()
-                spent += time.process_time() - start
+            spent = bench_train.update_cpu_seconds(learner, feed, calls, warmup=max(5, calls // 50))
         return spent / calls * 1e6 / steps_per_update
 
     return [
@@ -206,20 +199,14 @@ def dqn_sections(reps: int) -> list[tuple[str, float]]:
 
 
 def ppo_sections(reps: int) -> list[tuple[str, float]]:
-    from rpt_cli.learners import PPOConfig, densegrad, make_learner, native, onpolicy
+    from rpt_cli.learners import PPOConfig, densegrad, native, onpolicy
     from rpt_cli.learners.base import fused_adam_state, optimizer_step
 
     obs_space, act_space = bench_train._spaces()
     cfg = PPOConfig()
-    learner = make_learner("ppo", obs_space, act_space, seed=0, config=cfg)
+    learner, rollout = bench_train.ppo_learner_with_rollout(cfg)
     rng = np.random.default_rng(0)
-    ids, dim = np.arange(4), obs_space.shape[0]
-
-    def rollout() -> None:
-        for _ in range(128):
-            obs = rng.normal(size=(4, dim)).astype(np.float32)
-            learner.act(obs, ids)
-            learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
+    dim = obs_space.shape[0]
 
     per_minibatch: list[float] = []
     for _ in range(max(3, reps // 200)):
