@@ -151,10 +151,11 @@ void adam_step(TensorList& params, const TensorList& grads, Adam& a) {
 
 // offpolicy._dense_fit's head for the MSE loss as one loop, on contiguous float32 CPU tensors (out (n, A), index
 // (n, 1) int64, target (n, 1), one 0-d): current = gather(out, 1, index); its gradient mse_loss_backward(one,
-// current, target, mean) = ((current - target) * float32(2 / n)) * one, the kernel's float32 operations in its
-// order; and gather's backward, zeros with that gradient scatter-added at each row's action (0 + v, so a -0.0
-// becomes +0.0 as it does there). Undefined tensors where the inputs are not of that kind (the caller then makes
-// the kernels' calls). An action out of range raises, as gather does.
+// current, target, mean) = ((current - target) * float32(2 / n)) * one, the kernel's float32 operations (2 / n
+// rounded to float32 first, as there; one is the update's constant 1, so the last product leaves x as it is);
+// and gather's backward, zeros with that gradient scatter-added at each row's action (0 + v, so a -0.0 becomes
+// +0.0 as it does there). Undefined tensors where the inputs are not of that kind (the caller then makes the
+// kernels' calls). An action out of range raises, as gather does.
 std::pair<Tensor, Tensor> mse_head(const Tensor& out, const Tensor& index, const Tensor& target, const Tensor& one) {
   const int64_t n = out.dim() == 2 ? out.size(0) : -1;
   if (!plain_float(out) || !plain_float(target) || !plain_float(one) || one.dim() != 0 || n < 1 ||
