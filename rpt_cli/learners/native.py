@@ -2,8 +2,9 @@
 
 A DQN update and a PPO update's epochs are one call each. The C++ functions make the aten calls of the Python
 dense path (:mod:`densegrad`, ``offpolicy._dense_update``, ``onpolicy._ppo_update``) in the same order with the
-same arguments, and PPO's loss-head loops (:mod:`kernels`' loops, in C++) do only float32 operations whose
-result IEEE 754 fixes, compiled without fast-math or contraction; so they give the Python path's bits
+same arguments; their loops (PPO's loss head, :mod:`kernels`' loops in C++; the DQN step's MSE head; Adam's step
+counters) do only float32 operations whose result IEEE 754 fixes, in the kernels' order, compiled without
+fast-math or contraction; so they give the Python path's bits
 (``tests/test_densegrad.py`` runs the dense update tests on both, ``tests/test_kernels.py`` holds the head to
 torch's ops). What they save is the interpreter between those calls: about a third of a DQN gradient step on a
 [256, 256] network was Python, not arithmetic.
