@@ -16,15 +16,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from native_steps import HAVE_COMPILER
+from native_steps import cpp_steps
 
 from rpt_cli.learners import DQNConfig, PPOConfig, make_learner, native
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_the_extension_is_built_and_cached_where_a_compiler_is() -> None:
-    ext = native.module()
-    assert ext is not None
+    cpp_steps()
     cached = native.cache_dir() / f"{native._name()}.so"
     assert cached.is_file()
     # A process that finds it cached imports it from there, with the same functions.
@@ -48,12 +46,10 @@ class _Counting:
         return counted
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_training_runs_its_updates_through_the_extension(monkeypatch: pytest.MonkeyPatch) -> None:
     """After a fresh optimiser's first update (which creates Adam's state, in Python), a DQN or PPO update is one
     C++ call; every update's NaN/inf weight check is one more."""
-    ext = native.module()
-    assert ext is not None
+    ext = cpp_steps()
     counting = _Counting(ext)
     monkeypatch.setattr(native, "_MODULE", counting)
     space, acts = gym.spaces.Box(-5.0, 5.0, (6,), np.float32), gym.spaces.Discrete(3)
@@ -118,10 +114,8 @@ def test_the_cache_folder_follows_the_environment(monkeypatch: pytest.MonkeyPatc
     assert native.cache_dir() == tmp_path / "b" / "rpt"
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_an_out_of_range_action_in_a_cpp_minibatch_raises_a_python_error() -> None:
-    ext = native.module()
-    assert ext is not None
+    ext = cpp_steps()
     raw = torch.randn(4, 3)
     with pytest.raises(IndexError, match="out of range"):
         ext.ppo_head(raw, torch.tensor([0, 1, 3, 2]), torch.zeros(4), torch.randn(4), True, 0.2, 0.01)
@@ -142,7 +136,6 @@ def _filled_buffer(full: bool) -> Any:
     return buffer
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 @pytest.mark.parametrize("full", [False, True])
 @pytest.mark.parametrize(("n_batches", "batch_size"), [(1, 1), (3, 13), (4, 64)])
 def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: int, batch_size: int) -> None:
@@ -150,8 +143,7 @@ def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: i
     Python update's ``(1 - done) * gamma``: the same dtypes, shapes and bits, from the same draws."""
     from rpt_cli.learners.offpolicy import replay_tensors, sample_block
 
-    ext = native.module()
-    assert ext is not None
+    ext = cpp_steps()
     buffer = _filled_buffer(full)
     gamma = 0.97
     block = sample_block(buffer, n_batches, batch_size, np.random.RandomState(3))
@@ -167,10 +159,8 @@ def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: i
         assert torch.equal(bits(g), bits(w))
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_a_replay_row_out_of_range_raises_a_python_error() -> None:
-    ext = native.module()
-    assert ext is not None
+    ext = cpp_steps()
     from rpt_cli.learners.offpolicy import replay_tensors
 
     buffer = _filled_buffer(full=True)
@@ -197,11 +187,11 @@ def _dqn_pair() -> tuple[Any, Any, Any]:
     return a, b, steps
 
 
-@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler here")
 def test_the_cpp_updates_arguments_are_read_again_when_their_sources_change() -> None:
     """The C++ update's unchanging arguments are read once (``OffPolicyLearner._plan``) and again where what they
     were read from changed: an optimiser reloaded from its own state dict (new moment tensors), torch's thread
     count. The reloaded learner ends with the weights and Adam state of its twin that was never reloaded."""
+    cpp_steps()
     a, b, steps = _dqn_pair()
     steps(60)
     plan = b._native_plan
