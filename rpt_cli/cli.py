@@ -143,6 +143,7 @@ def train(
     eval_every: Annotated[int | None, typer.Option(help=train_help("eval_every"))] = None,
     eval_episodes: Annotated[int | None, typer.Option(help=train_help("eval_episodes"))] = None,
     eval_partner: Annotated[str | None, typer.Option(help=train_help("eval_partner"))] = None,
+    schedule_scale: Annotated[float | None, typer.Option(help=train_help("schedule_scale"))] = None,
     diagnostics: Annotated[
         bool | None, typer.Option("--diagnostics/--no-diagnostics", help=train_help("diagnostics"))
     ] = None,
@@ -183,6 +184,7 @@ def train(
             "eval_every": eval_every,
             "eval_episodes": eval_episodes,
             "eval_partner": eval_partner,
+            "schedule_scale": schedule_scale,
             "diagnostics": diagnostics,
             "tensorboard": tensorboard,
             "force": force,
@@ -296,10 +298,18 @@ def eval_cmd(
 def zsc_cmd(
     run: RunArg,
     partner: Annotated[
-        str | None, typer.Option(help="Held-out partner: a method with a trained run (ddqn...) or scripted:NAME.")
+        str | None,
+        typer.Option(
+            help="Held-out partner: a method with a trained run (ddqn...) or scripted:NAME (default: [eval] partner; "
+            "with --partner-run, the method each partner run holds, which --partner then must match)."
+        ),
     ] = None,
     partner_run: Annotated[
-        Path | None, typer.Option(help="The partner's run folder (default: <RUN's parent>/<partner>_seed<S>).")
+        list[Path] | None,
+        typer.Option(
+            help="A partner's run folder; repeat it for several partners, each evaluated into its own files "
+            "RUN/eval/zsc_<partner folder>_<slots>_<mode>.csv (default: <RUN's parent>/<partner>_seed<S>)."
+        ),
     ] = None,
     partner_seed: Annotated[int | None, typer.Option(help="Seed of the default partner run folder.", min=0)] = None,
     slots: Annotated[
@@ -313,18 +323,22 @@ def zsc_cmd(
         typer.Option("--partner-deterministic/--partner-stochastic", help="The partner's action mode."),
     ] = None,
     checkpoint: CheckpointOpt = None,
-    out: OutFileOpt = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Per-episode CSV to write (default: RUN/eval/...); one partner only.")
+    ] = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
 ) -> None:
-    """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy."""
-    from rpt_cli.evaluate import evaluate_run
+    """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy; with
+    several --partner-run, one evaluation (pair of files) per partner, on the same episodes."""
+    from rpt_cli.evaluate import evaluate_zsc
 
     settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic, partner=partner,
                               partner_seed=partner_seed, partner_deterministic=partner_deterministic,
                               slots=slots)  # fmt: skip
-    _show(evaluate_run(run, "zsc", settings, checkpoint=checkpoint, partner_run=partner_run, out=out, force=force,
-                       command=_command_line()))  # fmt: skip
+    for result in evaluate_zsc(run, settings, partner_runs=partner_run or [], partner=partner, checkpoint=checkpoint,
+                               out=out, force=force, command=_command_line()):  # fmt: skip
+        _show(result)
 
 
 @app.command()
@@ -384,7 +398,21 @@ def sweep(
     seeds: Annotated[
         str | None, typer.Option(help="Seeds of the methods: 0-4, 0,2,7 (default: [sweep] seeds).")
     ] = None,
-    scale: Annotated[float, typer.Option(help="Multiply every budget (0.1: a tenth of the paper's steps).")] = 1.0,
+    scale: Annotated[
+        float,
+        typer.Option(
+            help="Multiply every budget (0.1: a tenth of the paper's steps) and the DQN-family schedules with it "
+            "(\\[dqn]/\\[ddqn] random_steps, learning_starts, epsilon_timesteps: the same fractions of the budget, so "
+            "a miniature's ε ends where the paper's does)."
+        ),
+    ] = 1.0,
+    truncate_schedules: Annotated[
+        bool,
+        typer.Option(
+            help="Keep the protocol's DQN-family schedules under --scale: the paper's run cut short (at 0.1 ε ends "
+            "at 0.44); its trainings are what rpt sweep ran before schedules scaled."
+        ),
+    ] = False,
     backend: Annotated[str, typer.Option(help="local (a process pool) or ray.")] = "local",
     address: Annotated[str | None, typer.Option(help="Ray cluster address (default: start a local Ray).")] = None,
     workers: Annotated[
@@ -396,8 +424,8 @@ def sweep(
     report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,
     dry_run: Annotated[bool, typer.Option(help="List the jobs and whether each is complete; run nothing.")] = False,
 ) -> None:
-    """Run a study: train the partner and the methods x seeds, evaluate (self-play, ZSC, curves, cross-play) and
-    report; complete jobs are skipped, failed ones retried."""
+    """Run a study: train the partners and the methods x seeds, evaluate (self-play, ZSC with every partner, curves,
+    cross-play) and report; complete jobs are skipped, failed ones retried."""
     from rpt_cli.sweep import parse_seeds, run_sweep
 
     if not config.is_file():
@@ -413,6 +441,7 @@ def sweep(
         out=out,
         report=report,
         dry_run=dry_run,
+        truncate_schedules=truncate_schedules,
         echo=typer.echo,
         command=_command_line(),
     )

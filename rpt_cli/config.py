@@ -26,7 +26,7 @@ class TrainConfig:
     method: str = "ippo"
     """Training method: ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME."""
     scenario: str = "simple_fleet_2q2o"
-    """HeMAC scenario preset (ignored when ``env`` is given)."""
+    """HeMAC scenario preset, or lever_game / lewis_game (envs/conventions.py; ignored when ``env`` is given)."""
     env: str | None = None
     """Any PettingZoo ParallelEnv factory as 'module:function', instead of HeMAC."""
     timesteps: int = 3_000_000
@@ -72,6 +72,13 @@ class TrainConfig:
     """Periodic evaluation with the policies' most likely actions instead of sampled ones."""
     eval_partner: str | None = None
     """ZSC partner of the periodic evaluations: a finished run folder, or scripted:NAME."""
+    schedule_scale: float = 1.0
+    """Factor applied to the DQN-family schedules of the config files ([dqn] and [ddqn] random_steps,
+    learning_starts, epsilon_timesteps; the DDQN partner's and RPT's DQN members'), so that a budget scaled
+    down by it still finishes them (rpt sweep --scale F passes F). 1.0: as the files give them, and a shortened
+    budget then is the protocol's run cut short. A run's config.toml records the product of every factor applied,
+    beside the schedules it trained with (given a run's config.toml as --config, its values are not scaled
+    again unless this option asks)."""
     force: bool = False
     """Allow writing into a run folder that already holds a finished run (its files are replaced)."""
     resume: bool = False
@@ -114,6 +121,9 @@ class TrainConfig:
             raise RptError(f"eval_deterministic must be true or false, got {self.eval_deterministic!r}")
         if self.eval_partner is not None and not isinstance(self.eval_partner, str):
             raise RptError(f"eval_partner must be a run folder or scripted:NAME, got {self.eval_partner!r}")
+        ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
+        if not ok or not 0 < self.schedule_scale <= 100:
+            raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
 
 
 _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
@@ -125,6 +135,33 @@ _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
 }
 #: How a None value is written in a run's config.toml (TOML has no null).
 NONE = "none"
+
+
+#: The sections whose learners follow a DQN schedule (the DDQN partner; RPT's DQN members).
+DQN_SECTIONS = ("dqn", "ddqn")
+#: The DQN-family schedule fields that ``schedule_scale`` multiplies. All three count the learner's own steps and
+#: set the shape of its run: uniform actions, then ε-greedy decaying with time constant ``epsilon_timesteps``, and
+#: updates from ``learning_starts``. ``random_steps`` is scaled with the others so that the behaviour policy at a
+#: fraction f of a scaled budget is the protocol's at f (kept at 1,024 it would last 3.4 % of a --scale 0.01 budget,
+#: past its learning start of 160); ``buffer_size`` and the update intervals are not schedules and stay.
+SCALED_SCHEDULES = ("random_steps", "learning_starts", "epsilon_timesteps")
+
+
+def scaled_count(value: int, factor: float) -> int:
+    """A step count multiplied by ``factor``, rounded, never below 1 unless it was 0."""
+    return max(1, round(value * factor)) if value else 0
+
+
+def scale_schedules(hparams: dict[str, Any], factor: float) -> dict[str, Any]:
+    """``hparams`` with the DQN-family schedules (:data:`SCALED_SCHEDULES`) multiplied by ``factor``; a DQN-family
+    section the files leave out gets its defaults, scaled (the learner would otherwise use them unscaled)."""
+    if factor == 1.0:
+        return dict(hparams)
+    out = dict(hparams)
+    for name in DQN_SECTIONS:
+        conf = out.get(name) or _section_config(name, {}, "config")
+        out[name] = dataclasses.replace(conf, **{k: scaled_count(getattr(conf, k), factor) for k in SCALED_SCHEDULES})
+    return out
 
 
 def check_keys(keys: Any, known: Any, where: str) -> None:
@@ -194,6 +231,14 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
     hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
     train = dict(data["train"])
     given = {k: v for k, v in overrides.items() if v is not None}
+    if "schedule_scale" in given:
+        # The files' schedules (already scaled by the factor a file records, e.g. a run's config.toml) are
+        # multiplied by the command line's factor; the record is the product of both.
+        factor = given["schedule_scale"]
+        if isinstance(factor, bool) or not isinstance(factor, int | float) or not 0 < factor <= 100:
+            raise RptError(f"--schedule-scale must be a number in (0, 100], got {factor!r}")
+        hparams = scale_schedules(hparams, float(factor))
+        given["schedule_scale"] = float(train.get("schedule_scale", 1.0)) * float(factor)
     if "num_envs" in given and "horizon" not in given:
         given["horizon"] = 0  # copies given on the command line replace the derived ones
     train.update(given)

@@ -213,32 +213,54 @@ def train_command(method: str, team: Team, seed: int, out: Path) -> str:
     return cmd
 
 
+def partner_name(partner: Team) -> str:
+    """What names a partner in evaluation file names and sidecars: its run folder's name (``ddqn_seed100``), or
+    ``scripted:NAME``."""
+    return partner.run.name if partner.run is not None else partner.label
+
+
 def resolve_partner(
-    spec: str,
+    spec: str | None,
     team: Team,
     partner_run: Path | None = None,
     partner_seed: int = 0,
     device: str = "cpu",
+    suggest: str = "ddqn",
 ) -> Team:
     """The held-out partner: ``scripted:NAME``, or a method name whose run is ``partner_run`` (default: the
-    sibling folder ``<method>_seed<partner_seed>`` next to the evaluated run, as ``rpt train`` names it)."""
-    if spec.startswith("scripted:"):
+    sibling folder ``<method>_seed<partner_seed>`` next to the evaluated run, as ``rpt train`` names it). With
+    ``spec`` None the partner run's own method is taken (``suggest`` names the method of the ``rpt train``
+    command offered for a missing run). Refused: a run that is missing or unfinished, the evaluated run itself,
+    another method than ``spec``, another game."""
+    if spec is not None and spec.startswith("scripted:"):
         if partner_run is not None:
             raise RptError("--partner-run is for learned partners; a scripted partner needs no run")
         check_method(spec)
         return scripted_team(spec.split(":", 1)[1], team.env)
-    check_method(spec)
+    if spec is not None:
+        check_method(spec)
+    method = spec or suggest
     if partner_run is None:
         base = team.run.parent if team.run is not None else Path("runs")
-        partner_run = base / run_name(spec, partner_seed)
-    folder = RunFolder(partner_run)
-    if not folder.team.is_file() or not folder.finished:
-        state = "is unfinished" if folder.team.is_file() else "does not exist"
+        partner_run = base / run_name(method, partner_seed)
+    if team.run is not None and Path(partner_run).resolve() == Path(team.run).resolve():
         raise RptError(
-            f"partner run {partner_run} {state}; make it with: {train_command(spec, team, partner_seed, partner_run)}"
+            f"{partner_run} is the evaluated run itself; ZSC meets a partner held out from its training: pass "
+            "another --partner-run"
+        )
+    folder = RunFolder(partner_run)
+    if not folder.team.is_file() and not folder.config.is_file():
+        raise RptError(
+            f"partner run {partner_run} does not exist; make it with: "
+            f"{train_command(method, team, partner_seed, partner_run)}"
+        )
+    if not folder.team.is_file() or not folder.finished:
+        raise RptError(
+            f"partner run {partner_run} is unfinished (no {folder.done.name} file: still training, or stopped); wait "
+            f"for it to finish, or continue it with: rpt train --resume --out {partner_run}"
         )
     partner = load_team(partner_run, device=device)
-    if partner.method != spec:
+    if spec is not None and partner.method != spec:
         raise RptError(f"partner run {partner_run} holds a {partner.method} run, not {spec}; pass the right --partner")
     check_partner(team, partner)
     return partner
@@ -503,54 +525,119 @@ def evaluate_run(
     force: bool = False,
     command: str | None = None,
 ) -> Evaluation:
-    """Self-play (``condition`` "selfplay") or ZSC ("zsc") of a run's target policies, as ``settings`` say, written
-    to ``out`` (default ``RUN/eval/...``) with its sidecar. ``checkpoint``: None (the final policies), one
-    checkpoint, or "all" (every checkpoint and the final policies: an evaluation-over-training curve)."""
+    """Self-play (``condition`` "selfplay") or ZSC ("zsc", with ``settings.partner``) of a run's target policies,
+    as ``settings`` say, written to ``out`` (default ``RUN/eval/...``) with its sidecar. ``checkpoint``: None (the
+    final policies), one checkpoint, or "all" (every checkpoint and the final policies: an evaluation-over-training
+    curve). Several partners: :func:`evaluate_zsc`."""
+    if condition == "zsc":
+        runs = [partner_run] if partner_run is not None else []
+        return evaluate_zsc(run, settings, partner_runs=runs, partner=settings.partner, checkpoint=checkpoint,
+                            out=out, force=force, command=command)[0]  # fmt: skip
+    if condition != "selfplay":
+        raise ValueError(f"unknown evaluation condition {condition!r}")
     import torch
 
     torch.set_num_threads(settings.torch_threads)
-    st = settings
-    det = st.deterministic
-    partner: Team | None = None
-    pdet: bool | None = None
-    if condition == "zsc":
-        folder = RunFolder(run)
-        probe = None if checkpoint == "all" and folder.finished else "latest" if checkpoint == "all" else checkpoint
-        team = load_team(run, probe)
-        swap_candidates(team, st.slots)
-        partner = resolve_partner(st.partner, team, partner_run, st.partner_seed)
-        pdet = st.partner_deterministic
-    elif condition != "selfplay":
-        raise ValueError(f"unknown evaluation condition {condition!r}")
-    label = partner.label if partner is not None else None
+    st, det = settings, settings.deterministic
     if checkpoint == "all":
-        path = out or default_curve_path(run, condition, det, label, st.slots)
+        path = out or default_curve_path(run, condition, det, None, st.slots)
         refuse_overwrite([path, path.with_suffix(".json")], force)
-        df = over_training(run, condition, st.episodes, st.seed, det, partner, pdet, st.slots, num_envs=st.num_envs)
-        meta = {"run": str(Path(run).resolve()), "condition": condition, "partner": label,
-                "partner_run": str(partner.run.resolve()) if partner is not None and partner.run else None,
-                "episodes": st.episodes, "seed": st.seed, "deterministic": det, "partner_deterministic": pdet,
-                "slots": st.slots, "num_envs": st.num_envs, "command": command}  # fmt: skip
-        write_curve(df, meta, path, force=True)
+        df = over_training(run, condition, st.episodes, st.seed, det, num_envs=st.num_envs)
+        write_curve(df, _curve_meta(run, condition, None, st, None, command), path, force=True)
         return Evaluation(df, path, f"{condition} over training: {run}", curve=True)
-    if condition == "selfplay":
-        team = load_team(run, checkpoint)
-    path = out or default_eval_path(team, condition, det, label, st.slots)
+    team = load_team(run, checkpoint)
+    path = out or default_eval_path(team, condition, det, None, st.slots)
     refuse_overwrite([path, path.with_suffix(".json")], force)
+    df = selfplay(team, st.episodes, st.seed, det, num_envs=st.num_envs)
+    meta = eval_meta(team, df, condition="selfplay", seed=st.seed, deterministic=det, num_envs=st.num_envs,
+                     command=command)  # fmt: skip
+    write_eval(df, meta, path, force=True)
     seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
+    title = f"self-play of {team.label} ({run}), {'deterministic' if det else 'stochastic'}, {seeds}"
+    return Evaluation(df, path, title)
+
+
+def partner_meta(partner: Team | None) -> dict[str, Any]:
+    """How an evaluation's sidecar names its partner: ``partner`` (its method, or scripted:NAME), ``partner_run``
+    (the run folder's absolute path, or None), ``partner_name`` (the folder's name, e.g. ddqn_seed100, or
+    scripted:NAME; the name in the file's stem) and ``partner_seed`` (the run's seed, or None)."""
     if partner is None:
-        df = selfplay(team, st.episodes, st.seed, det, num_envs=st.num_envs)
-        meta = eval_meta(team, df, condition="selfplay", seed=st.seed, deterministic=det, num_envs=st.num_envs,
-                         command=command)  # fmt: skip
-        title = f"self-play of {team.label} ({run}), {'deterministic' if det else 'stochastic'}, {seeds}"
+        return {"partner": None, "partner_run": None, "partner_name": None, "partner_seed": None}
+    return {
+        "partner": partner.label,
+        "partner_run": str(partner.run.resolve()) if partner.run is not None else None,
+        "partner_name": partner_name(partner),
+        "partner_seed": partner.run_seed if partner.run is not None else None,
+    }
+
+
+def _curve_meta(
+    run: Path, condition: str, partner: Team | None, st: EvalSettings, pdet: bool | None, command: str | None
+) -> dict[str, Any]:
+    return {"run": str(Path(run).resolve()), "condition": condition, **partner_meta(partner),
+            "episodes": st.episodes, "seed": st.seed, "deterministic": st.deterministic,
+            "partner_deterministic": pdet, "slots": st.slots, "num_envs": st.num_envs, "command": command}  # fmt: skip
+
+
+def evaluate_zsc(
+    run: Path,
+    settings: EvalSettings,
+    *,
+    partner_runs: Sequence[Path] = (),
+    partner: str | None = None,
+    checkpoint: str | None = None,
+    out: Path | None = None,
+    force: bool = False,
+    command: str | None = None,
+) -> list[Evaluation]:
+    """ZSC of a run's target policies with each partner, one evaluation (CSV + sidecar) per partner, all on the
+    same episodes: ``partner_runs`` (the method each holds, which ``partner`` must match when given), or with none
+    ``settings.partner`` (scripted:NAME, or the run ``<RUN's parent>/<partner>_seed<partner_seed>``). Files are
+    ``RUN/eval/zsc_<partner name>_<slots>_<mode>`` (:func:`partner_name`); ``out`` names the one file of a single
+    partner. Every partner and output is checked before anything is played."""
+    import torch
+
+    torch.set_num_threads(settings.torch_threads)
+    st, det, pdet = settings, settings.deterministic, settings.partner_deterministic
+    if len(partner_runs) > 1 and out is not None:
+        raise RptError(
+            f"--out names one file, but {len(partner_runs)} partner runs are given; leave --out out (each partner "
+            "gets RUN/eval/zsc_<partner>_<slots>_<mode>.csv) or evaluate one partner per command"
+        )
+    seen: set[Path] = set()
+    for p in partner_runs:
+        if Path(p).resolve() in seen:
+            raise RptError(f"partner run {p} is listed twice; give each partner once")
+        seen.add(Path(p).resolve())
+    folder = RunFolder(run)
+    probe = None if checkpoint == "all" and folder.finished else "latest" if checkpoint == "all" else checkpoint
+    team = load_team(run, probe)
+    swap_candidates(team, st.slots)
+    if partner_runs:
+        partners = [resolve_partner(partner, team, p, st.partner_seed, suggest=st.partner) for p in partner_runs]
     else:
-        df = zsc(team, partner, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
-        meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=partner,
+        partners = [resolve_partner(partner or st.partner, team, None, st.partner_seed)]
+    if checkpoint == "all":
+        paths = [out or default_curve_path(run, "zsc", det, partner_name(p), st.slots) for p in partners]
+    else:
+        paths = [out or default_eval_path(team, "zsc", det, partner_name(p), st.slots) for p in partners]
+    refuse_overwrite([q for path in paths for q in (path, path.with_suffix(".json"))], force)
+    results = []
+    seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
+    for mate, path in zip(partners, paths, strict=True):
+        if checkpoint == "all":
+            df = over_training(run, "zsc", st.episodes, st.seed, det, mate, pdet, st.slots, num_envs=st.num_envs)
+            write_curve(df, _curve_meta(run, "zsc", mate, st, pdet, command), path, force=True)
+            results.append(Evaluation(df, path, f"zsc with {partner_name(mate)} over training: {run}", curve=True))
+            continue
+        df = zsc(team, mate, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
+        meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=mate,
                          partner_deterministic=pdet, slots=st.slots, num_envs=st.num_envs,
                          command=command)  # fmt: skip
-        title = f"ZSC of {team.label} ({run}) with {partner.label} in one of {st.slots} slots, {seeds}"
-    write_eval(df, meta, path, force=True)
-    return Evaluation(df, path, title, by_slot=partner is not None)
+        write_eval(df, meta, path, force=True)
+        title = f"ZSC of {team.label} ({run}) with {partner_name(mate)} in one of {st.slots} slots, {seeds}"
+        results.append(Evaluation(df, path, title, by_slot=True))
+    return results
 
 
 # ---------------------------------------------------------------------------------------------- output files
@@ -559,7 +646,8 @@ def evaluate_run(
 def default_eval_path(
     team: Team, condition: str, deterministic: bool, partner: str | None = None, slots: str = "all"
 ) -> Path:
-    """``RUN/eval/selfplay_<mode>[@checkpoint].csv`` or ``RUN/eval/zsc_<partner>_<slots>_<mode>[@checkpoint].csv``."""
+    """``RUN/eval/selfplay_<mode>[@checkpoint].csv`` or ``RUN/eval/zsc_<partner>_<slots>_<mode>[@checkpoint].csv``
+    (``partner``: the partner's name, :func:`partner_name`)."""
     assert team.run is not None
     return RunFolder(team.run).eval_file(eval_stem(condition, deterministic, partner, slots), team.checkpoint)
 
@@ -636,8 +724,7 @@ def eval_meta(
         "episodes": len(df),
         "seed": seed,
         "deterministic": deterministic,
-        "partner": partner.label if partner else None,
-        "partner_run": str(partner.run.resolve()) if partner and partner.run else None,
+        **partner_meta(partner),
         "partner_deterministic": partner_deterministic,
         "action_modes": action_modes(team, deterministic),
         "partner_action_modes": (

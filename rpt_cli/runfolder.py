@@ -10,7 +10,7 @@
       checkpoints/step_<env steps, 10 digits>/{<member>.zip | <member>.json, loop_state.pkl}
       learners/<member>.zip | <member>.json         the final policies
       summary.json  DONE                            written last: the run is finished
-      eval/<stem>[@<checkpoint>].csv + .json        rpt eval / rpt zsc
+      eval/<stem>[@<checkpoint>].csv + .json        rpt eval / rpt zsc (stems: eval_stem)
       eval/over_training_<stem>.csv + .json         rpt eval / rpt zsc --checkpoint all
       export/<final | step_N>/<member>.zip + export.json   rpt export: SB3-native copies of the policies
       .rpt.lock                                     held while a process trains the run
@@ -92,7 +92,10 @@ def normalize_checkpoint(name: str) -> str:
 
 
 def eval_stem(condition: str, deterministic: bool, partner: str | None = None, slots: str = "all") -> str:
-    """The name an evaluation's files share: ``selfplay_<mode>`` or ``zsc_<partner>_<slots>_<mode>``."""
+    """The name an evaluation's files share: ``selfplay_<mode>`` or ``zsc_<partner>_<slots>_<mode>``, where
+    ``partner`` names the partner: its run folder's name for a trained one (``zsc_ddqn_seed100_all_stochastic``,
+    so the evaluations with several partners of one method stand apart), ``scripted:NAME`` for a scripted one
+    (``zsc_scripted-greedy_all_stochastic``)."""
     mode = "deterministic" if deterministic else "stochastic"
     return f"selfplay_{mode}" if condition == "selfplay" else f"zsc_{label_for(partner or '')}_{slots}_{mode}"
 

@@ -1,8 +1,9 @@
 """``rpt show RUN``: what a run folder holds, read from its files alone (nothing is loaded or played).
 
-Method and game, budget done and total, the last checkpoint, recent training return, each learner (its
+Method and game, budget done and total, the last checkpoint, recent training return, the DQN-family schedules
+its learners trained with and whether they were scaled with the budget (``schedule_scale``), each learner (its
 algorithm, slots, own steps, updates and, where the run wrote them, its last diagnostics), the evaluations in
-``RUN/eval/`` with their means and intervals, and the command that takes the run further.
+``RUN/eval/`` with their means and intervals (and partner), and the command that takes the run further.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ class RunSummary:
     recent_episodes: int
     last_checkpoint: str | None
     learners: list[dict[str, Any]] = field(default_factory=list)
+    timesteps: int = 0
+    """Env steps in which each trained policy acts ([train] timesteps)."""
+    schedule_scale: float = 1.0
+    """The factor the run's DQN-family schedules were multiplied by (1.0: as the config files give them)."""
+    schedules: dict[str, dict[str, int]] = field(default_factory=dict)
+    """[dqn]/[ddqn] section of a DQN-family learner of the run -> its schedule fields, as trained."""
     evaluations: list[dict[str, Any]] = field(default_factory=list)
     next_command: str = ""
 
@@ -51,6 +58,11 @@ def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:
             count += 1
     return header, list(tail), count
 
+
+#: The DQN-family sections and the schedule fields of each that ``rpt show`` prints (rpt_cli.config's
+#: DQN_SECTIONS and SCALED_SCHEDULES, named here so that show does not import torch).
+SCHEDULE_SECTIONS = ("dqn", "ddqn")
+SCHEDULE_FIELDS = ("random_steps", "learning_starts", "epsilon_timesteps")
 
 #: The diagnostics ``rpt show`` prints from each learner's last row of updates.csv, where they apply.
 SHOWN_DIAGNOSTICS = ("entropy", "approx_kl", "value_loss", "explained_variance", "loss", "q_mean", "epsilon")
@@ -87,7 +99,8 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
     if not folder.config.is_file() or not folder.team.is_file():
         raise RptError(f"{run} is not a run folder (no {folder.config.name} or {folder.team.name})")
     try:
-        train = tomllib.loads(folder.config.read_text()).get("train", {})
+        doc = tomllib.loads(folder.config.read_text())
+        train = doc.get("train", {})
         team = json.loads(folder.team.read_text())
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise RptError(f"{run} has a damaged config or team file ({exc}); retrain the run") from None
@@ -121,6 +134,11 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
         recent_episodes=len(returns),
         last_checkpoint=ckpts[-1] if ckpts else None,
     )
+    out.timesteps = int(train.get("timesteps", 0))
+    out.schedule_scale = float(train.get("schedule_scale", 1.0))
+    for algo in sorted({str(m.get("algo")) for m in team.get("members", [])} & set(SCHEDULE_SECTIONS)):
+        table = doc.get(algo, {})
+        out.schedules[algo] = {k: int(table[k]) for k in SCHEDULE_FIELDS if k in table}
     steps = summary.get("agent_steps", {})
     updates = summary.get("updates", {})
     last_steps = {}
@@ -154,6 +172,7 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
                 "kind": meta.get("kind"),
                 "condition": meta.get("condition"),
                 "partner": meta.get("partner"),
+                "partner_name": meta.get("partner_name"),
                 "episodes": meta.get("episodes"),
                 "mean": s.get("mean"),
                 "ci": (s.get("ci_low"), s.get("ci_high")) if "ci_low" in s else None,
@@ -188,6 +207,19 @@ def render_summary(s: RunSummary) -> str:
     ]
     if s.recent_return is not None:
         lines.append(f"  return      {s.recent_return:.2f} (mean team return of the last {s.recent_episodes} episodes)")
+    if s.schedules:
+        how = (
+            f"scaled x{s.schedule_scale:g} with the budget (rpt sweep --scale, rpt train --schedule-scale)"
+            if s.schedule_scale != 1.0
+            else "as the config files give them, not scaled with the budget (rpt sweep --truncate-schedules)"
+        )
+        lines.append(f"  schedules   {how}")
+        for algo, fields in s.schedules.items():
+            values = ", ".join(f"{k} {v:,}" for k, v in fields.items())
+            tau = fields.get("epsilon_timesteps")
+            if tau and s.timesteps:
+                values += f" (ε: {s.timesteps / tau:.1f} time constants in {s.timesteps:,} steps per policy)"
+            lines.append(f"    {algo:<22} {values}")
     lines.append("  learners")
     for m in s.learners:
         steps = f"{m['own_steps']:,} own steps" if isinstance(m["own_steps"], int) else "own steps unknown"

@@ -3,20 +3,36 @@ a local process pool or a Ray cluster, skipping what is already complete and ret
 
 Jobs, each one ``rpt`` command run as its own process::
 
-    train:<partner>_seed<p>          the held-out partner (no dependency)
-    train:<method>_seed<s>           every method x seed (no dependency: they run beside the partner)
+    train:<partner>_seed<p>          each held-out partner, one per [sweep] partner_seeds (no dependency)
+    train:<method>_seed<s>           every method x seed (no dependency: they run beside the partners)
     eval:<run>                       self-play of each trained run            (after its training)
-    zsc:<run>                        ZSC with the partner                     (after the run and the partner)
-    zsc-curve:<run>                  ZSC of every checkpoint (Figure 3)       (after the run and the partner)
+    zsc:<run>:<partner>              ZSC with each trained partner            (after the run and that partner)
+    zsc:<run>:scripted-<name>        ZSC with each scripted partner           (after the run)
+    zsc-curve:<run>:<partner>        ZSC of every checkpoint (Figure 3) with each trained partner
     crossplay-part:I-of-N            part I of the cross-play matrix          (after every training; one per worker)
-    crossplay                        the cross-play matrix of every run       (from its parts)
+    crossplay                        the cross-play matrix of every run, partners included (from its parts)
     report                           rpt report over every run                (last, over what completed)
 
 A job is complete when its outputs exist (a training run's DONE marker, an evaluation's CSV and JSON); a sweep
 started again skips complete jobs and resumes interrupted training runs from their last checkpoint. A failed job
 is retried (training with ``--resume``), and jobs that depend on one that keeps failing are not started; the sweep
-reports them and exits non-zero. ``--scale`` multiplies every budget (training steps, checkpoint and evaluation
-intervals), not the learners' schedules: a scaled-down DQN explores for the paper's 600k steps regardless.
+reports them and exits non-zero.
+
+``--scale F`` multiplies every budget (training steps, checkpoint and evaluation intervals) and, by default, the
+DQN-family schedules with it (``rpt train --schedule-scale F``: ``[dqn]``/``[ddqn]`` ``random_steps``,
+``learning_starts``, ``epsilon_timesteps``), so a miniature ends its schedules where the protocol's run does: the
+paper's DDQN decays ε over five time constants (600k of 3M own steps) to 0.05 + 0.65 e^-5 = 0.054, at any scale.
+``--truncate-schedules`` keeps the protocol's schedules (the full run cut short: at 0.1 ε ends at 0.44); its
+training jobs are those of a sweep before schedules were scaled, argument for argument. ``sweep.json`` and every
+run's ``config.toml`` (``schedule_scale``, beside the schedules it trained with) record the choice, and a folder
+holding runs made with the other one is refused.
+
+Partners: one DDQN run per ``[sweep] partner_seeds`` (seeds no method run uses) and the scripted policies of
+``[sweep] scripted_partners`` (HeMAC's brake-circle and greedy by default, none on another game: there only
+``random`` exists, a floor that says nothing about conventions). Every method run meets each of them in a ZSC
+job; the curves (ZSC of every checkpoint) are made against every trained partner, not the scripted ones: at
+14-41 s a curve, the two extra partners add about 4 % to the 0.1-scale study, and Figure 3 shows the spread
+between partners.
 
 Every worker runs ``python -m rpt_cli.cli`` in the sweep's working directory; on a Ray cluster the output folder
 must be on a filesystem every node sees.
@@ -40,10 +56,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from rpt_cli.config import check_keys, load_eval_settings, read_toml
+from rpt_cli.config import (
+    DQN_SECTIONS,
+    PAPER_TOML,
+    SCALED_SCHEDULES,
+    check_keys,
+    load_eval_settings,
+    load_train_config,
+    read_toml,
+    scaled_count,
+)
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import checkpoint_names, write_atomic
-from rpt_cli.runfolder import RunFolder, eval_stem, parse_run_name, run_name
+from rpt_cli.runfolder import RunFolder, eval_stem, label_for, parse_run_name, run_name
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -55,7 +80,13 @@ class SweepProtocol:
 
     methods: tuple[str, ...] = ("ippo", "shared-ppo", "rpt")
     partner: str = "ddqn"
-    partner_seed: int = 100
+    """The method of the trained held-out partners."""
+    partner_seeds: tuple[int, ...] = (100, 101, 102)
+    """One partner run per seed (``<out>/<partner>_seed<k>``), each held out from every method run; empty: no
+    trained partner. Disjoint from the method seeds."""
+    scripted_partners: tuple[str, ...] | None = None
+    """Scripted policies met as ZSC partners of their own (``rpt zsc RUN --partner scripted:NAME``); None: the
+    game's default, HeMAC's brake-circle and greedy, none on another game (only random exists there)."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     timesteps: int = 3_000_000
     checkpoint_every: int = 250_000
@@ -74,11 +105,19 @@ class SweepProtocol:
             check_method(m)
         if not self.methods:
             raise RptError("[sweep] methods is empty")
+        bad = [k for k in self.partner_seeds if isinstance(k, bool) or not isinstance(k, int) or k < 0]
+        if bad or len(set(self.partner_seeds)) != len(self.partner_seeds):
+            seeds = list(self.partner_seeds)
+            raise RptError(f"[sweep] partner_seeds must be distinct non-negative integers, got {seeds!r}")
+        for name in self.scripted_partners or ():
+            if not isinstance(name, str):
+                raise RptError(f'[sweep] scripted_partners must be names like "greedy", got {name!r}')
+            check_method(f"scripted:{name}")
         for name in ("timesteps", "eval_episodes", "curve_episodes", "crossplay_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise RptError(f"[sweep] {name} must be a positive integer, got {v!r}")
-        for name in ("checkpoint_every", "eval_every", "partner_seed"):
+        for name in ("checkpoint_every", "eval_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise RptError(f"[sweep] {name} must be a non-negative integer, got {v!r}")
@@ -86,10 +125,17 @@ class SweepProtocol:
             raise RptError(f"[sweep] seeds must be non-negative integers, got {list(self.seeds)!r}")
 
 
+#: [sweep] keys that were renamed: old key -> what to write instead.
+RENAMED_KEYS = {"partner_seed": "partner_seeds = [100, 101, 102] (a list: one held-out partner per seed)"}
+
+
 def load_protocol(path: Path) -> SweepProtocol:
     table = read_toml(path).get("sweep")
     if not isinstance(table, dict):
         raise RptError(f"{path} has no [sweep] table; see experiments/paper.toml for one")
+    for old, new in RENAMED_KEYS.items():
+        if old in table:
+            raise RptError(f"{path} [sweep]: '{old}' is now '{new.split()[0]}'; write {new}")
     check_keys(table, {f.name for f in dataclasses.fields(SweepProtocol)}, f"{path} [sweep]")
     values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     try:
@@ -151,31 +197,78 @@ class Sweep:
     seeds: tuple[int, ...]
     scale: float
     workers: int
+    scale_schedules: bool = True
+    """The DQN-family schedules scale with the budget (False: --truncate-schedules, the protocol's run cut short)."""
+    scripted_partners: tuple[str, ...] = ()
+    """The scripted ZSC partners (the protocol's, or the game's default)."""
+    learner_schedules: dict[str, dict[str, int]] = field(default_factory=dict)
+    """[dqn]/[ddqn] -> the schedules its runs train with, as recorded in sweep.json."""
     jobs: list[Job] = field(default_factory=list)
 
     @property
-    def partner_run(self) -> Path:
-        return self.out / run_name(self.protocol.partner, self.protocol.partner_seed)
+    def partner_runs(self) -> list[Path]:
+        """The trained partners' run folders, one per partner seed."""
+        return [self.out / run_name(self.protocol.partner, k) for k in self.protocol.partner_seeds]
+
+    @property
+    def schedule_scale(self) -> float:
+        """The factor on the DQN-family schedules that every training of the sweep gets."""
+        return self.scale if self.scale_schedules else 1.0
+
+    @property
+    def schedules(self) -> str:
+        """How the DQN-family schedules relate to the budget: ``scaled`` or ``truncated``."""
+        return "scaled" if self.scale_schedules else "truncated"
 
     @property
     def report_dir(self) -> Path:
         return Path(self.protocol.report) if self.protocol.report else self.out / "report"
 
     def run_folders(self) -> list[Path]:
-        """The partner first, then the methods, the longest to train first (RPT trains pool-size x the steps,
+        """The partners first, then the methods, the longest to train first (RPT trains pool-size x the steps,
         DQN-family learners make a gradient step per transition), so the longest jobs do not start last."""
         cost = {"rpt": 0, "ddqn": 1, "dqn": 1}
         methods = sorted(self.protocol.methods, key=lambda m: cost.get(m, 2))
+        partners = self.partner_runs
         runs = [self.out / run_name(m, s) for m in methods for s in self.seeds]
-        return [self.partner_run, *(r for r in runs if r != self.partner_run)]
+        return [*partners, *(r for r in runs if r not in partners)]
 
 
 def _scaled(value: int, scale: float) -> int:
-    return max(1, round(value * scale)) if value else 0
+    return scaled_count(value, scale)
+
+
+def _on_hemac(config: Path) -> bool:
+    """Whether the protocol's game is HeMAC (no ``[train] env`` in paper.toml or the file)."""
+    env = None
+    for src in (PAPER_TOML, config):
+        env = read_toml(src).get("train", {}).get("env", env)
+    return env in (None, "", "none")
+
+
+def _scripted_partners(proto: SweepProtocol, config: Path) -> tuple[str, ...]:
+    """The protocol's scripted partners, or the game's default; a HeMAC-only policy on another game is refused."""
+    hemac = _on_hemac(config)
+    if proto.scripted_partners is None:
+        return ("brake-circle", "greedy") if hemac else ()
+    if not hemac:
+        for name in proto.scripted_partners:
+            if name != "random":
+                raise RptError(
+                    f"{config} [sweep] scripted_partners: '{name}' plays HeMAC only; on an --env game only "
+                    "'random' exists (scripted_partners = [\"random\"] or [])"
+                )
+    return tuple(proto.scripted_partners)
+
+
+def _learner_schedules(config: Path, factor: float) -> dict[str, dict[str, int]]:
+    """[dqn]/[ddqn] -> the schedules a training of the sweep resolves (the protocol's, times ``factor``)."""
+    hp = load_train_config(config, {"schedule_scale": factor} if factor != 1.0 else {}).hparams
+    return {name: {k: int(getattr(hp[name], k)) for k in SCALED_SCHEDULES} for name in DQN_SECTIONS if name in hp}
 
 
 def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0, workers: int = 1,
-           out: Path | None = None, report: Path | None = None) -> Sweep:  # fmt: skip
+           out: Path | None = None, report: Path | None = None, truncate_schedules: bool = False) -> Sweep:  # fmt: skip
     """The jobs of a protocol, in a dependency order."""
     if not (0 < scale <= 100):
         raise RptError(f"--scale must be in (0, 100], got {scale}")
@@ -185,50 +278,57 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     if report is not None:
         proto = dataclasses.replace(proto, report=str(report))
     ev = load_eval_settings(config)
-    sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers)
-    if proto.partner_seed in sweep.seeds:
+    scripted = _scripted_partners(proto, config)
+    sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers,
+                  scale_schedules=not truncate_schedules, scripted_partners=scripted)  # fmt: skip
+    shared = [k for k in proto.partner_seeds if k in sweep.seeds]
+    if shared:
         raise RptError(
-            f"the partner's seed {proto.partner_seed} is also a method seed; the held-out partner must share no env "
-            "stream with the runs it meets: set [sweep] partner_seed to a seed outside --seeds"
+            f"the partner's seed {shared[0]} is also a method seed; a held-out partner must share no env stream "
+            "with the runs it meets: set [sweep] partner_seeds to seeds outside --seeds"
         )
+    sweep.learner_schedules = _learner_schedules(config, sweep.schedule_scale)
     steps = _scaled(proto.timesteps, scale)
     ckpt = _scaled(proto.checkpoint_every, scale)
     every = _scaled(proto.eval_every, scale)
     # Two jobs side by side use the two cores better than one job with learner processes.
     processes = "0" if workers > 1 else "-1"
-    partner = sweep.partner_run
+    # Passed only when it changes something: with --truncate-schedules (or at scale 1) a training job is the
+    # command it was before schedules scaled, so it trains the same bytes.
+    schedule = ["--schedule-scale", repr(sweep.schedule_scale)] if sweep.schedule_scale != 1.0 else []
+    partners = sweep.partner_runs
     jobs: list[Job] = []
     for run in sweep.run_folders():
         method, seed = parse_run_name(run.name)
         argv = ["train", "--config", str(config), "--method", method, "--seed", seed, "--timesteps", str(steps),
                 "--checkpoint-every", str(ckpt), "--eval-every", str(every), "--learner-processes", processes,
-                "--out", str(run), "--no-progress"]  # fmt: skip
+                "--out", str(run), "--no-progress", *schedule]  # fmt: skip
         jobs.append(Job(f"train:{run.name}", argv, [], [RunFolder(run).done], run=run))
     for run in sweep.run_folders():
         train_id = f"train:{run.name}"
         folder = RunFolder(run)
         sp = folder.eval_file(eval_stem("selfplay", ev.deterministic))
-        eval_argv = [
-            "eval",
-            str(run),
-            "--config",
-            str(config),
-            "--episodes",
-            str(proto.eval_episodes),
-            "--out",
-            str(sp),
-        ]
+        eval_argv = ["eval", str(run), "--config", str(config), "--episodes", str(proto.eval_episodes),
+                     "--out", str(sp)]  # fmt: skip
         jobs.append(Job(f"eval:{run.name}", eval_argv, [train_id], [sp, sp.with_suffix(".json")]))
-        if run == partner:
+        if run in partners:
             continue
-        z = folder.eval_file(eval_stem("zsc", ev.deterministic, proto.partner))
-        zargs = ["--partner", proto.partner, "--partner-run", str(partner), "--config", str(config)]
-        deps = [train_id, f"train:{partner.name}"]
-        jobs.append(Job(f"zsc:{run.name}", ["zsc", str(run), *zargs, "--episodes", str(proto.eval_episodes),
-                        "--out", str(z)], deps, [z, z.with_suffix(".json")]))  # fmt: skip
-        c = folder.curve_file(eval_stem("zsc", ev.deterministic, proto.partner))
-        jobs.append(Job(f"zsc-curve:{run.name}", ["zsc", str(run), *zargs, "--checkpoint", "all", "--episodes",
-                        str(proto.curve_episodes), "--out", str(c)], deps, [c, c.with_suffix(".json")]))  # fmt: skip
+        for partner in partners:
+            zsc_stem = eval_stem("zsc", ev.deterministic, partner.name, ev.slots)
+            z, c = folder.eval_file(zsc_stem), folder.curve_file(zsc_stem)
+            zargs = ["--partner", proto.partner, "--partner-run", str(partner), "--config", str(config)]
+            deps = [train_id, f"train:{partner.name}"]
+            jobs.append(Job(f"zsc:{run.name}:{partner.name}", ["zsc", str(run), *zargs, "--episodes",
+                            str(proto.eval_episodes), "--out", str(z)], deps, [z, z.with_suffix(".json")]))  # fmt: skip
+            jobs.append(Job(f"zsc-curve:{run.name}:{partner.name}", ["zsc", str(run), *zargs, "--checkpoint", "all",
+                            "--episodes", str(proto.curve_episodes), "--out", str(c)], deps,
+                            [c, c.with_suffix(".json")]))  # fmt: skip
+        for name in sweep.scripted_partners:
+            spec = f"scripted:{name}"
+            z = folder.eval_file(eval_stem("zsc", ev.deterministic, spec, ev.slots))
+            jobs.append(Job(f"zsc:{run.name}:{label_for(spec)}", ["zsc", str(run), "--partner", spec, "--config",
+                            str(config), "--episodes", str(proto.eval_episodes), "--out", str(z)], [train_id],
+                            [z, z.with_suffix(".json")]))  # fmt: skip
     runs = sweep.run_folders()
     if proto.crossplay and len(runs) > 1:
         xp = sweep.out / "crossplay"
@@ -250,8 +350,16 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     return sweep
 
 
+def _schedules_text(factor: float) -> str:
+    if factor == 1.0:
+        return "the protocol's DQN-family schedules as given (cut short by a scaled budget: --truncate-schedules)"
+    return f"the DQN-family schedules scaled x{factor:g} with the budget"
+
+
 def check_existing_runs(sweep: Sweep) -> None:
-    """A run folder that holds a run made with other settings is not silently reused."""
+    """A run folder that holds a run made with other settings is not silently reused: another method, seed or
+    budget, or the DQN-family schedules scaled where the sweep truncates them (or the other way round)."""
+    import math
     import tomllib
 
     steps = _scaled(sweep.protocol.timesteps, sweep.scale)
@@ -265,6 +373,14 @@ def check_existing_runs(sweep: Sweep) -> None:
             raise RptError(
                 f"{job.run} holds a {have[0]} run (seed {have[1]}, {have[2]:,} steps/policy), not the sweep's "
                 f"{method} seed {seed} at {steps:,}; use another --out or remove that folder"
+            )
+        # A run from before schedules scaled records no factor: it was trained with them as given.
+        made = float(train.get("schedule_scale", 1.0))
+        if not math.isclose(made, sweep.schedule_scale):
+            fix = "drop --truncate-schedules" if made != 1.0 else "pass --truncate-schedules"
+            raise RptError(
+                f"{job.run} was trained with {_schedules_text(made)}, not the sweep's "
+                f"{_schedules_text(sweep.schedule_scale)}; {fix} to continue that study, or use another --out"
             )
 
 
@@ -548,6 +664,11 @@ def sweep_record(
         "seeds": list(sweep.seeds),
         "scale": sweep.scale,
         "timesteps_per_policy": _scaled(sweep.protocol.timesteps, sweep.scale),
+        "schedules": sweep.schedules,
+        "schedule_scale": sweep.schedule_scale,
+        "learner_schedules": sweep.learner_schedules,
+        "partners": [str(p) for p in sweep.partner_runs],
+        "scripted_partners": [f"scripted:{n}" for n in sweep.scripted_partners],
         "backend": backend,
         "workers": sweep.workers,
         "wall_seconds": round(wall, 1),
@@ -597,18 +718,19 @@ def run_sweep(
     out: Path | None = None,
     report: Path | None = None,
     dry_run: bool = False,
+    truncate_schedules: bool = False,
     echo: Callable[[str], None] = print,
     runner: Runner | None = None,
     command: str | None = None,
 ) -> Sweep:
     """Expand, run and report a sweep; raises RptError naming the failed jobs."""
     n_workers = workers or min(2, os.cpu_count() or 1)
-    sweep = expand(config, seeds, scale, n_workers, out, report)
+    sweep = expand(config, seeds, scale, n_workers, out, report, truncate_schedules)
     check_existing_runs(sweep)
     if dry_run:
         for job in sweep.jobs:
             state = "complete" if job.complete() else "to run"
-            echo(f"{job.id:<32} {state:<9} after [{', '.join(job.deps)}]  rpt {' '.join(job.argv)}")
+            echo(f"{job.id:<44} {state:<9} after [{', '.join(job.deps)}]  rpt {' '.join(job.argv)}")
         return sweep
     if backend not in ("local", "ray"):
         raise RptError(f"unknown --backend '{backend}'; choices: local, ray")

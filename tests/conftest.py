@@ -32,6 +32,8 @@ num_envs = 8
 [sweep]
 methods = {methods}
 partner = "ddqn"
+partner_seeds = [100]
+scripted_partners = ["greedy"]
 seeds = [0]
 timesteps = 600
 checkpoint_every = 300
@@ -69,8 +71,9 @@ SAME_RESULT_FILES = (
     "ippo_seed0/episodes.csv",
     "ippo_seed0/eval_during_training.csv",
     "ippo_seed0/eval/selfplay_stochastic.csv",
-    "ippo_seed0/eval/zsc_ddqn_all_stochastic.csv",
-    "ippo_seed0/eval/over_training_zsc_ddqn_all_stochastic.csv",
+    "ippo_seed0/eval/zsc_ddqn_seed100_all_stochastic.csv",
+    "ippo_seed0/eval/zsc_scripted-greedy_all_stochastic.csv",
+    "ippo_seed0/eval/over_training_zsc_ddqn_seed100_all_stochastic.csv",
     "crossplay/crossplay_matrix.csv",
     "report/results.csv",
     "report/comparisons.csv",

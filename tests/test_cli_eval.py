@@ -25,7 +25,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from rpt_cli.config import load_train_config
     from rpt_cli.train import run
 
-    for method, seed, steps in (("ddqn", 100, 1200), ("ippo", 0, 1200), ("ippo", 1, 1200), ("rpt", 0, 400)):
+    for method, seed, steps in (("ddqn", 100, 1200), ("ddqn", 101, 600), ("ippo", 0, 1200), ("ippo", 1, 1200),
+                                ("rpt", 0, 400)):  # fmt: skip
         out = root / f"{method}_seed{seed}"
         cfg = load_train_config(None, {"method": method, "seed": seed, "timesteps": steps, "num_envs": 4, "out": out,
                                        "eval_every": 600, "eval_episodes": 4, "checkpoint_every": 500})  # fmt: skip
@@ -41,9 +42,10 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
         assert "self-play" in out and (runs / name / "eval" / "selfplay_stochastic.csv").is_file()
         code, out, err = rpt(capsys, "zsc", str(runs / name), "--partner", "ddqn", "--episodes", "6")
         assert code == 0, err
-        df = pd.read_csv(runs / name / "eval" / "zsc_ddqn_all_stochastic.csv", keep_default_na=False)
+        # The default partner, [eval] partner_seed's run: its files are named by its folder.
+        df = pd.read_csv(runs / name / "eval" / "zsc_ddqn_seed100_all_stochastic.csv", keep_default_na=False)
         assert len(df) == 6 and set(df["swapped_slot"]) <= {"observer_0", "observer_1", "drone_0", "drone_1"}
-        meta = json.loads((runs / name / "eval" / "zsc_ddqn_all_stochastic.json").read_text())
+        meta = json.loads((runs / name / "eval" / "zsc_ddqn_seed100_all_stochastic.json").read_text())
         assert meta["partner_run"] == str((runs / "ddqn_seed100").resolve()) and meta["episodes"] == 6
         # Sampled draws depend on the episodes played side by side: the sidecar says how many copies were asked.
         assert meta["num_envs"] == load_eval_settings().num_envs
@@ -125,6 +127,9 @@ def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.Cap
                                  "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
     ippo = str(runs / "ippo_seed0")
     missing_partner = tmp_path / "nowhere" / "ddqn_seed0"
+    partner_unfinished = tmp_path / "ddqn_seed7"
+    shutil.copytree(runs / "ddqn_seed100", partner_unfinished)
+    (partner_unfinished / "DONE").unlink()
     cases = [
         (["eval", str(tmp_path / "nope")], "no run folder"),
         (["eval", str(empty)], "not a run folder"),
@@ -136,7 +141,33 @@ def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.Cap
         (["zsc", ippo, "--partner", "scripted:gredy"], "did you mean 'scripted:greedy'"),
         (["zsc", ippo, "--partner-run", str(missing_partner)], "rpt train --method ddqn --scenario"),
         (["zsc", ippo, "--partner-run", str(other)], "trained on scenario simple_fleet_1q1o"),
-        (["zsc", ippo, "--partner-run", str(runs / "rpt_seed0")], "holds a rpt run, not ddqn"),
+        (["zsc", ippo, "--partner", "ddqn", "--partner-run", str(runs / "rpt_seed0")], "holds a rpt run, not ddqn"),
+        (["zsc", ippo, "--partner-run", ippo], "is the evaluated run itself; .*another --partner-run"),
+        (
+            ["zsc", ippo, "--partner-run", str(partner_unfinished)],
+            r"is unfinished \(no DONE file: still training, or stopped\); wait .*rpt train --resume --out",
+        ),
+        (
+            [
+                "zsc",
+                ippo,
+                "--partner-run",
+                str(runs / "ddqn_seed100"),
+                "--partner-run",
+                str(runs / "ddqn_seed101"),
+                "--out",
+                str(tmp_path / "z.csv"),
+            ],
+            "--out names one file, but 2 partner runs are given",
+        ),
+        (
+            ["zsc", ippo, "--partner-run", str(runs / "ddqn_seed100"), "--partner-run", str(runs / "ddqn_seed100")],
+            "listed twice",
+        ),
+        (
+            ["zsc", ippo, "--partner", "scripted:greedy", "--partner-run", str(runs / "ddqn_seed100")],
+            "--partner-run is for learned partners",
+        ),
         (["zsc", ippo, "--slots", "drone"], "did you mean 'drones'"),
         (["zsc", str(empty)], "not a run folder"),
         (["crossplay", ippo], "at least two"),
@@ -183,6 +214,16 @@ def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFix
     assert code == 0, err
     z = pd.read_csv(tmp_path / "z.csv", keep_default_na=False)
     assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn"} and len(z) == 3
+    # Curves with several partners: one file each, named by the partner run.
+    two = ["--partner-run", str(runs / "ddqn_seed100"), "--partner-run", str(runs / "ddqn_seed101")]
+    code, _, err = rpt(capsys, "zsc", str(run), "--checkpoint", "all", "--episodes", "2", "--deterministic", *two)
+    assert code == 0, err
+    for name in ("ddqn_seed100", "ddqn_seed101"):
+        curve = run / "eval" / f"over_training_zsc_{name}_all_deterministic.csv"
+        assert list(pd.read_csv(curve)["env_steps"]) == [500, 1000, 1200], name
+        meta = json.loads(curve.with_suffix(".json").read_text())
+        assert meta["kind"] == "rpt-eval-curve" and meta["partner_name"] == name and meta["partner"] == "ddqn"
+        assert meta["partner_run"] == str((runs / name).resolve())
 
 
 def test_evaluations_run_on_one_torch_thread_unless_eval_says_otherwise(tmp_path: Path) -> None:
@@ -207,3 +248,42 @@ def test_evaluations_run_on_one_torch_thread_unless_eval_says_otherwise(tmp_path
             _eval_settings(bad)
     finally:
         torch.set_num_threads(before)
+
+
+def test_zsc_with_several_partner_runs(runs: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One evaluation per partner run, on the same episodes, each its pair of files named by the partner's folder;
+    the sidecar names the partner's method, run, name and seed. --partner is read from the partner's folder."""
+    run = runs / "ippo_seed1"
+    partners = [runs / "ddqn_seed100", runs / "ddqn_seed101"]
+    code, out, err = rpt(capsys, "zsc", str(run), *(a for p in partners for a in ("--partner-run", str(p))),
+                         "--episodes", "4", "--deterministic")  # fmt: skip
+    assert code == 0, err
+    frames = []
+    for partner, seed in zip(partners, (100, 101), strict=True):
+        stem = run / "eval" / f"zsc_{partner.name}_all_deterministic"
+        df = pd.read_csv(stem.with_suffix(".csv"), keep_default_na=False)
+        meta = json.loads(stem.with_suffix(".json").read_text())
+        assert meta["partner"] == "ddqn" and meta["partner_name"] == partner.name and meta["partner_seed"] == seed
+        assert meta["partner_run"] == str(partner.resolve()) and meta["condition"] == "zsc"
+        assert f"with {partner.name}" in " ".join(out.split())
+        frames.append(df)
+    # Common random numbers: the same episode seeds and swapped slots against both partners.
+    for col in ("episode_seed", "swapped_slot"):
+        assert list(frames[0][col]) == list(frames[1][col])
+    # Without --partner, any finished run is a partner, as its folder says; a scripted one keeps its name.
+    code, _, err = rpt(capsys, "zsc", str(run), "--partner-run", str(runs / "rpt_seed0"), "--episodes", "2",
+                       "--deterministic")  # fmt: skip
+    assert code == 0, err
+    meta = json.loads((run / "eval" / "zsc_rpt_seed0_all_deterministic.json").read_text())
+    assert meta["partner"] == "rpt" and meta["partner_name"] == "rpt_seed0"
+    code, _, err = rpt(capsys, "zsc", str(run), "--partner", "scripted:greedy", "--episodes", "2", "--deterministic")
+    assert code == 0, err
+    meta = json.loads((run / "eval" / "zsc_scripted-greedy_all_deterministic.json").read_text())
+    assert meta["partner_name"] == meta["partner"] == "scripted:greedy"
+    assert meta["partner_run"] is None and meta["partner_seed"] is None
+    # Existing files are refused before any partner is played.
+    before = (run / "eval" / "zsc_ddqn_seed101_all_deterministic.csv").read_bytes()
+    code, _, err = rpt(capsys, "zsc", str(run), *(a for p in partners for a in ("--partner-run", str(p))),
+                       "--episodes", "3", "--deterministic")  # fmt: skip
+    assert code == 2 and "already exists" in err and err.count("\n") == 1
+    assert (run / "eval" / "zsc_ddqn_seed101_all_deterministic.csv").read_bytes() == before

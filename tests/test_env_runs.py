@@ -42,7 +42,7 @@ eval_episodes = 6
 curve_episodes = 4
 crossplay_episodes = 4
 partner = "ddqn"
-partner_seed = 100
+partner_seeds = [100]
 """
 
 
@@ -80,11 +80,11 @@ def _check_sweep(out: Path, slots: list[str]) -> None:
         meta = json.loads((run / "eval" / "selfplay_stochastic.json").read_text())
         assert meta["env"] and meta["scenario"] is None
     for name in runs[1:]:
-        zsc = pd.read_csv(out / name / "eval" / "zsc_ddqn_all_stochastic.csv", keep_default_na=False)
+        zsc = pd.read_csv(out / name / "eval" / "zsc_ddqn_seed100_all_stochastic.csv", keep_default_na=False)
         assert set(zsc["swapped_slot"]) <= set(slots) and (zsc["partner"] == "ddqn").all()
-        meta = json.loads((out / name / "eval" / "zsc_ddqn_all_stochastic.json").read_text())
+        meta = json.loads((out / name / "eval" / "zsc_ddqn_seed100_all_stochastic.json").read_text())
         assert meta["partner_run"] == str((out / "ddqn_seed100").resolve())
-        curve = pd.read_csv(out / name / "eval" / "over_training_zsc_ddqn_all_stochastic.csv")
+        curve = pd.read_csv(out / name / "eval" / "over_training_zsc_ddqn_seed100_all_stochastic.csv")
         assert len(curve) >= 2 and curve["env_steps"].is_monotonic_increasing
     matrix = pd.read_csv(out / "crossplay" / "crossplay_matrix.csv", index_col=0)
     assert matrix.shape == (3, 3)  # the methods' runs and the partner
@@ -131,7 +131,7 @@ def test_commands_by_hand_on_env_runs(sweep: Path, tmp_path: Path, capsys: pytes
     r = rpt("zsc", str(run), "--partner", "ddqn", "--partner-run", str(hemac), "--episodes", "3")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"was trained on scenario simple_fleet_2q2o, but {run} on --env {CONVENTION}" in r.stderr
-    assert not (run / "eval" / "zsc_ddqn_all_stochastic.csv").read_text() == ""  # the sweep's file is untouched
+    assert not (run / "eval" / "zsc_ddqn_seed100_all_stochastic.csv").read_text() == ""  # the sweep's file is untouched
 
 
 @pytest.mark.slow  # the same path as the convention game's sweep, on a slower env (make test-slow)

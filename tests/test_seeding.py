@@ -31,11 +31,13 @@ def test_seeds_0_and_1_share_no_env_copy() -> None:
 
 def test_the_protocols_partner_shares_no_env_copy_with_any_method_run() -> None:
     proto = load_protocol(PAPER_TOML)
-    assert proto.partner_seed not in proto.seeds
-    assert load_eval_settings().partner_seed == proto.partner_seed  # rpt zsc finds the same partner folder
-    partner = first_states(proto.partner_seed, 64)
-    for seed in proto.seeds:
-        assert not partner & first_states(seed, 64), seed
+    assert not set(proto.partner_seeds) & set(proto.seeds) and len(proto.partner_seeds) == 3
+    # rpt zsc's default partner folder is the sweep's first partner.
+    assert load_eval_settings().partner_seed == proto.partner_seeds[0]
+    for k in proto.partner_seeds:
+        partner = first_states(k, 64)
+        for seed in proto.seeds:
+            assert not partner & first_states(seed, 64), (k, seed)
 
 
 def test_a_sweep_refuses_a_partner_seed_among_the_method_seeds(tmp_path: Path) -> None:

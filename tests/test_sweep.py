@@ -32,11 +32,12 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     for r in runs:
         assert f"eval:{r}" in ids
     for r in runs[1:]:
-        assert f"zsc:{r}" in ids and f"zsc-curve:{r}" in ids
-    assert "zsc:ddqn_seed100" not in ids and ids[-1] == "crossplay"
+        assert f"zsc:{r}:ddqn_seed100" in ids and f"zsc-curve:{r}:ddqn_seed100" in ids
+        assert f"zsc:{r}:scripted-greedy" in ids and f"zsc-curve:{r}:scripted-greedy" not in ids
+    assert not any(i.startswith("zsc:ddqn_seed100") for i in ids) and ids[-1] == "crossplay"
     # The cross-play matrix in one part per worker, side by side, then the whole from them.
     assert ids[-3:-1] == ["crossplay-part:1-of-2", "crossplay-part:2-of-2"]
-    assert len(ids) == 5 + 5 + 2 * 4 + 2 + 1
+    assert len(ids) == 5 + 5 + 3 * 4 + 2 + 1
     jobs = {j.id: j for j in sweep.jobs}
     whole, part = jobs["crossplay"], jobs["crossplay-part:2-of-2"]
     assert part.argv == [*whole.argv, "--part", "2/2"] and set(part.deps) == {f"train:{r}" for r in runs}
@@ -53,8 +54,9 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     for job in sweep.jobs:
         for dep in job.deps:
             assert position[dep] < position[job.id], (dep, job.id)
-    zsc = next(j for j in sweep.jobs if j.id == "zsc:rpt_seed1")
+    zsc = next(j for j in sweep.jobs if j.id == "zsc:rpt_seed1:ddqn_seed100")
     assert set(zsc.deps) == {"train:rpt_seed1", "train:ddqn_seed100"}
+    assert next(j for j in sweep.jobs if j.id == "zsc:rpt_seed1:scripted-greedy").deps == ["train:rpt_seed1"]
     train = next(j for j in sweep.jobs if j.id == "train:rpt_seed1")
     # --scale halves the budget and the intervals; two workers run single-process trainings.
     argv = train.argv
@@ -108,11 +110,13 @@ def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
     assert status["eval:ippo_seed0"].status == "done" and status["eval:ippo_seed0"].attempts == 2
     # A job failing every time is tried 1 + retries times, reported, and what needs it is not started.
     assert status["train:ddqn_seed100"].status == "failed" and calls["train_ddqn_seed100"] == 2
-    blocked_jobs = ("eval:ddqn_seed100", "zsc:ippo_seed0", "zsc-curve:ippo_seed0", "crossplay-part:1-of-2", "crossplay")
+    blocked_jobs = ("eval:ddqn_seed100", "zsc:ippo_seed0:ddqn_seed100", "zsc-curve:ippo_seed0:ddqn_seed100",
+                    "crossplay-part:1-of-2", "crossplay")  # fmt: skip
     for blocked in blocked_jobs:
         assert status[blocked].status == "blocked", blocked
         assert blocked.replace(":", "_") not in calls
     assert status["train:ippo_seed0"].status == "done"
+    assert status["zsc:ippo_seed0:scripted-greedy"].status == "done"  # a scripted partner needs no training
     assert any(line.startswith("[retry]") and "eval:ippo_seed0" in line for line in lines)
     assert any(line.startswith("[failed") and "train:ddqn_seed100" in line for line in lines)
 
@@ -123,7 +127,16 @@ def test_local_sweep_end_to_end_and_skip(local_sweep: Path) -> None:
     for f in ("results.csv", "comparisons.csv", "report.md", "bars_stochastic.png", "training_curves.png"):
         assert (local_sweep / "report" / f).is_file(), f
     assert (local_sweep / "crossplay" / "crossplay_matrix.csv").is_file()
-    assert (local_sweep / "ippo_seed0" / "eval" / "over_training_zsc_ddqn_all_stochastic.csv").is_file()
+    assert (local_sweep / "ippo_seed0" / "eval" / "over_training_zsc_ddqn_seed100_all_stochastic.csv").is_file()
+    meta = json.loads((local_sweep / "ippo_seed0" / "eval" / "zsc_scripted-greedy_all_stochastic.json").read_text())
+    assert meta["partner"] == meta["partner_name"] == "scripted:greedy" and meta["partner_run"] is None
+    # At scale 1 both readings of the schedules are one; the record says which was asked.
+    assert record["schedules"] == "scaled" and record["schedule_scale"] == 1.0
+    assert record["learner_schedules"]["ddqn"] == {
+        "random_steps": 40,
+        "learning_starts": 150,
+        "epsilon_timesteps": 600_000,
+    }
     # The report has the cross-play matrix, and a copy of the sweep's record.
     assert (local_sweep / "report" / "crossplay.png").is_file()
     assert "## Cross-play" in (local_sweep / "report" / "report.md").read_text()
@@ -325,3 +338,240 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
     assert checkpoint_names(out / "ddqn_seed100") and checkpoint_names(out / "ippo_seed0")
     assert not (out / "ddqn_seed100" / "DONE").exists()
     assert _processes_mentioning(str(out)) == []
+
+
+# ------------------------------------------------------------------------ schedules that scale with the budget
+
+
+def _protocol(tmp_path: Path, name: str = "p", **sweep: str) -> Path:
+    """The tiny protocol with some [sweep] lines replaced (values as TOML text)."""
+    import re
+
+    text = tiny_config(tmp_path, ("ippo", "rpt"), name=name).read_text()
+    for key, value in sweep.items():
+        line = f"{key} = {value}"
+        text, n = re.subn(rf"(?m)^{key} = .*$", line, text)
+        if not n:
+            text = text.replace("[sweep]\n", f"[sweep]\n{line}\n")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _train_config(argv: list[str], monkeypatch: pytest.MonkeyPatch) -> object:
+    """The TrainConfig a training job's argv gives `rpt train` (the training itself patched out)."""
+    from types import SimpleNamespace
+
+    from typer.testing import CliRunner
+
+    import rpt_cli.train
+    from rpt_cli.cli import app
+
+    seen: list[object] = []
+
+    def fake_run(cfg: object, progress: bool = True) -> SimpleNamespace:
+        seen.append(cfg)
+        return SimpleNamespace(env_steps=0, episodes=0, seconds=0.0, out=None)
+
+    monkeypatch.setattr(rpt_cli.train, "run", fake_run)
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 0, result.output
+    return seen[0]
+
+
+def test_scale_scales_the_dqn_schedules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Paper protocol at 0.1: the DDQN partner's and RPT's DQN schedules are the same fractions of the budget
+    (16k and 600k of 3M -> 1.6k and 60k of 300k; random_steps 1,024 -> 102), in the jobs and in the config train
+    resolves from them."""
+    from rpt_cli.config import PAPER_TOML
+
+    sweep = expand(PAPER_TOML, seeds=(0,), scale=0.1, out=tmp_path / "out")
+    assert sweep.schedules == "scaled" and sweep.schedule_scale == 0.1
+    want = {"random_steps": 102, "learning_starts": 1_600, "epsilon_timesteps": 60_000}
+    assert sweep.learner_schedules == {"dqn": want, "ddqn": want}
+    for job in (j for j in sweep.jobs if j.run is not None):
+        assert job.argv[-2:] == ["--schedule-scale", "0.1"], job.id
+    partner = next(j for j in sweep.jobs if j.id == "train:ddqn_seed100")
+    cfg = _train_config(partner.argv, monkeypatch)
+    assert cfg.schedule_scale == 0.1 and cfg.timesteps == 300_000  # type: ignore[attr-defined]
+    for algo in ("dqn", "ddqn"):
+        hp = cfg.hparams[algo]  # type: ignore[attr-defined]
+        assert (hp.random_steps, hp.learning_starts, hp.epsilon_timesteps) == (102, 1_600, 60_000), algo
+        assert hp.buffer_size == 10_000 and hp.epsilon_initial == 0.7  # not schedules: unchanged
+    # The run's config.toml records the factor and the schedules it trained with; a resume reads them as they are.
+    from rpt_cli.config import config_to_toml, load_run_config
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text(config_to_toml(cfg))  # type: ignore[arg-type]
+    text = (run / "config.toml").read_text()
+    assert "schedule_scale = 0.1" in text and "epsilon_timesteps = 60000" in text
+    again = load_run_config(run)
+    assert again.schedule_scale == 0.1 and again.hparams["ddqn"].learning_starts == 1_600
+    # A file that records a factor holds scaled values: not scaled again; a further factor multiplies the record.
+    from rpt_cli.config import load_train_config
+
+    scaled = tmp_path / "scaled.toml"
+    scaled.write_text("[train]\nschedule_scale = 0.1\n\n[dqn]\nepsilon_timesteps = 60000\n")
+    reused = load_train_config(scaled, {"out": tmp_path / "x"})
+    assert reused.schedule_scale == 0.1 and reused.hparams["dqn"].epsilon_timesteps == 60_000
+    twice = load_train_config(scaled, {"out": tmp_path / "x", "schedule_scale": 0.5})
+    assert twice.schedule_scale == 0.05 and twice.hparams["dqn"].epsilon_timesteps == 30_000
+
+
+def test_truncate_schedules_gives_the_training_jobs_of_before(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--truncate-schedules: every training job is the argv the sweep gave before schedules scaled (no
+    --schedule-scale), so it trains the same bytes; at scale 1 the two readings give the same jobs."""
+    from rpt_cli.config import PAPER_TOML
+
+    out = tmp_path / "out"
+    sweep = expand(PAPER_TOML, seeds=(0,), scale=0.1, out=out, truncate_schedules=True)
+    assert sweep.schedules == "truncated" and sweep.schedule_scale == 1.0
+    want = {"random_steps": 1_024, "learning_starts": 16_000, "epsilon_timesteps": 600_000}
+    assert sweep.learner_schedules == {"dqn": want, "ddqn": want}
+    partner = next(j for j in sweep.jobs if j.id == "train:ddqn_seed100")
+    assert partner.argv == [
+        "train", "--config", str(PAPER_TOML), "--method", "ddqn", "--seed", "100", "--timesteps", "300000",
+        "--checkpoint-every", "25000", "--eval-every", "25000", "--learner-processes", "-1",
+        "--out", str(out / "ddqn_seed100"), "--no-progress",
+    ]  # fmt: skip
+    cfg = _train_config(partner.argv, monkeypatch)
+    assert cfg.schedule_scale == 1.0 and cfg.hparams["ddqn"].epsilon_timesteps == 600_000  # type: ignore[attr-defined]
+    at_one = [j.argv for j in expand(PAPER_TOML, seeds=(0,), out=out).jobs if j.run is not None]
+    assert at_one == [j.argv for j in expand(PAPER_TOML, seeds=(0,), out=out, truncate_schedules=True).jobs
+                      if j.run is not None]  # fmt: skip
+    assert not any("--schedule-scale" in a for a in at_one)
+
+
+def _fake_run_folder(run: Path, method: str, seed: int, steps: int, schedule_scale: float | None) -> None:
+    run.mkdir(parents=True)
+    extra = "" if schedule_scale is None else f"schedule_scale = {schedule_scale!r}\n"
+    (run / "config.toml").write_text(f'[train]\nmethod = "{method}"\nseed = {seed}\ntimesteps = {steps}\n{extra}')
+
+
+def test_a_folder_with_runs_of_the_other_schedule_reading_is_refused(tmp_path: Path) -> None:
+    from rpt_cli.sweep import check_existing_runs
+
+    cfg = tiny_config(tmp_path)
+    scaled = expand(cfg, scale=0.5)
+    _fake_run_folder(scaled.out / "ddqn_seed100", "ddqn", 100, 300, 0.5)
+    check_existing_runs(scaled)  # the same reading: reused
+    truncated = expand(cfg, scale=0.5, truncate_schedules=True)
+    with pytest.raises(RptError, match=r"ddqn_seed100 was trained with the DQN-family schedules scaled x0\.5 .*"
+                                       r"not the sweep's the protocol's .*drop --truncate-schedules"):  # fmt: skip
+        check_existing_runs(truncated)
+    # A run from before schedules scaled records no factor: it was trained with them as given.
+    (scaled.out / "ddqn_seed100" / "config.toml").unlink()
+    (scaled.out / "ddqn_seed100").rmdir()
+    _fake_run_folder(scaled.out / "ddqn_seed100", "ddqn", 100, 300, None)
+    check_existing_runs(truncated)
+    with pytest.raises(RptError, match="pass --truncate-schedules to continue that study, or use another --out"):
+        check_existing_runs(scaled)
+    # The sweep's record says which reading made the runs.
+    from rpt_cli.sweep import sweep_record
+
+    rec = sweep_record(truncated, None, command="c", backend="local", wall=1.0, started="t", report_status="done")
+    assert rec["schedules"] == "truncated" and rec["schedule_scale"] == 1.0
+    assert rec["learner_schedules"]["ddqn"]["learning_starts"] == 150
+    rec = sweep_record(scaled, None, command="c", backend="local", wall=1.0, started="t", report_status="done")
+    assert rec["schedules"] == "scaled" and rec["learner_schedules"]["ddqn"]["learning_starts"] == 75
+    assert rec["partners"] == [str(scaled.out / "ddqn_seed100")] and rec["scripted_partners"] == ["scripted:greedy"]
+
+
+def test_show_prints_the_schedules_and_the_reading(tmp_path: Path) -> None:
+    from rpt_cli.show import render_summary, summarize_run
+
+    run = tmp_path / "ddqn_seed100"
+    _fake_run_folder(run, "ddqn", 100, 30_000, 0.01)
+    with open(run / "config.toml", "a") as f:
+        f.write("\n[ddqn]\nrandom_steps = 10\nlearning_starts = 160\nepsilon_timesteps = 6000\n")
+    team = {"method": "ddqn", "slots": ["drone_0"], "pools": [[0]], "targets": ["ddqn_drone_0"],
+            "members": [{"name": "ddqn_drone_0", "algo": "ddqn", "slots": [0]}]}  # fmt: skip
+    (run / "team.json").write_text(json.dumps(team))
+    text = render_summary(summarize_run(run))
+    assert "schedules   scaled x0.01 with the budget" in text
+    assert "random_steps 10, learning_starts 160, epsilon_timesteps 6,000 (ε: 5.0 time constants in 30,000" in text
+    (run / "config.toml").write_text((run / "config.toml").read_text().replace("schedule_scale = 0.01\n", ""))
+    assert "not scaled with the budget (rpt sweep --truncate-schedules)" in render_summary(summarize_run(run))
+
+
+# ------------------------------------------------------------------------------------------ partner population
+
+
+def test_a_population_of_partners(tmp_path: Path) -> None:
+    """K trained partners: K partner trainings, and every method run a ZSC job and a curve with each (after the
+    run and that partner), a ZSC job with each scripted partner (after the run alone); the cross-play matrix
+    holds every partner."""
+    cfg = _protocol(tmp_path, partner_seeds="[100, 101, 102]", scripted_partners='["brake-circle", "greedy"]')
+    sweep = expand(cfg, seeds=(0, 1), workers=1)
+    jobs = {j.id: j for j in sweep.jobs}
+    partners = ["ddqn_seed100", "ddqn_seed101", "ddqn_seed102"]
+    methods = ["rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
+    assert [j.id for j in sweep.jobs if j.run is not None] == [f"train:{r}" for r in partners + methods]
+    for run in methods:
+        for p in partners:
+            for kind in ("zsc", "zsc-curve"):
+                job = jobs[f"{kind}:{run}:{p}"]
+                assert set(job.deps) == {f"train:{run}", f"train:{p}"}
+                assert job.argv[job.argv.index("--partner-run") + 1] == str(sweep.out / p)
+            assert jobs[f"zsc:{run}:{p}"].outputs[0] == sweep.out / run / "eval" / f"zsc_{p}_all_stochastic.csv"
+        for name in ("brake-circle", "greedy"):
+            job = jobs[f"zsc:{run}:scripted-{name}"]
+            assert job.deps == [f"train:{run}"] and "--partner-run" not in job.argv
+            assert job.argv[job.argv.index("--partner") + 1] == f"scripted:{name}"
+            assert job.outputs[0].name == f"zsc_scripted-{name}_all_stochastic.csv"
+    assert not any(i.startswith(("zsc:ddqn", "zsc-curve:ddqn")) for i in jobs)
+    n_zsc = sum(i.startswith("zsc:") for i in jobs)
+    assert n_zsc == 4 * (3 + 2) and sum(i.startswith("zsc-curve:") for i in jobs) == 4 * 3
+    xp = jobs["crossplay"]
+    assert all(str(sweep.out / p) in xp.argv for p in partners)
+    assert set(xp.deps) == {f"train:{r}" for r in partners + methods}
+
+
+def test_odd_population_sizes(tmp_path: Path) -> None:
+    # One partner, one seed.
+    one = expand(_protocol(tmp_path, "one", partner_seeds="[7]", scripted_partners="[]"), seeds=(0,))
+    ids = [j.id for j in one.jobs]
+    assert ids.count("train:ddqn_seed7") == 1 and "zsc:ippo_seed0:ddqn_seed7" in ids
+    assert not any("scripted" in i for i in ids)
+    # No trained partner: scripted ZSC only, nothing waits for a partner.
+    none = expand(_protocol(tmp_path, "none", partner_seeds="[]"), seeds=(0,))
+    assert [j.id for j in none.jobs if j.id.startswith("zsc")] == ["zsc:rpt_seed0:scripted-greedy",
+                                                                    "zsc:ippo_seed0:scripted-greedy"]  # fmt: skip
+    assert not any(j.id.startswith("train:ddqn") for j in none.jobs)
+
+
+def test_partner_protocol_errors(tmp_path: Path) -> None:
+    cfg = _protocol(tmp_path, "clash", partner_seeds="[100, 1]")
+    with pytest.raises(RptError, match=r"partner's seed 1 is also a method seed; .*set \[sweep\] partner_seeds"):
+        expand(cfg, seeds=(0, 1))
+    for value, match in [("[100, 100]", "distinct"), ("[-1]", "non-negative"), ('["a"]', "integers")]:
+        with pytest.raises(RptError, match=match):
+            expand(_protocol(tmp_path, "bad", partner_seeds=value))
+    with pytest.raises(RptError, match="did you mean 'scripted:greedy'"):
+        expand(_protocol(tmp_path, "bad", scripted_partners='["gredy"]'))
+    # The old single-partner key names its successor.
+    old = tiny_config(tmp_path, name="old")
+    old.write_text(old.read_text().replace("partner_seeds = [100]", "partner_seed = 100"))
+    with pytest.raises(RptError, match=r"\[sweep\]: 'partner_seed' is now 'partner_seeds'; write partner_seeds = \["):
+        expand(old)
+    # Another game: no scripted partner by default, and HeMAC's are refused.
+    env = _protocol(tmp_path, "env", scripted_partners="[]")
+    env.write_text(env.read_text().replace("[train]\n", '[train]\nenv = "convention_env:parallel_env"\n'))
+    assert expand(env).scripted_partners == ()
+    env.write_text(env.read_text().replace("scripted_partners = []\n", ""))
+    assert expand(env).scripted_partners == ()
+    env.write_text(env.read_text().replace("[sweep]\n", '[sweep]\nscripted_partners = ["greedy"]\n'))
+    with pytest.raises(RptError, match="'greedy' plays HeMAC only; on an --env game only 'random' exists"):
+        expand(env)
+
+
+def test_cli_refuses_bad_partner_protocols_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from conftest import rpt_in_process
+
+    old = tiny_config(tmp_path, name="old")
+    old.write_text(old.read_text().replace("partner_seeds = [100]", "partner_seed = 100"))
+    clash = _protocol(tmp_path, "clash", partner_seeds="[0]")
+    for cfg, needle in [(old, "'partner_seed' is now 'partner_seeds'"), (clash, "also a method seed")]:
+        code, _, err = rpt_in_process(capsys, "sweep", str(cfg), "--dry-run")
+        assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
