@@ -3,47 +3,86 @@
 Vocabulary
 ----------
 *Episode*
-    One evaluation rollout; its score is one number.
+    One evaluation rollout; its score is one number. Episode ``j`` of every evaluation starts from episode seed
+    ``j``, for every seed, method and scripted team (*common episodes*, common random numbers), so episode
+    difficulty is shared: in HeMAC at least 80 % of the episode variance is common to all seeds.
 *Seed* (run, group)
     One independent training run. A seed is evaluated on several episodes, so the data of one method is a list of
-    groups, ``groups[j]`` holding the episode scores of seed ``j``. Seeds are the unit of replication: episodes of the
-    same seed share one trained policy and are not independent draws of "the method".
+    groups, ``groups[j]`` holding the episode scores of seed ``j``, or on common episodes a ``seeds x episodes``
+    array. Episodes of the same seed share one trained policy and are not independent draws of "the method".
+*Factor*, *crossed*, *random*
+    An axis of a balanced array: seeds, partners (a ZSC pooled over partner runs), episodes. Factors are crossed
+    when every level of one meets every level of the others (every seed plays every episode); a factor is random
+    when its levels are a sample of the ones an interval should cover (new seeds, new episodes). A factor with one
+    level (a scripted team, one partner) is held fixed.
+*Estimand* (what an interval covers)
+    *The method's expected return*: the expectation over seeds and episodes (and partners): what a new study with
+    new seeds on new episodes estimates. *The method on these episodes*: the expectation over seeds with the
+    evaluation episodes held fixed. On common episodes the two differ by the episodes' shared variation, which the
+    seeds cannot average out; an interval for the second undercovers the first (0.53-0.94 instead of 0.95 in the
+    HeMAC-like simulation of tests/test_calibration.py).
 
 Definitions
 -----------
 IQM (interquartile mean)
     ``scipy.stats.trim_mean(x, 0.25)``: sort, drop ``int(0.25 * n)`` values at each end, average the rest. Robust to
     a few outlying runs (Agarwal et al., 2021, "Deep RL at the edge of the statistical precipice").
-t interval (the headline interval over seeds)
+t interval (over seed means: the method on these episodes)
     ``mean(x) ± t_{(1 + confidence) / 2, n - 1} * sd(x) / sqrt(n)`` with ``sd`` the sample standard deviation
-    (ddof=1) and the quantile from ``scipy.stats.t``. Over per-seed means it is exact when seed means are normal, as
-    in the hierarchical model ``seed effect ~ N(0, sd_seed²)``, ``episode ~ N(seed mean, sd_ep²)`` (each seed mean
-    is then normal with variance ``sd_seed² + sd_ep² / n_episodes``), so 2, 3 or 5 seeds get their nominal
-    coverage (tests/test_calibration.py).
+    (ddof=1) and the quantile from ``scipy.stats.t``. Over per-seed means it covers the method's expected return
+    when every seed plays its own independent episodes (hierarchical model ``seed effect ~ N(0, sd_seed²)``,
+    ``episode ~ N(seed mean, sd_ep²)``: nominal at 2, 3 and 5 seeds, tests/test_calibration.py). On common episodes
+    the seed means share the episodes, and it covers only the method on these episodes (:func:`summarize`).
+Crossed random-effects interval (:func:`crossed_mean`; the method's expected return)
+    For a balanced array with one value per cell and all factors random (``seeds x episodes``, ``seeds x partners
+    x episodes``). Estimator: the grand mean. For a nonempty subset ``T`` of the factors with 2 levels or more, the
+    effect of ``T`` is the array averaged over the other factors and centred along each factor of ``T``; ``SS_T``
+    is the sum over all ``N`` cells of the broadcast effect², ``df_T = prod_{f in T} (n_f - 1)`` and ``MS_T =
+    SS_T / df_T`` (the ANOVA mean squares). The variance of the grand mean is estimated by
+    ``V = sum_T (-1)^(|T| + 1) MS_T / N``, unbiased under any crossed random-effects model (each ``E[MS_T]`` is a
+    sum of the variance components of the effects containing ``T``, and the signs leave each component over the
+    product of its factors' sizes); for two factors ``(MS_A + MS_B - MS_AB) / (ab)``. If ``V <= 0`` (the
+    interactions outweigh the main effects; rare) the positive terms alone are used, an overestimate (where those
+    are 0 too, every term with a plus sign), and the result says so (``positive_only``). Interval ``mean ±
+    t_{df} * sqrt(V)``, with ``df`` Satterthwaite's, ``(sum c_T u_T)² / sum (c_T u_T)² / df_T``, over the mean
+    squares scaled to ``u_T = MS_T * df_T / chi2.ppf(DF_QUANTILE, df_T)`` (``DF_QUANTILE`` 0.3) for the df only.
+    The scaling is chosen by simulation: plain Satterthwaite (``u_T = MS_T``) undercovers when a few seeds carry
+    most of the variance (0.92-0.93 at 3 seeds), because it estimates a large df exactly when the seed mean
+    square is drawn small; with the scaling, 0.94-0.96 at 3 and 5 seeds whatever the seed spread
+    (tests/test_calibration.py). With one factor this is the t interval. A paired difference of the same seeds on
+    the same episodes (a ZSC gap, ZSC minus self-play) is the crossed mean of the difference array.
+Crossed difference (:func:`crossed_difference`; the difference of expected returns)
+    ``a`` and ``b`` are two independently trained sides on shared factors (episodes, partners); axis 0 is each
+    side's own seeds (``n_a`` and ``n_b``, a scripted team or a one-seed run has 1 and is held fixed).
+    ``Z[i, j, ...] = a[i, ...] - b[j, ...]`` is a balanced array over ``(seed_a, seed_b, shared...)`` whose grand
+    mean is ``mean(a) - mean(b)``, and the crossed random-effects interval of ``Z`` covers the expected difference.
+    The ``seed_a x seed_b`` interactions of ``Z`` are zero, so they add nothing. One seed of ``b`` and no other
+    axis is the one-sample t of ``a - b``.
 Percentile bootstrap CI
     Resample the sample with replacement ``n_boot`` times, compute the statistic on each resample, and report the
     ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` quantiles (``numpy.quantile``, linear interpolation) of
     those replicates. The bounds are clipped to the range the statistic can take (for a mean: ``[min(x), max(x)]``)
     so that floating-point round-off cannot put them outside; a constant sample gives exactly ``(c, c)``. Used only
-    over episodes (many values); over a handful of seeds it undercovers (issue 11 measured 95 % coverage 0.70 with
-    2 seeds, 0.82 with 3, 0.90 with 5; tests/test_calibration.py finds 0.49 over two seed means), which is why
-    seed-level intervals are t intervals.
+    over episodes (many values); over a handful of seeds it undercovers (0.49 over two seed means,
+    tests/test_calibration.py), which is why seed-level intervals are t intervals.
 Hierarchical (two-level) bootstrap
     For seeds x episodes: draw ``G`` seeds with replacement, then, for every drawn seed, its ``n_j`` episodes with
     replacement; the replicate is the mean of the resampled seed means (every seed weighs the same, whatever its
-    number of episodes). Kept as a function, no longer the headline interval: with few seeds it undercovers like the
-    one-level bootstrap (issue 11 measured 95 % coverage 0.84 with 2 seeds).
+    number of episodes). Kept as a function, not a headline interval: with few seeds it undercovers like the
+    one-level bootstrap.
 Paired comparison over episodes
     ``a[i]`` and ``b[i]`` are the scores of two fixed policies on the same episode ``i`` (same environment seed,
     common random numbers), so the analysis is on ``d = a - b``: paired t-test (df ``n - 1``), Wilcoxon signed-rank
     test, the effect size ``d_z = mean(d) / sd(d)`` and the t interval of ``mean(d)``. Its unit is the episode: it
     tells whether two trained policies differ, and says nothing about the variance between training seeds.
-Per-seed differences (one-sample t over seeds)
+Per-seed differences (one-sample t over seeds; these episodes)
     ``d[j]`` is one number per seed: for seed ``j`` of a method, the mean over the episodes it shares with a fixed
     reference (a scripted team, a one-seed run, or the same seed's self-play for a ZSC gap) of method minus
-    reference. One-sample t-test of ``mean(d) = 0`` with ``n_seeds - 1`` df, and the t interval. The reference is
-    held fixed on those episodes: the test asks whether the method, across training seeds, scores differently from
-    that reference on those episodes.
+    reference. One-sample t-test of ``mean(d) = 0`` with ``n_seeds - 1`` df, and the t interval. The reference and
+    the episodes are held fixed: the test asks whether the method, across training seeds, scores differently from
+    that reference on those episodes. Against a reference with noise of its own (a scripted team's returns vary
+    by episode) it rejects a true null of equal expected returns too often (0.10-0.19 in the HeMAC-like
+    simulation); the crossed difference does not.
 Unpaired (seed-level) comparison
     ``a`` and ``b`` are per-seed mean scores of two independently trained methods: Welch's t-test with the
     Welch–Satterthwaite df ``(s_a²/n_a + s_b²/n_b)² / ((s_a²/n_a)² / (n_a - 1) + (s_b²/n_b)² / (n_b - 1))``, the
@@ -57,7 +96,7 @@ Minimum detectable difference (MDE, the power of a design)
     and noncentrality ``λ`` (``scipy.stats.nct``; exact power of the t test when the observed SD is the true one,
     not the normal approximation ``(z_{1 - alpha/2} + z_power) * SE``). ``λ`` is 16.3 with 2 seeds (df 1), 5.65
     with 3, 3.76 with 5, and tends to 2.80 as df grows.
-Cross-play between seeds (seed-level jackknife)
+Cross-play between seeds, from cell means (:func:`crossplay_jackknife`; these episodes)
     ``M[g, h]`` is the cross-play matrix of ``n`` seeds of one method (guest ``g``'s policy in host ``h``'s team;
     the diagonal is self-play). Cross-play ``C`` is the mean of the off-diagonal cells, self-play ``S`` the mean of
     the diagonal, and the gap ``C - S``. A seed plays in a row and a column, so cells sharing a seed are not
@@ -65,14 +104,25 @@ Cross-play between seeds (seed-level jackknife)
     and its column): ``SE = sqrt((n - 1) / n * sum_i (T_(-i) - mean_i T_(-i))^2)``, with a t interval on ``n - 1``
     df. Needs 3 seeds. Under a model with host, guest and pair effects it covers 0.94-0.99 (conservative when
     the pair noise dominates) for 3-8 seeds, where a t over the hosts' means covers 0.31-0.83 when the guests
-    differ and the hosts do not (``tests/test_calibration.py``).
+    differ and the hosts do not (``tests/test_calibration.py``). The cells are means over common episodes, which
+    the jackknife holds fixed.
+Cross-play with episodes (:func:`crossplay_estimate`; the method's expected cross-play)
+    ``X[g, h, e]``, the same ``E`` episodes in every cell. Self-play: the crossed random-effects interval of the
+    diagonal ``X[i, i, :]`` (seeds x episodes). Cross-play and the gap: the jackknife variance of the cell means
+    plus ``var_e(c_e) / E``, where ``c_e`` is episode ``e``'s cross-play (or gap) averaged over the cells. The
+    jackknife sees every seed-related source, including the seeds' episode noise averaged into the cell means, but
+    not the episodes' shared effect, which is a constant offset of every cell mean; ``var_e(c_e) / E`` estimates
+    that shared effect's variance plus again the cells' episode noise averaged over the cells, counted twice:
+    the sum is conservative. The df: as for the crossed interval (Satterthwaite of the two terms, ``n - 1`` and
+    ``E - 1`` df, scaled by ``DF_QUANTILE``).
 Holm-Bonferroni
     Step-down correction for a family of ``m`` tests: with the p-values sorted ascending, ``p_(i) * (m - i)`` for
     ``i = 0 .. m - 1``, made monotone by a running maximum and capped at 1.
 
 Conventions
 -----------
-* Inputs are 1-D array-likes of finite numbers; empty or non-finite input raises ``ValueError``.
+* Inputs are 1-D array-likes of finite numbers (balanced arrays for the crossed estimators and cross-play cells);
+  empty, ragged or non-finite input raises ``ValueError``.
 * Every random quantity is deterministic given ``seed`` (``numpy.random.default_rng(seed)``). Bootstraps are
   vectorised: an index matrix of shape ``(n_boot, n)`` is drawn in row chunks of bounded size, and the chunking does
   not change the result.
@@ -83,10 +133,12 @@ Conventions
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -94,6 +146,9 @@ from scipy import stats as _st
 from scipy.optimize import brentq
 
 __all__ = [
+    "CrossedEstimate",
+    "CrossedMoments",
+    "CrossplayEstimate",
     "PairedResult",
     "SeedPairedResult",
     "Summary",
@@ -101,6 +156,11 @@ __all__ = [
     "WelchResult",
     "bootstrap_ci",
     "cohens_label",
+    "crossed_difference",
+    "crossed_mean",
+    "crossed_moments",
+    "crossplay_estimate",
+    "crossplay_jackknife",
     "hierarchical_bootstrap_ci",
     "holm",
     "iqm",
@@ -299,7 +359,7 @@ def hierarchical_bootstrap_ci(
     -------
     (float, float)
         Lower and upper bound. Not the headline interval of :func:`summarize` (a t interval over seed means): with
-        few seeds the bootstrap undercovers (issue 11 measured 95 % coverage 0.84 with 2 seeds). With a single group
+        few seeds the bootstrap undercovers (module doc). With a single group
         this is exactly ``bootstrap_ci(groups[0], n_boot, confidence, seed)`` (resampling one group out of one is a
         no-op, so the procedure reduces to the one-level bootstrap).
 
@@ -509,7 +569,8 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
         pooled, nan for a single episode. ``se``: ``std(seed means, ddof=1) / sqrt(G)`` when there are ``G > 1``
         seeds, else ``std(episodes, ddof=1) / sqrt(n)`` (nan for one episode). ``ci_low``/``ci_high``: with
         ``G >= 2`` seeds the t interval over the seed means, ``mean ± t_{G-1} * se`` (``ci_unit="seeds"``,
-        ``ci_df=G-1``; nominal coverage at 2, 3 and 5 seeds); with one seed the percentile bootstrap over its
+        ``ci_df=G-1``; on common episodes an interval for the method on these episodes, see :func:`crossed_mean`
+        for its expected return); with one seed the percentile bootstrap over its
         episodes (``ci_unit="episodes"``, ``ci_df=None``), an interval for that one trained policy, not for the
         method. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes`` and ``median``: of the pooled episodes.
 
@@ -905,15 +966,343 @@ def seed_comparison(
 
 
 # ----------------------------------------------------------------------------------------------------------------------
-# multiple comparisons and labels
+# crossed random effects: seeds x episodes, seeds x partners x episodes (common random numbers)
+
+
+class CrossedMoments(NamedTuple):
+    """Grand mean, the crossed random-effects variance of it and its Satterthwaite df, one per study.
+
+    Arrays of the shape of the batch axes (0-d for one study); see :func:`crossed_moments`.
+    """
+
+    mean: FloatArray
+    var: FloatArray
+    df: FloatArray
+    positive_only: NDArray[np.bool_]
+    """True where the inclusion-exclusion sum was not positive and ``var`` is the sum of its positive terms (or, where
+    those are all 0, of all its terms with a plus sign): an overestimate."""
+
+
+def _as_array(x: ArrayLike, name: str) -> FloatArray:
+    """``x`` as a non-empty array of finite floats; a ragged nesting is a ``ValueError`` that says so."""
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except ValueError as exc:
+        raise ValueError(
+            f"{name} is ragged or not numeric ({exc}): a balanced design needs one value per cell, the same number "
+            "of episodes (partners) for every seed"
+        ) from None
+    if arr.size == 0:
+        raise ValueError(f"{name} is empty (shape {arr.shape})")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values (nan or inf)")
+    return arr
+
+
+def _check_factors(arr: FloatArray, factors: Sequence[str], name: str) -> tuple[str, ...]:
+    names = tuple(factors) if not isinstance(factors, str) else (factors,)
+    if not all(isinstance(f, str) and f for f in names):
+        raise ValueError(f"factors must be non-empty strings, got {names!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"factor names must be distinct, got {names!r}")
+    if arr.ndim != len(names):
+        raise ValueError(
+            f"{name} has {arr.ndim} axes (shape {arr.shape}) but {len(names)} factors were named {names!r}: "
+            "name one factor per axis"
+        )
+    return names
+
+
+#: Quantile of each mean square's chi-square law in the df of :func:`crossed_mean` (module doc, "Crossed random
+#: effects"): the df is Satterthwaite's of the mean squares scaled by ``df_T / chi2.ppf(DF_QUANTILE, df_T)``.
+DF_QUANTILE = 0.3
+
+
+@functools.lru_cache(maxsize=4096)
+def _df_scale(df_term: int, df_quantile: float | None) -> float:
+    """``df_T / chi2_{df_T}(q)``, the factor from a mean square to its one-sided ``1 - q`` upper bound."""
+    if df_quantile is None:
+        return 1.0
+    return float(df_term / _st.chi2.ppf(df_quantile, df_term))
+
+
+def _crossed_moments(x: FloatArray, batch_dims: int, df_quantile: float | None = DF_QUANTILE) -> CrossedMoments:
+    """The inclusion-exclusion variance of the grand mean over the factor axes ``x.shape[batch_dims:]``."""
+    axes = tuple(range(batch_dims, x.ndim))
+    random_axes = [a for a in axes if x.shape[a] >= 2]
+    n_cells = math.prod(x.shape[a] for a in axes)
+    mean = x.mean(axis=axes, keepdims=True)
+    centred = x - mean  # the effects do not depend on the grand mean; centring first keeps round-off small
+    batch_shape = x.shape[:batch_dims]
+    # Per term: sign, df_T, MS_T / N and its df-scaled value (for the df only).
+    terms: list[tuple[float, int, FloatArray, FloatArray]] = []
+    for order in range(1, len(random_axes) + 1):
+        sign = 1.0 if order % 2 == 1 else -1.0
+        for subset in itertools.combinations(random_axes, order):
+            others = tuple(a for a in axes if a not in subset)
+            effect = centred.mean(axis=others, keepdims=True) if others else centred
+            for a in subset:
+                effect = effect - effect.mean(axis=a, keepdims=True)
+            levels = math.prod(x.shape[a] for a in subset)
+            df_term = math.prod(x.shape[a] - 1 for a in subset)
+            # SS_T sums the broadcast effect over all N cells: each level combination repeats N / levels times.
+            value = (effect**2).sum(axis=axes) * (n_cells / levels) / df_term / n_cells
+            terms.append((sign, df_term, value, value * _df_scale(df_term, df_quantile)))
+
+    def combine(which: str, scaled: bool) -> tuple[FloatArray, FloatArray]:
+        total, denom = np.zeros(batch_shape), np.zeros(batch_shape)
+        for sign, df_term, value, scaled_value in terms:
+            if which == "positive" and sign < 0:
+                continue
+            v = scaled_value if scaled else value
+            total = total + (1.0 if which == "absolute" else sign) * v
+            denom = denom + v**2 / df_term
+        return total, denom
+
+    var_all, _ = combine("all", False)
+    var_pos, _ = combine("positive", False)
+    var_abs, _ = combine("absolute", False)
+    df_all_num, df_all_den = combine("all", True)
+    df_pos_num, df_pos_den = combine("positive", True)
+    df_abs_num, df_abs_den = combine("absolute", True)
+    flat = x.reshape((*batch_shape, -1))
+    constant = np.all(flat == flat[..., :1], axis=-1)  # exact: a variance through the mean may be ~1e-33, not 0
+    fallback = ((var_all <= 0.0) | (df_all_num <= 0.0)) & ~constant
+    # Positive terms only; should those be 0 too (the data are all top-order interaction), every term counted +.
+    use_abs = fallback & (var_pos <= 0.0)
+    var = np.where(constant, 0.0, np.where(use_abs, var_abs, np.where(fallback, var_pos, var_all)))
+    num = np.where(use_abs, df_abs_num, np.where(fallback, df_pos_num, df_all_num))
+    den = np.where(use_abs, df_abs_den, np.where(fallback, df_pos_den, df_all_den))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        df = np.where(var > 0.0, num**2 / den, np.nan)
+    # A constant study's mean is its value exactly (the mean of n copies of 0.1 is not always 0.1).
+    exact_mean = np.where(constant, flat[..., 0], mean.reshape(batch_shape))
+    return CrossedMoments(mean=exact_mean, var=var, df=df, positive_only=np.asarray(fallback))
+
+
+def crossed_moments(values: ArrayLike, batch_dims: int = 0, df_quantile: float | None = DF_QUANTILE) -> CrossedMoments:
+    """Grand mean, crossed random-effects variance and Satterthwaite df of many balanced studies at once.
+
+    The vectorised core of :func:`crossed_mean` (which adds the interval, the test and the MDE for one study), for
+    simulations that run thousands of studies: ``values[i_1, ..., i_b, ...]`` is study ``(i_1, ..., i_b)`` over
+    the remaining axes, every one of them a random factor.
+
+    Parameters
+    ----------
+    values : array_like
+        Finite numbers; the first ``batch_dims`` axes index studies, the others are the factors (one observation
+        per cell). Axes of size 1 are held fixed and drop out.
+    batch_dims : int
+        Number of leading axes that index studies.
+    df_quantile : float or None
+        The df's scaling of each mean square (:data:`DF_QUANTILE`, module doc); None gives plain Satterthwaite.
+
+    Returns
+    -------
+    CrossedMoments
+        ``mean``, ``var`` (the module doc's inclusion-exclusion sum over the ANOVA mean squares, or where it is not
+        positive the sum of its positive terms, flagged in ``positive_only``; exactly 0 for a constant study) and
+        ``df`` (Satterthwaite over the terms used, of the mean squares scaled by ``df_quantile``; nan where ``var``
+        is 0).
+
+    Raises
+    ------
+    ValueError
+        If the values are empty or not finite, or no factor axis has 2 levels or more.
+    """
+    x = _as_array(values, "values")
+    if int(batch_dims) != batch_dims or not 0 <= batch_dims < x.ndim:
+        raise ValueError(f"batch_dims must be an integer in [0, {x.ndim - 1}] for shape {x.shape}, got {batch_dims!r}")
+    if all(s < 2 for s in x.shape[batch_dims:]):
+        raise ValueError(
+            f"no factor has 2 levels or more (factor sizes {x.shape[batch_dims:]}): there is no variance to estimate"
+        )
+    if df_quantile is not None and not 0.0 < df_quantile < 1.0:
+        raise ValueError(f"df_quantile must lie strictly between 0 and 1 (or be None), got {df_quantile!r}")
+    return _crossed_moments(x, int(batch_dims), df_quantile)
+
+
+@dataclass(frozen=True)
+class CrossedEstimate:
+    """Result of :func:`crossed_mean` and :func:`crossed_difference` (see the module doc's definitions)."""
+
+    mean: float
+    se: float
+    df: float
+    """Satterthwaite degrees of freedom of ``se`` (nan when ``se`` is 0)."""
+    ci_low: float
+    ci_high: float
+    t: float
+    p: float
+    """Two-sided p of ``mean == 0`` (t on ``df``)."""
+    mde: float
+    factors: tuple[str, ...]
+    sizes: tuple[int, ...]
+    estimand: str
+    """What the interval covers, in one line."""
+    positive_only: bool = False
+    """True when the unbiased variance was not positive and ``se`` comes from its positive terms (conservative)."""
+
+    def as_dict(self) -> dict[str, float | str | bool]:
+        """Fields as a flat ``dict`` (one CSV row): ``factors`` and ``sizes`` joined with ``" x "``."""
+        out: dict[str, float | str | bool] = {k: v for k, v in asdict(self).items() if k not in ("factors", "sizes")}
+        out["factors"] = " x ".join(self.factors)
+        out["sizes"] = " x ".join(str(s) for s in self.sizes)
+        return out
+
+
+def _join(names: Sequence[str]) -> str:
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _estimand(what: str, names: Sequence[str], sizes: Sequence[int]) -> str:
+    random = [n for n, s in zip(names, sizes, strict=True) if s >= 2]
+    fixed = [n for n, s in zip(names, sizes, strict=True) if s < 2]
+    label = f"{what} over {_join(random)} (random)"
+    if fixed:
+        label += f", given the one {_join(fixed)}"
+    return label
+
+
+def _crossed_estimate(
+    z: FloatArray, names: tuple[str, ...], what: str, confidence: float, alpha: float, power: float
+) -> CrossedEstimate:
+    _check_confidence(confidence)
+    if all(s < 2 for s in z.shape):
+        raise ValueError(f"every factor of {names!r} has one level (sizes {z.shape}): there is no variance to estimate")
+    moments = _crossed_moments(z, 0)
+    mean, var, df = float(moments.mean), float(moments.var), float(moments.df)
+    se = math.sqrt(var)
+    if se == 0.0:
+        t = 0.0 if mean == 0.0 else math.copysign(math.inf, mean)
+        p = 1.0 if mean == 0.0 else 0.0
+    else:
+        t = mean / se
+        p = float(min(1.0, 2.0 * _st.t.sf(abs(t), df)))
+    ci_low, ci_high = _t_bounds(mean, se, df, confidence)
+    return CrossedEstimate(
+        mean=mean,
+        se=se,
+        df=df,
+        ci_low=ci_low,
+        ci_high=ci_high,
+        t=t,
+        p=p,
+        mde=min_detectable_difference(se, df, alpha, power),
+        factors=names,
+        sizes=tuple(int(s) for s in z.shape),
+        estimand=_estimand(what, names, z.shape),
+        positive_only=bool(moments.positive_only),
+    )
+
+
+def crossed_mean(
+    values: ArrayLike, factors: Sequence[str], confidence: float = 0.95, alpha: float = 0.05, power: float = 0.8
+) -> CrossedEstimate:
+    """Grand mean of a balanced array of crossed random factors, with an interval for its expectation.
+
+    Parameters
+    ----------
+    values : array_like
+        One value per cell, an axis per factor: ``(seeds, episodes)`` for a method scored on common episodes,
+        ``(seeds, partners, episodes)`` for a ZSC pooled over partners, ``zsc - selfplay`` of the same seeds for a
+        paired ZSC gap. A factor of size 1 is held fixed (it adds no term).
+    factors : sequence of str
+        One name per axis, e.g. ``("seed", "episode")``.
+    confidence : float
+        Coverage of the interval ``mean ± t_{df} * se``.
+    alpha, power
+        For the minimum detectable difference (:func:`min_detectable_difference`).
+
+    Returns
+    -------
+    CrossedEstimate
+        ``mean`` the grand mean; ``se`` the square root of the crossed random-effects variance (module doc),
+        unbiased whatever the variance components; ``df`` Satterthwaite's; the t interval, the two-sided t test of
+        ``mean == 0``, ``mde``. The estimand is the expectation over every factor with 2 levels or more, e.g. the
+        method's expected return over seeds and episodes, not its mean on these episodes. With one factor this is
+        exactly the one-sample t (:func:`t_interval`). Should the unbiased variance come out not positive (possible
+        when the interaction mean squares exceed the main effects', rare in practice), ``se`` uses only its
+        positive terms, an overestimate, and ``positive_only`` is set. A constant array gives ``se = 0``, the
+        interval ``(mean, mean)``, ``df`` nan, ``t = 0, p = 1`` at 0 and ``t = ±inf, p = 0`` elsewhere.
+
+    Raises
+    ------
+    ValueError
+        If the values are empty, ragged or not finite, the factors do not name the axes one to one, or no factor has
+        2 levels or more.
+    """
+    z = _as_array(values, "values")
+    names = _check_factors(z, factors, "values")
+    return _crossed_estimate(z, names, "expected value", confidence, alpha, power)
+
+
+def crossed_difference(
+    a: ArrayLike,
+    b: ArrayLike,
+    factors: Sequence[str],
+    confidence: float = 0.95,
+    alpha: float = 0.05,
+    power: float = 0.8,
+) -> CrossedEstimate:
+    """Difference of two independently trained sides' grand means on shared factors, with an interval for its
+    expectation.
+
+    Parameters
+    ----------
+    a, b : array_like
+        Axis 0 is each side's own seeds (sizes may differ; a scripted team or a one-seed run has 1, and is then held
+        fixed); the other axes are the shared factors (e.g. partners, episodes), of equal shapes, cell ``[..., j]``
+        of ``a`` and of ``b`` played on the same episode ``j``.
+    factors : sequence of str
+        One name per axis of ``a``; ``factors[0]`` names the seed axis, e.g. ``("seed", "episode")``.
+    confidence, alpha, power
+        As in :func:`crossed_mean`.
+
+    Returns
+    -------
+    CrossedEstimate
+        :func:`crossed_mean` of ``Z[i, j, ...] = a[i, ...] - b[j, ...]`` over the factors ``(<seed>_a, <seed>_b,
+        *shared)``, whose grand mean is ``mean(a) - mean(b)``: the estimand is the expected difference over both
+        sides' seeds and the shared factors. The ``<seed>_a x <seed>_b`` interactions of ``Z`` are zero, so they add
+        nothing but round-off. With one seed of ``b`` and no other axis this is the one-sample t of ``a - b``.
+
+    Raises
+    ------
+    ValueError
+        If either side is empty, ragged or not finite, the shapes past axis 0 differ, the factors do not name the
+        axes of ``a`` one to one, or no factor of ``Z`` has 2 levels or more.
+    """
+    xa = _as_array(a, "a")
+    xb = _as_array(b, "b")
+    names = _check_factors(xa, factors, "a")
+    _check_factors(xb, factors, "b")
+    if xa.shape[1:] != xb.shape[1:]:
+        raise ValueError(
+            f"a and b must share every axis but the seeds: shapes {xa.shape} and {xb.shape} differ past axis 0 "
+            "(use the episodes and partners common to both sides)"
+        )
+    z = xa[:, None, ...] - xb[None, :, ...]
+    seed = names[0]
+    z_names = (f"{seed}_a", f"{seed}_b", *names[1:])
+    return _crossed_estimate(z, z_names, "expected difference a - b", confidence, alpha, power)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# cross-play between the seeds of one method
 
 
 @dataclass(frozen=True)
 class CrossplayEstimate:
-    """Seed-level self-play, cross-play and their gap from one method's cross-play matrix (see the module doc)."""
+    """Self-play, cross-play between seeds and their gap for one method (see the module doc).
+
+    From :func:`crossplay_jackknife` (a matrix of cell means: the intervals hold the episodes fixed) or
+    :func:`crossplay_estimate` (per-episode cells: the episodes are random too).
+    """
 
     seeds: int
     df: float
+    """The smallest of ``self_play_df``, ``cross_play_df`` and ``gap_df`` (all ``seeds - 1`` for the jackknife)."""
     self_play: float
     self_play_ci: tuple[float, float]
     cross_play: float
@@ -923,6 +1312,12 @@ class CrossplayEstimate:
     """Cross-play minus self-play: negative when seeds do worse with each other than with themselves."""
     gap_se: float
     gap_ci: tuple[float, float]
+    episodes: int = 0
+    """Episodes per cell held as a random factor; 0 when the intervals are for these episodes (the jackknife)."""
+    self_play_se: float = math.nan
+    self_play_df: float = math.nan
+    cross_play_df: float = math.nan
+    gap_df: float = math.nan
 
 
 def _cross_and_gap(m: FloatArray) -> tuple[float, float]:
@@ -931,22 +1326,38 @@ def _cross_and_gap(m: FloatArray) -> tuple[float, float]:
     return cross, cross - float(np.diag(m).mean())
 
 
-def crossplay_jackknife(matrix: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
-    """Self-play (t interval over the diagonal), cross-play and the gap (seed-level jackknife intervals) of an
-    ``n x n`` cross-play matrix of ``n >= 3`` seeds of one method; rows and columns in the same seed order."""
-    m = np.asarray(matrix, dtype=float)
-    if m.ndim != 2 or m.shape[0] != m.shape[1]:
-        raise ValueError(f"a cross-play matrix must be square, got shape {m.shape}")
+def _check_crossplay_square(m: FloatArray, what: str) -> int:
+    if m.ndim < 2 or m.shape[0] != m.shape[1]:
+        raise ValueError(f"{what} must be square in its first two axes (guest seed x host seed), got shape {m.shape}")
     n = m.shape[0]
     if n < 3:
         raise ValueError(f"the seed-level jackknife needs at least 3 seeds, got {n}")
     if not np.isfinite(m).all():
-        raise ValueError("the cross-play matrix has non-finite cells")
-    _check_confidence(confidence)
-    cross, gap = _cross_and_gap(m)
+        raise ValueError(f"the {what} has non-finite cells")
+    return n
+
+
+def _jackknife_se(m: FloatArray) -> FloatArray:
+    """Seed-level jackknife SE of (cross-play, gap) of a cell-mean matrix: each seed's row and column left out."""
+    n = m.shape[0]
     keep = np.arange(n)
     loo = np.array([_cross_and_gap(m[np.ix_(keep != i, keep != i)]) for i in range(n)])
-    se = np.sqrt((n - 1) / n * ((loo - loo.mean(axis=0)) ** 2).sum(axis=0))
+    return np.sqrt((n - 1) / n * ((loo - loo.mean(axis=0)) ** 2).sum(axis=0))
+
+
+def crossplay_jackknife(matrix: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
+    """Self-play (t interval over the diagonal), cross-play and the gap (seed-level jackknife intervals) of an
+    ``n x n`` cross-play matrix of ``n >= 3`` seeds of one method; rows and columns in the same seed order.
+
+    The cells are means over episodes every cell shares, so the intervals cover self-play and cross-play on those
+    episodes; :func:`crossplay_estimate` takes the per-episode cells and covers the method's expectation."""
+    m = np.asarray(matrix, dtype=float)
+    if m.ndim != 2:
+        raise ValueError(f"a cross-play matrix must be square, got shape {m.shape}")
+    n = _check_crossplay_square(m, "cross-play matrix")
+    _check_confidence(confidence)
+    cross, gap = _cross_and_gap(m)
+    se = _jackknife_se(m)
     df = float(n - 1)
     diag = np.diag(m)
     return CrossplayEstimate(
@@ -960,7 +1371,95 @@ def crossplay_jackknife(matrix: ArrayLike, confidence: float = 0.95) -> Crosspla
         gap=gap,
         gap_se=float(se[1]),
         gap_ci=_t_bounds(gap, float(se[1]), df, confidence),
+        self_play_se=_std1(diag) / math.sqrt(n),
+        self_play_df=df,
+        cross_play_df=df,
+        gap_df=df,
     )
+
+
+def _jackknife_plus_episodes(jack_se: float, per_episode: FloatArray, n_seeds: int) -> tuple[float, float]:
+    """SE and df of ``jackknife variance + var(per-episode means) / E``: df as in :func:`crossed_mean`, the two
+    terms (``n - 1`` and ``E - 1`` df) scaled by :data:`DF_QUANTILE` for the df only."""
+    n_ep = per_episode.size
+    jack = jack_se**2
+    episode = 0.0 if _is_constant(per_episode) else float(np.var(per_episode, ddof=1)) / n_ep
+    total = jack + episode
+    if total == 0.0:
+        return 0.0, math.nan
+    u_jack = jack * _df_scale(n_seeds - 1, DF_QUANTILE)
+    u_episode = episode * _df_scale(n_ep - 1, DF_QUANTILE)
+    df = (u_jack + u_episode) ** 2 / (u_jack**2 / (n_seeds - 1) + u_episode**2 / (n_ep - 1))
+    return math.sqrt(total), float(df)
+
+
+def crossplay_estimate(cells: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
+    """Self-play, cross-play and their gap from per-episode cross-play returns on common episodes, with intervals
+    for the method's expectation over seeds and episodes.
+
+    Parameters
+    ----------
+    cells : array_like
+        Shape ``(n, n, E)``: ``cells[g, h, e]`` is the return of guest seed ``g``'s policy in host seed ``h``'s
+        team on episode ``e``, the same ``E`` episodes in every cell; the diagonal is self-play. ``n >= 3``,
+        ``E >= 2``.
+    confidence : float
+        Coverage of the three intervals.
+
+    Returns
+    -------
+    CrossplayEstimate
+        Self-play: :func:`crossed_mean` of the diagonal ``(n, E)``. Cross-play and the gap: the jackknife over
+        seeds of the cell means (as :func:`crossplay_jackknife`) plus ``var_e(c_e) / E``, with ``c_e`` the
+        per-episode cross-play (or gap) averaged over the cells, on Satterthwaite df (module doc). ``df`` is the
+        smallest of the three df; ``episodes`` is ``E``.
+
+    Raises
+    ------
+    ValueError
+        If the array is not ``(n, n, E)`` with ``n >= 3`` and ``E >= 2``, or has non-finite cells.
+    """
+    x = _as_array(cells, "cells")
+    if x.ndim != 3:
+        raise ValueError(f"cross-play cells must have shape (guests, hosts, episodes), got shape {x.shape}")
+    n = _check_crossplay_square(x, "cross-play cells")
+    n_ep = x.shape[2]
+    if n_ep < 2:
+        raise ValueError(f"the episode term needs at least 2 episodes per cell, got {n_ep}")
+    _check_confidence(confidence)
+    m = x.mean(axis=2)
+    cross, gap = _cross_and_gap(m)
+    jack = _jackknife_se(m)
+    off = ~np.eye(n, dtype=bool)
+    diag = x[np.arange(n), np.arange(n)]  # (n, E)
+    cross_e = x[off].mean(axis=0)
+    gap_e = cross_e - diag.mean(axis=0)
+    cross_se, cross_df = _jackknife_plus_episodes(float(jack[0]), cross_e, n)
+    gap_se, gap_df = _jackknife_plus_episodes(float(jack[1]), gap_e, n)
+    self_moments = _crossed_moments(diag, 0)
+    self_play, self_se, self_df = float(self_moments.mean), math.sqrt(float(self_moments.var)), float(self_moments.df)
+    dfs = [d for d in (self_df, cross_df, gap_df) if math.isfinite(d)]
+    return CrossplayEstimate(
+        seeds=n,
+        df=min(dfs) if dfs else math.nan,
+        self_play=self_play,
+        self_play_ci=_t_bounds(self_play, self_se, self_df, confidence),
+        cross_play=cross,
+        cross_play_se=cross_se,
+        cross_play_ci=_t_bounds(cross, cross_se, cross_df, confidence),
+        gap=gap,
+        gap_se=gap_se,
+        gap_ci=_t_bounds(gap, gap_se, gap_df, confidence),
+        episodes=n_ep,
+        self_play_se=self_se,
+        self_play_df=self_df,
+        cross_play_df=cross_df,
+        gap_df=gap_df,
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# multiple comparisons and labels
 
 
 def holm(pvalues: ArrayLike) -> np.ndarray:

@@ -605,3 +605,184 @@ def test_holm_edge_cases() -> None:
 )
 def test_cohens_label(d: float, label: str) -> None:
     assert cohens_label(d) == label
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# crossed random effects
+
+
+def test_crossed_mean_two_by_three_by_hand() -> None:
+    x = np.array([[1.0, 2.0, 4.0], [3.0, 5.0, 9.0]])  # 2 seeds x 3 episodes, N = 6, grand mean 24 / 6 = 4
+    # Seed means 7/3, 17/3: effects -5/3, +5/3; SS_S = 3 * 2 * 25/9 = 50/3 on 1 df -> MS_S = 50/3.
+    # Episode means 2, 3.5, 6.5: effects -2, -0.5, 2.5; SS_E = 2 * (4 + 0.25 + 6.25) = 21 on 2 df -> MS_E = 10.5.
+    # Residuals x - row - col + 4: row 0 (2/3, 1/6, -5/6), row 1 the negatives; SS_SE = 2 * 42/36 = 7/3 on 2 df
+    # -> MS_SE = 7/6.
+    ms_s, ms_e, ms_se = 50 / 3, 10.5, 7 / 6
+    var = (ms_s + ms_e - ms_se) / 6  # = 26/6
+    assert var == pytest.approx(26 / 6)
+    # Plain Satterthwaite: (26)² / ((50/3)² / 1 + 10.5² / 2 + (7/6)² / 2) = 676 * 72 / 24018 = 2.02648
+    plain = S.crossed_moments(x, df_quantile=None)
+    assert float(plain.mean) == 4.0 and float(plain.var) == pytest.approx(var)
+    assert float(plain.df) == pytest.approx(676 * 72 / 24018)
+    # crossed_mean's df: the same with each MS_T scaled by df_T / chi2.ppf(0.3, df_T) (the variance is not).
+    u = [ms_s * 1 / st.chi2.ppf(0.3, 1), ms_e * 2 / st.chi2.ppf(0.3, 2), -ms_se * 2 / st.chi2.ppf(0.3, 2)]
+    df = sum(u) ** 2 / (u[0] ** 2 / 1 + u[1] ** 2 / 2 + u[2] ** 2 / 2)
+    est = S.crossed_mean(x, ("seed", "episode"))
+    assert est.mean == 4.0 and est.se == pytest.approx(math.sqrt(var)) and est.df == pytest.approx(df)
+    half = st.t.ppf(0.975, df) * math.sqrt(var)
+    assert (est.ci_low, est.ci_high) == pytest.approx((4.0 - half, 4.0 + half))
+    assert est.t == pytest.approx(4.0 / math.sqrt(var)) and est.p == pytest.approx(2 * st.t.sf(est.t, df))
+    assert est.mde == pytest.approx(min_detectable_difference(est.se, df))
+    assert est.factors == ("seed", "episode") and est.sizes == (2, 3) and not est.positive_only
+    assert est.estimand == "expected value over seed and episode (random)"
+
+
+def test_crossed_mean_of_one_factor_is_the_t_interval() -> None:
+    x = np.array([3.0, 7.0, 4.0, 10.0, 1.0])
+    est = S.crossed_mean(x, ("seed",))
+    # One factor: var = MS_seed / n = s² / n, Satterthwaite df = n - 1 whatever the scaling.
+    assert est.df == pytest.approx(4.0) and est.se == pytest.approx(np.std(x, ddof=1) / math.sqrt(5))
+    assert (est.ci_low, est.ci_high) == pytest.approx(t_interval(x))
+    assert est.p == pytest.approx(st.ttest_1samp(x, 0.0).pvalue)
+
+
+def test_crossed_difference_with_one_seed_of_b_is_a_one_sample_t() -> None:
+    a, b = np.array([3.0, 7.0, 4.0, 10.0]), np.array([2.0])
+    est = S.crossed_difference(a, b, ("seed",))
+    d = a - 2.0  # 1, 5, 2, 8: mean 4, sd sqrt(10), se sqrt(10)/2
+    assert est.mean == pytest.approx(4.0) and est.se == pytest.approx(math.sqrt(10) / 2) and est.df == 3.0
+    assert est.p == pytest.approx(st.ttest_1samp(d, 0.0).pvalue)
+    assert est.factors == ("seed_a", "seed_b") and est.sizes == (4, 1)
+    assert est.estimand == "expected difference a - b over seed_a (random), given the one seed_b"
+
+
+def test_crossed_difference_is_crossed_mean_of_the_broadcast_difference() -> None:
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(4, 2, 30)) + rng.normal(size=(1, 1, 30))
+    b = rng.normal(size=(3, 2, 30))
+    z = a[:, None] - b[None, :]
+    # The seed_a x seed_b interaction of Z (double-centred seed-pair means) is exactly 0 up to round-off.
+    pair = z.mean(axis=(2, 3))
+    pair = pair - pair.mean(axis=0, keepdims=True) - pair.mean(axis=1, keepdims=True) + pair.mean()
+    np.testing.assert_allclose(pair, 0.0, atol=1e-12)
+    est = S.crossed_difference(a, b, ("seed", "partner", "episode"))
+    ref = S.crossed_mean(z, ("seed_a", "seed_b", "partner", "episode"))
+    assert est.mean == pytest.approx(a.mean() - b.mean())
+    assert (est.se, est.df, est.p) == pytest.approx((ref.se, ref.df, ref.p))
+    assert est.sizes == (4, 3, 2, 30)
+
+
+def test_crossed_variance_of_an_additive_array() -> None:
+    # No interactions: every interaction MS is 0 and the variance is var(s)/3 + var(p)/2 + var(e)/4 exactly.
+    s, p, e = np.array([0.0, 1.0, 5.0]), np.array([2.0, -1.0]), np.array([1.0, 4.0, 0.0, 3.0])
+    x = s[:, None, None] + p[None, :, None] + e[None, None, :]
+    expected = np.var(s, ddof=1) / 3 + np.var(p, ddof=1) / 2 + np.var(e, ddof=1) / 4
+    est = S.crossed_mean(x, ("seed", "partner", "episode"))
+    assert est.se**2 == pytest.approx(expected) and est.mean == pytest.approx(x.mean())
+
+
+def test_crossed_size_one_factors_drop_out() -> None:
+    x = np.array([[[1.0, 2.0, 4.0]], [[3.0, 5.0, 9.0]]])  # 2 seeds x 1 partner x 3 episodes
+    est = S.crossed_mean(x, ("seed", "partner", "episode"))
+    flat = S.crossed_mean(x[:, 0, :], ("seed", "episode"))
+    assert (est.se, est.df) == pytest.approx((flat.se, flat.df))
+    assert est.estimand == "expected value over seed and episode (random), given the one partner"
+
+
+def test_crossed_fallback_when_interactions_dominate() -> None:
+    # Rows (0, 1, 0), (1, 0, 1): MS_S = 3 * 2 * (1/6)² = 1/6, MS_E = 0, residuals (-1/3, 2/3, -1/3) and negatives,
+    # SS_SE = 2 * 6/9 = 4/3 on 2 df -> MS_SE = 2/3. (1/6 + 0 - 2/3) / 6 < 0: only the positive terms, MS_S / 6.
+    est = S.crossed_mean([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]], ("seed", "episode"))
+    assert est.positive_only and est.se == pytest.approx(math.sqrt(1 / 36)) and est.df == pytest.approx(1.0)
+    # Pure interaction: every positive term is 0, so all terms count with a plus sign: MS_SE / 4 = 4 / 4.
+    est = S.crossed_mean([[1.0, -1.0], [-1.0, 1.0]], ("seed", "episode"))
+    assert est.positive_only and est.se == pytest.approx(1.0) and est.df == pytest.approx(1.0)
+
+
+def test_crossed_constant_arrays() -> None:
+    est = S.crossed_mean(np.full((3, 4), 0.1), ("seed", "episode"))
+    assert (est.se, est.ci_low, est.ci_high, est.t, est.p, est.mde) == (0.0, 0.1, 0.1, math.inf, 0.0, 0.0)
+    assert math.isnan(est.df)
+    est = S.crossed_difference(np.ones((2, 5)), np.ones((3, 5)), ("seed", "episode"))
+    assert (est.mean, est.se, est.t, est.p) == (0.0, 0.0, 0.0, 1.0)
+
+
+def test_crossed_as_dict_is_flat() -> None:
+    row = S.crossed_mean([[1.0, 2.0, 4.0], [3.0, 5.0, 9.0]], ("seed", "episode")).as_dict()
+    assert row["factors"] == "seed x episode" and row["sizes"] == "2 x 3" and row["mean"] == 4.0
+    assert all(isinstance(v, (float, str, bool)) for v in row.values())
+
+
+def test_crossed_moments_batch_matches_one_study_at_a_time() -> None:
+    x = np.random.default_rng(5).normal(size=(4, 3, 2, 6))
+    batch = S.crossed_moments(x, batch_dims=1)
+    for k in range(4):
+        one = S.crossed_mean(x[k], ("seed", "partner", "episode"))
+        assert (one.mean, one.se, one.df) == pytest.approx((batch.mean[k], math.sqrt(batch.var[k]), batch.df[k]))
+
+
+def test_crossed_errors() -> None:
+    f2 = ("seed", "episode")
+    with pytest.raises(ValueError, match="non-finite"):
+        S.crossed_mean([[1.0, math.nan], [2.0, 3.0]], f2)
+    with pytest.raises(ValueError, match="ragged"):
+        S.crossed_mean([[1.0, 2.0], [3.0]], f2)
+    with pytest.raises(ValueError, match="empty"):
+        S.crossed_mean(np.zeros((0, 3)), f2)
+    with pytest.raises(ValueError, match=r"2 axes .* 1 factors"):
+        S.crossed_mean([[1.0, 2.0], [3.0, 4.0]], ("seed",))
+    with pytest.raises(ValueError, match="distinct"):
+        S.crossed_mean([[1.0, 2.0], [3.0, 4.0]], ("seed", "seed"))
+    with pytest.raises(ValueError, match="one level"):
+        S.crossed_mean([[1.0]], f2)
+    with pytest.raises(ValueError, match="confidence"):
+        S.crossed_mean([1.0, 2.0], ("seed",), confidence=1.5)
+    with pytest.raises(ValueError, match="share every axis but the seeds"):
+        S.crossed_difference(np.ones((2, 5)), np.ones((2, 4)), f2)
+    with pytest.raises(ValueError, match="b has 1 axes"):
+        S.crossed_difference(np.ones((2, 5)), np.ones(5), f2)
+    with pytest.raises(ValueError, match="ragged"):
+        S.crossed_difference([[1.0, 2.0], [3.0]], np.ones((1, 2)), f2)
+    with pytest.raises(ValueError, match="no factor has 2 levels"):
+        S.crossed_moments(np.ones((5, 1, 1)), batch_dims=1)
+    with pytest.raises(ValueError, match="batch_dims"):
+        S.crossed_moments(np.ones((5, 2)), batch_dims=2)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# cross-play with episodes
+
+
+def test_crossplay_estimate_by_hand() -> None:
+    rng = np.random.default_rng(9)
+    cells = rng.normal(size=(3, 3, 4)) + rng.normal(size=(1, 1, 4)) * 3
+    est = S.crossplay_estimate(cells)
+    means = cells.mean(axis=-1)
+    jack = S.crossplay_jackknife(means)
+    assert (est.cross_play, est.gap, est.self_play) == pytest.approx((jack.cross_play, jack.gap, jack.self_play))
+    off = ~np.eye(3, dtype=bool)
+    cross_e = cells[off].mean(axis=0)  # (E,): per-episode mean of the six off-diagonal cells
+    gap_e = cross_e - cells[[0, 1, 2], [0, 1, 2]].mean(axis=0)
+    assert est.cross_play_se**2 == pytest.approx(jack.cross_play_se**2 + np.var(cross_e, ddof=1) / 4)
+    assert est.gap_se**2 == pytest.approx(jack.gap_se**2 + np.var(gap_e, ddof=1) / 4)
+    u = [jack.cross_play_se**2 * 2 / st.chi2.ppf(0.3, 2), np.var(cross_e, ddof=1) / 4 * 3 / st.chi2.ppf(0.3, 3)]
+    assert est.cross_play_df == pytest.approx(sum(u) ** 2 / (u[0] ** 2 / 2 + u[1] ** 2 / 3))
+    half = st.t.ppf(0.975, est.cross_play_df) * est.cross_play_se
+    assert est.cross_play_ci == pytest.approx((est.cross_play - half, est.cross_play + half))
+    diag = S.crossed_mean(cells[[0, 1, 2], [0, 1, 2]], ("seed", "episode"))
+    assert est.self_play_ci == pytest.approx((diag.ci_low, diag.ci_high)) and est.self_play_se == pytest.approx(diag.se)
+    assert est.episodes == 4 and est.df == min(est.self_play_df, est.cross_play_df, est.gap_df)
+    assert (jack.episodes, jack.self_play_df, jack.cross_play_df) == (0, 2.0, 2.0)
+
+
+def test_crossplay_estimate_errors() -> None:
+    with pytest.raises(ValueError, match="guests, hosts, episodes"):
+        S.crossplay_estimate(np.ones((3, 3)))
+    with pytest.raises(ValueError, match="square"):
+        S.crossplay_estimate(np.ones((3, 4, 5)))
+    with pytest.raises(ValueError, match="at least 3 seeds"):
+        S.crossplay_estimate(np.ones((2, 2, 5)))
+    with pytest.raises(ValueError, match="at least 2 episodes"):
+        S.crossplay_estimate(np.ones((3, 3, 1)))
+    with pytest.raises(ValueError, match="non-finite"):
+        S.crossplay_estimate(np.full((3, 3, 2), math.inf))
