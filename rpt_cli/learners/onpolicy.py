@@ -1,9 +1,14 @@
 """PPO and A2C members with rotation-correct GAE, trained by SB3's own ``train()``.
 
 Data arrive as rows of many streams (one per env copy × agent slot), only for the episodes this member
-plays.  The learner keeps its own buffer of transitions in insertion order with their stream ids and
-updates once it holds ``n_steps`` transitions in total.  GAE(λ) then runs per stream along that stream's
-transitions; a segment ends
+plays.  The learner keeps its own buffer of transitions in insertion order with their stream ids and,
+once it holds ``n_steps`` transitions in total, updates on exactly the first ``n_steps`` of them (the paper's
+rollout size for every method): a member that plays a varying number of streams per loop step (RPT's) would
+otherwise overshoot by up to one step's rows.  The rows past the cut stay held, with their act-time values
+and log-probabilities as any held row, and open the next rollout: one record's rows are of distinct streams,
+so a record split by the cut leaves each of its streams either before the cut (that row is its stream's last
+in the rollout) or after it (the row opens its stream's chain in the next rollout).  GAE(λ) then runs per
+stream along that stream's transitions in the rollout; a segment ends
 
 * at termination — next value 0;
 * at truncation — bootstrapped from V(final observation), folded into the reward as
@@ -664,9 +669,11 @@ class OnPolicyLearner(Learner):
         self._discrete = isinstance(self._action_space, spaces.Discrete)
         self._action_shape: tuple[int, ...] = tuple(self._action_space.shape or ())
         self._pending: _PendingAct | None = None
-        self._chunks: list[_Chunk] = []
+        self._chunks: list[_Chunk] = []  # held rows, one chunk per record (a restored rollout is one chunk)
         self._n_held = 0
-        self._window = 0  # record() calls since the last update cut: the horizon of a stream played throughout
+        # Records with rows held (a record split by the last cut counts): the loop steps the next rollout spans
+        # so far, the horizon of a stream played throughout.
+        self._window = 0
         self._horizon_log: list[tuple[int, int, int]] = []  # per update: (window, distinct streams, transitions)
 
     @classmethod
@@ -782,9 +789,15 @@ class OnPolicyLearner(Learner):
     def maybe_update(self, env_steps: int | None = None) -> UpdateStats | None:
         if self._pending is not None:
             raise RptError(f"{self._describe()}: maybe_update() called between act() and record()")
+        stats = None
+        # One update per n_steps held: more than one only where a single record brings n_steps rows or more.
+        while self._n_held >= self._config.n_steps:
+            stats = self._update(env_steps)
+        return stats
+
+    def _update(self, env_steps: int | None) -> UpdateStats:
+        """One update on the first ``n_steps`` held transitions (:meth:`_take_rollout`)."""
         cfg = self._config
-        if self._n_held < cfg.n_steps:
-            return None
         batch, gae = self._take_rollout()
         n = batch.stream_ids.shape[0]
         if isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete):
@@ -837,34 +850,68 @@ class OnPolicyLearner(Learner):
         )
 
     def _take_rollout(self) -> tuple[_Chunk, GaeResult]:
-        batch = self._concat()
-        self._chunks = []
-        self._n_held = 0
+        """The first ``n_steps`` held transitions in insertion order and their GAE; the rest stay held.
+
+        Rows past the cut keep their act-time values and log-probabilities, as any held row: those of the policy
+        that acted, which for them is the one before this update (in the loop, which asks after every record,
+        they are part of one record's rows, each its stream's first row of the next rollout; PPO's probability
+        ratio for them starts away from 1 and is clipped as any other).  The cut needs no bookkeeping per stream:
+        a record's rows are of distinct streams (``_check_stream_ids``), so each stream's rows before the cut are
+        a prefix of its chain.  Its last row there bootstraps from V(next obs) with the pre-update value net
+        (:meth:`_advantages`), and its next row, held, opens its chain in the next rollout.
+        """
+        n_steps = self._config.n_steps
+        taken: list[_Chunk] = []
+        need, split = n_steps, False
+        while need:
+            chunk = self._chunks[0]
+            k = chunk.stream_ids.shape[0]
+            if k <= need:
+                taken.append(self._chunks.pop(0))
+                need -= k
+            else:
+                taken.append(_Chunk._make(field[:need] for field in chunk))
+                self._chunks[0] = _Chunk._make(field[need:] for field in chunk)
+                need, split = 0, True
+        # One concatenation per field (fresh arrays, as a whole-buffer rollout had them).
+        batch = _Chunk._make(map(np.concatenate, zip(*taken, strict=True)))
+        self._n_held -= n_steps
+        # Loop steps this rollout spans: the records held less those wholly past the cut (a record split by the
+        # cut counts in this rollout and in the next).
+        beyond = len(self._chunks)
         streams = int(np.unique(batch.stream_ids).size)
-        self._horizon_log.append((self._window, streams, int(batch.stream_ids.shape[0])))
-        self._window = 0
+        self._horizon_log.append((self._window - beyond + int(split), streams, n_steps))
+        self._window = beyond
         return batch, self._advantages(batch)
 
     @property
     def horizon_stats(self) -> dict[str, float | int]:
         """The rollout horizon this learner actually had, over its updates so far.
 
-        ``horizon_*``: loop steps in which it acted between two update cuts, the consecutive own steps that a
-        stream it played throughout contributes to one rollout (GAE's lookahead before the cut bootstraps);
-        ``steps_per_stream_mean``: transitions per distinct stream per rollout; ``transitions_*``: rollout sizes.
+        ``horizon_*``: loop steps whose transitions are in one rollout (a step split by an update cut counts in
+        both rollouts), the consecutive own steps that a stream it played throughout contributes to one rollout
+        (GAE's lookahead before the cut bootstraps); ``streams_mean``: distinct streams per rollout;
+        ``steps_per_stream_*``: transitions per distinct stream per rollout (mean, and the least and most of one
+        update); ``transitions_*``: rollout sizes (``n_steps`` at every update since rollouts are cut at exactly
+        ``n_steps``; a learner restored from a checkpoint made before that may have logged larger ones),
+        ``transitions_per_update`` the ``n_steps`` every rollout is cut at.
         """
         if not self._horizon_log:
             return {"updates": 0}
         log = np.asarray(self._horizon_log, dtype=np.float64)
+        per_stream = log[:, 2] / log[:, 1]
         return {
             "updates": len(self._horizon_log),
             "horizon_mean": round(float(log[:, 0].mean()), 3),
             "horizon_min": int(log[:, 0].min()),
             "horizon_max": int(log[:, 0].max()),
             "streams_mean": round(float(log[:, 1].mean()), 3),
-            "steps_per_stream_mean": round(float((log[:, 2] / log[:, 1]).mean()), 3),
+            "steps_per_stream_mean": round(float(per_stream.mean()), 3),
+            "steps_per_stream_min": round(float(per_stream.min()), 3),
+            "steps_per_stream_max": round(float(per_stream.max()), 3),
             "transitions_min": int(log[:, 2].min()),
             "transitions_max": int(log[:, 2].max()),
+            "transitions_per_update": int(self._config.n_steps),
         }
 
     def predict(self, obs: npt.ArrayLike, deterministic: bool = True) -> ActionRows:
@@ -1101,6 +1148,8 @@ class OnPolicyLearner(Learner):
                 f"{self._describe()}: saved rollout observations have shape {chunk.obs.shape[1:]}, "
                 f"this learner expects {self._obs_shape}"
             )
+        # One chunk for the held records: the next cut falls past it (it holds fewer than n_steps rows), so the
+        # records' boundaries inside it are not needed (``_window`` counts them).
         self._chunks = [chunk]
         self._n_held = int(chunk.stream_ids.shape[0])
 
