@@ -146,6 +146,7 @@ from scipy import stats as _st
 from scipy.optimize import brentq
 
 __all__ = [
+    "DF_QUANTILE",
     "CrossedEstimate",
     "CrossedMoments",
     "CrossplayEstimate",

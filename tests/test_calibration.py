@@ -84,14 +84,18 @@ def draw_episodes(rng: np.random.Generator, reps: int, episodes: int = HEMAC_EPI
     return Episodes(difficulty, rng.poisson(SHARED_EVENTS * RATE * difficulty))
 
 
-def play(rng: np.random.Generator, episodes: Episodes, multiplier: np.ndarray) -> np.ndarray:
+def play(
+    rng: np.random.Generator, episodes: Episodes, multiplier: np.ndarray, per_episode: np.ndarray | None = None
+) -> np.ndarray:
     """Team returns of policies with rate ``multiplier`` (shape ``(reps, *policies)``) on ``episodes``: shape
-    ``(reps, *policies, episodes)``. The shared part thins the episode's stream (``m <= 1``) or tops it up."""
+    ``(reps, *policies, episodes)``. The shared part thins the episode's stream (``m <= 1``) or tops it up.
+    ``per_episode`` (``(reps, episodes)``, mean 1) multiplies every policy's rate on each episode: the effect of
+    something all of them share there, such as one fixed ZSC partner."""
     reps, n_ep = episodes.difficulty.shape
     shape = (reps,) + (1,) * (multiplier.ndim - 1) + (n_ep,)
     d = episodes.difficulty.reshape(shape)
     stream = episodes.shared_events.reshape(shape)
-    m = multiplier[..., None]
+    m = multiplier[..., None] * (1.0 if per_episode is None else per_episode.reshape(shape))
     out_shape = np.broadcast_shapes(stream.shape, m.shape)
     shared = rng.binomial(np.broadcast_to(stream, out_shape), np.minimum(m, 1.0))
     shared = shared + rng.poisson(SHARED_EVENTS * RATE * np.maximum(m - 1.0, 0.0) * d)
@@ -296,21 +300,24 @@ def test_method_vs_scripted_team_keeps_its_level(seeds: int, cv: float) -> None:
 
 def zsc_and_selfplay(rng: np.random.Generator, reps: int, seeds: int, cv: float) -> tuple[np.ndarray, np.ndarray]:
     """Self-play and ZSC of the same seeds on the same episodes, equal expectation: a seed's ZSC multiplier has the
-    same law as its self-play one and correlation 0.8 with it."""
+    same law as its self-play one and correlation 0.8 with it, and the one partner's play on each episode scales
+    every seed's ZSC rate there by ``max(0, 1 + 0.15 w_e)``."""
     ep = draw_episodes(rng, reps)
     z_self = rng.standard_normal((reps, seeds))
     z_zsc = 0.8 * z_self + 0.6 * rng.standard_normal((reps, seeds))
-    return play(rng, ep, np.maximum(0.0, 1.0 + cv * z_zsc)), play(rng, ep, np.maximum(0.0, 1.0 + cv * z_self))
+    partner = np.maximum(0.0, 1.0 + 0.15 * rng.standard_normal((reps, ep.difficulty.shape[1])))
+    zsc = play(rng, ep, np.maximum(0.0, 1.0 + cv * z_zsc), partner)
+    return zsc, play(rng, ep, np.maximum(0.0, 1.0 + cv * z_self))
 
 
 @pytest.mark.parametrize("cv", [0.04, 0.30])
 @pytest.mark.parametrize("seeds", [3, 5])
 def test_zsc_gap_keeps_its_level(seeds: int, cv: float) -> None:
-    # ZSC minus self-play of the same seeds on the same episodes, no true gap; 2,000 studies each. crossed_mean of
-    # the difference rejects in cv 0.04: 0.030 (3 seeds), 0.043 (5);  cv 0.30: 0.050, 0.051. The t over per-seed
-    # gaps: 0.052, 0.051;  0.050, 0.051 (in this model the gap has little episode-level variation of its own).
+    # ZSC minus self-play of the same seeds on the same episodes, no true gap; 4,000 studies each. crossed_mean of
+    # the difference rejects in cv 0.04: 0.045 (3 seeds), 0.048 (5);  cv 0.30: 0.051, 0.054. The t over per-seed
+    # gaps: 0.066, 0.074;  0.049, 0.054: it holds the partner's play on these episodes fixed.
     rng = np.random.default_rng(16_000 + 100 * seeds + int(100 * cv))
-    zsc, selfplay = zsc_and_selfplay(rng, HEMAC_REPS, seeds, cv)
+    zsc, selfplay = zsc_and_selfplay(rng, 2 * HEMAC_REPS, seeds, cv)
     rejects = crossed_rejects(zsc - selfplay)
     old = t_rejects((zsc - selfplay).mean(axis=-1))
     message = f"crossed_mean of the gap rejects {rejects.mean():.4f} (t over per-seed gaps {old.mean():.4f})"

@@ -681,6 +681,22 @@ def test_crossed_variance_of_an_additive_array() -> None:
     assert est.se**2 == pytest.approx(expected) and est.mean == pytest.approx(x.mean())
 
 
+def test_crossed_variance_is_unbiased_with_every_component() -> None:
+    # Seeds x partners x episodes (3 x 3 x 10), every main effect and interaction a normal random effect with SD 1:
+    # Var(grand mean) = 1/3 + 1/3 + 1/10 + 1/9 + 1/30 + 1/30 + 1/90. Over 20,000 arrays the mean of the estimate is
+    # within 2 % of it (its Monte Carlo SD is ~0.4 %).
+    rng = np.random.default_rng(21)
+    reps, shape = 20_000, (3, 3, 10)
+    x = np.zeros((reps, *shape))
+    for keep in [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)]:
+        size = (reps, *(n if k else 1 for n, k in zip(shape, keep, strict=True)))
+        x = x + rng.standard_normal(size)
+    truth = 1 / 3 + 1 / 3 + 1 / 10 + 1 / 9 + 1 / 30 + 1 / 30 + 1 / 90
+    var = S.crossed_moments(x, batch_dims=1).var
+    assert var.mean() == pytest.approx(truth, rel=0.02)
+    assert x.mean(axis=(1, 2, 3)).var() == pytest.approx(truth, rel=0.03)  # the simulation is the model
+
+
 def test_crossed_size_one_factors_drop_out() -> None:
     x = np.array([[[1.0, 2.0, 4.0]], [[3.0, 5.0, 9.0]]])  # 2 seeds x 1 partner x 3 episodes
     est = S.crossed_mean(x, ("seed", "partner", "episode"))
