@@ -2,15 +2,18 @@
 
 Cell (guest G, host H) averages, over every slot k, the team made of H's target policies with G's policy in slot
 k, on the same episode seeds for every cell. The diagonal (G = H) is each run's self-play. The split table
-compares self-play with cross-play between seeds of the same method and with other methods' runs: a method whose
-seeds only work with themselves has learned an arbitrary convention ("handshake"), not the task.
+compares self-play with cross-play between seeds of the same method, with other methods' runs and with the held-out
+partner runs (``partners``: they are in the matrix, and get their own column rather than counting as another
+method): a method whose seeds only work with themselves has learned an arbitrary convention ("handshake"), not the
+task. Every gap is cross-play minus self-play (``*_minus_self``): negative when the seeds do worse together.
 
 Files written into the output folder::
 
     crossplay_episodes.csv   one row per (host, guest, slot, episode)
     crossplay.csv            one row per (host, guest, slot): episodes, mean, std, se, 95% CI
     crossplay_matrix.csv     guest x host, the mean over slots
-    crossplay_split.csv      per method: self-play, cross-play with its other seeds, with other methods
+    crossplay_split.csv      per method: self-play, cross-play with its other seeds, with other methods' runs, with
+                             the partner runs (``partners``), and each minus self-play
     crossplay.md             the matrix and the split as Markdown, with their caveats
     crossplay.png            the matrix as a heatmap
     crossplay.json           inputs, command and versions
@@ -94,9 +97,11 @@ def run_crossplay(
     num_envs: int = 64,
     command: str | None = None,
     part: tuple[int, int] | None = None,
+    partners: Sequence[Path] = (),
 ) -> str:
     """Play the matrix and write its files; returns a one-paragraph summary. With ``part = (I, N)``, play only
-    part I of N (the module's docstring) and write it under ``out/parts``."""
+    part I of N (the module's docstring) and write it under ``out/parts``. ``partners``: those of ``runs`` that
+    are held-out ZSC partners (the split table's ``partners`` column, not "other methods")."""
     from rpt_cli.plots import plot_matrix
     from rpt_cli.stats import summarize
 
@@ -108,6 +113,12 @@ def run_crossplay(
     for t in teams[1:]:
         check_partner(teams[0], t)
     labels = run_labels(teams)
+    resolved = [Path(r).resolve() for r in runs]
+    for p in partners:
+        if Path(p).resolve() not in resolved:
+            raise RptError(f"--partner-run {p} is not one of the cross-play runs; list it among the runs too")
+    partner_paths = {Path(p).resolve() for p in partners}
+    partner_labels = {lab for lab, r in zip(labels, resolved, strict=True) if r in partner_paths}
     made = _settings(runs, episodes=episodes, seed=seed, deterministic=deterministic, num_envs=num_envs)
 
     def host_rows(h: int) -> pd.DataFrame:
@@ -157,21 +168,33 @@ def run_crossplay(
         return float(values[at[guest_label], at[host_label]])
 
     method_of = {lab: t.method for lab, t in zip(labels, teams, strict=True)}
+
+    def mean_of(cells: list[float]) -> float:
+        return float(np.mean(cells)) if cells else np.nan
+
     split_rows = []
-    for method in dict.fromkeys(t.method for t in teams):
-        mine = [lab for lab in labels if method_of[lab] == method]
-        others = [lab for lab in labels if method_of[lab] != method]
+    groups = [
+        (m, [lab for lab in labels if method_of[lab] == m and lab not in partner_labels], "method")
+        for m in dict.fromkeys(method_of[lab] for lab in labels if lab not in partner_labels)
+    ]
+    if partner_labels:
+        groups.append(("partners", [lab for lab in labels if lab in partner_labels], "partners"))
+    for method, mine, kind in groups:
+        others = [lab for lab in labels if lab not in mine and lab not in partner_labels]
         diag = [cell(lab, lab) for lab in mine]
         same = [cell(a, b) for a in mine for b in mine if a != b]
-        # The method's policies as guests in other methods' teams, and other methods' policies in its teams.
+        # The group's policies as guests in other runs' teams, and other runs' policies in its teams.
         cross = [cell(a, b) for a in mine for b in others] + [cell(b, a) for a in mine for b in others]
+        with_partners = [cell(a, b) for a in mine for b in partner_labels if b not in mine]
+        with_partners += [cell(b, a) for a in mine for b in partner_labels if b not in mine]
         self_play = float(np.mean(diag))
         split_rows.append({
-            "method": method, "runs": len(mine), "self_play": self_play,
-            "cross_play_same_method": float(np.mean(same)) if same else np.nan,
-            "cross_play_other_methods": float(np.mean(cross)) if cross else np.nan,
-            "gap_same_method": self_play - float(np.mean(same)) if same else np.nan,
-            "gap_other_methods": self_play - float(np.mean(cross)) if cross else np.nan,
+            "method": method, "kind": kind, "runs": len(mine), "self_play": self_play,
+            "cross_play_same_method": mean_of(same), "cross_play_other_methods": mean_of(cross),
+            "cross_play_partners": mean_of(with_partners),
+            "same_method_minus_self": mean_of(same) - self_play,
+            "other_methods_minus_self": mean_of(cross) - self_play,
+            "partners_minus_self": mean_of(with_partners) - self_play,
         })  # fmt: skip
     split = pd.DataFrame(split_rows)
     mode = "deterministic" if deterministic else "stochastic"
@@ -207,6 +230,7 @@ def run_crossplay(
         "runs": [str(Path(r).resolve()) for r in runs],
         "parts": [str(p.resolve()) for p in part_files],
         "labels": labels,
+        "partners": sorted(partner_labels, key=labels.index),
         "episodes": episodes,
         "seed": seed,
         "deterministic": deterministic,
@@ -219,6 +243,7 @@ def run_crossplay(
         lines.append(
             f"  {row['method']}: self-play {row['self_play']:.1f}, cross-play same method "
             f"{row['cross_play_same_method']:.1f}, other methods {row['cross_play_other_methods']:.1f}"
+            + (f", partners {row['cross_play_partners']:.1f}" if partner_labels else "")
         )
     return "\n".join(lines)
 

@@ -3,34 +3,36 @@
 Inputs are run folders. From each it reads the final evaluations in ``eval/`` (written by ``rpt eval`` and
 ``rpt zsc``), the training episodes (``episodes.csv``) and the periodic evaluations (``eval_during_training.csv``).
 
-Unit of replication. Runs of one method with different seeds are its replicates: with two seeds or more, a
-method's mean is the mean of its seed means, and its standard error and 95 % CI are across seeds (the CI a t
-interval with seeds - 1 df; a bootstrap over a handful of seeds undercovers). Every comparison is made on the unit
-its design allows, and the tables give that unit, its n, the test's df and its power (``mde``, below):
+Conditions. Self-play; ZSC with each partner, one condition per partner run (``ZSC (ddqn_seed100, all slots)``)
+or scripted partner (``ZSC (scripted:greedy, all slots)``); and, for a partner method with two or more partner
+runs, their pooled condition (``ZSC (ddqn, 3 partners pooled, all slots)``), in which the partners are a random
+factor. Each partner's own self-play is printed beside it (``partners.csv``).
 
-* two methods with two seeds or more each: Welch's t on seed means (Welch–Satterthwaite df), with Mann-Whitney U
-  and Hedges' g beside it;
-* a method with two seeds or more against a one-seed reference (a scripted baseline, a one-seed method or
-  partner run): per-seed differences on the common episodes (for each seed, the mean over the episode seeds it
-  shares with the reference of method minus reference), then a one-sample t over the seeds (df seeds - 1);
-* one seed on each side: the paired t (and Wilcoxon) over the common episodes (df episodes - 1). Its unit is the
-  episode: it says whether those two trained policies differ, not whether the methods do, and nothing about the
-  variance between seeds; the tables say so.
-
-The ZSC gap (ZSC minus self-play of the same policies) is paired by seed the same way. Power: ``mde`` is the
-smallest true difference the test would detect with 80 % probability at alpha 0.05 (two-sided, before Holm),
-computed from the noncentral t distribution with the test's df and its SE from the observed SD
-(``rpt_cli.stats.min_detectable_difference``). Holm's correction is applied over the comparisons of each
-condition, and over the gap rows of each ZSC condition.
+Estimands. Every seed of every method, and every scripted team, plays the same episodes (episode j on episode
+seed j), so a method's data are a seeds x episodes array (seeds x partners x episodes when pooled) with crossed
+random factors. A method's mean is its grand mean; its interval covers the method's expected return, with the
+crossed random-effects variance of the mean (``rpt_cli.stats.crossed_mean``: ANOVA mean squares, Satterthwaite
+df), which holds the episodes' shared difficulty as random. The t interval over seed means, kept beside it as
+``ci_*_these_episodes``, is an interval for the method on these episodes. A comparison of a and b is the
+difference of their grand means on the common episodes (``rpt_cli.stats.crossed_difference``: each side's seeds a
+factor of their own, episodes and partners shared); a side with one seed (a scripted team, a one-seed run) is
+taken as fixed, and one seed on each side compares the two policies over episodes (unit ``episodes``). The ZSC
+gap is the crossed mean of ZSC minus self-play of the same seeds on the same episodes. Every row names its unit,
+its estimand, n, the Satterthwaite df and its power: ``mde`` is the smallest true difference the test would
+detect with 80 % probability at alpha 0.05 (two-sided, before Holm), from the noncentral t with the test's df and
+SE (``rpt_cli.stats.min_detectable_difference``). Holm's correction is applied over the comparisons of each
+condition, and over the gap rows of each ZSC condition. Coverage and size are checked by simulation
+(``tests/test_calibration.py``).
 
 Files written into the output folder::
 
-    results.csv / results.md     per condition, mode, (swapped slot) and method or baseline: seeds, episodes,
-                                 mean, std, SE, 95% CI (ci_unit, ci_df), IQM across seeds and episodes, median
-    comparisons.csv              every pair: unit, test, n, df, difference, SE, 95% CI, t, p, mde, effect
+    results.csv / results.md     per condition, mode, (swapped slot) and method or baseline: seeds, partners,
+                                 episodes, mean, std, SE, 95% CI with its estimand (RESULT_COLUMNS), IQM, median
+    comparisons.csv              every pair: unit, estimand, n, df, difference, SE, 95% CI, t, p, mde, effect
                                  sizes, Holm-adjusted p, verdict (COMPARISON_COLUMNS)
-    zsc_gap.csv                  per ZSC condition and method: ZSC minus self-play, paired by seed, with unit,
-                                 n, df, CI, p, mde (GAP_COLUMNS)
+    zsc_gap.csv                  per ZSC condition and method: zsc_minus_self, paired by seed and episode, with
+                                 unit, estimand, n, df, CI, p, mde (GAP_COLUMNS)
+    partners.csv                 per ZSC partner: its own self-play beside each label's ZSC mean with it
     report.md                    the tables with their caveats and the plots
     training_curves.png          team return vs target-policy agent steps (moving average), seeds as a band
     eval_over_training.png       periodic evaluations (self-play, ZSC) vs target-policy agent steps
@@ -41,7 +43,7 @@ Files written into the output folder::
     crossplay*.csv, .png         with ``crossplay=DIR`` (``rpt report --crossplay DIR``): the cross-play tables
                                  and heatmap of ``rpt crossplay``, copied, and their section in report.md
     crossplay_seeds.csv          with ``crossplay=DIR``: per method, self-play, cross-play between its seeds and
-                                 the gap with seed-level (jackknife) intervals (CROSSPLAY_SEED_COLUMNS)
+                                 cross_minus_self, with intervals over seeds and episodes (CROSSPLAY_SEED_COLUMNS)
     report.json                  inputs, command, versions
     provenance.json              the git revision of the runs, their evaluations and this report
                                  (``make check-results`` compares it with the code)
@@ -57,10 +59,11 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from rpt_cli.crossplay import markdown_table
 from rpt_cli.errors import RptError
@@ -75,33 +78,55 @@ from rpt_cli.evaluate import (
     zsc,
 )
 from rpt_cli.evaluate import versions as package_versions
-from rpt_cli.provenance import write_provenance
-from rpt_cli.runfolder import RunFolder, label_for
+from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, write_provenance
+from rpt_cli.runfolder import RunFolder, eval_stem, label_for
 from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec
+
+if TYPE_CHECKING:
+    from rpt_cli.stats import CrossedEstimate
+
+FloatArray = NDArray[np.float64]
 
 BASELINES = ("random", "brake-circle", "greedy")
 METHOD_ORDER = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 ALPHA = 0.05
-REPORT_FILES = ("results.csv", "results.md", "comparisons.csv", "zsc_gap.csv", "report.md", "report.json")
+REPORT_FILES = (
+    "results.csv", "results.md", "comparisons.csv", "zsc_gap.csv", "partners.csv", "report.md", "report.json",
+)  # fmt: skip
 CROSSPLAY_COPIED = ("crossplay.csv", "crossplay_matrix.csv", "crossplay_split.csv", "crossplay.png")
+FACTORS = ("seed", "partner", "episode")
+"""The crossed random factors of every array the tables are computed from (a factor of size one drops out)."""
+TEST_CROSSED = "t on the crossed mean (Satterthwaite df)"
+RESULT_COLUMNS = (
+    "condition", "mode", "swapped_slot", "label", "kind", "seeds", "partners", "episodes", "mean", "std", "se",
+    "ci_low", "ci_high", "ci_df", "ci_unit", "ci_estimand", "ci_low_these_episodes", "ci_high_these_episodes",
+    "iqm_seeds", "iqm_episodes", "median", "first_episode_seed",
+)  # fmt: skip
+"""results.csv, in order. ``ci_low``/``ci_high`` cover ``ci_estimand`` (the method's expected return over seeds,
+partners when pooled, and episodes; for one seed or a scripted team, that policy's over episodes), from the crossed
+random-effects variance of the mean with Satterthwaite ``ci_df``; ``ci_unit`` names the random factors.
+``ci_*_these_episodes`` (two seeds or more) is the t interval over seed means: the method on these episodes."""
 COMPARISON_COLUMNS = (
-    "condition", "mode", "a", "b", "seeds_a", "seeds_b", "unit", "test", "n", "df", "episodes", "mean_a", "mean_b",
-    "diff", "se", "ci_low", "ci_high", "t", "p", "mde", "seed_diffs", "d_z", "p_wilcoxon", "paired_t", "p_paired_t",
-    "welch_t", "p_welch", "mwu_u", "p_mwu", "hedges_g", "p_holm", "verdict",
+    "condition", "mode", "a", "b", "seeds_a", "seeds_b", "partners", "unit", "test", "estimand", "n", "df",
+    "episodes", "mean_a", "mean_b", "diff", "se", "ci_low", "ci_high", "t", "p", "mde", "seed_diffs", "d_z",
+    "hedges_g", "p_holm", "verdict",
 )  # fmt: skip
-"""comparisons.csv, in order. ``unit`` is ``seeds``, ``episodes`` or ``none``; ``n`` counts that unit (for Welch:
-both methods' seeds); ``df`` is the test's; ``mde`` the smallest difference it detects at 80 % power (alpha 0.05,
-two-sided, noncentral t with the row's df and SE); ``episodes`` the common episodes a paired difference is over
-(the fewest of any seed)."""
+"""comparisons.csv, in order. ``diff`` is a - b; ``unit`` names the random factors (``seeds x episodes``,
+``seeds x partners x episodes`` or ``episodes`` when each side has one seed) or ``none``; ``n`` counts both sides'
+seeds; ``df`` is Satterthwaite's; ``mde`` the smallest difference the test detects at 80 % power (alpha 0.05,
+two-sided, noncentral t with the row's df and SE); ``episodes`` the common episodes."""
 GAP_COLUMNS = (
-    "condition", "mode", "label", "kind", "seeds", "unit", "test", "n", "df", "episodes", "self_play", "zsc", "gap",
-    "se", "gap_ci_low", "gap_ci_high", "t", "p", "mde", "seed_gaps", "d_z", "p_wilcoxon", "p_holm", "verdict",
+    "condition", "mode", "label", "kind", "seeds", "partners", "unit", "test", "estimand", "n", "df", "episodes",
+    "self_play", "zsc", "zsc_minus_self", "se", "ci_low", "ci_high", "t", "p", "mde", "seed_gaps", "p_holm",
+    "verdict",
 )  # fmt: skip
-"""zsc_gap.csv, in order; ``unit``, ``n``, ``df``, ``mde`` and ``episodes`` as in :data:`COMPARISON_COLUMNS`."""
-TEST_WELCH = "Welch t on seed means"
-TEST_SEED_DIFFS = "t on per-seed differences"
-TEST_EPISODES = "paired t on episodes"
+"""zsc_gap.csv, in order; ``zsc_minus_self`` is ZSC minus self-play (negative: the partner costs the team)."""
+
+ESTIMAND_METHOD = "the method's expected return (seeds and episodes random)"
+ESTIMAND_POOLED = "the method's expected return with a new partner (seeds, partners and episodes random)"
+ESTIMAND_POLICY = "this policy's expected return (episodes random)"
+ESTIMAND_POLICY_POOLED = "this policy's expected return with a new partner (partners and episodes random)"
 
 
 @dataclass
@@ -122,23 +147,44 @@ class RunInfo:
         self.label = self.label or self.method
 
 
-@dataclass
+@dataclass(eq=False)
 class Condition:
-    """One evaluation condition: self-play or ZSC with a partner, in one action mode, on one episode list."""
+    """One evaluation condition: self-play, or ZSC with one partner (a trained run or a scripted team), in one
+    action mode. A pooled condition (``members`` set) holds the ZSC conditions of two or more trained partner runs
+    of one method with the same slots and mode; its partners are a random factor crossed with the seeds and the
+    episodes."""
 
     kind: str
     partner: str | None
     slots: str | None
     deterministic: bool
     runs: list[tuple[RunInfo, pd.DataFrame, dict[str, Any]]] = field(default_factory=list)
+    partner_name: str | None = None
+    """The partner run's folder name (``ddqn_seed100``) or the scripted partner (``scripted:greedy``)."""
+    partner_run: str | None = None
+    """The partner run's folder (absolute), when the partner is a trained run."""
+    members: list[Condition] = field(default_factory=list)
+
+    @property
+    def pooled(self) -> bool:
+        return bool(self.members)
 
     @property
     def name(self) -> str:
-        return "self-play" if self.kind == "selfplay" else f"ZSC ({self.partner}, {self.slots} slots)"
+        if self.kind == "selfplay":
+            return "self-play"
+        if self.pooled:
+            return f"ZSC ({self.partner}, {len(self.members)} partners pooled, {self.slots} slots)"
+        return f"ZSC ({self.partner_name or self.partner}, {self.slots} slots)"
 
     @property
     def mode(self) -> str:
         return "deterministic" if self.deterministic else "stochastic"
+
+    @property
+    def parts(self) -> list[Condition]:
+        """The per-partner conditions whose data this one holds (itself unless pooled)."""
+        return self.members or [self]
 
 
 def _method_key(label: str) -> tuple[int, str]:
@@ -210,32 +256,61 @@ def _short(steps: int) -> str:
     return str(steps)
 
 
+def _partner_identity(meta: dict[str, Any]) -> tuple[str | None, str | None]:
+    """(partner name, partner run folder) of a ZSC evaluation's sidecar; older sidecars name no partner run
+    folder name, which is then read from the folder."""
+    run = meta.get("partner_run")
+    resolved = str(Path(run).resolve()) if run else None
+    name = meta.get("partner_name") or (Path(run).name if run else meta.get("partner"))
+    return (str(name) if name is not None else None), resolved
+
+
 def collect_conditions(infos: Sequence[RunInfo]) -> list[Condition]:
+    """Self-play and one ZSC condition per partner (run or scripted team), slots and mode; then, for every partner
+    method with two or more partner runs in the same slots and mode, their pooled condition after them."""
     conditions: dict[tuple[Any, ...], Condition] = {}
     for info in infos:
         for df, meta, path in info.evals:
             kind = str(meta["condition"])
-            key = (kind, meta.get("partner"), meta.get("slots"), bool(meta["deterministic"]))
-            cond = conditions.setdefault(key, Condition(kind, meta.get("partner"), meta.get("slots"), key[3]))
+            name, run = _partner_identity(meta) if kind == "zsc" else (None, None)
+            key = (kind, meta.get("partner"), name, meta.get("slots"), bool(meta["deterministic"]))
+            cond = conditions.setdefault(
+                key, Condition(kind, meta.get("partner"), meta.get("slots"), key[4], partner_name=name, partner_run=run)
+            )
             if any(r[0] is info for r in cond.runs):
                 other = next(r[2]["_path"] for r in cond.runs if r[0] is info)
                 raise RptError(f"{info.path} has two evaluations of {cond.name} ({cond.mode}): {other} and {path}; "
                                "move one out of eval/")  # fmt: skip
             cond.runs.append((info, df, {**meta, "_path": str(path)}))
     order = {"selfplay": 0, "zsc": 1}
-    return sorted(conditions.values(), key=lambda c: (c.deterministic, order.get(c.kind, 2), str(c.partner)))
+    singles = sorted(conditions.values(), key=lambda c: (c.deterministic, order.get(c.kind, 2), str(c.partner),
+                                                         str(c.slots), str(c.partner_name)))  # fmt: skip
+    out: list[Condition] = []
+    for i, cond in enumerate(singles):
+        out.append(cond)
+        nxt = singles[i + 1] if i + 1 < len(singles) else None
+        group = (cond.kind, cond.partner, cond.slots, cond.deterministic)
+        if cond.partner_run is None or (nxt is not None and (nxt.kind, nxt.partner, nxt.slots, nxt.deterministic)
+                                        == group and nxt.partner_run is not None):  # fmt: skip
+            continue
+        members = [c for c in singles if (c.kind, c.partner, c.slots, c.deterministic) == group and c.partner_run]
+        if len(members) >= 2:
+            out.append(Condition(cond.kind, cond.partner, cond.slots, cond.deterministic, members=members))
+    return out
 
 
 def _common_episodes(cond: Condition) -> tuple[int, int, bool]:
     """The (seed, episodes) most evaluations of the condition used, and whether all did."""
-    counts = Counter((int(m["seed"]), int(m["episodes"])) for _, _, m in cond.runs)
+    counts = Counter((int(m["seed"]), int(m["episodes"])) for part in cond.parts for _, _, m in part.runs)
     (seed, episodes), _ = counts.most_common(1)[0]
     return seed, episodes, len(counts) == 1
 
 
 def _baseline_frames(cond: Condition, env: EnvSpec) -> dict[str, pd.DataFrame]:
     """The scripted teams on the condition's episodes (in ZSC with the same partner, in the same slots): HeMAC's
-    three, or ``random`` on other games."""
+    three, or ``random`` on other games. A pooled condition takes its members' (none are played for it)."""
+    if cond.pooled:
+        return {}
     seed, episodes, _ = _common_episodes(cond)
     out: dict[str, pd.DataFrame] = {}
     partner: Team | None = None
@@ -265,60 +340,128 @@ def _budget(info: RunInfo) -> str:
     return f"{per_policy:,} steps/policy" + (f" ({int(steps):,} env steps)" if steps else "")
 
 
-def _by_label(
-    cond: Condition, baselines: dict[str, pd.DataFrame]
-) -> tuple[dict[str, list[tuple[int, pd.DataFrame]]], dict[str, str], list[str]]:
-    """A condition's per-episode frames by label (a list of (seed, frame) each), every label's kind (method or
-    baseline), and the labels in table order: methods in the paper's order, then the baselines."""
-    by_label: dict[str, list[tuple[int, pd.DataFrame]]] = {}
-    for info, df, _ in cond.runs:
-        by_label.setdefault(info.label, []).append((info.seed, df))
-    kinds = dict.fromkeys(by_label, "method")
-    for name, df in baselines.items():
-        by_label[name] = [(0, df)]
-        kinds[name] = "baseline"
-    labels = sorted((lab for lab in by_label if kinds[lab] == "method"), key=_method_key)
-    labels += [lab for lab in by_label if kinds[lab] == "baseline"]
-    return by_label, kinds, labels
+#: label -> seed -> partner name ("" in self-play) -> that evaluation's per-episode frame.
+Cells = dict[str, dict[int, dict[str, pd.DataFrame]]]
+
+
+def _cells(
+    cond: Condition, conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]
+) -> tuple[Cells, dict[str, str], list[str]]:
+    """A condition's per-episode frames by label, seed and partner, every label's kind (method or baseline), and
+    the labels in table order: methods in the paper's order, then the baselines (one seed each, seed 0)."""
+    index = {id(c): i for i, c in enumerate(conditions)}
+    cells: Cells = {}
+    kinds: dict[str, str] = {}
+    for part in cond.parts:
+        key = part.partner_name or ""
+        for info, df, _ in part.runs:
+            cells.setdefault(info.label, {}).setdefault(info.seed, {})[key] = df
+            kinds[info.label] = "method"
+        for name, df in baselines.get(index.get(id(part), -1), {}).items():
+            cells.setdefault(name, {}).setdefault(0, {})[key] = df
+            kinds[name] = "baseline"
+    labels = sorted((lab for lab in cells if kinds[lab] == "method"), key=_method_key)
+    labels += [lab for lab in cells if kinds[lab] == "baseline"]
+    return cells, kinds, labels
+
+
+def _scores(df: pd.DataFrame, slot: str = "any") -> pd.Series:
+    """A run's team return per episode seed (the mean if an episode seed appears twice), in the episodes where
+    ``slot`` was swapped (all of them for ``any``)."""
+    part = df if slot == "any" else df[df["swapped_slot"] == slot]
+    return part.groupby("episode_seed", sort=True)["team_return"].mean()
+
+
+def _arrays(
+    sides: Sequence[dict[int, dict[str, pd.DataFrame]]], slot: str = "any"
+) -> tuple[list[tuple[list[int], FloatArray]], int] | None:
+    """Each side as an array (seed, partner, episode) on the partners and episode seeds every side shares (seeds
+    lacking one of those partners are left out), and the number of common episodes; None if nothing is shared."""
+    partners = sorted(set.intersection(*(set(per) for side in sides for per in side.values())))
+    if not partners:
+        return None
+    series = [{seed: [_scores(per[p], slot) for p in partners] for seed, per in sorted(side.items())
+               if all(p in per for p in partners)} for side in sides]  # fmt: skip
+    if any(not s for s in series):
+        return None
+    common: pd.Index | None = None
+    for side in series:
+        for per in side.values():
+            for s in per:
+                common = s.index if common is None else common.intersection(s.index)
+    if common is None or len(common) == 0:
+        return None
+    common = common.sort_values()
+    out = [(list(side), np.array([[s.loc[common].to_numpy(float) for s in per] for per in side.values()]))
+           for side in series]  # fmt: skip
+    return out, len(common)
+
+
+def _unit(arrays: Sequence[FloatArray]) -> str:
+    """The random factors an estimate treats as such: seeds (if any side has two or more), partners (if pooled)
+    and episodes."""
+    names = []
+    if any(a.shape[0] >= 2 for a in arrays):
+        names.append("seeds")
+    if arrays[0].shape[1] >= 2:
+        names.append("partners")
+    names.append("episodes")
+    return " x ".join(names)
+
+
+def _estimate(values: FloatArray, confidence: float = 0.95) -> CrossedEstimate | None:
+    from rpt_cli.stats import crossed_mean
+
+    try:
+        return crossed_mean(values, FACTORS, confidence=confidence)
+    except ValueError:
+        return None
 
 
 def build_tables(
     conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The results table and the comparisons table."""
-    from rpt_cli.stats import holm, summarize
+    from rpt_cli.stats import holm, summarize, t_interval
 
     rows: list[dict[str, Any]] = []
     comps: list[dict[str, Any]] = []
-    for ci, cond in enumerate(conditions):
+    for cond in conditions:
         uniform = _common_episodes(cond)[2]
-        by_label, kinds, labels = _by_label(cond, baselines.get(ci, {}))
+        cells, kinds, labels = _cells(cond, conditions, baselines)
         slot_values = ["any"]
         if cond.kind == "zsc":
-            slot_values += sorted({s for runs in by_label.values() for _, df in runs for s in df["swapped_slot"]})
+            slot_values += sorted({s for per_seed in cells.values() for per in per_seed.values()
+                                   for df in per.values() for s in df["swapped_slot"]})  # fmt: skip
         for slot in slot_values:
             for label in labels:
-                groups = []
-                for _, df in by_label[label]:
-                    part = df if slot == "any" else df[df["swapped_slot"] == slot]
-                    groups.append(part["team_return"].to_numpy(float))
-                if any(len(g) == 0 for g in groups):
+                got = _arrays([cells[label]], slot)
+                if got is None:
                     continue
-                s = summarize(groups)
-                eval_seeds = sorted({int(d["episode_seed"].min()) for _, d in by_label[label]})
-                rows.append({
-                    "condition": cond.name, "mode": cond.mode, "swapped_slot": slot, "label": label,
-                    "kind": kinds[label], **s.as_dict(),
-                    "first_episode_seed": eval_seeds[0] if len(eval_seeds) == 1 else "mixed",
-                })  # fmt: skip
-        # Pairwise comparisons, each on the unit its design allows (see _compare).
+                ((_, arr),), _ = got
+                s = summarize([a.ravel() for a in arr])
+                est = _estimate(arr)
+                one = arr.shape[0] == 1
+                row = {"condition": cond.name, "mode": cond.mode, "swapped_slot": slot, "label": label,
+                       "kind": kinds[label], **s.as_dict(), "partners": arr.shape[1]}  # fmt: skip
+                row.update(
+                    se=est.se if est else np.nan, ci_low=est.ci_low if est else np.nan,
+                    ci_high=est.ci_high if est else np.nan, ci_df=est.df if est else np.nan, ci_unit=_unit([arr]),
+                    ci_estimand=(ESTIMAND_POLICY_POOLED if cond.pooled else ESTIMAND_POLICY) if one
+                    else (ESTIMAND_POOLED if cond.pooled else ESTIMAND_METHOD),
+                )  # fmt: skip
+                if not one:
+                    lo, hi = t_interval(arr.mean(axis=(1, 2)))
+                    row.update(ci_low_these_episodes=lo, ci_high_these_episodes=hi)
+                eval_seeds = sorted({int(d["episode_seed"].min()) for per in cells[label].values()
+                                     for d in per.values()})  # fmt: skip
+                row["first_episode_seed"] = eval_seeds[0] if len(eval_seeds) == 1 else "mixed"
+                rows.append(row)
         cond_comps: list[dict[str, Any]] = []
         for a, b in itertools.combinations(labels, 2):
             if kinds[a] == "baseline" and kinds[b] == "baseline":
                 continue
-            ra, rb = by_label[a], by_label[b]
-            row: dict[str, Any] = {"condition": cond.name, "mode": cond.mode, "a": a, "b": b,
-                                   "seeds_a": len(ra), "seeds_b": len(rb), **_compare(ra, rb)}  # fmt: skip
+            row = {"condition": cond.name, "mode": cond.mode, "a": a, "b": b, **_compare(cells[a], cells[b], kinds)}
             cond_comps.append(row)
         adjusted = holm([r["p"] for r in cond_comps]) if cond_comps else np.array([])
         for r, p_adj in zip(cond_comps, adjusted, strict=True):
@@ -329,62 +472,116 @@ def build_tables(
             for r in rows:
                 if r["condition"] == cond.name and r["mode"] == cond.mode:
                     r["first_episode_seed"] = f"{r['first_episode_seed']} (runs differ)"
-    return pd.DataFrame(rows), pd.DataFrame(comps, columns=list(COMPARISON_COLUMNS))
+    results = pd.DataFrame(rows)
+    if not results.empty:
+        results = results.reindex(columns=[c for c in RESULT_COLUMNS if c in results.columns or c.endswith(
+            "_these_episodes")])  # fmt: skip
+    return results, pd.DataFrame(comps, columns=list(COMPARISON_COLUMNS))
+
+
+def _compare(
+    cells_a: dict[int, dict[str, pd.DataFrame]], cells_b: dict[int, dict[str, pd.DataFrame]], kinds: dict[str, str]
+) -> dict[str, Any]:
+    """One comparison of a against b (diff = a - b) on the episodes (and partners) both share.
+
+    Every case is the crossed random-effects difference (``rpt_cli.stats.crossed_difference``): each side's seeds
+    are a random factor of their own, the common episodes (and partners) a random factor shared by both sides, so
+    the interval covers the difference in expected return. A side with one seed (a scripted team, a one-seed run)
+    contributes its episode variance only: its seed is taken as fixed. One seed on each side leaves only the
+    episodes: the interval is about those two trained policies (unit ``episodes``).
+    """
+    from rpt_cli.stats import crossed_difference
+
+    got = _arrays([cells_a, cells_b])
+    if got is None:
+        return {"unit": "none", "test": "not testable: no episode (or partner) in common", "p": np.nan}
+    ((seeds_a, xa), (seeds_b, xb)), episodes = got
+    try:
+        est = crossed_difference(xa, xb, FACTORS)
+    except ValueError as exc:
+        return {"unit": "none", "test": f"not testable: {exc}", "p": np.nan}
+    na, nb = len(seeds_a), len(seeds_b)
+    row: dict[str, Any] = {
+        "seeds_a": na, "seeds_b": nb, "partners": xa.shape[1], "unit": _unit([xa, xb]), "test": TEST_CROSSED,
+        "n": na + nb, "df": est.df, "episodes": episodes, "mean_a": float(xa.mean()), "mean_b": float(xb.mean()),
+        "diff": est.mean, "se": est.se, "ci_low": est.ci_low, "ci_high": est.ci_high, "t": est.t, "p": est.p,
+        "mde": est.mde,
+    }  # fmt: skip
+    if na >= 2 and nb >= 2:
+        row["estimand"] = "difference in expected return (seeds and episodes random)"
+        row["hedges_g"] = _hedges_g(xa.mean(axis=(1, 2)), xb.mean(axis=(1, 2)))
+    elif na >= 2 or nb >= 2:
+        multi, single = (xa, xb) if na >= 2 else (xb, xa)
+        diffs = multi.mean(axis=(1, 2)) - single.mean()
+        row["seed_diffs"] = " ".join(f"{x:.2f}" for x in (diffs if na >= 2 else -diffs))
+        row["estimand"] = "the method's expected return minus the one-seed side's (its seed fixed; episodes random)"
+    else:
+        d = (xa - xb).ravel()
+        sd = float(d.std(ddof=1)) if d.size > 1 else np.nan
+        row["d_z"] = float(d.mean() / sd) if sd and np.isfinite(sd) and sd > 0 else np.nan
+        row["estimand"] = "the difference between these two policies (episodes random)"
+    if xa.shape[1] >= 2:
+        row["estimand"] = row["estimand"].replace("episodes random", "partners and episodes random")
+    return row
+
+
+def _hedges_g(a: FloatArray, b: FloatArray) -> float:
+    from rpt_cli.stats import _hedges_g as hedges
+
+    return float(hedges(np.asarray(a, float), np.asarray(b, float)))
 
 
 def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]) -> pd.DataFrame:
     """Per ZSC condition and method (or baseline): ZSC minus self-play of the same policies on the same episodes.
 
-    The gap is what swapping the partner into one slot costs a team (negative) or gives it. Episode j of both
-    evaluations starts from the same environment seed, so the gap is paired by seed and by episode: for each seed,
-    the mean over its common episode seeds of ZSC minus self-play. With two seeds or more the test is the one-sample
-    t over those per-seed gaps (unit seeds, df seeds - 1); with one seed (and for the scripted baselines), the
-    paired t over its common episodes (unit episodes: it is about that one policy and says nothing about seed
-    variance). Every row has its unit, n, df and MDE (see COMPARISON_COLUMNS); Holm's correction runs over the rows
-    of each ZSC condition.
+    ``zsc_minus_self`` is what swapping the partner into one slot costs a team (negative) or gives it. Episode j
+    of both evaluations starts from the same environment seed, so the gap is paired by seed and by episode: the
+    array ZSC[seed, partner, episode] - self-play[seed, episode] is a crossed random-effects sample whose mean's
+    interval (``rpt_cli.stats.crossed_mean``) covers the expected gap over seeds, partners (when pooled) and
+    episodes; with one seed (and for the scripted teams) it is over that policy's episodes. Holm's correction runs
+    over the rows of each ZSC condition.
     """
-    from rpt_cli.stats import holm, paired_comparison, seed_paired_comparison
+    from rpt_cli.stats import holm
 
-    selfplay_of = {c.mode: (i, c) for i, c in enumerate(conditions) if c.kind == "selfplay"}
+    selfplay_of = {c.mode: c for c in conditions if c.kind == "selfplay"}
     rows: list[dict[str, Any]] = []
-    for zi, zc in enumerate(conditions):
+    for zc in conditions:
         if zc.kind != "zsc" or zc.mode not in selfplay_of:
             continue
-        si, sc = selfplay_of[zc.mode]
-        sp = _by_label(sc, baselines.get(si, {}))[0]
-        zs, kinds, labels = _by_label(zc, baselines.get(zi, {}))
+        sp, _, _ = _cells(selfplay_of[zc.mode], conditions, baselines)
+        zs, kinds, labels = _cells(zc, conditions, baselines)
         group: list[dict[str, Any]] = []
         for label in (lab for lab in labels if lab in sp):
-            s_by_seed, z_by_seed = dict(sp[label]), dict(zs[label])
-            seeds = sorted(set(s_by_seed) & set(z_by_seed))
+            seeds = sorted(set(sp[label]) & set(zs[label]))
             if not seeds:
                 continue
-            paired = [_common(_scores(z_by_seed[k]), _scores(s_by_seed[k])) for k in seeds]
-            row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label, "kind": kinds[label],
-                                   "seeds": len(seeds)}  # fmt: skip
-            if any(len(z) == 0 for z, _ in paired):
-                row.update({"unit": "none", "test": "not testable: a seed has no episode in common", "p": np.nan})
+            zsub = {k: zs[label][k] for k in seeds}
+            partners = sorted(set.intersection(*(set(per) for per in zsub.values())))
+            spx = {k: dict.fromkeys(partners, next(iter(sp[label][k].values()))) for k in seeds}
+            got = _arrays([zsub, spx]) if partners else None
+            row: dict[str, Any] = {"condition": zc.name, "mode": zc.mode, "label": label, "kind": kinds[label]}
+            if got is None:
+                row.update({"seeds": len(seeds), "unit": "none", "test": "not testable: no episode in common",
+                            "p": np.nan})  # fmt: skip
                 group.append(row)
                 continue
-            zsc_means = np.array([z.mean() for z, _ in paired])
-            sp_means = np.array([s.mean() for _, s in paired])
-            seed_gaps = zsc_means - sp_means
-            row.update({"self_play": float(sp_means.mean()), "zsc": float(zsc_means.mean()),
-                        "gap": float(seed_gaps.mean()), "seed_gaps": " ".join(f"{g:.2f}" for g in seed_gaps),
-                        "episodes": min(len(z) for z, _ in paired)})  # fmt: skip
-            if len(seeds) >= 2:
-                sr = seed_paired_comparison(seed_gaps)
-                row.update({"unit": "seeds", "test": TEST_SEED_DIFFS, "n": sr.n, "df": sr.df, "se": sr.se,
-                            "gap_ci_low": sr.ci_low, "gap_ci_high": sr.ci_high, "t": sr.t, "p": sr.p,
-                            "mde": sr.mde, "d_z": sr.d_z})  # fmt: skip
-            elif len(paired[0][0]) >= 2:
-                z, s = paired[0]
-                pc = paired_comparison(z.to_numpy(), s.to_numpy())
-                row.update({"unit": "episodes", "test": TEST_EPISODES, "n": pc.n, "df": pc.df, "se": pc.se,
-                            "gap_ci_low": pc.ci_low, "gap_ci_high": pc.ci_high, "t": pc.t, "p": pc.p_t,
-                            "mde": pc.mde, "d_z": pc.d_z, "p_wilcoxon": pc.p_wilcoxon})  # fmt: skip
+            ((zseeds, z), (sseeds, s)), episodes = got
+            s = s[[sseeds.index(k) for k in zseeds]]
+            gaps = z - s
+            est = _estimate(gaps)
+            row.update({"seeds": len(zseeds), "partners": z.shape[1], "episodes": episodes,
+                        "self_play": float(s.mean()), "zsc": float(z.mean()), "zsc_minus_self": float(gaps.mean()),
+                        "seed_gaps": " ".join(f"{g:.2f}" for g in gaps.mean(axis=(1, 2))),
+                        "unit": _unit([gaps]), "test": TEST_CROSSED,
+                        "estimand": "expected ZSC minus self-play" + (
+                            " (seeds" + (", partners" if z.shape[1] > 1 else "") + " and episodes random)"
+                            if len(zseeds) > 1 else " of this policy (" + (
+                                "partners and " if z.shape[1] > 1 else "") + "episodes random)")})  # fmt: skip
+            if est is None:
+                row.update({"test": "not testable: fewer than 2 episodes", "p": np.nan})
             else:
-                row.update({"unit": "none", "test": "not testable: one seed and one common episode", "p": np.nan})
+                row.update({"n": len(zseeds), "df": est.df, "se": est.se, "ci_low": est.ci_low,
+                            "ci_high": est.ci_high, "t": est.t, "p": est.p, "mde": est.mde})  # fmt: skip
             group.append(row)
         for r, p_adj in zip(group, holm([r["p"] for r in group]) if group else [], strict=True):
             r["p_holm"] = p_adj
@@ -393,69 +590,9 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
             elif p_adj >= ALPHA:
                 r["verdict"] = "no significant gap"
             else:
-                unit = "" if r["unit"] == "seeds" else f", {r['unit']}"
-                r["verdict"] = f"ZSC {'lower' if r['gap'] < 0 else 'higher'} (p_holm={p_adj:.3g}{unit})"
+                r["verdict"] = f"ZSC {'lower' if r['zsc_minus_self'] < 0 else 'higher'} (p_holm={p_adj:.3g})"
         rows += group
     return pd.DataFrame(rows, columns=list(GAP_COLUMNS)) if rows else pd.DataFrame()
-
-
-def _scores(df: pd.DataFrame) -> pd.Series:
-    """A run's team return per episode seed (the mean if an episode seed appears twice)."""
-    return df.groupby("episode_seed", sort=True)["team_return"].mean()
-
-
-def _common(x: pd.Series, y: pd.Series) -> tuple[pd.Series, pd.Series]:
-    """Two per-episode-seed series restricted to the episode seeds they share, in the same order."""
-    common = x.index.intersection(y.index).sort_values()
-    return x.loc[common], y.loc[common]
-
-
-def _compare(ra: list[tuple[int, pd.DataFrame]], rb: list[tuple[int, pd.DataFrame]]) -> dict[str, Any]:
-    """One comparison of a against b (diff = a - b) on the unit the design allows.
-
-    * Two seeds or more on both sides: Welch's t on the seed means (unit seeds, Welch–Satterthwaite df), with
-      Mann-Whitney U and Hedges' g beside it.
-    * Two seeds or more on one side, one on the other (a scripted baseline, a one-seed method or partner run): for
-      each seed, the mean over the episode seeds it shares with the one-seed side of a minus b; then the one-sample
-      t over those per-seed differences (unit seeds, df seeds - 1). Between-seed variance is in the test, which an
-      analysis of seed-averaged episodes would leave out; the one-seed side is a fixed reference on those episodes.
-    * One seed on both sides: the paired t (and Wilcoxon) over their common episodes (unit episodes, df
-      episodes - 1): it compares two trained policies and says nothing about seed variance.
-    """
-    from rpt_cli.stats import paired_comparison, seed_comparison, seed_paired_comparison
-
-    if len(ra) >= 2 and len(rb) >= 2:
-        u = seed_comparison([d["team_return"].mean() for _, d in ra], [d["team_return"].mean() for _, d in rb])
-        return {"unit": "seeds", "test": TEST_WELCH, "n": u.n_a + u.n_b, "df": u.df, "mean_a": u.mean_a,
-                "mean_b": u.mean_b, "diff": u.diff, "se": u.se, "ci_low": u.ci_low, "ci_high": u.ci_high,
-                "t": u.welch_t, "p": u.p_welch, "mde": u.mde, "welch_t": u.welch_t, "p_welch": u.p_welch,
-                "mwu_u": u.mwu_u, "p_mwu": u.p_mwu, "hedges_g": u.hedges_g}  # fmt: skip
-    if len(ra) >= 2 or len(rb) >= 2:
-        multi_is_a = len(ra) >= 2
-        multi, single = (ra, rb) if multi_is_a else (rb, ra)
-        ref = _scores(single[0][1])
-        paired = [_common(_scores(d), ref) for _, d in multi]
-        if any(len(m) == 0 for m, _ in paired):
-            return {"unit": "none", "test": "not testable: a seed shares no episode with the one-seed side",
-                    "p": np.nan}  # fmt: skip
-        m_means = np.array([m.mean() for m, _ in paired])
-        r_means = np.array([r.mean() for _, r in paired])
-        diffs = m_means - r_means if multi_is_a else r_means - m_means
-        sr = seed_paired_comparison(diffs)
-        mean_a, mean_b = (m_means, r_means) if multi_is_a else (r_means, m_means)
-        return {"unit": "seeds", "test": TEST_SEED_DIFFS, "n": sr.n, "df": sr.df,
-                "episodes": min(len(m) for m, _ in paired), "mean_a": float(mean_a.mean()),
-                "mean_b": float(mean_b.mean()), "diff": sr.mean_diff, "se": sr.se, "ci_low": sr.ci_low,
-                "ci_high": sr.ci_high, "t": sr.t, "p": sr.p, "mde": sr.mde,
-                "seed_diffs": " ".join(f"{x:.2f}" for x in diffs), "d_z": sr.d_z}  # fmt: skip
-    xa, xb = _common(_scores(ra[0][1]), _scores(rb[0][1]))
-    if len(xa) < 2:
-        return {"unit": "none", "test": "not testable: one seed each and fewer than 2 common episodes", "p": np.nan}
-    pc = paired_comparison(xa.to_numpy(), xb.to_numpy())
-    return {"unit": "episodes", "test": TEST_EPISODES, "n": pc.n, "df": pc.df, "episodes": pc.n,
-            "mean_a": pc.mean_a, "mean_b": pc.mean_b, "diff": pc.mean_diff, "se": pc.se, "ci_low": pc.ci_low,
-            "ci_high": pc.ci_high, "t": pc.t, "p": pc.p_t, "mde": pc.mde, "d_z": pc.d_z, "p_wilcoxon": pc.p_wilcoxon,
-            "paired_t": pc.t, "p_paired_t": pc.p_t}  # fmt: skip
 
 
 def _verdict(r: dict[str, Any]) -> str:
@@ -465,8 +602,36 @@ def _verdict(r: dict[str, Any]) -> str:
     if p >= ALPHA:
         return "no significant difference"
     better = r["a"] if r["diff"] > 0 else r["b"]
-    unit = "" if r.get("unit") == "seeds" else f", {r.get('unit')}"
+    unit = "" if "seeds" in str(r.get("unit")) else f", {r.get('unit')}"
     return f"{better} higher (p_holm={p:.3g}{unit})"
+
+
+def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.DataFrame:
+    """Per ZSC partner (each trained partner run and each scripted partner) and mode: the partner's own self-play
+    (from the partner run's ``eval/``: its mean over episodes with a t interval over them, an interval for that
+    one policy) beside every label's mean ZSC return with it, so a reader sees whether a partner is competent."""
+    from rpt_cli.stats import t_interval
+
+    rows: list[dict[str, Any]] = []
+    for cond in conditions:
+        if cond.kind != "zsc" or cond.pooled:
+            continue
+        row: dict[str, Any] = {"condition": cond.name, "mode": cond.mode, "partner": cond.partner_name or cond.partner,
+                               "partner_run": cond.partner_run or ""}  # fmt: skip
+        if cond.partner_run:
+            path = RunFolder(cond.partner_run).eval_file(eval_stem("selfplay", cond.deterministic))
+            if path.is_file():
+                x = read_eval(path)[0]["team_return"].to_numpy(float)
+                lo, hi = t_interval(x) if x.size > 1 else (np.nan, np.nan)
+                row.update(partner_self_play=float(x.mean()), partner_self_play_ci_low=lo,
+                           partner_self_play_ci_high=hi, partner_episodes=int(x.size))  # fmt: skip
+        if not results.empty:
+            sel = results[(results["condition"] == cond.name) & (results["mode"] == cond.mode)
+                          & (results["swapped_slot"] == "any")]  # fmt: skip
+            for _, r in sel.iterrows():
+                row[f"zsc {r['label']}"] = r["mean"]
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -564,7 +729,12 @@ def build_report(
     base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
     results, comps = build_tables(conditions, base)
     gaps = zsc_gaps(conditions, base)
+    partners = partner_table(conditions, results)
     out.mkdir(parents=True, exist_ok=True)
+    if not partners.empty:
+        write_atomic(out / "partners.csv", partners.to_csv(index=False))
+    else:
+        (out / "partners.csv").unlink(missing_ok=True)
     write_atomic(out / "results.csv", results.to_csv(index=False))
     write_atomic(out / "comparisons.csv", comps.to_csv(index=False))
     if not gaps.empty:
@@ -617,7 +787,7 @@ def build_report(
                       note=caveat_runs, colors=colors)  # fmt: skip
             plots.append(f"bars_zsc_slots_{mode}.png")
 
-    md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps)
+    md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
     if crossplay is not None and xp_meta is not None and xp_md is not None:
         copy_crossplay(crossplay, out)
         seeds_table = crossplay_seed_table(crossplay, xp_meta)
@@ -628,12 +798,13 @@ def build_report(
     write_atomic(out / "report.md", md)
     meta = {
         "runs": [str(i.path.resolve()) for i in infos],
-        "evaluations": [m["_path"] for c in conditions for _, _, m in c.runs],
+        "evaluations": [m["_path"] for c in conditions if not c.pooled for _, _, m in c.runs],
         "baselines": baselines,
         "window": window,
         "crossplay": str(crossplay.resolve()) if crossplay is not None else None,
         "command": command,
-        "versions": package_versions(),
+        # git_dirty as provenance.json's report_dirty: the code a report runs differs from HEAD.
+        "versions": {**package_versions(), **code_revision(paths=REPORT_CODE_PATHS)},
     }
     write_atomic(out / "report.json", json.dumps(meta, indent=2) + "\n")
     # Which revision made the runs, their evaluations and this report (make check-results reads it).
@@ -677,19 +848,48 @@ def copy_crossplay(folder: Path, out: Path) -> None:
 
 #: The columns of crossplay_seeds.csv (``crossplay_seed_table``).
 CROSSPLAY_SEED_COLUMNS = [
-    "method", "seeds", "unit", "df", "self_play", "self_play_ci_low", "self_play_ci_high", "cross_play",
-    "cross_play_se", "cross_play_ci_low", "cross_play_ci_high", "gap", "gap_se", "gap_ci_low", "gap_ci_high",
+    "method", "kind", "seeds", "unit", "estimand", "df", "self_play", "self_play_ci_low", "self_play_ci_high",
+    "cross_play", "cross_play_se", "cross_play_ci_low", "cross_play_ci_high", "cross_minus_self",
+    "cross_minus_self_se", "cross_minus_self_ci_low", "cross_minus_self_ci_high",
 ]  # fmt: skip
 
 
+def _crossplay_cells(episodes: pd.DataFrame, labels: Sequence[str]) -> FloatArray | None:
+    """(guest, host, episode) team returns of ``labels``, each cell the mean over the slots the guest took, on the
+    episode seeds every cell shares; None if a cell is missing."""
+    sub = episodes[episodes["guest"].isin(labels) & episodes["host"].isin(labels)]
+    table = sub.groupby(["guest", "host", "episode_seed"])["team_return"].mean()
+    common: pd.Index | None = None
+    per: dict[tuple[str, str], pd.Series] = {}
+    for g in labels:
+        for h in labels:
+            try:
+                s = table.loc[(g, h)]
+            except KeyError:
+                return None
+            per[(g, h)] = s
+            common = s.index if common is None else common.intersection(s.index)
+    if common is None or len(common) < 2:
+        return None
+    return np.array([[per[(g, h)].loc[common].to_numpy(float) for h in labels] for g in labels])
+
+
 def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
-    """Per method: self-play, cross-play between its seeds and the gap (cross-play minus self-play), with
-    seed-level intervals (``rpt_cli.stats.crossplay_jackknife``: t over the seeds' self-play, jackknife over seeds
-    for cross-play and the gap, ``seeds - 1`` df). Methods with fewer than 3 seeds get the means only."""
-    from rpt_cli.stats import crossplay_jackknife
+    """Per method (and the partner runs as a group of their own): self-play, cross-play between its seeds and
+    ``cross_minus_self``, cross-play minus self-play. From the per-episode cells (``crossplay_episodes.csv``) the
+    intervals are ``rpt_cli.stats.crossplay_estimate``'s: a jackknife over seeds plus the episodes' shared
+    variance, for the method's expected cross-play; from the matrix alone, the seed jackknife (an interval for
+    these episodes). Groups with fewer than 3 seeds get the means only."""
+    from rpt_cli.stats import crossplay_estimate, crossplay_jackknife
 
     matrix = pd.read_csv(folder / "crossplay_matrix.csv", index_col=0)
+    matrix.index = matrix.index.astype(str)
+    matrix.columns = matrix.columns.astype(str)
     labels = [str(x) for x in meta.get("labels", matrix.columns)]
+    partners = {str(x) for x in meta.get("partners", [])}
+    episodes_file = folder / "crossplay_episodes.csv"
+    episodes = (pd.read_csv(episodes_file, keep_default_na=False, na_values=[""], dtype={"host": str, "guest": str})
+                if episodes_file.is_file() else None)  # fmt: skip
     methods: dict[str, str] = {}
     for label, run in zip(labels, meta.get("runs", [None] * len(labels)), strict=True):
         team_file = RunFolder(run).team if run else None
@@ -698,23 +898,37 @@ def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
         except (OSError, ValueError, KeyError):
             methods[label] = ""
         methods[label] = methods[label] or label.split("/")[0]
+    groups = [(m, [lab for lab in labels if methods[lab] == m and lab not in partners], "method")
+              for m in dict.fromkeys(methods[lab] for lab in labels if lab not in partners)]  # fmt: skip
+    if partners:
+        groups.append(("partners", [lab for lab in labels if lab in partners], "partners"))
     rows = []
-    for method in dict.fromkeys(methods[lab] for lab in labels):
-        mine = [lab for lab in labels if methods[lab] == method]
+    for method, mine, kind in groups:
         if len(mine) < 2:
             continue
         m = matrix.loc[mine, mine].to_numpy(float)
-        row: dict[str, Any] = {"method": method, "seeds": len(mine)}
-        if len(mine) >= 3:
+        row: dict[str, Any] = {"method": method, "kind": kind, "seeds": len(mine)}
+        cells = _crossplay_cells(episodes, mine) if episodes is not None and len(mine) >= 3 else None
+        if cells is not None:
+            e = crossplay_estimate(cells)
+            row.update(unit="seeds x episodes", estimand="the method's expected self-play, cross-play between its "
+                       "seeds and their difference (seeds and episodes random)")  # fmt: skip
+        elif len(mine) >= 3:
             e = crossplay_jackknife(m)
-            row.update(unit="seeds (jackknife)", df=e.df, self_play=e.self_play, self_play_ci_low=e.self_play_ci[0],
-                       self_play_ci_high=e.self_play_ci[1], cross_play=e.cross_play, cross_play_se=e.cross_play_se,
-                       cross_play_ci_low=e.cross_play_ci[0], cross_play_ci_high=e.cross_play_ci[1], gap=e.gap,
-                       gap_se=e.gap_se, gap_ci_low=e.gap_ci[0], gap_ci_high=e.gap_ci[1])  # fmt: skip
+            row.update(unit="seeds (jackknife)", estimand="self-play, cross-play and their difference on these "
+                       "episodes (seeds random, episodes fixed)")  # fmt: skip
         else:
             off = ~np.eye(len(mine), dtype=bool)
             cross, self_play = float(m[off].mean()), float(np.diag(m).mean())
-            row.update(unit="none (fewer than 3 seeds)", self_play=self_play, cross_play=cross, gap=cross - self_play)
+            row.update(unit="none (fewer than 3 seeds)", self_play=self_play, cross_play=cross,
+                       cross_minus_self=cross - self_play)  # fmt: skip
+            rows.append(row)
+            continue
+        row.update(df=e.df, self_play=e.self_play, self_play_ci_low=e.self_play_ci[0],
+                   self_play_ci_high=e.self_play_ci[1], cross_play=e.cross_play, cross_play_se=e.cross_play_se,
+                   cross_play_ci_low=e.cross_play_ci[0], cross_play_ci_high=e.cross_play_ci[1],
+                   cross_minus_self=e.gap, cross_minus_self_se=e.gap_se, cross_minus_self_ci_low=e.gap_ci[0],
+                   cross_minus_self_ci_high=e.gap_ci[1])  # fmt: skip
         rows.append(row)
     return pd.DataFrame(rows, columns=CROSSPLAY_SEED_COLUMNS)
 
@@ -727,22 +941,23 @@ def _crossplay_seed_markdown(table: pd.DataFrame) -> list[str]:
         return f"[{lo:.2f}, {hi:.2f}]" if pd.notna(lo) else ""
 
     lines = [
-        "### Cross-play between seeds, with seed-level intervals",
+        "### Cross-play between seeds",
         "",
-        "Per method, from the matrix above: self-play (the diagonal; t interval over seeds), cross-play between "
-        "its seeds (the off-diagonal cells) and the gap, cross-play minus self-play. A seed is a row and a "
-        "column, so the cells are not independent: the intervals are a jackknife over seeds (each seed's row and "
-        "column left out in turn) with seeds - 1 df, checked by simulation (coverage 0.94-0.99). "
+        "Per method (and the partner runs as a group), from the matrix above: self-play (the diagonal), "
+        "cross-play between its seeds (the off-diagonal cells) and cross-play minus self-play. A seed is a row and "
+        "a column, so the cells are not independent: the intervals are a jackknife over seeds (each seed's row and "
+        "column left out in turn, seeds - 1 df), with the episodes' shared variance added where the per-episode "
+        "cells are at hand (unit seeds x episodes), checked by simulation (tests/test_calibration.py). "
         "`crossplay_seeds.csv` holds the table.",
         "",
-        "| method | seeds | self-play [95 % CI] | cross-play [95 % CI] | gap [95 % CI] |",
-        "|---|---:|---:|---:|---:|",
+        "| method | seeds | unit | self-play [95 % CI] | cross-play [95 % CI] | cross - self [95 % CI] |",
+        "|---|---:|---|---:|---:|---:|",
     ]
     for r in table.itertuples():
         lines.append(
-            f"| {r.method} | {r.seeds} | {r.self_play:.2f} {ci(r.self_play_ci_low, r.self_play_ci_high)} | "
+            f"| {r.method} | {r.seeds} | {r.unit} | {r.self_play:.2f} {ci(r.self_play_ci_low, r.self_play_ci_high)} | "
             f"{r.cross_play:.2f} {ci(r.cross_play_ci_low, r.cross_play_ci_high)} | "
-            f"{r.gap:.2f} {ci(r.gap_ci_low, r.gap_ci_high)} |"
+            f"{r.cross_minus_self:.2f} {ci(r.cross_minus_self_ci_low, r.cross_minus_self_ci_high)} |"
         )
     return [*lines, ""]
 
@@ -771,16 +986,32 @@ def _baseline_mean(results: pd.DataFrame, condition: str, label: str) -> float |
     return float(sel["mean"].iloc[0]) if len(sel) else None
 
 
-_RESULT_COLS = ["label", "seeds", "episodes", "mean", "std", "se", "ci_low", "ci_high", "ci_unit", "iqm_seeds",
-                "iqm_episodes"]  # fmt: skip
+_RESULT_COLS = ["label", "seeds", "partners", "episodes", "mean", "std", "ci_low", "ci_high", "ci_df", "ci_unit",
+                "ci_low_these_episodes", "ci_high_these_episodes", "iqm_seeds", "iqm_episodes"]  # fmt: skip
+
+
+def _present(df: pd.DataFrame, cols: Sequence[str]) -> list[str]:
+    return [c for c in cols if c in df.columns and df[c].notna().any()]
 
 
 def _results_markdown(results: pd.DataFrame) -> str:
-    parts = ["# Results", ""]
+    parts = ["# Results", "", CI_CAVEAT, ""]
     for (cond, mode, slot), g in results.groupby(["condition", "mode", "swapped_slot"], sort=False):
         title = f"{cond}, {mode}" + ("" if slot == "any" else f", {slot} swapped")
-        parts += [f"## {title}", "", markdown_table(g[_RESULT_COLS]), ""]
+        parts += [f"## {title}", "", markdown_table(g[_present(g, _RESULT_COLS)]), ""]
     return "\n".join(parts)
+
+
+CI_CAVEAT = (
+    "Intervals (95 %) and what they cover. A method's mean is the grand mean over its seeds (and partners, when "
+    "pooled) and the common episodes. Its interval (ci_low, ci_high) is for the method's expected return: seeds, "
+    "partners (pooled rows) and episodes are random factors crossed with each other (every seed plays the same "
+    "episodes), and the variance of the mean is the crossed random-effects one from the ANOVA mean squares, with "
+    "Satterthwaite's df (ci_df); ci_unit names the factors. With one seed, or for a scripted team, the interval is "
+    "for that one policy over episodes. ci_*_these_episodes (two seeds or more) is the t interval over seed means: "
+    "an interval for the method on these fixed episodes, narrower because the episodes' shared difficulty is held "
+    "fixed. Coverage and the tests' size are checked by simulation (tests/test_calibration.py)."
+)
 
 
 def _markdown(
@@ -791,6 +1022,7 @@ def _markdown(
     plots: Sequence[str],
     command: str | None,
     gaps: pd.DataFrame | None = None,
+    partners: pd.DataFrame | None = None,
 ) -> str:
     parts = ["# rpt report", ""]
     if command:
@@ -798,51 +1030,56 @@ def _markdown(
     parts += [
         f"Runs: {caveat_runs}.",
         "",
-        "Caveats: a method's mean is the mean of its seed means; SE and the 95% CI are across seeds when it has "
-        "two or more (CI: t interval with seeds - 1 df, ci_unit = seeds), across episodes when it has one "
-        "(bootstrap over that run's episodes, ci_unit = episodes: an interval for one trained policy, not for "
-        "the method). Scripted baselines are evaluated on the same episode seeds (and in ZSC with the same partner "
+        CI_CAVEAT + " Scripted baselines are evaluated on the same episode seeds (and in ZSC with the same partner "
         "in the same slots). IQM: interquartile mean.",
         "",
-        "Comparisons: each row states its unit and n (the number of seeds, or of episodes), the test's df and its "
-        "power as mde, the smallest true difference the test would detect with 80% probability at alpha 0.05 "
-        "(two-sided, before Holm; noncentral t with the row's df and its SE from the observed SD). Two methods "
-        "with two seeds or more each: Welch's t on seed means (Welch–Satterthwaite df). A method with two seeds "
-        "or more against a one-seed reference (a scripted baseline or a one-seed run): per-seed differences on "
-        "the common episodes, then a one-sample t over seeds (df seeds - 1). One seed on each side: paired t over "
-        "the common episodes (unit episodes, df episodes - 1), which compares two trained policies and says "
-        "nothing about the variance between seeds. Holm's correction runs over each condition's rows.",
+        "Comparisons (a - b): the difference of the two sides' grand means on their common episodes (and "
+        "partners), with the crossed random-effects variance: each side's seeds a factor of their own, episodes "
+        "(and partners) shared. The interval covers the difference in expected return; a one-seed side (a "
+        "scripted team, a one-seed run) is taken as fixed, and one seed on each side compares those two policies "
+        "over episodes (unit episodes). Each row states its unit, estimand, n (seeds), Satterthwaite df and mde, "
+        "the smallest true difference the test would detect with 80 % probability at alpha 0.05 (two-sided, "
+        "before Holm). Holm's correction runs over each condition's rows.",
         "",
     ]
+    if partners is not None and not partners.empty:
+        parts += ["## Partners", "",
+                  "Each ZSC partner's own self-play (its run's evaluation, t interval over its episodes: that one "
+                  "policy) beside every label's mean ZSC return with it.", "",
+                  markdown_table(partners.drop(columns=["partner_run"], errors="ignore")), ""]  # fmt: skip
     for cond in conditions:
         seed, episodes, uniform = _common_episodes(cond)
         sel = results[(results["condition"] == cond.name) & (results["mode"] == cond.mode)]
         parts += [f"## {cond.name}, {cond.mode} actions", ""]
+        if cond.pooled:
+            names = ", ".join(str(m.partner_name) for m in cond.members)
+            parts += [f"Pooled over the partner runs {names}: partners are a random factor crossed with seeds and "
+                      "episodes.", ""]  # fmt: skip
         parts += [f"Episode seeds {seed}..{seed + episodes - 1} ({episodes} per run)"
                   + ("" if uniform else "; some runs were evaluated on other episodes (not paired)")
                   + ".", ""]  # fmt: skip
-        parts += [markdown_table(sel[sel["swapped_slot"] == "any"][["kind", *_RESULT_COLS]]), ""]
+        top = sel[sel["swapped_slot"] == "any"]
+        parts += [markdown_table(top[["kind", *_present(top, _RESULT_COLS)]]), ""]
         slots = sel[sel["swapped_slot"] != "any"]
         if not slots.empty:
-            parts += ["By swapped slot:", "", markdown_table(slots[["swapped_slot", *_RESULT_COLS]]), ""]
+            parts += ["By swapped slot:", "", markdown_table(slots[["swapped_slot", *_present(slots, _RESULT_COLS)]]),
+                      ""]  # fmt: skip
         if not comps.empty:
             c = comps[(comps["condition"] == cond.name) & (comps["mode"] == cond.mode)]
             if not c.empty:
-                cols = [k for k in ("a", "b", "seeds_a", "seeds_b", "unit", "test", "n", "df", "diff", "ci_low",
-                                    "ci_high", "p", "mde", "d_z", "hedges_g", "p_wilcoxon", "p_mwu", "p_holm",
-                                    "verdict") if k in c.columns and c[k].notna().any()]  # fmt: skip
+                cols = _present(c, ("a", "b", "seeds_a", "seeds_b", "unit", "n", "df", "diff", "ci_low", "ci_high",
+                                    "p", "mde", "d_z", "hedges_g", "p_holm", "verdict"))  # fmt: skip
                 parts += ["Pairwise comparisons (a - b):", "", markdown_table(c[cols], floatfmt=".3g"), ""]
     if gaps is not None and not gaps.empty:
         parts += ["## ZSC gap: ZSC minus self-play of the same policies", "",
-                  "Negative: the partner in one slot costs the team. Paired by seed: for each seed, the mean over "
-                  "its common episode seeds of ZSC minus self-play (seed_gaps); with two seeds or more the test is "
-                  "the one-sample t over those gaps (unit seeds, df seeds - 1), with one seed the paired t over "
-                  "episodes (unit episodes: that one policy, nothing about seed variance). mde as above. Holm over "
-                  "each condition's rows.", ""]  # fmt: skip
+                  "zsc_minus_self, negative when the partner in one slot costs the team. Paired by seed and episode: "
+                  "ZSC[seed, partner, episode] - self-play[seed, episode] as a crossed random-effects sample, so "
+                  "the interval covers the expected gap over seeds, partners (pooled rows) and episodes; one seed "
+                  "or a scripted team: that policy over episodes. seed_gaps: each seed's mean gap. Holm over each "
+                  "condition's rows.", ""]  # fmt: skip
         for (gcond, gmode), g in gaps.groupby(["condition", "mode"], sort=False):
-            cols = [k for k in ("label", "seeds", "unit", "n", "df", "self_play", "zsc", "gap", "gap_ci_low",
-                                "gap_ci_high", "seed_gaps", "p", "mde", "p_wilcoxon", "p_holm", "verdict")
-                    if k in g.columns and g[k].notna().any()]  # fmt: skip
+            cols = _present(g, ("label", "seeds", "partners", "unit", "n", "df", "self_play", "zsc", "zsc_minus_self",
+                                "ci_low", "ci_high", "seed_gaps", "p", "mde", "p_holm", "verdict"))  # fmt: skip
             parts += [f"### {gcond}, {gmode} actions", "", markdown_table(g[cols], floatfmt=".3g"), ""]
     if plots:
         parts += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
