@@ -15,7 +15,7 @@ from envs.hemac.parallel import parallel_env
 from envs.hemac.render import render_frame, save_gif
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_seed
 from rpt_cli.errors import RptError, did_you_mean
-from rpt_cli.vecenv import HeMACVecEnv
+from rpt_cli.vecenv import HeMACVecEnv, scenario_factory
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,9 @@ def _check_gif_path(out: Path, force: bool) -> None:
 
 def render_episode(cfg: RenderConfig) -> str:
     """Play and draw one episode; returns its summary line."""
+    factory = scenario_factory(cfg.scenario)
+    if factory is not None:
+        raise RptError(f"scenario {cfg.scenario} (--env {factory}) draws no frames; it cannot be rendered")
     try:
         get_preset(cfg.scenario)
     except ScenarioError as exc:

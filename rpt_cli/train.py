@@ -37,7 +37,6 @@ from typing import Any, cast
 import numpy as np
 import torch
 
-from envs.hemac.config import ScenarioError, make_config
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import CURVE_COLUMNS, checkpoint_names
@@ -49,7 +48,7 @@ from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
 from rpt_cli.tblog import TensorBoardLog, require_tensorboard
 from rpt_cli.team import Member, ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
-from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory
+from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory, scenario_env, scenario_factory
 
 EPISODE_COLUMNS_DOC = """\
 episode            index of the episode in the run, in the order episodes finished
@@ -116,15 +115,22 @@ class TrainResult:
 
 
 def env_spec(cfg: TrainConfig) -> EnvSpec:
-    """The game of a config: its HeMAC scenario with overrides, or its --env factory."""
+    """The game of a config: its --env factory, or what its scenario name makes (a HeMAC preset with overrides,
+    or a factory-made game such as ``lever_game``: ``rpt_cli.vecenv.scenario_env``)."""
     if cfg.env:
         load_factory(cfg.env)  # a bad --env is refused before anything is made
         return EnvSpec(factory=cfg.env)
-    try:
-        scenario = make_config(cfg.scenario, **cfg.scenario_overrides)
-    except ScenarioError as exc:
-        raise RptError(str(exc)) from None
-    return EnvSpec(scenario=scenario, overrides=cfg.scenario_overrides)
+    return scenario_env(cfg.scenario, cfg.scenario_overrides)
+
+
+def resolve_scenario(cfg: TrainConfig) -> TrainConfig:
+    """The config with a factory-made scenario (``--scenario lever_game``) written as its ``--env`` factory, so
+    that the run folder's config.toml names the factory and every command that loads the run plays that game."""
+    factory = None if cfg.env else scenario_factory(cfg.scenario)
+    if factory is None:
+        return cfg
+    scenario_env(cfg.scenario, cfg.scenario_overrides)  # refuses [scenario] overrides
+    return dataclasses.replace(cfg, env=factory)
 
 
 def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, EnvSpec]:
@@ -415,7 +421,7 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
     checkpoint so that the result is the one an uninterrupted run would have written."""
     check_method(cfg.method)
-    cfg = resolve_copies(cfg)
+    cfg = resolve_copies(resolve_scenario(cfg))
     out = cfg.out
     if cfg.resume:
         if RunFolder(out).finished:

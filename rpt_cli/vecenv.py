@@ -18,9 +18,10 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from envs.hemac.config import ScenarioConfig
+from envs.conventions import SCENARIO_FACTORIES
+from envs.hemac.config import PRESETS, ScenarioConfig, ScenarioError, make_config
 from envs.hemac.core import HeMACCore, end_reason_name
-from rpt_cli.errors import RptError
+from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.seeding import env_copy_seeds
 
 
@@ -392,3 +393,29 @@ class EnvSpec:
 
     def __repr__(self) -> str:
         return f"EnvSpec({self.describe()})"
+
+
+def scenario_factory(name: str | None) -> str | None:
+    """The ``module:factory`` a ``--scenario`` name stands for (the positive-control games of
+    ``envs.conventions``), or None for a HeMAC preset (or any other name)."""
+    return SCENARIO_FACTORIES.get(name) if name else None
+
+
+def scenario_env(name: str, overrides: dict[str, Any] | None = None) -> EnvSpec:
+    """The game a ``--scenario`` name makes: a HeMAC preset with its [scenario] overrides, or a game of
+    ``envs.conventions`` as the factory-based spec ``--env`` would make (which takes no overrides)."""
+    factory = scenario_factory(name)
+    if factory is not None:
+        if overrides:
+            raise RptError(
+                f"scenario {name} takes no [scenario] overrides (they are HeMAC fields), got {sorted(overrides)}"
+            )
+        return EnvSpec(factory=factory)
+    if name not in PRESETS:
+        names = sorted([*PRESETS, *SCENARIO_FACTORIES])
+        raise RptError(f"unknown scenario '{name}'; {did_you_mean(name, names)}choices: {', '.join(names)}")
+    try:
+        scenario = make_config(name, **(overrides or {}))
+    except ScenarioError as exc:
+        raise RptError(str(exc)) from None
+    return EnvSpec(scenario=scenario, overrides=overrides)
