@@ -300,15 +300,16 @@ def zsc_cmd(
     partner: Annotated[
         str | None,
         typer.Option(
-            help="Held-out partner: a method with a trained run (ddqn...) or scripted:NAME (default: [eval] partner; "
+            help="Held-out partner: a method with a trained run (ddqn...) or scripted:NAME (default: \\[eval] partner; "
             "with --partner-run, the method each partner run holds, which --partner then must match)."
         ),
     ] = None,
     partner_run: Annotated[
         list[Path] | None,
         typer.Option(
+            metavar="<path>",
             help="A partner's run folder; repeat it for several partners, each evaluated into its own files "
-            "RUN/eval/zsc_<partner folder>_<slots>_<mode>.csv (default: <RUN's parent>/<partner>_seed<S>)."
+            "RUN/eval/zsc_<partner folder>_<slots>_<mode>.csv (default: <RUN's parent>/<partner>_seed<S>).",
         ),
     ] = None,
     partner_seed: Annotated[int | None, typer.Option(help="Seed of the default partner run folder.", min=0)] = None,

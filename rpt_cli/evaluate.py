@@ -7,6 +7,11 @@ compared episode by episode (paired tests remove most of HeMAC's episode-to-epis
 whose policy is replaced in episode ``j`` is also a function of ``s`` alone, so every method meets the partner in
 the same slots on the same episodes.
 
+ZSC with several partners (``rpt zsc RUN --partner-run P1 --partner-run P2``) is one evaluation per partner on
+the same episodes (:func:`evaluate_zsc`), each its own pair of files named by the partner
+(``zsc_<partner run folder>_<slots>_<mode>``, ``zsc_scripted-<name>_...``; :func:`rpt_cli.runfolder.eval_stem`),
+whose sidecar names it (:func:`partner_meta`: ``partner``, ``partner_run``, ``partner_name``, ``partner_seed``).
+
 A team's *target policies* are evaluated: the learner each slot trained (for RPT the slot's PPO member, for
 shared PPO the role's shared policy, for a scripted run the scripted policy).
 """

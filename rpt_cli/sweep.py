@@ -379,7 +379,7 @@ def check_existing_runs(sweep: Sweep) -> None:
         if not math.isclose(made, sweep.schedule_scale):
             fix = "drop --truncate-schedules" if made != 1.0 else "pass --truncate-schedules"
             raise RptError(
-                f"{job.run} was trained with {_schedules_text(made)}, not the sweep's "
+                f"{job.run} was trained with {_schedules_text(made)}, but this sweep asks for "
                 f"{_schedules_text(sweep.schedule_scale)}; {fix} to continue that study, or use another --out"
             )
 

@@ -457,8 +457,8 @@ def test_a_folder_with_runs_of_the_other_schedule_reading_is_refused(tmp_path: P
     _fake_run_folder(scaled.out / "ddqn_seed100", "ddqn", 100, 300, 0.5)
     check_existing_runs(scaled)  # the same reading: reused
     truncated = expand(cfg, scale=0.5, truncate_schedules=True)
-    with pytest.raises(RptError, match=r"ddqn_seed100 was trained with the DQN-family schedules scaled x0\.5 .*"
-                                       r"not the sweep's the protocol's .*drop --truncate-schedules"):  # fmt: skip
+    refused = r"ddqn_seed100 was trained with the DQN-family schedules scaled x0\.5 .*but this sweep asks for the "
+    with pytest.raises(RptError, match=refused + r"protocol's .*drop --truncate-schedules"):
         check_existing_runs(truncated)
     # A run from before schedules scaled records no factor: it was trained with them as given.
     (scaled.out / "ddqn_seed100" / "config.toml").unlink()
