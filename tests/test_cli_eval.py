@@ -63,7 +63,7 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
     ippo = stochastic[(stochastic["label"] == "ippo") & (stochastic["condition"] == "self-play")].iloc[0]
     assert ippo["seeds"] == 2 and ippo["episodes"] == 12
     comps = pd.read_csv(report / "comparisons.csv")
-    assert {"p_paired_t", "p_wilcoxon", "p_holm", "verdict", "d_z"} <= set(comps.columns)
+    assert {"unit", "test", "p_holm", "verdict", "d_z"} <= set(comps.columns)
     for png in ("training_curves.png", "eval_over_training.png", "bars_stochastic.png",
                 "bars_deterministic.png", "bars_zsc_slots_stochastic.png", "diagnostics_ippo.png"):  # fmt: skip
         with Image.open(report / png) as im:

@@ -93,7 +93,7 @@ def _check_sweep(out: Path, slots: list[str]) -> None:
     results = pd.read_csv(out / "report" / "results.csv", keep_default_na=False)
     # Learned methods, and the one scripted baseline a game without HeMAC's scripted policies has.
     assert set(results["label"]) == {"ddqn", "ippo", "rpt", "scripted:random"}
-    assert {"self-play", "ZSC (ddqn, all slots)"} <= set(results["condition"])
+    assert {"self-play", "ZSC (ddqn_seed100, all slots)"} <= set(results["condition"])
     for f in ("comparisons.csv", "report.md", "training_curves.png", "crossplay.png", "sweep.json"):
         assert (out / "report" / f).is_file(), f
 
