@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener check-results clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener study-conventions check-results clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -65,6 +65,9 @@ reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds (hou
 
 study-speaker-listener: $(STAMP) ## The protocol on mpe2's speaker-listener, 5 seeds (about an hour on 2 cores; resumable) -> experiments/results/speaker_listener
 	$(BIN)/rpt sweep experiments/speaker_listener.toml --workers 2
+
+study-conventions: $(STAMP) ## The positive control: the lever game, where ZSC must fail, 5 seeds (about 25 min on 2 quiet cores, estimated; resumable) -> experiments/results/conventions
+	$(BIN)/rpt sweep experiments/conventions.toml --workers 2
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report
