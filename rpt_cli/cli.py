@@ -360,6 +360,14 @@ def crossplay(
             "parts made the same way and plays the rest."
         ),
     ] = None,
+    partner_run: Annotated[
+        list[Path] | None,
+        typer.Option(
+            metavar="PATH",
+            help="One of RUNS that is a held-out ZSC partner (repeatable): the split table gives the partners a "
+            "column of their own instead of counting them among the other methods.",
+        ),
+    ] = None,
 ) -> None:
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
     from rpt_cli.crossplay import parse_part, run_crossplay
@@ -367,7 +375,8 @@ def crossplay(
     which = parse_part(part) if part is not None else None
     st = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
     result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
-                           force=force, num_envs=st.num_envs, command=_command_line(), part=which)  # fmt: skip
+                           force=force, num_envs=st.num_envs, command=_command_line(), part=which,
+                           partners=partner_run or ())  # fmt: skip
     typer.echo(result)
 
 

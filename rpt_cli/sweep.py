@@ -334,6 +334,8 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
         xp = sweep.out / "crossplay"
         xp_argv = ["crossplay", *map(str, runs), "--config", str(config), "--episodes", str(proto.crossplay_episodes),
                    "--out", str(xp)]  # fmt: skip
+        for partner in partners:
+            xp_argv += ["--partner-run", str(partner)]
         trained = [f"train:{r.name}" for r in runs]
         # One part of the matrix per worker, side by side, then the whole from the parts: the matrix is the
         # sweep's last long job, which alone would leave every other worker idle.

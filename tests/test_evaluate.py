@@ -232,6 +232,28 @@ def test_crossplay_pair_and_diagonal(runs: dict[str, Path], tmp_path: Path) -> N
         assert (out / f).is_file()
 
 
+def test_crossplay_split_gives_partners_their_own_column(runs: dict[str, Path], tmp_path: Path) -> None:
+    """A held-out partner run in the matrix is not one of the "other methods": the split table gives the partners
+    a row and a column of their own, and every gap is cross-play minus self-play."""
+    import pandas as pd
+
+    three = [runs["ippo"], runs["ippo1"], runs["ddqn"]]
+    out = tmp_path / "xp"
+    run_crossplay(three, out, episodes=3, seed=2, deterministic=True, partners=[runs["ddqn"]])
+    matrix = pd.read_csv(out / "crossplay_matrix.csv", index_col=0)
+    split = pd.read_csv(out / "crossplay_split.csv").set_index("method")
+    assert list(split.index) == ["ippo", "partners"] and split.loc["partners", "kind"] == "partners"
+    ippo = split.loc["ippo"]
+    assert np.isnan(ippo["cross_play_other_methods"])  # the only other run is the partner
+    with_partner = [matrix.iloc[i, 2] for i in (0, 1)] + [matrix.iloc[2, i] for i in (0, 1)]
+    assert ippo["cross_play_partners"] == pytest.approx(np.mean(with_partner))
+    assert ippo["partners_minus_self"] == pytest.approx(ippo["cross_play_partners"] - ippo["self_play"])
+    assert ippo["same_method_minus_self"] == pytest.approx(ippo["cross_play_same_method"] - ippo["self_play"])
+    assert json.loads((out / "crossplay.json").read_text())["partners"] == [matrix.index[2]]
+    with pytest.raises(RptError, match="is not one of the cross-play runs"):
+        run_crossplay(three[:2], tmp_path / "xp2", episodes=3, seed=2, partners=[runs["ddqn"]])
+
+
 def test_crossplay_in_parts_writes_the_same_files(
     runs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
