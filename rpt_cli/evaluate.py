@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from envs.hemac.config import ScenarioError, make_config
+from envs.hemac.config import ScenarioError
 from envs.hemac.scripted import SCRIPTED_POLICIES
 from rpt_cli.config import EvalSettings
 from rpt_cli.errors import RptError, did_you_mean
@@ -46,7 +46,7 @@ from rpt_cli.runfolder import (
 )
 from rpt_cli.seeding import SCHEME, SeedTree
 from rpt_cli.team import Member, Team, build_team, check_method, scripted_member
-from rpt_cli.vecenv import EnvSpec, slot_role
+from rpt_cli.vecenv import EnvSpec, scenario_env, slot_role
 
 SLOT_CHOICES = ("all", "drones", "observers")
 #: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
@@ -84,10 +84,9 @@ def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
         return EnvSpec(factory=str(train["env"])), train
     overrides = dict(doc.get("scenario", {}))
     try:
-        scenario = make_config(str(train.get("scenario", "simple_fleet_2q2o")), **overrides)
-    except ScenarioError as exc:
+        return scenario_env(str(train.get("scenario", "simple_fleet_2q2o")), overrides), train
+    except (ScenarioError, RptError) as exc:
         raise RptError(f"{path}: {exc}") from None
-    return EnvSpec(scenario=scenario, overrides=overrides), train
 
 
 def checkpoint_names(run: Path) -> list[str]:

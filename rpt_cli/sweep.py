@@ -239,11 +239,15 @@ def _scaled(value: int, scale: float) -> int:
 
 
 def _on_hemac(config: Path) -> bool:
-    """Whether the protocol's game is HeMAC (no ``[train] env`` in paper.toml or the file)."""
-    env = None
+    """Whether the protocol's game is HeMAC: no ``[train] env`` in paper.toml or the file, and a scenario that
+    names a HeMAC preset (not one of the games ``--scenario`` maps to a factory)."""
+    from rpt_cli.vecenv import scenario_factory
+
+    env, scenario = None, None
     for src in (PAPER_TOML, config):
-        env = read_toml(src).get("train", {}).get("env", env)
-    return env in (None, "", "none")
+        train = read_toml(src).get("train", {})
+        env, scenario = train.get("env", env), train.get("scenario", scenario)
+    return env in (None, "", "none") and scenario_factory(scenario) is None
 
 
 def _scripted_partners(proto: SweepProtocol, config: Path) -> tuple[str, ...]:
