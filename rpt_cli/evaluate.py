@@ -488,7 +488,7 @@ def over_training(
         else:
             assert partner is not None
             df = zsc(team, partner, episodes, seed, deterministic, partner_deterministic, slots, num_envs=num_envs)
-            label = partner.label
+            label = partner_name(partner)  # one curve per partner run, as the final evaluations
         rows.append(curve_row(env_steps, team, condition, label, df, seed, deterministic))
     return pd.DataFrame(rows, columns=CURVE_COLUMNS)
 

@@ -213,14 +213,15 @@ def test_checkpoint_curves(runs: Path, tmp_path: Path, capsys: pytest.CaptureFix
                        "--out", str(tmp_path / "z.csv"))  # fmt: skip
     assert code == 0, err
     z = pd.read_csv(tmp_path / "z.csv", keep_default_na=False)
-    assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn"} and len(z) == 3
+    assert set(z["condition"]) == {"zsc"} and set(z["partner"]) == {"ddqn_seed100"} and len(z) == 3
     # Curves with several partners: one file each, named by the partner run.
     two = ["--partner-run", str(runs / "ddqn_seed100"), "--partner-run", str(runs / "ddqn_seed101")]
     code, _, err = rpt(capsys, "zsc", str(run), "--checkpoint", "all", "--episodes", "2", "--deterministic", *two)
     assert code == 0, err
     for name in ("ddqn_seed100", "ddqn_seed101"):
         curve = run / "eval" / f"over_training_zsc_{name}_all_deterministic.csv"
-        assert list(pd.read_csv(curve)["env_steps"]) == [500, 1000, 1200], name
+        points = pd.read_csv(curve)
+        assert list(points["env_steps"]) == [500, 1000, 1200] and set(points["partner"]) == {name}, name
         meta = json.loads(curve.with_suffix(".json").read_text())
         assert meta["kind"] == "rpt-eval-curve" and meta["partner_name"] == name and meta["partner"] == "ddqn"
         assert meta["partner_run"] == str((runs / name).resolve())
