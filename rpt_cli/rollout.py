@@ -318,8 +318,9 @@ class RolloutLoop:
 
     def take_updates(self) -> list[tuple[Member, UpdateRecord]]:
         """Every trained member's update records since the last call, in the order the updates happened (env
-        steps, then member order, then each member's own order: a member whose one record brings ``n_steps`` rows or
-        more updates more than once in that step), so the result does not depend on when it is called. Waits for learners in worker processes to finish the updates sent to them."""
+        steps, then member order, then each member's own order: a member whose one record brings ``n_steps`` rows
+        or more updates more than once in that step), so the result does not depend on when it is called. Waits
+        for learners in worker processes to finish the updates sent to them."""
         taken = [
             (mid, record)
             for mid, m in enumerate(self.team.members)

@@ -86,9 +86,11 @@ approx_kl          PPO: SB3's estimate of KL(old || new), mean((ratio - 1) - log
 clip_fraction      PPO: fraction of samples whose probability ratio left [1 - clip_range, 1 + clip_range]
 explained_variance PPO, A2C: 1 - Var(returns - values) / Var(returns) over the rollout: act-time values against
                    the lambda-returns, as SB3 computes it (1 is perfect, 0 no better than a constant)
-transitions        PPO, A2C: transitions in the rollout
-horizon            PPO, A2C: loop steps in which the learner acted since the previous update: the consecutive own
-                   steps of a stream it played throughout (summary.json's horizon_* summarise this column)
+transitions        PPO, A2C: transitions in the rollout: exactly n_steps (the rollout is cut there; rows past the
+                   cut open the next rollout)
+horizon            PPO, A2C: loop steps whose transitions are in the rollout (a step split by an update cut counts
+                   in both): the consecutive own steps of a stream it played throughout (summary.json's horizon_*
+                   summarise this column)
 streams            PPO, A2C: distinct streams (env copy, slot) in the rollout
 steps_per_stream   PPO, A2C: transitions per stream, transitions / streams
 loss               DQN: TD loss (MSE or Huber), mean over the gradient steps
