@@ -41,10 +41,16 @@ Crossed random-effects interval (:func:`crossed_mean`; the method's expected ret
     SS_T / df_T`` (the ANOVA mean squares). The variance of the grand mean is estimated by
     ``V = sum_T (-1)^(|T| + 1) MS_T / N``, unbiased under any crossed random-effects model (each ``E[MS_T]`` is a
     sum of the variance components of the effects containing ``T``, and the signs leave each component over the
-    product of its factors' sizes); for two factors ``(MS_A + MS_B - MS_AB) / (ab)``. If ``V <= 0`` (the
-    interactions outweigh the main effects; rare) the positive terms alone are used, an overestimate (where those
-    are 0 too, every term with a plus sign), and the result says so (``positive_only``). Interval ``mean ±
-    t_{df} * sqrt(V)``, with ``df`` Satterthwaite's, ``(sum c_T u_T)² / sum (c_T u_T)² / df_T``, over the mean
+    product of its factors' sizes); for two factors ``(MS_A + MS_B - MS_AB) / (ab)``. That sum subtracts
+    interaction mean squares, so where the variance is mostly interaction (in a convention game a seed scores only
+    with the partners that picked its convention: all seed x partner interaction) it is a small difference of
+    large, noisy terms, near 0 or negative, and its df collapses. rpt therefore estimates the variance components
+    by the same moment equations, largest subsets first (``sigma²_T = (MS_T - sum_{U > T} sigma²_U N / N_U) /
+    (N / N_T)``), sets each negative one to 0, and takes ``V = sum_T sigma²_T / N_T``: equal to the
+    inclusion-exclusion sum when no component is negative (``positive_only`` says when one was), never negative,
+    and on average a little above the true variance (a few per cent in tests/test_stats.py). Interval ``mean ±
+    t_{df} * sqrt(V)``, with ``df`` Satterthwaite's, ``(sum c_T u_T)² / sum (c_T u_T)² / df_T`` over the
+    combination ``V = sum_T c_T MS_T`` and the mean
     squares scaled to ``u_T = MS_T * df_T / chi2.ppf(DF_QUANTILE, df_T)`` (``DF_QUANTILE`` 0.3) for the df only.
     The scaling is chosen by simulation: plain Satterthwaite (``u_T = MS_T``) undercovers when a few seeds carry
     most of the variance (0.92-0.93 at 3 seeds), because it estimates a large df exactly when the seed mean
@@ -980,8 +986,8 @@ class CrossedMoments(NamedTuple):
     var: FloatArray
     df: FloatArray
     positive_only: NDArray[np.bool_]
-    """True where the inclusion-exclusion sum was not positive and ``var`` is the sum of its positive terms (or, where
-    those are all 0, of all its terms with a plus sign): an overestimate."""
+    """True where a variance component's estimate was negative and set to 0 (``var`` then differs from the
+    unbiased inclusion-exclusion sum)."""
 
 
 def _as_array(x: ArrayLike, name: str) -> FloatArray:
@@ -1027,61 +1033,80 @@ def _df_scale(df_term: int, df_quantile: float | None) -> float:
     return float(df_term / _st.chi2.ppf(df_quantile, df_term))
 
 
-def _crossed_moments(x: FloatArray, batch_dims: int, df_quantile: float | None = DF_QUANTILE) -> CrossedMoments:
-    """The inclusion-exclusion variance of the grand mean over the factor axes ``x.shape[batch_dims:]``."""
+def _crossed_moments(
+    x: FloatArray, batch_dims: int, df_quantile: float | None = DF_QUANTILE, truncate: bool = True
+) -> CrossedMoments:
+    """The variance of the grand mean over the factor axes ``x.shape[batch_dims:]`` from the ANOVA variance
+    components, each truncated at 0 (module doc, "Crossed random-effects interval")."""
     axes = tuple(range(batch_dims, x.ndim))
     random_axes = [a for a in axes if x.shape[a] >= 2]
     n_cells = math.prod(x.shape[a] for a in axes)
     mean = x.mean(axis=axes, keepdims=True)
     centred = x - mean  # the effects do not depend on the grand mean; centring first keeps round-off small
     batch_shape = x.shape[:batch_dims]
-    # Per term: sign, df_T, MS_T / N and its df-scaled value (for the df only).
-    terms: list[tuple[float, int, FloatArray, FloatArray]] = []
-    for order in range(1, len(random_axes) + 1):
-        sign = 1.0 if order % 2 == 1 else -1.0
-        for subset in itertools.combinations(random_axes, order):
-            others = tuple(a for a in axes if a not in subset)
-            effect = centred.mean(axis=others, keepdims=True) if others else centred
-            for a in subset:
-                effect = effect - effect.mean(axis=a, keepdims=True)
-            levels = math.prod(x.shape[a] for a in subset)
-            df_term = math.prod(x.shape[a] - 1 for a in subset)
-            # SS_T sums the broadcast effect over all N cells: each level combination repeats N / levels times.
-            value = (effect**2).sum(axis=axes) * (n_cells / levels) / df_term / n_cells
-            terms.append((sign, df_term, value, value * _df_scale(df_term, df_quantile)))
-
-    def combine(which: str, scaled: bool) -> tuple[FloatArray, FloatArray]:
-        total, denom = np.zeros(batch_shape), np.zeros(batch_shape)
-        for sign, df_term, value, scaled_value in terms:
-            if which == "positive" and sign < 0:
-                continue
-            v = scaled_value if scaled else value
-            total = total + (1.0 if which == "absolute" else sign) * v
-            denom = denom + v**2 / df_term
-        return total, denom
-
-    var_all, _ = combine("all", False)
-    var_pos, _ = combine("positive", False)
-    var_abs, _ = combine("absolute", False)
-    df_all_num, df_all_den = combine("all", True)
-    df_pos_num, df_pos_den = combine("positive", True)
-    df_abs_num, df_abs_den = combine("absolute", True)
+    subsets = [sub for order in range(1, len(random_axes) + 1) for sub in itertools.combinations(random_axes, order)]
+    ms: list[FloatArray] = []
+    dfs: list[int] = []
+    levels: list[int] = []
+    for subset in subsets:
+        others = tuple(a for a in axes if a not in subset)
+        effect = centred.mean(axis=others, keepdims=True) if others else centred
+        for a in subset:
+            effect = effect - effect.mean(axis=a, keepdims=True)
+        n_levels = math.prod(x.shape[a] for a in subset)
+        df_term = math.prod(x.shape[a] - 1 for a in subset)
+        # SS_T sums the broadcast effect over all N cells: each level combination repeats N / levels times.
+        ms.append((effect**2).sum(axis=axes) * (n_cells / n_levels) / df_term)
+        dfs.append(df_term)
+        levels.append(n_levels)
+    n_terms = len(subsets)
+    mean_squares = np.stack(ms, axis=-1) if ms else np.zeros((*batch_shape, 0))
+    # The components, largest subsets first: E[MS_T] = sum over U containing T of sigma²_U * N / N_U, so
+    # sigma²_T = (MS_T - sum_{U > T} sigma²_U N / N_U) / (N / N_T), set to 0 where that is negative. Each estimate
+    # is kept as its coefficients over the mean squares, for Satterthwaite's df.
+    coef: dict[tuple[int, ...], FloatArray] = {}
+    clipped = np.zeros(batch_shape, dtype=bool)
+    for i in sorted(range(n_terms), key=lambda k: -len(subsets[k])):
+        own = set(subsets[i])
+        c = np.zeros((*batch_shape, n_terms))
+        c[..., i] = 1.0
+        for j, sup in enumerate(subsets):
+            if len(sup) > len(own) and own < set(sup):
+                c = c - coef[sup] * (n_cells / levels[j])
+        c = c / (n_cells / levels[i])
+        value = (c * mean_squares).sum(axis=-1)
+        negative = (value < 0.0) if truncate else np.zeros(batch_shape, dtype=bool)
+        clipped |= negative
+        coef[subsets[i]] = np.where(negative[..., None], 0.0, c)
+    total = np.zeros((*batch_shape, n_terms))
+    for i, subset in enumerate(subsets):
+        total = total + coef[subset] / levels[i]
+    terms = total * mean_squares
+    var = terms.sum(axis=-1)
+    if truncate:
+        var = np.maximum(var, 0.0)
+    scale = np.array([_df_scale(d, df_quantile) for d in dfs]) if dfs else np.zeros(0)
+    u = terms * scale
+    num, den = u.sum(axis=-1), (u**2 / np.array(dfs, dtype=float)).sum(axis=-1) if dfs else np.zeros(batch_shape)
+    # A combination whose scaled sum is not positive (negative coefficients outweighing) takes the df of its
+    # positive terms alone.
+    pos = np.where(u > 0.0, u, 0.0)
+    bad = num <= 0.0
+    num = np.where(bad, pos.sum(axis=-1), num)
+    den = np.where(bad, (pos**2 / np.array(dfs, dtype=float)).sum(axis=-1) if dfs else den, den)
     flat = x.reshape((*batch_shape, -1))
     constant = np.all(flat == flat[..., :1], axis=-1)  # exact: a variance through the mean may be ~1e-33, not 0
-    fallback = ((var_all <= 0.0) | (df_all_num <= 0.0)) & ~constant
-    # Positive terms only; should those be 0 too (the data are all top-order interaction), every term counted +.
-    use_abs = fallback & (var_pos <= 0.0)
-    var = np.where(constant, 0.0, np.where(use_abs, var_abs, np.where(fallback, var_pos, var_all)))
-    num = np.where(use_abs, df_abs_num, np.where(fallback, df_pos_num, df_all_num))
-    den = np.where(use_abs, df_abs_den, np.where(fallback, df_pos_den, df_all_den))
+    var = np.where(constant, 0.0, var)
     with np.errstate(divide="ignore", invalid="ignore"):
-        df = np.where(var > 0.0, num**2 / den, np.nan)
+        df = np.where((var > 0.0) & (den > 0.0), num**2 / den, np.nan)
     # A constant study's mean is its value exactly (the mean of n copies of 0.1 is not always 0.1).
     exact_mean = np.where(constant, flat[..., 0], mean.reshape(batch_shape))
-    return CrossedMoments(mean=exact_mean, var=var, df=df, positive_only=np.asarray(fallback))
+    return CrossedMoments(mean=exact_mean, var=var, df=df, positive_only=np.asarray(clipped & ~constant))
 
 
-def crossed_moments(values: ArrayLike, batch_dims: int = 0, df_quantile: float | None = DF_QUANTILE) -> CrossedMoments:
+def crossed_moments(
+    values: ArrayLike, batch_dims: int = 0, df_quantile: float | None = DF_QUANTILE, truncate: bool = True
+) -> CrossedMoments:
     """Grand mean, crossed random-effects variance and Satterthwaite df of many balanced studies at once.
 
     The vectorised core of :func:`crossed_mean` (which adds the interval, the test and the MDE for one study), for
@@ -1097,14 +1122,17 @@ def crossed_moments(values: ArrayLike, batch_dims: int = 0, df_quantile: float |
         Number of leading axes that index studies.
     df_quantile : float or None
         The df's scaling of each mean square (:data:`DF_QUANTILE`, module doc); None gives plain Satterthwaite.
+    truncate : bool
+        Set a negative variance component's estimate to 0 (the default, module doc); False gives the unbiased
+        inclusion-exclusion sum, which can be near 0 or negative.
 
     Returns
     -------
     CrossedMoments
-        ``mean``, ``var`` (the module doc's inclusion-exclusion sum over the ANOVA mean squares, or where it is not
-        positive the sum of its positive terms, flagged in ``positive_only``; exactly 0 for a constant study) and
-        ``df`` (Satterthwaite over the terms used, of the mean squares scaled by ``df_quantile``; nan where ``var``
-        is 0).
+        ``mean``, ``var`` (the sum over the factors' subsets of each variance component's estimate over the product
+        of its factors' sizes, the components truncated at 0, flagged in ``positive_only``; exactly 0 for a
+        constant study) and ``df`` (Satterthwaite over the combination of mean squares that makes ``var``, each
+        scaled by ``df_quantile``; nan where ``var`` is 0).
 
     Raises
     ------
@@ -1120,7 +1148,7 @@ def crossed_moments(values: ArrayLike, batch_dims: int = 0, df_quantile: float |
         )
     if df_quantile is not None and not 0.0 < df_quantile < 1.0:
         raise ValueError(f"df_quantile must lie strictly between 0 and 1 (or be None), got {df_quantile!r}")
-    return _crossed_moments(x, int(batch_dims), df_quantile)
+    return _crossed_moments(x, int(batch_dims), df_quantile, truncate)
 
 
 @dataclass(frozen=True)

@@ -345,6 +345,27 @@ def test_pooled_zsc_over_partners_covers(cv: float) -> None:
     assert est.sizes == (seeds, partners, HEMAC_EPISODES) and "partner" in est.estimand
 
 
+def test_convention_game_zsc_gap_is_detected() -> None:
+    # The lever game's ZSC: every seed and every partner settles on one of nine equal levers at random; a team with
+    # the partner in one slot scores 2 where their levers agree, else 0 (self-play 2). The variance is all seed x
+    # partner interaction, which the unbiased inclusion-exclusion sum estimates as a small difference of large
+    # terms. 5 seeds x 3 partners, 4,000 studies: the interval of ZSC minus self-play excludes 0 in 0.971 of them
+    # with the components truncated at 0 (the default), 0.772 with the unbiased sum. Coverage of E[ZSC] = 2/9 is
+    # 0.82: in about a sixth of the studies no seed meets its lever, the data have no variance and no interval.
+    rng = np.random.default_rng(29)
+    reps = 4000
+    seeds, partners = rng.integers(9, size=(reps, 5)), rng.integers(9, size=(reps, 3))
+    gap = 2.0 * (seeds[:, :, None] == partners[:, None, :]) - 2.0
+    shown = {}
+    for truncate in (True, False):
+        m = crossed_moments(gap, batch_dims=1, truncate=truncate)
+        ok = np.isfinite(m.df) & (m.var > 0)
+        upper = m.mean + np.where(ok, st.t.ppf(0.975, np.where(ok, m.df, 1.0)) * np.sqrt(np.maximum(m.var, 0.0)), 0.0)
+        shown[truncate] = float((upper < 0).mean())
+    print(f"lever-game ZSC gap, 5 seeds x 3 partners: shown {shown[True]:.3f} (unbiased sum {shown[False]:.3f})")
+    assert shown[True] >= 0.95 and shown[False] < 0.85, shown
+
+
 @pytest.mark.parametrize("seeds", [3, 5])
 def test_crossplay_estimate_is_conservative(seeds: int) -> None:
     # Cross-play of one method's seeds on 200 common episodes: cell multiplier 1 + guest + host + pair effects (SD

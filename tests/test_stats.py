@@ -692,8 +692,13 @@ def test_crossed_variance_is_unbiased_with_every_component() -> None:
         size = (reps, *(n if k else 1 for n, k in zip(shape, keep, strict=True)))
         x = x + rng.standard_normal(size)
     truth = 1 / 3 + 1 / 3 + 1 / 10 + 1 / 9 + 1 / 30 + 1 / 30 + 1 / 90
-    var = S.crossed_moments(x, batch_dims=1).var
+    var = S.crossed_moments(x, batch_dims=1, truncate=False).var
     assert var.mean() == pytest.approx(truth, rel=0.02)
+    # The default truncates negative components at 0: never negative, and here biased up by a few per cent only.
+    truncated = S.crossed_moments(x, batch_dims=1)
+    assert (truncated.var > 0).all()
+    assert 1.0 < truncated.var.mean() / truth < 1.1
+    assert truncated.positive_only.any() and not truncated.positive_only.all()
     assert x.mean(axis=(1, 2, 3)).var() == pytest.approx(truth, rel=0.03)  # the simulation is the model
 
 
@@ -705,14 +710,25 @@ def test_crossed_size_one_factors_drop_out() -> None:
     assert est.estimand == "expected value over seed and episode (random), given the one partner"
 
 
-def test_crossed_fallback_when_interactions_dominate() -> None:
+def test_crossed_truncates_negative_components_when_interactions_dominate() -> None:
     # Rows (0, 1, 0), (1, 0, 1): MS_S = 3 * 2 * (1/6)² = 1/6, MS_E = 0, residuals (-1/3, 2/3, -1/3) and negatives,
-    # SS_SE = 2 * 6/9 = 4/3 on 2 df -> MS_SE = 2/3. (1/6 + 0 - 2/3) / 6 < 0: only the positive terms, MS_S / 6.
+    # SS_SE = 2 * 6/9 = 4/3 on 2 df -> MS_SE = 2/3. The unbiased sum (1/6 + 0 - 2/3) / 6 is negative. Components:
+    # sigma²_SE = MS_SE = 2/3; sigma²_S = (1/6 - 2/3) / 3 < 0 -> 0; sigma²_E = (0 - 2/3) / 2 < 0 -> 0. So
+    # V = sigma²_SE / 6 = 1/9 (se 1/3), one term: its own df, 2.
     est = S.crossed_mean([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]], ("seed", "episode"))
-    assert est.positive_only and est.se == pytest.approx(math.sqrt(1 / 36)) and est.df == pytest.approx(1.0)
-    # Pure interaction: every positive term is 0, so all terms count with a plus sign: MS_SE / 4 = 4 / 4.
+    assert est.positive_only and est.se == pytest.approx(1 / 3) and est.df == pytest.approx(2.0)
+    unbiased = S.crossed_moments(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0]]), truncate=False)
+    assert float(unbiased.var) == pytest.approx((1 / 6 - 2 / 3) / 6)
+    # Pure interaction: MS_SE = 4 on 1 df, both main effects truncated: V = 4 / 4.
     est = S.crossed_mean([[1.0, -1.0], [-1.0, 1.0]], ("seed", "episode"))
     assert est.positive_only and est.se == pytest.approx(1.0) and est.df == pytest.approx(1.0)
+    # A convention game's ZSC: 5 seeds x 3 partners, a seed scores 2 only with the partner on its lever. The
+    # unbiased sum is a small difference of large terms ((0.4 + 0.2667 - 0.6) / 15 per episode); truncated, both
+    # main effects are 0 and V = MS_SP / 15 = 0.6 / 15 on MS_SP's 8 df.
+    m = np.zeros((5, 3))
+    m[1, 0] = m[2, 2] = 2.0
+    est = S.crossed_mean(m, ("seed", "partner"))
+    assert est.positive_only and est.se == pytest.approx(math.sqrt(0.6 / 15)) and est.df == pytest.approx(8.0)
 
 
 def test_crossed_constant_arrays() -> None:
