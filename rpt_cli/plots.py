@@ -454,7 +454,16 @@ def plot_bars(
     ax.set_ylim(lo_y - (span * pad if lo_y < 0 else 0.0), hi_y + (span * pad if hi_y > 0 else span * 0.02))
     ax.axhline(0.0, color="0.3", linewidth=0.8, zorder=2.5)
     ax.set_xticks(range(len(conditions)))
-    ax.set_xticklabels([textwrap.fill(str(c), 16) for c in conditions], fontsize=9)
+    # Wrap each condition to its group's width; where a word is still wider than that, tilt the labels.
+    group_pt = (FIGSIZE[0] - 2.2) * 72 / (len(conditions) + 0.1)
+    per_line = max(8, int(group_pt / (9 * 0.6)))
+    wrapped = [textwrap.fill(str(c), per_line, break_long_words=False) for c in conditions]
+    widest_line = max(len(line) for text in wrapped for line in text.splitlines())
+    if widest_line * 9 * 0.6 <= group_pt:
+        ax.set_xticklabels(wrapped, fontsize=9)
+    else:
+        # One line each: tilted lines a group apart cannot overlap, where wrapped ones would.
+        ax.set_xticklabels([str(c) for c in conditions], fontsize=8, rotation=35, ha="right", rotation_mode="anchor")
     ax.set_xlim(-0.55, len(conditions) - 0.45)
     _style_axes(ax, grid_axis="y")
     ax.set_ylabel(ylabel)
