@@ -472,10 +472,7 @@ def build_tables(
             for r in rows:
                 if r["condition"] == cond.name and r["mode"] == cond.mode:
                     r["first_episode_seed"] = f"{r['first_episode_seed']} (runs differ)"
-    results = pd.DataFrame(rows)
-    if not results.empty:
-        results = results.reindex(columns=[c for c in RESULT_COLUMNS if c in results.columns or c.endswith(
-            "_these_episodes")])  # fmt: skip
+    results = pd.DataFrame(rows, columns=list(RESULT_COLUMNS)) if rows else pd.DataFrame()
     return results, pd.DataFrame(comps, columns=list(COMPARISON_COLUMNS))
 
 
@@ -490,7 +487,7 @@ def _compare(
     contributes its episode variance only: its seed is taken as fixed. One seed on each side leaves only the
     episodes: the interval is about those two trained policies (unit ``episodes``).
     """
-    from rpt_cli.stats import crossed_difference
+    from rpt_cli.stats import _hedges_g, crossed_difference
 
     got = _arrays([cells_a, cells_b])
     if got is None:
@@ -523,12 +520,6 @@ def _compare(
     if xa.shape[1] >= 2:
         row["estimand"] = row["estimand"].replace("episodes random", "partners and episodes random")
     return row
-
-
-def _hedges_g(a: FloatArray, b: FloatArray) -> float:
-    from rpt_cli.stats import _hedges_g as hedges
-
-    return float(hedges(np.asarray(a, float), np.asarray(b, float)))
 
 
 def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]) -> pd.DataFrame:
