@@ -76,7 +76,7 @@ def _one_rollout(
     learner: OnPolicyLearner, seed: int, monkeypatch: pytest.MonkeyPatch
 ) -> tuple[list[dict[str, Any]], np.ndarray, np.ndarray, np.ndarray]:
     """Fill one rollout, compute the oracle before the update, then let the update run and capture every
-    buffer SB3's ``A2C.train()`` is given (copied before train() flattens it)."""
+    buffer an A2C step is given (copied before the step flattens it)."""
     rng = np.random.default_rng(seed)
     rows: list[dict[str, np.ndarray]] = []
     obs = rng.normal(size=(K, 4)).astype(np.float32)
@@ -93,23 +93,23 @@ def _one_rollout(
     raw, values, all_obs = _oracle_gae(learner, rows)
 
     model = cast(A2C, learner.model)
-    original_train = model.train
+    original_step = learner._a2c_step
     captured: list[dict[str, Any]] = []
 
-    def capturing_train() -> None:
+    def capturing_step(cfg: A2CConfig, *, normalize: bool) -> Any:
         buf = model.rollout_buffer
         captured.append(
             {
                 "obs": buf.observations.reshape(-1, 4).copy(),
                 "advantages": buf.advantages.ravel().copy(),
                 "returns": buf.returns.ravel().copy(),
-                "sb3_normalizes": model.normalize_advantage,
+                "sb3_normalizes": normalize,
             }
         )
-        original_train()
+        return original_step(cfg, normalize=normalize)
 
     with monkeypatch.context() as patch:
-        patch.setattr(model, "train", capturing_train)
+        patch.setattr(learner, "_a2c_step", capturing_step)
         assert learner.maybe_update() is not None
     return captured, raw, values, all_obs
 

@@ -18,8 +18,8 @@ from rpt_cli.learners import (
     OffPolicyLearner,
     dqn_gradient_step,
     epsilon_at,
+    losses,
     make_learner,
-    td_targets,
 )
 from rpt_cli.learners.offpolicy import due_counts, mean_of, sample_batches, update_segments
 
@@ -47,8 +47,10 @@ def test_double_target_on_hand_computed_batch() -> None:
     next_obs = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
     rewards = torch.tensor([[1.0], [-1.0], [0.0]])
     dones = torch.tensor([[0.0], [1.0], [0.0]])
-    double = td_targets(online, target, next_obs, rewards, dones, 0.5, double=True)
-    vanilla = td_targets(online, target, next_obs, rewards, dones, 0.5, double=False)
+    with torch.no_grad():
+        q_online, q_target = online(next_obs), target(next_obs)
+    double = losses.double_dqn_target(q_online, q_target, rewards, dones, 0.5)
+    vanilla = losses.dqn_target(q_target, rewards, dones, 0.5)
     torch.testing.assert_close(double, torch.tensor([[1.25], [-1.0], [0.25]]), rtol=0, atol=0)
     torch.testing.assert_close(vanilla, torch.tensor([[2.0], [-1.0], [0.25]]), rtol=0, atol=0)
 

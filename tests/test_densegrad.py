@@ -1,10 +1,10 @@
-"""The hand-derived gradient steps (``rpt_cli.learners.densegrad``) leave the same bits as autograd's.
+"""The C++ gradient steps (``rpt_cli.learners.native``, on the chains of ``rpt_cli.learners.densegrad``) leave the
+same bits as autograd on ``rpt_cli.learners.losses``.
 
-Each test trains two copies of one network on the same batches for many steps, one with the dense step and one
-with the autograd step it replaces (the dense path switched off), and compares every parameter and optimiser
-state as raw bits (``torch.equal`` would let ``-0.0 == 0.0`` through). The equivalence tests with SB3's own
-``learn()``/``train()`` (``test_learners_equivalence.py``, ``test_learner_fast_update.py``, ``test_ddqn.py``)
-run through the dense path too.
+Each test trains two copies of one network on the same batches for many steps, one with the C++ steps and one
+through autograd (the dense chains switched off), and compares every parameter and optimiser state as raw bits
+(``torch.equal`` would let ``-0.0 == 0.0`` through). The equivalence tests with SB3's own ``learn()``/``train()``
+(``test_learners_equivalence.py``, ``test_learner_fast_update.py``, ``test_ddqn.py``) run through both.
 """
 
 from __future__ import annotations
@@ -26,22 +26,16 @@ from rpt_cli.learners import (
     PPOConfig,
     densegrad,
     make_learner,
-    native,
     offpolicy,
     onpolicy,
 )
-from rpt_cli.learners.offpolicy import dqn_gradient_step
 
 
-@pytest.fixture(params=["c++", "python"])
-def dense_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """The dense path's two implementations: the C++ steps (:mod:`native`; skipped only where they cannot be
-    built here, ``native_steps.cpp_steps``) and the Python one (the C++ module set aside)."""
-    if request.param == "c++":
-        cpp_steps()
-    else:
-        monkeypatch.setattr(native, "_MODULE", None)
-    return str(request.param)
+@pytest.fixture
+def dense_path() -> str:
+    """The C++ steps (:mod:`native`; skipped only where they cannot be built here, ``native_steps.cpp_steps``)."""
+    cpp_steps()
+    return "c++"
 
 
 def _bits(t: torch.Tensor) -> torch.Tensor:
@@ -76,67 +70,7 @@ def test_dense_chain_recognises_only_what_it_can_differentiate() -> None:
     assert densegrad.dense_chain(torch.nn.Sequential()) is None
 
 
-@pytest.mark.parametrize("activation", [torch.nn.ReLU, torch.nn.Tanh])
-def test_backward_equals_autograd_on_hand_sized_chains(activation: type[torch.nn.Module]) -> None:
-    torch.manual_seed(0)
-    # Odd sizes, an activation after the last layer, a batch of one and of 37.
-    net = torch.nn.Sequential(torch.nn.Linear(7, 33), activation(), torch.nn.Linear(33, 5), activation())
-    chain = densegrad.dense_chain(net)
-    assert chain is not None
-    for rows in (1, 37):
-        x = torch.randn(rows, 7)
-        weight = torch.randn(rows, 5)
-        net.zero_grad(set_to_none=True)
-        (net(x) * weight).sum().backward()
-        with torch.no_grad():
-            out, inputs = densegrad.forward(chain, x)
-            grads = densegrad.backward(chain, inputs, out, weight)
-        assert torch.equal(_bits(out), _bits(net(x)))
-        for p, g in zip(net.parameters(), grads, strict=True):
-            assert p.grad is not None and torch.equal(_bits(p.grad), _bits(g))
-
-
 DQN_CASES = [(False, "mse", None), (True, "mse", None), (False, "huber", 10.0), (True, "huber", 0.5)]
-
-
-@pytest.mark.parametrize(("double", "loss", "max_grad_norm"), DQN_CASES)
-def test_dqn_steps_equal_autograd_bit_for_bit(
-    double: bool, loss: str, max_grad_norm: float | None, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    space = gym.spaces.Box(-5.0, 5.0, (9,), np.float32)
-    cfg = DQNConfig(net_arch=(48, 31), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
-                    learning_rate=3e-3, buffer_size=500, batch_size=23)  # fmt: skip
-    learner = make_learner("ddqn" if double else "dqn", space, gym.spaces.Discrete(4), seed=3, config=cfg)
-    dense = learner.model.policy
-    assert offpolicy._q_chains(dense) is not None
-    with torch.no_grad():  # a target that differs from the online net
-        for p in dense.q_net_target.parameters():
-            p.add_(0.05)
-    auto = copy.deepcopy(dense)
-    rng = np.random.default_rng(0)
-    probes_dense: list[offpolicy.StepProbe] = []
-    probes_auto: list[offpolicy.StepProbe] = []
-    for step in range(60):
-        batch = offpolicy.ReplayBufferSamples(
-            torch.as_tensor(rng.normal(size=(23, 9)), dtype=torch.float32),
-            torch.as_tensor(rng.integers(0, 4, size=(23, 1))),
-            torch.as_tensor(rng.normal(size=(23, 9)), dtype=torch.float32),
-            torch.as_tensor(rng.random((23, 1)) < 0.2, dtype=torch.float32),
-            torch.as_tensor(rng.normal(size=(23, 1)), dtype=torch.float32),
-        )
-        kwargs = {"gamma": 0.97, "double": double, "loss": loss, "max_grad_norm": max_grad_norm}
-        v_dense = dqn_gradient_step(dense, batch, diagnostics=probes_dense, measure_norm=True, **kwargs)  # type: ignore[arg-type]
-        with monkeypatch.context() as m:
-            m.setattr(offpolicy, "_q_chains", lambda policy: None)
-            v_auto = dqn_gradient_step(auto, batch, diagnostics=probes_auto, measure_norm=True, **kwargs)  # type: ignore[arg-type]
-        assert v_dense == v_auto, step
-        if step % 10 == 9:
-            polyak_update(auto.q_net.parameters(), auto.q_net_target.parameters(), 0.3)
-            polyak_update(dense.q_net.parameters(), dense.q_net_target.parameters(), 0.3)
-    assert_same_bits(dense, auto, dense.optimizer, auto.optimizer)
-    for a, b in zip(probes_dense, probes_auto, strict=True):
-        assert torch.equal(a.current, b.current) and torch.equal(a.target, b.target)
-        assert a.norm is not None and b.norm is not None and torch.equal(a.norm, b.norm)
 
 
 def test_target_blend_equals_sb3_polyak_update() -> None:
@@ -154,18 +88,16 @@ def test_target_blend_equals_sb3_polyak_update() -> None:
 
 
 @pytest.mark.parametrize("batch_size", [20, 16])
-@pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("stacked_metrics", [None, False])
 def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
-    stacked_metrics: bool | None, fused: bool, batch_size: int, dense_path: str, monkeypatch: pytest.MonkeyPatch
+    stacked_metrics: bool | None, batch_size: int, dense_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Weights, Adam states and the logged figures (losses, KL, clip fraction, gradient norm) of dense PPO updates
     equal autograd's. A rollout of 41 leaves a last minibatch of one row (advantages left unnormalised) at 20 rows,
     of 9 at 16; minibatches of 16 rows are sliced from each epoch's rows gathered once, those of 20 gathered one by
     one. The dense update takes the figures after its last minibatch: for the minibatches of each size in one pass
-    where the probe allows it (None), or one by one (the probe's answer forced False). The loss's head runs as
-    compiled loops (``fused``, the CPU default) or as torch ops (the path of other devices); with the C++ steps,
-    ``fused`` runs the whole minibatch in C++ and not ``fused`` the torch ops."""
+    where the probe allows it (None), or one by one (the probe's answer forced False). The first update runs
+    through autograd (a fresh Adam has no state for the C++ steps), the others in C++."""
 
     def drive(dense: bool) -> tuple[torch.nn.Module, list[Any]]:
         cfg = PPOConfig(n_steps=41, batch_size=batch_size, n_epochs=2, net_arch=(19, 23), clip_range=0.1)
@@ -180,8 +112,6 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
                 m.setattr(onpolicy, "_actor_critic_chains", lambda policy: None)
             elif stacked_metrics is not None:
                 m.setattr(onpolicy, "_stacked_metrics_exact", lambda *args: stacked_metrics)
-            if dense and not fused:
-                m.setattr(onpolicy, "_fits_kernels", lambda *args, **kwargs: False)
             for _ in range(130):
                 obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
                 learner.act(obs, np.zeros(1, np.int64))
@@ -295,8 +225,7 @@ def test_dqn_updates_with_blends_equal_autograd_steps(
     double: bool, loss: str, max_grad_norm: float | None, dense_path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Whole ``maybe_update`` calls: several rounds of two steps each, target blends between them, minibatches of
-    an odd size; the dense update (one target pass per segment), in C++ or in Python, against autograd's steps
-    one by one."""
+    an odd size; the C++ update (one target pass per segment) against autograd's steps one by one."""
 
     cfg = DQNConfig(net_arch=(40, 24), double=double, loss=loss, max_grad_norm=max_grad_norm,  # type: ignore[arg-type]
                     learning_rate=2e-3, buffer_size=300, batch_size=13, learning_starts=50, random_steps=20,
@@ -356,55 +285,6 @@ def test_rows_independent_sees_a_product_whose_rows_depend_on_their_neighbours(m
     monkeypatch.setattr(torch, "addmm", by_rows)
     assert densegrad.rows_independent(chain, 3) is False  # 4 blocks of 3 rows are nudged, one block is not
     assert densegrad.rows_independent(chain, 10) is True  # one block or many: all nudged alike
-
-
-def _each_steps_loss(loss: str, currents: list[torch.Tensor], targets: list[torch.Tensor]) -> list[float]:
-    fn = torch.nn.functional.smooth_l1_loss if loss == "huber" else torch.nn.functional.mse_loss
-    return [fn(c, t).item() for c, t in zip(currents, targets, strict=True)]
-
-
-@pytest.mark.parametrize("loss", ["mse", "huber"])
-@pytest.mark.parametrize(("rows", "steps"), [(1, 3), (13, 1), (13, 70), (64, 64), (64, 130)])
-def test_loss_values_are_each_steps_own_loss(loss: str, rows: int, steps: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The logged loss of each step, taken after the update in passes over up to 64 steps: what the step's own
-    ``F.mse_loss``/``F.smooth_l1_loss`` returns, bit for bit; and the same with the probe's answer forced False
-    (one loss per step). 70 and 130 steps make passes of 64 and a remainder; values far apart exercise both
-    branches of the Huber loss."""
-    gen = torch.Generator().manual_seed(rows * 1000 + steps)
-    currents = [torch.randn(rows, 1, generator=gen) * 3 for _ in range(steps)]
-    # Views into one block, as the update's targets are.
-    targets = list(torch.randn(steps, rows, 1, generator=gen).unbind(0))
-    expected = _each_steps_loss(loss, currents, targets)
-    assert offpolicy.loss_values(loss, currents, targets) == expected  # type: ignore[arg-type]
-    monkeypatch.setattr(offpolicy, "_row_means_exact", lambda *args: False)
-    assert offpolicy.loss_values(loss, currents, targets) == expected  # type: ignore[arg-type]
-
-
-def test_loss_values_fall_back_where_row_means_are_not_the_kernels_means(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A stand-in loss kernel whose mean is not the mean of its elementwise values is found out by the probe,
-    which leaves torch's and numpy's generators alone and runs once per key; the losses then come from the
-    kernel's own mean, step by step."""
-    real = offpolicy._loss_kernel
-
-    def nudged(loss: str, current: torch.Tensor, target: torch.Tensor, reduction: int) -> torch.Tensor:
-        out = real(loss, current, target, reduction)  # type: ignore[arg-type]
-        return out * (1 + 2**-20) if reduction == densegrad.MEAN else out
-
-    monkeypatch.setattr(offpolicy, "_LOSS_MEANS", {})
-    monkeypatch.setattr(offpolicy, "_loss_kernel", nudged)
-    torch_state, numpy_state = torch.get_rng_state(), np.random.get_state(legacy=True)  # noqa: NPY002
-    gen = torch.Generator().manual_seed(5)
-    currents = [torch.randn(8, 1, generator=gen) for _ in range(5)]
-    targets = [torch.randn(8, 1, generator=gen) for _ in range(5)]
-    values = offpolicy.loss_values("mse", currents, targets)
-    assert values == [nudged("mse", c, t, densegrad.MEAN).item() for c, t in zip(currents, targets, strict=True)]
-    assert values != _each_steps_loss("mse", currents, targets)
-    assert offpolicy._LOSS_MEANS == {("mse", 8, torch.float32, torch.device("cpu"), torch.get_num_threads()): False}
-    assert torch.equal(torch.get_rng_state(), torch_state)
-    after = np.random.get_state(legacy=True)  # noqa: NPY002
-    assert np.array_equal(after[1], numpy_state[1]) and after[2:] == numpy_state[2:]
-    monkeypatch.setattr(offpolicy, "_loss_kernel", lambda *args: pytest.fail("probed twice"))
-    assert offpolicy._row_means_exact("mse", 8, torch.float32, torch.device("cpu")) is False
 
 
 def test_own_numpy_draws_what_the_swapped_in_global_generator_draws() -> None:

@@ -1,23 +1,21 @@
-"""The compiled loops of ``rpt_cli.learners.kernels`` give the bits of the torch ops they stand for.
+"""The C++ steps' PPO head (``ppo_head``) gives the bits of autograd on ``losses.categorical`` and ``losses.ppo_loss``,
+and the compiled GAE recursion gives the hand-written one's.
 
-The PPO head (``onpolicy._fused_head``, and its C++ twin, ``ppo_head`` of the C++ steps) is compared, output by
-output and bit for bit (``-0.0`` told from ``0.0``), with the torch ops of ``onpolicy._torch_head`` on random
-minibatches and on the cases where a branch decides: ratios inside, outside and exactly at the clip bounds (ties
-of the two surrogates), zero advantages, logits of ``-inf``, a minibatch of one row (advantages not normalised),
-no entropy bonus. The PPO updates built on it are held to autograd's in ``tests/test_densegrad.py``, with either
-head.
+The head is compared, output by output and bit for bit (``-0.0`` told from ``0.0``), with autograd's gradient of
+the loss at the raw logits on random minibatches and on the cases where a branch decides: ratios inside, outside
+and exactly at the clip bounds (ties of the two surrogates), zero advantages, logits of ``-inf``, a minibatch of one
+row (advantages not normalised), no entropy bonus. Whole C++ updates are held to autograd's in
+``tests/test_densegrad.py``.
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 import pytest
 import torch
 from native_steps import cpp_steps
 
-from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, onpolicy
+from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, losses, onpolicy
 
 
 def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -68,20 +66,35 @@ def _cpp_head(
     return terms, grad_raw
 
 
-def _head(name: str) -> Any:
-    """The head under test: the compiled loops, or the C++ head (skipped only where it cannot be built here)."""
-    if name == "c++":
-        cpp_steps()
-        return _cpp_head
-    return onpolicy._fused_head
+def _autograd_head(
+    raw: torch.Tensor,
+    value_out: torch.Tensor,
+    actions: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    returns: torch.Tensor,
+    cfg: PPOConfig,
+) -> tuple[onpolicy._PPOTerms, torch.Tensor]:
+    """The loss of ``losses`` on leaf logits and values, its gradient at the logits by autograd."""
+    raw = raw.detach().requires_grad_()
+    value_out = value_out.detach().requires_grad_()
+    with torch.enable_grad():
+        dist = losses.categorical(raw, actions)
+        out = losses.ppo_loss(dist.log_prob, dist.entropy, value_out.flatten(), old_log_prob, advantages, returns, cfg)
+        (grad_raw,) = torch.autograd.grad(out.loss, [raw])
+    terms = onpolicy._PPOTerms(
+        dist.lse, dist.logits, dist.action_index, dist.log_prob, dist.clamped, dist.probs, value_out.flatten(),
+        returns, out.advantages, out.log_ratio, out.ratio, out.unclipped, out.clipped,
+    )  # fmt: skip
+    return onpolicy._PPOTerms(*(t.detach() for t in terms)), grad_raw
 
 
-@pytest.mark.parametrize("head", ["numba", "c++"])
 @pytest.mark.parametrize("cfg", [PPOConfig(), PPOConfig(clip_range=0.1, ent_coef=0.0, normalize_advantage=False)])
-def test_fused_ppo_head_gives_the_torch_ops_bits(cfg: PPOConfig, head: str) -> None:
+def test_the_cpp_ppo_head_gives_autograds_bits(cfg: PPOConfig) -> None:
+    cpp_steps()
     gen = torch.Generator().manual_seed(11)
     fields = onpolicy._PPOTerms._fields
-    fused_head = _head(head)
+    fused_head = _cpp_head
     for trial in range(400):
         n = (64, 20, 1, 2, 7)[trial % 5]
         inputs = _minibatch(gen, n, (5, 3, 1)[trial % 3], trial % 4)
@@ -89,7 +102,7 @@ def test_fused_ppo_head_gives_the_torch_ops_bits(cfg: PPOConfig, head: str) -> N
         assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
         with torch.no_grad():
             t_fused, g_fused = fused_head(*inputs, cfg)
-            t_torch, g_torch = onpolicy._torch_head(*inputs, cfg)
+            t_torch, g_torch = _autograd_head(*inputs, cfg)
         assert _same(g_fused, g_torch), trial
         for name, x, y in zip(fields, t_fused, t_torch, strict=True):
             assert _same(x, y), (trial, name)
@@ -103,7 +116,7 @@ def test_the_cases_the_head_branches_on_are_reached() -> None:
     ties = outside = at_bound = zeros = clamped = 0
     for case in range(4):
         with torch.no_grad():
-            t, _ = onpolicy._torch_head(*_minibatch(gen, 64, 5, case), cfg)
+            t, _ = _autograd_head(*_minibatch(gen, 64, 5, case), cfg)
         ties += int((t.unclipped == t.clipped).sum())
         outside += int(((t.ratio < 0.8) | (t.ratio > 1.2)).sum())
         at_bound += int(((t.ratio == np.float32(0.8)) | (t.ratio == np.float32(1.2))).sum())
@@ -112,7 +125,7 @@ def test_the_cases_the_head_branches_on_are_reached() -> None:
     assert min(ties, outside, at_bound, clamped) > 0, (ties, outside, at_bound, clamped)
 
 
-def test_the_torch_head_takes_what_the_kernels_do_not() -> None:
+def test_the_cpp_steps_take_only_plain_tensors() -> None:
     raw, values, actions, old, advantages, returns = _minibatch(torch.Generator().manual_seed(2), 8, 5, 0)
     assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
     assert not onpolicy._fits_kernels(raw.t().contiguous().t(), values, old, advantages, returns, actions=actions)
@@ -120,12 +133,12 @@ def test_the_torch_head_takes_what_the_kernels_do_not() -> None:
     assert not onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions.int())
 
 
-@pytest.mark.parametrize("head", ["numba", "c++"])
-def test_an_action_out_of_range_is_refused_not_read(head: str) -> None:
+def test_an_action_out_of_range_is_refused_not_read() -> None:
+    cpp_steps()
     raw, values, actions, old, advantages, returns = _minibatch(torch.Generator().manual_seed(2), 8, 5, 0)
     actions[3] = 5
     with pytest.raises(IndexError, match="out of range"):
-        _head(head)(raw, values, actions, old, advantages, returns, PPOConfig())
+        _cpp_head(raw, values, actions, old, advantages, returns, PPOConfig())
 
 
 def test_gae_recursion_is_the_hand_written_recursion() -> None:

@@ -9,20 +9,10 @@ Gradient steps (in this process, variants interleaved round by round, median of 
 * DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128; ``--dqn-rows``
   sets another count, 64 for a run on 64 copies), divided by its gradient steps; the replay holds 10,000
   transitions.
-* Variants, cumulative, so each row's gain over the one above is what that change bought: torch's default
-  (for-loop) Adam with one ``buffer.sample`` per gradient step and an ``isfinite`` per weight tensor after each
-  update (the code before these changes); the fused Adam kernel through ``optimizer.step()``; the fused kernel
-  called directly (``optimizer_step``); all of a ``maybe_update``'s minibatches drawn in one indexing pass
-  (``sample_batches``: DQN only); the NaN/inf weight check as one pass over the extremes of all weights (DQN:
-  over the online net only); the hand-derived backward without autograd (``densegrad``; for DQN also the
-  target net's forward pass once per run of steps between blends, replay rows from the learner's own numpy
-  state, no training-mode switch; for PPO also GAE's recursion compiled and each epoch's rows gathered once);
-  the figures an update logs taken after its last step (PPO's losses, KL and clip fraction in one pass per
-  minibatch size, a DQN update's losses in one pass); the weight check by one sum per tensor
-  (``base.all_finite``); PPO's loss head as compiled loops (``kernels``); the dense update as one call into the
-  C++ steps (``native``, rpt's default: for DQN the update's steps, its loss values and the weight check's pass;
-  for PPO all its epochs); last, the default with the learner's diagnostics on (updates.csv), what they cost per
-  step.
+* Variants: SB3's own ``PPO.train()`` (``fast_update`` off; PPO only); rpt's update through autograd on
+  ``rpt_cli/learners/losses.py``, the path a changed loss or target takes; the C++ steps (``native``, rpt's
+  default while the losses are the ones they implement); the default with the learner's diagnostics on
+  (updates.csv), what they cost per step.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -98,62 +88,17 @@ def _spaces() -> tuple[Any, Any]:
     return env.observation_space("drone_0"), env.action_space("drone_0")
 
 
-def _per_tensor_weight_check(learner: Any) -> Callable[..., None]:
-    """The NaN/inf check as it was before: one ``isfinite`` per tensor of the whole policy (target net included);
-    the list of weights an update may hand the check is not used."""
-    import torch
+def _ppo_variant(cpp: bool, diagnostics: bool = False, sb3: bool = False) -> Callable[[], float]:
+    """A timer of one PPO update (per minibatch): rpt's update with the C++ steps (``cpp``), or through autograd
+    on ``losses.py`` (the path an edited loss takes), or ``sb3``: SB3's own ``PPO.train()`` (``fast_update`` off)."""
+    import dataclasses
 
-    def check(stats: dict[str, float], weights: Any = None) -> None:
-        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
-        if bad or not all(bool(torch.isfinite(p).all()) for p in learner.model.policy.parameters()):
-            raise RuntimeError("non-finite")
-
-    return check
-
-
-def _extremes_weight_check(learner: Any) -> Callable[..., None]:
-    """The NaN/inf check as it was before the sums: the extremes of all checked weights at once (``aminmax`` over
-    their concatenation); of the weights an update hands it, or else of ``_weights_to_check``'s."""
-    import torch
-
-    def check(stats: dict[str, float], checked: Any = None) -> None:
-        bad = [k for k, v in stats.items() if "loss" in k and not np.isfinite(v)]
-        weights = [p.detach().reshape(-1) for p in (learner._weights_to_check() if checked is None else checked)]
-        if bad or not bool(torch.isfinite(torch.stack(torch.aminmax(torch.cat(weights)))).all()):
-            raise RuntimeError("non-finite")
-
-    return check
-
-
-def _patch_check(learner: Any, check: str) -> None:
-    """``check``: "per-tensor" (an ``isfinite`` per policy tensor), "extremes" (one ``aminmax`` pass over the
-    checked weights), or "sums" (rpt's: one sum per checked tensor, ``base.all_finite``)."""
-    if check == "per-tensor":
-        learner._check_finite = _per_tensor_weight_check(learner)
-    elif check == "extremes":
-        learner._check_finite = _extremes_weight_check(learner)
-
-
-def _ppo_variant(
-    adam_impl: str,
-    direct: bool,
-    dense: bool,
-    check: str,
-    after: bool,
-    fused: bool,
-    cpp: bool,
-    diagnostics: bool = False,
-) -> Callable[[], float]:
-    """A timer of one PPO update (per minibatch) with the given Adam kernel and step call; ``after``: the dense
-    path's metrics taken after the update for all minibatches at once (else one minibatch at a time);
-    ``fused``: the dense path's loss head as compiled loops (else torch ops); ``cpp``: the dense update's epochs
-    as one C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
-    from rpt_cli.learners import PPOConfig, make_learner, native, onpolicy
+    from rpt_cli.learners import PPOConfig, make_learner, native
 
     obs_space, act_space = _spaces()
-    learner = make_learner("ppo", obs_space, act_space, seed=0, config=PPOConfig(adam_impl=adam_impl))
+    cfg = dataclasses.replace(PPOConfig(), fast_update=not sb3)
+    learner = make_learner("ppo", obs_space, act_space, seed=0, config=cfg)
     learner.enable_diagnostics(diagnostics)
-    _patch_check(learner, check)
     rng = np.random.default_rng(0)
     ids = np.arange(4)
     dim = obs_space.shape[0]
@@ -163,16 +108,6 @@ def _ppo_variant(
             obs = rng.normal(size=(4, dim)).astype(np.float32)
             learner.act(obs, ids)
             learner.record(rng.normal(size=4), obs, np.zeros(4, bool), np.zeros(4, bool))
-        patched = ("optimizer_step", "_actor_critic_chains", "_stacked_metrics_exact", "_fits_kernels")
-        saved = tuple(getattr(onpolicy, name) for name in patched)
-        if not direct:
-            onpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
-        if not dense:
-            onpolicy._actor_critic_chains = lambda policy: None  # type: ignore[assignment]
-        if not after:
-            onpolicy._stacked_metrics_exact = lambda *args: False  # type: ignore[assignment]
-        if not fused:
-            onpolicy._fits_kernels = lambda *args, **kwargs: False  # type: ignore[assignment]
         ext = native._MODULE
         if not cpp:
             native._MODULE = None
@@ -181,8 +116,6 @@ def _ppo_variant(
             stats = learner.maybe_update()
             seconds = time.perf_counter() - t0
         finally:
-            for name, value in zip(patched, saved, strict=True):
-                setattr(onpolicy, name, value)
             native._MODULE = ext
         assert stats is not None
         learner.take_update_records()
@@ -247,45 +180,19 @@ def ppo_learner_with_rollout(cfg: Any = None) -> tuple[Any, Callable[[], None]]:
     return learner, rollout
 
 
-def _dqn_variant(
-    double: bool,
-    adam_impl: str,
-    direct: bool,
-    batched: bool,
-    check: str,
-    dense: bool,
-    after: bool,
-    cpp: bool,
-    diagnostics: bool = False,
-    rows: int = 4,
-) -> Callable[[], float]:
-    """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step); ``after``: the dense
-    update's logged losses taken after its last step in one pass (else one loss kernel per step); ``cpp``: the
-    dense update as one C++ call (``native``; else Python's); ``check``: see ``_patch_check``."""
-    from rpt_cli.learners import DQNConfig, native, offpolicy
+def _dqn_variant(double: bool, cpp: bool, diagnostics: bool = False, rows: int = 4) -> Callable[[], float]:
+    """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step): the C++ steps (``cpp``)
+    or autograd's steps one by one on ``losses.py`` (the path an edited target or loss takes)."""
+    from rpt_cli.learners import DQNConfig, native
 
-    cfg = DQNConfig(double=double, adam_impl=adam_impl, learning_starts=10_000, random_steps=0)
+    cfg = DQNConfig(double=double, learning_starts=10_000, random_steps=0)
     learner, feed = filled_dqn_learner(cfg, rows)
     learner.enable_diagnostics(diagnostics)
-    _patch_check(learner, check)
-
-    def one_by_one(buffer: Any, n: int, batch_size: int) -> Any:
-        return (buffer.sample(batch_size) for _ in range(n))
 
     def once() -> float:
         total, steps = 0.0, 0
         for _ in range(max(2, 100 // rows)):
             feed()
-            patched = ("optimizer_step", "sample_batches", "_q_chains", "_row_means_exact")
-            saved = tuple(getattr(offpolicy, name) for name in patched)
-            if not after:
-                offpolicy._row_means_exact = lambda *args: False  # type: ignore[assignment]
-            if not dense:
-                offpolicy._q_chains = lambda policy: None  # type: ignore[assignment]
-            if not direct:
-                offpolicy.optimizer_step = lambda opt: opt.step()  # type: ignore[assignment]
-            if not batched:
-                offpolicy.sample_batches = one_by_one  # type: ignore[assignment]
             ext = native._MODULE
             if not cpp:
                 native._MODULE = None
@@ -294,8 +201,6 @@ def _dqn_variant(
                 stats = learner.maybe_update()
                 total += time.perf_counter() - t0
             finally:
-                for name, value in zip(patched, saved, strict=True):
-                    setattr(offpolicy, name, value)
                 native._MODULE = ext
             assert stats is not None
             steps += int(stats["n_gradient_steps"])
@@ -312,37 +217,15 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
 
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
-    # The last row of each kind: the default with [train] diagnostics on (updates.csv), as rpt train runs it.
-    t, f, pt, ex, su = True, False, "per-tensor", "extremes", "sums"
-    ppo_rows = [("for-loop Adam, a weight check per tensor (before)", "for-loop", f, f, pt, f, f, f, f),
-                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f, f),
-                ("fused Adam called directly", "fused", t, f, pt, f, f, f, f),
-                ("+ one weight check pass", "fused", t, f, ex, f, f, f, f),
-                ("+ hand-derived backward, no autograd", "fused", t, t, ex, f, f, f, f),
-                ("+ metrics after the update, a pass per size", "fused", t, t, ex, t, f, f, f),
-                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, f, f, f),
-                ("+ the loss head as compiled loops", "fused", t, t, su, t, t, f, f),
-                ("+ the update's epochs as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
-                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t, t)]  # fmt: skip
-    for name, impl, direct, dense, check, after, fused, cpp, diagnostics in ppo_rows:
-        variants["PPO minibatch", name] = _ppo_variant(impl, direct, dense, check, after, fused, cpp, diagnostics)
-    before = "for-loop Adam, one sample per step, a weight check per tensor (before)"
-    dqn_variants = [(before, "for-loop", f, f, pt, f, f, f, f),
-                ("fused Adam via optimizer.step()", "fused", f, f, pt, f, f, f, f),
-                ("fused Adam called directly", "fused", t, f, pt, f, f, f, f),
-                ("+ one sampling pass per update", "fused", t, t, pt, f, f, f, f),
-                ("+ one weight check pass, online net only", "fused", t, t, ex, f, f, f, f),
-                ("+ hand-derived backward, no autograd", "fused", t, t, ex, t, f, f, f),
-                ("+ losses after the update, one pass", "fused", t, t, ex, t, t, f, f),
-                ("+ the weight check by one sum per tensor", "fused", t, t, su, t, t, f, f),
-                ("+ the update as one C++ call (rpt default)", "fused", t, t, su, t, t, t, f),
-                ("+ diagnostics (updates.csv)", "fused", t, t, su, t, t, t, t)]  # fmt: skip
+    variants["PPO minibatch", "SB3's PPO.train() (fast_update off)"] = _ppo_variant(False, sb3=True)
+    variants["PPO minibatch", "autograd on losses.py (an edited loss)"] = _ppo_variant(False)
+    variants["PPO minibatch", "C++ steps (rpt default)"] = _ppo_variant(True)
+    variants["PPO minibatch", "+ diagnostics (updates.csv)"] = _ppo_variant(True, diagnostics=True)
     per = "" if dqn_rows == 4 else f" ({dqn_rows} own transitions per update)"
     for kind, double in ((f"DQN gradient step{per}", False), (f"DDQN gradient step{per}", True)):
-        for name, impl, direct, batched, check, dense, after, cpp, diagnostics in dqn_variants:
-            variants[kind, name] = _dqn_variant(
-                double, impl, direct, batched, check, dense, after, cpp, diagnostics, dqn_rows
-            )
+        variants[kind, "autograd on losses.py (an edited loss)"] = _dqn_variant(double, False, rows=dqn_rows)
+        variants[kind, "C++ steps (rpt default)"] = _dqn_variant(double, True, rows=dqn_rows)
+        variants[kind, "+ diagnostics (updates.csv)"] = _dqn_variant(double, True, True, dqn_rows)
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
     for timer in variants.values():
         timer()  # warm-up: first Adam step, allocator

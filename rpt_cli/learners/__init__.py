@@ -4,6 +4,7 @@
 hyperparameters (``hparams``); ``Learner.load(path)`` restores one saved with ``learner.save(path)``.
 """
 
+from rpt_cli.learners import losses
 from rpt_cli.learners.base import (
     ALGO_NAMES,
     SB3_PRIVATE_FIELDS,
@@ -19,7 +20,7 @@ from rpt_cli.learners.base import (
 )
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig, default_config, make_learner
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
-from rpt_cli.learners.offpolicy import DoubleDQN, OffPolicyLearner, dqn_gradient_step, epsilon_at, td_targets
+from rpt_cli.learners.offpolicy import DoubleDQN, OffPolicyLearner, dqn_gradient_step, epsilon_at
 from rpt_cli.learners.onpolicy import GaeResult, OnPolicyLearner, compute_rotation_gae, stream_successors
 
 __all__ = [
@@ -47,7 +48,7 @@ __all__ = [
     "default_config",
     "dqn_gradient_step",
     "epsilon_at",
+    "losses",
     "make_learner",
     "stream_successors",
-    "td_targets",
 ]

@@ -327,10 +327,10 @@ def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
         # The class's step: inside direct_optimizer_steps, the instance's own is this function.
         type(optimizer).step(optimizer)
         return
-    # The dense gradient steps call this under no_grad already; entering it again costs a few µs.
+    # Under no_grad already (the C++ steps' callers): not entered twice.
     with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
-        # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each counter and
-        # skips the conversion of the Python 1 (a few µs per parameter on the CPU).
+        # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each counter,
+        # without converting the Python 1 once per parameter.
         torch._foreach_add_(adam.steps, [densegrad.constant(1.0, adam.steps[0])] * len(adam.steps))
         torch._fused_adam_(
             adam.params,
@@ -406,8 +406,8 @@ class GlobalRngStream:
     the advanced states and the caller's (outer) states are put back, so what one learner draws never
     depends on what anyone else drew.  Nested ``active`` calls of one stream do not swap again.
 
-    Swapping numpy's legacy global state costs ~30 µs per get/set, so callers ask only for the generators
-    the wrapped call can draw from (``torch_rng``/``numpy_rng``).  The swap touches process-wide state:
+    Swapping numpy's legacy global state copies its whole state, so callers ask only for the generators the
+    wrapped call can draw from (``torch_rng``/``numpy_rng``).  The swap touches process-wide state:
     drive learners from one thread.
     """
 
@@ -429,8 +429,8 @@ class GlobalRngStream:
 
     def own_numpy(self) -> np.random.RandomState:
         """This stream's numpy state in a ``RandomState`` of its own: its draws are those numpy's global generator
-        would make inside ``active(numpy_rng=True)``, without the swap (two legacy get/set pairs, ~250 µs here,
-        a quarter of a DQN update's overhead). The state moves back on the next ``active``/``get_state``."""
+        would make inside ``active(numpy_rng=True)``, without the swap (two legacy get/set pairs, each a copy of
+        the whole state). The state moves back on the next ``active``/``get_state``."""
         if self._numpy_depth:
             raise RptError("RNG own_numpy() called while the learner's numpy state is swapped in")
         if not self._numpy_in_own:

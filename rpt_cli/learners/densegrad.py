@@ -1,22 +1,12 @@
-"""Gradient steps of SB3's MLPs without autograd: the same aten kernels autograd would call, in the same order.
+"""SB3's MLPs as chains of ``nn.Linear`` layers with ReLU or Tanh between them, for the C++ gradient steps and for
+acting without module calls.
 
-A DQN gradient step or a PPO minibatch on a [256, 256] network is bound by per-op overhead as much as by
-arithmetic: autograd records a graph node per op, the engine walks it back, ``nn.Module.__call__`` runs hooks
-machinery per layer. For a chain of ``nn.Linear`` layers with ReLU or Tanh between them (SB3's ``create_mlp``
-on a flat Box observation), the backward pass is a handful of matrix products this module writes out by hand:
-
-* ``F.linear(x, W, b)`` is ``addmm(b, x, W.t())``. Autograd's ``addmm`` backward (``mm_mat1_backward`` /
-  ``mm_mat2_backward`` in torch's ``FunctionsManual.cpp``, with ``W.t()`` column-major) computes
-  ``grad_x = g.mm(W)``, ``grad_W = g.t().mm(x)`` and ``grad_b = g.sum(0)``; so does :func:`backward`.
-* ReLU's backward is ``threshold_backward(g, relu_output, 0)``, Tanh's ``tanh_backward(g, tanh_output)``
-  (torch's ``derivatives.yaml``); the losses' backward kernels are aten's own (``smooth_l1_loss_backward``,
-  ``mse_loss_backward``, ``_softmax_backward_data``, ...).
-
-Same kernels on the same operands give the same bits: ``tests/test_densegrad.py`` holds every step of this
-module equal, parameter for parameter and step after step, to the autograd step it replaces, and the
-equivalence tests with SB3's own ``learn()`` run through it. Anything this module does not recognise (another
-layer type, a frozen parameter, an image or dict observation) returns ``None`` from :func:`dense_chain`, and the
-caller keeps autograd; so do modules someone has put a hook on (:func:`observed`).
+:func:`dense_chain` reads a chain off SB3's ``create_mlp`` networks on a flat Box observation; the C++ steps
+(:mod:`native`) take its parameters and activations, and :func:`output` runs its forward pass with the kernels
+``nn.Linear`` and the activations call (``addmm`` against the transposed weight, ``relu_``/``tanh_``), so the same
+bits. Anything this module does not recognise (another layer type, a frozen parameter, an image or dict
+observation) returns ``None`` from :func:`dense_chain`, and the caller keeps SB3's modules and autograd; so do
+modules someone has put a hook on (:func:`observed`).
 """
 
 from __future__ import annotations
@@ -140,17 +130,6 @@ def _layer(layer: torch.nn.Linear, act: Activation | None, h: torch.Tensor) -> t
     return h
 
 
-def forward(chain: DenseChain, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """The chain's output on ``x`` and the inputs of each layer (``x`` first) that :func:`backward` needs.
-
-    Call under ``torch.no_grad()``: nothing is recorded.
-    """
-    inputs = [x]
-    for layer, act in zip(chain.layers, chain.activations, strict=True):
-        inputs.append(_layer(layer, act, inputs[-1]))
-    return inputs.pop(), inputs
-
-
 def output(chain: DenseChain, x: torch.Tensor) -> torch.Tensor:
     """The chain's output on ``x`` (no saved inputs), under ``torch.no_grad()``."""
     h = x
@@ -226,40 +205,6 @@ def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
     return torch.equal(a.view(torch.uint8), b.view(torch.uint8))
 
 
-def backward(
-    chain: DenseChain, inputs: list[torch.Tensor], out: torch.Tensor, grad: torch.Tensor
-) -> list[torch.Tensor]:
-    """Gradients ``W0, b0, W1, b1, ...`` of a scalar whose gradient at the chain's output ``out`` is ``grad``.
-
-    ``inputs`` and ``out`` come from :func:`forward`; the chain's own input gets no gradient (an observation).
-    """
-    n = len(chain.layers)
-    grads: list[torch.Tensor] = [grad] * (2 * n)
-    g = grad
-    for i in range(n - 1, -1, -1):
-        act = chain.activations[i]
-        # The activation's output: the next layer's input, or the chain's output after the last layer.
-        y = inputs[i + 1] if i + 1 < n else out
-        if act == "relu":
-            g = torch.ops.aten.threshold_backward(g, y, 0)
-        elif act == "tanh":
-            g = torch.ops.aten.tanh_backward(g, y)
-        grads[2 * i] = g.t().mm(inputs[i])
-        grads[2 * i + 1] = g.sum(0)
-        if i > 0:
-            g = g.mm(chain.layers[i].weight)
-    return grads
-
-
-def clip_grad_norm(grads: list[torch.Tensor], max_norm: float) -> torch.Tensor:
-    """``torch.nn.utils.clip_grad_norm_`` on these gradients (CPU, one dtype, norm 2), op for op: the 2-norm of
-    the per-tensor 2-norms, then every gradient times ``min(max_norm / (norm + 1e-6), 1)``; returns the norm."""
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
-    coef = torch.clamp(float(max_norm) / (total + 1e-6), max=1.0)
-    torch._foreach_mul_(grads, coef)
-    return total
-
-
 MEAN = 1
 """torch's reduction enum for ``reduction="mean"`` (``torch.nn._reduction.get_enum("mean")``): what
 ``F.mse_loss``/``F.smooth_l1_loss`` pass to the ``torch._C._nn`` kernels (whose stubs say ``str``)."""
@@ -278,9 +223,3 @@ def constant(value: float, like: torch.Tensor) -> torch.Tensor:
     if tensor is None:
         tensor = _CONSTANTS[key] = torch.full((), value, dtype=like.dtype, device=like.device)
     return tensor
-
-
-def set_grads(params: Sequence[torch.Tensor], grads: Sequence[torch.Tensor]) -> None:
-    """Hand the gradients to the parameters, as autograd's accumulation into ``.grad = None`` leaves them."""
-    for p, g in zip(params, grads, strict=True):
-        p.grad = g

@@ -1,9 +1,10 @@
 """DQN and Double DQN members: SB3's Q-networks, replay buffer and optimiser, rpt's own update step.
 
-The gradient step (:func:`dqn_gradient_step`) is ours so the loss (MSE/Huber), gradient clipping and the
-double-Q target are options; with ``double=False, loss="huber", max_grad_norm=10`` it performs exactly the
-operations of SB3's ``DQN.train()``.  :class:`DoubleDQN` is an SB3 ``DQN`` subclass whose ``train()`` uses
-the double-Q target, so a DDQN checkpoint is an ordinary SB3 DQN zip (``stable_baselines3.DQN.load``).
+The gradient step (:func:`dqn_gradient_step`) is ours, with the TD targets and loss of :mod:`losses`, so the
+loss (MSE/Huber), gradient clipping and the double-Q target are options; with ``double=False, loss="huber",
+max_grad_norm=10`` it performs exactly the operations of SB3's ``DQN.train()``.  :class:`DoubleDQN` is an SB3
+``DQN`` subclass whose ``train()`` uses the double-Q target, so a DDQN checkpoint is an ordinary SB3 DQN zip
+(``stable_baselines3.DQN.load``).
 
 Episode ends: the replay buffer stores ``done = terminated`` only, so truncated transitions are
 bootstrapped.  SB3 stores ``done = terminated or truncated`` together with a ``timeouts`` flag
@@ -21,7 +22,6 @@ from typing import Any, ClassVar, NamedTuple, cast
 import numpy as np
 import numpy.typing as npt
 import torch
-import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -31,7 +31,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, native
+from rpt_cli.learners import densegrad, losses, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -65,31 +65,6 @@ def epsilon_at(
     return initial + min(step / timesteps, 1.0) * (final - initial)
 
 
-def td_targets(
-    q_net: torch.nn.Module,
-    q_net_target: torch.nn.Module,
-    next_observations: torch.Tensor,
-    rewards: torch.Tensor,
-    dones: torch.Tensor,
-    discounts: torch.Tensor | float,
-    *,
-    double: bool,
-) -> torch.Tensor:
-    """One-step TD targets ``r + (1 - done) * γ * Q'`` with shape ``(batch, 1)``.
-
-    ``Q'`` is ``max_a Q_target(s', a)`` (DQN) or ``Q_target(s', argmax_a Q_online(s', a))`` (double DQN).
-    """
-    with torch.no_grad():
-        next_q_target = q_net_target(next_observations)
-        if double:
-            greedy = q_net(next_observations).argmax(dim=1, keepdim=True)
-            next_q = next_q_target.gather(1, greedy)
-        else:
-            next_q = next_q_target.max(dim=1).values.reshape(-1, 1)
-        # Same operation order as SB3's DQN.train(): ((1 - done) * gamma) * next_q.
-        return rewards + (1 - dones) * discounts * next_q
-
-
 def dqn_gradient_step(
     policy: DQNPolicy,
     batch: ReplayBufferSamples,
@@ -108,17 +83,15 @@ def dqn_gradient_step(
     one ``clip_grad_norm_`` returns, or without clipping, if ``measure_norm``, the same norm computed for it.
     """
     discounts: torch.Tensor | float = batch.discounts if batch.discounts is not None else gamma
-    chains = _q_chains(policy)
-    if chains is not None:
-        return _dense_dqn_step(
-            policy, chains, batch, discounts, double=double, loss=loss, max_grad_norm=max_grad_norm,
-            diagnostics=diagnostics, measure_norm=measure_norm,
-        )  # fmt: skip
-    target = td_targets(
-        policy.q_net, policy.q_net_target, batch.next_observations, batch.rewards, batch.dones, discounts, double=double
-    )
+    with torch.no_grad():
+        next_q_target = policy.q_net_target(batch.next_observations)
+        if double:
+            next_q_online = policy.q_net(batch.next_observations)
+            target = losses.double_dqn_target(next_q_online, next_q_target, batch.rewards, batch.dones, discounts)
+        else:
+            target = losses.dqn_target(next_q_target, batch.rewards, batch.dones, discounts)
     current = torch.gather(policy.q_net(batch.observations), dim=1, index=batch.actions.long())
-    value = F.smooth_l1_loss(current, target) if loss == "huber" else F.mse_loss(current, target)
+    value = losses.q_loss(current, target, loss)
     clear_grads(policy.optimizer)
     value.backward()
     norm: torch.Tensor | None = None
@@ -127,7 +100,7 @@ def dqn_gradient_step(
     if diagnostics is not None:
         if norm is None and measure_norm:
             # What clip_grad_norm_ computes (torch.nn.utils.get_total_norm on one device and dtype: the 2-norm of
-            # the per-tensor 2-norms), bit for bit, without its grouping of the tensors (3x its cost here); the
+            # the per-tensor 2-norms), bit for bit, without its grouping of the tensors by device and dtype; the
             # optimiser's parameters are those with gradients.
             grads = [q.grad for q in policy.optimizer.param_groups[0]["params"]]
             norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
@@ -217,38 +190,6 @@ def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
     )
 
 
-def _dense_dqn_step(
-    policy: DQNPolicy,
-    chains: _QChains,
-    batch: ReplayBufferSamples,
-    discounts: torch.Tensor | float,
-    *,
-    double: bool,
-    loss: LossName,
-    max_grad_norm: float | None,
-    diagnostics: list[StepProbe] | None,
-    measure_norm: bool,
-) -> float:
-    """:func:`dqn_gradient_step` without autograd (:mod:`densegrad`): the same kernels, the same bits."""
-    with torch.no_grad():
-        next_q_target = densegrad.output(chains.target, batch.next_observations)
-        online = None
-        if double:
-            together = densegrad.rows_independent(chains.online, batch.observations.shape[0])
-            online, greedy = _online_and_greedy(chains, batch.observations, batch.next_observations, together)
-            next_q = next_q_target.gather(1, greedy)
-        else:
-            # max(dim=1).values.reshape(-1, 1), one op: a selection, so the same values.
-            next_q = next_q_target.amax(dim=1, keepdim=True)
-        target = batch.rewards + (1 - batch.dones) * discounts * next_q
-        current = _dense_fit(
-            policy, chains, batch.observations, batch.actions, target, loss=loss, max_grad_norm=max_grad_norm,
-            diagnostics=diagnostics, measure_norm=measure_norm, online=online,
-        )  # fmt: skip
-        value = _loss_kernel(loss, current, target, densegrad.MEAN)
-    return float(value.item())
-
-
 def _loss_kernel(loss: LossName, current: torch.Tensor, target: torch.Tensor, reduction: int) -> torch.Tensor:
     """``F.smooth_l1_loss`` / ``F.mse_loss`` (``reduction``: torch's enum) by their kernels, without the Python
     checks (same shapes here)."""
@@ -261,25 +202,6 @@ MAX_LOSS_BLOCKS = 64
 """The most minibatches whose loss values :func:`loss_values` takes in one pass."""
 
 _LOSS_MEANS: dict[tuple[Any, ...], bool] = {}
-
-
-def loss_values(loss: LossName, currents: list[torch.Tensor], targets: list[torch.Tensor]) -> list[float]:
-    """The loss of each step (its ``current`` Q values against its ``targets``, all of one shape (rows, 1)), what
-    the step's ``F.mse_loss``/``F.smooth_l1_loss`` would have returned: logged, never differentiated, so taken
-    after the update. Where the kernels allow it (:func:`_row_means_exact`), one elementwise pass and one row mean
-    per up to :data:`MAX_LOSS_BLOCKS` steps; else one loss per step."""
-    if not currents:
-        return []
-    rows = currents[0].shape[0]
-    if not _row_means_exact(loss, rows, currents[0].dtype, currents[0].device):
-        pairs = zip(currents, targets, strict=True)
-        return torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs]).tolist()
-    means = []
-    for first in range(0, len(currents), MAX_LOSS_BLOCKS):
-        chunk = slice(first, first + MAX_LOSS_BLOCKS)
-        elementwise = _loss_kernel(loss, torch.cat(currents[chunk]), torch.cat(targets[chunk]), densegrad.NONE)
-        means.append(elementwise.view(-1, rows).mean(1))
-    return torch.cat(means).tolist()
 
 
 def _row_means_exact(loss: LossName, rows: int, dtype: torch.dtype, device: torch.device) -> bool:
@@ -303,68 +225,6 @@ def _row_means_exact(loss: LossName, rows: int, dtype: torch.dtype, device: torc
     return densegrad.measured_once(_LOSS_MEANS, (loss, rows, dtype, device), device, check)
 
 
-OnlinePass = tuple[torch.Tensor, list[torch.Tensor]]
-"""The online net's output on a minibatch's observations and the inputs of its layers (:func:`densegrad.forward`)."""
-
-
-def _online_and_greedy(
-    chains: _QChains,
-    observations: torch.Tensor,
-    next_observations: torch.Tensor,
-    together: bool,
-    both: torch.Tensor | None = None,
-) -> tuple[OnlinePass | None, torch.Tensor]:
-    """The double-Q target's greedy next actions, ``argmax_a Q_online(s', a)`` as (batch, 1), and, ``together``
-    (where the layers' rows are independent, :func:`densegrad.rows_independent`), the online pass on the
-    observations that the gradient step needs, made in the same matrix products (one pass over both halves);
-    else None, and the step makes its own. ``both``: the two halves' rows one after the other, where the caller
-    has them already."""
-    n = observations.shape[0]
-    if not together:
-        return None, densegrad.output(chains.online, next_observations).argmax(dim=1, keepdim=True)
-    if both is None:
-        both = torch.cat([observations, next_observations])
-    out, inputs = densegrad.forward(chains.online, both)
-    return (out[:n], [x[:n] for x in inputs]), out[n:].argmax(dim=1, keepdim=True)
-
-
-def _dense_fit(
-    policy: DQNPolicy,
-    chains: _QChains,
-    observations: torch.Tensor,
-    actions: torch.Tensor,
-    target: torch.Tensor,
-    *,
-    loss: LossName,
-    max_grad_norm: float | None,
-    diagnostics: list[StepProbe] | None,
-    measure_norm: bool,
-    online: OnlinePass | None = None,
-) -> torch.Tensor:
-    """The online net's step towards ``target`` (the TD targets), under ``torch.no_grad()``; returns the Q values
-    it fitted (``current``, from which the loss value is taken afterwards: :func:`loss_values`). ``online``: the
-    online pass on ``observations`` where the caller made it already (:func:`_online_and_greedy`)."""
-    out, inputs = online if online is not None else densegrad.forward(chains.online, observations)
-    index = actions if actions.dtype == torch.int64 else actions.long()
-    current = torch.gather(out, dim=1, index=index)
-    seed = densegrad.constant(1.0, current)
-    if loss == "huber":
-        grad_current = torch.ops.aten.smooth_l1_loss_backward(seed, current, target, densegrad.MEAN, 1.0)
-    else:
-        grad_current = torch.ops.aten.mse_loss_backward(seed, current, target, densegrad.MEAN)
-    # gather's backward: zeros scattered-added at the gathered places.
-    grad_out = out.new_zeros(out.shape).scatter_add_(1, index, grad_current)
-    grads = densegrad.backward(chains.online, inputs, out, grad_out)
-    norm = densegrad.clip_grad_norm(grads, max_grad_norm) if max_grad_norm is not None else None
-    if diagnostics is not None:
-        if norm is None and measure_norm:
-            norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-        diagnostics.append(StepProbe(current, target, norm))
-    densegrad.set_grads(chains.params, grads)
-    optimizer_step(policy.optimizer)
-    return current
-
-
 class StepProbe(NamedTuple):
     """What one DQN gradient step leaves for the diagnostics: no copies, references to tensors it made anyway."""
 
@@ -381,8 +241,8 @@ def probe_means(probes: list[StepProbe], update_of: list[int], n_updates: int) -
     (the norm over those that took one): ``probes`` are the steps of several updates, ``update_of[i]`` the update
     of step ``i``; shape (n_updates, 3).
 
-    Batched over many updates, a handful of torch ops in all (per-update ones would add several per cent to a DQN
-    gradient step). Every step's minibatch has the same size, so the mean of its steps' means is the update's mean.
+    Batched over many updates, a handful of torch ops in all rather than a handful per update. Every step's
+    minibatch has the same size, so the mean of its steps' means is the update's mean.
     """
     n = len(probes)
     index = np.asarray(update_of, np.int64)
@@ -508,7 +368,7 @@ class DoubleDQN(DQN):
         # Protected SB3 method (see SB3_PRIVATE_FIELDS): keeps SB3's learning-rate schedule semantics.
         self._update_learning_rate(self.policy.optimizer)
         buffer = cast(ReplayBuffer, self.replay_buffer)
-        losses = [
+        step_losses = [
             dqn_gradient_step(
                 self.policy,
                 # Protected SB3 field (see SB3_PRIVATE_FIELDS): observation normaliser of a VecNormalize env.
@@ -523,7 +383,7 @@ class DoubleDQN(DQN):
         # Protected SB3 counter (see SB3_PRIVATE_FIELDS), as DQN.train() keeps it.
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/loss", float(np.mean(losses)))
+        self.logger.record("train/loss", float(np.mean(step_losses)))
 
 
 class _PendingAct(NamedTuple):
@@ -706,21 +566,11 @@ class OffPolicyLearner(Learner):
         chains = _q_chains(self._policy)
         n_steps_due = len(rounds) * cfg.gradient_steps
         segments = update_segments(blends, rounds, cfg.gradient_steps)
-        losses = self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None
-        if losses is None:
-            # The dense update draws its replay rows from the learner's own numpy state, without swapping it into
-            # numpy's global generator (SB3's sampler, on the stepwise path, draws from the global one).
-            block = (
-                sample_block(self._buffer, n_steps_due, cfg.batch_size, self._rng.own_numpy())
-                if chains is not None
-                else None
-            )
-            if chains is not None and block is not None:
-                losses = self._dense_update(chains, block, segments, probes)
-            else:
-                losses = self._stepwise_update(segments, dense_steps=chains is not None, probes=probes)
+        step_losses = self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None
+        if step_losses is None:
+            step_losses = self._stepwise_update(segments, probes=probes)
         n_rounds = len(rounds)
-        n_steps = len(losses)
+        n_steps = len(step_losses)
         self._n_gradient_steps += n_steps
         self._n_updates += n_rounds
         # Protected SB3 counter (see SB3_PRIVATE_FIELDS): keep the saved zip's update count truthful.
@@ -735,8 +585,8 @@ class OffPolicyLearner(Learner):
             "n_updates": float(self._n_updates),
             "agent_steps": float(now),
         }
-        if losses:
-            stats["loss"] = mean_of(losses)
+        if step_losses:
+            stats["loss"] = mean_of(step_losses)
             # The dense chains list the online weights (_weights_to_check's) once.
             self._check_finite(stats, chains.params if chains is not None else None)
             if probes:
@@ -805,25 +655,21 @@ class OffPolicyLearner(Learner):
         # SB3-compatible: one action_space.sample() per row, as SB3's warm-up and ε-branch do.
         return np.array([self._sb3_space.sample() for _ in range(k)], dtype=np.int64)
 
-    def _stepwise_update(
-        self, segments: list[tuple[bool, int]], *, dense_steps: bool, probes: list[StepProbe] | None
-    ) -> list[float]:
+    def _stepwise_update(self, segments: list[tuple[bool, int]], *, probes: list[StepProbe] | None) -> list[float]:
         """The update's target blends and gradient steps (``segments``, see :func:`update_segments`), one
-        :func:`dqn_gradient_step` at a time on SB3's replay sampling (``sample_batches``), for layouts
-        :func:`sample_block` leaves to SB3 or networks without dense chains (``dense_steps`` False: then SB3's
-        modules and autograd run, in training mode, with this learner's torch generator swapped in)."""
+        :func:`dqn_gradient_step` at a time through SB3's modules and autograd, in training mode, on SB3's replay
+        sampling (``sample_batches``), with this learner's generators swapped in."""
         cfg = self._config
         last_step = sum(steps for _, steps in segments)
-        losses: list[float] = []
-        if not dense_steps:
-            self._policy.set_training_mode(True)
-        with self._rng.active(torch_rng=not dense_steps, numpy_rng=True):
+        step_losses: list[float] = []
+        self._policy.set_training_mode(True)
+        with self._rng.active(torch_rng=True, numpy_rng=True):
             batches = sample_batches(self._buffer, last_step, cfg.batch_size)
             for blend, steps in segments:
                 if blend:
                     self._blend_target()
                 for _ in range(steps):
-                    losses.append(
+                    step_losses.append(
                         dqn_gradient_step(
                             self._policy,
                             next(batches),
@@ -833,12 +679,11 @@ class OffPolicyLearner(Learner):
                             max_grad_norm=cfg.max_grad_norm,
                             diagnostics=probes,
                             # Unclipped, the norm costs a pass over the gradients: the update's last step's.
-                            measure_norm=len(losses) + 1 == last_step,
+                            measure_norm=len(step_losses) + 1 == last_step,
                         )
                     )
-        if not dense_steps:
-            self._policy.set_training_mode(False)
-        return losses
+        self._policy.set_training_mode(False)
+        return step_losses
 
     def _plan(self, chains: _QChains, buffer: ReplayBuffer) -> _NativePlan | None:
         """The update's unchanging arguments (:class:`_NativePlan`), read again where the chains, the optimiser's
@@ -878,14 +723,16 @@ class OffPolicyLearner(Learner):
     def _native_update(
         self, chains: _QChains, n_steps: int, segments: list[tuple[bool, int]], probes: list[StepProbe] | None
     ) -> list[float] | None:
-        """:meth:`_dense_update` in two calls into the C++ steps (:mod:`native`): the replay rows with their TD
-        coefficients (``replay_rows``: :func:`sample_block`'s rows, drawn here from the same numpy state, and
-        ``(1 - done) * gamma``), then the whole update (``dqn_update``). The same values, without the interpreter
-        between the steps' aten calls. None, with nothing drawn, where they do not apply: no C++ steps, target and
-        online parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain
-        fused one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due. The
-        arguments that do not change between updates come from :meth:`_plan`, read once."""
-        ext = native.module()
+        """:meth:`_stepwise_update`'s values in two calls into the C++ steps (:mod:`native`): the replay rows with
+        their TD coefficients (``replay_rows``: :func:`sample_block`'s rows, drawn here from the same numpy state,
+        and ``(1 - done) * gamma``), then the whole update (``dqn_update``: :func:`losses.dqn_target` or
+        :func:`losses.double_dqn_target` and :func:`losses.q_loss` in C++, the target net's passes over up to
+        ``densegrad.MAX_STACKED`` minibatches at once where the layers' rows are independent). None, with nothing
+        drawn, where they do not apply: no C++ steps or a changed loss (``native.fast_path``), target and online
+        parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain fused
+        one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due. The arguments that
+        do not change between updates come from :meth:`_plan`, read once."""
+        ext = native.fast_path("dqn")
         buffer = self._buffer
         if ext is None or n_steps == 0 or not chains.paired or not _flat_replay(buffer):
             return None
@@ -902,7 +749,7 @@ class OffPolicyLearner(Learner):
         group = plan.group
         beta1, beta2 = group["betas"]
         blend_first = [blend for blend, _ in segments]
-        stepped, fitted, norms, losses = ext.dqn_update(
+        stepped, fitted, norms, values = ext.dqn_update(
             chains.params, chains.codes, chains.target_params, chains.target_codes, observations, actions,
             next_observations, rewards, coef, blend_first, [length for _, length in segments], size, plan.stacked,
             cfg.double, plan.independent, cfg.loss == "huber", cfg.max_grad_norm, probes is not None, 1 - cfg.tau,
@@ -912,99 +759,7 @@ class OffPolicyLearner(Learner):
         self._n_target_updates += sum(blend_first)
         if probes is not None:
             probes.extend(map(StepProbe, stepped, fitted, norms))
-        return cast(list[float], losses.tolist())
-
-    def _dense_update(
-        self,
-        chains: _QChains,
-        block: ReplayBufferSamples,
-        segments: list[tuple[bool, int]],
-        probes: list[StepProbe] | None,
-    ) -> list[float]:
-        """The update's target blends and gradient steps (``segments``, see :func:`update_segments`) on the
-        minibatches of ``block`` (batch ``i`` is rows ``i * batch_size ...``), by :mod:`densegrad`: the same values
-        as one :func:`dqn_gradient_step` per minibatch, with what does not change between steps computed once.
-
-        The TD coefficient ``(1 - done) * γ`` is one elementwise op over the block. Where the layers' rows are
-        independent (:func:`densegrad.rows_independent`: a minibatch's rows come out of a matrix product with the
-        same bits whatever rows stand beside them), the target net's forward pass is one matrix product per layer
-        over up to :data:`densegrad.MAX_STACKED` minibatches of a segment, and a double-Q step's online pass
-        takes its observations and next observations together (their rows put side by side once per update);
-        elsewhere each minibatch has its own passes. The logged loss values are taken after the last step
-        (:func:`loss_values`), from the Q values each step fitted. ``tests/test_densegrad.py`` holds such updates
-        bit-equal to autograd's steps, one by one.
-
-        Its layers (Linear, ReLU, Tanh) compute the same in either training mode and it draws nothing from
-        torch's generator, so neither is switched.
-
-        Where the C++ steps are built, :meth:`_native_update` runs instead: these same aten calls, in this order
-        (``tests/test_densegrad.py`` runs its tests on both).
-        """
-        cfg = self._config
-        policy = self._policy
-        size = cfg.batch_size
-        independent, stacked = _stacking(chains, size)
-        coef = (1 - block.dones) * cfg.gamma
-        total = sum(steps for _, steps in segments)
-        # Per-minibatch views, made once: minibatch i of a field is its i-th block of ``size`` rows. The next
-        # observations, rewards and TD coefficients are needed per minibatch by a double-Q target only (DQN's
-        # targets are made for a stack of minibatches at once, below).
-        fields = [block.observations, block.actions]
-        if cfg.double:
-            fields += [block.next_observations, block.rewards, coef]
-        views = [t.view(total, size, *t.shape[1:]).unbind(0) for t in fields]
-        obs, actions = views[:2]
-        next_obs, rewards, coefs = views[2:] if cfg.double else ((), (), ())
-        both: tuple[torch.Tensor, ...] = ()
-        if cfg.double and independent:
-            # Each minibatch's observations, then its next observations: the rows of its online pass.
-            halves = [block.observations.view(total, size, -1), block.next_observations.view(total, size, -1)]
-            both = tuple(rows.view(2 * size, -1) for rows in torch.cat(halves, 1).unbind(0))
-        currents: list[torch.Tensor] = []
-        targets: list[torch.Tensor] = []
-        k = 0
-        with torch.no_grad():
-            for blend, length in segments:
-                if blend:
-                    self._blend_target()
-                for first in range(k, k + length, stacked):
-                    count = min(stacked, k + length - first)
-                    rows = slice(first * size, (first + count) * size)
-                    next_q_target = densegrad.output(chains.target, block.next_observations[rows])
-                    # Per minibatch of the stack: DDQN, the target net's Q values of its next observations; DQN,
-                    # its TD targets, made for the whole stack at once.
-                    if cfg.double:
-                        per_step = next_q_target.view(count, size, -1).unbind(0)
-                    else:
-                        stacked_targets = block.rewards[rows] + coef[rows] * next_q_target.amax(dim=1, keepdim=True)
-                        per_step = stacked_targets.view(count, size, 1).unbind(0)
-                    for j in range(count):
-                        i = first + j
-                        online = None
-                        if cfg.double:
-                            online, greedy = _online_and_greedy(
-                                chains, obs[i], next_obs[i], independent, both[i] if both else None
-                            )
-                            target = rewards[i] + coefs[i] * per_step[j].gather(1, greedy)
-                        else:
-                            target = per_step[j]
-                        currents.append(
-                            _dense_fit(
-                                policy,
-                                chains,
-                                obs[i],
-                                actions[i],
-                                target,
-                                loss=cfg.loss,
-                                max_grad_norm=cfg.max_grad_norm,
-                                diagnostics=probes,
-                                measure_norm=i + 1 == total,
-                                online=online,
-                            )
-                        )
-                        targets.append(target)
-                k += length
-        return loss_values(cfg.loss, currents, targets)
+        return cast(list[float], values.tolist())
 
     def _weights_to_check(self) -> list[torch.Tensor]:
         # The online net's: the target net only ever takes blends of online weights that passed this check

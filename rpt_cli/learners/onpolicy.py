@@ -1,4 +1,4 @@
-"""PPO and A2C members with rotation-correct GAE, trained by SB3's own ``train()``.
+"""PPO and A2C members with rotation-correct GAE, trained on the losses of :mod:`losses`.
 
 Data arrive as rows of many streams (one per env copy × agent slot), only for the episodes this member
 plays.  The learner keeps its own buffer of transitions in insertion order with their stream ids and,
@@ -18,7 +18,8 @@ stream along that stream's transitions in the rollout; a segment ends
   the pre-update value net.
 
 Streams never leak into each other.  The result fills an SB3 ``RolloutBuffer`` (``n_envs=1``, one row per
-transition, insertion order) and the SB3 algorithm's ``train()`` does the optimisation.
+transition, insertion order); the update takes its minibatches as SB3's ``train()`` would and optimises
+:func:`losses.ppo_loss` or :func:`losses.a2c_loss` (SB3's arithmetic, op for op).
 
 A2C follows the paper's framework (skrl's A2C) by default: Adam, and the advantages standardised once over
 the whole rollout (:func:`standardize_over_rollout`) before it is cut into minibatches — see
@@ -42,7 +43,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, kernels, native
+from rpt_cli.learners import densegrad, kernels, losses, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -134,8 +135,7 @@ def compute_rotation_gae(
     return GaeResult(advantages, advantages + val)
 
 
-ADVANTAGE_STD_EPS = 1e-8
-"""Added to the advantages' standard deviation before dividing (skrl's A2C and SB3 both use 1e-8)."""
+ADVANTAGE_STD_EPS = losses.ADVANTAGE_STD_EPS
 
 
 def categorical_forward(
@@ -261,91 +261,6 @@ def _build_actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains 
     )
 
 
-def _dense_ppo_minibatch(
-    policy: ActorCriticPolicy,
-    chains: _ActorCriticChains,
-    cfg: PPOConfig,
-    obs: torch.Tensor,
-    actions: torch.Tensor,
-    old_log_prob: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: torch.Tensor,
-) -> tuple[_PPOTerms, torch.Tensor]:
-    """One minibatch of :meth:`OnPolicyLearner._ppo_update` without autograd (:mod:`densegrad`), under
-    ``torch.no_grad()``: the loss's forward ops as there, then each op's backward as torch's autograd computes
-    it (``derivatives.yaml``), in the engine's order; the loss's head, from the raw logits to their gradient, as
-    compiled loops where the tensors allow it (:func:`_fused_head`, the same bits), else as torch ops
-    (:func:`_torch_head`). Returns the loss's forward terms (from which the logged metrics are taken after the
-    update, :func:`_metric_rows`) and the gradient norm. The C++ steps make the same calls (:mod:`native`,
-    ``ppo_update``, whole epochs at a time)."""
-    raw, actor_inputs = densegrad.forward(chains.actor, obs)
-    value_out, critic_inputs = densegrad.forward(chains.critic, obs)
-    fits = _fits_kernels(raw, value_out, old_log_prob, advantages, returns, actions=actions)
-    head = _fused_head if fits else _torch_head
-    t, grad_raw = head(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
-    # value_loss = mse(returns, values), scaled by vf_coef.
-    grad_values = torch.ops.aten.mse_loss_backward(
-        densegrad.constant(cfg.vf_coef, raw), t.values, returns, densegrad.MEAN
-    )
-    actor_grads = densegrad.backward(chains.actor, actor_inputs, raw, grad_raw)
-    critic_grads = densegrad.backward(chains.critic, critic_inputs, value_out, grad_values.reshape(value_out.shape))
-    per_chain = (actor_grads, critic_grads)
-    grads = [per_chain[chain][i] for chain, i in chains.slots]
-    grad_norm = densegrad.clip_grad_norm(grads, cfg.max_grad_norm)
-    densegrad.set_grads(chains.params, grads)
-    optimizer_step(policy.optimizer)
-    return t, grad_norm
-
-
-_Head = tuple["_PPOTerms", torch.Tensor]
-"""A minibatch's loss terms and the gradient of its loss at the actor's raw logits."""
-
-
-def _torch_head(
-    raw: torch.Tensor,
-    value_out: torch.Tensor,
-    actions: torch.Tensor,
-    old_log_prob: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: torch.Tensor,
-    cfg: PPOConfig,
-) -> _Head:
-    """The loss's forward ops as in ``PPO.train()`` (:func:`_ppo_terms`), then the backward of each op from
-    ``d loss = 1`` to the raw logits as torch's autograd computes it (``derivatives.yaml``), in the engine's order;
-    under ``torch.no_grad()``. :func:`_fused_head` does the same arithmetic in fewer calls."""
-    clip = cfg.clip_range
-    min_real = torch.finfo(torch.float32).min
-    t, _ = _ppo_terms(raw, value_out, actions, old_log_prob, advantages, returns, cfg)
-    logits, probs, ratio, advantages = t.logits, t.probs, t.ratio, t.advantages
-    one = densegrad.constant(1.0, raw)
-    n = ratio.shape[0]
-    # loss = policy_loss + ent_coef * entropy_loss + vf_coef * value_loss.
-    # policy_loss = -mean(min(unclipped, clipped)): neg, then mean's expand / n.
-    grad_min = (-one).expand(n) / n
-    ties = t.unclipped == t.clipped
-    half = torch.where(ties, grad_min / 2, grad_min)
-    grad_unclipped = half.masked_fill(t.unclipped > t.clipped, 0)
-    grad_clipped = half.masked_fill(t.unclipped < t.clipped, 0)
-    inside = (ratio >= 1 - clip).logical_and_(ratio <= 1 + clip)
-    grad_ratio = grad_unclipped * advantages + torch.where(
-        inside, grad_clipped * advantages, densegrad.constant(0.0, raw)
-    )
-    grad_log_prob = grad_ratio * ratio
-    # entropy_loss = -mean(entropy), entropy = -sum(clamped * probs): the ent_coef scale, neg, mean, neg, sum.
-    grad_entropy = (-(one * cfg.ent_coef)).expand(n) / n
-    grad_prod = (-grad_entropy).unsqueeze(-1).expand(logits.shape)
-    grad_clamped = grad_prod * probs
-    grad_probs = grad_prod * t.clamped
-    grad_logits = _accumulate(
-        logits.new_zeros(logits.shape).scatter_add_(-1, t.action_index, grad_log_prob.unsqueeze(-1)),
-        torch.where(logits >= min_real, grad_clamped, densegrad.constant(0.0, raw)),
-        torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32),
-    )
-    # logits = raw - lse, lse = logsumexp(raw): raw gets the direct gradient and lse's, times exp(raw - lse).
-    grad_lse = (-grad_logits).sum(dim=-1, keepdim=True)
-    return t, grad_logits + grad_lse * (raw - t.lse).exp()
-
-
 def _fits_kernels(*floats: torch.Tensor, actions: torch.Tensor) -> bool:
     """Whether the compiled loops (:func:`_fused_head`, the C++ steps) take these: contiguous CPU tensors, float32
     ones and int64 actions."""
@@ -367,7 +282,7 @@ def cpp_epochs(
     """A dense PPO update's epochs in one call into the C++ steps (:mod:`native`): per order (an int64 permutation
     of the rows of ``fields``: observations, actions, old log-probabilities, advantages, returns) its minibatches,
     sliced from the epoch's rows gathered once (``by_epoch``) or gathered one by one, each as
-    :func:`_dense_ppo_minibatch` makes it. Returns each minibatch's terms and gradient norm, in order."""
+    autograd on :func:`losses.ppo_loss` would make it. Returns each minibatch's terms and gradient norm, in order."""
     obs = fields[0]
     per_minibatch, norms = ext.ppo_update(
         chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, list(fields), list(orders),
@@ -377,61 +292,6 @@ def cpp_epochs(
         adam.beta1, adam.beta2, adam.eps,
     )  # fmt: skip
     return list(map(_PPOTerms._make, per_minibatch)), norms
-
-
-def _fused_head(
-    raw: torch.Tensor,
-    value_out: torch.Tensor,
-    actions: torch.Tensor,
-    old_log_prob: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: torch.Tensor,
-    cfg: PPOConfig,
-) -> _Head:
-    """:func:`_torch_head`'s values, bit for bit: its elementwise ops as four compiled loops (:mod:`kernels`)
-    between torch's ``logsumexp``, ``softmax``, ``exp``, ``mean``, ``std``, ``_softmax_backward_data`` and row sum,
-    which stay torch's. The constants of the backward (``-1/n``, its half, ``ent_coef / n``) depend on no value, so
-    they are rounded once here, in float32 as torch's ops round them."""
-    n = raw.shape[0]
-    f32 = np.float32
-    f32_min = f32(torch.finfo(torch.float32).min)
-    lse = raw.logsumexp(dim=-1, keepdim=True)
-    normalize = bool(cfg.normalize_advantage and n > 1)
-    mean = std_eps = f32(1.0)
-    if normalize:
-        mean, std_eps = f32(advantages.mean().item()), f32((advantages.std() + 1e-8).item())
-    logits, clamped = torch.empty_like(raw), torch.empty_like(raw)
-    log_prob, log_ratio, normalized = (torch.empty_like(old_log_prob) for _ in range(3))
-    acts = actions.numpy()
-    kernels.ppo_logits(
-        raw.numpy(), lse.numpy(), acts, old_log_prob.numpy(), advantages.numpy(), mean, std_eps, normalize, f32_min,
-        logits.numpy(), clamped.numpy(), log_prob.numpy(), log_ratio.numpy(), normalized.numpy(),
-    )  # fmt: skip
-    probs = torch.softmax(logits, dim=-1)
-    ratio = torch.exp(log_ratio)
-    clip = cfg.clip_range
-    grad_min = f32(-1.0) / f32(n)
-    grad_entropy = -(-(f32(1.0) * f32(cfg.ent_coef)) / f32(n))
-    unclipped, clipped, grad_log_prob = (torch.empty_like(old_log_prob) for _ in range(3))
-    grad_probs, grad_clamp = torch.empty_like(raw), torch.empty_like(raw)
-    kernels.ppo_objective_grads(
-        normalized.numpy(), ratio.numpy(), probs.numpy(), clamped.numpy(), logits.numpy(), f32(1 - clip),
-        f32(1 + clip), grad_min, grad_min / f32(2), grad_entropy, f32_min, unclipped.numpy(), clipped.numpy(),
-        grad_probs.numpy(), grad_clamp.numpy(), grad_log_prob.numpy(),
-    )  # fmt: skip
-    grad_softmax = torch.ops.aten._softmax_backward_data(grad_probs, probs, -1, torch.float32)
-    grad_logits, negated = torch.empty_like(raw), torch.empty_like(raw)
-    kernels.ppo_logit_grads(
-        grad_clamp.numpy(), grad_softmax.numpy(), grad_log_prob.numpy(), acts, grad_logits.numpy(), negated.numpy()
-    )
-    grad_lse = negated.sum(dim=-1, keepdim=True)
-    grad_raw = torch.empty_like(raw)
-    kernels.ppo_raw_grads(grad_logits.numpy(), grad_lse.numpy(), logits.exp().numpy(), grad_raw.numpy())
-    t = _PPOTerms(
-        lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
-        log_ratio, ratio, unclipped, clipped,
-    )  # fmt: skip
-    return t, grad_raw
 
 
 class _PPOTerms(NamedTuple):
@@ -452,61 +312,17 @@ class _PPOTerms(NamedTuple):
     clipped: torch.Tensor
 
 
-def _ppo_terms(
-    raw: torch.Tensor,
-    value_out: torch.Tensor,
-    actions: torch.Tensor,
-    old_log_prob: torch.Tensor,
-    advantages: torch.Tensor,
-    returns: torch.Tensor,
-    cfg: PPOConfig,
-    *,
-    with_losses: bool = False,
-) -> tuple[_PPOTerms, _Losses | None]:
-    """PPO's loss terms from the actor's raw logits and the critic's output, with SB3's arithmetic op for op
-    (``Categorical`` via ``logits - logsumexp``, its entropy over logits clamped at the float32 minimum,
-    advantages normalised per minibatch), and ``with_losses`` the policy, value and entropy losses. Under
-    autograd the ops record the graph ``loss.backward()`` runs, each op in the place it has in ``PPO.train()``
-    (the engine's order of accumulating gradients follows the order ops were recorded in); the dense minibatch
-    differentiates the same ops by hand and takes the losses later (:func:`_ppo_losses`)."""
-    clip = cfg.clip_range
-    lse = raw.logsumexp(dim=-1, keepdim=True)
-    logits = raw - lse
-    index = actions.unsqueeze(-1)
-    log_prob = logits.gather(-1, index).squeeze(-1)
-    clamped = torch.clamp(logits, min=torch.finfo(torch.float32).min)
-    probs = torch.softmax(logits, dim=-1)
-    entropy = _entropy(clamped, probs) if with_losses else None
-    values = value_out.flatten()
-    if cfg.normalize_advantage and len(advantages) > 1:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    log_ratio = log_prob - old_log_prob
-    ratio = torch.exp(log_ratio)
-    unclipped = advantages * ratio
-    clipped = advantages * torch.clamp(ratio, 1 - clip, 1 + clip)
-    terms = _PPOTerms(
-        lse, logits, index, log_prob, clamped, probs, values, returns, advantages, log_ratio, ratio, unclipped, clipped
-    )
-    return terms, (_ppo_losses(terms, entropy) if entropy is not None else None)
-
-
 _Losses = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 """A minibatch's policy, value and entropy losses."""
 
 
-def _entropy(clamped: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
-    return -(clamped * probs).sum(-1)
-
-
-def _ppo_losses(t: _PPOTerms, entropy: torch.Tensor | None = None) -> _Losses:
-    """The policy, value and entropy losses of one minibatch's terms (``entropy`` where the caller has it)."""
-    if entropy is None:
-        entropy = _entropy(t.clamped, t.probs)
+def _logged_losses(t: _PPOTerms) -> _Losses:
+    """The policy, value and entropy losses of a C++ minibatch's terms, for the log (the C++ steps return the terms,
+    not the losses): :func:`losses.ppo_loss`'s parts, from the same terms, with the same kernels."""
+    entropy = -(t.clamped * t.probs).sum(-1)
     policy_loss = -torch.min(t.unclipped, t.clipped).mean()
-    # F.mse_loss's kernel, without its Python checks (same shapes here).
     value_loss = torch._C._nn.mse_loss(t.returns, t.values, densegrad.MEAN)  # type: ignore[arg-type]
-    entropy_loss = -torch.mean(entropy)
-    return policy_loss, value_loss, entropy_loss
+    return policy_loss, value_loss, -torch.mean(entropy)
 
 
 def _ppo_metrics(t: _PPOTerms, clip: float, losses: _Losses | None = None) -> torch.Tensor:
@@ -514,7 +330,7 @@ def _ppo_metrics(t: _PPOTerms, clip: float, losses: _Losses | None = None) -> to
     caller has them), approximate KL, clip fraction. Call under ``torch.no_grad()``."""
     approx_kl = torch.mean((torch.exp(t.log_ratio) - 1) - t.log_ratio)
     clip_fraction = torch.mean((torch.abs(t.ratio - 1) > clip).float())
-    return torch.stack([*(losses or _ppo_losses(t)), approx_kl, clip_fraction])
+    return torch.stack([*(losses or _logged_losses(t)), approx_kl, clip_fraction])
 
 
 MAX_METRIC_BLOCKS = 64
@@ -601,12 +417,6 @@ def _stacked_metrics_exact(rows: int, n_actions: int, dtype: torch.dtype, device
     return densegrad.measured_once(_METRIC_ROWS, (rows, n_actions, dtype, device, clip), device, check)
 
 
-def _accumulate(gathered: torch.Tensor, clamped: torch.Tensor, softmaxed: torch.Tensor) -> torch.Tensor:
-    """The logits' three gradients summed as autograd's engine sums them: the entropy's two (clamp, softmax)
-    first, the log-probability's last (``tests/test_learner_fast_update.py`` tells the orders apart)."""
-    return clamped + softmaxed + gathered
-
-
 class _PendingAct(NamedTuple):
     stream_ids: StreamIds
     obs: Float32Array  # normalised rows as fed to the net
@@ -636,8 +446,8 @@ class OnPolicyLearner(Learner):
     """PPO or A2C member (picked by the config type) over rotating, multi-stream data.
 
     A2C with ``minibatch_size=m``: at each update the rollout is shuffled once (learner's numpy state) and
-    SB3's ``A2C.train()`` — a single gradient step on whatever its rollout buffer holds — is called once
-    per consecutive slice of ``m`` samples, each slice in a fresh ``RolloutBuffer``: one pass over the
+    one A2C step (:meth:`_a2c_step`, ``A2C.train()``'s single gradient step on whatever the rollout buffer
+    holds) is taken per consecutive slice of ``m`` samples, each slice in a fresh ``RolloutBuffer``: one pass over the
     rollout in ``ceil(n/m)`` steps.  ``minibatch_size=None`` is SB3's single full-batch step.
 
     A2C's ``normalize_advantage_over_rollout`` (the default, skrl's A2C): with minibatches the advantages are
@@ -800,7 +610,7 @@ class OnPolicyLearner(Learner):
         cfg = self._config
         batch, gae = self._take_rollout()
         n = batch.stream_ids.shape[0]
-        if isinstance(cfg, PPOConfig) and cfg.fast_update and isinstance(self._action_space, spaces.Discrete):
+        if isinstance(cfg, PPOConfig) and cfg.fast_update:
             # The same draws RolloutBuffer.get makes in PPO.train(), one permutation per epoch, from the learner's
             # numpy state without swapping it into numpy's global generator (``own_numpy``).
             numpy_rng = self._rng.own_numpy()
@@ -994,114 +804,134 @@ class OnPolicyLearner(Learner):
         return buffer
 
     def _train(self, batch: _Chunk, gae: GaeResult) -> UpdateStats:
+        """An update through SB3's rollout buffer: A2C's steps (:meth:`_a2c_step`), or for PPO with
+        ``fast_update`` off SB3's own ``PPO.train()``, the reference rpt's PPO update is tested against."""
         model = self._model
         # Private SB3 field (see SB3_PRIVATE_FIELDS): constant schedules are evaluated at progress 1.0.
         model._current_progress_remaining = 1.0
         cfg = self._config
-        if isinstance(cfg, A2CConfig) and cfg.minibatch_size is not None:
-            n = batch.stream_ids.shape[0]
-            if cfg.normalize_advantage_over_rollout:
-                gae = GaeResult(standardize_over_rollout(gae.advantages), gae.returns)
-            # Numpy's global generator holds the learner's state here (inside its RNG context).
-            order = np.random.permutation(n)  # noqa: NPY002
-            collected: list[UpdateStats] = []
-            for start in range(0, n, cfg.minibatch_size):
-                model.rollout_buffer = self._rollout_buffer(batch, gae, order[start : start + cfg.minibatch_size])
-                model.train()
-                collected.append(read_logger(model))
-            stats = {key: float(np.mean([s[key] for s in collected])) for key in collected[0]}
-            stats["n_gradient_steps"] = float(len(collected))
-            return stats
-        model.rollout_buffer = self._rollout_buffer(batch, gae, None)
-        model.train()
-        return read_logger(model)
+        if isinstance(cfg, PPOConfig):
+            model.rollout_buffer = self._rollout_buffer(batch, gae, None)
+            model.train()
+            return read_logger(model)
+        if cfg.minibatch_size is None:
+            # One full-batch step: SB3's own normalisation (normalize_advantage) is then over the rollout.
+            model.rollout_buffer = self._rollout_buffer(batch, gae, None)
+            return self._a2c_step(cfg, normalize=bool(cast(A2C, model).normalize_advantage))
+        n = batch.stream_ids.shape[0]
+        if cfg.normalize_advantage_over_rollout:
+            gae = GaeResult(standardize_over_rollout(gae.advantages), gae.returns)
+        # Numpy's global generator holds the learner's state here (inside its RNG context).
+        order = np.random.permutation(n)  # noqa: NPY002
+        collected: list[UpdateStats] = []
+        for start in range(0, n, cfg.minibatch_size):
+            model.rollout_buffer = self._rollout_buffer(batch, gae, order[start : start + cfg.minibatch_size])
+            collected.append(self._a2c_step(cfg, normalize=cfg.normalize_advantage))
+        stats = {key: float(np.mean([s[key] for s in collected])) for key in collected[0]}
+        stats["n_gradient_steps"] = float(len(collected))
+        return stats
+
+    def _a2c_step(self, cfg: A2CConfig, *, normalize: bool) -> UpdateStats:
+        """One A2C gradient step on the model's rollout buffer, as ``A2C.train()`` makes it, with the loss of
+        :func:`losses.a2c_loss`: the buffer's one full batch (``get`` draws its order from numpy's global
+        generator), SB3's distribution (``evaluate_actions``), autograd, the norm clip and the optimiser's step.
+        Returns the figures ``A2C.train()`` logs."""
+        model, policy = self._model, self._policy
+        policy.set_training_mode(True)
+        lr = float(policy.optimizer.param_groups[0]["lr"])
+        for data in model.rollout_buffer.get(batch_size=None):
+            actions = data.actions
+            if isinstance(self._action_space, spaces.Discrete):
+                actions = actions.long().flatten()
+            values, log_prob, entropy = policy.evaluate_actions(data.observations, actions)
+            out = losses.a2c_loss(
+                log_prob, entropy, values.flatten(), data.advantages, data.returns, cfg, normalize_advantage=normalize
+            )
+            policy.optimizer.zero_grad()
+            out.loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+            policy.optimizer.step()
+        buffer = model.rollout_buffer
+        # Private SB3 field (see SB3_PRIVATE_FIELDS): A2C.train() counts its steps here.
+        model._n_updates += 1
+        stats = {
+            "learning_rate": lr,
+            "n_updates": float(model._n_updates),
+            "explained_variance": float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())),
+            "entropy_loss": float(out.entropy_loss.item()),
+            "policy_loss": float(out.policy_loss.item()),
+            "value_loss": float(out.value_loss.item()),
+        }
+        log_std = getattr(policy, "log_std", None)
+        if isinstance(log_std, torch.Tensor):
+            stats["std"] = float(torch.exp(log_std).mean().item())
+        return stats
 
     def _ppo_update(
         self, batch: _Chunk, gae: GaeResult, cfg: PPOConfig, orders: list[npt.NDArray[np.int64]]
     ) -> UpdateStats:
-        """PPO's clipped update with SB3's own arithmetic, op for op, but without SB3's per-minibatch overhead
-        (distribution objects with argument validation, buffer sample conversion, per-step logging syncs).
+        """PPO's clipped update with the loss of :func:`losses.ppo_loss` (SB3's arithmetic, op for op) and SB3's
+        minibatching, without SB3's per-minibatch overhead (buffer sample conversion, per-step logging syncs).
 
-        Mirrors ``PPO.train()`` for Discrete actions, constant schedules, no value clipping and no target KL:
-        the minibatch orders are the per-epoch permutations ``RolloutBuffer.get`` would draw (drawn beforehand,
-        in ``orders``), advantages normalised per minibatch, loss = policy + ent_coef * (-entropy) + vf_coef *
-        MSE, gradient-norm clip, the policy's Adam step. ``tests/test_learner_fast_update.py`` holds it bit-equal
-        to ``PPO.train()``.
+        Mirrors ``PPO.train()`` for constant schedules, no value clipping and no target KL: the minibatch orders
+        are the per-epoch permutations ``RolloutBuffer.get`` would draw (drawn beforehand, in ``orders``), the
+        loss, its gradient by autograd, the gradient-norm clip and the policy's Adam step. A discrete policy of
+        plain MLPs takes the C++ steps (:mod:`native`) while the loss is the one they implement
+        (``native.fast_path``); ``tests/test_learner_fast_update.py`` holds both bit-equal to ``PPO.train()``.
         """
         policy = self._policy
-        chains = _actor_critic_chains(policy)
-        if chains is None:
-            # SB3's modules run: in training mode, as PPO.train() runs them (and back to evaluation mode at the
-            # end). The dense path's layers (Linear, Tanh) compute the same in either mode, so it switches none.
-            policy.set_training_mode(True)
         dev = self._device
         n = batch.stream_ids.shape[0]
+        discrete = isinstance(self._action_space, spaces.Discrete)
         obs = torch.as_tensor(batch.obs, device=dev)
-        # RolloutBuffer stores actions as float32; PPO.train() casts them back with .long().
-        actions = torch.as_tensor(batch.actions.reshape(n).astype(np.float32), device=dev).long()
+        # RolloutBuffer stores actions as float32; PPO.train() casts discrete ones back with .long().
+        flat_actions = batch.actions.reshape(n, *self._action_space.shape).astype(np.float32)
+        actions = torch.as_tensor(flat_actions, device=dev)
+        if discrete:
+            actions = actions.long()
         old_log_prob = torch.as_tensor(batch.log_probs.reshape(n), device=dev)
         advantages_all = torch.as_tensor(gae.advantages.reshape(n), device=dev)
         returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
         clip = cfg.clip_range
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
-        # Per minibatch, in order: its metrics, or (dense path) the terms they are taken from after the update.
         metric_rows: list[torch.Tensor] = []
-        dense_terms: list[_PPOTerms] = []
         norms: list[torch.Tensor] = []
         fields = (obs, actions, old_log_prob, advantages_all, returns_all)
-        # The dense path gathers each epoch's rows once and takes its minibatches as slices where every slice starts
-        # 64-byte aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers), so
-        # that no kernel sees an operand it would not have seen gathered on its own.
-        by_epoch = chains is not None and cfg.batch_size % 16 == 0
-        # The epochs in one C++ call (:mod:`native`: the same aten calls and loops) wherever the fields fit it (then
-        # so do their rows) and Adam has its state (after a fresh optimiser's first update); else one by one here.
+        chains = _actor_critic_chains(policy) if discrete else None
         fits = chains is not None and _fits_kernels(obs, old_log_prob, advantages_all, returns_all, actions=actions)
-        ext = native.module() if fits else None
+        ext = native.fast_path("ppo") if fits else None
+        # After a fresh optimiser's first step Adam has the state the C++ steps take.
         adam = fused_adam_state(policy.optimizer) if ext is not None else None
-        python_epochs = orders
         if ext is not None and chains is not None and adam is not None:
+            # Each epoch's rows gathered once, its minibatches taken as slices where every slice starts 64-byte
+            # aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers).
+            by_epoch = cfg.batch_size % 16 == 0
             perms = [torch.as_tensor(order, device=dev) for order in orders]
-            dense_terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
-            python_epochs = []
-        for order in python_epochs:
-            shuffled: tuple[torch.Tensor, ...] = ()
-            if by_epoch:
-                perm = torch.as_tensor(order, device=dev)
-                shuffled = tuple(f[perm] for f in fields)
-            for start in range(0, n, cfg.batch_size):
-                rows = slice(start, start + cfg.batch_size)
-                idx = None if by_epoch else torch.as_tensor(order[rows], device=dev)
-                if chains is not None:
-                    minibatch = [f[rows] for f in shuffled] if by_epoch else [f[idx] for f in fields]
+            terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
+            with torch.no_grad():
+                metric_rows = _metric_rows(terms, clip)
+        else:
+            # SB3's modules run in training mode, as PPO.train() runs them (and back to evaluation mode after).
+            policy.set_training_mode(True)
+            for order in orders:
+                for start in range(0, n, cfg.batch_size):
+                    idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
+                    out = self._minibatch_loss(obs[idx], actions[idx], old_log_prob[idx], advantages_all[idx],
+                                               returns_all[idx], cfg, discrete)  # fmt: skip
+                    clear_grads(policy.optimizer)
+                    out.loss.backward()
+                    # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
+                    grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                    optimizer_step(policy.optimizer)
                     with torch.no_grad():
-                        terms, grad_norm = _dense_ppo_minibatch(policy, chains, cfg, *minibatch)
-                    dense_terms.append(terms)
-                    norms.append(grad_norm)
-                    continue
-                features = policy.extract_features(obs[idx])
-                # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
-                pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
-                latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-                latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-                t, losses = _ppo_terms(
-                    policy.action_net(latent_pi), policy.value_net(latent_vf), actions[idx], old_log_prob[idx],
-                    advantages_all[idx], returns_all[idx], cfg, with_losses=True,
-                )  # fmt: skip
-                assert losses is not None
-                loss = losses[0] + cfg.ent_coef * losses[2] + cfg.vf_coef * losses[1]
-                clear_grads(policy.optimizer)
-                loss.backward()
-                # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
-                grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-                optimizer_step(policy.optimizer)
-                with torch.no_grad():
-                    metric_rows.append(_ppo_metrics(t, clip, losses))
-                norms.append(grad_norm.detach())
-        if chains is None:
+                        parts = (out.policy_loss, out.value_loss, out.entropy_loss)
+                        approx_kl = torch.mean((torch.exp(out.log_ratio) - 1) - out.log_ratio)
+                        clip_fraction = torch.mean((torch.abs(out.ratio - 1) > clip).float())
+                        metric_rows.append(torch.stack([*parts, approx_kl, clip_fraction]))
+                    norms.append(grad_norm.detach())
             policy.set_training_mode(False)
         with torch.no_grad():
-            metric_rows.extend(_metric_rows(dense_terms, clip))
             # Summed minibatch by minibatch, as PPO.train()'s figures are gathered.
             for metrics, grad_norm in zip(metric_rows, norms, strict=True):
                 sums += torch.cat([metrics, grad_norm.view(1)]) if diagnostics else metrics
@@ -1120,6 +950,32 @@ class OnPolicyLearner(Learner):
         if diagnostics:
             stats["grad_norm"] = means[5]
         return stats
+
+    def _minibatch_loss(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        old_log_prob: torch.Tensor,
+        advantages: torch.Tensor,
+        returns: torch.Tensor,
+        cfg: PPOConfig,
+        discrete: bool,
+    ) -> losses.PPOLoss:
+        """One minibatch's loss (:func:`losses.ppo_loss`) through SB3's modules, recorded for autograd: a discrete
+        policy's terms by :func:`losses.categorical` from its raw logits, any other by SB3's distribution
+        (``evaluate_actions``)."""
+        policy = self._policy
+        if not discrete:
+            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+            return losses.ppo_loss(log_prob, entropy, values.flatten(), old_log_prob, advantages, returns, cfg)
+        features = policy.extract_features(obs)
+        # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
+        pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
+        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
+        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
+        raw, values = policy.action_net(latent_pi), policy.value_net(latent_vf)
+        dist = losses.categorical(raw, actions)
+        return losses.ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, returns, cfg)
 
     # ------------------------------------------------------------------ state
 

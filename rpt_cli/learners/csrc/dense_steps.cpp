@@ -1,16 +1,20 @@
-// rpt's dense gradient steps in C++: a DQN update (offpolicy.OffPolicyLearner._dense_update with _dense_fit) and
-// a PPO update's epochs (onpolicy.OnPolicyLearner._ppo_update with _dense_ppo_minibatch) in one call each, and
-// the NaN/inf weight check.
+// rpt's C++ gradient steps: a DQN/DDQN update (offpolicy.OffPolicyLearner._native_update) and a PPO update's
+// epochs (onpolicy.OnPolicyLearner._ppo_update) in one call each, and the NaN/inf weight check.
 //
-// Two kinds of work are done here. Aten calls, made in the order and with the arguments of the Python dense path
-// (rpt_cli/learners/densegrad.py and the functions above), so that their values come out of the same kernels.
-// And loops in place of small kernels: PPO's loss head (rpt_cli/learners/kernels.py's, written again here), the
-// DQN step's MSE head (mse_head) and Adam's step counters (count_steps): float32 operations whose result IEEE 754
-// fixes, in the kernels' order, compiled without fast-math or contraction into fused multiply-adds (native.py's
-// flags). So the bits are the Python path's: tests/test_densegrad.py runs every dense update test on both against
-// autograd, and tests/test_kernels.py holds the head to torch's ops. What goes away is the interpreter's share of
-// each call, and the dispatch of kernels that each touch a few dozen numbers.
-// Built on first use by rpt_cli/learners/native.py; where it cannot be built, the Python path runs.
+// The losses they carry are those of rpt_cli/learners/losses.py, written again here: PPO's loss head
+// (losses.categorical and losses.ppo_loss, forward and backward), the TD targets (losses.dqn_target,
+// losses.double_dqn_target) and the Q loss (losses.q_loss). native.fast_path runs these steps only while those
+// functions are the code native.WRITTEN_FOR fingerprints; a changed loss trains through autograd instead. A change
+// to a loss in rpt itself changes it here too, and the fingerprints (tests/test_losses.py).
+//
+// Two kinds of work are done here. Aten calls in the order and with the arguments autograd's backward of those
+// losses and of SB3's MLPs makes (addmm's backward as mm products and a row sum, threshold_backward,
+// tanh_backward, the loss kernels' own backward), so that their values come out of the same kernels. And loops in
+// place of small kernels: the PPO head's elementwise ops, the DQN step's MSE head (mse_head) and Adam's step
+// counters (count_steps): float32 operations whose result IEEE 754 fixes, in the kernels' order, compiled without
+// fast-math or contraction into fused multiply-adds (native.py's flags). So the bits are autograd's:
+// tests/test_densegrad.py holds whole updates to autograd's and tests/test_kernels.py the head. Built on first use
+// by rpt_cli/learners/native.py; where it cannot be built, autograd runs.
 
 #include <torch/extension.h>
 
@@ -107,7 +111,7 @@ Tensor clip_grad_norm(TensorList& grads, double max_norm) {
   return total;
 }
 
-// The norm taken unclipped for the diagnostics (offpolicy._dense_fit's measure_norm).
+// The norm taken unclipped for the diagnostics (a DQN update's last step, as dqn_gradient_step's measure_norm).
 Tensor measured_norm(const TensorList& grads) { return at::linalg_vector_norm(at::stack(at::_foreach_norm(grads))); }
 
 // Adam's fused step, as base.optimizer_step makes it: the counters' increment by a tensor 1, then the kernel.
@@ -149,7 +153,7 @@ void adam_step(TensorList& params, const TensorList& grads, Adam& a) {
                    /*amsgrad=*/false, /*maximize=*/false, std::nullopt, std::nullopt);
 }
 
-// offpolicy._dense_fit's head for the MSE loss as one loop, on contiguous float32 CPU tensors (out (n, A), index
+// The Q loss's head for the MSE loss as one loop, on contiguous float32 CPU tensors (out (n, A), index
 // (n, 1) int64, target (n, 1), one 0-d): current = gather(out, 1, index); its gradient mse_loss_backward(one,
 // current, target, mean) = ((current - target) * float32(2 / n)) * one, the kernel's float32 operations (2 / n
 // rounded to float32 first, as there; one is the update's constant 1, so the last product leaves x as it is);
@@ -182,7 +186,7 @@ std::pair<Tensor, Tensor> mse_head(const Tensor& out, const Tensor& index, const
   return {current, grad_out};
 }
 
-// offpolicy._dense_fit: the online net's step towards target, from its forward pass (out, inputs) on the
+// The online net's step towards target, from its forward pass (out, inputs) on the
 // observations. Returns current (Q of the replayed actions) and the norm where one is taken.
 std::pair<Tensor, std::optional<Tensor>> fit(TensorList& params, const Chain& chain, const Tensor& out,
                                              const TensorList& inputs, const Tensor& actions, const Tensor& target,
@@ -213,7 +217,7 @@ Tensor loss_kernel(bool huber, const Tensor& current, const Tensor& target, int6
   return huber ? at::smooth_l1_loss(current, target, reduction, 1.0) : at::mse_loss(current, target, reduction);
 }
 
-// offpolicy.loss_values: each step's loss, taken after the update. row_means: one elementwise pass and one row
+// Each step's loss, taken after the update. row_means: one elementwise pass and one row
 // mean per up to max_blocks steps (where offpolicy._row_means_exact found they give each step the kernel's own
 // mean); else one mean per step.
 Tensor loss_values(const TensorList& currents, const TensorList& targets, bool huber, bool row_means,
@@ -252,7 +256,7 @@ int64_t all_finite(const TensorList& tensors) {
   return 1;
 }
 
-// offpolicy.OffPolicyLearner._dense_update: an update's target blends and gradient steps on the minibatches of
+// offpolicy.OffPolicyLearner._native_update: an update's target blends and gradient steps on the minibatches of
 // one replay block (minibatch i is rows i * size ...). segments: per run of steps sharing one target net, whether
 // a blend comes first (blend_first) and its steps (lengths). stacked: how many minibatches one target pass takes
 // (densegrad.rows_independent); together: a double-Q step's online pass takes observations and next observations
@@ -390,7 +394,7 @@ std::tuple<Tensor, Tensor, Tensor, Tensor, Tensor, Tensor> replay_rows(
   return {obs, acts, next_obs, done, rews, coef};
 }
 
-// onpolicy._fused_head / _torch_head: PPO's loss head, from the actor's raw logits to their gradient. Its torch
+// PPO's loss head (losses.categorical, losses.ppo_loss), from the actor's raw logits to their gradient. Its torch
 // kernels (logsumexp, mean, std, softmax and its backward, exp, row sums) are torch's; the elementwise ops between
 // them are loops here, in float32, each line the op it stands for, with only operations whose result IEEE 754
 // fixes (+ - * /, comparisons, selections), compiled without fast-math or contraction (native.py's flags).
@@ -514,7 +518,7 @@ struct PPOSetup {
   double max_grad_norm;
 };
 
-// onpolicy._dense_ppo_minibatch: forward, the loss head, the backward, the clip and Adam. Returns the loss's
+// One PPO minibatch: forward, the loss head, the backward, the clip and Adam. Returns the loss's
 // terms in onpolicy._PPOTerms' order (lse, logits, action_index, log_prob, clamped, probs, values, returns,
 // advantages as normalised, log_ratio, ratio, unclipped, clipped) and the norm before clipping.
 std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, const Chain& actor_chain, const Chain& critic_chain,
@@ -538,7 +542,7 @@ std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, const Chain& actor_
   return {terms, norm};
 }
 
-// onpolicy.OnPolicyLearner._ppo_update's epochs on the dense path: per epoch's order (an int64 permutation of the
+// onpolicy.OnPolicyLearner._ppo_update's epochs: per epoch's order (an int64 permutation of the
 // rollout's rows), its minibatches of batch_size rows, either sliced from the epoch's rows gathered once (by_epoch)
 // or gathered one by one. fields: observations, actions, old log-probabilities, advantages, returns. Returns each
 // minibatch's terms and norm (as minibatch()), in order.
@@ -582,7 +586,7 @@ std::pair<std::vector<TensorList>, TensorList> ppo_update(
 }  // namespace
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.doc() = "rpt's dense gradient steps: the Python path's aten calls, without Python between them";
+  m.doc() = "rpt's C++ gradient steps: autograd's aten calls for rpt's losses, without Python between them";
   m.def("dqn_update", &dqn_update);
   m.def("all_finite", &all_finite);
   m.def("replay_rows", &replay_rows);
