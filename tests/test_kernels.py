@@ -54,7 +54,7 @@ def _cpp_head(
     returns: torch.Tensor,
     cfg: PPOConfig,
 ) -> tuple[onpolicy._PPOTerms, torch.Tensor]:
-    """The C++ head on its own (the C++ update runs it inside each minibatch), as ``onpolicy._fused_head``'s terms."""
+    """The C++ head on its own (the C++ update runs it inside each minibatch), as ``onpolicy._PPOTerms``."""
     lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw = (
         cpp_steps().ppo_head(raw, actions, old_log_prob, advantages, cfg.normalize_advantage, cfg.clip_range,
                              cfg.ent_coef)

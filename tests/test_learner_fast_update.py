@@ -16,12 +16,15 @@ import torch
 
 from rpt_cli.learners import PPOConfig, make_learner
 
+BOX_ACTIONS = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+DISCRETE_ACTIONS = gym.spaces.Discrete(4)
 
-def drive(fast: bool, normalize_advantage: bool) -> torch.nn.Module:
+
+def drive(fast: bool, normalize_advantage: bool, action_space: gym.Space = DISCRETE_ACTIONS) -> torch.nn.Module:
     cfg = PPOConfig(n_steps=48, batch_size=16, n_epochs=3, net_arch=(32, 32), normalize_advantage=normalize_advantage)
     cfg = dataclasses.replace(cfg, fast_update=fast)
     obs_space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)
-    learner = make_learner("ppo", obs_space, gym.spaces.Discrete(4), seed=11, config=cfg)
+    learner = make_learner("ppo", obs_space, action_space, seed=11, config=cfg)
     rng = np.random.default_rng(0)
     updates = 0
     for _ in range(200):
@@ -39,10 +42,13 @@ def drive(fast: bool, normalize_advantage: bool) -> torch.nn.Module:
     return learner.model.policy  # type: ignore[no-any-return]
 
 
+@pytest.mark.parametrize("box", [False, True], ids=["discrete", "box"])
 @pytest.mark.parametrize("normalize_advantage", [True, False])
-def test_fast_update_is_bit_equal_to_sb3_train(normalize_advantage: bool) -> None:
-    fast = drive(True, normalize_advantage)
-    slow = drive(False, normalize_advantage)
+def test_fast_update_is_bit_equal_to_sb3_train(normalize_advantage: bool, box: bool) -> None:
+    # Box actions take the autograd path through SB3's Gaussian (raw, unclipped actions in the loss).
+    space = BOX_ACTIONS if box else DISCRETE_ACTIONS
+    fast = drive(True, normalize_advantage, space)
+    slow = drive(False, normalize_advantage, space)
     for (name, a), (_, b) in zip(fast.state_dict().items(), slow.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
     sa, sb = fast.optimizer.state_dict()["state"], slow.optimizer.state_dict()["state"]

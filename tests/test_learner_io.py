@@ -193,11 +193,13 @@ def test_ppo_box_actions_clipped_for_env_raw_in_buffer(monkeypatch: pytest.Monke
     actions = learner.act(obs, [0, 1, 2, 3])
     assert actions.shape == (4, 2) and np.all(np.abs(actions) <= 1.0)
     learner.record(np.zeros(4), obs, np.zeros(4, bool), np.zeros(4, bool))
-    seen = {}
-    monkeypatch.setattr(learner.model, "train", lambda: seen.setdefault("a", learner.model.rollout_buffer.actions))
+    seen = []
+    loss = learner._minibatch_loss
+    monkeypatch.setattr(learner, "_minibatch_loss", lambda obs, a, *rest: seen.append(a) or loss(obs, a, *rest))
     learner.maybe_update()
-    assert np.abs(seen["a"]).max() > 1.0
-    np.testing.assert_array_equal(np.clip(seen["a"].reshape(4, 2), -1, 1), actions)
+    raw = torch.cat(seen).numpy()
+    assert np.abs(raw).max() > 1.0
+    np.testing.assert_array_equal(np.sort(np.clip(raw, -1, 1), axis=0), np.sort(actions, axis=0))
 
 
 def test_a2c_minibatches_make_one_pass() -> None:

@@ -1,8 +1,8 @@
 """The C++ gradient steps (``rpt_cli.learners.native``): built where a compiler is, used by training, cached, and
-off (with one warning, the Python path running) where they cannot be built or ``RPT_NATIVE=0`` says so.
+off (with one warning, autograd on ``losses.py`` running) where they cannot be built or ``RPT_NATIVE=0`` says so.
 
-That they give the Python path's bits is held in ``tests/test_densegrad.py`` (every dense update test runs both
-implementations against autograd's steps) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
+That they give autograd's bits is held in ``tests/test_densegrad.py`` (every dense update against autograd's
+steps on ``losses.py``) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
 """
 
 from __future__ import annotations

@@ -119,7 +119,9 @@ def _ppo_variant(cpp: bool, diagnostics: bool = False, sb3: bool = False) -> Cal
             native._MODULE = ext
         assert stats is not None
         learner.take_update_records()
-        return seconds / stats["n_gradient_steps"]
+        # SB3's PPO.train() does not report its step count: n_epochs passes over the 512 rows.
+        steps = stats.get("n_gradient_steps", cfg.n_epochs * -(-512 // cfg.batch_size))
+        return seconds / steps
 
     return once
 

@@ -202,5 +202,7 @@ def fast_path(algo: str) -> Any:
 def main() -> None:
     """Build the extension now (``make install`` calls this), and say where it is."""
     if module() is None:
-        raise SystemExit("rpt: the C++ gradient steps are off or could not be built; training will run through autograd")
+        raise SystemExit(
+            "rpt: the C++ gradient steps are off or could not be built; training will run through autograd"
+        )
     print(f"rpt: C++ gradient steps ready ({cache_dir() / _name()}.so)")

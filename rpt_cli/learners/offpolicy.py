@@ -199,7 +199,7 @@ def _loss_kernel(loss: LossName, current: torch.Tensor, target: torch.Tensor, re
 
 
 MAX_LOSS_BLOCKS = 64
-"""The most minibatches whose loss values :func:`loss_values` takes in one pass."""
+"""The most minibatches whose loss values the C++ update takes in one pass."""
 
 _LOSS_MEANS: dict[tuple[Any, ...], bool] = {}
 

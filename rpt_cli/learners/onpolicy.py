@@ -262,7 +262,7 @@ def _build_actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains 
 
 
 def _fits_kernels(*floats: torch.Tensor, actions: torch.Tensor) -> bool:
-    """Whether the compiled loops (:func:`_fused_head`, the C++ steps) take these: contiguous CPU tensors, float32
+    """Whether the compiled loops (the C++ steps) take these: contiguous CPU tensors, float32
     ones and int64 actions."""
     return all(
         x.device.type == "cpu" and x.is_contiguous() and x.dtype == dtype
@@ -295,7 +295,7 @@ def cpp_epochs(
 
 
 class _PPOTerms(NamedTuple):
-    """The forward terms of PPO's clipped loss for one minibatch that its gradient needs (:func:`_ppo_terms`)."""
+    """A minibatch's forward terms of PPO's clipped loss, as the C++ steps return them (its gradient and log need them)."""
 
     lse: torch.Tensor
     logits: torch.Tensor
@@ -885,7 +885,7 @@ class OnPolicyLearner(Learner):
         discrete = isinstance(self._action_space, spaces.Discrete)
         obs = torch.as_tensor(batch.obs, device=dev)
         # RolloutBuffer stores actions as float32; PPO.train() casts discrete ones back with .long().
-        flat_actions = batch.actions.reshape(n, *self._action_space.shape).astype(np.float32)
+        flat_actions = batch.actions.reshape(n, *(self._action_space.shape or ())).astype(np.float32)
         actions = torch.as_tensor(flat_actions, device=dev)
         if discrete:
             actions = actions.long()

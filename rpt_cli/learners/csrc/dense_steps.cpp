@@ -66,7 +66,7 @@ Tensor layer(const Chain& c, size_t i, const Tensor& h) {
   return y;
 }
 
-// densegrad.forward: the output and the inputs of each layer (x first).
+// A chain's forward pass: its output and the inputs of each layer (x first).
 std::pair<Tensor, TensorList> forward(const Chain& c, const Tensor& x) {
   TensorList inputs{x};
   inputs.reserve(c.layers() + 1);
@@ -76,14 +76,14 @@ std::pair<Tensor, TensorList> forward(const Chain& c, const Tensor& x) {
   return {out, inputs};
 }
 
-// densegrad.output
+// A chain's output alone (densegrad.output).
 Tensor output(const Chain& c, const Tensor& x) {
   Tensor h = x;
   for (size_t i = 0; i < c.layers(); ++i) h = layer(c, i, h);
   return h;
 }
 
-// densegrad.backward
+// A chain's backward pass from the gradient at its output: autograd's kernels in its engine's order.
 TensorList backward(const Chain& c, const TensorList& inputs, const Tensor& out, const Tensor& grad) {
   const size_t n = c.layers();
   TensorList grads(2 * n);
@@ -262,7 +262,7 @@ int64_t all_finite(const TensorList& tensors) {
 // (densegrad.rows_independent); together: a double-Q step's online pass takes observations and next observations
 // in one pass. coef: (1 - done) * gamma, made by the caller. Returns, per step, current, target and the norm
 // (undefined where none was taken: norms only when clipping, or on the last step when measure_last), and the
-// steps' loss values (loss_values: row_means and max_loss_blocks as offpolicy.loss_values decides them).
+// steps' loss values (loss_values: row_means and max_loss_blocks as the caller decides them).
 std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>, Tensor> dqn_update(
     TensorList online, std::vector<int64_t> codes, TensorList target_params, std::vector<int64_t> target_codes,
     Tensor observations, Tensor actions, Tensor next_observations, Tensor rewards, Tensor coef,
