@@ -295,7 +295,7 @@ def cpp_epochs(
 
 
 class _PPOTerms(NamedTuple):
-    """A minibatch's forward terms of PPO's clipped loss, as the C++ steps return them (its gradient and log need them)."""
+    """A minibatch's forward terms of PPO's clipped loss, as the C++ steps return them."""
 
     lse: torch.Tensor
     logits: torch.Tensor
