@@ -361,6 +361,11 @@ def check_folder(root: Path, rel: str, dated: Sequence[str] = (), report_dated: 
     return problems
 
 
+def cited_documents(root: Path) -> list[str]:
+    """The documents whose citations the check holds by default: the README and every page of the manual."""
+    return ["README.md", *sorted(str(p.relative_to(root)) for p in Path(root, "docs").glob("*.md"))]
+
+
 def check_results(repo_root: Path = ROOT, readmes: Sequence[str | Path] = ("README.md",)) -> list[str]:
     """Problems (one line each; empty = every results folder the README(s) cite matches the code at ``HEAD``)."""
     folders, problems, dated, reports = _citations_with_reports(repo_root, readmes)
@@ -389,14 +394,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="a folder of evaluations outside the runs (e.g. crossplay); repeatable")  # fmt: skip
     w.add_argument("--root", type=Path, default=ROOT, help="the repository (default: this checkout)")
     c = sub.add_parser("check", help="fail when a cited results folder is older than the code that made it")
-    c.add_argument("--readme", action="append", default=None, help="README citing the folders (default README.md)")
+    c.add_argument("--readme", action="append", default=None,
+                   help="a document citing the folders; repeatable (default README.md and docs/*.md)")  # fmt: skip
     c.add_argument("--root", type=Path, default=ROOT, help="the repository (default: this checkout)")
     args = parser.parse_args(argv)
     try:
         if args.cmd == "write":
             print(write_provenance(args.folder, args.runs, evaluations=args.evaluations, root=args.root))
             return 0
-        readmes = args.readme or ["README.md"]
+        readmes = args.readme or cited_documents(args.root)
         problems = check_results(args.root, readmes)
     except RptError as exc:
         print(f"error: {exc}", file=sys.stderr)
