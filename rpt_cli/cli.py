@@ -12,6 +12,8 @@ import typer
 from rpt_cli.errors import RptError
 from rpt_cli.options import train_help
 
+# Help texts and docstrings are rich markup, where "[word]" is a style tag that rich drops: write a literal "[" as
+# "\\[" (as rpt_cli/options.py does); tests/test_help.py checks that every help shows as its source says.
 app = typer.Typer(
     name="rpt",
     help="Experiment runner for zero-shot coordination in heterogeneous multi-agent teams (HeMAC).",
@@ -257,11 +259,11 @@ def _show(result: Any) -> None:
 
 
 RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
-EpisodesOpt = Annotated[int | None, typer.Option(help="Evaluation episodes (default: [eval] episodes).", min=1)]
+EpisodesOpt = Annotated[int | None, typer.Option(help="Evaluation episodes (default: \\[eval] episodes).", min=1)]
 SeedOpt = Annotated[int | None, typer.Option(help="First episode seed; episode j uses seed + j.", min=0)]
 ModeOpt = Annotated[
     bool | None,
-    typer.Option("--deterministic/--stochastic", help="Most likely actions, or sampled ones (default: [eval])."),
+    typer.Option("--deterministic/--stochastic", help="Most likely actions, or sampled ones (default: \\[eval])."),
 ]
 CheckpointOpt = Annotated[
     str | None,
@@ -272,7 +274,7 @@ CheckpointOpt = Annotated[
 ]
 OutFileOpt = Annotated[Path | None, typer.Option(help="Per-episode CSV to write (default: RUN/eval/...).")]
 ForceOpt = Annotated[bool, typer.Option(help="Replace existing result files.")]
-ConfigOpt = Annotated[Path | None, typer.Option(help="TOML file whose [eval] table overrides paper.toml's.")]
+ConfigOpt = Annotated[Path | None, typer.Option(help="TOML file whose \\[eval] table overrides paper.toml's.")]
 
 
 @app.command("eval")
@@ -404,9 +406,9 @@ def report(
 
 @app.command()
 def sweep(
-    config: Annotated[Path, typer.Argument(help="Protocol file with a [sweep] table (e.g. experiments/paper.toml).")],
+    config: Annotated[Path, typer.Argument(help="Protocol file with a \\[sweep] table (e.g. experiments/paper.toml).")],
     seeds: Annotated[
-        str | None, typer.Option(help="Seeds of the methods: 0-4, 0,2,7 (default: [sweep] seeds).")
+        str | None, typer.Option(help="Seeds of the methods: 0-4, 0,2,7 (default: \\[sweep] seeds).")
     ] = None,
     scale: Annotated[
         float,
@@ -430,7 +432,7 @@ def sweep(
         typer.Option(help="Jobs run side by side (default: 2, or 1 on one CPU; with --address, the cluster's CPUs)."),
     ] = None,
     retries: Annotated[int, typer.Option(help="Retries of a failed job.", min=0)] = 1,
-    out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: [sweep] out).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: \\[sweep] out).")] = None,
     report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,
     dry_run: Annotated[bool, typer.Option(help="List the jobs and whether each is complete; run nothing.")] = False,
 ) -> None:
