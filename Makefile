@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener study-conventions check-results clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener study-conventions check-results docs docs-serve clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -15,12 +15,12 @@ help: ## List the targets
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard]'
+	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs]'
 	@# The C++ gradient steps, built once into the cache (without a C++ compiler the Python path runs).
 	-$(BIN)/python -c "from rpt_cli.learners import native; native.main()"
 	@touch $(STAMP)
 
-install: $(STAMP) ## Create .venv and install rpt with its dev tools
+install: $(STAMP) ## Create .venv and install rpt with its dev and docs tools
 
 test: $(STAMP) ## Run the test suite (fast checks; creates .venv first)
 	$(BIN)/python -m pytest -m "not slow" -n 2 -q
@@ -75,6 +75,12 @@ reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2
 check-results: $(STAMP) ## Fail when a results folder the README cites is older than the code that made it
 	$(BIN)/python -m rpt_cli.provenance check
 
+docs: $(STAMP) ## Build the manual (docs/) strictly into site/: a broken link, anchor or unlisted page fails
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+docs-serve: $(STAMP) ## Serve the manual at http://127.0.0.1:8000, rebuilt on each edit
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs serve
+
 clean: ## Remove caches and build leftovers (keeps .venv)
-	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo
+	rm -rf .pytest_cache .mypy_cache .ruff_cache build *.egg-info demo site
 	find . -name __pycache__ -not -path './.venv/*' -prune -exec rm -rf {} +
