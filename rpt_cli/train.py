@@ -1,5 +1,6 @@
 """``rpt train``: build the env and the method's team, run the rollout loop for the budget, and write a run folder
-that explains itself.
+that explains itself. The loop tells its events (finished episodes, update records, evaluations, checkpoints) to
+the sinks in ``rpt_cli/sinks.py``, which write the files that grow as the run goes.
 
 Run folder::
 
@@ -7,8 +8,8 @@ Run folder::
     command.txt     the command line
     versions.json   python, packages, git revision, seed
     team.json       slots, members, pools and target policies
-    episodes.csv    one row per finished episode (columns: see EPISODE_COLUMNS_DOC)
-    updates.csv     one row per learner update, with its diagnostics (columns: see UPDATE_COLUMNS_DOC)
+    episodes.csv    one row per finished episode (columns: sinks.EPISODE_COLUMNS_DOC)
+    updates.csv     one row per learner update, with its diagnostics (columns: sinks.UPDATE_COLUMNS_DOC)
     checkpoints/    step_<env steps>/<member>.zip every checkpoint_every env steps
     eval_during_training.csv   periodic evaluation (every eval_every env steps): self-play and ZSC summaries
     learners/       <member>.zip at the end (SB3's format: stable_baselines3.PPO.load reads them)
@@ -17,8 +18,6 @@ Run folder::
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import dataclasses
 import json
 import os
@@ -28,84 +27,35 @@ import shutil
 import signal
 import sys
 import time
-from collections import deque
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any, cast
 
-import numpy as np
 import torch
 
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
-from rpt_cli.evaluate import CURVE_COLUMNS, checkpoint_names
-from rpt_cli.learners.base import UpdateRecord
+from rpt_cli.evaluate import checkpoint_names
 from rpt_cli.provenance import code_revision
-from rpt_cli.rollout import EpisodeRecord, RolloutLoop
+from rpt_cli.rollout import RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
-from rpt_cli.tblog import TensorBoardLog, require_tensorboard
-from rpt_cli.team import Member, ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
+from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
+from rpt_cli.sinks import UPDATE_COLUMNS_DOC as UPDATE_COLUMNS_DOC
+from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, Sink, TensorBoardSink, UpdatesCsv
+from rpt_cli.tblog import require_tensorboard
+from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory, scenario_env, scenario_factory
 
-EPISODE_COLUMNS_DOC = """\
-episode            index of the episode in the run, in the order episodes finished
-copy               env copy that played it
-env_steps          env steps of the whole run when it finished (all copies)
-length             cycles in the episode
-team_return        sum of every agent's rewards over the episode
-captures           targets captured in the episode
-end_reason         why it ended (time_limit, drone_out_of_search_area, ...)
-member_<slot>      the pool member that played <slot> in this episode
-return_<slot>      <slot>'s own return
-agent_steps_<m>    transitions learner <m> had recorded when the episode finished
-"""
-
-UPDATE_COLUMNS_DOC = """\
-env_steps          env steps of the whole run (all copies) at the end of the step after which the update ran
-learner            the member that updated (a learners/<learner>.zip)
-algo               its algorithm: ppo, a2c, dqn or ddqn
-slots              the slots it may play, joined by '+' (shared PPO: every slot of its role)
-own_steps          transitions the learner had recorded when it updated (its agent steps)
-update             its update count after this update. PPO, A2C: one per rollout, one row each. DQN: one per
-                   update round (every update_interval own steps); a row is one maybe_update call and covers
-                   the rounds since the previous row (more than one when a step gave the learner several rows)
-gradient_steps     optimiser steps in this update (PPO: epochs x minibatches; A2C: minibatches; DQN: rounds x
-                   gradient_steps)
-learning_rate      the optimiser's learning rate
-grad_norm          global L2 norm of the gradients before clipping (what clip_grad_norm_ returns), mean over the
-                   gradient steps; DQN without clipping (max_grad_norm none, the paper's): the same norm at the
-                   update's last gradient step (a pass over the gradients at every step would cost ~3 %)
-policy_loss        PPO: the clipped surrogate loss; A2C: the policy-gradient loss (means over the minibatches)
-value_loss         PPO, A2C: MSE of the value net against the lambda-returns, mean over the minibatches
-entropy            PPO, A2C: mean entropy of the policy (nats) on the minibatches (the negative of SB3's
-                   entropy_loss)
-approx_kl          PPO: SB3's estimate of KL(old || new), mean((ratio - 1) - log ratio), mean over the minibatches
-clip_fraction      PPO: fraction of samples whose probability ratio left [1 - clip_range, 1 + clip_range]
-explained_variance PPO, A2C: 1 - Var(returns - values) / Var(returns) over the rollout: act-time values against
-                   the lambda-returns, as SB3 computes it (1 is perfect, 0 no better than a constant)
-transitions        PPO, A2C: transitions in the rollout: exactly n_steps (the rollout is cut there; rows past the
-                   cut open the next rollout)
-horizon            PPO, A2C: loop steps whose transitions are in the rollout (a step split by an update cut counts
-                   in both): the consecutive own steps of a stream it played throughout (summary.json's horizon_*
-                   summarise this column)
-streams            PPO, A2C: distinct streams (env copy, slot) in the rollout
-steps_per_stream   PPO, A2C: transitions per stream, transitions / streams
-loss               DQN: TD loss (MSE or Huber), mean over the gradient steps
-q_mean             DQN: mean Q(s, a) of the online net on the replayed actions
-target_mean        DQN: mean TD target r + gamma (1 - terminated) Q_target(s', a')
-epsilon            DQN: epsilon of the next epsilon-greedy action
-replay_size        DQN: transitions held in the replay buffer
-An empty cell: the column does not apply to the learner's algorithm. Floats have 6 significant digits.
-"""
-#: The columns of updates.csv: the loop's (env_steps, learner, algo, slots), then the record's.
-UPDATE_COLUMNS = ["env_steps", "learner", "algo", "slots", *UpdateRecord._fields[1:]]
 #: How often (env steps) the learners' update records are collected into updates.csv, besides every checkpoint
 #: and the end. Records of learners in worker processes come back then, not with every update, so that updates
 #: stay pipelined; the file's content does not depend on it.
 UPDATES_EVERY = 8192
+
+#: The progress bar by the name tests/test_tensorboard.py imports it.
+_Progress = ProgressBar
 
 
 @dataclass
@@ -249,38 +199,6 @@ def prepare_run_folder(out: Path, force: bool) -> None:
         raise RptError(f"cannot write to run folder {out}: {exc.strerror}") from None
 
 
-def episode_columns(team: Team) -> list[str]:
-    cols = ["episode", "copy", "env_steps", "length", "team_return", "captures", "end_reason"]
-    cols += [f"member_{s}" for s in team.slots]
-    cols += [f"return_{s}" for s in team.slots]
-    cols += [f"agent_steps_{m.name}" for m in team.trained_members]
-    return cols
-
-
-def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
-    row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6), rec.captures]
-    row.append(rec.end_reason)
-    row += rec.members
-    row += [round(r, 6) for r in rec.slot_returns]
-    row += [rec.agent_steps[m.name] for m in team.trained_members]
-    return row
-
-
-def update_row(member: Member, record: UpdateRecord, team: Team) -> list[Any]:
-    """One row of updates.csv (columns: UPDATE_COLUMNS)."""
-    slots = "+".join(team.slots[k] for k in member.slots)
-    cells = [_cell(v) for v in record[1:]]
-    return [record.env_steps, member.name, member.algo, slots, *cells]
-
-
-def _cell(value: float | int | None) -> Any:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return value
-
-
 def save_team(team: Team, folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for m in team.members:
@@ -382,28 +300,6 @@ def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, p
         ) from None
 
 
-def _truncate_eval_csv(path: Path, env_steps: int) -> int:
-    """Keep the periodic evaluations made up to the checkpoint (the resumed run makes the later ones again);
-    returns the env steps of the last one kept (-1: none)."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    keep = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= env_steps]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        csv.writer(f).writerows(keep)
-    os.replace(tmp, path)
-    return int(keep[-1][0]) if len(keep) > 1 else -1
-
-
-def _truncate_csv(path: Path, rows: int) -> None:
-    """Keep the header and the first ``rows`` episode rows (those the checkpoint knows about)."""
-    with open(path, newline="") as f:
-        lines = f.readlines()
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(lines[: rows + 1]))
-    os.replace(tmp, path)
-
-
 def env_slots(cfg: TrainConfig) -> list[str]:
     """The agent slots of the config's env (HeMAC scenario or --env factory), without stepping it."""
     return env_spec(cfg).slots
@@ -478,7 +374,6 @@ def _train(
         folder.command.write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
         folder.versions.write_text(json.dumps(versions(cfg), indent=2) + "\n")
         folder.team.write_text(json.dumps(team.describe(), indent=2) + "\n")
-        folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
@@ -489,148 +384,114 @@ def _train(
         # After the restore: a loaded learner starts with its diagnostics off.
         for m in team.trained_members:
             m.policy.enable_diagnostics()
-        folder.updates_doc.write_text(UPDATE_COLUMNS_DOC)
     if cfg.resume:
         # Recorded once the checkpoint has loaded: a refused resume leaves the folder as it was.
         with open(folder.command, "a") as f:
             f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-    csv_path = folder.episodes
-    if ckpt is not None and csv_path.is_file():
-        _truncate_csv(csv_path, loop.episodes)
     budget = cfg.timesteps * pool_size(team)
+    sinks, evals = _open_sinks(cfg, folder, team, loop, resumed=ckpt is not None, progress=progress, budget=budget)
+
     every = cfg.checkpoint_every
     # NEVER: the last step may overshoot the budget (it is not always a multiple of num_envs), so "after the
     # budget" is no stand-in for "never".
     next_ckpt = (loop.env_steps // every + 1) * every if every else NEVER
-    recent: deque[float] = deque(maxlen=100)
-    t0 = time.perf_counter()
-    appending = ckpt is not None and csv_path.is_file()
-    updates_path = folder.updates
-    # A checkpoint made before updates.csv existed does not know its rows (loop.updates None): start the file anew.
-    updates_appending = appending and updates_path.is_file() and loop.updates is not None
-    if updates_appending:
-        _truncate_csv(updates_path, cast(int, loop.updates))
-    else:
-        loop.updates = 0
     next_updates = (loop.env_steps // UPDATES_EVERY + 1) * UPDATES_EVERY
-    eval_path = folder.eval_during_training
-    eval_file = None
     next_eval = NEVER
     last_eval = -1
-    if evaluator is not None:
-        eval_appending = ckpt is not None and eval_path.is_file()
-        if eval_appending:
-            last_eval = _truncate_eval_csv(eval_path, loop.env_steps)
-        eval_file = open(eval_path, "a" if eval_appending else "w", newline="")
-        eval_writer = csv.writer(eval_file)
-        if not eval_appending:
-            eval_writer.writerow(CURVE_COLUMNS)
+    if evals is not None:
+        last_eval = evals.last_env_steps
         next_eval = (loop.env_steps // cfg.eval_every + 1) * cfg.eval_every if ckpt is not None else 0
+    t0 = time.perf_counter()
 
-    # A resumed run's writer purges the points the interrupted process wrote after the checkpoint (TensorBoard drops
-    # steps >= purge_step; those at the checkpoint's step were written before it).
-    purge = loop.env_steps + 1 if ckpt is not None else None
-    tb = TensorBoardLog(folder.tensorboard, team, purge) if cfg.tensorboard else None
-
-    def periodic_eval() -> None:
+    def evaluate() -> None:
         nonlocal last_eval
-        assert evaluator is not None and eval_file is not None
+        assert evaluator is not None
         rows = evaluator.evaluate(loop.env_steps)
-        eval_writer.writerows(rows)
-        eval_file.flush()
-        if tb is not None:
-            tb.evaluation([dict(zip(CURVE_COLUMNS, row, strict=True)) for row in rows])
+        for sink in sinks:
+            sink.on_evaluation(rows)
         last_eval = loop.env_steps
 
+    def collect_updates() -> None:
+        # Diagnostics off: no records, and no wait for the learners in worker processes.
+        records = loop.take_updates() if cfg.diagnostics else []
+        for sink in sinks:
+            sink.on_updates(records)
+
+    def checkpoint() -> None:
+        # The checkpoint records how many update rows exist: every update made so far is in them.
+        collect_updates()
+        for sink in sinks:
+            sink.on_checkpoint()
+        write_checkpoint(out, team, loop)
+
     try:
-        with (
-            open(csv_path, "a" if appending else "w", newline="") as fcsv,
-            (
-                open(updates_path, "a" if updates_appending else "w", newline="")
-                if cfg.diagnostics
-                else contextlib.nullcontext()
-            ) as fupd,
-            _Progress(progress, budget, team) as bar,
-            _StopSignals() as stop,
-            tb if tb is not None else contextlib.nullcontext(),
-        ):
-            writer = csv.writer(fcsv)
-            if not appending:
-                writer.writerow(episode_columns(team))
-            upd_writer = csv.writer(fupd) if fupd is not None else None
-            if upd_writer is not None and not updates_appending:
-                upd_writer.writerow(UPDATE_COLUMNS)
-
-            def write_updates(sync: bool) -> None:
-                """The update records made so far into updates.csv (and TensorBoard); ``sync``: on disk too (a
-                checkpoint follows)."""
-                # Diagnostics off: no records, and no wait for the learners in worker processes.
-                records = loop.take_updates() if cfg.diagnostics else []
-                if upd_writer is not None and fupd is not None:
-                    upd_writer.writerows(update_row(m, r, team) for m, r in records)
-                    fupd.flush()
-                    if sync:
-                        os.fsync(fupd.fileno())
-                bar.learner_stats(records)
-                if tb is not None:
-                    tb.updates(records)
-                    if sync:
-                        tb.flush()  # every point up to a checkpoint is on disk before it
-
-            bar.update(loop.env_steps, recent)
+        with _StopSignals() as stop:
             if loop.env_steps >= next_eval:
-                periodic_eval()
+                evaluate()
                 next_eval += cfg.eval_every
             while loop.env_steps < budget:
-                for rec in loop.step():
-                    writer.writerow(episode_row(rec, team))
-                    recent.append(rec.team_return)
-                    if tb is not None:
-                        tb.episode(rec)
+                episodes = loop.step()
+                for sink in sinks:
+                    sink.on_episodes(loop.env_steps, episodes)
                 if stop.requested:
                     # Between two steps the loop is at a clean cut: checkpoint it and leave.
-                    fcsv.flush()
-                    os.fsync(fcsv.fileno())
-                    write_updates(sync=True)
-                    if eval_file is not None:
-                        eval_file.flush()
-                        eval_file.close()
-                    bar.__exit__(None)
-                    write_checkpoint(out, team, loop)
+                    checkpoint()
                     raise TrainingInterrupted(
                         f"{stop.requested} at env step {loop.env_steps:,}: checkpoint saved; continue with: "
                         f"rpt train --resume --out {out}"
                     )
                 # An evaluation that falls due with a checkpoint is made first, so the checkpoint covers it.
                 if loop.env_steps >= next_eval:
-                    periodic_eval()
+                    evaluate()
                     while next_eval <= loop.env_steps:
                         next_eval += cfg.eval_every
                 if loop.env_steps >= next_ckpt:
-                    fcsv.flush()
-                    os.fsync(fcsv.fileno())
-                    # The checkpoint records how many update rows exist: every update made so far is in them.
-                    write_updates(sync=True)
-                    write_checkpoint(out, team, loop)
+                    checkpoint()
                     next_ckpt += every
                 elif loop.env_steps >= next_updates:
-                    write_updates(sync=False)
+                    collect_updates()
                 while next_updates <= loop.env_steps:
                     next_updates += UPDATES_EVERY
-                bar.update(loop.env_steps, recent)
-            fcsv.flush()
-            write_updates(sync=True)
-        if eval_file is not None:
-            if last_eval != loop.env_steps:
-                periodic_eval()
-            os.fsync(eval_file.fileno())
-            eval_file.close()
+            collect_updates()
+        if evaluator is not None and last_eval != loop.env_steps:
+            evaluate()
     finally:
-        if eval_file is not None and not eval_file.closed:
-            eval_file.close()
+        for sink in sinks:
+            sink.close()
     save_team(team, folder.learners)
     seconds = time.perf_counter() - t0
-    summary = {
+    folder.summary.write_text(json.dumps(run_summary(cfg, team, loop, ckpt, seconds), indent=2) + "\n")
+    folder.done.write_text("")
+    return TrainResult(out, loop.env_steps, loop.episodes, seconds)
+
+
+def _open_sinks(
+    cfg: TrainConfig, folder: RunFolder, team: Team, loop: RolloutLoop, resumed: bool, progress: bool, budget: int
+) -> tuple[list[Sink], EvalCsv | None]:
+    """The sinks of a run (and its eval_during_training.csv, whose last evaluation the loop needs). On a resume
+    (``resumed``: the loop holds the checkpoint's state), each keeps what the checkpoint knows of."""
+    episodes = EpisodesCsv(folder, team, keep=loop.episodes if resumed else None)
+    # updates.csv continues only beside a continued episodes.csv; a checkpoint made before updates.csv existed
+    # does not know its rows (loop.updates None), and the file starts anew.
+    keep_updates = loop.updates if episodes.appending and folder.updates.is_file() else None
+    if keep_updates is None:
+        loop.updates = 0
+    sinks: list[Sink] = [episodes]
+    if cfg.diagnostics:
+        sinks.append(UpdatesCsv(folder, team, keep=keep_updates))
+    evals = None
+    if cfg.eval_every:
+        evals = EvalCsv(folder.eval_during_training, resumed_at=loop.env_steps if resumed else None)
+        sinks.append(evals)
+    if cfg.tensorboard:
+        sinks.append(TensorBoardSink(folder.tensorboard, team, resumed_at=loop.env_steps if resumed else None))
+    sinks.append(ProgressBar(progress, budget, team, loop.env_steps))
+    return sinks, evals
+
+
+def run_summary(cfg: TrainConfig, team: Team, loop: RolloutLoop, ckpt: Path | None, seconds: float) -> dict[str, Any]:
+    """summary.json: the run's totals, written at its end."""
+    return {
         "env_steps": loop.env_steps,
         "episodes": loop.episodes,
         "seconds": round(seconds, 3),
@@ -645,9 +506,6 @@ def _train(
         },
         "num_envs": cfg.num_envs,
     }
-    folder.summary.write_text(json.dumps(summary, indent=2) + "\n")
-    folder.done.write_text("")
-    return TrainResult(out, loop.env_steps, loop.episodes, seconds)
 
 
 class _StopSignals:
@@ -674,66 +532,3 @@ class _StopSignals:
     def __exit__(self, *exc: object) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
-
-
-class _Progress:
-    """A rich progress bar: env steps, recent team return, per learner its agent steps and latest entropy or ε (seen
-    as the run collects update records, every 8,192 env steps), ETA."""
-
-    def __init__(self, enabled: bool, total: int, team: Team) -> None:
-        self.enabled = enabled
-        self.total = total
-        self.team = team
-        self._last = 0.0
-        self._closed = False
-        self._stats: dict[str, str] = {}
-
-    def __enter__(self) -> _Progress:
-        if self.enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-            self.progress = Progress(
-                TextColumn("[bold]train"),
-                BarColumn(),
-                TextColumn("{task.completed:,}/{task.total:,} env steps"),
-                TimeElapsedColumn(),
-                TextColumn("ETA"),
-                TimeRemainingColumn(),
-                TextColumn("{task.fields[info]}"),
-                transient=False,
-            )
-            self.progress.__enter__()
-            self.task = self.progress.add_task("train", total=self.total, info="")
-        return self
-
-    def learner_stats(self, records: list[tuple[Member, UpdateRecord]]) -> None:
-        """Keep each learner's latest entropy (PPO, A2C) or epsilon (DQN family) from its update records."""
-        for member, record in records:
-            if record.entropy is not None:
-                self._stats[member.name] = f"H={record.entropy:.2f}"
-            elif record.epsilon is not None:
-                self._stats[member.name] = f"eps={record.epsilon:.2f}"
-
-    def update(self, steps: int, recent: deque[float]) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self._last < 0.5 and steps < self.total:
-            return
-        self._last = now
-        self.progress.update(self.task, completed=min(steps, self.total), info=self.info(recent))
-
-    def info(self, recent: deque[float]) -> str:
-        """Recent return, then per learner (the first four): agent steps and latest entropy or epsilon."""
-        ret = f"return {np.mean(recent):.1f}" if recent else "return -"
-        learners = " ".join(
-            f"{m.name}:{m.policy.agent_steps:,}" + (f" {self._stats[m.name]}" if m.name in self._stats else "")
-            for m in self.team.trained_members[:4]
-        )
-        more = " …" if len(self.team.trained_members) > 4 else ""
-        return f"{ret} | {learners}{more}"
-
-    def __exit__(self, *exc: object) -> None:
-        if self.enabled and not self._closed:
-            self._closed = True
-            self.progress.__exit__(None, None, None)

@@ -1,0 +1,342 @@
+"""Where the training loop's events go: the sinks that write a run's episodes.csv, updates.csv,
+eval_during_training.csv and TensorBoard event files, and draw the progress bar.
+
+``rpt_cli.train`` runs the rollout loop and tells every sink what happened, in the order it happened:
+
+=================  ====================================================================================
+event              when, with what
+=================  ====================================================================================
+``on_episodes``    after every loop step: the run's env steps and the episodes the step finished
+``on_updates``     every ``UPDATES_EVERY`` env steps (rpt_cli.train), before each checkpoint and at the end:
+                   the learners' update records since the last call (none with ``[train] diagnostics`` off)
+``on_evaluation``  after each periodic evaluation (``eval_every``): its rows of eval_during_training.csv
+``on_checkpoint``  before a checkpoint is written: everything told so far is on disk
+``close``          at the end of the run, however it ends
+=================  ====================================================================================
+
+A resumed run continues the files of the killed process. Each sink is opened with what the checkpoint knows of
+(its episodes, update rows or env steps) and drops what that process wrote after the checkpoint, so the
+resumed run's files are those of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rpt_cli.evaluate import CURVE_COLUMNS
+from rpt_cli.learners.base import UpdateRecord
+from rpt_cli.rollout import EpisodeRecord
+from rpt_cli.runfolder import RunFolder
+from rpt_cli.tblog import TensorBoardLog
+from rpt_cli.team import Member, Team
+
+EPISODE_COLUMNS_DOC = """\
+episode            index of the episode in the run, in the order episodes finished
+copy               env copy that played it
+env_steps          env steps of the whole run when it finished (all copies)
+length             cycles in the episode
+team_return        sum of every agent's rewards over the episode
+captures           targets captured in the episode
+end_reason         why it ended (time_limit, drone_out_of_search_area, ...)
+member_<slot>      the pool member that played <slot> in this episode
+return_<slot>      <slot>'s own return
+agent_steps_<m>    transitions learner <m> had recorded when the episode finished
+"""
+
+UPDATE_COLUMNS_DOC = """\
+env_steps          env steps of the whole run (all copies) at the end of the step after which the update ran
+learner            the member that updated (a learners/<learner>.zip)
+algo               its algorithm: ppo, a2c, dqn or ddqn
+slots              the slots it may play, joined by '+' (shared PPO: every slot of its role)
+own_steps          transitions the learner had recorded when it updated (its agent steps)
+update             its update count after this update. PPO, A2C: one per rollout, one row each. DQN: one per
+                   update round (every update_interval own steps); a row is one maybe_update call and covers
+                   the rounds since the previous row (more than one when a step gave the learner several rows)
+gradient_steps     optimiser steps in this update (PPO: epochs x minibatches; A2C: minibatches; DQN: rounds x
+                   gradient_steps)
+learning_rate      the optimiser's learning rate
+grad_norm          global L2 norm of the gradients before clipping (what clip_grad_norm_ returns), mean over the
+                   gradient steps; DQN without clipping (max_grad_norm none, the paper's): the same norm at the
+                   update's last gradient step (a pass over the gradients at every step would cost ~3 %)
+policy_loss        PPO: the clipped surrogate loss; A2C: the policy-gradient loss (means over the minibatches)
+value_loss         PPO, A2C: MSE of the value net against the lambda-returns, mean over the minibatches
+entropy            PPO, A2C: mean entropy of the policy (nats) on the minibatches (the negative of SB3's
+                   entropy_loss)
+approx_kl          PPO: SB3's estimate of KL(old || new), mean((ratio - 1) - log ratio), mean over the minibatches
+clip_fraction      PPO: fraction of samples whose probability ratio left [1 - clip_range, 1 + clip_range]
+explained_variance PPO, A2C: 1 - Var(returns - values) / Var(returns) over the rollout: act-time values against
+                   the lambda-returns, as SB3 computes it (1 is perfect, 0 no better than a constant)
+transitions        PPO, A2C: transitions in the rollout: exactly n_steps (the rollout is cut there; rows past the
+                   cut open the next rollout)
+horizon            PPO, A2C: loop steps whose transitions are in the rollout (a step split by an update cut counts
+                   in both): the consecutive own steps of a stream it played throughout (summary.json's horizon_*
+                   summarise this column)
+streams            PPO, A2C: distinct streams (env copy, slot) in the rollout
+steps_per_stream   PPO, A2C: transitions per stream, transitions / streams
+loss               DQN: TD loss (MSE or Huber), mean over the gradient steps
+q_mean             DQN: mean Q(s, a) of the online net on the replayed actions
+target_mean        DQN: mean TD target r + gamma (1 - terminated) Q_target(s', a')
+epsilon            DQN: epsilon of the next epsilon-greedy action
+replay_size        DQN: transitions held in the replay buffer
+An empty cell: the column does not apply to the learner's algorithm. Floats have 6 significant digits.
+"""
+#: The columns of updates.csv: the loop's (env_steps, learner, algo, slots), then the record's.
+UPDATE_COLUMNS = ["env_steps", "learner", "algo", "slots", *UpdateRecord._fields[1:]]
+
+
+def episode_columns(team: Team) -> list[str]:
+    cols = ["episode", "copy", "env_steps", "length", "team_return", "captures", "end_reason"]
+    cols += [f"member_{s}" for s in team.slots]
+    cols += [f"return_{s}" for s in team.slots]
+    cols += [f"agent_steps_{m.name}" for m in team.trained_members]
+    return cols
+
+
+def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
+    row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6), rec.captures]
+    row.append(rec.end_reason)
+    row += rec.members
+    row += [round(r, 6) for r in rec.slot_returns]
+    row += [rec.agent_steps[m.name] for m in team.trained_members]
+    return row
+
+
+def update_row(member: Member, record: UpdateRecord, team: Team) -> list[Any]:
+    """One row of updates.csv (columns: UPDATE_COLUMNS)."""
+    slots = "+".join(team.slots[k] for k in member.slots)
+    cells = [_cell(v) for v in record[1:]]
+    return [record.env_steps, member.name, member.algo, slots, *cells]
+
+
+def _cell(value: float | int | None) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return value
+
+
+class Sink:
+    """What the training loop tells a run's outputs. A sink overrides the events it writes; the rest do nothing."""
+
+    def on_episodes(self, env_steps: int, records: list[EpisodeRecord]) -> None:
+        """After every loop step: the run's env steps (all copies) and the episodes that step finished."""
+
+    def on_updates(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        """The learners' update records collected since the last call, in the order the updates happened."""
+
+    def on_evaluation(self, rows: list[list[Any]]) -> None:
+        """One periodic evaluation: its rows of eval_during_training.csv (columns: ``CURVE_COLUMNS``)."""
+
+    def on_checkpoint(self) -> None:
+        """A checkpoint is written next, and it counts what the sinks hold: put everything on disk."""
+
+    def close(self) -> None:
+        """The run ended (finished, stopped at a checkpoint, or failed)."""
+
+
+class CsvSink(Sink):
+    """An append-only CSV file of the run folder; a new file starts with its header."""
+
+    def __init__(self, path: Path, header: list[str], append: bool) -> None:
+        self.file = open(path, "a" if append else "w", newline="")
+        self.writer = csv.writer(self.file)
+        if not append:
+            self.writer.writerow(header)
+
+    def on_checkpoint(self) -> None:
+        self.file.flush()
+        os.fsync(self.file.fileno())
+
+    def close(self) -> None:
+        if not self.file.closed:
+            self.on_checkpoint()
+            self.file.close()
+
+
+class EpisodesCsv(CsvSink):
+    """episodes.csv, one row per finished episode, and its column doc (episodes.columns.txt) beside it.
+
+    ``keep``: on a resume, the episodes the checkpoint knows of; the killed process's rows after them are dropped."""
+
+    def __init__(self, folder: RunFolder, team: Team, keep: int | None) -> None:
+        self.team = team
+        #: Whether this run continues the file of a killed process (a checkpoint was loaded and the file exists).
+        self.appending = False
+        if keep is not None and folder.episodes.is_file():
+            _keep_rows(folder.episodes, keep)
+            self.appending = True
+        else:
+            folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
+        super().__init__(folder.episodes, episode_columns(team), self.appending)
+
+    def on_episodes(self, env_steps: int, records: list[EpisodeRecord]) -> None:
+        # Buffered: the file goes to disk at each checkpoint (a resume keeps only the rows the checkpoint knows of)
+        # and at the end.
+        self.writer.writerows(episode_row(rec, self.team) for rec in records)
+
+
+class UpdatesCsv(CsvSink):
+    """updates.csv, one row per learner update with its diagnostics, and its column doc (updates.columns.txt).
+
+    ``keep``: on a resume, the update rows the checkpoint knows of; the killed process's rows after them are
+    dropped."""
+
+    def __init__(self, folder: RunFolder, team: Team, keep: int | None) -> None:
+        self.team = team
+        folder.updates_doc.write_text(UPDATE_COLUMNS_DOC)
+        append = False
+        if keep is not None and folder.updates.is_file():
+            _keep_rows(folder.updates, keep)
+            append = True
+        super().__init__(folder.updates, UPDATE_COLUMNS, append)
+
+    def on_updates(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        self.writer.writerows(update_row(m, r, self.team) for m, r in records)
+        self.file.flush()
+
+
+class EvalCsv(CsvSink):
+    """eval_during_training.csv, the periodic evaluations (columns: ``rpt_cli.evaluate.CURVE_COLUMNS``).
+
+    ``resumed_at``: on a resume, the checkpoint's env steps; the evaluations made after it are dropped (the
+    resumed run makes them again)."""
+
+    def __init__(self, path: Path, resumed_at: int | None) -> None:
+        #: The env steps of the last evaluation the file holds (-1: none).
+        self.last_env_steps = -1
+        append = False
+        if resumed_at is not None and path.is_file():
+            self.last_env_steps = _keep_evaluations(path, resumed_at)
+            append = True
+        super().__init__(path, CURVE_COLUMNS, append)
+
+    def on_evaluation(self, rows: list[list[Any]]) -> None:
+        self.writer.writerows(rows)
+        self.file.flush()
+
+
+class TensorBoardSink(Sink):
+    """TensorBoard event files in tensorboard/ (the tags: ``rpt_cli.tblog``).
+
+    ``resumed_at``: on a resume, the checkpoint's env steps. The writer purges the points the killed process wrote
+    after it (TensorBoard drops steps >= purge_step; those at the checkpoint's step were written before it)."""
+
+    def __init__(self, folder: Path, team: Team, resumed_at: int | None) -> None:
+        self.log = TensorBoardLog(folder, team, None if resumed_at is None else resumed_at + 1)
+
+    def on_episodes(self, env_steps: int, records: list[EpisodeRecord]) -> None:
+        for rec in records:
+            self.log.episode(rec)
+
+    def on_updates(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        self.log.updates(records)
+
+    def on_evaluation(self, rows: list[list[Any]]) -> None:
+        self.log.evaluation([dict(zip(CURVE_COLUMNS, row, strict=True)) for row in rows])
+
+    def on_checkpoint(self) -> None:
+        self.log.flush()
+
+    def close(self) -> None:
+        self.log.close()
+
+
+class ProgressBar(Sink):
+    """A rich progress bar: env steps, recent team return, per learner its agent steps and latest entropy or ε (seen
+    as the run collects update records, every 8,192 env steps), ETA. ``env_steps``: where the run starts."""
+
+    def __init__(self, enabled: bool, total: int, team: Team, env_steps: int = 0) -> None:
+        self.enabled = enabled
+        self.total = total
+        self.team = team
+        #: The team returns of the last 100 episodes.
+        self.recent: deque[float] = deque(maxlen=100)
+        self._last = 0.0
+        self._closed = False
+        self._stats: dict[str, str] = {}
+        if enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+            self.progress = Progress(
+                TextColumn("[bold]train"),
+                BarColumn(),
+                TextColumn("{task.completed:,}/{task.total:,} env steps"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[info]}"),
+                transient=False,
+            )
+            self.progress.start()
+            self.task = self.progress.add_task("train", total=self.total, info="")
+            self.update(env_steps, self.recent)
+
+    def on_episodes(self, env_steps: int, records: list[EpisodeRecord]) -> None:
+        self.recent.extend(rec.team_return for rec in records)
+        self.update(env_steps, self.recent)
+
+    def on_updates(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        self.learner_stats(records)
+
+    def learner_stats(self, records: list[tuple[Member, UpdateRecord]]) -> None:
+        """Keep each learner's latest entropy (PPO, A2C) or epsilon (DQN family) from its update records."""
+        for member, record in records:
+            if record.entropy is not None:
+                self._stats[member.name] = f"H={record.entropy:.2f}"
+            elif record.epsilon is not None:
+                self._stats[member.name] = f"eps={record.epsilon:.2f}"
+
+    def update(self, steps: int, recent: deque[float]) -> None:
+        """Redraw, at most twice a second (and at the end)."""
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.5 and steps < self.total:
+            return
+        self._last = now
+        self.progress.update(self.task, completed=min(steps, self.total), info=self.info(recent))
+
+    def info(self, recent: deque[float]) -> str:
+        """Recent return, then per learner (the first four): agent steps and latest entropy or epsilon."""
+        ret = f"return {np.mean(recent):.1f}" if recent else "return -"
+        learners = " ".join(
+            f"{m.name}:{m.policy.agent_steps:,}" + (f" {self._stats[m.name]}" if m.name in self._stats else "")
+            for m in self.team.trained_members[:4]
+        )
+        more = " …" if len(self.team.trained_members) > 4 else ""
+        return f"{ret} | {learners}{more}"
+
+    def close(self) -> None:
+        if self.enabled and not self._closed:
+            self._closed = True
+            self.progress.stop()
+
+
+def _keep_rows(path: Path, rows: int) -> None:
+    """Keep the header and the first ``rows`` rows of a CSV file (those the checkpoint knows about)."""
+    with open(path, newline="") as f:
+        lines = f.readlines()
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(lines[: rows + 1]))
+    os.replace(tmp, path)
+
+
+def _keep_evaluations(path: Path, env_steps: int) -> int:
+    """Keep the periodic evaluations made up to the checkpoint's ``env_steps``; returns the env steps of the last
+    one kept (-1: none)."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= env_steps]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+    os.replace(tmp, path)
+    return int(keep[-1][0]) if len(keep) > 1 else -1
