@@ -1,4 +1,4 @@
-"""``rpt train --tensorboard``: event files that tensorboard's own reader reads, with the tags the README lists,
+"""``rpt train --tensorboard``: event files that tensorboard's own reader reads, with the tags the manual lists (docs/training.md),
 the values of episodes.csv and updates.csv, and the same scalars after a kill and resume as without one."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from rpt_cli.train import run
 
 event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+MANUAL = Path(__file__).resolve().parent.parent / "docs" / "training.md"
 
 
 def train(root: Path, name: str) -> Path:
@@ -92,8 +92,8 @@ def test_event_files_hold_the_documented_tags_and_the_run_files_values(ref: Path
     ]
 
 
-def test_readme_lists_the_tags() -> None:
-    text = README.read_text()
+def test_the_manual_lists_the_tags() -> None:
+    text = MANUAL.read_text()
     for pattern in ("episode/team_return", "episode/length", "episode/captures", "slot_return/<slot>",
                     "<learner>/<metric>", "eval/<condition>"):  # fmt: skip
         assert f"`{pattern}" in text, pattern
