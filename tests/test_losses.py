@@ -4,15 +4,12 @@ Mutation tests: for PPO, A2C, DQN and DDQN, an edit to the loss or target in ``l
 changed and compiled again, as an edited file is on the next run) changes the weights after the update in the
 default configuration, where the C++ steps, built, would otherwise run; the unedited update runs in C++ and gives
 autograd's bits. A changed loss turns the C++ steps off with one warning that names the place to edit. The docs
-page ``docs/changing-a-learner.md`` is run as written.
+page ``docs/changing-a-learner.md`` runs as written in ``tests/test_docs_examples.py``.
 """
 
 from __future__ import annotations
 
 import inspect
-import re
-import subprocess
-import sys
 import textwrap
 import warnings
 from pathlib import Path
@@ -28,7 +25,6 @@ from rpt_cli.learners import DQNConfig, make_learner, native
 from rpt_cli.learners import losses as losses_module
 from rpt_cli.learners.hparams import default_config
 
-ROOT = Path(__file__).resolve().parents[1]
 OBS = gym.spaces.Box(-5.0, 5.0, (7,), np.float32)
 ACTIONS = gym.spaces.Discrete(5)
 
@@ -169,19 +165,3 @@ def test_a_custom_loss_is_named_with_the_place_to_edit(monkeypatch: pytest.Monke
     message = str(record[0].message)
     assert "rpt_cli/learners/losses.py:q_loss" in message and "docs/changing-a-learner.md" in message
     assert native.fast_path("ppo") is not None  # PPO's losses are untouched
-
-
-def _python_blocks(page: Path) -> list[str]:
-    return re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
-
-
-def test_the_changing_a_learner_page_runs_as_written(tmp_path: Path) -> None:
-    """Each Python example of ``docs/changing-a-learner.md``, in a fresh interpreter in an empty folder."""
-    blocks = _python_blocks(ROOT / "docs" / "changing-a-learner.md")
-    assert len(blocks) >= 2
-    for i, block in enumerate(blocks):
-        script = tmp_path / f"example_{i}.py"
-        script.write_text(block)
-        done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True,
-                              timeout=600, check=False)  # fmt: skip
-        assert done.returncode == 0, done.stderr[-2000:]
