@@ -5,13 +5,17 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from envs.hemac.config import ScenarioConfig
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
 from rpt_cli.runfolder import RunFolder, run_name
+from rpt_cli.vecenv import resolve_env
 
 #: The protocol defaults, shipped inside the package (so an installed rpt finds them from any directory);
 #: ``experiments/paper.toml`` in a checkout is a link to this file.
@@ -89,41 +93,123 @@ class TrainConfig:
     """Scenario field values from the [scenario] table (e.g. drone_discrete_actions = false)."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.timesteps, int) or self.timesteps < 1:
-            raise RptError(f"timesteps must be a positive integer, got {self.timesteps!r}")
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 0:
-            raise RptError(f"horizon must be a non-negative integer, got {self.horizon!r}")
-        if not isinstance(self.num_envs, int) or not 1 <= self.num_envs <= 4096:
-            raise RptError(f"num_envs must be an integer in 1..4096, got {self.num_envs!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise RptError(f"seed must be a non-negative integer, got {self.seed!r}")
+        for name, (low, high, rule) in TRAIN_INTS.items():
+            value = getattr(self, name)
+            if not is_int(value) or value < low or (high is not None and value > high):
+                raise RptError(f"{name} must be {rule}, got {value!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        if not isinstance(self.torch_threads, int) or not 1 <= self.torch_threads <= 256:
-            raise RptError(f"torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
-        if not isinstance(self.learner_processes, int) or not -1 <= self.learner_processes <= 64:
-            raise RptError(
-                f"learner_processes must be -1 (auto) or an integer in 0..64, got {self.learner_processes!r}"
-            )
-        if not isinstance(self.diagnostics, bool):
-            raise RptError(f"diagnostics must be true or false, got {self.diagnostics!r}")
-        if not isinstance(self.tensorboard, bool):
-            raise RptError(f"tensorboard must be true or false, got {self.tensorboard!r}")
-        if not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 0:
-            raise RptError(f"checkpoint_every must be a non-negative integer, got {self.checkpoint_every!r}")
-        if isinstance(self.eval_every, bool) or not isinstance(self.eval_every, int) or self.eval_every < 0:
-            raise RptError(f"eval_every must be a non-negative integer, got {self.eval_every!r}")
-        if isinstance(self.eval_episodes, bool) or not isinstance(self.eval_episodes, int) or self.eval_episodes < 1:
-            raise RptError(f"eval_episodes must be a positive integer, got {self.eval_episodes!r}")
-        if isinstance(self.eval_seed, bool) or not isinstance(self.eval_seed, int) or self.eval_seed < 0:
-            raise RptError(f"eval_seed must be a non-negative integer, got {self.eval_seed!r}")
-        if not isinstance(self.eval_deterministic, bool):
-            raise RptError(f"eval_deterministic must be true or false, got {self.eval_deterministic!r}")
+        for name in ("diagnostics", "tensorboard", "eval_deterministic"):
+            if not isinstance(getattr(self, name), bool):
+                raise RptError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if self.eval_partner is not None and not isinstance(self.eval_partner, str):
             raise RptError(f"eval_partner must be a run folder or scripted:NAME, got {self.eval_partner!r}")
+        if self.env is not None:
+            if not isinstance(self.env, str):
+                raise RptError(f"env must be a PettingZoo factory as 'module:factory', got {self.env!r}")
+            # A file path is recorded absolute: the run's config.toml then finds the file from any directory.
+            object.__setattr__(self, "env", resolve_env(self.env))
         ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
         if not ok or not 0 < self.schedule_scale <= 100:
             raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
+
+
+def is_int(value: Any) -> bool:
+    """An integer that is not a bool: TOML's ``true`` arrives as Python's True, and bool is a subclass of int."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+#: [train]'s integer fields: (smallest, largest or None, the rule as error messages state it).
+TRAIN_INTS: dict[str, tuple[int, int | None, str]] = {
+    "timesteps": (1, None, "a positive integer"),
+    "horizon": (0, None, "a non-negative integer"),
+    "num_envs": (1, 4096, "an integer in 1..4096"),
+    "seed": (0, None, "a non-negative integer"),
+    "torch_threads": (1, 256, "an integer in 1..256"),
+    "learner_processes": (-1, 64, "-1 (auto) or an integer in 0..64"),
+    "checkpoint_every": (0, None, "a non-negative integer"),
+    "eval_every": (0, None, "a non-negative integer"),
+    "eval_episodes": (1, None, "a positive integer"),
+    "eval_seed": (0, None, "a non-negative integer"),
+}
+TRAIN_RULES = {name: rule for name, (_, _, rule) in TRAIN_INTS.items()}
+#: [eval]'s integer fields and their rules (``EvalSettings`` checks the ranges).
+EVAL_INTS: dict[str, str] = {
+    "episodes": "a positive integer",
+    "seed": "a non-negative integer",
+    "partner_seed": "a non-negative integer",
+    "num_envs": "a positive integer",
+    "torch_threads": "an integer in 1..256",
+}
+
+
+def toml_literal(value: Any) -> str:
+    """``value`` as TOML writes it (``true``, ``"text"``, ``[1, 2]``; None as :data:`NONE`)."""
+    if value is None:
+        return f'"{NONE}"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str | Path):
+        return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(toml_literal(x) for x in value) + "]"
+    return repr(value)
+
+
+def _fits(value: Any, hint: Any) -> bool:
+    """Whether a TOML value has the type of a field annotated ``hint`` (an int passes for a float; None is written
+    :data:`NONE`). What this does not know (tables, literals) passes: the config's own checks refuse it."""
+    if hint is type(None):
+        return value is None or value == NONE
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        return any(_fits(value, h) for h in typing.get_args(hint))
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return is_int(value)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint in (str, Path):
+        return isinstance(value, str)
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_fits(v, args[0]) for v in value)
+        return len(value) == len(args) and all(_fits(v, h) for v, h in zip(value, args, strict=True))
+    return True
+
+
+def _wanted(hint: Any, rule: str | None) -> str:
+    """What ``_fits`` asks of a field, as an error message says it ("a positive integer", "true or false")."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        return " or ".join(_wanted(h, rule) for h in typing.get_args(hint))
+    if typing.get_origin(hint) is tuple:
+        return f"a list shaped like {_shape(hint)}"
+    words = {type(None): f'"{NONE}"', bool: "true or false", float: "a number", str: "a string", Path: "a path"}
+    return (rule or "an integer") if hint is int else words.get(hint, "another value")
+
+
+def _shape(hint: Any) -> str:
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"[{_shape(args[0])}, ...]"
+        return "[" + ", ".join(_shape(h) for h in args) + "]"
+    return {int: "1", float: "1.0", bool: "true", str: '"text"'}.get(hint, "...")
+
+
+def check_types(cls: type, table: dict[str, Any], where: str, rules: dict[str, str] | None = None) -> None:
+    """Refuse a TOML value of the wrong type for its field of ``cls`` in one line (``where`` names the file and the
+    table): above all ``true``/``false`` for a number, which Python would take as 1/0 (bool is an int); a whole
+    number for a float is fine. ``rules`` states the rule of an integer field (default: "an integer"). Keys that
+    are not fields of ``cls`` are left to the caller's own refusal (with its suggestion)."""
+    hints = typing.get_type_hints(cls)
+    for key, value in table.items():
+        if key in hints and not _fits(value, hints[key]):
+            wanted = _wanted(hints[key], (rules or {}).get(key))
+            raise RptError(f"{where} {key} = {toml_literal(value)} is invalid: use {wanted}")
 
 
 _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
@@ -215,10 +301,14 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                         raise RptError(
                             f"{src}: unknown key '{k}' in [train]; {hint}known: {', '.join(sorted(_TRAIN_KEYS))}"
                         )
+                check_types(TrainConfig, value, f"{src}: [train]", TRAIN_RULES)
                 if src != PAPER_TOML and "num_envs" in value and "horizon" not in value:
                     value = {**value, "horizon": 0}  # copies given explicitly replace the derived ones
                 data["train"].update(value)
             elif key == "scenario":
+                if not isinstance(value, dict):
+                    raise RptError(f"{src}: [scenario] must be a table")
+                check_types(ScenarioConfig, value, f"{src}: [scenario]")
                 scenario_overrides.update(value)
             elif key in ALGO_SECTIONS:
                 sections.setdefault(key, {}).update(value)
@@ -257,6 +347,8 @@ def load_run_config(out: Path) -> TrainConfig:
     if not path.is_file():
         raise RptError(f"{out} holds no run to resume (no {path.name}); start one with: rpt train --out {out}")
     doc = read_toml(path)
+    check_types(TrainConfig, doc.get("train", {}), f"{path}: [train]", TRAIN_RULES)
+    check_types(ScenarioConfig, doc.get("scenario", {}), f"{path}: [scenario]")
     train: dict[str, Any] = {k: (None if v == NONE else v) for k, v in doc.get("train", {}).items()}
     for key in ("out", "force", "resume"):
         train.pop(key, None)
@@ -271,30 +363,18 @@ def load_run_config(out: Path) -> TrainConfig:
 
 def config_to_toml(cfg: TrainConfig) -> str:
     """The resolved config as TOML text (written into the run folder)."""
-
-    def fmt(v: Any) -> str:
-        if v is None:
-            return f'"{NONE}"'
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str | Path):
-            return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, tuple | list):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        return repr(v)
-
     lines = ["[train]"]
     for f in dataclasses.fields(cfg):
         if f.name in ("hparams", "scenario_overrides", "resume"):
             continue
-        lines.append(f"{f.name} = {fmt(getattr(cfg, f.name))}")
+        lines.append(f"{f.name} = {toml_literal(getattr(cfg, f.name))}")
     if cfg.scenario_overrides:
         lines.append("\n[scenario]")
-        lines += [f"{k} = {fmt(v)}" for k, v in cfg.scenario_overrides.items()]
+        lines += [f"{k} = {toml_literal(v)}" for k, v in cfg.scenario_overrides.items()]
     for name, conf in cfg.hparams.items():
         lines.append(f"\n[{name}]")
         for f in dataclasses.fields(conf):
-            lines.append(f"{f.name} = {fmt(getattr(conf, f.name))}")
+            lines.append(f"{f.name} = {toml_literal(getattr(conf, f.name))}")
     return "\n".join(lines) + "\n"
 
 
@@ -342,6 +422,7 @@ def load_eval_settings(path: Path | None = None, **options: Any) -> EvalSettings
     for src in [PAPER_TOML, *([path] if path else [])]:
         table = read_toml(src).get("eval", {})
         check_keys(table, known, f"{src} [eval]")
+        check_types(EvalSettings, table, f"{src}: [eval]", EVAL_INTS)
         values.update(table)
     check_keys(options, known, "evaluation options")
     values.update({k: v for k, v in options.items() if v is not None})

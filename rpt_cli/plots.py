@@ -8,6 +8,8 @@ no global rcParams changes, no GUI backend. Every function creates the output fo
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import itertools
 import os
 import textwrap
 import uuid
@@ -70,10 +72,39 @@ def moving_average(y: ArrayLike, window: int) -> np.ndarray:
     return sums / counts
 
 
+#: The colour of each method and scripted policy rpt knows (tab10's), the same in every figure of every report.
+METHOD_COLORS: dict[str, str] = {
+    "ippo": "#1f77b4",
+    "shared-ppo": "#ff7f0e",
+    "rpt": "#2ca02c",
+    "ddqn": "#d62728",
+    "a2c": "#9467bd",
+    "dqn": "#8c564b",
+    "scripted:random": "#7f7f7f",
+    "scripted:brake-circle": "#bcbd22",
+    "scripted:greedy": "#17becf",
+}
+#: Where any other label's colour comes from: tab10's colour no method has, then tab20b's, none of them a method's.
+FALLBACK_COLORS: tuple[str, ...] = ("#e377c2", *(to_hex(colormaps["tab20b"](i)) for i in range(20)))
+
+
 def label_colors(labels: Iterable[str]) -> dict[str, str]:
-    """Stable label -> hex colour mapping: the sorted distinct labels take the "tab10" colours in turn."""
-    cmap = colormaps["tab10"]
-    return {label: to_hex(cmap(i % 10)) for i, label in enumerate(sorted(set(labels)))}
+    """Label -> hex colour, the same for a label whatever else a report holds: a known method's or scripted
+    policy's from :data:`METHOD_COLORS`; any other label's from :data:`FALLBACK_COLORS` at a place its name's hash
+    picks (sha256, so it holds across processes). Two other labels of one figure that hash to one colour would be
+    told apart by nothing, so the one sorted later takes the next free colour."""
+    mapping: dict[str, str] = {}
+    taken: set[str] = set()
+    for label in sorted({str(label) for label in labels}):
+        if label in METHOD_COLORS:
+            mapping[label] = METHOD_COLORS[label]
+            continue
+        start = int.from_bytes(hashlib.sha256(label.encode()).digest()[:8], "big") % len(FALLBACK_COLORS)
+        ring = [FALLBACK_COLORS[(start + k) % len(FALLBACK_COLORS)] for k in range(len(FALLBACK_COLORS))]
+        color = next((c for c in ring if c not in taken), ring[0])
+        mapping[label] = color
+        taken.add(color)
+    return mapping
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -364,6 +395,44 @@ def _greyed(color: str, amount: float = 0.55) -> tuple[float, float, float]:
     return (r + (grey - r) * amount, g + (grey - g) * amount, b + (grey - b) * amount)
 
 
+#: The longest line of an upright tick label that is not wrapped further while it fits (characters).
+UPRIGHT_LINE = 24
+
+
+def _ticks_overlap(fig: Figure, ax: Axes) -> bool:
+    """Whether two neighbouring x tick labels of ``ax`` overlap, measured on the laid-out figure."""
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    boxes = [t.get_window_extent(renderer) for t in ax.get_xticklabels() if t.get_text()]
+    boxes.sort(key=lambda b: b.x0)
+    return any(a.x1 + 1.0 > b.x0 for a, b in itertools.pairwise(boxes))
+
+
+def _condition_ticks(fig: Figure, ax: Axes, conditions: list[str]) -> None:
+    """Tick labels for the bar groups that do not overlap, tried in turn on the laid-out figure: each condition
+    wrapped to its group's width (the usual few conditions); wrapped at every word; upright, in as few lines of at
+    most ``UPRIGHT_LINE`` characters as it takes, then in more and smaller. (Lines tilted by 35 degrees were the
+    old fallback: long ones ran into each other.)"""
+    ax.set_xticks(range(len(conditions)))
+    group_pt = (FIGSIZE[0] - 2.2) * 72 / (len(conditions) + 0.1)
+    per_line = max(8, int(group_pt / (9 * 0.6)))
+    longest = max(len(c) for c in conditions)
+    word = max(len(w) for c in conditions for w in c.split() or [c])
+    tries: list[tuple[int, float, int]] = [(per_line, 9.0, 0), (word, 8.0, 0)]
+    # Upright: the fewest lines of at most UPRIGHT_LINE characters (a long line squeezes the bars), then more.
+    fewest = min(3, -(-longest // UPRIGHT_LINE))
+    for lines, size in [(n, 8.0) for n in range(fewest, 4)] + [(3, 7.0), (3, 6.0)]:
+        tries.append((max(word, -(-longest // lines)), size, 90))
+    for width, size, rotation in tries:
+        labels = [textwrap.fill(c, width, break_long_words=False) for c in conditions]
+        if rotation:
+            ax.set_xticklabels(labels, fontsize=size, rotation=rotation, ha="center", va="top", multialignment="right")
+        else:
+            ax.set_xticklabels(labels, fontsize=size)
+        if not _ticks_overlap(fig, ax):
+            return
+
+
 def plot_bars(
     table: pd.DataFrame,
     out: Path,
@@ -453,17 +522,7 @@ def plot_bars(
     pad = 0.16 if rotate else 0.09
     ax.set_ylim(lo_y - (span * pad if lo_y < 0 else 0.0), hi_y + (span * pad if hi_y > 0 else span * 0.02))
     ax.axhline(0.0, color="0.3", linewidth=0.8, zorder=2.5)
-    ax.set_xticks(range(len(conditions)))
-    # Wrap each condition to its group's width; where a word is still wider than that, tilt the labels.
-    group_pt = (FIGSIZE[0] - 2.2) * 72 / (len(conditions) + 0.1)
-    per_line = max(8, int(group_pt / (9 * 0.6)))
-    wrapped = [textwrap.fill(str(c), per_line, break_long_words=False) for c in conditions]
-    widest_line = max(len(line) for text in wrapped for line in text.splitlines())
-    if widest_line * 9 * 0.6 <= group_pt:
-        ax.set_xticklabels(wrapped, fontsize=9)
-    else:
-        # One line each: tilted lines a group apart cannot overlap, where wrapped ones would.
-        ax.set_xticklabels([str(c) for c in conditions], fontsize=8, rotation=35, ha="right", rotation_mode="anchor")
+    _condition_ticks(fig, ax, [str(c) for c in conditions])
     ax.set_xlim(-0.55, len(conditions) - 0.45)
     _style_axes(ax, grid_axis="y")
     ax.set_ylabel(ylabel)

@@ -59,6 +59,19 @@ RUN_OUTPUTS = (
 )
 
 
+#: The way on from a damaged checkpoint (its loop state or one of its learner files), in every message that
+#: reports one.
+DAMAGED_CHECKPOINT_HINT = "delete that folder to resume from the one before"
+
+
+def checkpoint_holding(path: str | Path) -> Path | None:
+    """The checkpoint folder (``checkpoints/step_<N>/``) that ``path`` lies in, or None."""
+    parent = Path(path).parent
+    if parent.parent.name == CHECKPOINTS and re.fullmatch(r"step_\d+", parent.name):
+        return parent
+    return None
+
+
 def run_name(method: str, seed: int) -> str:
     """``<method>_seed<seed>``, file-name safe."""
     return f"{label_for(method)}_seed{seed}"

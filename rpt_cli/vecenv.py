@@ -133,6 +133,16 @@ class HeMACVecEnv:
         )
 
 
+def resolve_env(spec: str) -> str:
+    """``--env`` as a run records it: a ``path/to/file.py:factory`` with the path made absolute (resolved against
+    the working directory), so that the run can be evaluated, resumed and compared from any directory; a module
+    name (``package.module:factory``), found on ``sys.path``, stays as written."""
+    mod_name, sep, attr = spec.rpartition(":")
+    if not sep or not mod_name.endswith(".py"):
+        return spec
+    return f"{Path(mod_name).expanduser().resolve()}:{attr}"
+
+
 def load_factory(spec: str) -> Callable[[], Any]:
     """'package.module:function' or 'path/to/file.py:function' -> the function (it must return a PettingZoo
     ParallelEnv)."""
@@ -387,7 +397,10 @@ class EnvSpec:
             return NotImplemented
         if self.scenario is not None or other.scenario is not None:
             return self.scenario == other.scenario
-        return self.factory == other.factory and self._spaces() == other._spaces()
+        # One file named by a relative and by an absolute path is one game (runs recorded before paths were
+        # resolved hold the relative one).
+        same = resolve_env(str(self.factory)) == resolve_env(str(other.factory))
+        return same and self._spaces() == other._spaces()
 
     __hash__ = None  # type: ignore[assignment]
 

@@ -6,13 +6,19 @@ from __future__ import annotations
 import re
 import shutil
 import sys
+import typing
+import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from conftest import rpt_in_process
 
+from envs.hemac.config import ScenarioConfig
 from rpt_cli import cli
-from rpt_cli.config import load_train_config
+from rpt_cli.config import ALGO_SECTIONS, EvalSettings, TrainConfig, load_eval_settings, load_train_config
+from rpt_cli.errors import RptError
+from rpt_cli.learners.base import META_ENTRY
 from rpt_cli.train import run
 
 # (id, command line with {tmp} and run-folder fields, files to create first {name: text}, expected stderr (regex), exit code)
@@ -69,6 +75,54 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("sweep: bad --seeds", "sweep experiments/paper.toml --seeds 4-1", {}, r"is not a seed list like 0-4", 2),
     ("sweep: unknown backend", "sweep {tmp}/c.toml --backend slurm --out {tmp}/s", {"c.toml": "[sweep]\n"},
      r"unknown --backend 'slurm'", 2),
+    # true/false is no number, though Python's bool is an int (true would train 1 step, or 1 env copy).
+    ("config: timesteps = true", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[train]\ntimesteps = true\n"},
+     r"c.toml: \[train\] timesteps = true is invalid: use a positive integer$", 2),
+    ("config: num_envs = true", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[train]\nnum_envs = true\n"},
+     r"\[train\] num_envs = true is invalid: use an integer in 1..4096$", 2),
+    ("config: checkpoint_every = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[train]\ncheckpoint_every = true\n"}, r"\[train\] checkpoint_every = true is invalid", 2),
+    ("config: learner_processes = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[train]\nlearner_processes = true\n"}, r"\[train\] learner_processes = true is invalid", 2),
+    ("config: torch_threads = false", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[train]\ntorch_threads = false\n"}, r"\[train\] torch_threads = false is invalid", 2),
+    ("config: a float = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[train]\nschedule_scale = true\n"}, r"\[train\] schedule_scale = true is invalid: use a number", 2),
+    ("config: [ppo] int = true", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[ppo]\nn_steps = true\n"},
+     r"PPOConfig.n_steps=True is invalid: use an integer >= 2", 2),
+    ("config: [dqn] int = false", "train --method ddqn --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[ddqn]\nlearning_starts = false\n"}, r"DQNConfig.learning_starts=False is invalid", 2),
+    ("config: [scenario] int = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[scenario]\nobstacle_min_size = true\n"},
+     r"\[scenario\] obstacle_min_size = true is invalid: use an integer$", 2),
+    ("config: [scenario] float = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[scenario]\ndrone_lag = true\n"}, r"\[scenario\] drone_lag = true is invalid: use a number", 2),
+    ("config: [scenario] bool = 1", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[scenario]\nroads = 1\n"},
+     r"\[scenario\] roads = 1 is invalid: use true or false", 2),
+    ("config: [scenario] list = true", "train --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[scenario]\nsearch_area = true\n"}, r"\[scenario\] search_area = true is invalid: use a list", 2),
+    ("config: [eval] int = true", "eval {done} --config {tmp}/c.toml", {"c.toml": "[eval]\nepisodes = true\n"},
+     r"\[eval\] episodes = true is invalid: use a positive integer", 2),
+    ("config: [sweep] int = true", "sweep {tmp}/c.toml --out {tmp}/s", {"c.toml": "[sweep]\ntimesteps = true\n"},
+     r"\[sweep\] timesteps must be a positive integer, got True", 2),
+    # Damage inside a learner zip names the file and the member; in a checkpoint, the way on.
+    ("eval: truncated policy.pth", "eval {badpth}", {},
+     r"learners/ppo_drone_0.zip is damaged \(member policy.pth: RuntimeError: ", 2),
+    ("eval: truncated rpt_state.pkl", "eval {badstate}", {},
+     r"learners/ppo_drone_0.zip is damaged \(member rpt_state.pkl: UnpicklingError: ", 2),
+    ("eval: malformed data member", "eval {baddata}", {},
+     r"learners/ppo_drone_0.zip is damaged \(member data: JSONDecodeError: ", 2),
+    ("eval: malformed rpt_learner.json", "eval {badmeta}", {},
+     r"learners/ppo_drone_0.zip is damaged \(member rpt_learner.json: ", 2),
+    ("resume: checkpoint zip is no zip", "train --resume --out {ckptzip}", {},
+     r"checkpoint \S+/checkpoints/step_0000000400 is damaged \(ppo_drone_0.zip is not a zip file\); "
+     r"delete that folder to resume from the one before$", 2),
+    ("resume: truncated policy.pth", "train --resume --out {ckptpth}", {},
+     r"checkpoint \S+/step_0000000400 is damaged \(ppo_drone_0.zip, member policy.pth: .*\); delete that folder", 2),
+    ("resume: truncated rpt_state.pkl", "train --resume --out {ckptstate}", {},
+     r"step_0000000400 is damaged \(ppo_drone_0.zip, member rpt_state.pkl: .*\); delete that folder", 2),
+    ("resume: malformed data member", "train --resume --out {ckptdata}", {},
+     r"step_0000000400 is damaged \(ppo_drone_0.zip, member data: .*\); delete that folder", 2),
 ]  # fmt: skip
 
 
@@ -87,10 +141,44 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     badzip = root / "badzip"
     shutil.copytree(done, badzip)
     (badzip / "learners" / "ppo_drone_0.zip").write_bytes(b"not a zip")
+    # A learner zip that is a zip, one member damaged: in the final policies (for rpt eval), and in the latest
+    # checkpoint of an unfinished run (for rpt train --resume).
+    damage = {"pth": ("policy.pth", _cut), "state": ("rpt_state.pkl", _cut), "data": ("data", _cut),
+              "meta": (META_ENTRY, lambda raw: raw.replace(b'"seed"', b'"seed" "'))}  # fmt: skip
+    for tag, (member, how) in damage.items():
+        final = root / f"bad{tag}"
+        shutil.copytree(done, final)
+        _rewrite_member(final / "learners" / "ppo_drone_0.zip", member, how)
+    for tag, member in {"zip": None, "pth": "policy.pth", "state": "rpt_state.pkl", "data": "data"}.items():
+        unfinished = root / f"ckpt{tag}"
+        shutil.copytree(done, unfinished)
+        for name in ("DONE", "summary.json"):
+            (unfinished / name).unlink()
+        shutil.rmtree(unfinished / "learners")
+        latest = sorted((unfinished / "checkpoints").glob("step_*"))[-1] / "ppo_drone_0.zip"
+        if member is None:
+            latest.write_bytes(latest.read_bytes()[:300])
+        else:
+            _rewrite_member(latest, member, _cut)
     other = root / "other"
     run(load_train_config(None, {"method": "ddqn", "timesteps": 50, "num_envs": 2, "out": other,
                                  "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
-    return {"done": done, "corrupt": corrupt, "badzip": badzip, "other": other}
+    damaged = {p.name: p for p in root.iterdir() if p.name.startswith(("bad", "ckpt"))}
+    return {"done": done, "corrupt": corrupt, "badzip": badzip, "other": other, **damaged}
+
+
+def _cut(raw: bytes) -> bytes:
+    return raw[: len(raw) // 2]
+
+
+def _rewrite_member(archive: Path, member: str, how: Callable[[bytes], bytes]) -> None:
+    """Rewrite the zip ``archive`` with ``member``'s bytes passed through ``how`` (the zip itself stays valid)."""
+    with zipfile.ZipFile(archive) as z:
+        items = [(info, z.read(info)) for info in z.infolist()]
+    assert member in {info.filename for info, _ in items}, member
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as z:
+        for info, raw in items:
+            z.writestr(info, how(raw) if info.filename == member else raw)
 
 
 def rpt(capsys: pytest.CaptureFixture[str], args: list[str]) -> tuple[int, str]:
@@ -136,3 +224,41 @@ def test_debug_shows_the_traceback(capsys: pytest.CaptureFixture[str]) -> None:
     finally:
         sys.argv = old
         cli._DEBUG = False
+
+
+def _number_fields(cls: type) -> list[str]:
+    """The fields of ``cls`` that hold an int or a float (or None)."""
+    numbers = (int, float, int | None, float | None)
+    return [name for name, hint in typing.get_type_hints(cls).items() if hint in numbers]
+
+
+@pytest.mark.parametrize("value", ["true", "false"])
+def test_every_number_field_refuses_a_bool(value: str, tmp_path: Path) -> None:
+    """Every number of every TOML table rpt train and rpt eval read refuses true/false in one line (Python's bool is
+    an int, so without a check of its own `timesteps = true` trained one step)."""
+    toml = tmp_path / "c.toml"
+    tables: list[tuple[str, type, str]] = [
+        ("train", TrainConfig, r"\[train\] {name} = {value} is invalid: use "),
+        ("scenario", ScenarioConfig, r"\[scenario\] {name} = {value} is invalid"),
+    ]
+    tables += [(algo, cls, rf"{cls.__name__}\.{{name}}={{py}} is invalid") for algo, cls in ALGO_SECTIONS.items()]
+    checked = 0
+    for table, cls, needle in tables:
+        for name in _number_fields(cls):
+            toml.write_text(f"[{table}]\n{name} = {value}\n")
+            with pytest.raises(RptError, match=needle.format(name=name, value=value, py=value.title())) as err:
+                load_train_config(toml, {})
+            assert "\n" not in str(err.value)
+            checked += 1
+    for name in _number_fields(EvalSettings):
+        toml.write_text(f"[eval]\n{name} = {value}\n")
+        with pytest.raises(RptError, match=rf"\[eval\] {name} = {value} is invalid: use "):
+            load_eval_settings(toml)
+        checked += 1
+    assert checked > 80  # the train, scenario, learner and eval numbers
+
+
+@pytest.mark.parametrize("name", _number_fields(TrainConfig))
+def test_a_train_config_built_in_python_refuses_a_bool(name: str) -> None:
+    with pytest.raises(RptError, match=rf"^{name} must be .*, got True$"):
+        TrainConfig(**{name: True})

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.colors import to_rgba
 from PIL import Image
 
 from rpt_cli import plots
@@ -77,13 +80,63 @@ def test_label_colors_stable_and_distinct() -> None:
     assert set(a) == set(labels)
     assert len(set(a.values())) == 10
     assert all(v.startswith("#") and len(v) == 7 for v in a.values())
-    # sorted labels take tab10 in order: the first sorted label gets tab10's first colour
-    assert a["method-a"] == "#1f77b4"
 
 
-def test_label_colors_cycle_beyond_ten() -> None:
-    m = label_colors(f"l{i:02d}" for i in range(12))
-    assert m["l10"] == m["l00"]
+def test_known_methods_have_fixed_colours() -> None:
+    known = ["ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn", "scripted:random", "scripted:brake-circle",
+             "scripted:greedy"]  # fmt: skip
+    got = label_colors(known)
+    assert got == {k: plots.METHOD_COLORS[k] for k in known}
+    assert len(set(got.values())) == len(known)
+    assert got["ippo"] == "#1f77b4"  # tab10's first colour
+    # Other labels never take a known method's colour.
+    assert not set(label_colors(f"l{i:02d}" for i in range(30)).values()) & set(plots.METHOD_COLORS.values())
+
+
+def test_a_method_keeps_its_colour_across_reports() -> None:
+    """The colour of a label does not depend on the other labels of the report (it used to be its place among the
+    sorted labels: rpt was orange beside ippo and green beside ippo and shared-ppo)."""
+    first = label_colors(["ippo", "rpt", "my-method"])
+    second = label_colors(["a2c", "rpt", "shared-ppo", "ddqn", "scripted:greedy", "my-method", "zeta"])
+    assert first["rpt"] == second["rpt"] == plots.METHOD_COLORS["rpt"]
+    assert first["my-method"] == second["my-method"]  # hashed: the same in every process and report
+    code = "from rpt_cli.plots import label_colors; print(label_colors(['my-method'])['my-method'])"
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert other.stdout.strip() == first["my-method"]
+
+
+def test_method_colours_hold_in_two_figures(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two bar charts of different method sets draw the shared methods' bars in one colour each."""
+    figures = _capture_figures(monkeypatch)
+    one = _bar_table(["self"], True)
+    plot_bars(one, tmp_path / "one.png", title="t")
+    two = pd.concat([one.assign(label=one["label"].replace({"self-play": "ippo"})),
+                     one.assign(label="shared-ppo", kind="method"),
+                     one.assign(label="a2c", kind="method")]).drop_duplicates(["label", "condition"])  # fmt: skip
+    plot_bars(two, tmp_path / "two.png", title="t")
+    colours = [_bar_colours(fig) for fig in figures]
+    assert colours[0]["rpt"] == colours[1]["rpt"] == to_rgba(plots.METHOD_COLORS["rpt"])
+    assert colours[1]["ippo"] == to_rgba(plots.METHOD_COLORS["ippo"])
+
+
+def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """The figures the plot functions save from now on, drawn (so their texts have their final places)."""
+    figures: list[Any] = []
+    save = plots._save
+
+    def keep(fig: Any, out: Path) -> Path:
+        path = save(fig, out)
+        fig.canvas.draw()
+        figures.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "_save", keep)
+    return figures
+
+
+def _bar_colours(fig: Any) -> dict[str, tuple[float, float, float, float]]:
+    ax = fig.axes[0]
+    return {c.get_label(): c.patches[0].get_facecolor() for c in ax.containers if hasattr(c, "patches")}
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -208,6 +261,47 @@ def test_bars_missing_ci_and_duplicates(tmp_path: Path) -> None:
     _check_png(plot_bars(table, tmp_path / "b.png", title="t"))
     with pytest.raises(ValueError):
         plot_bars(pd.concat([table, table.iloc[:1]]), tmp_path / "dup.png", title="t")
+
+
+def _slot_table(partners: list[str], slots: list[str]) -> pd.DataFrame:
+    """The table of ``bars_zsc_slots_<mode>.png``: a condition per partner and swapped slot, as rpt report names it."""
+    rows = []
+    for partner in partners:
+        for slot in slots:
+            for label, mean in (("ippo", 12.3), ("shared-ppo", 8.1), ("rpt", 15.0)):
+                rows.append({"label": label, "condition": f"{partner}: {slot} swapped", "mean": mean,
+                             "ci_low": mean - 2.0, "ci_high": mean + 2.0, "kind": "method"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize(
+    ("partners", "slots"),
+    [
+        (["ddqn"], ["drone_0", "drone_1"]),
+        (["ddqn"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
+        (["ddqn_seed100", "scripted:greedy"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
+        (["ddqn", "scripted:greedy", "scripted:brake-circle"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
+        (["ddqn", "scripted:greedy", "scripted:brake-circle"], [f"drone_{i}" for i in range(5)] + ["observer_0"]),
+    ],
+)
+def test_slot_tick_labels_do_not_overlap(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, partners: list[str], slots: list[str]
+) -> None:
+    """The bars of ZSC by swapped slot: no two tick labels share a pixel (they read "drone_0 swappedrone_1
+    swapped" when each was wrapped to a width it did not fit, or tilted so that their boxes crossed)."""
+    figures = _capture_figures(monkeypatch)
+    _check_png(plot_bars(_slot_table(partners, slots), tmp_path / "slots.png", title="ZSC by swapped slot"))
+    (fig,) = figures
+    renderer = fig.canvas.get_renderer()
+    ticks = [t for t in fig.axes[0].get_xticklabels() if t.get_text()]
+    assert len(ticks) == len(partners) * len(slots)
+    assert {t.get_text().replace("\n", " ") for t in ticks} == set(_slot_table(partners, slots)["condition"])
+    boxes = sorted((t.get_window_extent(renderer) for t in ticks), key=lambda b: b.x0)
+    for left, right in itertools.pairwise(boxes):
+        assert left.x1 < right.x0, (left, right)
+    # Every label lies inside the figure.
+    width, height = fig.canvas.get_width_height()
+    assert all(b.x0 >= 0 and b.y0 >= 0 and b.x1 <= width and b.y1 <= height for b in boxes)
 
 
 @pytest.mark.parametrize("shape", [(5, 5), (3, 7)])

@@ -32,6 +32,7 @@ from __future__ import annotations
 import abc
 import contextlib
 import copy
+import io
 import json
 import math
 import pickle
@@ -52,6 +53,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from rpt_cli.errors import RptError
 from rpt_cli.learners import densegrad, native, startup
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
+from rpt_cli.runfolder import DAMAGED_CHECKPOINT_HINT, checkpoint_holding
 
 # Optimizer methods run without importing torch's compiler stack until something imports it (startup).
 startup.defer_dynamo()
@@ -141,8 +143,9 @@ SB3_PRIVATE_FIELDS: tuple[Sb3PrivateField, ...] = (
     Sb3PrivateField(
         "_n_updates",
         "attribute",
-        ("DQN",),
-        "rpt runs DQN gradient steps itself and bumps SB3's counter so saved zips and logs agree",
+        ("PPO", "A2C", "DQN"),
+        "SB3's update counter, saved in the zip's data member: rpt's own update paths bump it as SB3's train() "
+        "does, and load() restores it from that member, so a resumed run's zips equal an uninterrupted run's",
     ),
     Sb3PrivateField(
         "_update_learning_rate",
@@ -157,6 +160,11 @@ SB3_PRIVATE_FIELDS: tuple[Sb3PrivateField, ...] = (
         "DoubleDQN.train() hands it to replay sampling exactly as DQN.train() does",
     ),
 )
+
+
+#: SB3 attributes that rpt's own update paths set on the model and ``Learner.load`` restores from SB3's ``data``
+#: member: the update counter (private, see SB3_PRIVATE_FIELDS) and DQN's ε in force (public).
+SB3_ATTRIBUTES_FROM_DATA = ("_n_updates", "exploration_rate")
 
 
 def build_sb3_algorithm(
@@ -495,7 +503,11 @@ class GlobalRngStream:
         cuda_state = state.get("torch_cuda")
         if self._cuda_device is not None and cuda_state is not None:
             self._torch_cuda = torch.from_numpy(np.array(cuda_state, dtype=np.uint8))
-        self._numpy = copy.deepcopy(tuple(state["numpy"]))
+        # Through a RandomState, so the state tuple is the one numpy itself returns (its key array of numpy's own
+        # uint32 dtype, not the unpickled copy of it): a resumed learner then pickles to the bytes of one never stopped.
+        canonical = np.random.RandomState()
+        canonical.set_state(tuple(state["numpy"]))
+        self._numpy = canonical.get_state(legacy=True)  # type: ignore[assignment]
         self._numpy_in_own = False
 
     def _require_idle(self, what: str) -> None:
@@ -879,12 +891,16 @@ class Learner(abc.ABC):
 
     @classmethod
     def load(cls, path: str | Path, device: str | torch.device = "cpu") -> Learner:
-        """Rebuild a learner saved by :meth:`save` (parameters, optimiser, normaliser, RNG, buffers)."""
+        """Rebuild a learner saved by :meth:`save` (parameters, optimiser, normaliser, RNG, buffers).
+
+        A damaged file is refused in one line that names it and the damaged member (and, for a file of a
+        checkpoint, how to resume without it)."""
         target = Path(path)
         if not target.exists() and target.suffix == "":
             target = target.with_name(target.name + ".zip")
         if not target.is_file():
             raise RptError(f"learner checkpoint {str(path)!r} does not exist")
+        torch_device = _resolve_device(device)
         try:
             with zipfile.ZipFile(target) as archive:
                 names = set(archive.namelist())
@@ -893,29 +909,93 @@ class Learner(abc.ABC):
                         f"{str(target)!r} is not an rpt learner checkpoint (no {META_ENTRY}); a plain SB3 "
                         "zip loads with stable_baselines3.PPO.load / A2C.load / DQN.load"
                     )
-                meta = json.loads(archive.read(META_ENTRY).decode())
-                state = pickle.loads(archive.read(STATE_ENTRY))
-        except zipfile.BadZipFile:
-            raise RptError(f"{str(target)!r} is not a zip file; expected a learner checkpoint") from None
-        algo = str(meta["algo"])
-        learner_cls = learner_type(algo)
+                with _member(target, META_ENTRY):
+                    meta = json.loads(archive.read(META_ENTRY).decode())
+                    algo = str(meta["algo"])
+                    learner_cls = learner_type(algo)
+                    config = learner_cls._config_from_dict(algo, meta["config"])
+                    seed, slot = int(meta["seed"]), str(meta.get("slot", ""))
+                with _member(target, STATE_ENTRY):
+                    state = pickle.loads(archive.read(STATE_ENTRY))
+        except (zipfile.BadZipFile, OSError):
+            raise _damaged(target, None, "is not a zip file; expected a learner checkpoint") from None
         if not issubclass(learner_cls, cls):
             raise RptError(f"{str(target)!r} holds a {algo!r} learner, not a {cls.__name__}")
-        config = learner_cls._config_from_dict(algo, meta["config"])
-        data, params, _ = load_from_zip_file(target, device=_resolve_device(device))
+        try:
+            data, params, _ = load_from_zip_file(target, device=torch_device)
+        except Exception as exc:
+            raise _damaged(target, _bad_sb3_member(target, torch_device), _reason(exc)) from None
         if data is None:
-            raise RptError(f"{str(target)!r} lacks SB3's 'data' entry; the checkpoint is damaged")
-        learner = learner_cls(
-            data["observation_space"],
-            data["action_space"],
-            seed=int(meta["seed"]),
-            device=device,
-            config=config,
-            slot=str(meta.get("slot", "")),
-        )
-        learner._model.set_parameters(params, exact_match=True, device=learner._device)
-        learner.set_state(state)
+            raise _damaged(target, "data", "missing")
+        with _member(target, "data"):
+            learner = learner_cls(
+                data["observation_space"], data["action_space"], seed=seed, device=device, config=config, slot=slot
+            )
+        with _member(target, ", ".join(sorted(f"{name}.pth" for name in params))):
+            learner._model.set_parameters(params, exact_match=True, device=learner._device)
+        with _member(target, STATE_ENTRY):
+            learner.set_state(state)
+        # The SB3 attributes rpt's updates set on the model, which the learner's own state does not hold, taken back
+        # from the data member SB3 wrote them to: the zips a resumed learner saves then equal an uninterrupted
+        # one's. A zip without one (another SB3's) keeps the value of a fresh model.
+        for name in SB3_ATTRIBUTES_FROM_DATA:
+            value = data.get(name)
+            if isinstance(value, int | float) and not isinstance(value, bool) and hasattr(learner._model, name):
+                setattr(learner._model, name, value)
         return learner
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception as a short clause of one line (torch's and pickle's messages can run over several)."""
+    lines = str(exc).strip().splitlines()
+    text = lines[0].strip() if lines else ""
+    if not isinstance(exc, RptError):
+        text = text.split(". ", 1)[0]  # torch appends advice about the miniz library
+        text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def _damaged(target: Path, member: str | None, what: str) -> RptError:
+    """One line naming the damaged learner file and its ``member`` (None: the file is no zip at all); for a file of a
+    checkpoint folder, the way on."""
+    ckpt = checkpoint_holding(target)
+    if member is not None:
+        what = f"member {member}: {what}"
+    if ckpt is None:
+        return RptError(f"{target} is damaged ({what})" if member is not None else f"{str(target)!r} {what}")
+    detail = f"{target.name}, {what}" if member is not None else f"{target.name} {what.split(';')[0]}"
+    return RptError(f"checkpoint {ckpt} is damaged ({detail}); {DAMAGED_CHECKPOINT_HINT}")
+
+
+@contextlib.contextmanager
+def _member(target: Path, member: str) -> Iterator[None]:
+    """Any failure inside becomes :func:`_damaged` for ``member`` of ``target``."""
+    try:
+        yield
+    except Exception as exc:
+        raise _damaged(target, member, _reason(exc)) from None
+
+
+def _bad_sb3_member(target: Path, device: torch.device) -> str:
+    """Which of SB3's members (``data``, ``*.pth``) fails to read, to name it once SB3's loader has failed."""
+    from stable_baselines3.common.save_util import json_to_data
+
+    try:
+        with zipfile.ZipFile(target) as archive:
+            for name in ["data", *sorted(n for n in archive.namelist() if n.endswith(".pth"))]:
+                if name not in archive.namelist():
+                    continue
+                try:
+                    raw = archive.read(name)
+                    if name == "data":
+                        json_to_data(raw.decode())
+                    else:
+                        torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
+                except Exception:
+                    return name
+    except (zipfile.BadZipFile, OSError):
+        pass
+    return "data or *.pth"
 
 
 def _resolve_device(device: str | torch.device) -> torch.device:
