@@ -1,4 +1,4 @@
-"""``rpt train --tensorboard``: event files that tensorboard's own reader reads, with the tags the manual lists (docs/training.md),
+"""``rpt train --tensorboard``: event files that tensorboard's own reader reads, with the tags docs/training.md lists,
 the values of episodes.csv and updates.csv, and the same scalars after a kill and resume as without one."""
 
 from __future__ import annotations
