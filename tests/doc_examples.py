@@ -181,8 +181,9 @@ def command_lines(text: str, console: bool = False) -> list[str]:
 
 def rpt_commands(block: Block) -> list[list[str]]:
     """Each ``rpt`` command of a shell block's lines that start with ``rpt ``, as its argument list (without
-    ``rpt``): comments stripped, variables assigned in the block (``E=module:factory``) expanded, and a line's
-    further commands after ``&&``, ``|`` or ``;`` that are ``rpt`` commands too."""
+    ``rpt``): comments stripped, variables assigned in the block (``E=module:factory``) expanded, a ``for`` loop's
+    variable by its first value, and a line's further commands after ``&&``, ``|`` or ``;`` that are ``rpt``
+    commands too."""
     if not block.is_shell:
         return []
     variables: dict[str, str] = {}
@@ -193,6 +194,11 @@ def rpt_commands(block: Block) -> list[list[str]]:
         if assignment:
             values = shlex.split(assignment[2])
             variables[assignment[1]] = values[0] if values else ""
+            continue
+        loop = re.fullmatch(r"for ([A-Za-z_]\w*) in (.+?); do", line)
+        if loop:  # `for seed in 0 1; do`: the commands are parsed with the loop's first value
+            values = shlex.split(loop[2])
+            variables[loop[1]] = values[0] if values else ""
             continue
         if not line.startswith("rpt ") and line != "rpt":
             continue
