@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from gymnasium import spaces
 
 from envs.hemac.config import ScenarioError
 from envs.hemac.scripted import SCRIPTED_POLICIES
@@ -69,9 +70,88 @@ def action_modes(team: Team, deterministic: bool) -> dict[str, str]:
     return {slot: action_mode(team.target(k), deterministic) for k, slot in enumerate(team.slots)}
 
 
-def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
+#: The values of a sidecar's ``batching`` (:func:`slot_batching`), from the strongest statement to the weakest.
+BATCHING = ("independent", "independent up to ties", "dependent")
+
+
+def slot_batching(member: Member, deterministic: bool, action_space: spaces.Space[Any]) -> str:
+    """Whether the actions a slot's policy plays in episode ``j`` depend on the episodes played beside it (how
+    many: ``--episodes`` and ``num_envs``; which: the evaluation's other episodes):
+
+    - ``independent``: every action is a function of its own row alone, bit for bit: the deterministic action of
+      a learned policy with a continuous (Box) action space, which the rollout loop asks for one row at a time.
+    - ``independent up to ties``: the greedy or most likely action of a learned policy with a Discrete action
+      space, or a scripted heuristic: a choice among values computed for all running rows at once, whose last
+      bits can change with the number of rows (the BLAS picks its kernel by the row count), so the episode can
+      change only at a step where two actions' values are equal to within float32 rounding.
+    - ``dependent``: sampled actions and the ``random`` scripted policy, drawn for the running episodes' rows in
+      copy order.
+    """
+    mode = action_mode(member, deterministic)
+    if mode == "sampled" or (mode == "scripted" and getattr(member.policy, "name", None) == "random"):
+        return "dependent"
+    if mode == "scripted" or isinstance(action_space, spaces.Discrete):
+        return "independent up to ties"
+    return "independent"
+
+
+def batching(
+    team: Team,
+    deterministic: bool,
+    partner: Team | None = None,
+    partner_deterministic: bool | None = None,
+    partner_slots: Sequence[int] | None = None,
+) -> str:
+    """What an evaluation's sidecar says of its episodes and the batching (``batching``): the weakest
+    :func:`slot_batching` of the team's targets and of the partner's in the slots it may play (``partner_slots``,
+    default every slot)."""
+    pdet = deterministic if partner_deterministic is None else partner_deterministic
+    spaces_ = team.env.action_spaces
+    found = [slot_batching(team.target(k), deterministic, spaces_[k]) for k in range(len(team.slots))]
+    if partner is not None:
+        ks = range(len(team.slots)) if partner_slots is None else partner_slots
+        found += [slot_batching(partner.target(k), pdet, spaces_[k]) for k in ks]
+    return max(found, key=BATCHING.index)
+
+
+#: The ``team.json`` key that holds an ``--env`` run's fingerprint (:meth:`EnvSpec.fingerprint`).
+ENV_FINGERPRINT = "env_fingerprint"
+
+
+def recorded_fingerprint(run: Path) -> dict[str, Any] | None:
+    """The env fingerprint a run recorded at training, or None (a HeMAC run, a run made before fingerprints, or
+    a damaged ``team.json``, which :func:`load_team` reports on its own)."""
+    try:
+        doc = json.loads(RunFolder(run).team.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    found = doc.get(ENV_FINGERPRINT) if isinstance(doc, dict) else None
+    return found if isinstance(found, dict) else None
+
+
+def record_env_fingerprint(run: Path, env: EnvSpec) -> None:
+    """Add the fingerprint of ``env`` (an ``--env`` game; nothing for HeMAC) to the run's ``team.json``, as
+    training records it once it has written that file. Writing it again for the same game changes nothing."""
+    fingerprint = env.fingerprint()
+    if fingerprint is None:
+        return
+    team_file = RunFolder(run).team
+    doc = json.loads(team_file.read_text())
+    doc[ENV_FINGERPRINT] = fingerprint
+    write_atomic(team_file, json.dumps(doc, indent=2) + "\n")
+
+
+def check_env_fingerprint(run: Path, env: EnvSpec, allow_changed_env: bool = False, doing: str = "evaluate") -> None:
+    """Refuse in one line to ``doing`` (evaluate, resume) ``run`` on ``env`` when its factory's source or spaces
+    changed since the run recorded them (:meth:`EnvSpec.check_fingerprint`), unless ``allow_changed_env``
+    (``--allow-changed-env``). A run without a record passes without a word."""
+    env.check_fingerprint(recorded_fingerprint(run), run, allow_changed_env, doing)
+
+
+def run_env(run: Path, allow_changed_env: bool = False) -> tuple[EnvSpec, dict[str, Any]]:
     """The game a run folder was trained on (a HeMAC scenario with its overrides, or its --env factory) and its
-    [train] table."""
+    [train] table. An --env factory edited since the run was trained is refused unless ``allow_changed_env``
+    (:func:`check_env_fingerprint`)."""
     path = RunFolder(run).config
     if not path.is_file():
         raise RptError(f"{run} is not a run folder (no {path.name}); make one with: rpt train --out {run}")
@@ -81,7 +161,9 @@ def run_env(run: Path) -> tuple[EnvSpec, dict[str, Any]]:
         raise RptError(f"{path} is damaged ({exc}); retrain the run") from None
     train = doc.get("train", {})
     if train.get("env") not in (None, "", "none"):
-        return EnvSpec(factory=str(train["env"])), train
+        env = EnvSpec(factory=str(train["env"]))
+        check_env_fingerprint(run, env, allow_changed_env)
+        return env, train
     overrides = dict(doc.get("scenario", {}))
     try:
         return scenario_env(str(train.get("scenario", "simple_fleet_2q2o")), overrides), train
@@ -117,9 +199,10 @@ def resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | N
     return folder / name, name
 
 
-def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> Team:
+def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu", allow_changed_env: bool = False) -> Team:
     """The target policies of a finished run (``learners/``) or of one of its checkpoints (``latest``,
-    ``step_N`` or an env-step count), as a team whose every pool is its slot's target."""
+    ``step_N`` or an env-step count), as a team whose every pool is its slot's target. ``allow_changed_env``: load
+    it even when its --env factory changed since training (:func:`check_env_fingerprint`)."""
     run = Path(run)
     if not run.is_dir():
         raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
@@ -131,7 +214,7 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu") -> 
         slots, names, method = list(doc["slots"]), list(doc["targets"]), str(doc["method"])
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise RptError(f"{team_file} is damaged ({exc}); retrain the run") from None
-    env, train = run_env(run)
+    env, train = run_env(run, allow_changed_env)
     folder, ckpt_name = resolve_checkpoint(run, checkpoint)
     try:
         env_slots = env.slots
@@ -230,6 +313,7 @@ def resolve_partner(
     partner_seed: int = 0,
     device: str = "cpu",
     suggest: str = "ddqn",
+    allow_changed_env: bool = False,
 ) -> Team:
     """The held-out partner: ``scripted:NAME``, or a method name whose run is ``partner_run`` (default: the
     sibling folder ``<method>_seed<partner_seed>`` next to the evaluated run, as ``rpt train`` names it). With
@@ -263,7 +347,7 @@ def resolve_partner(
             f"partner run {partner_run} is unfinished (no {folder.done.name} file: still training, or stopped); wait "
             f"for it to finish, or continue it with: rpt train --resume --out {partner_run}"
         )
-    partner = load_team(partner_run, device=device)
+    partner = load_team(partner_run, device=device, allow_changed_env=allow_changed_env)
     if spec is not None and partner.method != spec:
         raise RptError(f"partner run {partner_run} holds a {partner.method} run, not {spec}; pass the right --partner")
     check_partner(team, partner)
@@ -469,6 +553,7 @@ def over_training(
     partner_deterministic: bool | None = None,
     slots: str = "all",
     num_envs: int = 64,
+    allow_changed_env: bool = False,
 ) -> pd.DataFrame:
     """Evaluate every checkpoint of a run, and its final policies when it finished, on the same episodes:
     one row per point (the columns of eval_during_training.csv)."""
@@ -482,7 +567,7 @@ def over_training(
         raise RptError(f"{run} has no complete checkpoint and is unfinished; nothing to evaluate")
     rows = []
     for env_steps, name in points:
-        team = load_team(run, name)
+        team = load_team(run, name, allow_changed_env=allow_changed_env)
         if condition == "selfplay":
             df, label = selfplay(team, episodes, seed, deterministic, num_envs=num_envs), ""
         else:
@@ -528,15 +613,17 @@ def evaluate_run(
     out: Path | None = None,
     force: bool = False,
     command: str | None = None,
+    allow_changed_env: bool = False,
 ) -> Evaluation:
     """Self-play (``condition`` "selfplay") or ZSC ("zsc", with ``settings.partner``) of a run's target policies,
     as ``settings`` say, written to ``out`` (default ``RUN/eval/...``) with its sidecar. ``checkpoint``: None (the
     final policies), one checkpoint, or "all" (every checkpoint and the final policies: an evaluation-over-training
-    curve). Several partners: :func:`evaluate_zsc`."""
+    curve). Several partners: :func:`evaluate_zsc`. ``allow_changed_env``: evaluate a run whose --env factory
+    changed since training (``--allow-changed-env``)."""
     if condition == "zsc":
         runs = [partner_run] if partner_run is not None else []
         return evaluate_zsc(run, settings, partner_runs=runs, partner=settings.partner, checkpoint=checkpoint,
-                            out=out, force=force, command=command)[0]  # fmt: skip
+                            out=out, force=force, command=command, allow_changed_env=allow_changed_env)[0]  # fmt: skip
     if condition != "selfplay":
         raise ValueError(f"unknown evaluation condition {condition!r}")
     import torch
@@ -546,10 +633,11 @@ def evaluate_run(
     if checkpoint == "all":
         path = out or default_curve_path(run, condition, det, None, st.slots)
         refuse_overwrite([path, path.with_suffix(".json")], force)
-        df = over_training(run, condition, st.episodes, st.seed, det, num_envs=st.num_envs)
+        df = over_training(run, condition, st.episodes, st.seed, det, num_envs=st.num_envs,
+                           allow_changed_env=allow_changed_env)  # fmt: skip
         write_curve(df, _curve_meta(run, condition, None, st, None, command), path, force=True)
         return Evaluation(df, path, f"{condition} over training: {run}", curve=True)
-    team = load_team(run, checkpoint)
+    team = load_team(run, checkpoint, allow_changed_env=allow_changed_env)
     path = out or default_eval_path(team, condition, det, None, st.slots)
     refuse_overwrite([path, path.with_suffix(".json")], force)
     df = selfplay(team, st.episodes, st.seed, det, num_envs=st.num_envs)
@@ -593,12 +681,14 @@ def evaluate_zsc(
     out: Path | None = None,
     force: bool = False,
     command: str | None = None,
+    allow_changed_env: bool = False,
 ) -> list[Evaluation]:
     """ZSC of a run's target policies with each partner, one evaluation (CSV + sidecar) per partner, all on the
     same episodes: ``partner_runs`` (the method each holds, which ``partner`` must match when given), or with none
     ``settings.partner`` (scripted:NAME, or the run ``<RUN's parent>/<partner>_seed<partner_seed>``). Files are
     ``RUN/eval/zsc_<partner name>_<slots>_<mode>`` (:func:`partner_name`); ``out`` names the one file of a single
-    partner. Every partner and output is checked before anything is played."""
+    partner. Every partner and output is checked before anything is played. ``allow_changed_env``: evaluate runs
+    (and partner runs) whose --env factory changed since training."""
     import torch
 
     torch.set_num_threads(settings.torch_threads)
@@ -615,12 +705,14 @@ def evaluate_zsc(
         seen.add(Path(p).resolve())
     folder = RunFolder(run)
     probe = None if checkpoint == "all" and folder.finished else "latest" if checkpoint == "all" else checkpoint
-    team = load_team(run, probe)
+    team = load_team(run, probe, allow_changed_env=allow_changed_env)
     swap_candidates(team, st.slots)
+    allow = allow_changed_env
     if partner_runs:
-        partners = [resolve_partner(partner, team, p, st.partner_seed, suggest=st.partner) for p in partner_runs]
+        partners = [resolve_partner(partner, team, p, st.partner_seed, suggest=st.partner, allow_changed_env=allow)
+                    for p in partner_runs]  # fmt: skip
     else:
-        partners = [resolve_partner(partner or st.partner, team, None, st.partner_seed)]
+        partners = [resolve_partner(partner or st.partner, team, None, st.partner_seed, allow_changed_env=allow)]
     if checkpoint == "all":
         paths = [out or default_curve_path(run, "zsc", det, partner_name(p), st.slots) for p in partners]
     else:
@@ -630,7 +722,8 @@ def evaluate_zsc(
     seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
     for mate, path in zip(partners, paths, strict=True):
         if checkpoint == "all":
-            df = over_training(run, "zsc", st.episodes, st.seed, det, mate, pdet, st.slots, num_envs=st.num_envs)
+            df = over_training(run, "zsc", st.episodes, st.seed, det, mate, pdet, st.slots, num_envs=st.num_envs,
+                               allow_changed_env=allow)  # fmt: skip
             write_curve(df, _curve_meta(run, "zsc", mate, st, pdet, command), path, force=True)
             results.append(Evaluation(df, path, f"zsc with {partner_name(mate)} over training: {run}", curve=True))
             continue
@@ -710,7 +803,8 @@ def eval_meta(
 ) -> dict[str, Any]:
     """What an evaluation file records about how it was made, with its summary statistics. ``num_envs``: the copies
     asked for (``min(num_envs, episodes)`` play together); with sampled actions the draws an episode gets depend on
-    which other episodes run beside it, so it is part of how the file was made."""
+    which other episodes run beside it, so it is part of how the file was made. ``batching`` says how far an
+    episode's result depends on that (:func:`batching`)."""
     from rpt_cli.stats import summarize
 
     summary = summarize([df["team_return"].to_numpy()]).as_dict()
@@ -738,6 +832,13 @@ def eval_meta(
         ),
         "slots": slots,
         "num_envs": num_envs,
+        "batching": batching(
+            team,
+            deterministic,
+            partner,
+            partner_deterministic,
+            swap_candidates(team, slots) if partner is not None and slots is not None else None,
+        ),
         "command": command,
         "versions": versions(),
         "summary": summary,

@@ -4,7 +4,9 @@ routed to the member that acted, and a new member drawn per slot at every episod
 The same loop trains and evaluates. Training (``training=True``) draws each episode's members from a
 :class:`~rpt_cli.rotation.RotationScheduler` and lets the copies run on their own seed streams. Evaluation plays
 an :class:`EpisodePlan`: a fixed list of episodes, each with its own episode seed and member assignment (self-play,
-a ZSC swap, a cross-play pairing), one per copy at a time, with learning off (members only ``predict``).
+a ZSC swap, a cross-play pairing), one per copy at a time, with learning off (members only ``predict``). A learned
+policy's deterministic continuous actions are asked for in blocks of a fixed size (or one row at a time), so that
+an episode's actions do not depend on how many episodes play beside it (:meth:`RolloutLoop._predict_batch_free`).
 
 A *stream* is one (copy, slot) pair, id ``copy * n_slots + slot``; on-policy learners use it to keep each
 stream's segments apart.
@@ -68,6 +70,30 @@ class EpisodePlan:
     def fixed(cls, seeds: Sequence[int], n_slots: int) -> EpisodePlan:
         """Every episode played by the first member of every pool (self-play)."""
         return cls(np.asarray(seeds, np.int64), np.zeros((len(seeds), n_slots), np.int64))
+
+
+#: Rows per forward pass of an evaluation's deterministic continuous actions (:meth:`RolloutLoop._predict_batch_free`).
+BLOCK_ROWS = 16
+
+
+def blocks_independent(policy: Any, trials: int = 2) -> bool:
+    """Whether ``policy.predict(rows, deterministic=True)`` gives a row of a block of :data:`BLOCK_ROWS` rows the
+    same bits at every place of the block and whatever rows stand beside it. Measured on rows from a private
+    generator (neither the policy's generators nor the global ones draw; a deterministic ``predict`` changes no
+    state): every row of a block is moved to every other place, among other rows, and must keep its actions."""
+    gen = np.random.default_rng(0)
+    shape = tuple(policy.observation_space.shape)
+    half = np.arange(1, BLOCK_ROWS, 2)
+    for _ in range(trials):
+        rows = gen.standard_normal((BLOCK_ROWS, *shape)).astype(np.float32)
+        base = np.asarray(policy.predict(rows, deterministic=True))
+        for shift in range(1, BLOCK_ROWS):
+            block = np.roll(rows, shift, axis=0)
+            block[::2] = gen.standard_normal((len(block[::2]), *shape)).astype(np.float32)
+            got = np.asarray(policy.predict(block, deterministic=True))
+            if not np.array_equal(got[half], base[(half - shift) % BLOCK_ROWS]):
+                return False
+    return True
 
 
 class _PlanScheduler:
@@ -142,6 +168,8 @@ class RolloutLoop:
         self.ep_captures = np.zeros(self.n, np.int64)
         self.ep_length = np.zeros(self.n, np.int64)
         self._discrete = [isinstance(s, spaces.Discrete) for s in env.action_spaces]
+        self._blocks_ok: dict[int, bool] = {}
+        """Per member asked for batch-free actions: whether blocks of BLOCK_ROWS rows keep a row's bits."""
         self._streams = np.arange(self.n)[:, None] * self.n_slots + np.arange(self.n_slots)[None, :]
 
     def _member_ids(self, assignment: np.ndarray) -> np.ndarray:
@@ -185,6 +213,8 @@ class RolloutLoop:
             if self.training:
                 streams = np.concatenate([self._streams[idx, k] for k, idx in parts])
                 acts = policy.act(rows, streams)
+            elif self._batch_free(mid, parts):
+                acts = self._predict_batch_free(mid, policy, rows)
             else:
                 acts = policy.predict(rows, deterministic=self.deterministic[mid])
             off = 0
@@ -291,6 +321,33 @@ class RolloutLoop:
         while not self.finished:
             records += self.step()
         return sorted(records, key=lambda r: r.episode)
+
+    def _batch_free(self, mid: int, parts: list[tuple[int, np.ndarray]]) -> bool:
+        """Whether member ``mid``'s evaluation actions must not depend on the rows asked beside them: a learned
+        policy acting deterministically in a slot with a continuous action space, whose action carries the last
+        bits of its forward pass into the env. A Discrete action is an argmax, which last-bit changes move only at
+        a tie, so those rows stay in one batch (``rpt_cli.evaluate.slot_batching`` says so in the sidecar)."""
+        return (
+            self.deterministic[mid] and self.team.members[mid].trained and any(not self._discrete[k] for k, _ in parts)
+        )
+
+    def _predict_batch_free(self, mid: int, policy: Any, rows: np.ndarray) -> np.ndarray:
+        """Deterministic actions for ``rows``, each a function of its own row alone, however many episodes play
+        beside it (B7: sisl multiwalker's episode 2 returned -292.7856 among 3 episodes, -292.7244 alone).
+
+        A row of a batched forward pass need not come out the same bits whatever the number of rows (the BLAS
+        picks its kernel by the row count; ``rpt_cli.learners.densegrad.rows_independent``). So the rows go in
+        blocks of exactly :data:`BLOCK_ROWS` (the last one padded with copies of its last row), where
+        :func:`blocks_independent` measured that this policy gives a row the same bits at every place of a block
+        and beside any other rows; else one row at a time, the batch of one being a function of its row alone."""
+        if mid not in self._blocks_ok:
+            self._blocks_ok[mid] = blocks_independent(policy)
+        if not self._blocks_ok[mid]:
+            return np.concatenate([policy.predict(rows[i : i + 1], deterministic=True) for i in range(len(rows))])
+        n = len(rows)
+        padded = np.concatenate([rows, np.repeat(rows[-1:], -n % BLOCK_ROWS, axis=0)])
+        blocks = [policy.predict(padded[i : i + BLOCK_ROWS], deterministic=True) for i in range(0, n, BLOCK_ROWS)]
+        return np.concatenate(blocks)[:n]
 
     def _check_finite(self, st: Any) -> None:
         """A NaN/inf from the env stops training before it reaches a learner's buffer or a checkpoint."""

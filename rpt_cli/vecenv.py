@@ -7,9 +7,10 @@ per step for all copies), and :class:`ParallelVecEnv` over N instances of any Pe
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -141,6 +142,30 @@ def resolve_env(spec: str) -> str:
     if not sep or not mod_name.endswith(".py"):
         return spec
     return f"{Path(mod_name).expanduser().resolve()}:{attr}"
+
+
+def factory_source(spec: str) -> Path | None:
+    """The file an ``--env`` fingerprint hashes: the ``.py`` file a ``path/to/file.py:factory`` names, or the
+    source file of the module a ``package.module:factory`` names (found without running it; its package is
+    imported). None where there is no such file (a module without a source file, a name that does not import).
+    Only that one file is hashed: an edit to a module it imports does not change the hash."""
+    mod_name, sep, _ = spec.rpartition(":")
+    if not sep:
+        return None
+    if mod_name.endswith(".py"):
+        path = Path(mod_name).expanduser()
+        return path if path.is_file() else None
+    try:
+        found = importlib.util.find_spec(mod_name)
+    except (ImportError, ValueError):
+        return None
+    origin = found.origin if found is not None else None
+    return Path(origin) if origin is not None and Path(origin).is_file() else None
+
+
+def source_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, in hex."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def load_factory(spec: str) -> Callable[[], Any]:
@@ -374,6 +399,63 @@ class EnvSpec:
     @property
     def action_spaces(self) -> list[spaces.Space[Any]]:
         return list(self._spaces()[2])
+
+    def fingerprint(self) -> dict[str, Any] | None:
+        """What a run records of its ``--env`` game (``team.json``'s ``env_fingerprint``), so that a later command
+        can tell that the factory changed since: ``factory`` (the spec as the run records it), ``source`` (the file
+        hashed, :func:`factory_source`; None where there is none), ``source_sha256`` (its bytes' SHA-256), and the
+        ``slots`` with their ``observation_spaces`` and ``action_spaces`` (as ``str`` writes them).
+
+        None for a HeMAC scenario: its preset and overrides are in ``config.toml`` already, and its rules are this
+        repository's code, whose revision ``versions.json`` records (``rpt_cli.provenance``)."""
+        if self.factory is None:
+            return None
+        source = factory_source(self.factory)
+        return {
+            "factory": self.factory,
+            "source": None if source is None else str(source.resolve()),
+            "source_sha256": None if source is None else source_sha256(source),
+            **self._space_record(),
+        }
+
+    def _space_record(self) -> dict[str, list[str]]:
+        """The fingerprint's ``slots``, ``observation_spaces`` and ``action_spaces``."""
+        slots, obs_spaces, act_spaces = self._spaces()
+        return {
+            "slots": list(slots),
+            "observation_spaces": [str(sp) for sp in obs_spaces],
+            "action_spaces": [str(sp) for sp in act_spaces],
+        }
+
+    def check_fingerprint(
+        self, recorded: Mapping[str, Any] | None, run: str | Path, allow_changed: bool = False, doing: str = "evaluate"
+    ) -> None:
+        """Refuse, in one line, to ``doing`` (evaluate, resume...) ``run`` on this game when the fingerprint it
+        recorded at training (:meth:`fingerprint`) says the factory's source file or its spaces changed since,
+        unless ``allow_changed``. No record (a run made before fingerprints, or a HeMAC run) is no check; nor is
+        a source file that is gone (loading the factory refuses that on its own)."""
+        if not recorded or allow_changed or self.factory is None:
+            return
+        fix = f"restore the file or retrain the run, or pass --allow-changed-env to {doing} anyway"
+        then = recorded.get("source_sha256")
+        source = factory_source(self.factory)
+        if then and source is not None:
+            now = source_sha256(source)
+            if now != then:
+                raise RptError(
+                    f"run {run} was trained on {self.factory} with source hash {str(then)[:12]}; {self.factory} now "
+                    f"hashes {now[:12]} (edited since?); {fix}"
+                )
+        try:
+            now_made = self._space_record()
+        except RptError:
+            return  # the factory does not load: the command's own loading says why
+        for key, made in now_made.items():
+            if key in recorded and list(recorded[key]) != made:
+                raise RptError(
+                    f"run {run} was trained on {self.factory} with {key.replace('_', ' ')} {list(recorded[key])}; "
+                    f"{self.factory} now makes {made} (changed since?); {fix}"
+                )
 
     def make(self, num_envs: int, render_mode: str | None = None) -> VecMultiAgentEnv:
         """``num_envs`` copies of the game behind the rollout loop's interface; ``render_mode`` is passed to an
