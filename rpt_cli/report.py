@@ -51,12 +51,16 @@ Files written into the output folder::
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import os
+import re
 import shutil
+import tempfile
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -70,7 +74,6 @@ from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
     load_team,
     read_eval,
-    refuse_overwrite,
     run_env,
     scripted_team,
     selfplay,
@@ -192,6 +195,51 @@ def _method_key(label: str) -> tuple[int, str]:
     return (METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER), label)
 
 
+#: The way on from a damaged file of a run (episodes.csv, updates.csv, eval_during_training.csv).
+RUN_FILE_FIX = "restore it from a copy, or train that run again"
+#: The way on from a damaged evaluation file (eval/*.csv).
+EVAL_FILE_FIX = "rerun that evaluation with --force"
+
+
+def check_csv(path: Path, fix: str) -> None:
+    """Refuse, in one line naming the file and the line, a CSV file whose rows do not all have one field per
+    column of its header: a row torn by a killed writer, or two rows run together (pandas reads a short row as
+    missing values, and stops at a long one with a message that names no file). ``fix``: the way on."""
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise RptError(f"cannot read {path}: the file is empty; {fix}")
+            for row in reader:
+                if row and len(row) != len(header):
+                    raise RptError(f"cannot read {path}: line {reader.line_num} has {len(row)} fields where the "
+                                   f"header has {len(header)} (a torn or mixed row); {fix}")  # fmt: skip
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise RptError(f"cannot read {path}: {_one_line(exc)}; {fix}") from None
+
+
+def read_csv(path: Path, fix: str, **kwargs: Any) -> pd.DataFrame:
+    """``pd.read_csv(path, **kwargs)`` of a file that ``check_csv`` accepts; a file pandas cannot read is refused in
+    one line naming it (and the line, where pandas names one)."""
+    check_csv(path, fix)
+    try:
+        return pd.read_csv(path, **kwargs)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, ValueError) as exc:
+        raise RptError(f"cannot read {path}: {_one_line(exc)}; {fix}") from None
+
+
+def _read_eval(path: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """``rpt_cli.evaluate.read_eval`` of a file that ``check_csv`` accepts."""
+    check_csv(path, EVAL_FILE_FIX)
+    return read_eval(path)
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line ("Error tokenizing data. C error: Expected 3 fields in line 5, saw 4\\n")."""
+    return re.sub(r"\s+", " ", str(exc)).strip() or type(exc).__name__
+
+
 def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
     infos: list[RunInfo] = []
     if not runs:
@@ -221,7 +269,7 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
             if kind == "rpt-eval-curve":
                 info.curves.append(csv_path)
                 continue
-            df, meta = read_eval(csv_path)
+            df, meta = _read_eval(csv_path)
             if meta.get("checkpoint") is None:
                 info.evals.append((df, meta, csv_path))
         infos.append(info)
@@ -612,7 +660,7 @@ def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.
         if cond.partner_run:
             path = RunFolder(cond.partner_run).eval_file(eval_stem("selfplay", cond.deterministic))
             if path.is_file():
-                x = read_eval(path)[0]["team_return"].to_numpy(float)
+                x = _read_eval(path)[0]["team_return"].to_numpy(float)
                 lo, hi = t_interval(x) if x.size > 1 else (np.nan, np.nan)
                 row.update(partner_self_play=float(x.mean()), partner_self_play_ci_low=lo,
                            partner_self_play_ci_high=hi, partner_episodes=int(x.size))  # fmt: skip
@@ -635,7 +683,7 @@ def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray
         col = f"agent_steps_{first}"
         if not path.is_file():
             continue
-        df = pd.read_csv(path)
+        df = read_csv(path, RUN_FILE_FIX)
         if col not in df.columns or df.empty:
             continue
         plays = sum(1 for t in team["targets"] if t == first)
@@ -654,7 +702,7 @@ def diagnostic_rows(infos: Sequence[RunInfo]) -> dict[str, pd.DataFrame]:
         path = RunFolder(info.path).updates
         if not path.is_file():
             continue
-        df = pd.read_csv(path, usecols=lambda c: c in wanted)
+        df = read_csv(path, RUN_FILE_FIX, usecols=lambda c: c in wanted)
         if df.empty:
             continue
         df.insert(0, "seed", info.seed)
@@ -674,7 +722,7 @@ def eval_points(infos: Sequence[RunInfo]) -> pd.DataFrame:
         for path in sources:
             if not path.is_file():
                 continue
-            df = pd.read_csv(path, keep_default_na=False)
+            df = read_csv(path, RUN_FILE_FIX if path.parent == info.path else EVAL_FILE_FIX, keep_default_na=False)
             if df.empty:
                 continue
             df["condition"] = [names.get(c, f"ZSC ({p})") for c, p in zip(df["condition"], df["partner"], strict=True)]
@@ -700,7 +748,11 @@ def build_report(
     command: str | None = None,
     crossplay: Path | None = None,
 ) -> str:
-    """Write the report files; returns a short text summary."""
+    """Write the report files into ``out``; returns a short text summary.
+
+    Every input is read before anything is written, and the report is written into a temporary sibling folder
+    that replaces ``out``'s report files only once all of it is written: a report that fails leaves ``out`` as it
+    was (an existing report is replaced only with ``force``)."""
     from rpt_cli.plots import label_colors, plot_bars, plot_diagnostics, plot_eval_over_training, plot_training_curves
 
     xp_meta, xp_md = read_crossplay(crossplay) if crossplay is not None else (None, None)
@@ -712,100 +764,153 @@ def build_report(
         )
     modes = sorted({c.mode for c in conditions})
     diagnostics = diagnostic_rows(infos)
+    curves = training_curves(infos)
+    points = eval_points(infos)
+    seeds_table = crossplay_seed_table(crossplay, xp_meta) if crossplay is not None and xp_meta is not None else None
     planned = [out / f for f in REPORT_FILES] + [out / f"bars_{m}.png" for m in modes]
     planned += [out / f"diagnostics_{label_for(label)}.png" for label in diagnostics]
     if crossplay is not None:
         planned += [out / f for f in (*CROSSPLAY_COPIED, "crossplay_seeds.csv")]
-    refuse_overwrite(planned, force)
+    refuse_existing_report(out, planned, force)
     base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
     results, comps = build_tables(conditions, base)
     gaps = zsc_gaps(conditions, base)
     partners = partner_table(conditions, results)
-    out.mkdir(parents=True, exist_ok=True)
-    if not partners.empty:
-        write_atomic(out / "partners.csv", partners.to_csv(index=False))
-    else:
-        (out / "partners.csv").unlink(missing_ok=True)
-    write_atomic(out / "results.csv", results.to_csv(index=False))
-    write_atomic(out / "comparisons.csv", comps.to_csv(index=False))
-    if not gaps.empty:
-        write_atomic(out / "zsc_gap.csv", gaps.to_csv(index=False))
-    else:
-        (out / "zsc_gap.csv").unlink(missing_ok=True)  # a --force rerun leaves no stale table
+    with staged_report(out, force) as stage:
+        if not partners.empty:
+            write_atomic(stage / "partners.csv", partners.to_csv(index=False))
+        write_atomic(stage / "results.csv", results.to_csv(index=False))
+        write_atomic(stage / "comparisons.csv", comps.to_csv(index=False))
+        if not gaps.empty:
+            write_atomic(stage / "zsc_gap.csv", gaps.to_csv(index=False))
 
-    seeds_of = {m: sorted(i.seed for i in infos if i.label == m) for m in {i.label for i in infos}}
-    budgets = {m: sorted({_budget(i) for i in infos if i.label == m}) for m in seeds_of}
-    caveat_runs = "; ".join(
-        f"{m} (seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}: {' / '.join(budgets[m])})"
-        for m, s in sorted(seeds_of.items(), key=lambda kv: _method_key(kv[0]))
-    )
-    plots: list[str] = []
-    # One colour per label in every figure.
-    colors = label_colors([*seeds_of, *results["label"]])
-    brake = _baseline_mean(results, "self-play", "scripted:brake-circle")
-    curves = training_curves(infos)
-    if curves:
-        plot_training_curves(curves, out / "training_curves.png", window=window, title="Training (team return)",
-                             baselines={"brake-circle (self-play)": brake} if brake is not None else None,
-                             note=f"moving average over {window} episodes; {caveat_runs}", colors=colors)  # fmt: skip
-        plots.append("training_curves.png")
-    points = eval_points(infos)
-    if not points.empty:
-        plot_eval_over_training(points, out / "eval_over_training.png",
-                                title="Evaluation during training",
-                                baselines={"brake-circle (self-play)": brake} if brake is not None else None,
-                                note=caveat_runs, colors=colors)  # fmt: skip
-        plots.append("eval_over_training.png")
-    for label, rows in sorted(diagnostics.items(), key=lambda kv: _method_key(kv[0])):
-        name = f"diagnostics_{label_for(label)}.png"
-        plot_diagnostics(rows, out / name, title=f"Learner diagnostics: {label}",
-                         note=f"updates.csv of each run, binned over own steps; {caveat_runs}")  # fmt: skip
-        plots.append(name)
-    for mode in modes:
-        sub = results[(results["mode"] == mode) & (results["swapped_slot"] == "any")]
-        table = pd.DataFrame({"label": sub["label"], "condition": sub["condition"], "mean": sub["mean"],
-                              "ci_low": sub["ci_low"], "ci_high": sub["ci_high"], "kind": sub["kind"]})  # fmt: skip
-        plot_bars(table, out / f"bars_{mode}.png", title=f"Mean team return, {mode} actions (95% CI)",
-                  note=caveat_runs, colors=colors)  # fmt: skip
-        plots.append(f"bars_{mode}.png")
-        slots = results[(results["mode"] == mode) & (results["swapped_slot"] != "any")]
-        if not slots.empty:
-            table = pd.DataFrame({"label": slots["label"], "condition": slots["condition"].str.replace(
-                r"^ZSC \((.*)\)$", r"\1", regex=True) + ": " + slots["swapped_slot"] + " swapped",
-                "mean": slots["mean"], "ci_low": slots["ci_low"], "ci_high": slots["ci_high"],
-                "kind": slots["kind"]})  # fmt: skip
-            plot_bars(table, out / f"bars_zsc_slots_{mode}.png", title=f"ZSC by swapped slot, {mode} (95% CI)",
+        seeds_of = {m: sorted(i.seed for i in infos if i.label == m) for m in {i.label for i in infos}}
+        budgets = {m: sorted({_budget(i) for i in infos if i.label == m}) for m in seeds_of}
+        caveat_runs = "; ".join(
+            f"{m} (seed{'s' if len(s) > 1 else ''} {', '.join(map(str, s))}: {' / '.join(budgets[m])})"
+            for m, s in sorted(seeds_of.items(), key=lambda kv: _method_key(kv[0]))
+        )
+        plots: list[str] = []
+        # One colour per label in every figure.
+        colors = label_colors([*seeds_of, *results["label"]])
+        brake = _baseline_mean(results, "self-play", "scripted:brake-circle")
+        if curves:
+            plot_training_curves(curves, stage / "training_curves.png", window=window,
+                                 title="Training (team return)",
+                                 baselines={"brake-circle (self-play)": brake} if brake is not None else None,
+                                 note=f"moving average over {window} episodes; {caveat_runs}",
+                                 colors=colors)  # fmt: skip
+            plots.append("training_curves.png")
+        if not points.empty:
+            plot_eval_over_training(points, stage / "eval_over_training.png",
+                                    title="Evaluation during training",
+                                    baselines={"brake-circle (self-play)": brake} if brake is not None else None,
+                                    note=caveat_runs, colors=colors)  # fmt: skip
+            plots.append("eval_over_training.png")
+        for label, rows in sorted(diagnostics.items(), key=lambda kv: _method_key(kv[0])):
+            name = f"diagnostics_{label_for(label)}.png"
+            plot_diagnostics(rows, stage / name, title=f"Learner diagnostics: {label}",
+                             note=f"updates.csv of each run, binned over own steps; {caveat_runs}")  # fmt: skip
+            plots.append(name)
+        for mode in modes:
+            sub = results[(results["mode"] == mode) & (results["swapped_slot"] == "any")]
+            table = pd.DataFrame({"label": sub["label"], "condition": sub["condition"], "mean": sub["mean"],
+                                  "ci_low": sub["ci_low"], "ci_high": sub["ci_high"], "kind": sub["kind"]})  # fmt: skip
+            plot_bars(table, stage / f"bars_{mode}.png", title=f"Mean team return, {mode} actions (95% CI)",
                       note=caveat_runs, colors=colors)  # fmt: skip
-            plots.append(f"bars_zsc_slots_{mode}.png")
+            plots.append(f"bars_{mode}.png")
+            slots = results[(results["mode"] == mode) & (results["swapped_slot"] != "any")]
+            if not slots.empty:
+                table = pd.DataFrame({"label": slots["label"], "condition": slots["condition"].str.replace(
+                    r"^ZSC \((.*)\)$", r"\1", regex=True) + ": " + slots["swapped_slot"] + " swapped",
+                    "mean": slots["mean"], "ci_low": slots["ci_low"], "ci_high": slots["ci_high"],
+                    "kind": slots["kind"]})  # fmt: skip
+                plot_bars(table, stage / f"bars_zsc_slots_{mode}.png", title=f"ZSC by swapped slot, {mode} (95% CI)",
+                          note=caveat_runs, colors=colors)  # fmt: skip
+                plots.append(f"bars_zsc_slots_{mode}.png")
 
-    md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
-    if crossplay is not None and xp_meta is not None and xp_md is not None:
-        copy_crossplay(crossplay, out)
-        seeds_table = crossplay_seed_table(crossplay, xp_meta)
-        write_atomic(out / "crossplay_seeds.csv", seeds_table.to_csv(index=False))
-        md += "\n" + _crossplay_markdown(xp_meta, xp_md, {str(i.path.resolve()) for i in infos})
-        md += "\n".join(_crossplay_seed_markdown(seeds_table))
-    write_atomic(out / "results.md", _results_markdown(results))
-    write_atomic(out / "report.md", md)
-    meta = {
-        "runs": [str(i.path.resolve()) for i in infos],
-        "evaluations": [m["_path"] for c in conditions if not c.pooled for _, _, m in c.runs],
-        "baselines": baselines,
-        "window": window,
-        "crossplay": str(crossplay.resolve()) if crossplay is not None else None,
-        "command": command,
-        # git_dirty as provenance.json's report_dirty: the code a report runs differs from HEAD.
-        "versions": {**package_versions(), **code_revision(paths=REPORT_CODE_PATHS)},
-    }
-    write_atomic(out / "report.json", json.dumps(meta, indent=2) + "\n")
-    # Which revision made the runs, their evaluations and this report (make check-results reads it).
-    write_provenance(out, [i.path for i in infos], evaluations=[crossplay] if crossplay is not None else [])
+        md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
+        if crossplay is not None and xp_meta is not None and xp_md is not None and seeds_table is not None:
+            copy_crossplay(crossplay, stage)
+            write_atomic(stage / "crossplay_seeds.csv", seeds_table.to_csv(index=False))
+            md += "\n" + _crossplay_markdown(xp_meta, xp_md, {str(i.path.resolve()) for i in infos})
+            md += "\n".join(_crossplay_seed_markdown(seeds_table))
+        write_atomic(stage / "results.md", _results_markdown(results))
+        write_atomic(stage / "report.md", md)
+        meta = {
+            "runs": [str(i.path.resolve()) for i in infos],
+            "evaluations": [m["_path"] for c in conditions if not c.pooled for _, _, m in c.runs],
+            "baselines": baselines,
+            "window": window,
+            "crossplay": str(crossplay.resolve()) if crossplay is not None else None,
+            "command": command,
+            # git_dirty as provenance.json's report_dirty: the code a report runs differs from HEAD.
+            "versions": {**package_versions(), **code_revision(paths=REPORT_CODE_PATHS)},
+        }
+        write_atomic(stage / "report.json", json.dumps(meta, indent=2) + "\n")
+        # Which revision made the runs, their evaluations and this report (make check-results reads it).
+        write_provenance(stage, [i.path for i in infos], evaluations=[crossplay] if crossplay is not None else [])
     lines = [f"report of {len(infos)} runs, {len(conditions)} conditions -> {out}"]
     for _, r in results[results["swapped_slot"] == "any"].iterrows():
         lines.append(f"  {r['condition']:<28} {r['mode']:<13} {r['label']:<22} {r['mean']:8.2f} "
                      f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}]  seeds {r['seeds']}, "
                      f"episodes {r['episodes']}")  # fmt: skip
     return "\n".join(lines)
+
+
+#: Report files named by a pattern (the others: ``REPORT_FILES``, ``REPORT_FIXED``): a report with --force removes
+#: those of the report it replaces that it does not write itself.
+REPORT_PATTERNS = ("bars_*.png", "diagnostics_*.png")
+REPORT_FIXED = ("provenance.json", "training_curves.png", "eval_over_training.png", "crossplay_seeds.csv")
+
+
+def _report_file(path: Path) -> bool:
+    """Whether ``path`` is a file an ``rpt report`` writes."""
+    name = path.name
+    return name in (*REPORT_FILES, *REPORT_FIXED, *CROSSPLAY_COPIED) or any(path.match(p) for p in REPORT_PATTERNS)
+
+
+def refuse_existing_report(out: Path, planned: Sequence[Path], force: bool) -> None:
+    """Refuse, before anything is computed or written, to replace report files without ``force``."""
+    if out.exists() and not out.is_dir():
+        raise RptError(f"--out {out} exists and is not a folder; choose another --out")
+    existing = [p for p in planned if p.exists()]
+    if existing and not force:
+        raise RptError(f"{existing[0]} already exists; pass --force to replace it or --out to write elsewhere")
+
+
+@contextmanager
+def staged_report(out: Path, force: bool) -> Iterator[Path]:
+    """A temporary folder beside ``out`` to write a report into. When the block succeeds, its files go into place:
+    the folder becomes ``out`` (if there was none), or its files replace ``out``'s one by one (renames on one file
+    system), with ``force`` also removing the replaced report's files that this one does not write; files of
+    others in ``out`` stay. When the block fails, the folder goes, and so do the parent folders made for it:
+    nothing half-written is left."""
+    made = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    except OSError as exc:
+        raise RptError(f"cannot write to {out.parent}: {exc.strerror}; choose another --out") from None
+    try:
+        yield stage
+        if not out.exists():
+            os.rename(stage, out)
+            return
+        stale = [p for p in out.iterdir() if _report_file(p) and not (stage / p.name).exists()] if force else []
+        for path in sorted(stage.iterdir()):
+            os.replace(path, out / path.name)
+        for path in stale:
+            path.unlink()
+        stage.rmdir()
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        for folder in made:
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
 
 
 def read_crossplay(folder: Path) -> tuple[dict[str, Any], str]:
@@ -836,6 +941,9 @@ def copy_crossplay(folder: Path, out: Path) -> None:
             tmp.unlink(missing_ok=True)
             raise RptError(f"cannot write {dest}: {exc.strerror}") from None
 
+
+#: The way on from a damaged file of an ``rpt crossplay`` folder.
+CROSSPLAY_FIX = "rerun rpt crossplay with --force"
 
 #: The columns of crossplay_seeds.csv (``crossplay_seed_table``).
 CROSSPLAY_SEED_COLUMNS = [
@@ -873,14 +981,14 @@ def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
     these episodes). Groups with fewer than 3 seeds get the means only."""
     from rpt_cli.stats import crossplay_estimate, crossplay_jackknife
 
-    matrix = pd.read_csv(folder / "crossplay_matrix.csv", index_col=0)
+    matrix = read_csv(folder / "crossplay_matrix.csv", CROSSPLAY_FIX, index_col=0)
     matrix.index = matrix.index.astype(str)
     matrix.columns = matrix.columns.astype(str)
     labels = [str(x) for x in meta.get("labels", matrix.columns)]
     partners = {str(x) for x in meta.get("partners", [])}
     episodes_file = folder / "crossplay_episodes.csv"
-    episodes = (pd.read_csv(episodes_file, keep_default_na=False, na_values=[""], dtype={"host": str, "guest": str})
-                if episodes_file.is_file() else None)  # fmt: skip
+    episodes = (read_csv(episodes_file, CROSSPLAY_FIX, keep_default_na=False, na_values=[""],
+                         dtype={"host": str, "guest": str}) if episodes_file.is_file() else None)  # fmt: skip
     methods: dict[str, str] = {}
     for label, run in zip(labels, meta.get("runs", [None] * len(labels)), strict=True):
         team_file = RunFolder(run).team if run else None

@@ -14,9 +14,13 @@ event              when, with what
 ``close``          at the end of the run, however it ends
 =================  ====================================================================================
 
-A resumed run continues the files of the killed process. Each sink is opened with what the checkpoint knows of
-(its episodes, update rows or env steps) and drops what that process wrote after the checkpoint, so the
-resumed run's files are those of an uninterrupted run.
+A resumed run continues the files of the killed process. Before anything is written, ``resume_plan`` checks each
+CSV file against what the checkpoint knows of it (``resume_cut``: the header, then the rows the checkpoint counts,
+each complete and the one it should be: episode k on row k, no update or evaluation after the checkpoint's env
+steps). What the killed process wrote after them (whole rows, or a row torn by the kill) is dropped; a file that
+lacks rows the checkpoint knows of (deleted, cut short, a torn row among them) is refused in one line, since the
+resumed run cannot write them again. Each sink is then opened with its cut, so the resumed run's files are those
+of an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -25,11 +29,13 @@ import csv
 import os
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from rpt_cli.errors import RptError
 from rpt_cli.evaluate import CURVE_COLUMNS
 from rpt_cli.learners.base import UpdateRecord
 from rpt_cli.rollout import EpisodeRecord
@@ -143,12 +149,17 @@ class Sink:
 
 
 class CsvSink(Sink):
-    """An append-only CSV file of the run folder; a new file starts with its header."""
+    """An append-only CSV file of the run folder: a new file starts with its header; a resumed one (``resume``, from
+    ``resume_cut``) is cut back to what the checkpoint knows of and continued."""
 
-    def __init__(self, path: Path, header: list[str], append: bool) -> None:
-        self.file = open(path, "a" if append else "w", newline="")
+    def __init__(self, path: Path, header: list[str], resume: CsvCut | None) -> None:
+        #: Whether this run continues the file of a killed process (a checkpoint was loaded and holds rows of it).
+        self.appending = resume is not None and resume.size > 0
+        if resume is not None and self.appending:
+            resume.apply()
+        self.file = open(path, "a" if self.appending else "w", newline="")
         self.writer = csv.writer(self.file)
-        if not append:
+        if not self.appending:
             self.writer.writerow(header)
 
     def on_checkpoint(self) -> None:
@@ -164,18 +175,14 @@ class CsvSink(Sink):
 class EpisodesCsv(CsvSink):
     """episodes.csv, one row per finished episode, and its column doc (episodes.columns.txt) beside it.
 
-    ``keep``: on a resume, the episodes the checkpoint knows of; the killed process's rows after them are dropped."""
+    ``resume``: on a resume, the file's cut (``resume_plan``): the episodes the checkpoint knows of are kept, the
+    killed process's rows after them dropped."""
 
-    def __init__(self, folder: RunFolder, team: Team, keep: int | None) -> None:
+    def __init__(self, folder: RunFolder, team: Team, resume: CsvCut | None) -> None:
         self.team = team
-        #: Whether this run continues the file of a killed process (a checkpoint was loaded and the file exists).
-        self.appending = False
-        if keep is not None and folder.episodes.is_file():
-            _keep_rows(folder.episodes, keep)
-            self.appending = True
-        else:
+        super().__init__(folder.episodes, episode_columns(team), resume)
+        if not self.appending:
             folder.episodes_doc.write_text(EPISODE_COLUMNS_DOC)
-        super().__init__(folder.episodes, episode_columns(team), self.appending)
 
     def on_episodes(self, env_steps: int, records: list[EpisodeRecord]) -> None:
         # Buffered: the file goes to disk at each checkpoint (a resume keeps only the rows the checkpoint knows of)
@@ -186,17 +193,13 @@ class EpisodesCsv(CsvSink):
 class UpdatesCsv(CsvSink):
     """updates.csv, one row per learner update with its diagnostics, and its column doc (updates.columns.txt).
 
-    ``keep``: on a resume, the update rows the checkpoint knows of; the killed process's rows after them are
-    dropped."""
+    ``resume``: on a resume, the file's cut (``resume_plan``): the update rows the checkpoint knows of are kept,
+    the killed process's rows after them dropped."""
 
-    def __init__(self, folder: RunFolder, team: Team, keep: int | None) -> None:
+    def __init__(self, folder: RunFolder, team: Team, resume: CsvCut | None) -> None:
         self.team = team
         folder.updates_doc.write_text(UPDATE_COLUMNS_DOC)
-        append = False
-        if keep is not None and folder.updates.is_file():
-            _keep_rows(folder.updates, keep)
-            append = True
-        super().__init__(folder.updates, UPDATE_COLUMNS, append)
+        super().__init__(folder.updates, UPDATE_COLUMNS, resume)
 
     def on_updates(self, records: list[tuple[Member, UpdateRecord]]) -> None:
         self.writer.writerows(update_row(m, r, self.team) for m, r in records)
@@ -206,17 +209,13 @@ class UpdatesCsv(CsvSink):
 class EvalCsv(CsvSink):
     """eval_during_training.csv, the periodic evaluations (columns: ``rpt_cli.evaluate.CURVE_COLUMNS``).
 
-    ``resumed_at``: on a resume, the checkpoint's env steps; the evaluations made after it are dropped (the
-    resumed run makes them again)."""
+    ``resume``: on a resume, the file's cut (``resume_plan``): the evaluations made up to the checkpoint are kept,
+    those made after it dropped (the resumed run makes them again)."""
 
-    def __init__(self, path: Path, resumed_at: int | None) -> None:
+    def __init__(self, path: Path, resume: CsvCut | None) -> None:
+        super().__init__(path, CURVE_COLUMNS, resume)
         #: The env steps of the last evaluation the file holds (-1: none).
-        self.last_env_steps = -1
-        append = False
-        if resumed_at is not None and path.is_file():
-            self.last_env_steps = _keep_evaluations(path, resumed_at)
-            append = True
-        super().__init__(path, CURVE_COLUMNS, append)
+        self.last_env_steps = int(resume.last[0]) if resume is not None and resume.last is not None else -1
 
     def on_evaluation(self, rows: list[list[Any]]) -> None:
         self.writer.writerows(rows)
@@ -320,23 +319,168 @@ class ProgressBar(Sink):
             self.progress.stop()
 
 
-def _keep_rows(path: Path, rows: int) -> None:
-    """Keep the header and the first ``rows`` rows of a CSV file (those the checkpoint knows about)."""
-    with open(path, newline="") as f:
-        lines = f.readlines()
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("".join(lines[: rows + 1]))
-    os.replace(tmp, path)
+def _lost_rows_hint(path: Path) -> str:
+    """The way on from a CSV file that lacks rows its checkpoint knows of, in every message that refuses one."""
+    return (f"restore {path.name} from a copy, or start the run over with --force (its command is in "
+            f"{RunFolder(path.parent).command})")  # fmt: skip
 
 
-def _keep_evaluations(path: Path, env_steps: int) -> int:
-    """Keep the periodic evaluations made up to the checkpoint's ``env_steps``; returns the env steps of the last
-    one kept (-1: none)."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    keep = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= env_steps]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        csv.writer(f).writerows(keep)
-    os.replace(tmp, path)
-    return int(keep[-1][0]) if len(keep) > 1 else -1
+#: Checks row ``index`` (0-based, after the header) of a file being resumed: None if it is the row the checkpoint
+#: expects there, else what is wrong with it ("holds episode 7, not 5").
+RowCheck = Callable[[int, list[str]], str | None]
+
+
+class CsvCut(NamedTuple):
+    """What a resumed run keeps of a CSV file the killed process wrote (made by ``resume_cut``)."""
+
+    path: Path
+    size: int
+    """Bytes kept (the header and ``rows`` rows); 0: the file starts anew (the checkpoint knows none of its rows)."""
+    rows: int
+    """Rows kept: those the checkpoint knows of."""
+    dropped: int
+    """Rows after them, written after the checkpoint (a torn one included), that the cut drops."""
+    torn: int
+    """How many of the dropped rows are torn (cut mid-write by the kill, or run together with the next)."""
+    last: list[str] | None
+    """The last row kept (None: none)."""
+
+    def apply(self) -> None:
+        """Cut the file back to its first ``size`` bytes (a prefix: what is kept is never rewritten)."""
+        if self.path.stat().st_size > self.size:
+            os.truncate(self.path, self.size)
+
+    def describe(self, what: str) -> str | None:
+        """What the cut does, for a line on stderr; None when it drops nothing."""
+        if not self.dropped:
+            return None
+        torn = f" ({'it is' if self.dropped == 1 else f'{self.torn} of them'} torn)" if self.torn else ""
+        return (f"{self.path.name}: kept the {self.rows:,} {what} the checkpoint knows of, dropped {self.dropped:,} "
+                f"row{'s' if self.dropped != 1 else ''} written after it{torn}")  # fmt: skip
+
+
+def resume_cut(
+    path: Path, header: Sequence[str], rows: int, checkpoint: str, what: str, check: RowCheck, optional: int = 0
+) -> CsvCut:
+    """Check a CSV file a resumed run continues against its checkpoint, and say what to keep of it.
+
+    The checkpoint (named ``checkpoint``) knows of the file's first ``rows`` rows (``what``: "episodes"): the
+    header must be ``header``, and each of those rows complete (a line end, one field per column) and accepted by
+    ``check``. The next ``optional`` rows are kept too when all of them are complete and accepted (the evaluation
+    made at the checkpoint's own step, which a run stopped by a signal has not made: the resumed run makes it).
+    Everything after is dropped. A file that lacks one of the ``rows`` rows (deleted, cut short, a torn or foreign
+    row among them) is refused in one line naming it and the way on: the resumed run cannot write them again. With
+    ``rows`` 0 nothing can be lost, and a missing or damaged file starts anew."""
+    run = path.parent
+    fresh = CsvCut(path, 0, 0, 0, 0, None)
+
+    def refuse(problem: str) -> RptError:
+        return RptError(f"cannot resume {run}: {problem}; {_lost_rows_hint(path)}")
+
+    if not path.is_file():
+        if rows == 0:
+            return fresh
+        raise refuse(f"{path.name} is missing, and checkpoint {checkpoint} knows of {rows:,} {what} in it")
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a line end; else a row torn mid-write
+    parsed = list(csv.reader(line.decode("utf-8", "replace") for line in lines))
+    if not parsed or parsed[0] != list(header):
+        if rows == 0:
+            return fresh
+        damage = "is empty" if not data else "does not start with its header line" if not parsed else (
+            "starts with another header than this run's")  # fmt: skip
+        raise refuse(f"{path.name} {damage} (checkpoint {checkpoint} knows of {rows:,} {what} in it)")
+    body = parsed[1:]
+
+    def problem_at(index: int) -> str | None:
+        """What is wrong with row ``index`` (None: it is whole and the row the checkpoint expects there)."""
+        if index >= len(body):
+            return "torn" if tail else "missing"
+        row = body[index]
+        if len(row) != len(header):
+            return f"torn ({len(row)} fields, not {len(header)})"
+        try:
+            return check(index, row)
+        except (ValueError, IndexError):
+            return "not a row of this file"
+
+    for index in range(rows):
+        problem = problem_at(index)
+        if problem == "missing":
+            raise refuse(f"{path.name} holds {index:,} {what} but checkpoint {checkpoint} knows of {rows:,}")
+        if problem is not None:
+            raise refuse(f"line {index + 2} of {path.name} is {problem}, within the {rows:,} {what} checkpoint "
+                         f"{checkpoint} knows of")  # fmt: skip
+    keep = rows
+    if optional and all(problem_at(rows + k) is None for k in range(optional)):
+        keep += optional
+    size = sum(len(line) + 1 for line in lines[: keep + 1])
+    dropped = len(body) - keep + (1 if tail else 0)
+    torn = (1 if tail else 0) + sum(1 for r in body[keep:] if len(r) != len(header))
+    return CsvCut(path, size, keep, dropped, torn, body[keep - 1] if keep else None)
+
+
+class ResumePlan(NamedTuple):
+    """The cuts of a resumed run's CSV files (``resume_plan``); None: the file is not written, or starts anew."""
+
+    episodes: CsvCut
+    updates: CsvCut | None
+    evaluations: CsvCut | None
+
+    def notes(self) -> list[str]:
+        """One line per file the resume cuts back (rows the killed process wrote after the checkpoint)."""
+        cuts = ((self.episodes, "episodes"), (self.updates, "update rows"), (self.evaluations, "evaluation rows"))
+        return [note for cut, what in cuts if cut is not None and (note := cut.describe(what)) is not None]
+
+
+def resume_plan(
+    folder: RunFolder,
+    team: Team,
+    checkpoint: Path,
+    env_steps: int,
+    episodes: int,
+    updates: int | None,
+    evaluations: Sequence[int] | None,
+    rows_per_evaluation: int,
+) -> ResumePlan:
+    """Check every CSV file a run resumed from ``checkpoint`` continues, before anything is written, and cut none
+    yet: the checkpoint was made at ``env_steps`` and counted ``episodes`` episodes and ``updates`` update rows
+    (None: updates.csv is not written, or the checkpoint is older than updates.csv and the file starts anew);
+    ``evaluations``: the env steps of the periodic evaluations up to it (``rpt_cli.train.evaluation_steps``; None:
+    no periodic evaluation), each ``rows_per_evaluation`` rows. Raises ``RptError`` (one line) for a file the run
+    cannot continue."""
+    name = checkpoint.name
+
+    def episode_row_check(index: int, row: list[str]) -> str | None:
+        if int(row[0]) != index:
+            return f"episode {row[0]}, not episode {index}"
+        if int(row[2]) > env_steps:
+            return f"an episode that ended at env step {row[2]}, after the checkpoint's {env_steps}"
+        return None
+
+    def updates_row_check(index: int, row: list[str]) -> str | None:
+        if int(row[0]) > env_steps:
+            return f"an update at env step {row[0]}, after the checkpoint's {env_steps}"
+        return None
+
+    cut_episodes = resume_cut(folder.episodes, episode_columns(team), episodes, name, "episodes", episode_row_check)
+    cut_updates = None
+    if updates is not None:
+        cut_updates = resume_cut(folder.updates, UPDATE_COLUMNS, updates, name, "update rows", updates_row_check)
+    cut_evals = None
+    if evaluations is not None:
+        # One block of rows per evaluation, in order. The one at the checkpoint's own step is made before a
+        # periodic checkpoint, but not before one that a signal asked for: it is kept when it is there.
+        expected = [steps for steps in evaluations for _ in range(rows_per_evaluation)]
+        before = sum(1 for steps in expected if steps < env_steps)
+
+        def eval_row_check(index: int, row: list[str]) -> str | None:
+            if int(row[0]) != expected[index]:
+                return f"an evaluation at env step {row[0]}, not at {expected[index]}"
+            return None
+
+        path = folder.eval_during_training
+        cut_evals = resume_cut(path, CURVE_COLUMNS, before, name, "evaluation rows", eval_row_check,
+                               optional=len(expected) - before)  # fmt: skip
+    return ResumePlan(cut_episodes, cut_updates, cut_evals)

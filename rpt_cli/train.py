@@ -37,6 +37,7 @@ import torch
 from rpt_cli.config import TrainConfig, config_to_toml
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import checkpoint_names
+from rpt_cli.learners.hparams import DQNConfig, default_config
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import RolloutLoop
 from rpt_cli.rotation import RotationScheduler
@@ -44,7 +45,7 @@ from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
 from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
 from rpt_cli.sinks import UPDATE_COLUMNS_DOC as UPDATE_COLUMNS_DOC
-from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, Sink, TensorBoardSink, UpdatesCsv
+from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, ResumePlan, Sink, TensorBoardSink, UpdatesCsv, resume_plan
 from rpt_cli.tblog import require_tensorboard
 from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory, scenario_env, scenario_factory
@@ -234,6 +235,11 @@ class TrainingEvaluator:
                 self.partner = load_team(path)
             check_partner(team, self.partner)
 
+    @property
+    def rows(self) -> int:
+        """Rows of eval_during_training.csv per evaluation: self-play, and ZSC with the partner if there is one."""
+        return 1 if self.partner is None else 2
+
     def evaluate(self, env_steps: int) -> list[list[Any]]:
         from rpt_cli.evaluate import curve_row, selfplay, zsc
 
@@ -315,6 +321,48 @@ def resolve_copies(cfg: TrainConfig) -> TrainConfig:
     return dataclasses.replace(cfg, num_envs=copies)
 
 
+def evaluation_steps(every: int, copies: int, upto: int) -> list[int]:
+    """The env steps at which the training loop makes its periodic evaluations (every ``every`` env steps), up to
+    ``upto``: at the start, then at the first loop step (a multiple of ``copies``) at or after each multiple of
+    ``every``, one evaluation per step however many multiples it passed. The final evaluation is not counted."""
+    steps: list[int] = []
+    due = 0
+    while (at := -(-due // copies) * copies) <= upto:
+        steps.append(at)
+        due = (at // every + 1) * every
+    return steps
+
+
+def expected_own_steps(team: Team, budget: int) -> dict[str, int]:
+    """About how many transitions (own steps) each trained member records in a run of ``budget`` env steps: every
+    env step of a copy gives each slot one, to the member playing it, and a slot's pool members play it in turns
+    drawn uniformly (RPT: a third of its episodes each). Agents that leave their episode early give fewer."""
+    return {m.name: round(budget * sum(1 / len(team.pools[k]) for k in m.slots)) for m in team.trained_members}
+
+
+def idle_learner_warnings(cfg: TrainConfig, team: Team, budget: int) -> list[str]:
+    """One warning line per algorithm whose DQN-family learners the budget leaves short of their learning_starts:
+    they record transitions and act epsilon-greedily, but never update (rpt_cli.learners.hparams.DQNConfig)."""
+    own = expected_own_steps(team, budget)
+    short: dict[tuple[str, int, int], list[str]] = {}
+    for m in team.trained_members:
+        conf = cfg.hparams.get(m.algo) or default_config(m.algo)
+        if not isinstance(conf, DQNConfig):
+            continue
+        starts = conf.learning_starts
+        if own[m.name] <= starts:
+            short.setdefault((m.algo, own[m.name], starts), []).append(m.name)
+    lines = []
+    for (algo, steps, starts), names in short.items():
+        one = len(names) == 1
+        lines.append(
+            f"warning: {algo} learner{'' if one else 's'} {', '.join(names)} get{'s' if one else ''} about "
+            f"{steps:,} own steps{'' if one else ' each'} but learning_starts is {starts:,}: "
+            f"{'it' if one else 'they'} will never update (lower [{algo}] learning_starts or raise --timesteps)"
+        )
+    return lines
+
+
 def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> TrainResult:
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
     checkpoint so that the result is the one an uninterrupted run would have written."""
@@ -378,18 +426,27 @@ def _train(
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
     ckpt = latest_checkpoint(out) if cfg.resume else None
+    plan = None
     if ckpt is not None:
         restore_checkpoint(ckpt, team, loop, device, pool)
+        plan = _resume_plan(cfg, folder, team, loop, ckpt, evaluator)
     if cfg.diagnostics:
         # After the restore: a loaded learner starts with its diagnostics off.
         for m in team.trained_members:
             m.policy.enable_diagnostics()
+    budget = cfg.timesteps * pool_size(team)
     if cfg.resume:
-        # Recorded once the checkpoint has loaded: a refused resume leaves the folder as it was.
+        # Recorded once the checkpoint has loaded and the files it continues are checked: a refused resume leaves
+        # the folder as it was.
         with open(folder.command, "a") as f:
             f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-    budget = cfg.timesteps * pool_size(team)
-    sinks, evals = _open_sinks(cfg, folder, team, loop, resumed=ckpt is not None, progress=progress, budget=budget)
+    else:
+        for line in idle_learner_warnings(cfg, team, budget):
+            print(line, file=sys.stderr)
+    if plan is not None and ckpt is not None:
+        for note in plan.notes():
+            print(f"resume from {ckpt.name}: {note}", file=sys.stderr)
+    sinks, evals = _open_sinks(cfg, folder, team, loop, plan, progress=progress, budget=budget)
 
     every = cfg.checkpoint_every
     # NEVER: the last step may overshoot the budget (it is not always a multiple of num_envs), so "after the
@@ -399,8 +456,10 @@ def _train(
     next_eval = NEVER
     last_eval = -1
     if evals is not None:
+        # Due next: the first multiple of eval_every after the last evaluation made (0 in a new run). A resume from
+        # a checkpoint that a signal asked for at a step an evaluation was due makes that evaluation first.
         last_eval = evals.last_env_steps
-        next_eval = (loop.env_steps // cfg.eval_every + 1) * cfg.eval_every if ckpt is not None else 0
+        next_eval = (last_eval // cfg.eval_every + 1) * cfg.eval_every if last_eval >= 0 else 0
     t0 = time.perf_counter()
 
     def evaluate() -> None:
@@ -428,7 +487,8 @@ def _train(
         with _StopSignals() as stop:
             if loop.env_steps >= next_eval:
                 evaluate()
-                next_eval += cfg.eval_every
+                while next_eval <= loop.env_steps:
+                    next_eval += cfg.eval_every
             while loop.env_steps < budget:
                 episodes = loop.step()
                 for sink in sinks:
@@ -465,26 +525,42 @@ def _train(
     return TrainResult(out, loop.env_steps, loop.episodes, seconds)
 
 
+def _resume_plan(
+    cfg: TrainConfig, folder: RunFolder, team: Team, loop: RolloutLoop, ckpt: Path, evaluator: TrainingEvaluator | None
+) -> ResumePlan:
+    """What the run resumed from ``ckpt`` (the loop holds its state) keeps of each CSV file it continues, checked
+    before anything is written (``rpt_cli.sinks.resume_plan``)."""
+    if loop.updates is None:
+        # A checkpoint made before updates.csv existed does not know its rows: the file starts anew.
+        loop.updates = 0
+        updates = None
+    else:
+        updates = loop.updates if cfg.diagnostics else None
+    evaluations = None if evaluator is None else evaluation_steps(cfg.eval_every, loop.n, loop.env_steps)
+    rows = 1 if evaluator is None else evaluator.rows
+    return resume_plan(folder, team, ckpt, loop.env_steps, loop.episodes, updates, evaluations, rows)
+
+
 def _open_sinks(
-    cfg: TrainConfig, folder: RunFolder, team: Team, loop: RolloutLoop, resumed: bool, progress: bool, budget: int
+    cfg: TrainConfig,
+    folder: RunFolder,
+    team: Team,
+    loop: RolloutLoop,
+    plan: ResumePlan | None,
+    progress: bool,
+    budget: int,
 ) -> tuple[list[Sink], EvalCsv | None]:
     """The sinks of a run (and its eval_during_training.csv, whose last evaluation the loop needs). On a resume
-    (``resumed``: the loop holds the checkpoint's state), each keeps what the checkpoint knows of."""
-    episodes = EpisodesCsv(folder, team, keep=loop.episodes if resumed else None)
-    # updates.csv continues only beside a continued episodes.csv; a checkpoint made before updates.csv existed
-    # does not know its rows (loop.updates None), and the file starts anew.
-    keep_updates = loop.updates if episodes.appending and folder.updates.is_file() else None
-    if keep_updates is None:
-        loop.updates = 0
-    sinks: list[Sink] = [episodes]
+    (``plan``: the cuts of its files, ``_resume_plan``), each keeps what the checkpoint knows of."""
+    sinks: list[Sink] = [EpisodesCsv(folder, team, plan.episodes if plan is not None else None)]
     if cfg.diagnostics:
-        sinks.append(UpdatesCsv(folder, team, keep=keep_updates))
+        sinks.append(UpdatesCsv(folder, team, plan.updates if plan is not None else None))
     evals = None
     if cfg.eval_every:
-        evals = EvalCsv(folder.eval_during_training, resumed_at=loop.env_steps if resumed else None)
+        evals = EvalCsv(folder.eval_during_training, plan.evaluations if plan is not None else None)
         sinks.append(evals)
     if cfg.tensorboard:
-        sinks.append(TensorBoardSink(folder.tensorboard, team, resumed_at=loop.env_steps if resumed else None))
+        sinks.append(TensorBoardSink(folder.tensorboard, team, resumed_at=loop.env_steps if plan is not None else None))
     sinks.append(ProgressBar(progress, budget, team, loop.env_steps))
     return sinks, evals
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,7 @@ import pytest
 from scipy import stats
 
 from envs.hemac.config import make_config
+from rpt_cli.errors import RptError
 from rpt_cli.report import (
     COMPARISON_COLUMNS,
     ESTIMAND_METHOD,
@@ -375,3 +377,105 @@ def test_crossplay_seed_table(tmp_path: Path) -> None:
     assert (table.loc["ippo", "cross_play_ci_low"], table.loc["ippo", "cross_play_ci_high"]) == (
         pytest.approx(want.cross_play_ci))  # fmt: skip
     assert json.loads(json.dumps(meta))["partners"] == labels[5:]
+
+
+# ------------------------------------------------------------------ malformed inputs and failed reports (B2)
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny ippo run with a self-play evaluation in eval/."""
+    from typer.testing import CliRunner
+
+    from rpt_cli.cli import app
+
+    out = tmp_path_factory.mktemp("report") / "ippo_seed0"
+    for args in (["train", "--method", "ippo", "--timesteps", "600", "--num-envs", "2", "--learner-processes", "0",
+                  "--no-progress", "--out", str(out)], ["eval", str(out), "--episodes", "2"]):  # fmt: skip
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 0, r.output
+    return out
+
+
+def run_together(data: bytes, line: int) -> bytes:
+    """Line ``line`` (1-based) torn mid-row and the next row appended to it, as a resume once left it."""
+    lines = data.split(b"\n")
+    return b"\n".join([*lines[: line - 1], lines[line - 1][:20] + lines[line], *lines[line + 1 :]])
+
+
+def files_of(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def report(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    from conftest import rpt_in_process
+
+    return rpt_in_process(capsys, "report", *args, "--no-baselines", "--window", "2")
+
+
+@pytest.mark.parametrize(
+    ("name", "damage", "line"),
+    [
+        # A torn row with the next run's rows appended to it (pandas: "Error tokenizing data ... line 5").
+        ("episodes.csv", lambda b: run_together(b, 5), 5),
+        ("episodes.csv", lambda b: b[: len(b) - 30], -1),  # a torn last row (pandas would read it as NaN)
+        ("updates.csv", lambda b: b[: len(b) - 30], -1),
+        ("eval/selfplay_stochastic.csv", lambda b: b + b"1,2\n", -1),
+    ],
+)
+def test_a_malformed_csv_is_named_with_its_line_and_nothing_is_written(
+    name: str, damage: Any, line: int, evaluated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    run = tmp_path / "ippo_seed0"
+    shutil.copytree(evaluated, run)
+    path = run / name
+    path.write_bytes(damage(path.read_bytes()))
+    lines = path.read_bytes().split(b"\n")
+    bad = len(lines) - (0 if lines[-1] else 1) if line == -1 else line
+    out = tmp_path / "new" / "report"
+    code, _, err = report(capsys, str(run), "--out", str(out))
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"error: cannot read {path}: line {bad} has "), err
+    assert "where the header has" in err and ("rerun that evaluation" if "eval/" in name else "train that run") in err
+    assert not (tmp_path / "new").exists()  # not even the parent folder
+
+
+def test_a_failed_report_leaves_the_old_one_and_no_half_written_folder(
+    evaluated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "report"
+    code, _, err = report(capsys, str(evaluated), "--out", str(out))
+    assert code == 0, err
+    assert {"results.csv", "report.md", "provenance.json", "bars_stochastic.png"} <= set(files_of(out))
+    (out / "notes.txt").write_text("mine\n")  # not a report file: it stays whatever happens
+    before = files_of(out)
+
+    import rpt_cli.plots
+
+    def boom(*args: Any, **kwargs: Any) -> None:
+        raise RptError("plotting failed")
+
+    monkeypatch.setattr(rpt_cli.plots, "plot_bars", boom)
+    # results.csv and the other tables are written before the bar plots: none of them reaches the folder.
+    code, _, err = report(capsys, str(evaluated), "--out", str(out), "--force")
+    assert code == 2 and err == "error: plotting failed\n"
+    assert files_of(out) == before
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no staging folder left beside it
+    fresh = tmp_path / "deeper" / "report"
+    code, _, err = report(capsys, str(evaluated), "--out", str(fresh))
+    assert code == 2 and not (tmp_path / "deeper").exists()
+    monkeypatch.undo()
+
+    # Without --force the report is refused before anything is computed; with it, it replaces the old one's files
+    # (a report file it does not write again goes too) and leaves the others.
+    code, _, err = report(capsys, str(evaluated), "--out", str(out))
+    assert code == 2 and "already exists; pass --force" in err and files_of(out) == before
+    (out / "diagnostics_dqn.png").write_bytes(b"from an older report")
+    code, _, err = report(capsys, str(evaluated), "--out", str(out), "--force")
+    assert code == 0, err
+    after = files_of(out)
+    assert set(after) == set(before) and after["notes.txt"] == b"mine\n"
+    assert after["results.csv"] == before["results.csv"]
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]
