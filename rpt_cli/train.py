@@ -363,7 +363,9 @@ def idle_learner_warnings(cfg: TrainConfig, team: Team, budget: int) -> list[str
     return lines
 
 
-def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> TrainResult:
+def run(
+    cfg: TrainConfig, progress: bool = True, command: str | None = None, allow_changed_env: bool = False
+) -> TrainResult:
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
     checkpoint so that the result is the one an uninterrupted run would have written."""
     check_method(cfg.method)
@@ -372,6 +374,9 @@ def run(cfg: TrainConfig, progress: bool = True, command: str | None = None) -> 
     if cfg.resume:
         if RunFolder(out).finished:
             raise RptError(f"{out} holds a finished run; nothing to resume")
+        from rpt_cli.evaluate import check_env_fingerprint
+
+        check_env_fingerprint(out, env_spec(cfg), allow_changed_env, doing="resume")
     elif RunFolder(out).holds_run and not cfg.force:
         refuse_existing_run(out)  # before the lock and the team are made: a quick answer
     with RunLock(out):
@@ -422,6 +427,9 @@ def _train(
         folder.command.write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
         folder.versions.write_text(json.dumps(versions(cfg), indent=2) + "\n")
         folder.team.write_text(json.dumps(team.describe(), indent=2) + "\n")
+        from rpt_cli.evaluate import record_env_fingerprint
+
+        record_env_fingerprint(out, spec)  # --env runs: the factory's source hash and spaces, in team.json
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
