@@ -125,6 +125,7 @@ def test_error_paths_are_one_line(runs: Path, tmp_path: Path, capsys: pytest.Cap
 
     run(load_train_config(None, {"method": "ddqn", "timesteps": 100, "num_envs": 2, "out": other,
                                  "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
+    capsys.readouterr()  # the short partner's learning_starts warning is not one of the cases
     ippo = str(runs / "ippo_seed0")
     missing_partner = tmp_path / "nowhere" / "ddqn_seed0"
     partner_unfinished = tmp_path / "ddqn_seed7"
