@@ -3,6 +3,7 @@ project error becomes one line on stderr and a non-zero exit (``--debug`` shows 
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -72,7 +73,13 @@ def render(
     deterministic: Annotated[
         bool, typer.Option("--deterministic/--stochastic", help="Most likely or sampled actions (trained runs).")
     ] = False,
-    out: Annotated[Path, typer.Option(help="Output GIF path.")] = Path("hemac.gif"),
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Output GIF path, in a folder that exists (default: <scenario>.gif, or <factory>.gif for a run "
+            "trained with --env module:factory)."
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Episode seed.", min=0)] = 0,
     max_frames: Annotated[int, typer.Option(help="Stop after this many cycles.", min=1)] = 600,
     every: Annotated[int, typer.Option(help="Keep one frame in this many.", min=1)] = 2,
@@ -130,8 +137,15 @@ def export(
 
 @app.command()
 def train(
-    method: Annotated[str, typer.Option(help=train_help("method"), show_default=False)] = "ippo",
-    config: Annotated[Path | None, typer.Option(help="TOML file overriding experiments/paper.toml.")] = None,
+    # None: the --config file's [train] method, else paper.toml's (a literal default here would always win).
+    method: Annotated[str | None, typer.Option(help=train_help("method"), show_default=False)] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="TOML file overriding experiments/paper.toml (the command line overrides both); a run's own "
+            "config.toml works too: the out and force it records are ignored, the command line sets them."
+        ),
+    ] = None,
     scenario: Annotated[str | None, typer.Option(help=train_help("scenario"))] = None,
     env: Annotated[str | None, typer.Option(help=train_help("env"))] = None,
     timesteps: Annotated[int | None, typer.Option(help=train_help("timesteps"))] = None,
@@ -158,7 +172,7 @@ def train(
 ) -> None:
     """Train a method and write a run folder (config, command, versions, episodes.csv, updates.csv, checkpoints,
     learners)."""
-    from rpt_cli.config import load_run_config, load_train_config
+    from rpt_cli.config import check_eval_partner, load_run_config, load_train_config, refuse_live_run
     from rpt_cli.train import run
 
     if resume:
@@ -166,7 +180,10 @@ def train(
             raise RptError("--resume needs --out DIR, the run folder to continue")
         if force:
             raise RptError("--resume continues a run and --force replaces it; pass one of them")
-        result = run(load_run_config(out), progress=progress)
+        refuse_live_run(out)
+        resumed = load_run_config(out)
+        check_eval_partner(resumed)
+        result = run(resumed, progress=progress)
         typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
         return
     cfg = load_train_config(
@@ -192,6 +209,8 @@ def train(
             "force": force,
         },
     )
+    refuse_live_run(cfg.out)
+    check_eval_partner(cfg)
     result = run(cfg, progress=progress)
     typer.echo(
         f"trained {cfg.method}: {result.env_steps:,} env steps, {result.episodes:,} episodes in "
@@ -203,6 +222,11 @@ def _command_line() -> str:
     import shlex
 
     return " ".join(["rpt", *(shlex.quote(a) for a in sys.argv[1:])])
+
+
+def _num(value: float) -> str:
+    """A table's number; "—" where there is none (the spread of one episode), never "nan"."""
+    return "—" if value != value else f"{value:.2f}"
 
 
 def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> None:
@@ -219,8 +243,8 @@ def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> No
         groups += [(f"{slot} swapped", g) for slot, g in df.groupby("swapped_slot")]
     for name, g in groups:
         s = summarize([g["team_return"].to_numpy()])
-        table.add_row(name, str(s.episodes), f"{s.mean:.2f}", f"{s.std:.2f}", f"{s.se:.2f}",
-                      f"[{s.ci_low:.2f}, {s.ci_high:.2f}]")  # fmt: skip
+        table.add_row(name, str(s.episodes), _num(s.mean), _num(s.std), _num(s.se),
+                      f"[{_num(s.ci_low)}, {_num(s.ci_high)}]")  # fmt: skip
     Console().print(table)
     typer.echo(f"wrote {path} (+ .json)")
 
@@ -339,9 +363,35 @@ def zsc_cmd(
     settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic, partner=partner,
                               partner_seed=partner_seed, partner_deterministic=partner_deterministic,
                               slots=slots)  # fmt: skip
+    settings = dataclasses.replace(settings, slots=_role_slots(run, settings.slots))
     for result in evaluate_zsc(run, settings, partner_runs=partner_run or [], partner=partner, checkpoint=checkpoint,
                                out=out, force=force, command=_command_line()):  # fmt: skip
         _show(result)
+
+
+def _role_slots(run: Path, which: str) -> str:
+    """``--slots`` (or [eval] slots) as the evaluation matches it (``all``, or the role + "s"), given in English
+    (``adversaries``) or naively (``adversarys``); an unknown one is refused with the English plurals. A run
+    whose team.json cannot be read is left for the evaluation to refuse."""
+    import json
+
+    from rpt_cli.errors import did_you_mean
+    from rpt_cli.runfolder import RunFolder
+    from rpt_cli.team import role_of_plural, role_plural
+    from rpt_cli.vecenv import slot_role
+
+    if which == "all":
+        return which
+    try:
+        slots = json.loads(RunFolder(run).team.read_text())["slots"]
+        roles = sorted({slot_role(str(s)) for s in slots})
+    except (OSError, ValueError, KeyError, TypeError):
+        return which
+    role = role_of_plural(which, roles)
+    if role is None:
+        choices = ["all", *(role_plural(r) for r in roles)]
+        raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
+    return f"{role}s"
 
 
 @app.command()

@@ -14,7 +14,7 @@ from typing import Any
 from envs.hemac.config import ScenarioConfig
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
-from rpt_cli.runfolder import RunFolder, run_name
+from rpt_cli.runfolder import RunFolder, parse_run_name, run_name
 from rpt_cli.vecenv import resolve_env
 
 #: The protocol defaults, shipped inside the package (so an installed rpt finds them from any directory);
@@ -219,8 +219,13 @@ _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
     "resume",
     "scenario_overrides",
 }
+#: [train] keys whose field may be None (``env``, ``eval_partner``).
+_OPTIONAL_TRAIN_KEYS = {k for k, hint in typing.get_type_hints(TrainConfig).items() if _fits(None, hint)}
 #: How a None value is written in a run's config.toml (TOML has no null).
 NONE = "none"
+#: [train] keys that a run's config.toml records but only the command line sets (``--out``, ``--force``,
+#: ``--resume``): a ``--config`` file's are ignored, so that a run's own config.toml reproduces the run elsewhere.
+COMMAND_LINE_KEYS = ("out", "force", "resume")
 
 
 #: The sections whose learners follow a DQN schedule (the DDQN partner; RPT's DQN members).
@@ -284,8 +289,21 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise RptError(f"{path} is not valid TOML: {exc}") from None
 
 
+def _check_file_method(method: Any, src: Path) -> None:
+    """A config file's [train] method, refused in one line that names the file (with the suggestion the
+    ``--method`` option gets)."""
+    from rpt_cli.team import check_method
+
+    try:
+        check_method(method)
+    except RptError as exc:
+        raise RptError(f"{src}: [train] {exc}") from None
+
+
 def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConfig:
-    """paper.toml, then the user file, then command-line overrides (None values are ignored)."""
+    """paper.toml, then the user file, then command-line overrides (None values are ignored), for every [train]
+    key alike (``method`` included). The user file may be a run's own config.toml: its ``out`` and ``force``
+    (:data:`COMMAND_LINE_KEYS`) are ignored, the command line's count."""
     data: dict[str, Any] = {"train": {}}
     sections: dict[str, dict[str, Any]] = {}
     scenario_overrides: dict[str, Any] = {}
@@ -295,6 +313,8 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
             if key == "train":
                 if not isinstance(value, dict):
                     raise RptError(f"{src}: [train] must be a table")
+                if src != PAPER_TOML:
+                    value = {k: v for k, v in value.items() if k not in COMMAND_LINE_KEYS}
                 for k in value:
                     if k not in _TRAIN_KEYS:
                         hint = did_you_mean(k, sorted(_TRAIN_KEYS))
@@ -302,6 +322,10 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                             f"{src}: unknown key '{k}' in [train]; {hint}known: {', '.join(sorted(_TRAIN_KEYS))}"
                         )
                 check_types(TrainConfig, value, f"{src}: [train]", TRAIN_RULES)
+                # A run's config.toml writes None as "none" (TOML has no null), in the fields that may be None.
+                value = {k: (None if v == NONE and k in _OPTIONAL_TRAIN_KEYS else v) for k, v in value.items()}
+                if "method" in value:
+                    _check_file_method(value["method"], src)
                 if src != PAPER_TOML and "num_envs" in value and "horizon" not in value:
                     value = {**value, "horizon": 0}  # copies given explicitly replace the derived ones
                 data["train"].update(value)
@@ -359,6 +383,83 @@ def load_run_config(out: Path) -> TrainConfig:
         )
     except TypeError as exc:
         raise RptError(f"{path}: {exc}") from None
+
+
+def lock_holder(out: Path) -> str | None:
+    """The pid of the process training in ``out`` now (it holds the run's ``flock``, see ``train.RunLock``), or
+    None. Asked with a shared lock that is let go at once, so it never stands in a trainer's way for long."""
+    import fcntl
+
+    try:
+        f = open(RunFolder(out).lock)
+    except OSError:
+        return None
+    with f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return f.read().strip() or "?"
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    return None
+
+
+def refuse_live_run(out: Path) -> None:
+    """Refuse a run folder another process is training in, before anything else is said of it (that it holds
+    an unfinished run, which --resume or --force would take): neither applies while that process runs."""
+    pid = lock_holder(out)
+    if pid is not None:
+        raise RptError(
+            f"run folder {out} is in use by another rpt process (pid {pid}), which is training there now; --resume "
+            "and --force apply only once it stops (wait for it, or stop it with Ctrl-C, which saves a checkpoint), "
+            "or choose another --out"
+        )
+
+
+def _run_identity(run: Path) -> str:
+    """``"ddqn, seed 100"``: the method and seed a run folder's config.toml records (as far as it can be read)."""
+    try:
+        train = tomllib.loads(RunFolder(run).config.read_text()).get("train", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return "its config unreadable"
+    return f"{train.get('method', '?')}, seed {train.get('seed', '?')}"
+
+
+def check_eval_partner(cfg: TrainConfig) -> None:
+    """Refuse an ``eval_partner`` run folder that cannot serve yet, saying what it is and how to go on: still
+    training (wait), stopped unfinished (resume it), or missing (train it; with the method and seed its
+    ``<method>_seed<seed>`` folder name gives)."""
+    spec = cfg.eval_partner
+    if not cfg.eval_every or not spec or spec.startswith("scripted:"):
+        return
+    path = Path(spec)
+    folder = RunFolder(path)
+    if folder.finished:
+        return
+    pid = lock_holder(path)
+    if pid is not None:
+        raise RptError(
+            f"eval_partner {path} is still training ({_run_identity(path)}, rpt process pid {pid}); wait for it to "
+            f"finish and run this command again (if it stops unfinished, continue it first with: rpt train --resume "
+            f"--out {path})"
+        )
+    if folder.config.is_file():
+        raise RptError(
+            f"eval_partner {path} is an unfinished run ({_run_identity(path)}; no {folder.done.name} file); continue "
+            f"it with: rpt train --resume --out {path}, then run this command again"
+        )
+    method, seed = parse_run_name(path.name)
+    if not folder.path.exists() and seed.isdigit():
+        from rpt_cli.team import check_method
+
+        try:
+            check_method(method)
+        except RptError:
+            return  # not a name rpt gave: the trainer's own refusal says what to do
+        game = f"--env {cfg.env}" if cfg.env else f"--scenario {cfg.scenario}"
+        raise RptError(
+            f"eval_partner {path} does not exist; train it first: rpt train --method {method} {game} --seed {seed} "
+            f"--out {path}"
+        )
 
 
 def config_to_toml(cfg: TrainConfig) -> str:

@@ -16,7 +16,8 @@ Files written into the output folder::
                              the partner runs (``partners``), and each minus self-play
     crossplay.md             the matrix and the split as Markdown, with their caveats
     crossplay.png            the matrix as a heatmap
-    crossplay.json           inputs, command and versions
+    crossplay.json           inputs, command and versions; ``empty_cells``: why cells of crossplay_split.csv are
+                             empty (NaN), e.g. a method with one seed has no cross-play between its seeds
 
 A big matrix can be played in parts, side by side (``rpt sweep`` does, one part per worker): ``--part I/N`` plays
 the host teams ``I, I + N, ...`` (1-based) and writes only ``parts/part-I-of-N.csv`` (their episodes) and
@@ -197,6 +198,7 @@ def run_crossplay(
             "partners_minus_self": mean_of(with_partners) - self_play,
         })  # fmt: skip
     split = pd.DataFrame(split_rows)
+    gaps = _missing_notes(split_rows, bool(partner_labels))
     mode = "deterministic" if deterministic else "stochastic"
     caveat = (
         f"{len(teams)} runs, {episodes} episodes per (host, guest, slot) on episode seeds "
@@ -222,6 +224,7 @@ def run_crossplay(
         "",
         markdown_table(split),
         "",
+        *([f"Empty cells: {'; '.join(gaps)}.", ""] if gaps else []),
     ]
     write_atomic(out / "crossplay.md", "\n".join(md))
     plot_matrix(matrix, out / "crossplay.png", title="Cross-play: mean team return", xlabel="host team",
@@ -237,15 +240,52 @@ def run_crossplay(
         "command": command,
         "versions": package_versions(),
     }
+    if gaps:
+        meta["empty_cells"] = gaps  # why crossplay_split.csv leaves those cells empty (NaN): nothing to average
     write_atomic(out / "crossplay.json", json.dumps(meta, indent=2) + "\n")
-    lines = [f"cross-play of {len(teams)} runs -> {out}"]
-    for row in split_rows:
+    return "\n".join([f"cross-play of {len(teams)} runs -> {out}", *split_lines(split_rows, bool(partner_labels))])
+
+
+#: Printed for a split cell with nothing to average (NaN in crossplay_split.csv).
+NO_ESTIMATE = "—"
+
+
+def _missing_notes(rows: Sequence[dict[str, Any]], partners: bool) -> list[str]:
+    """Why cells of the split table are empty (NaN in crossplay_split.csv), column by column."""
+    notes = []
+    if any(np.isnan(r["cross_play_same_method"]) for r in rows):
+        notes.append("cross_play_same_method of a method with one seed: no between-seed estimate")
+    if any(np.isnan(r["cross_play_other_methods"]) for r in rows):
+        notes.append("cross_play_other_methods where no other method's runs were played")
+    if any(np.isnan(r["cross_play_partners"]) for r in rows):
+        notes.append("cross_play_partners of a group without partner runs outside it" if partners
+                     else "cross_play_partners: no --partner-run given")  # fmt: skip
+    return notes
+
+
+def split_lines(rows: Sequence[dict[str, Any]], partners: bool) -> list[str]:
+    """The split table as the lines ``rpt crossplay`` prints: an empty cell as :data:`NO_ESTIMATE`, with a note
+    saying why, never "nan"."""
+
+    def num(v: float) -> str:
+        return NO_ESTIMATE if np.isnan(v) else f"{v:.1f}"
+
+    lines = []
+    for row in rows:
+        same = num(row["cross_play_same_method"])
+        if np.isnan(row["cross_play_same_method"]):
+            same += " (one seed: no between-seed estimate)"
+        other = num(row["cross_play_other_methods"])
+        if np.isnan(row["cross_play_other_methods"]):
+            other += " (no other method's runs)"
+        with_partners = num(row["cross_play_partners"])
+        if np.isnan(row["cross_play_partners"]):
+            with_partners += " (no partner run outside the group)"
         lines.append(
-            f"  {row['method']}: self-play {row['self_play']:.1f}, cross-play same method "
-            f"{row['cross_play_same_method']:.1f}, other methods {row['cross_play_other_methods']:.1f}"
-            + (f", partners {row['cross_play_partners']:.1f}" if partner_labels else "")
+            f"  {row['method']}: self-play {num(row['self_play'])}, cross-play same method {same}, "
+            f"other methods {other}" + (f", partners {with_partners}" if partners else "")
         )
-    return "\n".join(lines)
+    return lines
 
 
 def parse_part(text: str) -> tuple[int, int]:

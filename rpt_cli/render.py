@@ -26,8 +26,8 @@ class RenderConfig:
     """Scenario preset name."""
     policy: str = "brake-circle"
     """Scripted policy for every slot."""
-    out: Path = Path("hemac.gif")
-    """GIF path; refused if it exists unless force."""
+    out: Path | None = None
+    """GIF path (default: ``<scenario>.gif``); refused if it exists unless force, or if its folder is missing."""
     seed: int = 0
     """Episode seed."""
     max_frames: int = 600
@@ -38,14 +38,49 @@ class RenderConfig:
     """Overwrite an existing file."""
 
 
+def gif_name(game: str) -> Path:
+    """The default GIF of a game: ``<scenario>.gif``, or ``<factory>.gif`` for an ``--env module:factory``."""
+    return Path(f"{game.rsplit(':', 1)[-1]}.gif")
+
+
+def run_gif_name(run: Path) -> Path:
+    """The default GIF of a trained run: named after the game its config.toml records (read as text, so that the
+    output path is checked before torch is imported); a run folder without one gets ``episode.gif`` (and is
+    refused when it is loaded)."""
+    import tomllib
+
+    from rpt_cli.runfolder import RunFolder
+
+    try:
+        train = tomllib.loads(RunFolder(run).config.read_text()).get("train", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return Path("episode.gif")
+    env = train.get("env")
+    return gif_name(str(env) if env not in (None, "", "none") else str(train.get("scenario", "simple_fleet_2q2o")))
+
+
 def _check_gif_path(out: Path, force: bool) -> None:
-    """Refuse an existing file (without force), another suffix than .gif, or a missing folder."""
+    """Before any work (and before torch is imported): refuse an existing file (without force), another suffix than
+    .gif, or an output folder that is missing or no folder."""
     if out.exists() and not force:
         raise RptError(f"{out} already exists; pass --force to overwrite it or choose another --out")
     if out.suffix.lower() != ".gif":
         raise RptError(f"--out must end in .gif, got '{out}'")
     if not out.parent.exists():
-        raise RptError(f"output folder {out.parent} does not exist")
+        raise RptError(f"output folder {out.parent} does not exist; create it or choose another --out")
+    if not out.parent.is_dir():
+        raise RptError(f"output folder {out.parent} is not a folder; choose another --out")
+
+
+def _write_gif(frames: list[np.ndarray], out: Path) -> None:
+    """The GIF written whole (a temporary file renamed)."""
+    tmp = out.with_name(out.name + ".tmp")
+    try:
+        save_gif(frames, str(tmp), fps=15)
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise RptError(f"cannot write {out}: {exc.strerror}") from None
 
 
 def render_episode(cfg: RenderConfig) -> str:
@@ -59,7 +94,8 @@ def render_episode(cfg: RenderConfig) -> str:
         raise RptError(str(exc)) from None
     if cfg.policy not in SCRIPTED_POLICIES:
         raise RptError(f"unknown policy '{cfg.policy}'; choices: {', '.join(SCRIPTED_POLICIES)}")
-    _check_gif_path(cfg.out, cfg.force)
+    out = cfg.out if cfg.out is not None else gif_name(cfg.scenario)
+    _check_gif_path(out, cfg.force)
     env = parallel_env(cfg.scenario, render_mode="rgb_array")
     policies = {}
     for agent in env.possible_agents:
@@ -88,17 +124,11 @@ def render_episode(cfg: RenderConfig) -> str:
         reason = infos[env.possible_agents[-1]]["end_reason"]
         if cycles % cfg.every == 0 or not env.agents:
             frames.append(env.render())
-    tmp = cfg.out.with_name(cfg.out.name + ".tmp")
-    try:
-        save_gif([np.asarray(f) for f in frames if f is not None], str(tmp), fps=15)
-        tmp.replace(cfg.out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise RptError(f"cannot write {cfg.out}: {exc.strerror}") from None
+    _write_gif([np.asarray(f) for f in frames if f is not None], out)
     ended = reason or f"stopped at --max-frames {cfg.max_frames}"
     return (
         f"{cfg.scenario} policy={cfg.policy} seed={cfg.seed}: team_return={team_return:.1f} "
-        f"captures={captures} cycles={cycles} end={ended} frames={len(frames)} -> {cfg.out}"
+        f"captures={captures} cycles={cycles} end={ended} frames={len(frames)} -> {out}"
     )
 
 
@@ -111,7 +141,8 @@ class RunRenderConfig:
     slot (the ZSC pairing), on one episode seed, as ``rpt eval``/``rpt zsc`` would play that episode."""
 
     run: Path
-    out: Path = Path("episode.gif")
+    out: Path | None = None
+    """GIF path (default: ``<scenario>.gif`` or ``<factory>.gif``, the game the run was trained on)."""
     checkpoint: str | None = None
     partner_run: Path | None = None
     swap: str | None = None
@@ -157,10 +188,11 @@ def _frame_of(loop: Any) -> np.ndarray | None:
 def render_run(cfg: RunRenderConfig) -> str:
     """Play and draw one episode of a trained run (and partner); returns the episode's summary line, the same
     numbers ``rpt eval`` (or ``rpt zsc``) give for episode seed ``cfg.seed`` as their first episode."""
+    out = cfg.out if cfg.out is not None else run_gif_name(cfg.run)
+    _check_gif_path(out, cfg.force)
     from rpt_cli.evaluate import check_partner, evaluation_loop, load_team, zsc_swaps
     from rpt_cli.rollout import EpisodePlan
 
-    _check_gif_path(cfg.out, cfg.force)
     if cfg.swap is not None and cfg.partner_run is None:
         raise RptError("--swap names the slot a partner plays; give the partner with --partner-run")
     team = load_team(cfg.run, cfg.checkpoint)
@@ -198,20 +230,14 @@ def render_run(cfg: RunRenderConfig) -> str:
             frames.append(_legend(frame, legend))
         records += loop.step()
         cycles += 1
-    tmp = cfg.out.with_name(cfg.out.name + ".tmp")
-    try:
-        save_gif(frames, str(tmp), fps=15)
-        tmp.replace(cfg.out)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise RptError(f"cannot write {cfg.out}: {exc.strerror}") from None
+    _write_gif(frames, out)
     pairing = f" with {partner.label} ({cfg.partner_run}) in {swapped}" if partner is not None else ""
     if not records:
         return (f"{team.label} ({cfg.run}){pairing} seed={cfg.seed}: stopped at --max-frames {cfg.max_frames} "
-                f"frames={len(frames)} -> {cfg.out}")  # fmt: skip
+                f"frames={len(frames)} -> {out}")  # fmt: skip
     rec = records[0]
     caps = f" captures={rec.captures}" if team.env.is_hemac else ""
     return (
         f"{team.label} ({cfg.run}){pairing} seed={cfg.seed}: team_return={rec.team_return:.1f}{caps} "
-        f"length={rec.length} end={rec.end_reason} frames={len(frames)} -> {cfg.out}"
+        f"length={rec.length} end={rec.end_reason} frames={len(frames)} -> {out}"
     )

@@ -123,6 +123,10 @@ class SweepProtocol:
                 raise RptError(f"[sweep] {name} must be a non-negative integer, got {v!r}")
         if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
             raise RptError(f"[sweep] seeds must be non-negative integers, got {list(self.seeds)!r}")
+        # A number is no bool (crossplay = 1 once passed as true), though Python's bool is an int.
+        for f in dataclasses.fields(self):
+            if f.type in (bool, "bool") and not isinstance(getattr(self, f.name), bool):
+                raise RptError(f"[sweep] {f.name} must be true or false, got {getattr(self, f.name)!r}")
 
 
 #: [sweep] keys that were renamed: old key -> what to write instead.

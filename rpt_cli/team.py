@@ -32,6 +32,35 @@ from rpt_cli.vecenv import slot_role
 
 METHODS: tuple[str, ...] = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 RPT_POOL: tuple[str, ...] = ("ppo", "a2c", "dqn")
+#: The learners of each learned method (the table above): a DQN-family one acts only on Discrete actions.
+METHOD_ALGOS: dict[str, tuple[str, ...]] = {
+    "ippo": ("ppo",), "shared-ppo": ("ppo",), "rpt": RPT_POOL, "ddqn": ("ddqn",), "a2c": ("a2c",), "dqn": ("dqn",),
+}  # fmt: skip
+DQN_FAMILY: tuple[str, ...] = ("dqn", "ddqn")
+
+
+def continuous_methods() -> list[str]:
+    """The methods that train on Box (continuous) actions: those without a DQN-family learner, and scripted."""
+    return [m for m in METHODS if not set(METHOD_ALGOS[m]) & set(DQN_FAMILY)] + ["scripted:NAME"]
+
+
+def role_plural(role: str) -> str:
+    """The English plural of a role name, as ``--slots`` takes and messages print it: drone -> drones, adversary
+    -> adversaries, boss -> bosses, box -> boxes, coach -> coaches (a vowel before the y keeps it: key -> keys)."""
+    if role.endswith("y") and len(role) > 1 and role[-2] not in "aeiou":
+        return role[:-1] + "ies"
+    if role.endswith(("s", "x", "z", "ch", "sh")):
+        return role + "es"
+    return role + "s"
+
+
+def role_of_plural(word: str, roles: list[str]) -> str | None:
+    """The role ``word`` names in the plural: its English plural (:func:`role_plural`) or the naive one (role +
+    "s", which rpt once printed); None if it names none."""
+    for role in roles:
+        if word in (role_plural(role), f"{role}s"):
+            return role
+    return None
 
 
 def check_method(method: str) -> str:
@@ -272,6 +301,15 @@ def build_team(
     """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object. With a
     ``learner_pool`` (:class:`rpt_cli.learners.remote.LearnerPool`) the learners live in its worker processes."""
     check_method(method)
+    dqn = [a for a in METHOD_ALGOS.get(method, ()) if a in DQN_FAMILY]
+    for k, space in enumerate(action_spaces):
+        if dqn and not isinstance(space, spaces.Discrete):
+            what = "pools a DQN learner in every slot" if method == "rpt" else f"trains {dqn[0].upper()} learners"
+            *first, last = continuous_methods()
+            raise RptError(
+                f"method '{method}' {what}, and DQN-family learners need a Discrete action space; slot {slots[k]} "
+                f"has {space}: with continuous actions use {', '.join(first)} or {last}"
+            )
     members: list[Member] = []
     pools: list[list[int]] = []
     targets: list[int] = []

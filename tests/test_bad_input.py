@@ -3,12 +3,13 @@ traceback, and nothing written or overwritten. Each row of CASES is one test."""
 
 from __future__ import annotations
 
+import fcntl
 import re
 import shutil
 import sys
 import typing
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -123,11 +124,44 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
      r"step_0000000400 is damaged \(ppo_drone_0.zip, member rpt_state.pkl: .*\); delete that folder", 2),
     ("resume: malformed data member", "train --resume --out {ckptdata}", {},
      r"step_0000000400 is damaged \(ppo_drone_0.zip, member data: .*\); delete that folder", 2),
+    # A config file's [train] method is the option's, and is checked as the option is.
+    ("config: unknown [train] method", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": '[train]\nmethod = "ipo"\n'},
+     r"c.toml: \[train\] unknown method 'ipo'; did you mean 'ippo'\? choices: ", 2),
+    # A folder another process trains in: said first, before what --resume or --force would do to it.
+    ("train into a live folder", "train --timesteps 10 --out {live}", {},
+     r"run folder \S+/live is in use by another rpt process \(pid \d+\), which is training there now; --resume "
+     r"and --force apply only once it stops", 2),
+    ("--resume of a live folder", "train --resume --out {live}", {}, r"/live is in use by another rpt process", 2),
+    ("--force on a live folder", "train --force --timesteps 10 --out {live}", {}, r"/live is in use by another rpt", 2),
+    ("--eval-partner still training", "train --eval-partner {live} --eval-every 100 --timesteps 10 --out {tmp}/o", {},
+     r"eval_partner \S+/live is still training \(ippo, seed 7, rpt process pid \d+\); wait for it to finish and "
+     r"run this command again \(if it stops unfinished, continue it first with: rpt train --resume --out \S+/live\)$", 2),
+    ("--eval-partner unfinished", "train --eval-partner {corrupt} --eval-every 100 --timesteps 10 --out {tmp}/o", {},
+     r"eval_partner \S+/corrupt is an unfinished run \(ippo, seed 0; no DONE file\); continue it with: rpt train "
+     r"--resume --out \S+/corrupt, then run this command again$", 2),
+    ("--eval-partner missing", "train --eval-partner {tmp}/ddqn_seed100 --eval-every 100 --timesteps 10 --out {tmp}/o",
+     {}, r"ddqn_seed100 does not exist; train it first: rpt train --method ddqn --scenario simple_fleet_2q2o "
+     r"--seed 100 --out \S+/ddqn_seed100$", 2),
+    ("zsc: --partner disagrees with --partner-run", "zsc {done} --partner ippo --partner-run {other}", {},
+     r"partner run \S+/other holds a ddqn run, not ippo; pass the right --partner", 2),
+    ("rpt on continuous actions", "train --method rpt --config {tmp}/c.toml --out {tmp}/o",
+     {"c.toml": "[scenario]\ndrone_discrete_actions = false\n"},
+     r"method 'rpt' pools a DQN learner in every slot, and DQN-family learners need a Discrete action space; slot "
+     r"drone_0 has Box\(.*\): with continuous actions use ippo, shared-ppo, a2c or scripted:NAME$", 2),
+    ("zsc: --slots in the singular", "zsc {done} --slots observer", {},
+     r"unknown --slots 'observer'; did you mean 'observers'\? choices: all, drones, observers$", 2),
+    ("render: --out under a file", "render --out {tmp}/afile/x.gif --max-frames 2", {"afile": "x"},
+     r"output folder \S+/afile is not a folder; choose another --out$", 2),
+    # Checked before the run's policies are loaded (and torch imported), not after the episode is played.
+    ("render RUN: --out in a missing folder", "render {done} --out {tmp}/nope/x.gif --max-frames 2", {},
+     r"output folder \S+/nope does not exist; create it or choose another --out$", 2),
+    ("sweep: [sweep] bool = 1", "sweep {tmp}/c.toml --out {tmp}/s", {"c.toml": "[sweep]\ncrossplay = 1\n"},
+     r"\[sweep\] crossplay must be true or false, got 1$", 2),
 ]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
-def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def folders(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Path]]:
     root = tmp_path_factory.mktemp("bad")
     done = root / "done"
     run(load_train_config(None, {"timesteps": 400, "num_envs": 4, "out": done, "checkpoint_every": 200}),
@@ -160,11 +194,19 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             latest.write_bytes(latest.read_bytes()[:300])
         else:
             _rewrite_member(latest, member, _cut)
+    # A run another process is training in: an unfinished run (seed 7) whose lock is held.
+    live = root / "live"
+    shutil.copytree(corrupt, live)
+    cfg = live / "config.toml"
+    cfg.write_text(re.sub(r"(?m)^seed = 0$", "seed = 7", cfg.read_text()))
+    held = open(live / ".rpt.lock", "a+")  # held until the module's tests end: the folder stays live
+    fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     other = root / "other"
     run(load_train_config(None, {"method": "ddqn", "timesteps": 50, "num_envs": 2, "out": other,
                                  "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
     damaged = {p.name: p for p in root.iterdir() if p.name.startswith(("bad", "ckpt"))}
-    return {"done": done, "corrupt": corrupt, "badzip": badzip, "other": other, **damaged}
+    with held:
+        yield {"done": done, "corrupt": corrupt, "badzip": badzip, "other": other, "live": live, **damaged}
 
 
 def _cut(raw: bytes) -> bytes:

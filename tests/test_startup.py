@@ -176,3 +176,51 @@ def test_the_deferred_methods_hand_over_to_torch_once_dynamo_is_imported() -> No
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "0"
+
+
+# The commands that need no policy: the CLI's entry point in a fresh process, then which heavy packages it imported.
+CLI_SCRIPT = """
+import sys
+from rpt_cli.cli import main
+sys.argv = ["rpt", *sys.argv[1:]]
+try:
+    main()
+except SystemExit:
+    pass
+print("imported:", sorted(m for m in ("torch", "stable_baselines3") if m in sys.modules), file=sys.stderr)
+"""
+
+
+def _imported(*args: str) -> str:
+    r = subprocess.run([sys.executable, "-c", CLI_SCRIPT, *args], capture_output=True, text=True, timeout=120,
+                       check=False)  # fmt: skip
+    return r.stderr.strip().splitlines()[-1]
+
+
+def _fake_run(folder: object) -> str:
+    """A run folder as rpt show reads it (its files only), without training one."""
+    from pathlib import Path
+
+    run = Path(str(folder)) / "ippo_seed0"
+    run.mkdir()
+    (run / "config.toml").write_text('[train]\nmethod = "ippo"\nscenario = "simple_fleet_2q2o"\ntimesteps = 10\n')
+    team = {"method": "ippo", "slots": ["drone_0"], "members": [{"name": "ppo_drone_0", "algo": "ppo",
+            "trained": True, "slots": [0]}], "pools": [["ppo_drone_0"]], "targets": ["ppo_drone_0"]}  # fmt: skip
+    (run / "team.json").write_text(__import__("json").dumps(team))
+    return str(run)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["--help"], ["--version"], ["train", "--help"], ["eval", "--help"], ["zsc", "--help"], ["show", "RUN"],
+     ["render", "RUN", "--out", "MISSING"]],  # a bad --out is refused before the policies load
+)  # fmt: skip
+def test_commands_that_need_no_policy_import_no_torch(args: list[str], tmp_path: object) -> None:
+    missing = f"{tmp_path}/nope/x.gif"
+    args = [_fake_run(tmp_path) if a == "RUN" else missing if a == "MISSING" else a for a in args]
+    assert _imported(*args) == "imported: []"
+
+
+def test_the_import_check_can_fail() -> None:
+    """A command that loads policies does import torch (rpt eval of a missing run stops after its settings)."""
+    assert "'torch'" in _imported("eval", "no-such-run")
