@@ -25,6 +25,14 @@ app = typer.Typer(
 
 _DEBUG = False
 
+AllowChangedEnvOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Play runs whose --env factory changed since training (its source hash or spaces differ from those "
+        "the run recorded), on the factory as it is now."
+    ),
+]
+
 
 def _version(value: bool) -> None:
     if value:
@@ -84,6 +92,7 @@ def render(
     max_frames: Annotated[int, typer.Option(help="Stop after this many cycles.", min=1)] = 600,
     every: Annotated[int, typer.Option(help="Keep one frame in this many.", min=1)] = 2,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output file.")] = False,
+    allow_changed_env: AllowChangedEnvOpt = False,
 ) -> None:
     """Render one episode to a GIF and print its summary: a trained run's policies (self-play, or a ZSC pairing
     with --partner-run), the episode rpt eval / rpt zsc play first on --seed; or a scripted team."""
@@ -91,10 +100,12 @@ def render(
 
     if run is not None:
         typer.echo(render_run(RunRenderConfig(run, out, checkpoint, partner_run, swap, seed, deterministic, None,
-                                              max_frames, every, force)))  # fmt: skip
+                                              max_frames, every, force, allow_changed_env)))  # fmt: skip
         return
-    if checkpoint or partner_run or swap:
-        raise RptError("--checkpoint, --partner-run and --swap are for a trained run: rpt render RUN ...")
+    if checkpoint or partner_run or swap or allow_changed_env:
+        raise RptError(
+            "--checkpoint, --partner-run, --swap and --allow-changed-env are for a trained run: rpt render RUN ..."
+        )
     summary = render_episode(
         RenderConfig(
             scenario=scenario,
@@ -148,6 +159,7 @@ def train(
     ] = None,
     scenario: Annotated[str | None, typer.Option(help=train_help("scenario"))] = None,
     env: Annotated[str | None, typer.Option(help=train_help("env"))] = None,
+    team: Annotated[list[str] | None, typer.Option(help=train_help("team"), show_default=False)] = None,
     timesteps: Annotated[int | None, typer.Option(help=train_help("timesteps"))] = None,
     seed: Annotated[int | None, typer.Option(help=train_help("seed"))] = None,
     num_envs: Annotated[int | None, typer.Option(help=train_help("num_envs"))] = None,
@@ -169,10 +181,13 @@ def train(
     force: Annotated[bool, typer.Option(help=train_help("force"), show_default=False)] = False,
     resume: Annotated[bool, typer.Option(help=train_help("resume"), show_default=False)] = False,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+    allow_changed_env: Annotated[
+        bool, typer.Option(help="With --resume: continue a run whose --env factory changed since it started.")
+    ] = False,
 ) -> None:
     """Train a method and write a run folder (config, command, versions, episodes.csv, updates.csv, checkpoints,
     learners)."""
-    from rpt_cli.config import check_eval_partner, load_run_config, load_train_config, refuse_live_run
+    from rpt_cli.config import load_run_config, load_train_config, refuse_live_run
     from rpt_cli.train import run
 
     if resume:
@@ -180,10 +195,8 @@ def train(
             raise RptError("--resume needs --out DIR, the run folder to continue")
         if force:
             raise RptError("--resume continues a run and --force replaces it; pass one of them")
-        refuse_live_run(out)
-        resumed = load_run_config(out)
-        check_eval_partner(resumed)
-        result = run(resumed, progress=progress)
+        refuse_live_run(out)  # before its config is read: a live run's files are still being written
+        result = run(load_run_config(out), progress=progress, allow_changed_env=allow_changed_env)
         typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
         return
     cfg = load_train_config(
@@ -192,6 +205,7 @@ def train(
             "method": method,
             "scenario": scenario,
             "env": env,
+            "team": tuple(team) if team else None,
             "timesteps": timesteps,
             "seed": seed,
             "num_envs": num_envs,
@@ -209,8 +223,8 @@ def train(
             "force": force,
         },
     )
-    refuse_live_run(cfg.out)
-    check_eval_partner(cfg)
+    if allow_changed_env:
+        raise RptError("--allow-changed-env is for --resume: a new run records its --env factory as it is now")
     result = run(cfg, progress=progress)
     typer.echo(
         f"trained {cfg.method}: {result.env_steps:,} env steps, {result.episodes:,} episodes in "
@@ -311,13 +325,14 @@ def eval_cmd(
     out: OutFileOpt = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
+    allow_changed_env: AllowChangedEnvOpt = False,
 ) -> None:
     """Self-play evaluation of a run's target policies on fixed episode seeds; writes a per-episode CSV."""
     from rpt_cli.evaluate import evaluate_run
 
     settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
     _show(evaluate_run(run, "selfplay", settings, checkpoint=checkpoint, out=out, force=force,
-                       command=_command_line()))  # fmt: skip
+                       command=_command_line(), allow_changed_env=allow_changed_env))  # fmt: skip
 
 
 @app.command("zsc")
@@ -355,6 +370,7 @@ def zsc_cmd(
     ] = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
+    allow_changed_env: AllowChangedEnvOpt = False,
 ) -> None:
     """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy; with
     several --partner-run, one evaluation (pair of files) per partner, on the same episodes."""
@@ -365,13 +381,14 @@ def zsc_cmd(
                               slots=slots)  # fmt: skip
     settings = dataclasses.replace(settings, slots=_role_slots(run, settings.slots))
     for result in evaluate_zsc(run, settings, partner_runs=partner_run or [], partner=partner, checkpoint=checkpoint,
-                               out=out, force=force, command=_command_line()):  # fmt: skip
+                               out=out, force=force, command=_command_line(),
+                               allow_changed_env=allow_changed_env):  # fmt: skip
         _show(result)
 
 
 def _role_slots(run: Path, which: str) -> str:
-    """``--slots`` (or [eval] slots) as the evaluation matches it (``all``, or the role + "s"), given in English
-    (``adversaries``) or naively (``adversarys``); an unknown one is refused with the English plurals. A run
+    """``--slots`` (or [eval] slots) as the evaluation names it (``all``, or the role's English plural), given in
+    English (``adversaries``) or naively (``adversarys``); an unknown one is refused with the English plurals. A run
     whose team.json cannot be read is left for the evaluation to refuse."""
     import json
 
@@ -391,7 +408,7 @@ def _role_slots(run: Path, which: str) -> str:
     if role is None:
         choices = ["all", *(role_plural(r) for r in roles)]
         raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
-    return f"{role}s"
+    return role_plural(role)
 
 
 @app.command()
@@ -420,6 +437,7 @@ def crossplay(
             "column of their own instead of counting them among the other methods.",
         ),
     ] = None,
+    allow_changed_env: AllowChangedEnvOpt = False,
 ) -> None:
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
     from rpt_cli.crossplay import parse_part, run_crossplay
@@ -428,7 +446,7 @@ def crossplay(
     st = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
     result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
                            force=force, num_envs=st.num_envs, command=_command_line(), part=which,
-                           partners=partner_run or ())  # fmt: skip
+                           partners=partner_run or (), allow_changed_env=allow_changed_env)  # fmt: skip
     typer.echo(result)
 
 
@@ -446,12 +464,13 @@ def report(
         Path | None, typer.Option(help="An rpt crossplay output folder to add to the report (tables, heatmap).")
     ] = None,
     force: ForceOpt = False,
+    allow_changed_env: AllowChangedEnvOpt = False,
 ) -> None:
     """Result tables with seeds, CIs and pairwise tests, and the training/evaluation plots, from evaluated runs."""
     from rpt_cli.report import build_report
 
     typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line(),
-                            crossplay=crossplay))  # fmt: skip
+                            crossplay=crossplay, allow_changed_env=allow_changed_env))  # fmt: skip
 
 
 @app.command()

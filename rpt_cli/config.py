@@ -33,6 +33,11 @@ class TrainConfig:
     """HeMAC scenario preset, or lever_game / lewis_game (envs/conventions.py; ignored when ``env`` is given)."""
     env: str | None = None
     """Any PettingZoo ParallelEnv factory as 'module:function', instead of HeMAC."""
+    team: tuple[str, ...] = ()
+    """The roles that form the team in a mixed-motive game (--team alice --team bob, or --team alice,bob; a
+    role's plural works too): the team return then sums their agents' rewards alone, the others' (opponent_return)
+    is reported apart, and ZSC and cross-play put a partner only in the team's slots. Empty: every agent is on
+    the team (a cooperative game such as HeMAC)."""
     timesteps: int = 3_000_000
     """Env steps in which each trained policy acts; RPT runs pool-size x this many env steps."""
     seed: int = 0
@@ -109,6 +114,9 @@ class TrainConfig:
                 raise RptError(f"env must be a PettingZoo factory as 'module:factory', got {self.env!r}")
             # A file path is recorded absolute: the run's config.toml then finds the file from any directory.
             object.__setattr__(self, "env", resolve_env(self.env))
+        if isinstance(self.team, str) or not all(isinstance(r, str) for r in self.team):
+            raise RptError(f"team must be a list of role names, got {self.team!r}")
+        object.__setattr__(self, "team", tuple(self.team))
         ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
         if not ok or not 0 < self.schedule_scale <= 100:
             raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
@@ -466,8 +474,8 @@ def config_to_toml(cfg: TrainConfig) -> str:
     """The resolved config as TOML text (written into the run folder)."""
     lines = ["[train]"]
     for f in dataclasses.fields(cfg):
-        if f.name in ("hparams", "scenario_overrides", "resume"):
-            continue
+        if f.name in ("hparams", "scenario_overrides", "resume") or (f.name == "team" and not cfg.team):
+            continue  # a run without --team writes no team: its config.toml is the one rpt always wrote
         lines.append(f"{f.name} = {toml_literal(getattr(cfg, f.name))}")
     if cfg.scenario_overrides:
         lines.append("\n[scenario]")

@@ -99,10 +99,12 @@ def run_crossplay(
     command: str | None = None,
     part: tuple[int, int] | None = None,
     partners: Sequence[Path] = (),
+    allow_changed_env: bool = False,
 ) -> str:
     """Play the matrix and write its files; returns a one-paragraph summary. With ``part = (I, N)``, play only
     part I of N (the module's docstring) and write it under ``out/parts``. ``partners``: those of ``runs`` that
-    are held-out ZSC partners (the split table's ``partners`` column, not "other methods")."""
+    are held-out ZSC partners (the split table's ``partners`` column, not "other methods"). ``allow_changed_env``:
+    play runs whose --env factory changed since training."""
     from rpt_cli.plots import plot_matrix
     from rpt_cli.stats import summarize
 
@@ -110,7 +112,7 @@ def run_crossplay(
         raise RptError("cross-play needs at least two run folders")
     if len({Path(r).resolve() for r in runs}) < len(runs):
         raise RptError("a run folder is listed twice")
-    teams = [load_team(Path(r)) for r in runs]
+    teams = [load_team(Path(r), allow_changed_env=allow_changed_env) for r in runs]
     for t in teams[1:]:
         check_partner(teams[0], t)
     labels = run_labels(teams)

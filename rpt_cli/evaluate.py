@@ -46,7 +46,7 @@ from rpt_cli.runfolder import (
     run_name,
 )
 from rpt_cli.seeding import SCHEME, SeedTree
-from rpt_cli.team import Member, Team, build_team, check_method, scripted_member
+from rpt_cli.team import Member, Team, build_team, check_method, role_of_plural, role_plural, scripted_member
 from rpt_cli.vecenv import EnvSpec, scenario_env, slot_role
 
 SLOT_CHOICES = ("all", "drones", "observers")
@@ -246,7 +246,10 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu", all
         index[name] = len(members)
         members.append(member)
     targets = [index[name] for name in names]
-    team = Team(method, slots, members, [[t] for t in targets], targets, method, env, run, run_seed, ckpt_name)
+    roles = tuple(str(r) for r in train.get("team", ()))
+    team = Team(
+        method, slots, members, [[t] for t in targets], targets, method, env, run, run_seed, ckpt_name, roles
+    )  # fmt: skip
     check_spaces(team, str(run))
     return team
 
@@ -363,19 +366,30 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed + j for j in range(episodes)]
 
 
-def slot_choices(slots: Sequence[str]) -> list[str]:
-    """What ``--slots`` may name: ``all``, or the slots of one role, in the plural (``drones``, ``observers``)."""
-    return ["all", *(f"{r}s" for r in sorted({slot_role(s) for s in slots}))]
+def slot_choices(slots: Sequence[str], team_roles: Sequence[str] = ()) -> list[str]:
+    """What ``--slots`` may name: ``all``, or the slots of one role, in the English plural (``drones``,
+    ``adversaries``: :func:`rpt_cli.team.role_plural`); where ``--team`` named the team, only its roles."""
+    roles = sorted({slot_role(s) for s in slots})
+    return ["all", *(role_plural(r) for r in roles if not team_roles or r in team_roles)]
 
 
 def swap_candidates(team: Team, which: str) -> list[int]:
-    """The slot indices ZSC may swap: every slot, or those of one role (``drones``, ``observers``...)."""
-    choices = slot_choices(team.slots)
-    if which not in choices:
-        raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
+    """The slot indices ZSC may swap: every slot of the team, or those of one of its roles (``drones``,
+    ``adversaries``...; the naive plural ``adversarys`` is taken too). Where ``--team`` named the team, its
+    opponents' slots are never swapped: the partner joins the team, not the other side."""
     if which == "all":
-        return list(range(len(team.slots)))
-    return [k for k, slot in enumerate(team.slots) if f"{slot_role(slot)}s" == which]
+        return team.team_slots
+    role = role_of_plural(which, sorted({slot_role(s) for s in team.slots}))
+    if role is not None and team.team_roles and role not in team.team_roles:
+        where = team.run or team.label
+        raise RptError(
+            f"--slots {which}: {role} is an opponent of the team ({', '.join(team.team_roles)}) that {where} "
+            f"names; ZSC swaps the team's slots: {', '.join(slot_choices(team.slots, team.team_roles))}"
+        )
+    if role is None:
+        choices = slot_choices(team.slots, team.team_roles)
+        raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
+    return [k for k, slot in enumerate(team.slots) if slot_role(slot) == role]
 
 
 def zsc_swaps(seed: int, episodes: int, candidates: Sequence[int]) -> np.ndarray:
@@ -416,7 +430,10 @@ def evaluation_loop(
                 dets.append(action_mode(m, det) != "sampled")
             members[ids[id(m)]].slots.append(k)
             pools[k].append(ids[id(m)])
-    team = Team(host.method, list(host.slots), members, pools, [p[0] for p in pools], host.label, host.env)
+    team = Team(
+        host.method, list(host.slots), members, pools, [p[0] for p in pools], host.label, host.env,
+        team_roles=host.team_roles,
+    )  # fmt: skip
     env = host.env.make(min(num_envs, len(plan.seeds)), render_mode)
     return RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
 
@@ -443,8 +460,10 @@ def _frame(
         "swapped_slot": list(swapped),
         "partner": partner,
         "team_return": np.round([r.team_return for r in records], 6),
-        "length": np.array([r.length for r in records], np.int64),
     }
+    if team.team_roles:  # --team named the team: team_return is its own, the opponents' is apart
+        cols["opponent_return"] = np.round([r.opponent_return for r in records], 6)
+    cols["length"] = np.array([r.length for r in records], np.int64)
     if team.env.is_hemac:
         cols["captures"] = np.array([r.captures for r in records], np.int64)
     cols["end_reason"] = [r.end_reason for r in records]
@@ -502,22 +521,23 @@ def crossplay_pair(
     deterministic: bool = False,
     num_envs: int = 64,
 ) -> pd.DataFrame:
-    """For every slot: the guest's policy in that slot among the host's policies, on the same episode seeds.
-    The rows of all slots are played in one batch; ``swapped_slot`` says which slot the guest played."""
+    """For every slot of the host's team (every slot unless ``--team`` named the team): the guest's policy in that
+    slot among the host's policies, on the same episode seeds. The rows of all slots are played in one batch;
+    ``swapped_slot`` says which slot the guest played."""
     check_partner(host, guest)
     seeds = episode_seeds(seed, episodes)
-    n_slots = len(host.slots)
-    choice = np.zeros((n_slots * episodes, n_slots), np.int64)
-    for k in range(n_slots):
-        choice[k * episodes : (k + 1) * episodes, k] = 1
-    all_seeds = seeds * n_slots
+    n_slots, ks = len(host.slots), host.team_slots
+    choice = np.zeros((len(ks) * episodes, n_slots), np.int64)
+    for i, k in enumerate(ks):
+        choice[i * episodes : (i + 1) * episodes, k] = 1
+    all_seeds = seeds * len(ks)
     records = play(
         host, EpisodePlan(np.asarray(all_seeds), choice), seed, deterministic, guest=guest, num_envs=num_envs
     )
-    swapped = [s for s in host.slots for _ in range(episodes)]
+    swapped = [host.slots[k] for k in ks for _ in range(episodes)]
     modes, guest_modes = action_modes(host, deterministic), action_modes(guest, deterministic)
     df = _frame(host, records, all_seeds, swapped, guest.label, modes, guest_modes)
-    df["episode"] = np.tile(np.arange(episodes), n_slots)
+    df["episode"] = np.tile(np.arange(episodes), len(ks))
     return df
 
 
@@ -843,6 +863,9 @@ def eval_meta(
         "versions": versions(),
         "summary": summary,
     }
+    if team.team_roles:
+        meta["team_roles"] = list(team.team_roles)
+        meta["opponent_summary"] = summarize([df["opponent_return"].to_numpy()]).as_dict()
     if condition == "zsc":
         meta["per_slot"] = {
             slot: summarize([g["team_return"].to_numpy()]).as_dict() for slot, g in df.groupby("swapped_slot")

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 _HERE = Path(__file__).resolve().parent
-#: Shown instead of a field's dataclass default, where ``rpt train`` derives the value.
-DERIVED_DEFAULTS = {"out": "runs/<method>_seed<seed>"}
+#: Shown instead of a field's dataclass default, where ``rpt train`` derives the value or the default is a word.
+DERIVED_DEFAULTS = {"out": "runs/<method>_seed<seed>", "team": "every agent"}
 
 
 @functools.cache

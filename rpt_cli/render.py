@@ -153,6 +153,8 @@ class RunRenderConfig:
     max_frames: int = 600
     every: int = 2
     force: bool = False
+    allow_changed_env: bool = False
+    """Play a run (and partner) whose --env factory changed since training."""
 
 
 def _legend(frame: np.ndarray, lines: list[str]) -> np.ndarray:
@@ -195,12 +197,12 @@ def render_run(cfg: RunRenderConfig) -> str:
 
     if cfg.swap is not None and cfg.partner_run is None:
         raise RptError("--swap names the slot a partner plays; give the partner with --partner-run")
-    team = load_team(cfg.run, cfg.checkpoint)
+    team = load_team(cfg.run, cfg.checkpoint, allow_changed_env=cfg.allow_changed_env)
     partner = None
     choice = np.zeros((1, len(team.slots)), np.int64)
     swapped = ""
     if cfg.partner_run is not None:
-        partner = load_team(cfg.partner_run)
+        partner = load_team(cfg.partner_run, allow_changed_env=cfg.allow_changed_env)
         check_partner(team, partner)
         if cfg.swap is None:
             k = int(zsc_swaps(cfg.seed, 1, list(range(len(team.slots))))[0])

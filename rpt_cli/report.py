@@ -83,6 +83,7 @@ from rpt_cli.evaluate import (
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, write_provenance
 from rpt_cli.runfolder import RunFolder, eval_stem, label_for
+from rpt_cli.sides import Opposition, opposed_roles, sides_text
 from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec
 
@@ -148,6 +149,15 @@ class RunInfo:
 
     def __post_init__(self) -> None:
         self.label = self.label or self.method
+
+    @property
+    def team_roles(self) -> tuple[str, ...]:
+        """The roles ``rpt train --team`` named (empty: every agent is on the team)."""
+        return tuple(str(r) for r in self.train.get("team", ()))
+
+
+def _team_words(info: RunInfo) -> str:
+    return ", ".join(info.team_roles) if info.team_roles else "every agent"
 
 
 @dataclass(eq=False)
@@ -240,7 +250,7 @@ def _one_line(exc: BaseException) -> str:
     return re.sub(r"\s+", " ", str(exc)).strip() or type(exc).__name__
 
 
-def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
+def load_runs(runs: Sequence[Path], allow_changed_env: bool = False) -> list[RunInfo]:
     infos: list[RunInfo] = []
     if not runs:
         raise RptError("give at least one run folder")
@@ -252,7 +262,7 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
         rf = RunFolder(run)
         if not rf.team.is_file():
             raise RptError(f"{run} is not a run folder (no {rf.team.name}); make one with: rpt train --out {run}")
-        env, train = run_env(run)
+        env, train = run_env(run, allow_changed_env)
         team = json.loads(rf.team.read_text())
         summary_file = rf.summary
         summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
@@ -279,6 +289,11 @@ def load_runs(runs: Sequence[Path]) -> list[RunInfo]:
             raise RptError(
                 f"{info.path} was trained on {info.env.describe()} and {first.path} on {first.env.describe()}; "
                 "report runs of one game together"
+            )
+        if info.team_roles != first.team_roles:
+            raise RptError(
+                f"{info.path} counts the team return of {_team_words(info)} and {first.path} of "
+                f"{_team_words(first)} (rpt train --team); report runs whose team is the same"
             )
     budgets: dict[str, set[int]] = {}
     for info in infos:
@@ -354,9 +369,12 @@ def _common_episodes(cond: Condition) -> tuple[int, int, bool]:
     return seed, episodes, len(counts) == 1
 
 
-def _baseline_frames(cond: Condition, env: EnvSpec) -> dict[str, pd.DataFrame]:
+def _baseline_frames(
+    cond: Condition, env: EnvSpec, allow_changed_env: bool = False, team_roles: tuple[str, ...] = ()
+) -> dict[str, pd.DataFrame]:
     """The scripted teams on the condition's episodes (in ZSC with the same partner, in the same slots): HeMAC's
-    three, or ``random`` on other games. A pooled condition takes its members' (none are played for it)."""
+    three, or ``random`` on other games; their team return counts the runs' team (``team_roles``). A pooled
+    condition takes its members' (none are played for it)."""
     if cond.pooled:
         return {}
     seed, episodes, _ = _common_episodes(cond)
@@ -368,12 +386,13 @@ def _baseline_frames(cond: Condition, env: EnvSpec) -> dict[str, pd.DataFrame]:
             partner_path = Path(meta["partner_run"])
             if not partner_path.is_dir():
                 return out
-            partner = load_team(partner_path)
+            partner = load_team(partner_path, allow_changed_env=allow_changed_env)
         else:
             partner = scripted_team(str(meta["partner"]).split(":", 1)[1], env)
         pdet = meta.get("partner_deterministic")  # None: the partner's actor-critics act as the team's
     for name in BASELINES if env.is_hemac else ("random",):
         team = scripted_team(name, env)
+        team.team_roles = team_roles
         if cond.kind == "selfplay":
             out[team.label] = selfplay(team, episodes, seed, cond.deterministic)
         else:
@@ -747,8 +766,10 @@ def build_report(
     force: bool = False,
     command: str | None = None,
     crossplay: Path | None = None,
+    allow_changed_env: bool = False,
 ) -> str:
-    """Write the report files into ``out``; returns a short text summary.
+    """Write the report files into ``out``; returns a short text summary. ``allow_changed_env``: report runs
+    whose --env factory changed since training (the baselines are played on the factory as it is now).
 
     Every input is read before anything is written, and the report is written into a temporary sibling folder
     that replaces ``out``'s report files only once all of it is written: a report that fails leaves ``out`` as it
@@ -756,7 +777,7 @@ def build_report(
     from rpt_cli.plots import label_colors, plot_bars, plot_diagnostics, plot_eval_over_training, plot_training_curves
 
     xp_meta, xp_md = read_crossplay(crossplay) if crossplay is not None else (None, None)
-    infos = load_runs(runs)
+    infos = load_runs(runs, allow_changed_env)
     conditions = collect_conditions(infos)
     if not conditions:
         raise RptError(
@@ -772,7 +793,11 @@ def build_report(
     if crossplay is not None:
         planned += [out / f for f in (*CROSSPLAY_COPIED, "crossplay_seeds.csv")]
     refuse_existing_report(out, planned, force)
-    base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
+    base = (
+        {i: _baseline_frames(c, infos[0].env, allow_changed_env, infos[0].team_roles) for i, c in enumerate(conditions)}
+        if baselines
+        else {}
+    )
     results, comps = build_tables(conditions, base)
     gaps = zsc_gaps(conditions, base)
     partners = partner_table(conditions, results)
@@ -830,6 +855,7 @@ def build_report(
                 plots.append(f"bars_zsc_slots_{mode}.png")
 
         md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
+        md += _sides_markdown(infos, conditions, window)
         if crossplay is not None and xp_meta is not None and xp_md is not None and seeds_table is not None:
             copy_crossplay(crossplay, stage)
             write_atomic(stage / "crossplay_seeds.csv", seeds_table.to_csv(index=False))
@@ -1111,6 +1137,69 @@ CI_CAVEAT = (
     "an interval for the method on these fixed episodes, narrower because the episodes' shared difficulty is held "
     "fixed. Coverage and the tests' size are checked by simulation (tests/test_calibration.py)."
 )
+
+
+def opponent_table(conditions: Sequence[Condition]) -> pd.DataFrame:
+    """With ``--team``: the opponents' mean return (``opponent_return``) of every label in every condition, over
+    all its runs' episodes, beside the team's."""
+    rows = []
+    for cond in conditions:
+        by_label: dict[str, list[pd.DataFrame]] = {}
+        for info, df, _ in cond.runs:
+            if "opponent_return" in df.columns:
+                by_label.setdefault(info.label, []).append(df)
+        for label, frames in sorted(by_label.items(), key=lambda kv: _method_key(kv[0])):
+            both = pd.concat(frames)
+            rows.append({
+                "condition": cond.name, "mode": cond.mode, "label": label, "runs": len(frames),
+                "episodes": len(both), "team_return": round(float(both["team_return"].mean()), 4),
+                "opponent_return": round(float(both["opponent_return"].mean()), 4),
+            })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def opposed_runs(infos: Sequence[RunInfo], window: int) -> list[tuple[RunInfo, list[Opposition]]]:
+    """Runs without ``--team`` whose roles' returns over their last ``window`` training episodes move against
+    each other (:func:`rpt_cli.sides.opposed_roles`), with the opposed pairs."""
+    found = []
+    for info in infos:
+        path = RunFolder(info.path).episodes
+        if info.team_roles or not path.is_file():
+            continue
+        slots = list(json.loads(RunFolder(info.path).team.read_text())["slots"])
+        cols = [f"return_{s}" for s in slots]
+        df = read_csv(path, RUN_FILE_FIX)
+        if not set(cols) <= set(df.columns):
+            continue
+        pairs = opposed_roles(slots, df[cols].tail(window).to_numpy(float).tolist())
+        if pairs:
+            found.append((info, pairs))
+    return found
+
+
+def _sides_markdown(infos: Sequence[RunInfo], conditions: Sequence[Condition], window: int) -> str:
+    """The report's statement of the game's sides: who the team return counts (``--team``) with the opponents'
+    return apart, or, without it, the runs whose roles' returns are opposed."""
+    first = infos[0]
+    if first.team_roles:
+        slots = list(json.loads(RunFolder(first.path).team.read_text())["slots"])
+        table = opponent_table(conditions)
+        team = sides_text(slots, first.team_roles)
+        parts = ["## Team and opponents", "", f"Team: {team} (rpt train --team). team_return sums the team's "
+                 "rewards alone; ZSC and cross-play swapped only the team's slots.", ""]  # fmt: skip
+        if not table.empty:
+            parts += ["The opponents' mean return beside the team's (episodes of every run pooled):", "",
+                      markdown_table(table), ""]  # fmt: skip
+        return "\n".join(parts) + "\n"
+    opposed = opposed_runs(infos, window)
+    if not opposed:
+        return ""
+    parts = ["## Sides", "", f"The team return sums every agent's reward, but over the last {window} training "
+             "episodes of these runs the returns of two roles move against each other: if they are opponents, the "
+             "sum mixes the sides. Train with --team ROLE for the team's roles: the team return then counts the "
+             "team alone and the others' is reported apart.", ""]  # fmt: skip
+    parts += [f"- {info.path.name}: {'; '.join(p.text() for p in pairs)}" for info, pairs in opposed]
+    return "\n".join([*parts, ""]) + "\n"
 
 
 def _markdown(

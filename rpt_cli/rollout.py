@@ -46,6 +46,9 @@ class EpisodeRecord:
     end_reason: str
     members: list[str]
     agent_steps: dict[str, int]
+    opponent_return: float | None = None
+    """The opponents' summed reward where ``--team`` names the team (``team_return`` is then the team's alone);
+    None where every agent is on the team."""
 
 
 @dataclass
@@ -172,6 +175,16 @@ class RolloutLoop:
         """Per member asked for batch-free actions: whether blocks of BLOCK_ROWS rows keep a row's bits."""
         self._streams = np.arange(self.n)[:, None] * self.n_slots + np.arange(self.n_slots)[None, :]
 
+    def _team_return(self, i: Any) -> float:
+        if not self.team.team_roles:
+            return float(self.ep_returns[i].sum())
+        return float(self.ep_returns[i, self.team.team_slots].sum())
+
+    def _opponent_return(self, i: Any) -> float | None:
+        if not self.team.team_roles:
+            return None
+        return float(self.ep_returns[i, self.team.opponent_slots].sum())
+
     def _member_ids(self, assignment: np.ndarray) -> np.ndarray:
         ids = np.zeros_like(assignment)
         for k, pool in enumerate(self.team.pools):
@@ -266,12 +279,13 @@ class RolloutLoop:
                         copy=int(i),
                         env_steps=self.env_steps,
                         length=int(self.ep_length[i]),
-                        team_return=float(self.ep_returns[i].sum()),
+                        team_return=self._team_return(i),
                         slot_returns=[float(x) for x in self.ep_returns[i]],
                         captures=int(self.ep_captures[i]),
                         end_reason=st.end_reason[i],
                         members=[self.team.members[j].name for j in self.member_of[i]],
                         agent_steps=steps,
+                        opponent_return=self._opponent_return(i),
                     )
                 )
                 self.episodes += 1

@@ -18,6 +18,7 @@ from typing import Any
 
 from rpt_cli.errors import RptError
 from rpt_cli.runfolder import RunFolder, checkpoint_steps
+from rpt_cli.sides import mixed_motive_note, opposed_roles, sides_text
 
 
 @dataclass
@@ -44,6 +45,11 @@ class RunSummary:
     """[dqn]/[ddqn] section of a DQN-family learner of the run -> its schedule fields, as trained."""
     evaluations: list[dict[str, Any]] = field(default_factory=list)
     next_command: str = ""
+    sides: str = ""
+    """Who the team return counts (``--team``), or what the training returns say of a game whose roles' returns
+    move against each other (:func:`rpt_cli.sides.opposed_roles`); empty for a cooperative game."""
+    recent_opponent_return: float | None = None
+    """With ``--team``: the opponents' mean return over the same episodes as ``recent_return``."""
 
 
 def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:
@@ -120,6 +126,7 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
             returns = [float(r[j]) for r in tail]
     if summary:
         env_steps = int(summary.get("env_steps", env_steps))
+    sides, opponent_mean = _sides(team.get("slots", []), train.get("team", []), header, tail)
     ckpts = folder.checkpoint_names()
     out = RunSummary(
         path=folder.path,
@@ -134,6 +141,7 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
         recent_episodes=len(returns),
         last_checkpoint=ckpts[-1] if ckpts else None,
     )
+    out.sides, out.recent_opponent_return = sides, opponent_mean
     out.timesteps = int(train.get("timesteps", 0))
     out.schedule_scale = float(train.get("schedule_scale", 1.0))
     for algo in sorted({str(m.get("algo")) for m in team.get("members", [])} & set(SCHEDULE_SECTIONS)):
@@ -181,6 +189,20 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
     return out
 
 
+def _sides(slots: list[str], team: list[str], header: list[str], tail: list[list[str]]) -> tuple[str, float | None]:
+    """What ``rpt show`` says of the game's sides (:attr:`RunSummary.sides`), and the opponents' recent mean
+    return where ``--team`` named the team."""
+    if team:
+        col = header.index("opponent_return") if "opponent_return" in header else None
+        mean = sum(float(r[col]) for r in tail) / len(tail) if tail and col is not None else None
+        return sides_text(slots, team), mean
+    cols = [header.index(f"return_{s}") for s in slots if f"return_{s}" in header]
+    if len(cols) != len(slots) or not tail:
+        return "", None
+    pairs = opposed_roles(slots, [[float(r[c]) for c in cols] for r in tail])
+    return (mixed_motive_note(pairs) if pairs else ""), None
+
+
 def _next_command(s: RunSummary) -> str:
     run = s.path
     if not s.finished:
@@ -207,6 +229,10 @@ def render_summary(s: RunSummary) -> str:
     ]
     if s.recent_return is not None:
         lines.append(f"  return      {s.recent_return:.2f} (mean team return of the last {s.recent_episodes} episodes)")
+    if s.recent_opponent_return is not None:
+        lines.append(f"              {s.recent_opponent_return:.2f} (the opponents', over the same episodes)")
+    if s.sides:
+        lines.append(f"  team        {s.sides}")
     if s.schedules:
         how = (
             f"scaled x{s.schedule_scale:g} with the budget (rpt sweep --scale, rpt train --schedule-scale)"

@@ -48,7 +48,8 @@ episode            index of the episode in the run, in the order episodes finish
 copy               env copy that played it
 env_steps          env steps of the whole run when it finished (all copies)
 length             cycles in the episode
-team_return        sum of every agent's rewards over the episode
+team_return        sum of every agent's rewards over the episode (with --team: of the team's agents alone)
+opponent_return    with --team only: sum of the other agents' (the opponents') rewards
 captures           targets captured in the episode
 end_reason         why it ended (time_limit, drone_out_of_search_area, ...)
 member_<slot>      the pool member that played <slot> in this episode
@@ -98,7 +99,9 @@ UPDATE_COLUMNS = ["env_steps", "learner", "algo", "slots", *UpdateRecord._fields
 
 
 def episode_columns(team: Team) -> list[str]:
-    cols = ["episode", "copy", "env_steps", "length", "team_return", "captures", "end_reason"]
+    cols = ["episode", "copy", "env_steps", "length", "team_return"]
+    cols += ["opponent_return"] if team.team_roles else []
+    cols += ["captures", "end_reason"]
     cols += [f"member_{s}" for s in team.slots]
     cols += [f"return_{s}" for s in team.slots]
     cols += [f"agent_steps_{m.name}" for m in team.trained_members]
@@ -106,8 +109,10 @@ def episode_columns(team: Team) -> list[str]:
 
 
 def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
-    row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6), rec.captures]
-    row.append(rec.end_reason)
+    row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6)]
+    if team.team_roles:
+        row.append(round(rec.opponent_return or 0.0, 6))
+    row += [rec.captures, rec.end_reason]
     row += rec.members
     row += [round(r, 6) for r in rec.slot_returns]
     row += [rec.agent_steps[m.name] for m in team.trained_members]

@@ -3,7 +3,8 @@
 Written with torch's ``SummaryWriter`` into ``RUN/tensorboard/``, so ``tensorboard --logdir runs/`` shows each run
 folder as one run. Every scalar's step is the run's env steps. The tags, grouped by what they describe:
 
-* ``episode/team_return``, ``episode/length`` (and ``episode/captures`` on HeMAC): one point per finished episode.
+* ``episode/team_return``, ``episode/length`` (and ``episode/captures`` on HeMAC; ``episode/opponent_return`` where
+  ``--team`` named the team): one point per finished episode.
 * ``slot_return/<slot>``: each slot's return in that episode.
 * ``<learner>/<metric>``: each learner's update diagnostics, the columns of ``updates.csv`` (``policy_loss``,
   ``value_loss``, ``entropy``, ``approx_kl``, ``clip_fraction``, ``explained_variance``, ``grad_norm``,
@@ -72,6 +73,8 @@ class TensorBoardLog:
         add("episode/length", rec.length, step)
         if self.hemac:
             add("episode/captures", rec.captures, step)
+        if rec.opponent_return is not None:
+            add("episode/opponent_return", rec.opponent_return, step)
         for slot, ret in zip(self.team.slots, rec.slot_returns, strict=True):
             add(f"slot_return/{slot}", ret, step)
 

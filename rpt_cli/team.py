@@ -28,7 +28,9 @@ from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner, make_learner
 from rpt_cli.seeding import member_seed, scripted_seed
-from rpt_cli.vecenv import slot_role
+from rpt_cli.sides import opponent_slots, slot_role, team_slots
+from rpt_cli.sides import role_of_plural as role_of_plural  # re-exported
+from rpt_cli.sides import role_plural as role_plural
 
 METHODS: tuple[str, ...] = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 RPT_POOL: tuple[str, ...] = ("ppo", "a2c", "dqn")
@@ -42,25 +44,6 @@ DQN_FAMILY: tuple[str, ...] = ("dqn", "ddqn")
 def continuous_methods() -> list[str]:
     """The methods that train on Box (continuous) actions: those without a DQN-family learner, and scripted."""
     return [m for m in METHODS if not set(METHOD_ALGOS[m]) & set(DQN_FAMILY)] + ["scripted:NAME"]
-
-
-def role_plural(role: str) -> str:
-    """The English plural of a role name, as ``--slots`` takes and messages print it: drone -> drones, adversary
-    -> adversaries, boss -> bosses, box -> boxes, coach -> coaches (a vowel before the y keeps it: key -> keys)."""
-    if role.endswith("y") and len(role) > 1 and role[-2] not in "aeiou":
-        return role[:-1] + "ies"
-    if role.endswith(("s", "x", "z", "ch", "sh")):
-        return role + "es"
-    return role + "s"
-
-
-def role_of_plural(word: str, roles: list[str]) -> str | None:
-    """The role ``word`` names in the plural: its English plural (:func:`role_plural`) or the naive one (role +
-    "s", which rpt once printed); None if it names none."""
-    for role in roles:
-        if word in (role_plural(role), f"{role}s"):
-            return role
-    return None
 
 
 def check_method(method: str) -> str:
@@ -228,6 +211,9 @@ class Team:
     run_seed: int | None = None
     checkpoint: str | None = None
     """The checkpoint the policies were loaded from (None: the run's final policies)."""
+    team_roles: tuple[str, ...] = ()
+    """The roles that form the team in a mixed-motive game (``rpt train --team``); empty: every agent is on the
+    team. The team return sums the team's slots alone; the others' is the opponent return (:mod:`rpt_cli.sides`)."""
 
     def __post_init__(self) -> None:
         if not self.label:
@@ -236,6 +222,16 @@ class Team:
     @property
     def trained_members(self) -> list[Member]:
         return [m for m in self.members if m.trained]
+
+    @property
+    def team_slots(self) -> list[int]:
+        """The indices of the team's slots (every slot unless :attr:`team_roles` names the team)."""
+        return team_slots(self.slots, self.team_roles)
+
+    @property
+    def opponent_slots(self) -> list[int]:
+        """The indices of the opponents' slots (none unless :attr:`team_roles` names the team)."""
+        return opponent_slots(self.slots, self.team_roles)
 
     def target(self, k: int) -> Member:
         """Slot ``k``'s target member."""
@@ -259,6 +255,7 @@ class Team:
             "members": [{"name": m.name, "algo": m.algo, "trained": m.trained, "slots": m.slots} for m in self.members],
             "pools": [[self.members[i].name for i in pool] for pool in self.pools],
             "targets": [self.members[i].name for i in self.targets],
+            **({"team_roles": list(self.team_roles)} if self.team_roles else {}),
         }
 
 

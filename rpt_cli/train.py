@@ -34,7 +34,7 @@ from typing import Any, cast
 
 import torch
 
-from rpt_cli.config import TrainConfig, config_to_toml
+from rpt_cli.config import TrainConfig, check_eval_partner, config_to_toml, refuse_live_run
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import checkpoint_names
 from rpt_cli.learners.hparams import DQNConfig, default_config
@@ -43,6 +43,7 @@ from rpt_cli.rollout import RolloutLoop
 from rpt_cli.rotation import RotationScheduler
 from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
+from rpt_cli.sides import check_team_roles
 from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
 from rpt_cli.sinks import UPDATE_COLUMNS_DOC as UPDATE_COLUMNS_DOC
 from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, ResumePlan, Sink, TensorBoardSink, UpdatesCsv, resume_plan
@@ -367,9 +368,15 @@ def run(
     cfg: TrainConfig, progress: bool = True, command: str | None = None, allow_changed_env: bool = False
 ) -> TrainResult:
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
-    checkpoint so that the result is the one an uninterrupted run would have written."""
+    checkpoint so that the result is the one an uninterrupted run would have written. Refused first: an ``out``
+    another rpt process is training in, and an ``eval_partner`` run that cannot serve yet. ``allow_changed_env``:
+    resume a run whose --env factory changed since it started."""
     check_method(cfg.method)
+    refuse_live_run(cfg.out)
+    check_eval_partner(cfg)
     cfg = resolve_copies(resolve_scenario(cfg))
+    if cfg.team:  # the roles --team names, checked against the game's and recorded in the game's order
+        cfg = dataclasses.replace(cfg, team=check_team_roles(cfg.team, env_spec(cfg).slots))
     out = cfg.out
     if cfg.resume:
         if RunFolder(out).finished:
@@ -417,7 +424,7 @@ def _train(
         scenario=spec.scenario,
         learner_pool=pool,
     )
-    team.env, team.run, team.run_seed = spec, out, cfg.seed
+    team.env, team.run, team.run_seed, team.team_roles = spec, out, cfg.seed, cfg.team
     evaluator = TrainingEvaluator(cfg, team) if cfg.eval_every else None
     if cfg.tensorboard:
         require_tensorboard()  # refused before anything is written

@@ -24,6 +24,7 @@ from envs.hemac.config import PRESETS, ScenarioConfig, ScenarioError, make_confi
 from envs.hemac.core import HeMACCore, end_reason_name
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.seeding import env_copy_seeds
+from rpt_cli.sides import slot_role as slot_role  # re-exported: the role of a slot
 
 
 @dataclass
@@ -64,12 +65,6 @@ class VecMultiAgentEnv(Protocol):
     def reset_copies(self, seeds: Sequence[int | None]) -> list[np.ndarray]: ...
 
     def step(self, actions: list[np.ndarray]) -> VecStep: ...
-
-
-def slot_role(slot: str) -> str:
-    """The role of a slot: its name without the trailing index ('drone_1' -> 'drone')."""
-    head, _, tail = slot.rpartition("_")
-    return head if head and tail.isdigit() else slot
 
 
 class HeMACVecEnv:

@@ -172,6 +172,9 @@ def test_slots_take_the_english_plural_and_the_naive_one(tmp_path: Path, capsys:
         code, _, err = _rpt(capsys, "zsc", run, "--partner", "scripted:random", "--slots", word, "--episodes",
                               "2", "--force")  # fmt: skip
         assert code == 0, (word, err)
+    # Both name one evaluation, whose files carry the English plural.
+    names = sorted(p.name for p in (run / "eval").glob("zsc_*.csv"))
+    assert len(names) == 1 and "_adversaries_" in names[0], names
     code, _, err = _rpt(capsys, "zsc", run, "--partner", "scripted:random", "--slots", "adversary")
     assert code == 2
     assert err == "error: unknown --slots 'adversary'; did you mean 'adversaries'? choices: all, adversaries, agents\n"

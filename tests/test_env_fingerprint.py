@@ -9,6 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from conftest import rpt_in_process
 
@@ -159,3 +160,41 @@ def test_a_factory_file_that_is_gone_is_refused_by_the_loader(
     assert code == 2, stdout + stderr
     assert stderr.startswith("error: ") and stderr.count("\n") == 1
     assert f"--env file {game} does not exist" in stderr
+
+
+def test_every_command_refuses_an_edited_factory_unless_allowed(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--allow-changed-env`` on eval, crossplay, report, render and train --resume: refused without it in one line
+    naming the option, and played on the factory as it is now with it."""
+    game, out = _copy(trained, tmp_path)
+    second = tmp_path / "ippo_seed1"
+    shutil.copytree(out, second)
+    _lengthen(game)
+    commands = {
+        "eval": ["eval", str(out), "--episodes", "2", "--deterministic"],
+        "crossplay": ["crossplay", str(out), str(second), "--episodes", "1", "--out", str(tmp_path / "xp")],
+        "report": ["report", str(out), "--no-baselines", "--out", str(tmp_path / "rep")],
+        "render": ["render", str(out), "--out", str(tmp_path / "x.gif")],
+    }
+    for name, argv in commands.items():
+        code, stdout, stderr = rpt_in_process(capsys, *argv)
+        assert code == 2 and stderr.count("\n") == 1, (name, stdout + stderr)
+        assert "(edited since?)" in stderr and stderr.endswith("pass --allow-changed-env to evaluate anyway\n"), name
+        code, stdout, stderr = rpt_in_process(capsys, *argv, "--allow-changed-env")
+        assert "edited since" not in stderr, (name, stderr)
+        if name == "render":  # the test game draws no frames: refused for that, past the fingerprint
+            assert code == 2 and "gives no rgb_array frames" in stderr, stderr
+        else:
+            assert code == 0, (name, stdout + stderr)
+    df = pd.read_csv(out / "eval" / "selfplay_deterministic.csv")
+    assert list(df["length"]) == [12, 12]  # the edited game: longer episodes
+    # A new run records the factory as it is: the option is for --resume only.
+    code, _, stderr = rpt_in_process(capsys, "train", "--env", f"{game}:make", "--out", str(tmp_path / "new"),
+                                     "--allow-changed-env")  # fmt: skip
+    assert code == 2 and stderr == (
+        "error: --allow-changed-env is for --resume: a new run records its --env factory as it is now\n"
+    )
+    (second / "DONE").unlink()
+    code, _, stderr = rpt_in_process(capsys, "train", "--resume", "--out", str(second), "--no-progress")
+    assert code == 2 and stderr.endswith("pass --allow-changed-env to resume anyway\n"), stderr

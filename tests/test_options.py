@@ -14,7 +14,7 @@ from rpt_cli.config import PAPER_TOML, TrainConfig, read_toml
 from rpt_cli.options import DERIVED_DEFAULTS, train_fields, train_help
 
 #: rpt train's options that are not TrainConfig fields.
-NOT_CONFIG = {"config", "progress"}
+NOT_CONFIG = {"config", "progress", "allow_changed_env"}
 
 
 def test_fields_parsed_from_the_source_match_the_dataclass() -> None:

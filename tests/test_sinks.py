@@ -29,7 +29,7 @@ from rpt_cli.sinks import (
 )
 
 PPO = SimpleNamespace(name="ppo_drone_0", algo="ppo", slots=[0], policy=SimpleNamespace(agent_steps=0))
-TEAM: Any = SimpleNamespace(slots=["drone_0"], trained_members=[PPO])
+TEAM: Any = SimpleNamespace(slots=["drone_0"], trained_members=[PPO], team_roles=())
 EPISODES_HEADER = "episode,copy,env_steps,length,team_return,captures,end_reason,member_drone_0,return_drone_0,"
 EPISODES_HEADER += "agent_steps_ppo_drone_0\r\n"
 

@@ -413,7 +413,7 @@ class OffPolicyLearner(Learner):
             where = f"slot {slot!r}" if slot else "this slot"
             raise RptError(
                 f"DQN-family learners need a Discrete action space; {where} has {action_space}. "
-                "Use 'ppo' or 'a2c' for continuous actions."
+                "Continuous actions need a PPO or A2C learner."
             )
         if int(action_space.start) != 0:
             raise RptError(
