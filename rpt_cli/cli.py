@@ -255,8 +255,11 @@ def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> No
     groups = [("all episodes", df)]
     if by_slot:
         groups += [(f"{slot} swapped", g) for slot, g in df.groupby("swapped_slot")]
-    for name, g in groups:
-        s = summarize([g["team_return"].to_numpy()])
+    rows = [(name, g["team_return"]) for name, g in groups]
+    if "opponent_return" in df.columns:  # --team named the team: the opponents' return, apart
+        rows.append(("opponents' return", df["opponent_return"]))
+    for name, values in rows:
+        s = summarize([values.to_numpy()])
         table.add_row(name, str(s.episodes), _num(s.mean), _num(s.std), _num(s.se),
                       f"[{_num(s.ci_low)}, {_num(s.ci_high)}]")  # fmt: skip
     Console().print(table)

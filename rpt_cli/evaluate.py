@@ -752,7 +752,8 @@ def evaluate_zsc(
                          partner_deterministic=pdet, slots=st.slots, num_envs=st.num_envs,
                          command=command)  # fmt: skip
         write_eval(df, meta, path, force=True)
-        title = f"ZSC of {team.label} ({run}) with {partner_name(mate)} in one of {st.slots} slots, {seeds}"
+        which = f"the team's ({', '.join(team.team_roles)})" if team.team_roles and st.slots == "all" else st.slots
+        title = f"ZSC of {team.label} ({run}) with {partner_name(mate)} in one of {which} slots, {seeds}"
         results.append(Evaluation(df, path, title, by_slot=True))
     return results
 

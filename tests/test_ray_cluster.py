@@ -217,8 +217,9 @@ def test_sweep_on_a_two_node_cluster_gives_the_local_results(
         proc = subprocess.run(argv, cwd=tmp_path, env=ray_cluster.env, capture_output=True, text=True, timeout=600,
                               check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    # 7 jobs, with the cross-play matrix in one part per worker (2) before the whole.
-    assert "sweep complete: 9 jobs" in proc.stdout
+    # 10 jobs: 2 trainings, 2 self-plays, 3 ZSC (one over training), and the cross-play matrix in one part per
+    # worker (2) before the whole.
+    assert "sweep complete: 10 jobs" in proc.stdout
     record = json.loads((out / "sweep.json").read_text())
     assert record["backend"] == "ray" and record["report"] == "done" and record["workers"] == 2
     assert_same_results(out, local_sweep)

@@ -161,8 +161,9 @@ def test_cli_team_bad_input_and_report(
     assert code != 0 and len(err.strip().splitlines()) == 1 and "names every role" in err
     # Evaluations of the team runs, then a report: the team named, the opponents' return apart.
     for name in ("team0", "team1"):
-        code, _, err = rpt_in_process(capsys, "eval", str(runs[name]), "--episodes", "20")
+        code, out, err = rpt_in_process(capsys, "eval", str(runs[name]), "--episodes", "20")
         assert code == 0, err
+        assert "opponents' return" in out  # the printed table has the opponents' row
     code, out, err = rpt_in_process(capsys, "report", str(runs["team0"]), str(runs["team1"]), "--out",
                                     str(tmp_path / "rep"))  # fmt: skip
     assert code == 0, err

@@ -74,7 +74,7 @@ UpdateStats = dict[str, float]
 
 class UpdateRecord(NamedTuple):
     """What one ``maybe_update`` call that ran an update leaves with diagnostics on: a row of ``updates.csv`` less
-    the loop's columns (the column doc, ``UPDATE_COLUMNS_DOC`` in ``rpt_cli/train.py``, defines each field). None:
+    the loop's columns (the column doc, ``UPDATE_COLUMNS_DOC`` in ``rpt_cli/sinks.py``, defines each field). None:
     the field does not apply to the algorithm. Means are over the gradient steps of the update."""
 
     env_steps: int | None
