@@ -144,12 +144,24 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats as _st
-from scipy.optimize import brentq
+from scipy import special as _sc
+
+
+class _LazyScipyStats:
+    """``scipy.stats``, imported on its first use: it costs more to import than the rest of an evaluation's
+    statistics, and :func:`summarize` (all that ``rpt eval`` and ``rpt zsc`` need) does without it."""
+
+    def __getattr__(self, name: str) -> Any:
+        from scipy import stats
+
+        return getattr(stats, name)
+
+
+_st: Any = _LazyScipyStats()
 
 __all__ = [
     "DF_QUANTILE",
@@ -315,7 +327,10 @@ def iqm(x: ArrayLike) -> float:
         If ``x`` is empty, not 1-D or not finite.
     """
     arr = _as_sample(x)
-    return float(_st.trim_mean(arr, 0.25))
+    # scipy.stats.trim_mean's own steps (the same partition, so the same values summed in the same order).
+    cut = int(0.25 * arr.size)
+    part = np.partition(arr, (cut, arr.size - cut - 1))
+    return float(np.mean(part[cut : arr.size - cut]))
 
 
 def bootstrap_ci(x: ArrayLike, n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
@@ -400,7 +415,7 @@ def _t_bounds(mean: float, se: float, df: float, confidence: float) -> tuple[flo
         return mean, mean
     if not (math.isfinite(se) and math.isfinite(df) and df > 0):
         return math.nan, math.nan
-    half = float(_st.t.ppf(0.5 + confidence / 2.0, df)) * se
+    half = float(_sc.stdtrit(df, 0.5 + confidence / 2.0)) * se  # scipy.stats.t.ppf(q, df) is stdtrit(df, q)
     return mean - half, mean + half
 
 
@@ -454,6 +469,8 @@ def _noncentrality_for_power(df: float, alpha: float, power: float) -> float:
     hi = t_crit + float(_st.norm.ppf(power)) + 1.0
     while shortfall(hi) < 0.0:
         hi *= 2.0
+    from scipy.optimize import brentq
+
     return float(brentq(shortfall, 0.0, hi, xtol=1e-10, rtol=1e-12))
 
 
