@@ -224,3 +224,20 @@ def test_commands_that_need_no_policy_import_no_torch(args: list[str], tmp_path:
 def test_the_import_check_can_fail() -> None:
     """A command that loads policies does import torch (rpt eval of a missing run stops after its settings)."""
     assert "'torch'" in _imported("eval", "no-such-run")
+
+
+def test_an_evaluation_imports_no_scipy_stats() -> None:
+    """The statistics an evaluation prints and records (``rpt_cli.stats.summarize``) need only scipy.special:
+    scipy.stats, dearer to import than the rest of them, loads on the first call that needs it (the report's)."""
+    script = (
+        "import sys, numpy as np\n"
+        "import rpt_cli.evaluate\n"
+        "from rpt_cli.stats import summarize, welch_test\n"
+        "s = summarize([np.arange(30.0)], n_boot=200)\n"
+        "print('scipy.stats' in sys.modules, s.ci_low < s.mean < s.ci_high)\n"
+        "welch_test(np.arange(5.0), np.arange(6.0) + 1)\n"
+        "print('scipy.stats' in sys.modules)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["False", "True", "True"]  # and a test that needs scipy.stats does import it
