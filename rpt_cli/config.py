@@ -440,6 +440,11 @@ def check_eval_partner(cfg: TrainConfig) -> None:
     if not cfg.eval_every or not spec or spec.startswith("scripted:"):
         return
     path = Path(spec)
+    if path.resolve() == Path(cfg.out).resolve():
+        raise RptError(
+            f"eval_partner {path} is this run's own --out; ZSC meets a partner held out from its training: give "
+            "another run folder (another seed or method) or scripted:NAME"
+        )
     folder = RunFolder(path)
     if folder.finished:
         return

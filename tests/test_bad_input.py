@@ -150,6 +150,10 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("--eval-partner missing", "train --eval-partner {tmp}/ddqn_seed100 --eval-every 100 --timesteps 10 --out {tmp}/o",
      {}, r"ddqn_seed100 does not exist; train it first: rpt train --method ddqn --scenario simple_fleet_2q2o "
      r"--seed 100 --out \S+/ddqn_seed100$", 2),
+    ("zsc: the run as its own partner", "zsc {done} --partner-run {done}", {},
+     r"\S+/done is the evaluated run itself; ZSC meets a partner held out from its training", 2),
+    ("--eval-partner is the run itself", "train --eval-partner {tmp}/o --eval-every 100 --timesteps 10 --out {tmp}/o",
+     {}, r"eval_partner \S+/o is this run's own --out; ZSC meets a partner held out from its training", 2),
     ("zsc: --partner disagrees with --partner-run", "zsc {done} --partner ippo --partner-run {other}", {},
      r"partner run \S+/other holds a ddqn run, not ippo; pass the right --partner", 2),
     ("rpt on continuous actions", "train --method rpt --config {tmp}/c.toml --out {tmp}/o",

@@ -54,7 +54,7 @@ def test_check_team_roles_names_roles_and_refuses_in_one_line() -> None:
     assert check_team_roles(["bob", "alice", "bob"], slots) == ("alice", "bob")
     with pytest.raises(RptError, match=r"unknown --team role 'hera'; did you mean 'hero'\?.*roles: hero, villain"):
         check_team_roles(["hera"], SLOTS)
-    with pytest.raises(RptError, match="names every role of the game .*leave it out"):
+    with pytest.raises(RptError, match=r"names every role of the game .*leave it out"):
         check_team_roles(["hero", "villain"], SLOTS)
 
 
