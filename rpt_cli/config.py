@@ -13,7 +13,7 @@ from typing import Any
 
 from envs.hemac.config import ScenarioConfig
 from rpt_cli.errors import RptError, did_you_mean
-from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig
+from rpt_cli.learners.hparams import A2CConfig, DQNConfig, FieldError, PPOConfig
 from rpt_cli.runfolder import RunFolder, parse_run_name, run_name
 from rpt_cli.vecenv import resolve_env
 
@@ -283,6 +283,8 @@ def _section_config(name: str, values: dict[str, Any], source: str) -> Any:
     clean = {k: tuple(v) if isinstance(v, list) else (None if v == NONE else v) for k, v in values.items()}
     try:
         return dataclasses.replace(base, **clean)
+    except FieldError as exc:  # in the file's terms: its name, the section, the value as TOML writes it
+        raise RptError(f"{source}: [{name}] {exc.field} = {toml_literal(exc.value)} is invalid: {exc.rule}") from None
     except TypeError as exc:
         raise RptError(f"{source}: bad value in [{name}]: {exc}") from None
 
@@ -343,6 +345,9 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                 check_types(ScenarioConfig, value, f"{src}: [scenario]")
                 scenario_overrides.update(value)
             elif key in ALGO_SECTIONS:
+                if not isinstance(value, dict):
+                    raise RptError(f"{src}: [{key}] must be a table")
+                _section_config(key, value, str(src))  # each file's values refused in its own name
                 sections.setdefault(key, {}).update(value)
             elif key in ("eval", "sweep"):
                 continue
@@ -350,7 +355,8 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
                 known = [f"[{k}]" for k in (*ALGO_SECTIONS, "train", "scenario", "eval", "sweep")]
                 hint = did_you_mean(f"[{key}]", known)
                 raise RptError(f"{src}: unknown section [{key}]; {hint}known: {', '.join(known)}")
-    hparams = {name: _section_config(name, values, "config") for name, values in sections.items()}
+    files = " and ".join(str(f) for f in [PAPER_TOML, *([path] if path else [])])
+    hparams = {name: _section_config(name, values, files) for name, values in sections.items()}
     train = dict(data["train"])
     given = {k: v for k, v in overrides.items() if v is not None}
     if "schedule_scale" in given:

@@ -33,11 +33,11 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("config: unknown section", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[ppoo]\n"},
      r"unknown section \[ppoo\]; did you mean '\[ppo\]'\?", 2),
     ("config: unknown key", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[ppo]\nlearning_rat = 1e-3\n"},
-     r"unknown key 'learning_rat' in \[ppo\]; did you mean 'learning_rate'\?", 2),
+     r"c.toml: unknown key 'learning_rat' in \[ppo\]; did you mean 'learning_rate'\?", 2),
     ("config: wrong type", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": '[ppo]\nn_epochs = "three"\n'},
-     r"PPOConfig.n_epochs='three' is invalid: use an integer >= 1", 2),
+     r'c.toml: \[ppo\] n_epochs = "three" is invalid: use an integer >= 1$', 2),
     ("config: out of range", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[ppo]\nlearning_rate = -1\n"},
-     r"PPOConfig.learning_rate=-1 is invalid", 2),
+     r"c.toml: \[ppo\] learning_rate = -1 is invalid", 2),
     ("config: bad [train] value", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[train]\nnum_envs = 0\n"},
      r"num_envs must be an integer in 1..4096", 2),
     ("config: unknown scenario field", "train --config {tmp}/c.toml --out {tmp}/o",
@@ -98,9 +98,9 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("config: a float = true", "train --config {tmp}/c.toml --out {tmp}/o",
      {"c.toml": "[train]\nschedule_scale = true\n"}, r"\[train\] schedule_scale = true is invalid: use a number", 2),
     ("config: [ppo] int = true", "train --config {tmp}/c.toml --out {tmp}/o", {"c.toml": "[ppo]\nn_steps = true\n"},
-     r"PPOConfig.n_steps=True is invalid: use an integer >= 2", 2),
+     r"c.toml: \[ppo\] n_steps = true is invalid: use an integer >= 2$", 2),
     ("config: [dqn] int = false", "train --method ddqn --config {tmp}/c.toml --out {tmp}/o",
-     {"c.toml": "[ddqn]\nlearning_starts = false\n"}, r"DQNConfig.learning_starts=False is invalid", 2),
+     {"c.toml": "[ddqn]\nlearning_starts = false\n"}, r"c.toml: \[ddqn\] learning_starts = false is invalid", 2),
     ("config: [scenario] int = true", "train --config {tmp}/c.toml --out {tmp}/o",
      {"c.toml": "[scenario]\nobstacle_min_size = true\n"},
      r"\[scenario\] obstacle_min_size = true is invalid: use an integer$", 2),
@@ -295,12 +295,12 @@ def test_every_number_field_refuses_a_bool(value: str, tmp_path: Path) -> None:
         ("train", TrainConfig, r"\[train\] {name} = {value} is invalid: use "),
         ("scenario", ScenarioConfig, r"\[scenario\] {name} = {value} is invalid"),
     ]
-    tables += [(algo, cls, rf"{cls.__name__}\.{{name}}={{py}} is invalid") for algo, cls in ALGO_SECTIONS.items()]
+    tables += [(algo, cls, rf"\[{algo}\] {{name}} = {{value}} is invalid: use ") for algo, cls in ALGO_SECTIONS.items()]
     checked = 0
     for table, cls, needle in tables:
         for name in _number_fields(cls):
             toml.write_text(f"[{table}]\n{name} = {value}\n")
-            with pytest.raises(RptError, match=needle.format(name=name, value=value, py=value.title())) as err:
+            with pytest.raises(RptError, match=needle.format(name=name, value=value)) as err:
                 load_train_config(toml, {})
             assert "\n" not in str(err.value)
             checked += 1

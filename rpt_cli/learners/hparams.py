@@ -50,8 +50,17 @@ def adam_kwargs(impl: str) -> dict[str, bool]:
     return {}
 
 
+class FieldError(RptError):
+    """A learner config field refused: ``PPOConfig.n_epochs=0 is invalid: use an integer >= 1`` from Python; a
+    config file's loader says it in the file's own terms (its name, the section, the TOML value)."""
+
+    def __init__(self, cls: type, field: str, value: Any, rule: str) -> None:
+        super().__init__(f"{cls.__name__}.{field}={value!r} is invalid: {rule}")
+        self.field, self.value, self.rule = field, value, rule
+
+
 def _bad(cls: type, field: str, value: Any, rule: str) -> RptError:
-    return RptError(f"{cls.__name__}.{field}={value!r} is invalid: {rule}")
+    return FieldError(cls, field, value, rule)
 
 
 def _check_positive_int(cfg: Any, field: str, minimum: int = 1) -> None:
