@@ -299,6 +299,9 @@ CheckpointOpt = Annotated[
 OutFileOpt = Annotated[Path | None, typer.Option(help="Per-episode CSV to write (default: RUN/eval/...).")]
 ForceOpt = Annotated[bool, typer.Option(help="Replace existing result files.")]
 ConfigOpt = Annotated[Path | None, typer.Option(help="TOML file whose \\[eval] table overrides paper.toml's.")]
+ProgressOpt = Annotated[
+    bool, typer.Option("--progress/--no-progress", help="Show a progress bar on stderr (when it is a terminal).")
+]
 
 
 @app.command("eval")
@@ -311,13 +314,17 @@ def eval_cmd(
     out: OutFileOpt = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
+    progress: ProgressOpt = True,
 ) -> None:
     """Self-play evaluation of a run's target policies on fixed episode seeds; writes a per-episode CSV."""
     from rpt_cli.evaluate import evaluate_run
+    from rpt_cli.progress import shown
 
     settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
-    _show(evaluate_run(run, "selfplay", settings, checkpoint=checkpoint, out=out, force=force,
-                       command=_command_line()))  # fmt: skip
+    with shown(progress):
+        result = evaluate_run(run, "selfplay", settings, checkpoint=checkpoint, out=out, force=force,
+                              command=_command_line())  # fmt: skip
+    _show(result)
 
 
 @app.command("zsc")
@@ -355,17 +362,21 @@ def zsc_cmd(
     ] = None,
     config: ConfigOpt = None,
     force: ForceOpt = False,
+    progress: ProgressOpt = True,
 ) -> None:
     """Zero-shot coordination: each episode one random slot is played by the held-out partner's policy; with
     several --partner-run, one evaluation (pair of files) per partner, on the same episodes."""
     from rpt_cli.evaluate import evaluate_zsc
+    from rpt_cli.progress import shown
 
     settings = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic, partner=partner,
                               partner_seed=partner_seed, partner_deterministic=partner_deterministic,
                               slots=slots)  # fmt: skip
     settings = dataclasses.replace(settings, slots=_role_slots(run, settings.slots))
-    for result in evaluate_zsc(run, settings, partner_runs=partner_run or [], partner=partner, checkpoint=checkpoint,
-                               out=out, force=force, command=_command_line()):  # fmt: skip
+    with shown(progress):
+        results = evaluate_zsc(run, settings, partner_runs=partner_run or [], partner=partner, checkpoint=checkpoint,
+                               out=out, force=force, command=_command_line())  # fmt: skip
+    for result in results:
         _show(result)
 
 
@@ -420,15 +431,18 @@ def crossplay(
             "column of their own instead of counting them among the other methods.",
         ),
     ] = None,
+    progress: ProgressOpt = True,
 ) -> None:
     """Cross-play matrix: every run's policy in every slot of every other run's team (self-play on the diagonal)."""
     from rpt_cli.crossplay import parse_part, run_crossplay
+    from rpt_cli.progress import shown
 
     which = parse_part(part) if part is not None else None
     st = _eval_settings(config, episodes=episodes, seed=seed, deterministic=deterministic)
-    result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
-                           force=force, num_envs=st.num_envs, command=_command_line(), part=which,
-                           partners=partner_run or ())  # fmt: skip
+    with shown(progress):
+        result = run_crossplay(runs, out, episodes=st.episodes, seed=st.seed, deterministic=st.deterministic,
+                               force=force, num_envs=st.num_envs, command=_command_line(), part=which,
+                               partners=partner_run or ())  # fmt: skip
     typer.echo(result)
 
 
@@ -446,12 +460,16 @@ def report(
         Path | None, typer.Option(help="An rpt crossplay output folder to add to the report (tables, heatmap).")
     ] = None,
     force: ForceOpt = False,
+    progress: ProgressOpt = True,
 ) -> None:
     """Result tables with seeds, CIs and pairwise tests, and the training/evaluation plots, from evaluated runs."""
+    from rpt_cli.progress import shown
     from rpt_cli.report import build_report
 
-    typer.echo(build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line(),
-                            crossplay=crossplay))  # fmt: skip
+    with shown(progress):
+        summary = build_report(runs, out, baselines=baselines, window=window, force=force, command=_command_line(),
+                               crossplay=crossplay)  # fmt: skip
+    typer.echo(summary)
 
 
 @app.command()
@@ -485,28 +503,31 @@ def sweep(
     out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: \\[sweep] out).")] = None,
     report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,
     dry_run: Annotated[bool, typer.Option(help="List the jobs and whether each is complete; run nothing.")] = False,
+    progress: ProgressOpt = True,
 ) -> None:
     """Run a study: train the partners and the methods x seeds, evaluate (self-play, ZSC with every partner, curves,
     cross-play) and report; complete jobs are skipped, failed ones retried."""
+    from rpt_cli.progress import shown
     from rpt_cli.sweep import parse_seeds, run_sweep
 
     if not config.is_file():
         raise RptError(f"config file {config} does not exist")
-    result = run_sweep(
-        config,
-        seeds=parse_seeds(seeds) if seeds else None,
-        scale=scale,
-        backend=backend,
-        address=address,
-        workers=workers,
-        retries=retries,
-        out=out,
-        report=report,
-        dry_run=dry_run,
-        truncate_schedules=truncate_schedules,
-        echo=typer.echo,
-        command=_command_line(),
-    )
+    with shown(progress):
+        result = run_sweep(
+            config,
+            seeds=parse_seeds(seeds) if seeds else None,
+            scale=scale,
+            backend=backend,
+            address=address,
+            workers=workers,
+            retries=retries,
+            out=out,
+            report=report,
+            dry_run=dry_run,
+            truncate_schedules=truncate_schedules,
+            echo=typer.echo,
+            command=_command_line(),
+        )
     if not dry_run:
         typer.echo(f"sweep complete: {len(result.jobs)} jobs -> {result.out}; report in {result.report_dir}")
 

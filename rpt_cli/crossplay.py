@@ -46,6 +46,7 @@ from rpt_cli.evaluate import (
     write_atomic,
 )
 from rpt_cli.evaluate import versions as package_versions
+from rpt_cli.progress import Task, task
 from rpt_cli.team import Team
 
 PARTS = "parts"
@@ -122,10 +123,12 @@ def run_crossplay(
     partner_labels = {lab for lab, r in zip(labels, resolved, strict=True) if r in partner_paths}
     made = _settings(runs, episodes=episodes, seed=seed, deterministic=deterministic, num_envs=num_envs)
 
-    def host_rows(h: int) -> pd.DataFrame:
-        """Every guest (the host itself on the diagonal) in every slot of host ``h``'s team."""
+    def host_rows(h: int, pairs: Task) -> pd.DataFrame:
+        """Every guest (the host itself on the diagonal) in every slot of host ``h``'s team; ``pairs`` counts the
+        (host, guest) pairs played on the progress display."""
         host, frames = teams[h], []
         for g, guest in enumerate(teams):
+            pairs.describe(f"cross-play: {labels[g]} in {labels[h]}'s team")
             if g == h:
                 sp = selfplay(host, episodes, seed, deterministic, num_envs=num_envs)
                 df = pd.concat([sp.assign(swapped_slot=slot) for slot in host.slots], ignore_index=True)
@@ -135,6 +138,7 @@ def run_crossplay(
             df.insert(0, "guest", labels[g])
             df.insert(0, "host", labels[h])
             frames.append(df)
+            pairs.advance()
         return pd.concat(frames, ignore_index=True)
 
     if part is not None:
@@ -143,7 +147,8 @@ def run_crossplay(
         # The sidecar, written last, marks a finished part; a table without one is left from an interrupted part.
         refuse_overwrite([stem.with_suffix(".json")], force)
         hosts = list(range(index - 1, len(teams), count))
-        rows = pd.concat([host_rows(h) for h in hosts], ignore_index=True) if hosts else pd.DataFrame()
+        with task("cross-play", len(hosts) * len(teams), "pairs") as pairs:
+            rows = pd.concat([host_rows(h, pairs) for h in hosts], ignore_index=True) if hosts else pd.DataFrame()
         stem.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(stem.with_suffix(".csv"), rows.to_csv(index=False))
         meta = {**made, "part": [index, count], "hosts": [labels[h] for h in hosts], "command": command}
@@ -152,7 +157,8 @@ def run_crossplay(
 
     refuse_overwrite([out / f for f in FILES], force)
     played, part_files = _played_parts(out, made)
-    frames = [played[label] if label in played else host_rows(h) for h, label in enumerate(labels)]
+    with task("cross-play", sum(label not in played for label in labels) * len(teams), "pairs") as pairs:
+        frames = [played[label] if label in played else host_rows(h, pairs) for h, label in enumerate(labels)]
     episodes_df = pd.concat(frames, ignore_index=True).rename(columns={"swapped_slot": "slot"})
     cells = []
     for (host_label, guest_label, slot), group in episodes_df.groupby(["host", "guest", "slot"], sort=False):

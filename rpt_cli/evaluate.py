@@ -18,6 +18,7 @@ shared PPO the role's shared policy, for a scripted run the scripted policy).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tomllib
@@ -36,6 +37,7 @@ from envs.hemac.scripted import SCRIPTED_POLICIES
 from rpt_cli.config import EvalSettings
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner
+from rpt_cli.progress import task
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import EpisodePlan, EpisodeRecord, RolloutLoop
 from rpt_cli.runfolder import (
@@ -421,9 +423,14 @@ def evaluation_loop(
     return RolloutLoop(env, team, None, seed=seed, training=False, deterministic=dets, plan=plan)
 
 
-def play(host: Team, plan: EpisodePlan, seed: int, deterministic: bool, **kwargs: Any) -> list[EpisodeRecord]:
-    """Play ``plan`` (``kwargs``: those of :func:`evaluation_loop`); the records in episode order."""
-    return evaluation_loop(host, plan, seed, deterministic, **kwargs).play()
+def play(
+    host: Team, plan: EpisodePlan, seed: int, deterministic: bool, what: str = "episodes", **kwargs: Any
+) -> list[EpisodeRecord]:
+    """Play ``plan`` (``kwargs``: those of :func:`evaluation_loop`); the records in episode order. ``what`` names
+    the episodes on the progress display of a command that opened one (:mod:`rpt_cli.progress`)."""
+    loop = evaluation_loop(host, plan, seed, deterministic, **kwargs)
+    with task(what, len(plan.seeds), "episodes") as bar:
+        return loop.play(on_episodes=bar.done if bar.live else None)
 
 
 def _frame(
@@ -463,7 +470,8 @@ def _frame(
 def selfplay(team: Team, episodes: int, seed: int = 0, deterministic: bool = False, num_envs: int = 64) -> pd.DataFrame:
     """Self-play of the team's target policies, one row per episode."""
     seeds = episode_seeds(seed, episodes)
-    records = play(team, EpisodePlan.fixed(seeds, len(team.slots)), seed, deterministic, num_envs=num_envs)
+    records = play(team, EpisodePlan.fixed(seeds, len(team.slots)), seed, deterministic, f"self-play {team.label}",
+                   num_envs=num_envs)  # fmt: skip
     return _frame(team, records, seeds, [""] * episodes, "", action_modes(team, deterministic))
 
 
@@ -488,7 +496,8 @@ def zsc(
     choice[np.arange(episodes), swapped] = 1
     pdet = deterministic if partner_deterministic is None else partner_deterministic
     plan = EpisodePlan(np.asarray(seeds), choice)
-    records = play(team, plan, seed, deterministic, guest=partner, guest_deterministic=pdet, num_envs=num_envs)
+    records = play(team, plan, seed, deterministic, f"ZSC {team.label} with {partner_name(partner)}", guest=partner,
+                   guest_deterministic=pdet, num_envs=num_envs)  # fmt: skip
     swapped_names = [team.slots[k] for k in swapped]
     modes = action_modes(team, deterministic)
     return _frame(team, records, seeds, swapped_names, partner.label, modes, action_modes(partner, pdet))
@@ -511,9 +520,8 @@ def crossplay_pair(
     for k in range(n_slots):
         choice[k * episodes : (k + 1) * episodes, k] = 1
     all_seeds = seeds * n_slots
-    records = play(
-        host, EpisodePlan(np.asarray(all_seeds), choice), seed, deterministic, guest=guest, num_envs=num_envs
-    )
+    plan = EpisodePlan(np.asarray(all_seeds), choice)
+    records = play(host, plan, seed, deterministic, "cross-play episodes", guest=guest, num_envs=num_envs)
     swapped = [s for s in host.slots for _ in range(episodes)]
     modes, guest_modes = action_modes(host, deterministic), action_modes(guest, deterministic)
     df = _frame(host, records, all_seeds, swapped, guest.label, modes, guest_modes)
@@ -566,15 +574,19 @@ def over_training(
     if not points:
         raise RptError(f"{run} has no complete checkpoint and is unfinished; nothing to evaluate")
     rows = []
-    for env_steps, name in points:
-        team = load_team(run, name, allow_changed_env=allow_changed_env)
-        if condition == "selfplay":
-            df, label = selfplay(team, episodes, seed, deterministic, num_envs=num_envs), ""
-        else:
-            assert partner is not None
-            df = zsc(team, partner, episodes, seed, deterministic, partner_deterministic, slots, num_envs=num_envs)
-            label = partner_name(partner)  # one curve per partner run, as the final evaluations
-        rows.append(curve_row(env_steps, team, condition, label, df, seed, deterministic))
+    what = f"ZSC with {partner_name(partner)}" if partner is not None else "self-play"
+    with task(f"{what} over training", len(points), "checkpoints") as bar:
+        for env_steps, name in points:
+            team = load_team(run, name, allow_changed_env=allow_changed_env)
+            if condition == "selfplay":
+                df, label = selfplay(team, episodes, seed, deterministic, num_envs=num_envs), ""
+            else:
+                assert partner is not None
+                df = zsc(team, partner, episodes, seed, deterministic, partner_deterministic, slots,
+                         num_envs=num_envs)  # fmt: skip
+                label = partner_name(partner)  # one curve per partner run, as the final evaluations
+            rows.append(curve_row(env_steps, team, condition, label, df, seed, deterministic))
+            bar.advance()
     return pd.DataFrame(rows, columns=CURVE_COLUMNS)
 
 
@@ -720,20 +732,26 @@ def evaluate_zsc(
     refuse_overwrite([q for path in paths for q in (path, path.with_suffix(".json"))], force)
     results = []
     seeds = f"seeds {st.seed}..{st.seed + st.episodes - 1}"
-    for mate, path in zip(partners, paths, strict=True):
-        if checkpoint == "all":
-            df = over_training(run, "zsc", st.episodes, st.seed, det, mate, pdet, st.slots, num_envs=st.num_envs,
-                               allow_changed_env=allow)  # fmt: skip
-            write_curve(df, _curve_meta(run, "zsc", mate, st, pdet, command), path, force=True)
-            results.append(Evaluation(df, path, f"zsc with {partner_name(mate)} over training: {run}", curve=True))
-            continue
-        df = zsc(team, mate, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
-        meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=mate,
-                         partner_deterministic=pdet, slots=st.slots, num_envs=st.num_envs,
-                         command=command)  # fmt: skip
-        write_eval(df, meta, path, force=True)
-        title = f"ZSC of {team.label} ({run}) with {partner_name(mate)} in one of {st.slots} slots, {seeds}"
-        results.append(Evaluation(df, path, title, by_slot=True))
+    # Several partners: a line of partners above each one's episodes (one partner: its episodes alone).
+    with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(task("ZSC partners", len(partners), "partners")) if len(partners) > 1 else None
+        for mate, path in zip(partners, paths, strict=True):
+            if checkpoint == "all":
+                df = over_training(run, "zsc", st.episodes, st.seed, det, mate, pdet, st.slots,
+                                   num_envs=st.num_envs, allow_changed_env=allow)  # fmt: skip
+                write_curve(df, _curve_meta(run, "zsc", mate, st, pdet, command), path, force=True)
+                title = f"zsc with {partner_name(mate)} over training: {run}"
+                results.append(Evaluation(df, path, title, curve=True))
+            else:
+                df = zsc(team, mate, st.episodes, st.seed, det, pdet, st.slots, num_envs=st.num_envs)
+                meta = eval_meta(team, df, condition="zsc", seed=st.seed, deterministic=det, partner=mate,
+                                 partner_deterministic=pdet, slots=st.slots, num_envs=st.num_envs,
+                                 command=command)  # fmt: skip
+                write_eval(df, meta, path, force=True)
+                title = f"ZSC of {team.label} ({run}) with {partner_name(mate)} in one of {st.slots} slots, {seeds}"
+                results.append(Evaluation(df, path, title, by_slot=True))
+            if bar is not None:
+                bar.advance()
     return results
 
 

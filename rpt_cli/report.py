@@ -81,6 +81,7 @@ from rpt_cli.evaluate import (
     zsc,
 )
 from rpt_cli.evaluate import versions as package_versions
+from rpt_cli.progress import task
 from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, write_provenance
 from rpt_cli.runfolder import RunFolder, eval_stem, label_for
 from rpt_cli.team import Team
@@ -772,11 +773,23 @@ def build_report(
     if crossplay is not None:
         planned += [out / f for f in (*CROSSPLAY_COPIED, "crossplay_seeds.csv")]
     refuse_existing_report(out, planned, force)
-    base = {i: _baseline_frames(c, infos[0].env) for i, c in enumerate(conditions)} if baselines else {}
-    results, comps = build_tables(conditions, base)
-    gaps = zsc_gaps(conditions, base)
-    partners = partner_table(conditions, results)
-    with staged_report(out, force) as stage:
+    # Every input is checked: the progress display (rpt report --progress) starts here, a line of the phases.
+    phases = [*(["scripted baselines"] if baselines else []), "tables and tests", "plots", "files"]
+    with task("report", len(phases), "phases") as bar, staged_report(out, force) as stage:
+        base: dict[int, dict[str, pd.DataFrame]] = {}
+        if baselines:
+            bar.describe("report: scripted baselines")
+            with task("scripted baselines", len(conditions), "conditions") as each:
+                for i, c in enumerate(conditions):
+                    base[i] = _baseline_frames(c, infos[0].env)
+                    each.advance()
+            bar.advance()
+        bar.describe("report: tables and tests")
+        results, comps = build_tables(conditions, base)
+        gaps = zsc_gaps(conditions, base)
+        partners = partner_table(conditions, results)
+        bar.advance()
+        bar.describe("report: plots")
         if not partners.empty:
             write_atomic(stage / "partners.csv", partners.to_csv(index=False))
         write_atomic(stage / "results.csv", results.to_csv(index=False))
@@ -829,6 +842,8 @@ def build_report(
                           note=caveat_runs, colors=colors)  # fmt: skip
                 plots.append(f"bars_zsc_slots_{mode}.png")
 
+        bar.advance()
+        bar.describe("report: files")
         md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
         if crossplay is not None and xp_meta is not None and xp_md is not None and seeds_table is not None:
             copy_crossplay(crossplay, stage)
@@ -850,6 +865,7 @@ def build_report(
         write_atomic(stage / "report.json", json.dumps(meta, indent=2) + "\n")
         # Which revision made the runs, their evaluations and this report (make check-results reads it).
         write_provenance(stage, [i.path for i in infos], evaluations=[crossplay] if crossplay is not None else [])
+        bar.advance()
     lines = [f"report of {len(infos)} runs, {len(conditions)} conditions -> {out}"]
     for _, r in results[results["swapped_slot"] == "any"].iterrows():
         lines.append(f"  {r['condition']:<28} {r['mode']:<13} {r['label']:<22} {r['mean']:8.2f} "

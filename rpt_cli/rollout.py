@@ -18,7 +18,7 @@ order the updates happened.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -313,13 +313,19 @@ class RolloutLoop:
         """Every episode of the plan has been played (always False in training)."""
         return self.plan is not None and bool(self.idle.all())
 
-    def play(self) -> list[EpisodeRecord]:
-        """Play the whole plan; the records in episode order."""
+    def play(self, on_episodes: Callable[[int], None] | None = None) -> list[EpisodeRecord]:
+        """Play the whole plan; the records in episode order. ``on_episodes``: called with the number of episodes
+        finished so far after each step that finishes any (a progress bar's hook; it sees, and changes, nothing
+        of the rollout)."""
         if self.plan is None:
             raise ValueError("play() needs an episode plan")
         records: list[EpisodeRecord] = []
         while not self.finished:
-            records += self.step()
+            ended = self.step()
+            if ended:
+                records += ended
+                if on_episodes is not None:
+                    on_episodes(len(records))
         return sorted(records, key=lambda r: r.episode)
 
     def _batch_free(self, mid: int, parts: list[tuple[int, np.ndarray]]) -> bool:

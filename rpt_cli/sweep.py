@@ -68,6 +68,7 @@ from rpt_cli.config import (
 )
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import checkpoint_names, write_atomic
+from rpt_cli.progress import FORCE_ENV, Task, lifted, task
 from rpt_cli.runfolder import RunFolder, eval_stem, label_for, parse_run_name, run_name
 
 #: (argv, log file, working directory) -> exit code.
@@ -409,8 +410,10 @@ def local_runner(argv: Sequence[str], log: Path, cwd: Path) -> int:
     with open(log, "a") as f:
         f.write(f"$ rpt {' '.join(argv)}\n")
         f.flush()
+        # A job's log is a file: no progress display goes into it, even where RPT_FORCE_PROGRESS draws the sweep's.
+        env = {k: v for k, v in os.environ.items() if k != FORCE_ENV}
         proc = subprocess.Popen([sys.executable, "-m", "rpt_cli.cli", *argv], stdout=f, stderr=subprocess.STDOUT,
-                                cwd=cwd)  # fmt: skip
+                                cwd=cwd, env=env)  # fmt: skip
         with _LIVE_LOCK:
             _LIVE.add(proc)
         try:
@@ -575,8 +578,12 @@ def _argv_for_attempt(job: Job) -> list[str]:
     return job.argv
 
 
-def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[str], None] = print) -> None:
-    """Run the sweep's jobs in dependency order; complete ones are skipped."""
+def execute(
+    sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[str], None] = print, jobs: Task | None = None
+) -> None:
+    """Run the sweep's jobs in dependency order; complete ones are skipped. ``jobs``: the progress display's line
+    that counts the jobs ended (complete, done, failed or blocked), moved on as each ends."""
+    jobs = jobs or Task(None)
     by_id = {j.id: j for j in sweep.jobs}
     for job in sweep.jobs:
         if job.complete():
@@ -590,6 +597,10 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
     def finished(j: Job) -> bool:
         return j.status == "done" or j.status.startswith("skipped (complete)")
 
+    def ended() -> int:
+        return sum(j.status not in ("pending", "running") for j in sweep.jobs)
+
+    jobs.done(ended())
     while True:
         for job in sweep.jobs:
             if job.status != "pending":
@@ -598,6 +609,7 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
             if any(d.status in ("failed", "blocked") for d in deps):
                 job.status = "blocked"
                 echo(f"[blocked] {job.id}: a job it needs failed")
+                jobs.done(ended())
                 continue
             if all(finished(d) for d in deps) and len(running) < sweep.workers:
                 job.status = "running"
@@ -623,6 +635,7 @@ def execute(sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[st
             elapsed = time.perf_counter() - t0
             echo(f"[{job.status:<7}] {job.id} in {job.seconds:.0f} s  ({n_done}/{total} complete, "
                  f"{elapsed / 60:.1f} min)" + (f"; log {job.log}" if job.status == "failed" else ""))  # fmt: skip
+            jobs.done(ended())
 
 
 def read_record(path: Path) -> dict[str, Any] | None:
@@ -733,7 +746,10 @@ def run_sweep(
     runner: Runner | None = None,
     command: str | None = None,
 ) -> Sweep:
-    """Expand, run and report a sweep; raises RptError naming the failed jobs."""
+    """Expand, run and report a sweep; raises RptError naming the failed jobs. On the progress display of a
+    command that opened one (:mod:`rpt_cli.progress`), one line counts the jobs ended, the final report as the
+    last; ``echo``'s lines are written above it."""
+    echo = lifted(echo)
     n_workers = workers or min(2, os.cpu_count() or 1)
     sweep = expand(config, seeds, scale, n_workers, out, report, truncate_schedules)
     check_existing_runs(sweep)
@@ -757,51 +773,57 @@ def run_sweep(
     sweep.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     restore = _stop_on_sigterm()
-    try:
-        execute(sweep, engine, retries=retries, echo=echo)
-    except (KeyboardInterrupt, SweepStopped) as exc:
-        # Ctrl-C reached the jobs too (one process group); SIGTERM reached only this process: pass it on. Either
-        # way trainings save a checkpoint; keep the record of what ran, then stop.
-        engine.stop()
-        for job in sweep.jobs:
-            if job.status == "running":
-                job.status = "interrupted"
-                # The attempt's time so far counts: a study stopped and resumed keeps its whole cost.
-                if job.started is not None:
-                    job.seconds += time.perf_counter() - job.started
-                    job.started = None
-        how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
+    # One line for the jobs and the final report, from here on (the inputs are checked).
+    with task("sweep", len(sweep.jobs) + 1, "jobs") as jobs:
+        try:
+            execute(sweep, engine, retries=retries, echo=echo, jobs=jobs)
+        except (KeyboardInterrupt, SweepStopped) as exc:
+            # Ctrl-C reached the jobs too (one process group); SIGTERM reached only this process: pass it on. Either
+            # way trainings save a checkpoint; keep the record of what ran, then stop.
+            engine.stop()
+            for job in sweep.jobs:
+                if job.status == "running":
+                    job.status = "interrupted"
+                    # The attempt's time so far counts: a study stopped and resumed keeps its whole cost.
+                    if job.started is not None:
+                        job.seconds += time.perf_counter() - job.started
+                        job.started = None
+            how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
+            record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
+                                  wall=time.perf_counter() - t0, started=started,
+                                  report_status=f"not run ({how})")  # fmt: skip
+            write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
+            raise RptError(f"sweep {how}; run the same command again to resume it") from None
+        finally:
+            restore()
+            engine.close()
+        # The report, over every run whose evaluations completed, with the cross-play matrix when it is made.
+        evaluated = [
+            r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))
+        ]
+        report_status = "not run (no evaluated run)"
+        if evaluated:
+            log = sweep.out / "logs" / "report.log"
+            argv = ["report", *map(str, evaluated), "--out", str(sweep.report_dir), "--force"]
+            xp = next((j for j in sweep.jobs if j.id == "crossplay"), None)
+            if xp is not None and xp.complete():
+                argv += ["--crossplay", str(xp.outputs[0].parent)]
+            jobs.describe("sweep: report")
+            code = (runner or local_runner)(argv, log, cwd)
+            report_status = "done" if code == 0 else f"failed (exit {code}; log {log})"
+            echo(f"[{'done' if code == 0 else 'failed':<7}] report -> {sweep.report_dir}")
+        jobs.advance()
+        wall = time.perf_counter() - t0
         record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
-                              wall=time.perf_counter() - t0, started=started,
-                              report_status=f"not run ({how})")  # fmt: skip
-        write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
-        raise RptError(f"sweep {how}; run the same command again to resume it") from None
-    finally:
-        restore()
-        engine.close()
-    # The report, over every run whose evaluations completed, with the cross-play matrix when it is made.
-    evaluated = [r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))]
-    report_status = "not run (no evaluated run)"
-    if evaluated:
-        log = sweep.out / "logs" / "report.log"
-        argv = ["report", *map(str, evaluated), "--out", str(sweep.report_dir), "--force"]
-        xp = next((j for j in sweep.jobs if j.id == "crossplay"), None)
-        if xp is not None and xp.complete():
-            argv += ["--crossplay", str(xp.outputs[0].parent)]
-        code = (runner or local_runner)(argv, log, cwd)
-        report_status = "done" if code == 0 else f"failed (exit {code}; log {log})"
-        echo(f"[{'done' if code == 0 else 'failed':<7}] report -> {sweep.report_dir}")
-    wall = time.perf_counter() - t0
-    record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
-                          wall=wall, started=started, report_status=report_status)  # fmt: skip
-    text = json.dumps(record, indent=2) + "\n"
-    write_atomic(sweep.out / "sweep.json", text)
-    if report_status == "done":
-        # The report folder records how it was made.
-        write_atomic(sweep.report_dir / "sweep.json", text)
-    failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
-    if failed or not report_status == "done":
-        names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"
-        raise RptError(f"sweep incomplete after {wall / 60:.1f} min: {names}; logs in {sweep.out / 'logs'}; "
-                       "run the same command again to retry")  # fmt: skip
-    return sweep
+                              wall=wall, started=started, report_status=report_status)  # fmt: skip
+        text = json.dumps(record, indent=2) + "\n"
+        write_atomic(sweep.out / "sweep.json", text)
+        if report_status == "done":
+            # The report folder records how it was made.
+            write_atomic(sweep.report_dir / "sweep.json", text)
+        failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
+        if failed or not report_status == "done":
+            names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"
+            raise RptError(f"sweep incomplete after {wall / 60:.1f} min: {names}; logs in {sweep.out / 'logs'}; "
+                           "run the same command again to retry")  # fmt: skip
+        return sweep
