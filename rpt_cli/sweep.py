@@ -100,6 +100,7 @@ class SweepProtocol:
     report: str | None = None
 
     def __post_init__(self) -> None:
+        from rpt_cli.config import toml_literal
         from rpt_cli.team import check_method
 
         for m in (*self.methods, self.partner):
@@ -117,17 +118,17 @@ class SweepProtocol:
         for name in ("timesteps", "eval_episodes", "curve_episodes", "crossplay_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise RptError(f"[sweep] {name} must be a positive integer, got {v!r}")
+                raise RptError(f"[sweep] {name} must be a positive integer, got {toml_literal(v)}")
         for name in ("checkpoint_every", "eval_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise RptError(f"[sweep] {name} must be a non-negative integer, got {v!r}")
+                raise RptError(f"[sweep] {name} must be a non-negative integer, got {toml_literal(v)}")
         if not self.seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in self.seeds):
             raise RptError(f"[sweep] seeds must be non-negative integers, got {list(self.seeds)!r}")
         # A number is no bool (crossplay = 1 once passed as true), though Python's bool is an int.
         for f in dataclasses.fields(self):
             if f.type in (bool, "bool") and not isinstance(getattr(self, f.name), bool):
-                raise RptError(f"[sweep] {f.name} must be true or false, got {getattr(self, f.name)!r}")
+                raise RptError(f"[sweep] {f.name} must be true or false, got {toml_literal(getattr(self, f.name))}")
 
 
 #: [sweep] keys that were renamed: old key -> what to write instead.

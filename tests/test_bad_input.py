@@ -113,7 +113,7 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("config: [eval] int = true", "eval {done} --config {tmp}/c.toml", {"c.toml": "[eval]\nepisodes = true\n"},
      r"\[eval\] episodes = true is invalid: use a positive integer", 2),
     ("config: [sweep] int = true", "sweep {tmp}/c.toml --out {tmp}/s", {"c.toml": "[sweep]\ntimesteps = true\n"},
-     r"\[sweep\] timesteps must be a positive integer, got True", 2),
+     r"\[sweep\] timesteps must be a positive integer, got true$", 2),
     # Damage inside a learner zip names the file and the member; in a checkpoint, the way on.
     ("eval: truncated policy.pth", "eval {badpth}", {},
      r"learners/ppo_drone_0.zip is damaged \(member policy.pth: RuntimeError: ", 2),
