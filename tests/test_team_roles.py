@@ -142,6 +142,12 @@ def test_evaluations_count_the_team_and_swap_only_its_slots(runs: dict[str, Path
     assert list(dict.fromkeys(x["swapped_slot"])) == ["hero_0", "hero_1"] and len(x) == 20
     with pytest.raises(RptError, match=r"--slots villains: villain is an opponent of the team \(hero\).*: all, heroes"):
         zsc(team, partner, 10, seed=0, slots="villains")
+    # A scripted baseline counts the runs' team as the report plays it (the report sets its team_roles).
+    base = scripted_team("random", team.env)
+    base.team_roles = team.team_roles
+    b = selfplay(base, 30, seed=0)
+    np.testing.assert_allclose(b["team_return"], b["return_hero_0"] + b["return_hero_1"])
+    np.testing.assert_allclose(b["opponent_return"], -b["team_return"])
     plain = load_team(runs["plain"])
     assert plain.team_slots == [0, 1, 2] and "opponent_return" not in selfplay(plain, 5).columns
     assert set(zsc(plain, partner, 60, seed=0)["swapped_slot"]) == set(SLOTS)
@@ -164,8 +170,8 @@ def test_cli_team_bad_input_and_report(
         code, out, err = rpt_in_process(capsys, "eval", str(runs[name]), "--episodes", "20")
         assert code == 0, err
         assert "opponents' return" in out  # the printed table has the opponents' row
-    code, out, err = rpt_in_process(capsys, "report", str(runs["team0"]), str(runs["team1"]), "--out",
-                                    str(tmp_path / "rep"))  # fmt: skip
+    code, out, err = rpt_in_process(capsys, "report", str(runs["team0"]), str(runs["team1"]), "--no-baselines",
+                                    "--out", str(tmp_path / "rep"))  # fmt: skip
     assert code == 0, err
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## Team and opponents" in md and "Team: hero (opponents: villain" in md
@@ -180,7 +186,7 @@ def test_cli_team_bad_input_and_report(
     assert code != 0 and len(err.strip().splitlines()) == 1
     assert "counts the team return of every agent" in err and "of hero" in err
     # Without --team, the report states that the sides' returns cancel.
-    code, _, err = rpt_in_process(capsys, "report", str(plain), "--out", str(tmp_path / "r3"))
+    code, _, err = rpt_in_process(capsys, "report", str(plain), "--no-baselines", "--out", str(tmp_path / "r3"))
     assert code == 0, err
     md = (tmp_path / "r3" / "report.md").read_text()
     assert "## Sides" in md and "- plain: hero and villain (r = -1.00" in md
