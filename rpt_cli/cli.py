@@ -84,8 +84,8 @@ def render(
     out: Annotated[
         Path | None,
         typer.Option(
-            help="Output GIF path, in a folder that exists (default: <scenario>.gif, or <factory>.gif for a run "
-            "trained with --env module:factory)."
+            help="Output GIF path, in a folder that exists (default: <scenario>.gif, or <module>-<factory>.gif for "
+            "a run trained with --env module:factory)."
         ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Episode seed.", min=0)] = 0,

@@ -39,8 +39,14 @@ class RenderConfig:
 
 
 def gif_name(game: str) -> Path:
-    """The default GIF of a game: ``<scenario>.gif``, or ``<factory>.gif`` for an ``--env module:factory``."""
-    return Path(f"{game.rsplit(':', 1)[-1]}.gif")
+    """The default GIF of a game: ``<scenario>.gif``, or for an ``--env module:factory`` the module's name and the
+    factory's (``simple_adversary_v3-parallel_env.gif``, ``my_envs-spread.gif``): a PettingZoo module's factory is
+    most often ``parallel_env``, which alone would name every game alike."""
+    if ":" not in game:
+        return Path(f"{game}.gif")
+    module, factory = game.rsplit(":", 1)
+    stem = Path(module).stem if module.endswith(".py") else module.rsplit(".", 1)[-1]
+    return Path(f"{stem}-{factory}.gif")
 
 
 def run_gif_name(run: Path) -> Path:

@@ -195,6 +195,16 @@ def test_render_names_the_gif_after_the_game(
     assert out.rstrip().endswith("-> simple_fleet_2q2o.gif") and (tmp_path / "simple_fleet_2q2o.gif").is_file()
 
 
+def test_an_env_gif_is_named_by_its_module_and_factory() -> None:
+    from rpt_cli.render import gif_name
+
+    assert gif_name("simple_fleet_2q2o") == Path("simple_fleet_2q2o.gif")
+    # Two PettingZoo games whose factories share the name parallel_env get two names.
+    assert gif_name("mpe2.simple_adversary_v3:parallel_env") == Path("simple_adversary_v3-parallel_env.gif")
+    assert gif_name("mpe2.simple_crypto_v3:parallel_env") == Path("simple_crypto_v3-parallel_env.gif")
+    assert gif_name("/home/u/my_envs.py:spread") == Path("my_envs-spread.gif")
+
+
 # ---------------------------------------------------------------------------------------------- rpt crossplay
 
 
