@@ -408,19 +408,17 @@ def _role_slots(run: Path, which: str) -> str:
 
     from rpt_cli.errors import did_you_mean
     from rpt_cli.runfolder import RunFolder
-    from rpt_cli.team import role_of_plural, role_plural
-    from rpt_cli.vecenv import slot_role
+    from rpt_cli.sides import role_of_plural, role_plural, roles_of, slot_choices
 
     if which == "all":
         return which
     try:
-        slots = json.loads(RunFolder(run).team.read_text())["slots"]
-        roles = sorted({slot_role(str(s)) for s in slots})
+        slots = [str(s) for s in json.loads(RunFolder(run).team.read_text())["slots"]]
     except (OSError, ValueError, KeyError, TypeError):
         return which
-    role = role_of_plural(which, roles)
+    role = role_of_plural(which, roles_of(slots))
     if role is None:
-        choices = ["all", *(role_plural(r) for r in roles)]
+        choices = slot_choices(slots)
         raise RptError(f"unknown --slots '{which}'; {did_you_mean(which, choices)}choices: {', '.join(choices)}")
     return role_plural(role)
 

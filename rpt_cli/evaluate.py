@@ -48,10 +48,10 @@ from rpt_cli.runfolder import (
     run_name,
 )
 from rpt_cli.seeding import SCHEME, SeedTree
-from rpt_cli.team import Member, Team, build_team, check_method, role_of_plural, role_plural, scripted_member
+from rpt_cli.sides import roles_of, slot_choices
+from rpt_cli.team import Member, Team, build_team, check_method, role_of_plural, scripted_member
 from rpt_cli.vecenv import EnvSpec, scenario_env, slot_role
 
-SLOT_CHOICES = ("all", "drones", "observers")
 #: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
 #: cross-play and the curves. Their ε-greedy behaviour is a training device, not the policy.
 VALUE_BASED = ("dqn", "ddqn")
@@ -368,20 +368,13 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed + j for j in range(episodes)]
 
 
-def slot_choices(slots: Sequence[str], team_roles: Sequence[str] = ()) -> list[str]:
-    """What ``--slots`` may name: ``all``, or the slots of one role, in the English plural (``drones``,
-    ``adversaries``: :func:`rpt_cli.team.role_plural`); where ``--team`` named the team, only its roles."""
-    roles = sorted({slot_role(s) for s in slots})
-    return ["all", *(role_plural(r) for r in roles if not team_roles or r in team_roles)]
-
-
 def swap_candidates(team: Team, which: str) -> list[int]:
     """The slot indices ZSC may swap: every slot of the team, or those of one of its roles (``drones``,
     ``adversaries``...; the naive plural ``adversarys`` is taken too). Where ``--team`` named the team, its
     opponents' slots are never swapped: the partner joins the team, not the other side."""
     if which == "all":
         return team.team_slots
-    role = role_of_plural(which, sorted({slot_role(s) for s in team.slots}))
+    role = role_of_plural(which, roles_of(team.slots))
     if role is not None and team.team_roles and role not in team.team_roles:
         where = team.run or team.label
         raise RptError(

@@ -52,6 +52,7 @@ Files written into the output folder::
 from __future__ import annotations
 
 import csv
+import functools
 import itertools
 import json
 import os
@@ -147,9 +148,18 @@ class RunInfo:
     evals: list[tuple[pd.DataFrame, dict[str, Any], Path]] = field(default_factory=list)
     curves: list[Path] = field(default_factory=list)
     """eval/over_training_*.csv: evaluations of the run's checkpoints (rpt eval/zsc --checkpoint all)."""
+    team: dict[str, Any] = field(default_factory=dict)
+    """The run's team.json (slots, members, targets)."""
 
     def __post_init__(self) -> None:
         self.label = self.label or self.method
+
+    @functools.cached_property
+    def episodes(self) -> pd.DataFrame | None:
+        """The run's episodes.csv, read (and checked) once for every part of the report that uses it; None when
+        the run has none."""
+        path = RunFolder(self.path).episodes
+        return read_csv(path, RUN_FILE_FIX) if path.is_file() else None
 
     @property
     def team_roles(self) -> tuple[str, ...]:
@@ -267,7 +277,7 @@ def load_runs(runs: Sequence[Path], allow_changed_env: bool = False) -> list[Run
         team = json.loads(rf.team.read_text())
         summary_file = rf.summary
         summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
-        info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), env, train, summary)
+        info = RunInfo(run, str(team["method"]), int(train.get("seed", 0)), env, train, summary, team=team)
         folder = rf.eval_dir
         for csv_path in sorted(folder.glob("*.csv")) if folder.is_dir() else []:
             json_path = csv_path.with_suffix(".json")
@@ -697,14 +707,13 @@ def training_curves(infos: Sequence[RunInfo]) -> dict[str, list[tuple[np.ndarray
     """method -> per seed (x = target-policy agent steps per slot, y = team return) from episodes.csv."""
     curves: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for info in sorted(infos, key=lambda i: (_method_key(i.label), i.seed)):
-        path = RunFolder(info.path).episodes
-        team = json.loads(RunFolder(info.path).team.read_text())
+        df = info.episodes
+        if df is None or df.empty:
+            continue
+        team = info.team
         first = team["targets"][0]
         col = f"agent_steps_{first}"
-        if not path.is_file():
-            continue
-        df = read_csv(path, RUN_FILE_FIX)
-        if col not in df.columns or df.empty:
+        if col not in df.columns:
             continue
         plays = sum(1 for t in team["targets"] if t == first)
         curves.setdefault(info.label, []).append((df[col].to_numpy() / plays, df["team_return"].to_numpy()))
@@ -890,9 +899,9 @@ def build_report(
         bar.advance()
     lines = [f"report of {len(infos)} runs, {len(conditions)} conditions -> {out}"]
     for _, r in results[results["swapped_slot"] == "any"].iterrows():
+        ci = "—" if np.isnan(r["ci_low"]) else f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}]"  # one episode: no CI
         lines.append(f"  {r['condition']:<28} {r['mode']:<13} {r['label']:<22} {r['mean']:8.2f} "
-                     f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}]  seeds {r['seeds']}, "
-                     f"episodes {r['episodes']}")  # fmt: skip
+                     f"{ci}  seeds {r['seeds']}, episodes {r['episodes']}")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -1175,12 +1184,11 @@ def opposed_runs(infos: Sequence[RunInfo], window: int) -> list[tuple[RunInfo, l
     each other (:func:`rpt_cli.sides.opposed_roles`), with the opposed pairs."""
     found = []
     for info in infos:
-        path = RunFolder(info.path).episodes
-        if info.team_roles or not path.is_file():
+        df = info.episodes
+        if info.team_roles or df is None:
             continue
-        slots = list(json.loads(RunFolder(info.path).team.read_text())["slots"])
+        slots = list(info.team["slots"])
         cols = [f"return_{s}" for s in slots]
-        df = read_csv(path, RUN_FILE_FIX)
         if not set(cols) <= set(df.columns):
             continue
         pairs = opposed_roles(slots, df[cols].tail(window).to_numpy(float).tolist())
@@ -1194,7 +1202,7 @@ def _sides_markdown(infos: Sequence[RunInfo], conditions: Sequence[Condition], w
     return apart, or, without it, the runs whose roles' returns are opposed."""
     first = infos[0]
     if first.team_roles:
-        slots = list(json.loads(RunFolder(first.path).team.read_text())["slots"])
+        slots = list(first.team["slots"])
         table = opponent_table(conditions)
         team = sides_text(slots, first.team_roles)
         parts = ["## Team and opponents", "", f"Team: {team} (rpt train --team). team_return sums the team's "

@@ -174,16 +174,17 @@ class RolloutLoop:
         self._blocks_ok: dict[int, bool] = {}
         """Per member asked for batch-free actions: whether blocks of BLOCK_ROWS rows keep a row's bits."""
         self._streams = np.arange(self.n)[:, None] * self.n_slots + np.arange(self.n_slots)[None, :]
+        # --team named the team: its slots and the opponents' (None: every agent is on the team).
+        self._team = np.asarray(team.team_slots) if team.team_roles else None
+        self._opponents = np.asarray(team.opponent_slots) if team.team_roles else None
 
     def _team_return(self, i: Any) -> float:
-        if not self.team.team_roles:
+        if self._opponents is None:
             return float(self.ep_returns[i].sum())
-        return float(self.ep_returns[i, self.team.team_slots].sum())
+        return float(self.ep_returns[i, self._team].sum())
 
     def _opponent_return(self, i: Any) -> float | None:
-        if not self.team.team_roles:
-            return None
-        return float(self.ep_returns[i, self.team.opponent_slots].sum())
+        return None if self._opponents is None else float(self.ep_returns[i, self._opponents].sum())
 
     def _member_ids(self, assignment: np.ndarray) -> np.ndarray:
         ids = np.zeros_like(assignment)

@@ -52,6 +52,12 @@ def role_of_plural(word: str, roles: Sequence[str]) -> str | None:
     return None
 
 
+def slot_choices(slots: Sequence[str], team_roles: Sequence[str] = ()) -> list[str]:
+    """What ``--slots`` may name: ``all``, or the slots of one role in the English plural (``drones``,
+    ``adversaries``: :func:`role_plural`); where ``--team`` named the team, only its roles."""
+    return ["all", *(role_plural(r) for r in roles_of(slots) if not team_roles or r in team_roles)]
+
+
 def check_team_roles(team: Sequence[str], slots: Sequence[str]) -> tuple[str, ...]:
     """The roles ``--team`` names (a role, or its plural; a comma-separated list counts as several), checked
     against the game's ``slots``, in the game's order of roles. Refused in one line: an unknown role, and a team

@@ -111,7 +111,8 @@ def episode_columns(team: Team) -> list[str]:
 def episode_row(rec: EpisodeRecord, team: Team) -> list[Any]:
     row: list[Any] = [rec.episode, rec.copy, rec.env_steps, rec.length, round(rec.team_return, 6)]
     if team.team_roles:
-        row.append(round(rec.opponent_return or 0.0, 6))
+        assert rec.opponent_return is not None  # the loop's records of a named team carry it
+        row.append(round(rec.opponent_return, 6))
     row += [rec.captures, rec.end_reason]
     row += rec.members
     row += [round(r, 6) for r in rec.slot_returns]

@@ -180,13 +180,14 @@ def test_cli_team_bad_input_and_report(
     # A report of runs that count the team return differently is refused in one line.
     plain = tmp_path / "plain"
     shutil.copytree(runs["plain"], plain)
-    code, _, err = rpt_in_process(capsys, "eval", str(plain), "--episodes", "20")
+    code, _, err = rpt_in_process(capsys, "eval", str(plain), "--episodes", "1")  # one episode: no interval
     assert code == 0, err
     code, _, err = rpt_in_process(capsys, "report", str(runs["team0"]), str(plain), "--out", str(tmp_path / "r2"))
     assert code != 0 and len(err.strip().splitlines()) == 1
     assert "counts the team return of every agent" in err and "of hero" in err
     # Without --team, the report states that the sides' returns cancel.
-    code, _, err = rpt_in_process(capsys, "report", str(plain), "--no-baselines", "--out", str(tmp_path / "r3"))
+    code, out, err = rpt_in_process(capsys, "report", str(plain), "--no-baselines", "--out", str(tmp_path / "r3"))
     assert code == 0, err
+    assert "episodes 1" in out and "nan" not in out  # the printed summary says "—", as crossplay does
     md = (tmp_path / "r3" / "report.md").read_text()
     assert "## Sides" in md and "- plain: hero and villain (r = -1.00" in md
