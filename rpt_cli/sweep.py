@@ -231,12 +231,13 @@ class Sweep:
         return Path(self.protocol.report) if self.protocol.report else self.out / "report"
 
     def run_folders(self) -> list[Path]:
-        """The partners first, then the methods, the longest to train first (RPT trains pool-size x the steps,
-        DQN-family learners make a gradient step per transition), so the longest jobs do not start last."""
+        """The partners first (every method run meets them), then the seeds in turn, each seed's methods the
+        longest to train first (RPT trains pool-size x the steps, DQN-family learners make a gradient step per
+        transition): a study stopped part-way holds as many seeds of every method, give or take one."""
         cost = {"rpt": 0, "ddqn": 1, "dqn": 1}
         methods = sorted(self.protocol.methods, key=lambda m: cost.get(m, 2))
         partners = self.partner_runs
-        runs = [self.out / run_name(m, s) for m in methods for s in self.seeds]
+        runs = [self.out / run_name(m, s) for s in self.seeds for m in methods]
         return [*partners, *(r for r in runs if r not in partners)]
 
 
@@ -307,6 +308,8 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     # command it was before schedules scaled, so it trains the same bytes.
     schedule = ["--schedule-scale", repr(sweep.schedule_scale)] if sweep.schedule_scale != 1.0 else []
     partners = sweep.partner_runs
+    # Jobs start in list order as their inputs become ready: a run's evaluations come right after its training,
+    # before the next run's training, so a study stopped part-way holds evaluated runs, not only trained ones.
     jobs: list[Job] = []
     for run in sweep.run_folders():
         method, seed = parse_run_name(run.name)
@@ -314,7 +317,6 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
                 "--checkpoint-every", str(ckpt), "--eval-every", str(every), "--learner-processes", processes,
                 "--out", str(run), "--no-progress", *schedule]  # fmt: skip
         jobs.append(Job(f"train:{run.name}", argv, [], [RunFolder(run).done], run=run))
-    for run in sweep.run_folders():
         train_id = f"train:{run.name}"
         folder = RunFolder(run)
         sp = folder.eval_file(eval_stem("selfplay", ev.deterministic))

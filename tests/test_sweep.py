@@ -27,8 +27,12 @@ def test_expansion_and_dependency_order(tmp_path: Path) -> None:
     cfg = tiny_config(tmp_path, ("ippo", "rpt"))
     sweep = expand(cfg, seeds=(0, 1), scale=0.5, workers=2)
     ids = [j.id for j in sweep.jobs]
-    runs = ["ddqn_seed100", "rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
-    assert ids[:5] == [f"train:{r}" for r in runs]  # the longest to train first: the partner, then RPT
+    runs = ["ddqn_seed100", "rpt_seed0", "ippo_seed0", "rpt_seed1", "ippo_seed1"]
+    # The partner first, then seed by seed, the longest to train first (RPT); each run's evaluations right after
+    # its training, before the next run's, so a study stopped part-way holds evaluated runs of every method.
+    assert [i for i in ids if i.startswith("train:")] == [f"train:{r}" for r in runs]
+    assert ids[:2] == ["train:ddqn_seed100", "eval:ddqn_seed100"]
+    assert ids.index("zsc:rpt_seed0:scripted-greedy") < ids.index("train:ippo_seed0")
     for r in runs:
         assert f"eval:{r}" in ids
     for r in runs[1:]:
@@ -506,7 +510,7 @@ def test_a_population_of_partners(tmp_path: Path) -> None:
     sweep = expand(cfg, seeds=(0, 1), workers=1)
     jobs = {j.id: j for j in sweep.jobs}
     partners = ["ddqn_seed100", "ddqn_seed101", "ddqn_seed102"]
-    methods = ["rpt_seed0", "rpt_seed1", "ippo_seed0", "ippo_seed1"]
+    methods = ["rpt_seed0", "ippo_seed0", "rpt_seed1", "ippo_seed1"]
     assert [j.id for j in sweep.jobs if j.run is not None] == [f"train:{r}" for r in partners + methods]
     for run in methods:
         for p in partners:
