@@ -18,11 +18,11 @@ import numpy as np
 import pandas as pd
 
 from rpt_cli.plots import plot_eval_over_training, plot_training_curves
-from rpt_cli.provenance import write_provenance
+from rpt_cli.provenance import relative_path, write_provenance
 from rpt_cli.stats import summarize
 
 
-def describe(run: Path) -> dict[str, object]:
+def describe(run: Path, out: Path) -> dict[str, object]:
     summary = json.loads((run / "summary.json").read_text())
     config = (run / "config.toml").read_text()
     episodes = pd.read_csv(run / "episodes.csv")
@@ -30,7 +30,7 @@ def describe(run: Path) -> dict[str, object]:
     s = summarize([selfplay])
     horizon = next(iter(summary["horizon"].values()))
     return {
-        "run": str(run),
+        "run": relative_path(run, out),  # relative to the results folder, as every results file names a run
         "num_envs": summary["num_envs"],
         "horizon": horizon.get("horizon_mean"),
         "env_steps": summary["env_steps"],
@@ -51,7 +51,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = [describe(args.before), describe(args.after)]
+    rows = [describe(args.before, args.out), describe(args.after, args.out)]
     labels = [f"{r['num_envs']} copies, horizon {r['horizon']:g}" for r in rows]
     table = pd.DataFrame(rows, index=labels)
     table.to_csv(args.out / "horizon.csv", index_label="setting")

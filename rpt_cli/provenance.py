@@ -7,7 +7,8 @@ check-results``, run by CI) compares them with ``HEAD`` for every ``experiments/
 README cites, so a committed number can't outlive the code that made it.  A citation that names the revision its
 runs were made at, ``experiments/results/<name> (runs at <sha>)``, is a dated one: the check then holds the
 folder to that revision instead of ``HEAD``, so a README can keep an older study on record while saying which
-code made it::
+code made it. Every path a results folder records (``report.json``, ``partners.csv``, ``sweep.json``) is relative
+to that folder (:func:`relative_path`; :func:`recorded_path` reads one back)::
 
     python -m rpt_cli.provenance write FOLDER RUN... [--evaluations DIR ...]
     python -m rpt_cli.provenance check [--readme README.md ...] [--root DIR]
@@ -70,6 +71,22 @@ DATED = re.compile(
 )
 RUNS_FIX = "regenerate the folder (make reproduce)"
 REPORT_FIX = "rerun rpt report"
+
+
+# ------------------------------------------------------------------------------------------------------- paths
+
+
+def relative_path(path: str | Path, folder: str | Path) -> str:
+    """``path`` as a results folder records it: relative to ``folder``, the folder the record is written in, with
+    forward slashes (``../../../runs/conventions/ippo_seed0`` from ``experiments/results/conventions``), so a
+    committed folder names no machine's absolute paths and still finds its runs in any clone that holds them."""
+    return Path(os.path.relpath(os.path.abspath(path), os.path.abspath(folder))).as_posix()
+
+
+def recorded_path(text: str, folder: str | Path) -> Path:
+    """A path a record in ``folder`` holds (:func:`relative_path`), as a path from here; an absolute one, as records
+    made before paths were relative hold, stays as it is."""
+    return Path(os.path.normpath(Path(folder, text)))
 
 
 def _git(root: Path, *args: str) -> subprocess.CompletedProcess[str]:

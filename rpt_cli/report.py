@@ -32,7 +32,8 @@ Files written into the output folder::
                                  sizes, Holm-adjusted p, verdict (COMPARISON_COLUMNS)
     zsc_gap.csv                  per ZSC condition and method: zsc_minus_self, paired by seed and episode, with
                                  unit, estimand, n, df, CI, p, mde (GAP_COLUMNS)
-    partners.csv                 per ZSC partner: its own self-play beside each label's ZSC mean with it
+    partners.csv                 per ZSC partner: its own self-play beside each label's ZSC mean with it, its
+                                 run folder (partner_run) relative to the report folder
     report.md                    the tables with their caveats and the plots
     training_curves.png          team return vs target-policy agent steps (moving average), seeds as a band
     eval_over_training.png       periodic evaluations (self-play, ZSC) vs target-policy agent steps
@@ -44,7 +45,7 @@ Files written into the output folder::
                                  and heatmap of ``rpt crossplay``, copied, and their section in report.md
     crossplay_seeds.csv          with ``crossplay=DIR``: per method, self-play, cross-play between its seeds and
                                  cross_minus_self, with intervals over seeds and episodes (CROSSPLAY_SEED_COLUMNS)
-    report.json                  inputs, command, versions
+    report.json                  inputs (paths relative to the report folder), command (as typed), versions
     provenance.json              the git revision of the runs, their evaluations and this report
                                  (``make check-results`` compares it with the code)
 """
@@ -83,7 +84,7 @@ from rpt_cli.evaluate import (
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.progress import task
-from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, write_provenance
+from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, relative_path, write_provenance
 from rpt_cli.runfolder import RunFolder, eval_stem, label_for
 from rpt_cli.sides import Opposition, opposed_roles, sides_text
 from rpt_cli.team import Team
@@ -186,7 +187,8 @@ class Condition:
     partner_name: str | None = None
     """The partner run's folder name (``ddqn_seed100``) or the scripted partner (``scripted:greedy``)."""
     partner_run: str | None = None
-    """The partner run's folder (absolute), when the partner is a trained run."""
+    """The partner run's folder (absolute, to key conditions by; partners.csv records it relative to the report
+    folder), when the partner is a trained run."""
     members: list[Condition] = field(default_factory=list)
 
     @property
@@ -821,6 +823,8 @@ def build_report(
         bar.advance()
         bar.describe("report: plots")
         if not partners.empty:
+            # The report names the partner runs relative to itself (a committed report names no machine's paths).
+            partners["partner_run"] = [relative_path(p, out) if p else "" for p in partners["partner_run"]]
             write_atomic(stage / "partners.csv", partners.to_csv(index=False))
         write_atomic(stage / "results.csv", results.to_csv(index=False))
         write_atomic(stage / "comparisons.csv", comps.to_csv(index=False))
@@ -883,12 +887,14 @@ def build_report(
             md += "\n".join(_crossplay_seed_markdown(seeds_table))
         write_atomic(stage / "results.md", _results_markdown(results))
         write_atomic(stage / "report.md", md)
+        # Paths relative to the report folder (``out``, where ``stage`` goes), never absolute: a committed report
+        # names its runs wherever the checkout lies; the command stays as it was typed.
         meta = {
-            "runs": [str(i.path.resolve()) for i in infos],
-            "evaluations": [m["_path"] for c in conditions if not c.pooled for _, _, m in c.runs],
+            "runs": [relative_path(i.path, out) for i in infos],
+            "evaluations": [relative_path(m["_path"], out) for c in conditions if not c.pooled for _, _, m in c.runs],
             "baselines": baselines,
             "window": window,
-            "crossplay": str(crossplay.resolve()) if crossplay is not None else None,
+            "crossplay": relative_path(crossplay, out) if crossplay is not None else None,
             "command": command,
             # git_dirty as provenance.json's report_dirty: the code a report runs differs from HEAD.
             "versions": {**package_versions(), **code_revision(paths=REPORT_CODE_PATHS)},

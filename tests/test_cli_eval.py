@@ -92,7 +92,8 @@ def test_end_to_end_eval_zsc_report(runs: Path, tmp_path: Path, capsys: pytest.C
     md = (with_xp / "report.md").read_text()
     assert "## Cross-play" in md and "### Self-play vs cross-play" in md and "![crossplay.png](crossplay.png)" in md
     assert "rpt crossplay" in md and "not this report's" in md  # its 2 runs of the report's 3
-    assert json.loads((with_xp / "report.json").read_text())["crossplay"] == str((tmp_path / "xp").resolve())
+    # Named relative to the report folder (report.json holds no absolute path: tests/test_sweep_paths.py).
+    assert json.loads((with_xp / "report.json").read_text())["crossplay"] == "../xp"
     # One seed per method: no seed-level cross-play rows (tests/test_report.py checks the table itself).
     assert pd.read_csv(with_xp / "crossplay_seeds.csv").empty
     # A folder that is not a cross-play output is refused in one line, before anything is written.
