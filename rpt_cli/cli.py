@@ -167,6 +167,7 @@ def train(
     out: Annotated[Path | None, typer.Option(help=train_help("out"))] = None,
     device: Annotated[str | None, typer.Option(help=train_help("device"))] = None,
     checkpoint_every: Annotated[int | None, typer.Option(help=train_help("checkpoint_every"))] = None,
+    resumable_checkpoints: Annotated[str | None, typer.Option(help=train_help("resumable_checkpoints"))] = None,
     learner_processes: Annotated[int | None, typer.Option(help=train_help("learner_processes"))] = None,
     eval_every: Annotated[int | None, typer.Option(help=train_help("eval_every"))] = None,
     eval_episodes: Annotated[int | None, typer.Option(help=train_help("eval_episodes"))] = None,
@@ -213,6 +214,7 @@ def train(
             "out": out,
             "device": device,
             "checkpoint_every": checkpoint_every,
+            "resumable_checkpoints": resumable_checkpoints,
             "learner_processes": learner_processes,
             "eval_every": eval_every,
             "eval_episodes": eval_episodes,
@@ -520,14 +522,46 @@ def sweep(
         typer.Option(help="Jobs run side by side (default: 2, or 1 on one CPU; with --address, the cluster's CPUs)."),
     ] = None,
     retries: Annotated[int, typer.Option(help="Retries of a failed job.", min=0)] = 1,
-    out: Annotated[Path | None, typer.Option(help="Folder of the sweep's runs (default: \\[sweep] out).")] = None,
-    report: Annotated[Path | None, typer.Option(help="Folder of the final report (default: <out>/report).")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Folder of the sweep's runs (default: \\[sweep] out; the protocol's out and report are relative to "
+            "the current folder, not to the protocol file)."
+        ),
+    ] = None,
+    report: Annotated[
+        Path | None,
+        typer.Option(
+            help="Folder of the final report (default: \\[sweep] report with the protocol's out, else <out>/report). "
+            "Named here, it is written whatever it holds; by default an existing folder is written only if its "
+            "sweep.json records this sweep's out (the same study, run again)."
+        ),
+    ] = None,
     dry_run: Annotated[bool, typer.Option(help="List the jobs and whether each is complete; run nothing.")] = False,
+    store: Annotated[
+        Path | None,
+        typer.Option(
+            help="Study store folder: finished jobs kept small enough to commit (final policies, CSVs, resolved "
+            "config, manifest with sha256), restored from it and skipped; a stopped training resumes from its stored "
+            "checkpoint. A stored job whose resolved config differs from the protocol's is refused."
+        ),
+    ] = None,
+    stop_after: Annotated[
+        str | None,
+        typer.Option(
+            help="A deadline (2h30m, 90m, 1.5h): start no job not expected to end by then; at it, stop the running "
+            "ones (trainings checkpoint into the store) and exit 0 with the study incomplete."
+        ),
+    ] = None,
+    rerun_changed: Annotated[
+        bool, typer.Option(help="Run again the stored jobs whose resolved config changed, instead of refusing them.")
+    ] = False,
     progress: ProgressOpt = True,
 ) -> None:
     """Run a study: train the partners and the methods x seeds, evaluate (self-play, ZSC with every partner, curves,
     cross-play) and report; complete jobs are skipped, failed ones retried."""
     from rpt_cli.progress import shown
+    from rpt_cli.store import parse_duration
     from rpt_cli.sweep import parse_seeds, run_sweep
 
     if not config.is_file():
@@ -547,8 +581,11 @@ def sweep(
             truncate_schedules=truncate_schedules,
             echo=typer.echo,
             command=_command_line(),
+            store=store,
+            stop_after=parse_duration(stop_after) if stop_after is not None else None,
+            rerun_changed=rerun_changed,
         )
-    if not dry_run:
+    if not dry_run and result.complete:
         typer.echo(f"sweep complete: {len(result.jobs)} jobs -> {result.out}; report in {result.report_dir}")
 
 

@@ -70,6 +70,11 @@ class TrainConfig:
     package (pip install 'rpt[tensorboard]')."""
     checkpoint_every: int = 250_000
     """Save every learner each time this many env steps have passed (0: only at the end)."""
+    resumable_checkpoints: str = "latest"
+    """Which checkpoints keep what exact resume needs (optimiser state, replay buffers, transitions not yet trained
+    on): ``latest`` (the ones before keep the policies alone, for curves and evaluating any checkpoint; a finished
+    run keeps none, its final policies as SB3's save() writes them) or ``all`` (a run can be cut back to any
+    checkpoint and continued from it, at several times the size)."""
     eval_every: int = 0
     """Evaluate the target policies every this many env steps during training (0: never), into
     eval_during_training.csv: self-play, and ZSC against ``eval_partner`` when one is given."""
@@ -117,9 +122,15 @@ class TrainConfig:
         if isinstance(self.team, str) or not all(isinstance(r, str) for r in self.team):
             raise RptError(f"team must be a list of role names, got {self.team!r}")
         object.__setattr__(self, "team", tuple(self.team))
+        if self.resumable_checkpoints not in RESUMABLE_CHECKPOINTS:
+            raise RptError(f"resumable_checkpoints must be latest or all, got {self.resumable_checkpoints!r}")
         ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
         if not ok or not 0 < self.schedule_scale <= 100:
             raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
+
+
+#: TrainConfig.resumable_checkpoints' choices.
+RESUMABLE_CHECKPOINTS = ("latest", "all")
 
 
 def is_int(value: Any) -> bool:
@@ -487,6 +498,8 @@ def config_to_toml(cfg: TrainConfig) -> str:
     for f in dataclasses.fields(cfg):
         if f.name in ("hparams", "scenario_overrides", "resume") or (f.name == "team" and not cfg.team):
             continue  # a run without --team writes no team: its config.toml is the one rpt always wrote
+        if f.name == "resumable_checkpoints" and cfg.resumable_checkpoints == "latest":
+            continue  # nor one with the default: what trains is the same, only what its checkpoints keep differs
         lines.append(f"{f.name} = {toml_literal(getattr(cfg, f.name))}")
     if cfg.scenario_overrides:
         lines.append("\n[scenario]")

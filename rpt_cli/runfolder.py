@@ -60,8 +60,12 @@ RUN_OUTPUTS = (
 
 
 #: The way on from a damaged checkpoint (its loop state or one of its learner files), in every message that
-#: reports one.
-DAMAGED_CHECKPOINT_HINT = "delete that folder to resume from the one before"
+#: reports one. Only the latest checkpoint keeps what resuming needs (the replay buffers, pending transitions);
+#: the ones before it keep the policies, for curves and evaluation.
+DAMAGED_CHECKPOINT_HINT = (
+    "delete that folder; a run resumes from its latest checkpoint only (the ones before keep policies), so "
+    "without it start the run over with --force"
+)
 
 
 def checkpoint_holding(path: str | Path) -> Path | None:

@@ -43,6 +43,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import functools
 import json
 import os
 import signal
@@ -69,6 +70,7 @@ from rpt_cli.config import (
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import checkpoint_names, write_atomic
 from rpt_cli.progress import FORCE_ENV, Task, lifted, task
+from rpt_cli.provenance import recorded_path, relative_path
 from rpt_cli.runfolder import RunFolder, eval_stem, label_for, parse_run_name, run_name
 
 #: (argv, log file, working directory) -> exit code.
@@ -97,7 +99,10 @@ class SweepProtocol:
     crossplay: bool = True
     crossplay_episodes: int = 50
     out: str = "runs/paper"
+    """The sweep's run folders, logs and sweep.json, relative to the folder rpt sweep runs in (not to this file)."""
     report: str | None = None
+    """The report folder, relative to the folder rpt sweep runs in; None: ``<out>/report``. It applies to the
+    protocol's ``out`` only: a sweep given another ``--out`` reports into ``<out>/report`` unless ``--report``."""
 
     def __post_init__(self) -> None:
         from rpt_cli.config import toml_literal
@@ -136,6 +141,8 @@ RENAMED_KEYS = {"partner_seed": "partner_seeds = [100, 101, 102] (a list: one he
 
 
 def load_protocol(path: Path) -> SweepProtocol:
+    """The ``[sweep]`` table of ``path``. Its ``out`` and ``report`` are paths relative to the folder ``rpt sweep``
+    runs in (the repository root, where ``make`` runs), not to the protocol file."""
     table = read_toml(path).get("sweep")
     if not isinstance(table, dict):
         raise RptError(f"{path} has no [sweep] table; see experiments/paper.toml for one")
@@ -188,6 +195,9 @@ class Job:
 
     moot_if: list[Path] = field(default_factory=list)
     """Files that make the job unnecessary when they exist (a part of a result that is already whole)."""
+    model_seconds: float = 0.0
+    """What the cost model said the running attempt would take (rpt_cli.store.model_seconds, times the share of a
+    training still to run when it started): measured seconds over it rescale the model for this machine."""
 
     def complete(self) -> bool:
         if self.moot_if and all(p.exists() for p in self.moot_if):
@@ -209,6 +219,10 @@ class Sweep:
     """The scripted ZSC partners (the protocol's, or the game's default)."""
     learner_schedules: dict[str, dict[str, int]] = field(default_factory=dict)
     """[dqn]/[ddqn] -> the schedules its runs train with, as recorded in sweep.json."""
+    complete: bool = True
+    """False when a deadline (--stop-after) stopped the sweep before every job ended."""
+    report_named: bool = False
+    """``--report`` named the report folder: it is written even when it holds another study's report."""
     jobs: list[Job] = field(default_factory=list)
 
     @property
@@ -228,6 +242,8 @@ class Sweep:
 
     @property
     def report_dir(self) -> Path:
+        """The report folder: ``--report``, else the protocol's ``report`` when the sweep writes into the protocol's
+        ``out`` (``expand`` drops it for another ``--out``), else ``<out>/report``."""
         return Path(self.protocol.report) if self.protocol.report else self.out / "report"
 
     def run_folders(self) -> list[Path]:
@@ -288,10 +304,15 @@ def expand(config: Path, seeds: Sequence[int] | None = None, scale: float = 1.0,
     proto = load_protocol(config)
     if report is not None:
         proto = dataclasses.replace(proto, report=str(report))
+    elif out is not None and Path(out).resolve() != Path(proto.out).resolve():
+        # The protocol's report belongs to the protocol's runs: a sweep into another folder (a miniature, a test)
+        # reports beside its own runs, never over the committed study.
+        proto = dataclasses.replace(proto, report=None)
     ev = load_eval_settings(config)
     scripted = _scripted_partners(proto, config)
     sweep = Sweep(proto, config, Path(out or proto.out), tuple(seeds or proto.seeds), scale, workers,
-                  scale_schedules=not truncate_schedules, scripted_partners=scripted)  # fmt: skip
+                  scale_schedules=not truncate_schedules, scripted_partners=scripted,
+                  report_named=report is not None)  # fmt: skip
     shared = [k for k in proto.partner_seeds if k in sweep.seeds]
     if shared:
         raise RptError(
@@ -396,6 +417,35 @@ def check_existing_runs(sweep: Sweep) -> None:
                 f"{job.run} was trained with {_schedules_text(made)}, but this sweep asks for "
                 f"{_schedules_text(sweep.schedule_scale)}; {fix} to continue that study, or use another --out"
             )
+
+
+def recorded_out(record: dict[str, Any], folder: Path) -> Path | None:
+    """The sweep out folder a ``sweep.json`` in ``folder`` records: its ``out``, relative to ``folder``; in a record
+    from before ``out`` was kept, the folder of its jobs' logs (written relative to the folder that sweep ran in)."""
+    if isinstance(record.get("out"), str):
+        return recorded_path(record["out"], folder)
+    logs = [j.get("log") for j in record.get("jobs", []) if isinstance(j, dict)]
+    return Path(logs[0]).parent.parent if logs and isinstance(logs[0], str) else None
+
+
+def check_report_folder(sweep: Sweep) -> None:
+    """A sweep writes its report only into a folder it made: an existing report folder is replaced only when its
+    ``sweep.json`` records this sweep's out folder (the same study, run again) or when ``--report`` named it, so a
+    miniature or a test run from the checkout never overwrites a committed study."""
+    folder = sweep.report_dir
+    if sweep.report_named or not folder.exists():
+        return
+    record = read_record(folder / "sweep.json")
+    made_by = recorded_out(record, folder) if record is not None else None
+    if made_by is not None and made_by.resolve() == sweep.out.resolve():
+        return
+    if made_by is None:
+        what = "files of no rpt sweep (no sweep.json)"
+    else:
+        shown = os.path.relpath(made_by.resolve())
+        what = f"the report of another study ({shown if not shown.startswith('..') else made_by.resolve()})"
+    raise RptError(f"report folder {folder} holds {what}; pass --report {folder} to replace it, or choose another "
+                   "--out")  # fmt: skip
 
 
 #: Job processes running now (all backends' workers in this process), for stop_jobs().
@@ -582,11 +632,26 @@ def _argv_for_attempt(job: Job) -> list[str]:
 
 
 def execute(
-    sweep: Sweep, backend: Backend, retries: int = 1, echo: Callable[[str], None] = print, jobs: Task | None = None
+    sweep: Sweep,
+    backend: Backend,
+    retries: int = 1,
+    echo: Callable[[str], None] = print,
+    jobs: Task | None = None,
+    *,
+    deadline: float | None = None,
+    estimate: Callable[[Job], float] | None = None,
+    on_start: Callable[[Job], None] | None = None,
+    on_done: Callable[[Job], None] | None = None,
 ) -> None:
     """Run the sweep's jobs in dependency order; complete ones are skipped. ``jobs``: the progress display's line
-    that counts the jobs ended (complete, done, failed or blocked), moved on as each ends."""
+    that counts the jobs ended (complete, done, failed or blocked), moved on as each ends.
+
+    ``deadline`` (a ``time.perf_counter()`` value): no job starts that ``estimate`` (seconds) does not expect to
+    end by then, and at the deadline the running jobs are stopped (trainings save a checkpoint and exit) and marked
+    ``interrupted``; jobs not started stay ``pending``. ``on_start`` is called with each job as it starts,
+    ``on_done`` with each that ends done."""
     jobs = jobs or Task(None)
+    stopping = False
     by_id = {j.id: j for j in sweep.jobs}
     for job in sweep.jobs:
         if job.complete():
@@ -614,20 +679,37 @@ def execute(
                 echo(f"[blocked] {job.id}: a job it needs failed")
                 jobs.done(ended())
                 continue
+            if stopping:
+                continue
             if all(finished(d) for d in deps) and len(running) < sweep.workers:
+                if deadline is not None and estimate is not None and time.perf_counter() + estimate(job) > deadline:
+                    continue  # it would not end in time: a shorter job may
                 job.status = "running"
                 job.attempts += 1
                 job.started = time.perf_counter()
+                if on_start is not None:
+                    on_start(job)
                 running[backend.submit(job, _argv_for_attempt(job))] = job
                 echo(f"[start  ] {job.id}" + (f" (attempt {job.attempts})" if job.attempts > 1 else ""))
         if not running:
             break
+        if deadline is not None and not stopping and time.perf_counter() >= deadline:
+            stopping = True
+            echo(f"[stop   ] the deadline: stopping {len(running)} running jobs (a training saves a checkpoint)")
+            backend.stop()
         for handle, code in backend.wait(list(running), timeout=1.0):
             job = running.pop(handle)
             job.seconds += time.perf_counter() - (job.started or time.perf_counter())
             job.started = None
             if code == 0 and job.complete():
                 job.status = "done"
+                if on_done is not None:
+                    on_done(job)
+            elif stopping:
+                job.status = "interrupted"
+                echo(f"[stopped] {job.id} after {job.seconds:.0f} s")
+                jobs.done(ended())
+                continue
             elif job.attempts <= retries:
                 job.status = "pending"
                 echo(f"[retry]   {job.id} failed (exit {code}); attempt {job.attempts + 1}, log {job.log}")
@@ -639,6 +721,31 @@ def execute(
             echo(f"[{job.status:<7}] {job.id} in {job.seconds:.0f} s  ({n_done}/{total} complete, "
                  f"{elapsed / 60:.1f} min)" + (f"; log {job.log}" if job.status == "failed" else ""))  # fmt: skip
             jobs.done(ended())
+
+
+def _record_invocation(vault: Any, sweep: Sweep, study: dict[str, Any], started: str, wall: float,
+                       command: str | None) -> None:  # fmt: skip
+    """The store's manifest keeps where the study stands and every invocation that worked on it (its wall time,
+    the jobs it ran, the code revision and the machine), so the study's whole cost survives its machines."""
+    import platform
+
+    from rpt_cli.provenance import code_revision
+
+    rev = code_revision()
+    history = list(vault.meta.get("invocations", []))
+    history.append({
+        "started": started,
+        "command": command,
+        "wall_seconds": round(wall, 1),
+        "workers": sweep.workers,
+        "jobs_run": [j.id for j in sweep.jobs if j.attempts > 0],
+        "git_revision": rev["git_revision"],
+        "git_dirty": rev["git_dirty"],
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+    })  # fmt: skip
+    vault.meta["invocations"] = history
+    vault.meta["study"] = study
+    vault.write_manifest()
 
 
 def read_record(path: Path) -> dict[str, Any] | None:
@@ -659,12 +766,16 @@ def sweep_record(
     wall: float,
     started: str,
     report_status: str,
+    folder: Path | None = None,
 ) -> dict[str, Any]:
     """``sweep.json``: this invocation's jobs and times, with the history of earlier invocations on the same folder.
 
     A study finished over several invocations (stopped, resumed) keeps every invocation's wall time, and each job
-    its seconds over all of them, so the record gives the study's whole cost, not just the last part's.
+    its seconds over all of them, so the record gives the study's whole cost, not just the last part's. Its paths
+    (``config``, ``out``, ``partners``, each job's ``log``) are relative to ``folder``, the folder the record is
+    written in (default: the sweep's out folder; its copy in the report folder, relative to that one).
     """
+    here = sweep.out if folder is None else folder
     history: list[dict[str, Any]] = []
     earlier: dict[str, float] = {}
     if previous is not None:
@@ -686,14 +797,15 @@ def sweep_record(
     invocations = [*history, this]
     return {
         "command": command,
-        "config": str(sweep.config),
+        "config": relative_path(sweep.config, here),
+        "out": relative_path(sweep.out, here),
         "seeds": list(sweep.seeds),
         "scale": sweep.scale,
         "timesteps_per_policy": _scaled(sweep.protocol.timesteps, sweep.scale),
         "schedules": sweep.schedules,
         "schedule_scale": sweep.schedule_scale,
         "learner_schedules": sweep.learner_schedules,
-        "partners": [str(p) for p in sweep.partner_runs],
+        "partners": [relative_path(p, here) for p in sweep.partner_runs],
         "scripted_partners": [f"scripted:{n}" for n in sweep.scripted_partners],
         "backend": backend,
         "workers": sweep.workers,
@@ -701,18 +813,18 @@ def sweep_record(
         "wall_seconds_total": round(sum(float(h.get("wall_seconds") or 0.0) for h in invocations), 1),
         "report": report_status,
         "invocations": invocations,
-        "jobs": [_job_record(j, earlier.get(j.id, 0.0)) for j in sweep.jobs],
+        "jobs": [_job_record(j, earlier.get(j.id, 0.0), here) for j in sweep.jobs],
     }
 
 
-def _job_record(job: Job, earlier_seconds: float) -> dict[str, Any]:
+def _job_record(job: Job, earlier_seconds: float, folder: Path) -> dict[str, Any]:
     return {
         "id": job.id,
         "status": job.status,
         "attempts": job.attempts,
         "seconds": round(job.seconds, 1),
         "seconds_total": round(job.seconds + earlier_seconds, 1),
-        "log": str(job.log),
+        "log": relative_path(job.log, folder) if job.log is not None else None,
     }
 
 
@@ -748,19 +860,62 @@ def run_sweep(
     echo: Callable[[str], None] = print,
     runner: Runner | None = None,
     command: str | None = None,
+    store: Path | None = None,
+    stop_after: float | None = None,
+    rerun_changed: bool = False,
 ) -> Sweep:
     """Expand, run and report a sweep; raises RptError naming the failed jobs. On the progress display of a
     command that opened one (:mod:`rpt_cli.progress`), one line counts the jobs ended, the final report as the
-    last; ``echo``'s lines are written above it."""
+    last; ``echo``'s lines are written above it.
+
+    ``store``: the study store (:mod:`rpt_cli.store`) the sweep restores finished and stopped jobs from and stores
+    every job into as it ends; ``rerun_changed``: run again the stored jobs whose resolved config changed (else
+    they are refused). ``stop_after`` (seconds): start no job not expected to end in time, stop the running ones
+    then (trainings checkpoint, into the store), and return with the study incomplete (``sweep.json`` says how
+    much is left) instead of failing."""
+    from rpt_cli import store as studystore
+
     echo = lifted(echo)
     n_workers = workers or min(2, os.cpu_count() or 1)
     sweep = expand(config, seeds, scale, n_workers, out, report, truncate_schedules)
     check_existing_runs(sweep)
+    check_report_folder(sweep)
+    if stop_after is not None and stop_after < 0:
+        raise RptError(f"--stop-after must be a duration of 0 or more, got {stop_after:g} s")
     if dry_run:
         for job in sweep.jobs:
             state = "complete" if job.complete() else "to run"
             echo(f"{job.id:<44} {state:<9} after [{', '.join(job.deps)}]  rpt {' '.join(job.argv)}")
         return sweep
+    t_start = time.perf_counter()
+    vault: studystore.Store | None = None
+    specs: dict[str, dict[str, Any]] = {}
+    if store is not None:
+        vault = studystore.Store.open(store)
+        specs = studystore.job_specs(sweep)
+        sweep.out.mkdir(parents=True, exist_ok=True)
+        studystore.reconcile(vault, sweep, specs, rerun_changed=rerun_changed, echo=echo)
+    # Whole jobs' (seconds, model seconds), by kind: what this machine does against the cost model.
+    measured: dict[str, list[tuple[float, float]]] = {}
+    if vault is not None:
+        by_id = {j.id: j for j in sweep.jobs}
+        for job_id, entry in vault.jobs.items():
+            if entry.status == "done" and entry.seconds > 0 and job_id in by_id:
+                kind = studystore.job_kind(job_id)
+                measured.setdefault(kind, []).append((entry.seconds, studystore.model_seconds(by_id[job_id], sweep)))
+
+    def estimate(job: Job) -> float:
+        return studystore.estimate_seconds(job, sweep, measured)
+
+    def on_start(job: Job) -> None:
+        job.model_seconds = studystore.model_seconds(job, sweep) * studystore.remaining_fraction(job)
+
+    def on_done(job: Job) -> None:
+        if job.model_seconds > 0:
+            measured.setdefault(studystore.job_kind(job.id), []).append((job.seconds, job.model_seconds))
+        if vault is not None:
+            studystore.store_job(vault, sweep, job, specs, echo=echo)
+
     if backend not in ("local", "ray"):
         raise RptError(f"unknown --backend '{backend}'; choices: local, ray")
     cwd = Path.cwd()
@@ -778,8 +933,10 @@ def run_sweep(
     restore = _stop_on_sigterm()
     # One line for the jobs and the final report, from here on (the inputs are checked).
     with task("sweep", len(sweep.jobs) + 1, "jobs") as jobs:
+        deadline = None if stop_after is None else t_start + stop_after
         try:
-            execute(sweep, engine, retries=retries, echo=echo, jobs=jobs)
+            execute(sweep, engine, retries=retries, echo=echo, jobs=jobs, deadline=deadline, estimate=estimate,
+                    on_start=on_start, on_done=on_done)  # fmt: skip
         except (KeyboardInterrupt, SweepStopped) as exc:
             # Ctrl-C reached the jobs too (one process group); SIGTERM reached only this process: pass it on. Either
             # way trainings save a checkpoint; keep the record of what ran, then stop.
@@ -792,6 +949,10 @@ def run_sweep(
                         job.seconds += time.perf_counter() - job.started
                         job.started = None
             how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
+            if vault is not None:
+                for job in sweep.jobs:
+                    if job.status == "interrupted" and job.run is not None:
+                        studystore.store_job(vault, sweep, job, specs, partial=True, echo=echo)
             record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
                                   wall=time.perf_counter() - t0, started=started,
                                   report_status=f"not run ({how})")  # fmt: skip
@@ -800,6 +961,30 @@ def run_sweep(
         finally:
             restore()
             engine.close()
+        left = [j for j in sweep.jobs if j.status in ("pending", "interrupted")]
+        if vault is not None:
+            for job in left:
+                if job.status == "interrupted" and job.run is not None:
+                    studystore.store_job(vault, sweep, job, specs, partial=True, echo=echo)
+        if left and stop_after is not None:
+            # Stopped at the deadline: the study goes on in the next invocation (from the store, if there is one).
+            jobs.advance()
+            n_done = sum(j.status == "done" or j.status.startswith("skipped (complete)") for j in sweep.jobs)
+            hours = sum(estimate(j) for j in left) / 3600
+            study = {"complete": False, "jobs_done": n_done, "jobs": len(sweep.jobs),
+                     "core_hours_left": round(hours, 2), "jobs_left": [j.id for j in left]}  # fmt: skip
+            wall = time.perf_counter() - t0
+            record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
+                                  wall=wall, started=started, report_status="not run (study incomplete)")  # fmt: skip
+            record["study"] = study
+            write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
+            sweep.complete = False
+            if vault is not None:
+                _record_invocation(vault, sweep, study, started, wall, command)
+            echo(f"study incomplete: {n_done} of {len(sweep.jobs)} jobs done, about {hours:.1f} core-hours left"
+                 + (f"; the store {vault.root} holds them: commit it, then run the same command again"
+                    if vault is not None else "; run the same command again to go on"))  # fmt: skip
+            return sweep
         # The report, over every run whose evaluations completed, with the cross-play matrix when it is made.
         evaluated = [
             r for r in sweep.run_folders() if (r / "eval").is_dir() and any((r / "eval").glob("selfplay_*.json"))
@@ -817,14 +1002,20 @@ def run_sweep(
             echo(f"[{'done' if code == 0 else 'failed':<7}] report -> {sweep.report_dir}")
         jobs.advance()
         wall = time.perf_counter() - t0
-        record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
-                              wall=wall, started=started, report_status=report_status)  # fmt: skip
-        text = json.dumps(record, indent=2) + "\n"
-        write_atomic(sweep.out / "sweep.json", text)
+        record_in = functools.partial(sweep_record, sweep, read_record(sweep.out / "sweep.json"), command=command,
+                                      backend=backend, wall=wall, started=started,
+                                      report_status=report_status)  # fmt: skip
+        write_atomic(sweep.out / "sweep.json", json.dumps(record_in(folder=sweep.out), indent=2) + "\n")
         if report_status == "done":
-            # The report folder records how it was made.
-            write_atomic(sweep.report_dir / "sweep.json", text)
+            # The report folder records how it was made, its paths relative to it.
+            in_report = record_in(folder=sweep.report_dir)
+            write_atomic(sweep.report_dir / "sweep.json", json.dumps(in_report, indent=2) + "\n")
         failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
+        if vault is not None:
+            n_done = sum(j.status == "done" or j.status.startswith("skipped (complete)") for j in sweep.jobs)
+            standing = {"complete": not failed, "jobs_done": n_done, "jobs": len(sweep.jobs),
+                        "core_hours_left": 0.0, "jobs_left": [j.id for j in failed]}  # fmt: skip
+            _record_invocation(vault, sweep, standing, started, wall, command)
         if failed or not report_status == "done":
             names = ", ".join(f"{j.id} ({j.status})" for j in failed) or "report"
             raise RptError(f"sweep incomplete after {wall / 60:.1f} min: {names}; logs in {sweep.out / 'logs'}; "

@@ -41,7 +41,7 @@ from rpt_cli.learners.hparams import DQNConfig, default_config
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import RolloutLoop
 from rpt_cli.rotation import RotationScheduler
-from rpt_cli.runfolder import RUN_OUTPUTS, RunFolder
+from rpt_cli.runfolder import DAMAGED_CHECKPOINT_HINT, RUN_OUTPUTS, RunFolder
 from rpt_cli.seeding import SCHEME, rotation_seed
 from rpt_cli.sides import check_team_roles
 from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
@@ -201,7 +201,11 @@ def prepare_run_folder(out: Path, force: bool) -> None:
         raise RptError(f"cannot write to run folder {out}: {exc.strerror}") from None
 
 
-def save_team(team: Team, folder: Path) -> None:
+def save_team(team: Team, folder: Path, *, policy_only: bool = False) -> None:
+    """Every member into ``folder``; ``policy_only``: the learners as policy-only zips (SB3's members, no replay
+    buffer or pending transitions: a finished run's final policies)."""
+    from rpt_cli.learners.base import write_policy_zip
+
     folder.mkdir(parents=True, exist_ok=True)
     for m in team.members:
         suffix = ".zip" if m.trained else ".json"
@@ -209,7 +213,24 @@ def save_team(team: Team, folder: Path) -> None:
         m.policy.save(tmp)
         # SB3's save appends .zip to names without it; find what it wrote.
         written = tmp if tmp.exists() else tmp.with_name(tmp.name + ".zip")
+        if policy_only and m.trained:
+            write_policy_zip(written)
         os.replace(written, folder / f"{m.name}{suffix}")
+
+
+def keep_policies_only(out: Path, *, but: str | None = None) -> None:
+    """Rewrite the learner zips of the run's checkpoints (all but ``but``, the latest) as policy-only, without the
+    optimiser state: a run keeps what resuming needs once, in its latest checkpoint, and the policies of every
+    checkpoint for its curves and for evaluating any checkpoint."""
+    from rpt_cli.learners.base import is_policy_only, write_policy_zip
+
+    folder = RunFolder(out)
+    for name in folder.checkpoint_names():
+        if name == but:
+            continue
+        for path in sorted((folder.checkpoints / name).glob("*.zip")):
+            if not is_policy_only(path):
+                write_policy_zip(path, optimizer=False)
 
 
 class TrainingEvaluator:
@@ -263,7 +284,7 @@ NEVER = sys.maxsize
 AUTO_PROCESSES_MIN_STEPS = 200_000
 
 
-def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
+def write_checkpoint(out: Path, team: Team, loop: RolloutLoop, *, resumable: str = "latest") -> Path:
     """checkpoints/step_<env steps>/: every member (with its optimiser, normaliser, RNG and buffers) and the
     loop's state. Written into a temporary folder and renamed, so a checkpoint folder is always complete."""
     final = RunFolder(out).checkpoint(loop.env_steps)
@@ -280,6 +301,8 @@ def write_checkpoint(out: Path, team: Team, loop: RolloutLoop) -> Path:
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
+    if resumable == "latest":
+        keep_policies_only(out, but=final.name)
     return final
 
 
@@ -290,6 +313,7 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, pool: Any = None) -> None:
     from rpt_cli.learners import Learner
+    from rpt_cli.learners.base import is_policy_only
 
     load = Learner.load if pool is None else pool.load
     try:
@@ -297,14 +321,18 @@ def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, p
             state = pickle.load(f)
         for m in team.members:
             if m.trained:
-                m.policy = load(ckpt / f"{m.name}.zip", device=device)
+                path = ckpt / f"{m.name}.zip"
+                if path.is_file() and is_policy_only(path):
+                    raise RptError(
+                        f"checkpoint {ckpt} holds policies only ({path.name}): a run keeps what resuming needs in "
+                        "its latest checkpoint alone, and that one is gone; start the run over with --force"
+                    )
+                m.policy = load(path, device=device)
             else:
                 cast(ScriptedMember, m.policy).set_state(state["scripted"][m.name])
         loop.set_state(state)
     except (OSError, EOFError, pickle.UnpicklingError, KeyError, ValueError) as exc:
-        raise RptError(
-            f"checkpoint {ckpt} is damaged ({exc}); delete that folder to resume from the one before"
-        ) from None
+        raise RptError(f"checkpoint {ckpt} is damaged ({exc}); {DAMAGED_CHECKPOINT_HINT}") from None
 
 
 def env_slots(cfg: TrainConfig) -> list[str]:
@@ -364,6 +392,15 @@ def idle_learner_warnings(cfg: TrainConfig, team: Team, budget: int) -> list[str
     return lines
 
 
+def recorded_config(cfg: TrainConfig) -> TrainConfig:
+    """The config as a run records it in config.toml: a factory-made scenario as its --env factory, the env copies
+    derived from the horizon, and the roles --team names checked and in the game's order."""
+    cfg = resolve_copies(resolve_scenario(cfg))
+    if cfg.team:
+        cfg = dataclasses.replace(cfg, team=check_team_roles(cfg.team, env_spec(cfg).slots))
+    return cfg
+
+
 def run(
     cfg: TrainConfig, progress: bool = True, command: str | None = None, allow_changed_env: bool = False
 ) -> TrainResult:
@@ -374,9 +411,7 @@ def run(
     check_method(cfg.method)
     refuse_live_run(cfg.out)
     check_eval_partner(cfg)
-    cfg = resolve_copies(resolve_scenario(cfg))
-    if cfg.team:  # the roles --team names, checked against the game's and recorded in the game's order
-        cfg = dataclasses.replace(cfg, team=check_team_roles(cfg.team, env_spec(cfg).slots))
+    cfg = recorded_config(cfg)
     out = cfg.out
     if cfg.resume:
         if RunFolder(out).finished:
@@ -496,7 +531,7 @@ def _train(
         collect_updates()
         for sink in sinks:
             sink.on_checkpoint()
-        write_checkpoint(out, team, loop)
+        write_checkpoint(out, team, loop, resumable=cfg.resumable_checkpoints)
 
     try:
         with _StopSignals() as stop:
@@ -533,7 +568,10 @@ def _train(
     finally:
         for sink in sinks:
             sink.close()
-    save_team(team, folder.learners)
+    latest_only = cfg.resumable_checkpoints == "latest"
+    save_team(team, folder.learners, policy_only=latest_only)
+    if latest_only:
+        keep_policies_only(out)
     seconds = time.perf_counter() - t0
     folder.summary.write_text(json.dumps(run_summary(cfg, team, loop, ckpt, seconds), indent=2) + "\n")
     folder.done.write_text("")

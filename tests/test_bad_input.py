@@ -125,7 +125,8 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
      r"learners/ppo_drone_0.zip is damaged \(member rpt_learner.json: ", 2),
     ("resume: checkpoint zip is no zip", "train --resume --out {ckptzip}", {},
      r"checkpoint \S+/checkpoints/step_0000000400 is damaged \(ppo_drone_0.zip is not a zip file\); "
-     r"delete that folder to resume from the one before$", 2),
+     r"delete that folder; a run resumes from its latest checkpoint only \(the ones before keep policies\), so "
+     r"without it start the run over with --force$", 2),
     ("resume: truncated policy.pth", "train --resume --out {ckptpth}", {},
      r"checkpoint \S+/step_0000000400 is damaged \(ppo_drone_0.zip, member policy.pth: .*\); delete that folder", 2),
     ("resume: truncated rpt_state.pkl", "train --resume --out {ckptstate}", {},
@@ -176,8 +177,9 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
 def folders(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Path]]:
     root = tmp_path_factory.mktemp("bad")
     done = root / "done"
-    run(load_train_config(None, {"timesteps": 400, "num_envs": 4, "out": done, "checkpoint_every": 200}),
-        progress=False)  # fmt: skip
+    # Every checkpoint resumable: the folders below cut this finished run back into unfinished ones.
+    run(load_train_config(None, {"timesteps": 400, "num_envs": 4, "out": done, "checkpoint_every": 200,
+                                 "resumable_checkpoints": "all"}), progress=False)  # fmt: skip
     corrupt = root / "corrupt"
     shutil.copytree(done, corrupt)
     for name in ("DONE", "summary.json"):

@@ -164,9 +164,11 @@ def test_env_run_resumes_exactly(tmp_path: Path) -> None:
     """An --env run (a PettingZoo env the tests define) resumed from a checkpoint replays each copy's episode from
     its reset seed and actions, and ends byte-equal to the uninterrupted run: episodes, periodic evaluations and
     every learner's parameters."""
+    # Every checkpoint resumable, so that a finished run can be cut back to one (a default run keeps what
+    # resuming needs in its latest checkpoint alone).
     args = ["--env", CONVENTION, "--method", "rpt", "--timesteps", "900", "--num-envs", "3",
             "--checkpoint-every", "700", "--eval-every", "600", "--eval-episodes", "5", "--no-progress",
-            "--learner-processes", "0"]  # fmt: skip
+            "--learner-processes", "0", "--resumable-checkpoints", "all"]  # fmt: skip
     ref = tmp_path / "ref"
     r = rpt("train", *args, "--out", str(ref))
     assert r.returncode == 0, r.stderr
@@ -192,7 +194,7 @@ def test_env_that_does_not_replay_is_refused_on_resume(tmp_path: Path) -> None:
     env_file.write_text(UNSEEDED)
     out = tmp_path / "run"
     r = rpt("train", "--env", f"{env_file}:make", "--timesteps", "300", "--num-envs", "2", "--checkpoint-every", "100",
-            "--eval-every", "0", "--no-progress", "--out", str(out))  # fmt: skip
+            "--eval-every", "0", "--no-progress", "--resumable-checkpoints", "all", "--out", str(out))  # fmt: skip
     assert r.returncode == 0, r.stderr
     _cut_back(out, "step_0000000100")
     r = rpt("train", "--resume", "--out", str(out), "--no-progress")

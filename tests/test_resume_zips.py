@@ -40,7 +40,7 @@ def test_resumed_learner_zips_equal_uninterrupted_ones(tmp_path: Path, capsys: p
     config.write_text(SMALL)
     args = ["--env", CONVENTION, "--method", "rpt", "--timesteps", "600", "--num-envs", "3",
             "--checkpoint-every", "300", "--eval-every", "0", "--learner-processes", "0", "--no-progress",
-            "--config", str(config)]  # fmt: skip
+            "--config", str(config), "--resumable-checkpoints", "all"]  # fmt: skip
     ref = tmp_path / "ref"
     code, _, err = rpt_in_process(capsys, "train", *args, "--out", str(ref))
     assert code == 0, err

@@ -12,7 +12,7 @@ import pytest
 from conftest import assert_same_results, tiny_config
 
 from rpt_cli.errors import RptError
-from rpt_cli.sweep import LocalBackend, execute, expand, parse_seeds, run_sweep
+from rpt_cli.sweep import LocalBackend, execute, expand, local_runner, parse_seeds, run_sweep
 
 
 def test_parse_seeds() -> None:
@@ -144,7 +144,13 @@ def test_local_sweep_end_to_end_and_skip(local_sweep: Path) -> None:
     # The report has the cross-play matrix, and a copy of the sweep's record.
     assert (local_sweep / "report" / "crossplay.png").is_file()
     assert "## Cross-play" in (local_sweep / "report" / "report.md").read_text()
-    assert json.loads((local_sweep / "report" / "sweep.json").read_text()) == record
+    # The copy names the same folders, relative to the report folder.
+    copy = json.loads((local_sweep / "report" / "sweep.json").read_text())
+    paths = ("config", "out", "partners", "jobs")
+    assert {k: v for k, v in copy.items() if k not in paths} == {k: v for k, v in record.items() if k not in paths}
+    assert record["out"] == "." and copy["out"] == ".." and copy["partners"] == ["../ddqn_seed100"]
+    assert [j["log"] for j in copy["jobs"]] == [f"../{j['log']}" for j in record["jobs"]]
+    assert (local_sweep / "report" / copy["config"]).resolve() == (local_sweep / record["config"]).resolve()
     assert len(record["invocations"]) == 1 and record["wall_seconds_total"] == record["wall_seconds"]
     # Started again: every job is complete and skipped; nothing is retrained.
     done_mtime = (local_sweep / "ippo_seed0" / "DONE").stat().st_mtime_ns
@@ -216,8 +222,13 @@ def test_interrupted_training_is_resumed(local_sweep: Path, tmp_path: Path) -> N
     cfg = tiny_config(tmp_path, name="again")
     out = tmp_path / "again"
     shutil.copytree(local_sweep, out)
-    # As if killed after its first checkpoint: no DONE, learners or summary, later checkpoints gone.
+    # As if killed after its first checkpoint: no DONE, learners or summary, later checkpoints gone. The run is
+    # trained again with every checkpoint resumable first (a finished run's keep policies alone); what it trains
+    # is the same.
     run = out / "ippo_seed0"
+    job = next(j for j in expand(cfg, workers=2).jobs if j.id == "train:ippo_seed0")
+    code = local_runner([*job.argv, "--force", "--resumable-checkpoints", "all"], tmp_path / "retrain.log", Path.cwd())
+    assert code == 0, (tmp_path / "retrain.log").read_text()
     for name in ("DONE", "summary.json"):
         (run / name).unlink()
     shutil.rmtree(run / "learners")
@@ -479,7 +490,8 @@ def test_a_folder_with_runs_of_the_other_schedule_reading_is_refused(tmp_path: P
     assert rec["learner_schedules"]["ddqn"]["learning_starts"] == 150
     rec = sweep_record(scaled, None, command="c", backend="local", wall=1.0, started="t", report_status="done")
     assert rec["schedules"] == "scaled" and rec["learner_schedules"]["ddqn"]["learning_starts"] == 75
-    assert rec["partners"] == [str(scaled.out / "ddqn_seed100")] and rec["scripted_partners"] == ["scripted:greedy"]
+    # Paths relative to the folder the record is written in (the sweep's out folder by default).
+    assert rec["partners"] == ["ddqn_seed100"] and rec["scripted_partners"] == ["scripted:greedy"]
 
 
 def test_show_prints_the_schedules_and_the_reading(tmp_path: Path) -> None:

@@ -216,7 +216,7 @@ def test_ippo_run_writes_one_row_per_update_and_no_diagnostics_writes_none(tmp_p
 
 
 def test_rpt_run_same_rows_in_worker_processes_and_after_resume(tmp_path: Path) -> None:
-    ref = train(tmp_path, "ref", "rpt", 450, checkpoint_every=600)
+    ref = train(tmp_path, "ref", "rpt", 450, checkpoint_every=600, resumable_checkpoints="all")
     check_rows(ref)
     workers = train(tmp_path, "workers", "rpt", 450, checkpoint_every=600, learner_processes=2)
     assert (workers / UPDATES).read_bytes() == (ref / UPDATES).read_bytes()

@@ -35,6 +35,7 @@ import copy
 import io
 import json
 import math
+import os
 import pickle
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
@@ -108,6 +109,11 @@ NORMALIZER_ENTRY = "rpt_normalizer.json"
 STATE_ENTRY = "rpt_state.pkl"
 #: Bumped when the layout of ``get_state()`` changes incompatibly.
 STATE_FORMAT = 1
+#: The state entries that only training needs (the replay buffer, on-policy transitions not yet trained on): a
+#: policy-only zip (:func:`write_policy_zip`) leaves them out.
+TRAINING_DATA_KEYS = ("replay", "rollout")
+#: SB3's optimiser member: a policy-only zip may leave it out too (the study store's copies do).
+OPTIMIZER_MEMBER = "policy.optimizer.pth"
 
 
 class Sb3PrivateField(NamedTuple):
@@ -589,6 +595,8 @@ class Learner(abc.ABC):
         self._eval_rng = GlobalRngStream(derived_seed(self._seed, 1), self._device)
         self._agent_steps = 0
         self._n_updates = 0
+        # Loaded from a policy-only zip: it acts and evaluates, but holds no training data to continue from.
+        self._policy_only = False
         # Diagnostics are off until asked for: no extra computation, no records piling up for callers that never
         # take them. Not part of the saved state (a resumed run asks again).
         self._diagnostics = False
@@ -830,7 +838,7 @@ class Learner(abc.ABC):
         """
         if self._has_pending_act():
             raise RptError(f"{self._describe()}: get_state()/save() called between act() and record()")
-        return {
+        state = {
             "format": STATE_FORMAT,
             "algo": self._algo,
             "rng": {"train": self._rng.get_state(), "eval": self._eval_rng.get_state()},
@@ -838,6 +846,16 @@ class Learner(abc.ABC):
             "scaler": None if self._scaler is None else tuple(self._scaler.get_state()),
             **self._extra_state(),
         }
+        if self._policy_only:  # it holds no training data: saved again, it stays policy-only
+            state = {k: (None if k in TRAINING_DATA_KEYS else v) for k, v in state.items()}
+            state["policy_only"] = True
+        return state
+
+    @property
+    def resumable(self) -> bool:
+        """Whether training can continue from this learner exactly: False when it was loaded from a policy-only
+        zip (a finished run's final policy, a checkpoint before the latest, a study store's copy)."""
+        return not self._policy_only
 
     def set_state(self, state: LearnerState) -> None:
         """Restore a :meth:`get_state` snapshot taken from a learner of the same algorithm and spaces."""
@@ -860,6 +878,7 @@ class Learner(abc.ABC):
             )
         if self._scaler is not None and scaler_state is not None:
             self._scaler.set_state(ScalerState(*scaler_state))
+        self._policy_only = bool(state.get("policy_only", False))
         self._restore_extra_state(state)
 
     def save(self, path: str | Path) -> Path:
@@ -932,7 +951,10 @@ class Learner(abc.ABC):
                 data["observation_space"], data["action_space"], seed=seed, device=device, config=config, slot=slot
             )
         with _member(target, ", ".join(sorted(f"{name}.pth" for name in params))):
-            learner._model.set_parameters(params, exact_match=True, device=learner._device)
+            # A policy-only zip may hold no optimiser state: the policy's parameters are set, the optimiser stays
+            # fresh (such a learner is not resumable: its state says policy_only).
+            exact = OPTIMIZER_MEMBER.removesuffix(".pth") in params or not state.get("policy_only", False)
+            learner._model.set_parameters(params, exact_match=exact, device=learner._device)
         with _member(target, STATE_ENTRY):
             learner.set_state(state)
         # The SB3 attributes rpt's updates set on the model, which the learner's own state does not hold, taken back
@@ -943,6 +965,52 @@ class Learner(abc.ABC):
             if isinstance(value, int | float) and not isinstance(value, bool) and hasattr(learner._model, name):
                 setattr(learner._model, name, value)
         return learner
+
+
+def write_policy_zip(source: str | Path, target: str | Path | None = None, *, optimizer: bool = True) -> Path:
+    """Rewrite a learner zip as a policy-only one: SB3's members as its own ``save()`` writes them (no replay
+    buffer: SB3 keeps that apart), rpt's meta and normaliser, and a state without the training data
+    (:data:`TRAINING_DATA_KEYS`), marked ``policy_only``; without SB3's optimiser member too when ``optimizer`` is
+    False. It loads for evaluation, export and ZSC, and is refused as a point to resume training from. The file is
+    replaced atomically (``target`` defaults to ``source``); a zip that is policy-only already is rewritten only
+    to drop the optimiser. Member order, names and dates are kept, so one zip always gives the same bytes."""
+    src = Path(source)
+    dst = Path(target) if target is not None else src
+    with zipfile.ZipFile(src) as archive:
+        infos = archive.infolist()
+        blobs = {info.filename: archive.read(info.filename) for info in infos}
+    if STATE_ENTRY not in blobs:
+        raise _damaged(src, STATE_ENTRY, "missing")
+    with _member(src, STATE_ENTRY):
+        state = pickle.loads(blobs[STATE_ENTRY])
+    if not state.get("policy_only"):
+        state = {k: (None if k in TRAINING_DATA_KEYS else v) for k, v in state.items()}
+        state["policy_only"] = True
+        blobs[STATE_ENTRY] = pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        if META_ENTRY in blobs:
+            with _member(src, META_ENTRY):
+                meta = json.loads(blobs[META_ENTRY].decode())
+            meta["policy_only"] = True
+            blobs[META_ENTRY] = json.dumps(meta, indent=2).encode()
+    keep = [i for i in infos if optimizer or i.filename != OPTIMIZER_MEMBER]
+    tmp = dst.with_name(f".{dst.name}.policy.tmp")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(tmp, mode="w") as out:
+        for info in keep:
+            out.writestr(info, blobs[info.filename], compress_type=info.compress_type)
+    os.replace(tmp, dst)
+    return dst
+
+
+def is_policy_only(path: str | Path) -> bool:
+    """Whether a learner zip holds no training data to resume from (see :func:`write_policy_zip`); read from its
+    meta entry, without unpickling the state."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            meta = json.loads(archive.read(META_ENTRY).decode())
+    except (zipfile.BadZipFile, OSError, KeyError, ValueError):
+        return False  # a damaged zip is no policy-only one: loading it names what is damaged
+    return bool(isinstance(meta, dict) and meta.get("policy_only", False))
 
 
 def _reason(exc: BaseException) -> str:

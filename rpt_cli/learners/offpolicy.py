@@ -834,6 +834,8 @@ class OffPolicyLearner(Learner):
     def _restore_extra_state(self, state: LearnerState) -> None:
         buf = self._buffer
         replay = state["replay"]
+        if replay is None:  # a policy-only zip: no replay buffer was kept (the buffer stays empty)
+            replay = {name: getattr(buf, name) for name in _REPLAY_FIELDS} | {"pos": 0, "full": False}
         for name in _REPLAY_FIELDS:
             saved = np.asarray(replay[name])
             if saved.shape != getattr(buf, name).shape:

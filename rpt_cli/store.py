@@ -1,0 +1,775 @@
+"""The study store: what a sweep keeps of its jobs so that a study outlives the machine it ran on.
+
+A study of hours does not fit one stretch of a laptop, a pre-emptible VM or a cluster job, and a sweep's run
+folders are too big to copy around (every checkpoint of every run). ``rpt sweep ... --store DIR`` keeps, for each
+finished job, exactly what later jobs and the report need, small enough to commit beside the study::
+
+    DIR/store.json                    the manifest: format, the protocol, and per job its status, the hash of its
+                                      fully resolved config (and the config itself), the code revision that
+                                      made it, its seconds, and every file it holds with its sha256
+    DIR/<run>/...                     the files, at the paths they have in the sweep's --out folder; CSV files
+                                      over 64 KiB gzip-compressed (``episodes.csv.gz``, deterministic bytes)
+
+What a job keeps:
+
+========================  ================================================================================
+``train:<run>`` finished   config.toml, command.txt, versions.json, team.json, summary.json, DONE, the CSVs
+                           (episodes, updates, eval_during_training) and the final policies
+                           (``learners/*.zip``: SB3's members without optimiser state, no replay buffer); while
+                           ZSC curves of the run are still to make, also the policies its curves evaluate
+                           (the team's target members) at every checkpoint, dropped once the curves are stored
+``train:<run>`` stopped    the same files so far, and its latest checkpoint whole (optimiser, replay buffers,
+                           RNG and loop state: what exact resume needs), beside the target policies of the
+                           checkpoints before it
+evaluations                the CSV and JSON each writes (self-play, ZSC, curves, cross-play)
+========================  ================================================================================
+
+A sweep with a store first reconciles it with its jobs (:func:`reconcile`): a stored job whose resolved config
+equals the job's is checked file by file and copied into ``--out`` (it is skipped); a stored job whose config
+differs in any field is refused in one line naming the field (``--rerun-changed`` runs it again); a damaged or
+missing stored file reruns that job and says so in one line. After each job ends the sweep stores it
+(:meth:`Store.put`); a training stopped at a deadline is stored with its latest checkpoint, and the next
+invocation resumes it.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import json
+import os
+import shutil
+import subprocess
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rpt_cli.errors import RptError
+from rpt_cli.runfolder import (
+    CHECKPOINTS,
+    CONFIG,
+    DONE,
+    EVAL_DIR,
+    EXPORT_DIR,
+    LEARNERS,
+    LOCK,
+    LOOP_STATE,
+    TEAM,
+    TENSORBOARD,
+    VERSIONS,
+    RunFolder,
+)
+
+MANIFEST = "store.json"
+STORE_FORMAT = 1
+#: CSV files at least this big are kept gzip-compressed (the episode and update logs of long runs).
+GZIP_MIN_BYTES = 64 * 1024
+#: Keys of a run's config.toml [train] table that do not change what a run trains: where its files go, whether
+#: an old folder was replaced, and how many worker processes held its learners (bit-equal either way,
+#: tests/test_remote_learners.py). A stored run is reused whatever they were.
+UNCOMPARED_TRAIN_KEYS = ("out", "force", "learner_processes")
+#: Top-level entries of a run folder that a store never keeps: evaluations are jobs of their own, exports and
+#: TensorBoard logs are made on demand, and the lock belongs to a live process.
+NOT_STORED = (EVAL_DIR, EXPORT_DIR, TENSORBOARD, LOCK, CHECKPOINTS)
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def spec_hash(spec: Mapping[str, Any]) -> str:
+    """The hash of a job's resolved config (canonical JSON: sorted keys, no spaces)."""
+    return sha256_bytes(json.dumps(spec, sort_keys=True, separators=(",", ":"), default=str).encode())
+
+
+def train_spec(config_text: str) -> dict[str, Any]:
+    """A training job's resolved config as a store compares it: the run's config.toml (every table), less
+    :data:`UNCOMPARED_TRAIN_KEYS`."""
+    doc = tomllib.loads(config_text)
+    doc["train"] = {k: v for k, v in doc.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
+    return {"kind": "train", "config": doc}
+
+
+def first_difference(stored: Mapping[str, Any], now: Mapping[str, Any]) -> str:
+    """The first field (in a fixed order) where two resolved configs differ, in the config file's terms:
+    ``[ppo] ent_coef = 0.015 in the store, 0.02 now``."""
+    from rpt_cli.config import toml_literal
+
+    def flat(d: Any, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], Any]:
+        if isinstance(d, Mapping):
+            out: dict[tuple[str, ...], Any] = {}
+            for k in d:
+                out.update(flat(d[k], (*prefix, str(k))))
+            return out
+        return {prefix: d}
+
+    a, b = flat(stored), flat(now)
+    for key in sorted(set(a) | set(b)):
+        if a.get(key, _MISSING) == b.get(key, _MISSING):
+            continue
+        if key[:1] == ("config",) and len(key) == 3:
+            where = f"[{key[1]}] {key[2]}"
+        elif key[:1] == ("eval",) and len(key) == 2:
+            where = f"[eval] {key[1]}"
+        elif key[:1] == ("inputs",):
+            where = f"its input {key[1]}"
+            return f"{where} changed"
+        else:
+            where = ".".join(key)
+
+        def show(v: Any) -> str:
+            return "unset" if v is _MISSING else toml_literal(v) if not isinstance(v, list) else json.dumps(v)
+
+        return f"{where} = {show(a.get(key, _MISSING))} in the store, {show(b.get(key, _MISSING))} now"
+    return "nothing"
+
+
+_MISSING = object()
+
+
+@dataclass
+class StoredJob:
+    """One job's entry of the manifest."""
+
+    status: str
+    """``done``, or ``partial`` (a training stopped before its end: resumable from its stored checkpoint)."""
+    spec_hash: str
+    spec: dict[str, Any]
+    files: dict[str, dict[str, Any]]
+    """Path relative to the sweep's out folder -> {"sha256", "bytes", "gzip"}."""
+    code: dict[str, Any]
+    seconds: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "spec_hash": self.spec_hash,
+            "spec": self.spec,
+            "code": self.code,
+            "seconds": round(self.seconds, 1),
+            "files": {k: self.files[k] for k in sorted(self.files)},
+        }
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> StoredJob:
+        return cls(str(d["status"]), str(d["spec_hash"]), dict(d["spec"]), dict(d["files"]), dict(d.get("code", {})),
+                   float(d.get("seconds", 0.0)))  # fmt: skip
+
+
+class Store:
+    """A study store folder (see the module docstring)."""
+
+    def __init__(self, root: Path, jobs: dict[str, StoredJob], meta: dict[str, Any]) -> None:
+        self.root, self.jobs, self.meta = Path(root), jobs, meta
+
+    # ------------------------------------------------------------------ the manifest
+
+    @classmethod
+    def open(cls, root: Path, *, create: bool = True) -> Store:
+        """The store at ``root``; a new, empty one when the folder does not exist or is empty (``create``)."""
+        root = Path(root)
+        manifest = root / MANIFEST
+        if not manifest.is_file():
+            if root.is_dir() and any(root.iterdir()):
+                raise RptError(f"{root} is not a study store (no {MANIFEST}) and not empty; choose another --store")
+            if create:
+                root.mkdir(parents=True, exist_ok=True)
+            return cls(root, {}, {"format": STORE_FORMAT})
+        try:
+            doc = json.loads(manifest.read_text())
+            if doc.get("format") != STORE_FORMAT:
+                raise RptError(f"{manifest} has store format {doc.get('format')!r}; this rpt reads {STORE_FORMAT}")
+            jobs = {str(k): StoredJob.from_json(v) for k, v in doc.get("jobs", {}).items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise RptError(f"{manifest} is damaged ({type(exc).__name__}: {exc}); restore it from git") from None
+        meta = {k: v for k, v in doc.items() if k != "jobs"}
+        return cls(root, jobs, meta)
+
+    def write_manifest(self) -> None:
+        doc = {**self.meta, "format": STORE_FORMAT, "jobs": {k: self.jobs[k].to_json() for k in sorted(self.jobs)}}
+        tmp = self.root / f".{MANIFEST}.tmp"
+        tmp.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
+        os.replace(tmp, self.root / MANIFEST)
+
+    def blob(self, rel: str, entry: Mapping[str, Any]) -> Path:
+        return self.root / (rel + ".gz" if entry.get("gzip") else rel)
+
+    # ------------------------------------------------------------------ checking and restoring
+
+    def read(self, rel: str, entry: Mapping[str, Any]) -> bytes:
+        """A stored file's content (decompressed); OSError/ValueError when the blob is missing or damaged."""
+        raw = self.blob(rel, entry).read_bytes()
+        if entry.get("gzip"):
+            try:
+                raw = gzip.decompress(raw)
+            except (OSError, EOFError) as exc:
+                raise ValueError(f"not a whole gzip file ({exc})") from None
+        return raw
+
+    def problem(self, job_id: str) -> str | None:
+        """Why a stored job cannot be used as it is (a missing or damaged file), or None."""
+        job = self.jobs[job_id]
+        for rel in sorted(job.files):
+            entry = job.files[rel]
+            try:
+                data = self.read(rel, entry)
+            except FileNotFoundError:
+                return f"{rel} is missing from the store"
+            except (OSError, ValueError) as exc:
+                return f"{rel} is damaged ({exc})"
+            if sha256_bytes(data) != entry["sha256"]:
+                return f"{rel} is damaged (its sha256 differs from the manifest's)"
+        return None
+
+    def restore(self, job_id: str, out: Path) -> int:
+        """Write a stored job's files into ``out`` where they are missing or differ; the count written. A learner
+        zip already there is kept (the out folder's may hold the optimiser state the store leaves out)."""
+        n = 0
+        for rel, entry in sorted(self.jobs[job_id].files.items()):
+            target = out / rel
+            if target.is_file() and (rel.endswith(".zip") or (target.stat().st_size == entry["bytes"]
+                                                            and sha256_file(target) == entry["sha256"])):  # fmt: skip
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            tmp = target.with_name(f".{target.name}.store.tmp")
+            tmp.write_bytes(self.read(rel, entry))
+            os.replace(tmp, target)
+            n += 1
+        return n
+
+    # ------------------------------------------------------------------ storing
+
+    def put(self, job_id: str, out: Path, files: Mapping[str, Callable[[], bytes]], *, status: str,
+            spec: dict[str, Any], code: dict[str, Any], seconds: float) -> StoredJob:  # fmt: skip
+        """Store a job: ``files`` maps each path (relative to ``out``) to what makes its bytes. The blobs are
+        written first, the manifest last, so a store interrupted between the two holds the old entry (whose
+        changed files then fail their check and rerun the job) and stray blobs (:meth:`collect_garbage`)."""
+        old = self.jobs.get(job_id)
+        entries: dict[str, dict[str, Any]] = {}
+        for rel in sorted(files):
+            data = files[rel]()
+            squeeze = rel.endswith(".csv") and len(data) >= GZIP_MIN_BYTES
+            entry = {"sha256": sha256_bytes(data), "bytes": len(data), "gzip": squeeze}
+            blob = self.blob(rel, entry)
+            blob.parent.mkdir(parents=True, exist_ok=True)
+            stored = _gzip(data) if squeeze else data
+            if not (blob.is_file() and blob.read_bytes() == stored):
+                tmp = blob.with_name(f".{blob.name}.tmp")
+                tmp.write_bytes(stored)
+                os.replace(tmp, blob)
+            entries[rel] = entry
+        job = StoredJob(status, spec_hash(spec), spec, entries, code, seconds)
+        self.jobs[job_id] = job
+        self.write_manifest()
+        if old is not None:
+            self._remove_blobs({r: e for r, e in old.files.items() if self.blob(r, e) not in self._blobs_in_use()})
+        return job
+
+    def drop(self, job_id: str) -> None:
+        """Forget a job (its files go, unless another job's entry names them)."""
+        old = self.jobs.pop(job_id, None)
+        self.write_manifest()
+        if old is not None:
+            in_use = self._blobs_in_use()
+            self._remove_blobs({r: e for r, e in old.files.items() if self.blob(r, e) not in in_use})
+
+    def forget_files(self, job_id: str, keep: Callable[[str], bool]) -> int:
+        """Drop the files of a stored job for which ``keep(rel)`` is False; how many went."""
+        job = self.jobs[job_id]
+        gone = {r: e for r, e in job.files.items() if not keep(r)}
+        if not gone:
+            return 0
+        job.files = {r: e for r, e in job.files.items() if keep(r)}
+        self.write_manifest()
+        self._remove_blobs(gone)
+        return len(gone)
+
+    def _blobs_in_use(self) -> set[Path]:
+        return {self.blob(r, e) for j in self.jobs.values() for r, e in j.files.items()}
+
+    def _remove_blobs(self, files: Mapping[str, Mapping[str, Any]]) -> None:
+        for rel, entry in files.items():
+            self.blob(rel, entry).unlink(missing_ok=True)
+            _prune_empty_dirs(self.blob(rel, entry).parent, self.root)
+
+    def collect_garbage(self) -> int:
+        """Remove files under the store that no entry names (left by an interrupted :meth:`put`)."""
+        in_use = self._blobs_in_use() | {self.root / MANIFEST}
+        n = 0
+        for path in sorted(self.root.rglob("*")):
+            if path.is_file() and path not in in_use:
+                path.unlink()
+                _prune_empty_dirs(path.parent, self.root)
+                n += 1
+        return n
+
+    def size(self) -> int:
+        """Bytes on disk: every blob and the manifest."""
+        return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
+
+
+def _gzip(data: bytes) -> bytes:
+    buf = io.BytesIO()
+    with gzip.GzipFile(fileobj=buf, mode="wb", compresslevel=9, mtime=0, filename="") as f:
+        f.write(data)
+    return buf.getvalue()
+
+
+def _prune_empty_dirs(folder: Path, root: Path) -> None:
+    folder = folder.resolve()
+    root = root.resolve()
+    while folder != root and root in folder.parents and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+        folder = folder.parent
+
+
+# ---------------------------------------------------------------------------------------------- what a job keeps
+
+
+def _read(path: Path) -> Callable[[], bytes]:
+    return lambda: path.read_bytes()
+
+
+def _policy(path: Path) -> Callable[[], bytes]:
+    """A learner zip as the store keeps it: policy-only, without optimiser state."""
+
+    def make() -> bytes:
+        from rpt_cli.learners.base import write_policy_zip
+
+        tmp = path.with_name(f".{path.name}.store.tmp")
+        try:
+            write_policy_zip(path, tmp, optimizer=False)
+            return tmp.read_bytes()
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    return make
+
+
+def targets_of(run: Path) -> list[str]:
+    """The members a run's evaluations load (team.json's targets), each once."""
+    doc = json.loads(RunFolder(run).team.read_text())
+    return list(dict.fromkeys(str(t) for t in doc["targets"]))
+
+
+def training_files(out: Path, run: Path, *, finished: bool, checkpoints: bool) -> dict[str, Callable[[], bytes]]:
+    """What the store keeps of a training job (see the module docstring): ``finished`` keeps the final policies;
+    an unfinished run its latest checkpoint whole; ``checkpoints`` the target policies of the (other)
+    checkpoints, for curves still to make."""
+    folder = RunFolder(run)
+    files: dict[str, Callable[[], bytes]] = {}
+
+    def rel(p: Path) -> str:
+        return p.relative_to(out).as_posix()
+
+    for path in sorted(run.iterdir()):
+        if path.name in NOT_STORED or path.name.startswith("."):
+            continue
+        if path.is_file():
+            files[rel(path)] = _read(path)
+        elif path.name == LEARNERS and finished:
+            for zp in sorted(path.iterdir()):
+                if zp.name.startswith("."):
+                    continue
+                files[rel(zp)] = _policy(zp) if zp.suffix == ".zip" else _read(zp)
+    names = folder.checkpoint_names()
+    latest = None if finished or not names else names[-1]
+    keep_policies = targets_of(run) if (checkpoints and names) else []
+    for name in names:
+        ckpt = folder.checkpoints / name
+        if name == latest:
+            for p in sorted(ckpt.iterdir()):
+                if p.is_file() and not p.name.startswith("."):
+                    files[rel(p)] = _read(p)
+            continue
+        if not keep_policies:
+            continue
+        files[rel(ckpt / LOOP_STATE)] = _read(ckpt / LOOP_STATE)
+        for member in keep_policies:
+            zp = ckpt / f"{member}.zip"
+            js = ckpt / f"{member}.json"
+            if zp.is_file():
+                files[rel(zp)] = _policy(zp)
+            elif js.is_file():
+                files[rel(js)] = _read(js)
+    return files
+
+
+def output_files(out: Path, paths: Iterable[Path]) -> dict[str, Callable[[], bytes]]:
+    """What the store keeps of an evaluation job: the files it wrote."""
+    return {p.relative_to(out).as_posix(): _read(p) for p in sorted(paths) if p.is_file()}
+
+
+def is_checkpoint_file(rel: str) -> bool:
+    return f"/{CHECKPOINTS}/" in f"/{rel}"
+
+
+# ---------------------------------------------------------------------------------------------- code revisions
+
+
+def code_of_run(run: Path) -> dict[str, Any]:
+    """The revision a training recorded (versions.json), with the fingerprint of its run code."""
+    try:
+        versions = json.loads(RunFolder(run).versions.read_text())
+    except (OSError, ValueError):
+        versions = {}
+    return with_fingerprint({"revision": versions.get("git_revision"), "dirty": versions.get("git_dirty")})
+
+
+def code_of_sidecar(path: Path) -> dict[str, Any]:
+    """The revision an evaluation's sidecar (its JSON) recorded."""
+    try:
+        versions = json.loads(path.read_text()).get("versions", {})
+    except (OSError, ValueError, AttributeError):
+        versions = {}
+    return with_fingerprint({"revision": versions.get("git_revision"), "dirty": versions.get("git_dirty")})
+
+
+def with_fingerprint(code: dict[str, Any]) -> dict[str, Any]:
+    """``code`` with ``run_code``: the git tree of the code that makes runs (provenance.RUN_PATHS) at its
+    revision, when the revision is clean and known to git here; jobs with one fingerprint ran the same code."""
+    rev = code.get("revision")
+    fp = run_code_fingerprint(str(rev)) if rev and code.get("dirty") is False else None
+    return {**code, "run_code": fp}
+
+
+def run_code_fingerprint(revision: str) -> str | None:
+    """sha256 of ``git ls-tree -r <revision> -- RUN_PATHS`` (every blob of the run code and its path), or None
+    where git or the revision is missing."""
+    from rpt_cli.provenance import ROOT, RUN_PATHS
+
+    try:
+        res = subprocess.run(["git", "ls-tree", "-r", revision, "--", *RUN_PATHS], capture_output=True, cwd=ROOT,
+                             timeout=30, check=False)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if res.returncode != 0 or not res.stdout:
+        return None
+    return sha256_bytes(res.stdout)
+
+
+def read_config_text(run: Path) -> str | None:
+    try:
+        return (run / CONFIG).read_text()
+    except OSError:
+        return None
+
+
+def finished_run(run: Path) -> bool:
+    return (run / DONE).is_file() and (run / TEAM).is_file() and (run / VERSIONS).is_file()
+
+
+def remove_tree(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+
+
+# ---------------------------------------------------------------------------------------------- a sweep's jobs
+#
+# The functions below take a sweep (rpt_cli.sweep.Sweep) and its jobs; they are kept here, apart from the job
+# runner, so that everything a store decides reads in one place.
+
+#: ``rpt train`` flags of a sweep's training job -> (TrainConfig field, type).
+_TRAIN_FLAGS: dict[str, tuple[str, Callable[[str], Any]]] = {
+    "--method": ("method", str),
+    "--seed": ("seed", int),
+    "--timesteps": ("timesteps", int),
+    "--checkpoint-every": ("checkpoint_every", int),
+    "--eval-every": ("eval_every", int),
+    "--learner-processes": ("learner_processes", int),
+    "--out": ("out", Path),
+    "--schedule-scale": ("schedule_scale", float),
+}
+
+
+def expected_train_config(config: Path, argv: list[str]) -> str:
+    """The config.toml that a sweep's training job (``argv``, as :func:`rpt_cli.sweep.expand` writes it) records,
+    resolved as ``rpt train`` resolves it."""
+    from rpt_cli.config import config_to_toml, load_train_config
+    from rpt_cli.train import recorded_config
+
+    overrides: dict[str, Any] = {}
+    it = iter(argv[1:])
+    for flag in it:
+        if flag in _TRAIN_FLAGS:
+            name, kind = _TRAIN_FLAGS[flag]
+            overrides[name] = kind(next(it))
+        elif flag == "--config":
+            next(it)
+    return config_to_toml(recorded_config(load_train_config(config, overrides)))
+
+
+def job_specs(sweep: Any) -> dict[str, dict[str, Any]]:
+    """Every job's resolved config, as the store compares it: a training's whole config.toml (less
+    :data:`UNCOMPARED_TRAIN_KEYS`); an evaluation's command (paths as ``<out>/...``), the resolved [eval]
+    settings and the hashes of the jobs it reads (so an evaluation of a run trained anew is made anew)."""
+    import dataclasses
+
+    from rpt_cli.config import load_eval_settings
+
+    settings = dataclasses.asdict(load_eval_settings(sweep.config))
+    out, config = str(sweep.out), str(sweep.config)
+
+    def norm(arg: str) -> str:
+        if arg == config:
+            return "<config>"
+        if arg == out or arg.startswith(out + os.sep):
+            return "<out>" + arg[len(out) :]
+        return arg
+
+    specs: dict[str, dict[str, Any]] = {}
+    for job in sweep.jobs:
+        if job.id.startswith("train:"):
+            specs[job.id] = train_spec(expected_train_config(sweep.config, job.argv))
+        else:
+            inputs = {d: spec_hash(specs[d]) for d in sorted(job.deps) if d in specs and d.startswith("train:")}
+            specs[job.id] = {"kind": job.id.split(":", 1)[0], "argv": [norm(a) for a in job.argv],
+                             "eval": settings, "inputs": inputs}  # fmt: skip
+    return specs
+
+
+def _curve_jobs(sweep: Any, run: Path) -> list[Any]:
+    return [j for j in sweep.jobs if j.id.startswith(f"zsc-curve:{run.name}:")]
+
+
+def _local_outputs(sweep: Any, job: Any) -> list[Path]:
+    """The files a finished non-training job wrote into the sweep's out folder."""
+    if job.id == "crossplay":
+        folder = job.outputs[0].parent
+        return [p for p in sorted(folder.rglob("*")) if p.is_file() and "parts" not in p.relative_to(folder).parts
+                and not p.name.startswith(".")]  # fmt: skip
+    if job.id.startswith("crossplay-part:"):
+        stem = job.outputs[0].with_suffix("")
+        return [stem.with_suffix(".csv"), stem.with_suffix(".json")]
+    return list(job.outputs)
+
+
+def store_job(store: Store, sweep: Any, job: Any, specs: Mapping[str, dict[str, Any]], *, partial: bool = False,
+              echo: Callable[[str], None] = print) -> StoredJob | None:  # fmt: skip
+    """Put a finished job (or, ``partial``, a training stopped at a checkpoint) into the store; once every curve
+    of a run is stored, the run's checkpoint policies leave the store, and once the whole cross-play matrix is, its
+    parts do."""
+    out = sweep.out
+    seconds = job.seconds + (store.jobs[job.id].seconds if job.id in store.jobs else 0.0)
+    if job.run is not None:
+        run = job.run
+        if partial and not RunFolder(run).checkpoint_names():
+            return None  # stopped before its first checkpoint: nothing to resume from
+        pending_curves = any(j.id not in store.jobs for j in _curve_jobs(sweep, run))
+        files = training_files(out, run, finished=not partial, checkpoints=pending_curves or partial)
+        previous = store.jobs.get(job.id)
+        code = code_of_run(run)
+        if previous is not None and previous.status == "partial" and previous.code.get("continued") is not None:
+            code["continued"] = previous.code["continued"]
+        if previous is not None and previous.status == "partial":
+            from rpt_cli.provenance import code_revision
+
+            here = code_revision()
+            code["continued"] = [*code.get("continued", []), {"revision": here["git_revision"],
+                                                               "dirty": here["git_dirty"]}]  # fmt: skip
+        stored = store.put(job.id, out, files, status="partial" if partial else "done", spec=specs[job.id],
+                           code=code, seconds=seconds)  # fmt: skip
+    else:
+        paths = _local_outputs(sweep, job)
+        sidecar = next((p for p in paths if p.suffix == ".json"), None)
+        code = code_of_sidecar(sidecar) if sidecar is not None else {}
+        if code.get("revision") is None:
+            # A file that records no revision (a curve's sidecar) was made by this sweep's checkout.
+            from rpt_cli.provenance import code_revision
+
+            here = code_revision()
+            code = with_fingerprint({"revision": here["git_revision"], "dirty": here["git_dirty"]})
+        stored = store.put(job.id, out, output_files(out, paths), status="done", spec=specs[job.id], code=code,
+                           seconds=seconds)  # fmt: skip
+    if job.id.startswith("zsc-curve:"):
+        run_name = job.id.split(":")[1]
+        train_id = f"train:{run_name}"
+        runs = [j.run for j in sweep.jobs if j.id == train_id]
+        entry = store.jobs.get(train_id)
+        if runs and entry is not None and entry.status == "done":
+            if all(j.id in store.jobs for j in _curve_jobs(sweep, runs[0])):
+                store.forget_files(train_id, lambda rel: not is_checkpoint_file(rel))
+    if job.id == "crossplay":
+        for part in [j for j in sweep.jobs if j.id.startswith("crossplay-part:") and j.id in store.jobs]:
+            store.drop(part.id)
+    return stored
+
+
+def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, rerun_changed: bool,
+              echo: Callable[[str], None] = print) -> None:  # fmt: skip
+    """Bring the sweep's out folder and the store together before any job runs (see the module docstring):
+    stored jobs are checked and restored, changed ones refused (or, ``rerun_changed``, dropped), damaged ones
+    dropped to run again, and jobs complete in the out folder but not yet stored are stored."""
+    # Refusals first, before anything is written: one line naming the first changed field.
+    changed = [j for j in sweep.jobs if j.id in store.jobs and store.jobs[j.id].spec_hash != spec_hash(specs[j.id])]
+    if changed and not rerun_changed:
+        job = changed[0]
+        diff = first_difference(store.jobs[job.id].spec, specs[job.id])
+        more = f" (and {len(changed) - 1} more jobs)" if len(changed) > 1 else ""
+        raise RptError(f"store {store.root}: {job.id}{more} was made with {diff}; restore the protocol, or pass "
+                       "--rerun-changed to run the changed jobs again")  # fmt: skip
+    for job in sweep.jobs:
+        if job in changed:
+            diff = first_difference(store.jobs[job.id].spec, specs[job.id])
+            echo(f"store: {job.id}: {diff}; running it again (--rerun-changed)")
+            store.drop(job.id)
+            _clear_local(job)
+            continue
+        stored = store.jobs.get(job.id)
+        if stored is None:
+            continue
+        problem = store.problem(job.id)
+        if problem is not None:
+            echo(f"store: {job.id}: {problem}; running that job again")
+            store.drop(job.id)
+            _clear_local(job)
+            continue
+        if stored.status == "partial" and job.run is not None:
+            here = RunFolder(job.run).checkpoint_names()
+            kept = sorted(Path(r).parent.name for r in stored.files if r.endswith(LOOP_STATE))
+            if here and kept and here[-1] >= kept[-1] and not RunFolder(job.run).finished:
+                echo(f"store: {job.id}: the out folder's checkpoint {here[-1]} is as new as the store's; resuming "
+                     "from it")  # fmt: skip
+                continue
+            store.restore(job.id, sweep.out)
+            echo(f"store: {job.id}: resuming from its stored checkpoint {kept[-1] if kept else '?'}")
+            continue
+        store.restore(job.id, sweep.out)
+    # A finished training whose checkpoint policies left the store cannot feed a curve that must be made again.
+    for job in sweep.jobs:
+        if job.run is None or job.id not in store.jobs or store.jobs[job.id].status != "done":
+            continue
+        missing = [c.id for c in _curve_jobs(sweep, job.run) if c.id not in store.jobs]
+        if missing and not RunFolder(job.run).checkpoint_names():
+            echo(f"store: {job.id}: {missing[0]} must be made again but the run's checkpoints are no longer "
+                 "stored; training it again")  # fmt: skip
+            store.drop(job.id)
+            _clear_local(job)
+    # Jobs finished in the out folder before the store knew of them (a sweep run without --store): stored now,
+    # if they were made with the config the job has now.
+    for job in sweep.jobs:
+        if job.id in store.jobs or not job.complete():
+            continue
+        if job.run is not None:
+            text = read_config_text(job.run)
+            if text is None or spec_hash(train_spec(text)) != spec_hash(specs[job.id]):
+                diff = first_difference(train_spec(text or ""), specs[job.id])
+                raise RptError(f"{job.run} was trained with {diff}; remove that folder or use another --out")
+        if any(d not in store.jobs for d in job.deps):
+            continue  # stored once what it read is (every dependency precedes it)
+        store_job(store, sweep, job, specs, echo=echo)
+    store.collect_garbage()
+
+
+def _clear_local(job: Any) -> None:
+    """Remove what a job left in the out folder, so it runs anew (a training's whole run folder)."""
+    if job.run is not None:
+        remove_tree(job.run)
+        return
+    for path in job.outputs:
+        Path(path).unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------------------------------------- how long a job takes
+
+#: The cost model, for jobs of a kind no run has timed yet: seconds per policy step of a training job (its
+#: evaluations and checkpoints included), by method, and seconds per episode of an evaluation. Measured on one
+#: core of an AMD EPYC at HeMAC's 0.1-scale study (experiments/results/reproduce/sweep.json at 58d4c0f: DDQN
+#: 2,079 s, RPT 2,033 s, IPPO 240 s, shared PPO 241 s for 300k steps per policy; evaluations 6 s for 200
+#: episodes, a curve 23 s for 12 checkpoints x 50 episodes, a cross-play part 212 s for 128 pairs x 50 episodes).
+#: Machines differ up to 4x: the sweep rescales it by what it measures (:func:`estimate_seconds`).
+TRAIN_SECONDS_PER_STEP = {"ddqn": 6.9e-3, "dqn": 6.9e-3, "rpt": 6.8e-3, "ippo": 0.80e-3, "shared-ppo": 0.80e-3,
+                          "a2c": 0.70e-3}  # fmt: skip
+SCRIPTED_SECONDS_PER_STEP = 0.2e-3
+EVAL_SECONDS_PER_EPISODE = 0.03
+CURVE_SECONDS_PER_EPISODE = 0.038
+CROSSPLAY_SECONDS_PER_EPISODE = 0.033
+PROCESS_SECONDS = 4.0
+"""A job's process start (imports, loading the runs)."""
+
+
+def job_kind(job_id: str) -> str:
+    """``train:rpt_seed3`` -> ``train rpt``; ``zsc:ippo_seed0:ddqn_seed100`` -> ``zsc``."""
+    step, _, run = job_id.partition(":")
+    return f"train {run.rsplit('_seed', 1)[0]}" if step == "train" else step
+
+
+def _flag(argv: list[str], name: str, default: str | None = None) -> str | None:
+    return argv[argv.index(name) + 1] if name in argv and argv.index(name) + 1 < len(argv) else default
+
+
+def model_seconds(job: Any, sweep: Any) -> float:
+    """What :data:`TRAIN_SECONDS_PER_STEP` and the evaluation rates say a whole job takes."""
+    proto = sweep.protocol
+    if job.id.startswith("train:"):
+        method = str(_flag(job.argv, "--method", "ippo"))
+        steps = int(_flag(job.argv, "--timesteps", "0") or 0)
+        rate = SCRIPTED_SECONDS_PER_STEP if method.startswith("scripted") else TRAIN_SECONDS_PER_STEP.get(method, 1e-3)
+        return PROCESS_SECONDS + steps * rate
+    episodes = int(_flag(job.argv, "--episodes", "50") or 50)
+    if job.id.startswith("zsc-curve:"):
+        steps = int(_flag(sweep.jobs[0].argv, "--timesteps", "0") or 0)
+        every = int(_flag(sweep.jobs[0].argv, "--checkpoint-every", "0") or 0)
+        method = job.id.split(":")[1].rsplit("_seed", 1)[0]
+        points = (steps * (3 if method == "rpt" else 1)) // every if every else 1
+        return PROCESS_SECONDS + CURVE_SECONDS_PER_EPISODE * episodes * max(points, 1)
+    if job.id.startswith("crossplay"):
+        part = _flag(job.argv, "--part")
+        if part is None and any(j.id.startswith("crossplay-part:") for j in sweep.jobs):
+            return 2 * PROCESS_SECONDS  # the whole matrix from its parts
+        runs = len(sweep.run_folders())
+        share = 1.0 / int(part.split("/")[1]) if part else 1.0
+        return PROCESS_SECONDS + CROSSPLAY_SECONDS_PER_EPISODE * runs * runs * proto.crossplay_episodes * share
+    return PROCESS_SECONDS + EVAL_SECONDS_PER_EPISODE * episodes
+
+
+def remaining_fraction(job: Any) -> float:
+    """The share of a training still to run: 1 before its first checkpoint, else the steps after the latest."""
+    if job.run is None:
+        return 1.0
+    names = RunFolder(job.run).checkpoint_names()
+    if not names:
+        return 1.0
+    method = str(_flag(job.argv, "--method", "ippo"))
+    total = int(_flag(job.argv, "--timesteps", "0") or 0) * (3 if method == "rpt" else 1)
+    done = int(names[-1].split("_", 1)[1])
+    return max(0.0, 1.0 - done / total) if total else 1.0
+
+
+def estimate_seconds(job: Any, sweep: Any, measured: Mapping[str, list[tuple[float, float]]]) -> float:
+    """A job's expected seconds from here: the cost model times what jobs measured so far say of this machine
+    (``measured``: kind -> (seconds, model seconds) of whole jobs: the median ratio of the job's kind, else of every
+    kind), times the share of a training still to run."""
+    model = model_seconds(job, sweep)
+    same = measured.get(job_kind(job.id), [])
+    pool = same or [m for v in measured.values() for m in v]
+    if pool:
+        ratios = sorted(s / m for s, m in pool if m > 0)
+        factor = ratios[len(ratios) // 2] if ratios else 1.0
+    else:
+        factor = 1.0
+    return model * factor * remaining_fraction(job)
+
+
+def parse_duration(text: str) -> float:
+    """``2h30m``, ``90m``, ``45s``, ``1.5h`` or plain seconds -> seconds."""
+    import re
+
+    s = text.strip().lower().replace(" ", "")
+    if re.fullmatch(r"\d+(\.\d+)?", s):
+        return float(s)
+    parts = re.findall(r"(\d+(?:\.\d+)?)([hms])", s)
+    if not parts or "".join(n + u for n, u in parts) != s:
+        raise RptError(f"--stop-after '{text}' is not a duration like 2h30m, 90m, 45s or 1.5h")
+    return sum(float(n) * {"h": 3600, "m": 60, "s": 1}[u] for n, u in parts)
