@@ -790,6 +790,7 @@ def build_report(
 
     xp_meta, xp_md = read_crossplay(crossplay) if crossplay is not None else (None, None)
     infos = load_runs(runs, allow_changed_env)
+    code_md = run_code_markdown(infos)  # refuses runs of code not shown to train the same bits
     conditions = collect_conditions(infos)
     if not conditions:
         raise RptError(
@@ -880,6 +881,7 @@ def build_report(
         bar.describe("report: files")
         md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
         md += _sides_markdown(infos, conditions, window)
+        md += code_md
         if crossplay is not None and xp_meta is not None and xp_md is not None and seeds_table is not None:
             copy_crossplay(crossplay, stage)
             write_atomic(stage / "crossplay_seeds.csv", seeds_table.to_csv(index=False))
@@ -1201,6 +1203,72 @@ def opposed_runs(infos: Sequence[RunInfo], window: int) -> list[tuple[RunInfo, l
         if pairs:
             found.append((info, pairs))
     return found
+
+
+def run_revisions(run: Path) -> list[tuple[str | None, bool | None]]:
+    """(git revision, dirty) of the code that trained a run: the one it started at, then each that resumed it."""
+    try:
+        doc = json.loads(RunFolder(run).versions.read_text())
+    except (OSError, ValueError):
+        return [(None, None)]
+    out = [(doc.get("git_revision"), doc.get("git_dirty"))]
+    for r in doc.get("resumed", []) if isinstance(doc.get("resumed"), list) else []:
+        if isinstance(r, dict):
+            out.append((r.get("git_revision"), r.get("git_dirty")))
+    return list(dict.fromkeys(out))
+
+
+def run_code_markdown(infos: Sequence[RunInfo]) -> str:
+    """The report's "Code revisions" section: which revision trained each run. Runs trained by code that differs
+    (rpt_cli.store.run_code_fingerprint: the tree of provenance.RUN_PATHS) are combined only where a committed
+    same-bits record (python -m rpt_cli.samebits, experiments/results/same_bits/) shows the revisions train equal
+    bits; else the report is refused in one line."""
+    from rpt_cli.provenance import ROOT
+    from rpt_cli.samebits import RECORDS, equal_code_groups, load_records
+    from rpt_cli.store import run_code_fingerprint
+
+    cache: dict[tuple[str | None, bool | None], str] = {}
+
+    def fingerprint(rev: str | None, dirty: bool | None) -> str:
+        if (rev, dirty) not in cache:
+            fp = run_code_fingerprint(rev) if rev and dirty is False else None
+            # A dirty or unknown revision is its own code: it matches only itself.
+            cache[(rev, dirty)] = fp or f"{'dirty' if dirty else 'unknown'}:{rev}"
+        return cache[(rev, dirty)]
+
+    by_run = {i.path: run_revisions(i.path) for i in infos}
+    fps = [fingerprint(r, d) for revs in by_run.values() for r, d in revs]
+    groups = equal_code_groups(fps, load_records(ROOT / RECORDS)) if len(set(fps)) > 1 else [set(fps)]
+    names = {fp: f"{rev[:12] if rev else 'no revision'}{' (dirty)' if d else ''}" for (rev, d), fp in cache.items()}
+    if len(groups) > 1:
+        sets = []
+        for g in groups:
+            runs = [p.name for p, revs in by_run.items() if any(fingerprint(r, d) in g for r, d in revs)]
+            sets.append(f"{', '.join(sorted(names[f] for f in g))} ({len(runs)} runs: {runs[0]}...)")
+        shown = [n for n in names.values() if not n.startswith("no ")][:2]
+        hint = f"python -m rpt_cli.samebits {' '.join(n.split()[0] for n in shown)}" if len(shown) == 2 else "retrain"
+        raise RptError(f"the runs were trained by code that differs ({'; '.join(sets)}) and no committed same-bits "
+                       f"record shows equal bits; run {hint} and commit its record, or retrain")  # fmt: skip
+    lines = ["", "## Code revisions", ""]
+    if len(set(fps)) > 1:
+        lines.append("The runs were trained by revisions whose run code differs; committed same-bits records "
+                     "(experiments/results/same_bits/) show they train equal bits, so they are combined.")  # fmt: skip
+        lines.append("")
+    lines += ["| run | trained at | continued at | evaluated at |", "|---|---|---|---|"]
+    for path, revs in by_run.items():
+        first, rest = revs[0], revs[1:]
+        evals = []
+        for side in sorted((path / "eval").glob("*.json")) if (path / "eval").is_dir() else []:
+            try:
+                v = json.loads(side.read_text()).get("versions", {})
+            except (OSError, ValueError, AttributeError):
+                continue
+            if isinstance(v, dict) and v.get("git_revision"):
+                evals.append(f"{str(v['git_revision'])[:12]}{' (dirty)' if v.get('git_dirty') else ''}")
+        lines.append(f"| {path.name} | {names[fingerprint(*first)]} | "
+                     f"{', '.join(names[fingerprint(*r)] for r in rest) or '—'} | "
+                     f"{', '.join(dict.fromkeys(evals)) or '—'} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 def _sides_markdown(infos: Sequence[RunInfo], conditions: Sequence[Condition], window: int) -> str:

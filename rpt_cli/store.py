@@ -93,11 +93,21 @@ def spec_hash(spec: Mapping[str, Any]) -> str:
     return sha256_bytes(json.dumps(spec, sort_keys=True, separators=(",", ":"), default=str).encode())
 
 
+#: The learner sections of config.toml each method's learners read ([train] and [scenario] apply to every one).
+METHOD_SECTIONS = {"ippo": ("ppo",), "shared-ppo": ("ppo",), "rpt": ("ppo", "a2c", "dqn"), "a2c": ("a2c",),
+                   "dqn": ("dqn",), "ddqn": ("ddqn",)}  # fmt: skip
+
+
 def train_spec(config_text: str) -> dict[str, Any]:
-    """A training job's resolved config as a store compares it: the run's config.toml (every table), less
-    :data:`UNCOMPARED_TRAIN_KEYS`."""
+    """A training job's resolved config as a store compares it: the run's config.toml, less
+    :data:`UNCOMPARED_TRAIN_KEYS` and the learner sections its method does not use (a DDQN partner is not trained
+    anew for an edit of [ppo]; an unknown method keeps every section)."""
     doc = tomllib.loads(config_text)
     doc["train"] = {k: v for k, v in doc.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
+    method = str(doc["train"].get("method", ""))
+    used = METHOD_SECTIONS.get(method, ()) if not method.startswith("scripted:") else ()
+    if method in METHOD_SECTIONS or method.startswith("scripted:"):
+        doc = {k: v for k, v in doc.items() if k in ("train", "scenario", *used)}
     return {"kind": "train", "config": doc}
 
 
@@ -450,13 +460,22 @@ def run_code_fingerprint(revision: str) -> str | None:
     from rpt_cli.provenance import ROOT, RUN_PATHS
 
     try:
-        res = subprocess.run(["git", "ls-tree", "-r", revision, "--", *RUN_PATHS], capture_output=True, cwd=ROOT,
-                             timeout=30, check=False)  # fmt: skip
+        res = subprocess.run(["git", "ls-tree", "-r", revision], capture_output=True, cwd=ROOT, timeout=30,
+                             check=False)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return None
     if res.returncode != 0 or not res.stdout:
         return None
-    return sha256_bytes(res.stdout)
+    # ls-tree takes no pathspec magic: RUN_PATHS' includes and :(exclude)s are applied here.
+    excludes = tuple(p.removeprefix(":(exclude)") for p in RUN_PATHS if p.startswith(":(exclude)"))
+    includes = tuple(p for p in RUN_PATHS if not p.startswith(":"))
+
+    def under(path: str, specs: tuple[str, ...]) -> bool:
+        return any(path == s.rstrip("/") or (s.endswith("/") and path.startswith(s)) for s in specs)
+
+    kept = [line for line in res.stdout.splitlines() if (path := line.split(b"\t", 1)[-1].decode())
+            and under(path, includes) and not under(path, excludes)]  # fmt: skip
+    return sha256_bytes(b"\n".join(kept)) if kept else None
 
 
 def read_config_text(run: Path) -> str | None:

@@ -448,6 +448,11 @@ def check_report_folder(sweep: Sweep) -> None:
                    "--out")  # fmt: skip
 
 
+def clock() -> float:
+    """The clock a deadline (--stop-after) is measured on: ``time.perf_counter``, which tests replace."""
+    return time.perf_counter()
+
+
 #: Job processes running now (all backends' workers in this process), for stop_jobs().
 _LIVE: set[subprocess.Popen[bytes]] = set()
 _LIVE_LOCK = threading.Lock()
@@ -682,7 +687,7 @@ def execute(
             if stopping:
                 continue
             if all(finished(d) for d in deps) and len(running) < sweep.workers:
-                if deadline is not None and estimate is not None and time.perf_counter() + estimate(job) > deadline:
+                if deadline is not None and estimate is not None and clock() + estimate(job) > deadline:
                     continue  # it would not end in time: a shorter job may
                 job.status = "running"
                 job.attempts += 1
@@ -693,7 +698,7 @@ def execute(
                 echo(f"[start  ] {job.id}" + (f" (attempt {job.attempts})" if job.attempts > 1 else ""))
         if not running:
             break
-        if deadline is not None and not stopping and time.perf_counter() >= deadline:
+        if deadline is not None and not stopping and clock() >= deadline:
             stopping = True
             echo(f"[stop   ] the deadline: stopping {len(running)} running jobs (a training saves a checkpoint)")
             backend.stop()
@@ -887,7 +892,7 @@ def run_sweep(
             state = "complete" if job.complete() else "to run"
             echo(f"{job.id:<44} {state:<9} after [{', '.join(job.deps)}]  rpt {' '.join(job.argv)}")
         return sweep
-    t_start = time.perf_counter()
+    t_start = clock()
     vault: studystore.Store | None = None
     specs: dict[str, dict[str, Any]] = {}
     if store is not None:

@@ -117,6 +117,23 @@ def versions(cfg: TrainConfig) -> dict[str, Any]:
     return out
 
 
+def record_resume(folder: RunFolder, env_steps: int) -> None:
+    """versions.json keeps, beside the revision a run started at, each revision that continued it (``resumed``:
+    the code revision, whether it was dirty, the env step it went on from): a run trained over several machines
+    and checkouts says which code made it."""
+    try:
+        doc = json.loads(folder.versions.read_text())
+    except (OSError, ValueError):
+        return  # a run from before versions.json: nothing to add to
+    rev = code_revision()
+    doc.setdefault("resumed", []).append(
+        {"git_revision": rev["git_revision"], "git_dirty": rev["git_dirty"], "env_steps": int(env_steps)}
+    )
+    tmp = folder.versions.with_name(f".{folder.versions.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    os.replace(tmp, folder.versions)
+
+
 class RunLock:
     """One writer per run folder: an exclusive ``flock`` on ``<out>/.rpt.lock`` for the whole run. The kernel
     drops it when the process ends, however it ends, so a killed run never leaves a stale lock."""
@@ -490,6 +507,7 @@ def _train(
         # the folder as it was.
         with open(folder.command, "a") as f:
             f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
+        record_resume(folder, loop.env_steps)
     else:
         for line in idle_learner_warnings(cfg, team, budget):
             print(line, file=sys.stderr)

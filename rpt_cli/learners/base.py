@@ -901,6 +901,8 @@ class Learner(abc.ABC):
             "agent_steps": self._agent_steps,
             "n_updates": self._n_updates,
         }
+        if self._policy_only:
+            meta["policy_only"] = True
         with zipfile.ZipFile(target, mode="a", compression=zipfile.ZIP_DEFLATED) as archive:
             archive.writestr(META_ENTRY, json.dumps(meta, indent=2))
             if self._scaler is not None:

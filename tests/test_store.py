@@ -1,0 +1,241 @@
+"""The study store (rpt sweep --store) and the compact run folders it rests on: what a store keeps and checks,
+restoring a finished study on a fresh folder, refusing a changed protocol in one line, rerunning a damaged job,
+a deadline that stops a study and a second invocation that finishes it with the same results."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import shutil
+import zipfile
+from pathlib import Path
+
+import pytest
+from conftest import SAME_RESULT_FILES, tiny_config
+
+from rpt_cli.errors import RptError
+from rpt_cli.store import (
+    GZIP_MIN_BYTES,
+    MANIFEST,
+    Store,
+    first_difference,
+    parse_duration,
+    spec_hash,
+    train_spec,
+)
+from rpt_cli.sweep import run_sweep
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+# ------------------------------------------------------------------------------------------------ the store itself
+
+
+def test_put_restore_and_check(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    (out / "run").mkdir(parents=True)
+    small = out / "run" / "config.toml"
+    small.write_text("[train]\nseed = 0\n")
+    big = out / "run" / "episodes.csv"
+    big.write_text("episode,team_return\n" + "".join(f"{i},{i * 0.5}\n" for i in range(GZIP_MIN_BYTES // 8)))
+    store = Store.open(tmp_path / "store")
+    files = {p.relative_to(out).as_posix(): (lambda p=p: p.read_bytes()) for p in (small, big)}
+    store.put("train:run", out, files, status="done", spec={"kind": "train"}, code={}, seconds=3.0)
+    # Big CSVs are gzip'd with fixed bytes (no time, no name): the same file stores the same blob.
+    blob = tmp_path / "store" / "run" / "episodes.csv.gz"
+    assert blob.is_file() and gzip.decompress(blob.read_bytes()) == big.read_bytes()
+    first = blob.read_bytes()
+    store.put("train:run", out, files, status="done", spec={"kind": "train"}, code={}, seconds=3.0)
+    assert blob.read_bytes() == first
+    assert (tmp_path / "store" / "run" / "config.toml").read_bytes() == small.read_bytes()
+
+    again = Store.open(tmp_path / "store")
+    assert again.problem("train:run") is None
+    fresh = tmp_path / "fresh"
+    assert again.restore("train:run", fresh) == 2 and again.restore("train:run", fresh) == 0
+    assert (fresh / "run" / "episodes.csv").read_bytes() == big.read_bytes()
+
+    # A damaged blob, a cut gzip and a missing one are each named.
+    (tmp_path / "store" / "run" / "config.toml").write_text("[train]\nseed = 1\n")
+    assert "run/config.toml is damaged (its sha256 differs" in str(again.problem("train:run"))
+    blob.write_bytes(first[: len(first) // 2])
+    store.jobs["train:run"].files.pop("run/config.toml")
+    assert "run/episodes.csv is damaged" in str(store.problem("train:run"))
+    blob.unlink()
+    assert store.problem("train:run") == "run/episodes.csv is missing from the store"
+
+
+def test_collect_garbage_and_drop(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    (out / "a").mkdir(parents=True)
+    (out / "a" / "x.csv").write_text("a\n1\n")
+    store = Store.open(tmp_path / "s")
+    store.put("eval:a", out, {"a/x.csv": lambda: b"a\n1\n"}, status="done", spec={}, code={}, seconds=1.0)
+    stray = tmp_path / "s" / "b" / "left.csv"
+    stray.parent.mkdir()
+    stray.write_text("from an interrupted put\n")
+    assert store.collect_garbage() == 1 and not stray.parent.exists()
+    store.drop("eval:a")
+    assert not (tmp_path / "s" / "a").exists() and json.loads((tmp_path / "s" / MANIFEST).read_text())["jobs"] == {}
+
+
+def test_a_folder_that_is_no_store_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "notes.txt").write_text("mine\n")
+    with pytest.raises(
+        RptError, match=r"is not a study store \(no store.json\) and not empty; choose another --store$"
+    ):
+        Store.open(tmp_path)
+    (tmp_path / "notes.txt").unlink()
+    (tmp_path / MANIFEST).write_text("{")
+    with pytest.raises(RptError, match=r"store.json is damaged \(JSONDecodeError: .*\); restore it from git$"):
+        Store.open(tmp_path)
+
+
+def test_first_difference_names_the_field_in_the_files_terms() -> None:
+    a = train_spec('[train]\nmethod = "ippo"\nout = "a"\n\n[ppo]\nent_coef = 0.015\nnet_arch = [256, 256]\n')
+    b = train_spec('[train]\nmethod = "ippo"\nout = "b"\n\n[ppo]\nent_coef = 0.02\nnet_arch = [256, 256]\n')
+    assert spec_hash(a) != spec_hash(b)
+    assert first_difference(a, b) == "[ppo] ent_coef = 0.015 in the store, 0.02 now"
+    # Where the run folder lies and whether it replaced an old one are no difference.
+    c = train_spec('[train]\nmethod = "ippo"\nout = "c"\nforce = true\nlearner_processes = 2\n\n[ppo]\nent_coef = 0.015'
+                   "\nnet_arch = [256, 256]\n")  # fmt: skip
+    assert spec_hash(a) == spec_hash(c)
+    d = train_spec('[train]\nmethod = "ippo"\n\n[ppo]\nent_coef = 0.015\nnet_arch = [64, 64]\n')
+    assert first_difference(a, d) == "[ppo] net_arch = [256, 256] in the store, [64, 64] now"
+    e = {"kind": "eval", "eval": {"episodes": 200}, "inputs": {"train:x": "1"}, "argv": []}
+    f = {"kind": "eval", "eval": {"episodes": 100}, "inputs": {"train:x": "1"}, "argv": []}
+    assert first_difference(e, f) == "[eval] episodes = 200 in the store, 100 now"
+    g = {**e, "inputs": {"train:x": "2"}}
+    assert first_difference(e, g) == "its input train:x changed"
+
+
+@pytest.mark.parametrize(("text", "seconds"), [("2h30m", 9000.0), ("90m", 5400.0), ("45s", 45.0), ("1.5h", 5400.0),
+                                               ("120", 120.0), ("1h 5m 3s", 3903.0)])  # fmt: skip
+def test_parse_duration(text: str, seconds: float) -> None:
+    assert parse_duration(text) == seconds
+
+
+@pytest.mark.parametrize("text", ["", "2 hours", "h", "5x", "-3m", "1h1h?"])
+def test_parse_duration_refuses(text: str) -> None:
+    with pytest.raises(RptError, match="is not a duration like 2h30m"):
+        parse_duration(text)
+
+
+# ------------------------------------------------------------------------------------------------ a finished study
+
+
+def _copy_study(local_sweep: Path, tmp_path: Path, name: str, **edits: str) -> tuple[Path, Path]:
+    """The tiny protocol with its out folder at tmp_path/name, holding a copy of the finished local sweep."""
+    cfg = tiny_config(tmp_path, name=name)
+    text = cfg.read_text()
+    for section, line in edits.items():
+        text = text.replace(f"[{section}]\n", f"[{section}]\n{line}\n") if f"[{section}]" in text else (
+            text + f"\n[{section}]\n{line}\n")  # fmt: skip
+    cfg.write_text(text)
+    out = tmp_path / name
+    shutil.copytree(local_sweep, out, ignore=shutil.ignore_patterns("report", "sweep.json", "logs"))
+    return cfg, out
+
+
+def test_a_stored_study_restores_on_a_fresh_folder_and_trains_nothing(local_sweep: Path, tmp_path: Path) -> None:
+    cfg, _ = _copy_study(local_sweep, tmp_path, "first")
+    # The finished jobs of the folder are stored (a study begun without a store), and nothing runs.
+    first = run_sweep(cfg, workers=2, store=tmp_path / "store", echo=quiet)
+    assert all(j.attempts == 0 for j in first.jobs)
+    manifest = json.loads((tmp_path / "store" / MANIFEST).read_text())
+    jobs = manifest["jobs"]
+    # Every job but the cross-play parts, which the whole matrix makes moot.
+    assert {j["status"] for j in jobs.values()} == {"done"}
+    assert set(jobs) == {j.id for j in first.jobs if not j.id.startswith("crossplay-part:")}
+    assert manifest["study"]["complete"] is True
+    train = jobs["train:ippo_seed0"]
+    # Final policies without optimiser state or replay buffer; no checkpoint once the run's curves are stored.
+    assert not any("/checkpoints/" in rel for rel in train["files"])
+    with zipfile.ZipFile(tmp_path / "store" / "ippo_seed0" / "learners" / "ppo_drone_0.zip") as z:
+        assert "policy.optimizer.pth" not in z.namelist() and "policy.pth" in z.namelist()
+    assert {"config.toml", "versions.json", "team.json", "DONE"} <= {Path(r).name for r in train["files"]}
+
+    # A fresh folder (a new clone): every job restored from the store and skipped, the same results.
+    cfg2 = tiny_config(tmp_path, name="fresh")
+    lines = []
+    sweep = run_sweep(cfg2, workers=2, store=tmp_path / "store", echo=lines.append)
+    assert lines[0] == f"sweep: {len(sweep.jobs)} jobs, {len(sweep.jobs)} already complete, 2 side by side"
+    assert all(j.attempts == 0 for j in sweep.jobs)
+    for rel in SAME_RESULT_FILES:
+        assert (tmp_path / "fresh" / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
+
+
+def test_a_changed_protocol_is_refused_naming_the_field(local_sweep: Path, tmp_path: Path) -> None:
+    cfg, _ = _copy_study(local_sweep, tmp_path, "base")
+    run_sweep(cfg, workers=2, store=tmp_path / "store", echo=quiet)
+    cfg2, out2 = _copy_study(local_sweep, tmp_path, "edited", ppo="ent_coef = 0.02")
+    shutil.rmtree(out2)
+    with pytest.raises(RptError) as err:
+        run_sweep(cfg2, workers=2, store=tmp_path / "store", echo=quiet)
+    msg = str(err.value)
+    assert "\n" not in msg and msg.startswith(f"store {tmp_path / 'store'}: train:ippo_seed0 (and ")
+    assert "was made with [ppo] ent_coef = 0.015 in the store, 0.02 now; restore the protocol, or pass " in msg
+    assert msg.endswith("--rerun-changed to run the changed jobs again")
+    assert not out2.exists() or not any(out2.iterdir())  # refused before anything was written
+
+
+def test_a_damaged_stored_file_reruns_that_job(local_sweep: Path, tmp_path: Path) -> None:
+    from rpt_cli import store as studystore
+    from rpt_cli.sweep import expand
+
+    cfg, out = _copy_study(local_sweep, tmp_path, "dmg")
+    run_sweep(cfg, workers=2, store=tmp_path / "store", echo=quiet)
+    blob = tmp_path / "store" / "ippo_seed0" / "eval" / "selfplay_stochastic.csv"
+    blob.write_text("episode\n")
+    shutil.rmtree(out)
+    sweep = expand(cfg, workers=2)
+    vault = Store.open(tmp_path / "store")
+    lines: list[str] = []
+    studystore.reconcile(vault, sweep, studystore.job_specs(sweep), rerun_changed=False, echo=lines.append)
+    assert lines == ["store: eval:ippo_seed0: ippo_seed0/eval/selfplay_stochastic.csv is damaged (its sha256 differs "
+                     "from the manifest's); running that job again"]  # fmt: skip
+    done = {j.id for j in sweep.jobs if j.complete()}
+    assert "eval:ippo_seed0" not in done and "train:ippo_seed0" in done and len(done) == len(sweep.jobs) - 1
+
+
+# ------------------------------------------------------------------------------------------------ a deadline
+
+
+@pytest.mark.slow  # two invocations of the tiny sweep (about 1.5 min on 2 cores)
+def test_a_deadline_stops_the_study_and_a_second_invocation_finishes_it(
+    local_sweep: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import rpt_cli.sweep as sweep_module
+    from rpt_cli.sweep import local_runner
+
+    ended = [0]
+
+    def counting(argv: object, log: Path, cwd: Path) -> int:
+        code = local_runner(argv, log, cwd)  # type: ignore[arg-type]
+        ended[0] += 1
+        return code
+
+    # A clock that moves 100 s with each job that ends: the deadline falls after the second job, whatever the
+    # machine's speed, with the other worker's job still running (it is stopped).
+    monkeypatch.setattr(sweep_module, "clock", lambda: 100.0 * ended[0])
+    cfg = tiny_config(tmp_path, name="staged")
+    lines: list[str] = []
+    first = run_sweep(cfg, workers=2, store=tmp_path / "store", stop_after=150, runner=counting, echo=lines.append)
+    assert not first.complete
+    left = [j for j in first.jobs if j.status in ("pending", "interrupted")]
+    assert left and lines[-1].startswith(f"study incomplete: {len(first.jobs) - len(left)} of {len(first.jobs)} "
+                                         "jobs done, about ")  # fmt: skip
+    record = json.loads((tmp_path / "staged" / "sweep.json").read_text())
+    assert record["study"]["complete"] is False and record["report"] == "not run (study incomplete)"
+    assert json.loads((tmp_path / "store" / MANIFEST).read_text())["study"]["jobs_done"] == len(first.jobs) - len(left)
+
+    monkeypatch.undo()
+    shutil.rmtree(tmp_path / "staged")  # another machine: only the store goes on
+    second = run_sweep(cfg, workers=2, store=tmp_path / "store", echo=quiet)
+    assert second.complete
+    for rel in SAME_RESULT_FILES:
+        assert (tmp_path / "staged" / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
+    manifest = json.loads((tmp_path / "store" / MANIFEST).read_text())
+    assert manifest["study"]["complete"] is True and len(manifest["invocations"]) == 2
