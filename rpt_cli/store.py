@@ -102,13 +102,27 @@ def train_spec(config_text: str) -> dict[str, Any]:
     """A training job's resolved config as a store compares it: the run's config.toml, less
     :data:`UNCOMPARED_TRAIN_KEYS` and the learner sections its method does not use (a DDQN partner is not trained
     anew for an edit of [ppo]; an unknown method keeps every section)."""
-    doc = tomllib.loads(config_text)
-    doc["train"] = {k: v for k, v in doc.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
-    method = str(doc["train"].get("method", ""))
+    return _train_config_spec(tomllib.loads(config_text))
+
+
+def _train_config_spec(doc: Mapping[str, Any]) -> dict[str, Any]:
+    config = dict(doc)
+    config["train"] = {k: v for k, v in config.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
+    method = str(config["train"].get("method", ""))
     used = METHOD_SECTIONS.get(method, ()) if not method.startswith("scripted:") else ()
     if method in METHOD_SECTIONS or method.startswith("scripted:"):
-        doc = {k: v for k, v in doc.items() if k in ("train", "scenario", *used)}
-    return {"kind": "train", "config": doc}
+        config = {k: v for k, v in config.items() if k in ("train", "scenario", *used)}
+    return {"kind": "train", "config": config}
+
+
+def normalized(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored spec as this rpt compares specs: a training's config through :func:`train_spec`'s rules again,
+    an evaluation's without the ``inputs`` hashes that earlier stores recorded (a job that reads one run again is
+    run again by :func:`reconcile` now), so that a store an earlier revision wrote is judged by today's rules
+    and not refused for how it was written down."""
+    if spec.get("kind") == "train" and isinstance(spec.get("config"), Mapping):
+        return _train_config_spec(spec["config"])
+    return {k: v for k, v in spec.items() if k != "inputs"}
 
 
 def first_difference(stored: Mapping[str, Any], now: Mapping[str, Any]) -> str:
@@ -132,9 +146,6 @@ def first_difference(stored: Mapping[str, Any], now: Mapping[str, Any]) -> str:
             where = f"[{key[1]}] {key[2]}"
         elif key[:1] == ("eval",) and len(key) == 2:
             where = f"[eval] {key[1]}"
-        elif key[:1] == ("inputs",):
-            where = f"its input {key[1]}"
-            return f"{where} changed"
         else:
             where = ".".join(key)
 
@@ -530,9 +541,9 @@ def expected_train_config(config: Path, argv: list[str]) -> str:
 
 
 def job_specs(sweep: Any) -> dict[str, dict[str, Any]]:
-    """Every job's resolved config, as the store compares it: a training's whole config.toml (less
-    :data:`UNCOMPARED_TRAIN_KEYS`); an evaluation's command (paths as ``<out>/...``), the resolved [eval]
-    settings and the hashes of the jobs it reads (so an evaluation of a run trained anew is made anew)."""
+    """Every job's resolved config, as the store compares it: a training's config.toml (:func:`train_spec`); an
+    evaluation's command (paths as ``<out>/...``) and the resolved [eval] settings. A job that reads a job run
+    again is run again too (:func:`reconcile`)."""
     import dataclasses
 
     from rpt_cli.config import load_eval_settings
@@ -552,9 +563,8 @@ def job_specs(sweep: Any) -> dict[str, dict[str, Any]]:
         if job.id.startswith("train:"):
             specs[job.id] = train_spec(expected_train_config(sweep.config, job.argv))
         else:
-            inputs = {d: spec_hash(specs[d]) for d in sorted(job.deps) if d in specs and d.startswith("train:")}
             specs[job.id] = {"kind": job.id.split(":", 1)[0], "argv": [norm(a) for a in job.argv],
-                             "eval": settings, "inputs": inputs}  # fmt: skip
+                             "eval": settings}  # fmt: skip
     return specs
 
 
@@ -630,30 +640,48 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
     """Bring the sweep's out folder and the store together before any job runs (see the module docstring):
     stored jobs are checked and restored, changed ones refused (or, ``rerun_changed``, dropped), damaged ones
     dropped to run again, and jobs complete in the out folder but not yet stored are stored."""
+
     # Refusals first, before anything is written: one line naming the first changed field.
-    changed = [j for j in sweep.jobs if j.id in store.jobs and store.jobs[j.id].spec_hash != spec_hash(specs[j.id])]
+    def differs(job: Any) -> bool:
+        return spec_hash(normalized(store.jobs[job.id].spec)) != spec_hash(normalized(specs[job.id]))
+
+    changed = [j for j in sweep.jobs if j.id in store.jobs and differs(j)]
     if changed and not rerun_changed:
         job = changed[0]
-        diff = first_difference(store.jobs[job.id].spec, specs[job.id])
+        diff = first_difference(normalized(store.jobs[job.id].spec), normalized(specs[job.id]))
         more = f" (and {len(changed) - 1} more jobs)" if len(changed) > 1 else ""
         raise RptError(f"store {store.root}: {job.id}{more} was made with {diff}; restore the protocol, or pass "
                        "--rerun-changed to run the changed jobs again")  # fmt: skip
+    problems = {j.id: store.problem(j.id) for j in sweep.jobs if j.id in store.jobs}
+    unusable = {j.id for j in changed} | {k for k, v in problems.items() if v is not None}
+    rerun: set[str] = set()
     for job in sweep.jobs:
-        if job in changed:
-            diff = first_difference(store.jobs[job.id].spec, specs[job.id])
-            echo(f"store: {job.id}: {diff}; running it again (--rerun-changed)")
-            store.drop(job.id)
-            _clear_local(job)
-            continue
         stored = store.jobs.get(job.id)
         if stored is None:
             continue
-        problem = store.problem(job.id)
-        if problem is not None:
-            echo(f"store: {job.id}: {problem}; running that job again")
+        why = None
+        if job in changed:
+            why = f"{first_difference(normalized(stored.spec), normalized(specs[job.id]))}; running it again " + (
+                "(--rerun-changed)")  # fmt: skip
+        elif (dep := next((d for d in job.deps if d in rerun), None)) is not None:
+            why = f"{dep} runs again, so it does too"
+        elif problems.get(job.id) is not None:
+            why = f"{problems[job.id]}; running that job again"
+        elif job.run is not None and stored.status == "done":
+            # A curve still to make (or to make again) needs the run's checkpoints, which leave the store once
+            # every curve of the run is stored.
+            todo = [c.id for c in _curve_jobs(sweep, job.run) if c.id not in store.jobs or c.id in unusable]
+            kept = any(is_checkpoint_file(r) for r in stored.files) or RunFolder(job.run).checkpoint_names()
+            if todo and not kept:
+                why = f"{todo[0]} must be made again but the run's checkpoints are no longer stored; training it again"
+        if why is not None:
+            echo(f"store: {job.id}: {why}")
+            rerun.add(job.id)
             store.drop(job.id)
             _clear_local(job)
             continue
+        if stored.code.get("run_code") is None and stored.code.get("dirty") is False:
+            stored.code = with_fingerprint(stored.code)  # an entry stored before its fingerprint could be made
         if stored.status == "partial" and job.run is not None:
             here = RunFolder(job.run).checkpoint_names()
             kept = sorted(Path(r).parent.name for r in stored.files if r.endswith(LOOP_STATE))
@@ -665,16 +693,6 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
             echo(f"store: {job.id}: resuming from its stored checkpoint {kept[-1] if kept else '?'}")
             continue
         store.restore(job.id, sweep.out)
-    # A finished training whose checkpoint policies left the store cannot feed a curve that must be made again.
-    for job in sweep.jobs:
-        if job.run is None or job.id not in store.jobs or store.jobs[job.id].status != "done":
-            continue
-        missing = [c.id for c in _curve_jobs(sweep, job.run) if c.id not in store.jobs]
-        if missing and not RunFolder(job.run).checkpoint_names():
-            echo(f"store: {job.id}: {missing[0]} must be made again but the run's checkpoints are no longer "
-                 "stored; training it again")  # fmt: skip
-            store.drop(job.id)
-            _clear_local(job)
     # Jobs finished in the out folder before the store knew of them (a sweep run without --store): stored now,
     # if they were made with the config the job has now.
     for job in sweep.jobs:
@@ -682,12 +700,13 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
             continue
         if job.run is not None:
             text = read_config_text(job.run)
-            if text is None or spec_hash(train_spec(text)) != spec_hash(specs[job.id]):
-                diff = first_difference(train_spec(text or ""), specs[job.id])
+            if text is None or spec_hash(train_spec(text)) != spec_hash(normalized(specs[job.id])):
+                diff = first_difference(train_spec(text or ""), normalized(specs[job.id]))
                 raise RptError(f"{job.run} was trained with {diff}; remove that folder or use another --out")
         if any(d not in store.jobs for d in job.deps):
             continue  # stored once what it read is (every dependency precedes it)
         store_job(store, sweep, job, specs, echo=echo)
+    store.write_manifest()
     store.collect_garbage()
 
 

@@ -104,11 +104,9 @@ def test_first_difference_names_the_field_in_the_files_terms() -> None:
     assert spec_hash(a) == spec_hash(c)
     d = train_spec('[train]\nmethod = "ippo"\n\n[ppo]\nent_coef = 0.015\nnet_arch = [64, 64]\n')
     assert first_difference(a, d) == "[ppo] net_arch = [256, 256] in the store, [64, 64] now"
-    e = {"kind": "eval", "eval": {"episodes": 200}, "inputs": {"train:x": "1"}, "argv": []}
-    f = {"kind": "eval", "eval": {"episodes": 100}, "inputs": {"train:x": "1"}, "argv": []}
+    e = {"kind": "eval", "eval": {"episodes": 200}, "argv": []}
+    f = {"kind": "eval", "eval": {"episodes": 100}, "argv": []}
     assert first_difference(e, f) == "[eval] episodes = 200 in the store, 100 now"
-    g = {**e, "inputs": {"train:x": "2"}}
-    assert first_difference(e, g) == "its input train:x changed"
 
 
 @pytest.mark.parametrize(("text", "seconds"), [("2h30m", 9000.0), ("90m", 5400.0), ("45s", 45.0), ("1.5h", 5400.0),
@@ -174,11 +172,23 @@ def test_a_changed_protocol_is_refused_naming_the_field(local_sweep: Path, tmp_p
     shutil.rmtree(out2)
     with pytest.raises(RptError) as err:
         run_sweep(cfg2, workers=2, store=tmp_path / "store", echo=quiet)
-    msg = str(err.value)
-    assert "\n" not in msg and msg.startswith(f"store {tmp_path / 'store'}: train:ippo_seed0 (and ")
-    assert "was made with [ppo] ent_coef = 0.015 in the store, 0.02 now; restore the protocol, or pass " in msg
-    assert msg.endswith("--rerun-changed to run the changed jobs again")
+    # The DDQN partner reads no [ppo]: only the IPPO run changed.
+    assert str(err.value) == (f"store {tmp_path / 'store'}: train:ippo_seed0 was made with [ppo] ent_coef = 0.015 "
+                              "in the store, 0.02 now; restore the protocol, or pass --rerun-changed to run the "
+                              "changed jobs again")  # fmt: skip
     assert not out2.exists() or not any(out2.iterdir())  # refused before anything was written
+    # --rerun-changed: the run and every job that reads it run again; the partner and its evaluation do not.
+    from rpt_cli import store as studystore
+    from rpt_cli.sweep import expand
+
+    sweep = expand(cfg2, workers=2)
+    lines: list[str] = []
+    vault = Store.open(tmp_path / "store")
+    studystore.reconcile(vault, sweep, studystore.job_specs(sweep), rerun_changed=True, echo=lines.append)
+    assert lines[0] == ("store: train:ippo_seed0: [ppo] ent_coef = 0.015 in the store, 0.02 now; running it again "
+                        "(--rerun-changed)")  # fmt: skip
+    assert "store: eval:ippo_seed0: train:ippo_seed0 runs again, so it does too" in lines
+    assert {j.id for j in sweep.jobs if j.complete()} == {"train:ddqn_seed100", "eval:ddqn_seed100"}
 
 
 def test_a_damaged_stored_file_reruns_that_job(local_sweep: Path, tmp_path: Path) -> None:
