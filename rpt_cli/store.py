@@ -8,7 +8,9 @@ finished job, exactly what later jobs and the report need, small enough to commi
                                       fully resolved config (and the config itself), the code revision that
                                       made it, its seconds, and every file it holds with its sha256
     DIR/<run>/...                     the files, at the paths they have in the sweep's --out folder; CSV files
-                                      over 64 KiB gzip-compressed (``episodes.csv.gz``, deterministic bytes)
+                                      over 64 KiB compressed column by column with xz (``updates.csv.xzc``:
+                                      a DQN's update log compresses 9.5x so, 4.8x as gzip'd rows), or gzip'd
+                                      (``.gz``) where a file does not split into columns; deterministic bytes
 
 What a job keeps:
 
@@ -38,6 +40,7 @@ import gzip
 import hashlib
 import io
 import json
+import lzma
 import os
 import shutil
 import subprocess
@@ -65,7 +68,7 @@ from rpt_cli.runfolder import (
 
 MANIFEST = "store.json"
 STORE_FORMAT = 1
-#: CSV files at least this big are kept gzip-compressed (the episode and update logs of long runs).
+#: CSV files at least this big are kept compressed (the episode and update logs of long runs: :func:`encode`).
 GZIP_MIN_BYTES = 64 * 1024
 #: Keys of a run's config.toml [train] table that do not change what a run trains: where its files go, whether
 #: an old folder was replaced, and how many worker processes held its learners (bit-equal either way,
@@ -168,7 +171,8 @@ class StoredJob:
     spec_hash: str
     spec: dict[str, Any]
     files: dict[str, dict[str, Any]]
-    """Path relative to the sweep's out folder -> {"sha256", "bytes", "gzip"}."""
+    """Path relative to the sweep's out folder -> {"sha256", "bytes", "encoding"} (``encoding``: ``xz-columns``,
+    ``gzip`` or absent for a file kept as it is; stores before xz wrote ``"gzip": true``)."""
     code: dict[str, Any]
     seconds: float = 0.0
 
@@ -224,19 +228,14 @@ class Store:
         os.replace(tmp, self.root / MANIFEST)
 
     def blob(self, rel: str, entry: Mapping[str, Any]) -> Path:
-        return self.root / (rel + ".gz" if entry.get("gzip") else rel)
+        encoding = _encoding(entry)
+        return self.root / (rel + (SUFFIXES[encoding] if encoding else ""))
 
     # ------------------------------------------------------------------ checking and restoring
 
     def read(self, rel: str, entry: Mapping[str, Any]) -> bytes:
         """A stored file's content (decompressed); OSError/ValueError when the blob is missing or damaged."""
-        raw = self.blob(rel, entry).read_bytes()
-        if entry.get("gzip"):
-            try:
-                raw = gzip.decompress(raw)
-            except (OSError, EOFError) as exc:
-                raise ValueError(f"not a whole gzip file ({exc})") from None
-        return raw
+        return decode(self.blob(rel, entry).read_bytes(), _encoding(entry))
 
     def problem(self, job_id: str) -> str | None:
         """Why a stored job cannot be used as it is (a missing or damaged file), or None."""
@@ -280,11 +279,12 @@ class Store:
         entries: dict[str, dict[str, Any]] = {}
         for rel in sorted(files):
             data = files[rel]()
-            squeeze = rel.endswith(".csv") and len(data) >= GZIP_MIN_BYTES
-            entry = {"sha256": sha256_bytes(data), "bytes": len(data), "gzip": squeeze}
+            encoding, stored = encode(data) if rel.endswith(".csv") and len(data) >= GZIP_MIN_BYTES else (None, data)
+            entry: dict[str, Any] = {"sha256": sha256_bytes(data), "bytes": len(data)}
+            if encoding is not None:
+                entry["encoding"] = encoding
             blob = self.blob(rel, entry)
             blob.parent.mkdir(parents=True, exist_ok=True)
-            stored = _gzip(data) if squeeze else data
             if not (blob.is_file() and blob.read_bytes() == stored):
                 tmp = blob.with_name(f".{blob.name}.tmp")
                 tmp.write_bytes(stored)
@@ -324,6 +324,33 @@ class Store:
             self.blob(rel, entry).unlink(missing_ok=True)
             _prune_empty_dirs(self.blob(rel, entry).parent, self.root)
 
+    def repack(self) -> int:
+        """Re-encode the stored CSV files that an earlier rpt kept gzip'd where :func:`encode` now packs them
+        smaller (the manifest's sha256 of each file's content does not change); how many."""
+        n = 0
+        for job in self.jobs.values():
+            for rel, entry in sorted(job.files.items()):
+                if _encoding(entry) != "gzip" or not rel.endswith(".csv"):
+                    continue
+                try:
+                    data = self.read(rel, entry)
+                except (OSError, ValueError):
+                    continue  # a damaged file is the check's to report
+                encoding, packed = encode(data)
+                if encoding == "gzip":
+                    continue
+                new = {"sha256": entry["sha256"], "bytes": entry["bytes"], "encoding": encoding}
+                blob = self.blob(rel, new)
+                tmp = blob.with_name(f".{blob.name}.tmp")
+                tmp.write_bytes(packed)
+                os.replace(tmp, blob)
+                old = self.blob(rel, entry)
+                job.files[rel] = new
+                self.write_manifest()
+                old.unlink(missing_ok=True)
+                n += 1
+        return n
+
     def collect_garbage(self) -> int:
         """Remove files under the store that no entry names (left by an interrupted :meth:`put`)."""
         in_use = self._blobs_in_use() | {self.root / MANIFEST}
@@ -338,6 +365,47 @@ class Store:
     def size(self) -> int:
         """Bytes on disk: every blob and the manifest."""
         return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
+
+
+#: The blob suffix of each encoding.
+SUFFIXES = {"gzip": ".gz", "xz-columns": ".xzc"}
+
+
+def _encoding(entry: Mapping[str, Any]) -> str | None:
+    enc = entry.get("encoding")
+    return str(enc) if enc else ("gzip" if entry.get("gzip") else None)
+
+
+def encode(data: bytes) -> tuple[str, bytes]:
+    """A CSV file's bytes as the store keeps them: its columns one after the other (each a column's fields, one per
+    line; columns apart by NUL), xz-compressed, where every line splits into the header's number of fields and
+    nothing is quoted, and the split gives back the very bytes; else gzip'd."""
+    if b'"' not in data and b"\0" not in data and data.endswith(b"\n"):
+        rows = [line.split(b",") for line in data[:-1].split(b"\n")]
+        width = len(rows[0])
+        if all(len(r) == width for r in rows):
+            columns = b"\0".join(b"\n".join(r[i] for r in rows) for i in range(width))
+            packed = lzma.compress(columns, format=lzma.FORMAT_XZ, preset=6)
+            if decode(packed, "xz-columns") == data:
+                return "xz-columns", packed
+    return "gzip", _gzip(data)
+
+
+def decode(raw: bytes, encoding: str | None) -> bytes:
+    """The file's bytes back from a blob (:func:`encode`); ValueError for a damaged blob."""
+    if encoding is None:
+        return raw
+    try:
+        if encoding == "gzip":
+            return gzip.decompress(raw)
+        if encoding == "xz-columns":
+            columns = [c.split(b"\n") for c in lzma.decompress(raw).split(b"\0")]
+            if len({len(c) for c in columns}) != 1:
+                raise ValueError("its columns differ in length")
+            return b"".join(b",".join(fields) + b"\n" for fields in zip(*columns, strict=True))
+    except (OSError, EOFError, lzma.LZMAError) as exc:
+        raise ValueError(f"not a whole {encoding} blob ({exc})") from None
+    raise ValueError(f"unknown encoding {encoding!r}")
 
 
 def _gzip(data: bytes) -> bytes:
@@ -706,6 +774,9 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
         if any(d not in store.jobs for d in job.deps):
             continue  # stored once what it read is (every dependency precedes it)
         store_job(store, sweep, job, specs, echo=echo)
+    repacked = store.repack()
+    if repacked:
+        echo(f"store: {repacked} files kept in a smaller encoding")
     store.write_manifest()
     store.collect_garbage()
 

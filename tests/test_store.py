@@ -18,8 +18,12 @@ from rpt_cli.store import (
     GZIP_MIN_BYTES,
     MANIFEST,
     Store,
+    StoredJob,
+    decode,
+    encode,
     first_difference,
     parse_duration,
+    sha256_bytes,
     spec_hash,
     train_spec,
 )
@@ -43,9 +47,10 @@ def test_put_restore_and_check(tmp_path: Path) -> None:
     store = Store.open(tmp_path / "store")
     files = {p.relative_to(out).as_posix(): (lambda p=p: p.read_bytes()) for p in (small, big)}
     store.put("train:run", out, files, status="done", spec={"kind": "train"}, code={}, seconds=3.0)
-    # Big CSVs are gzip'd with fixed bytes (no time, no name): the same file stores the same blob.
-    blob = tmp_path / "store" / "run" / "episodes.csv.gz"
-    assert blob.is_file() and gzip.decompress(blob.read_bytes()) == big.read_bytes()
+    # Big CSVs are packed column by column (xz), with fixed bytes: the same file stores the same blob.
+    blob = tmp_path / "store" / "run" / "episodes.csv.xzc"
+    assert blob.is_file() and decode(blob.read_bytes(), "xz-columns") == big.read_bytes()
+    assert blob.stat().st_size < len(gzip.compress(big.read_bytes(), 9))
     first = blob.read_bytes()
     store.put("train:run", out, files, status="done", spec={"kind": "train"}, code={}, seconds=3.0)
     assert blob.read_bytes() == first
@@ -65,6 +70,31 @@ def test_put_restore_and_check(tmp_path: Path) -> None:
     assert "run/episodes.csv is damaged" in str(store.problem("train:run"))
     blob.unlink()
     assert store.problem("train:run") == "run/episodes.csv is missing from the store"
+
+
+@pytest.mark.parametrize("text", ["a,b\n1,2\n3,4\n", 'a,b\n1,"x,y"\n', "a,b\n1\n", "a,b\n1,2", "a\n\n\n", "a,b\n,\n"])
+def test_encode_gives_the_bytes_back(text: str) -> None:
+    """Columns where every line splits alike and nothing is quoted; gzip otherwise; the bytes back either way."""
+    encoding, packed = encode(text.encode())
+    assert decode(packed, encoding) == text.encode()
+    assert encoding == ("gzip" if '"' in text or text in ("a,b\n1\n", "a,b\n1,2") else "xz-columns")
+    with pytest.raises(ValueError, match="not a whole"):
+        decode(packed[: len(packed) // 2], encoding)
+
+
+def test_a_gzipped_entry_is_repacked(tmp_path: Path) -> None:
+    """A store an earlier rpt wrote ("gzip": true) reads, checks, and is packed anew in columns."""
+    store = Store.open(tmp_path / "s")
+    data = ("x,y\n" + "".join(f"{i},{i % 7}\n" for i in range(20000))).encode()
+    (tmp_path / "s" / "r").mkdir()
+    (tmp_path / "s" / "r" / "u.csv.gz").write_bytes(gzip.compress(data))
+    store.jobs["train:r"] = StoredJob("done", "h", {}, {"r/u.csv": {"sha256": sha256_bytes(data), "bytes": len(data),
+                                                                     "gzip": True}}, {})  # fmt: skip
+    assert store.problem("train:r") is None and store.repack() == 1
+    assert not (tmp_path / "s" / "r" / "u.csv.gz").exists() and (tmp_path / "s" / "r" / "u.csv.xzc").is_file()
+    again = Store.open(tmp_path / "s")
+    assert again.problem("train:r") is None and again.restore("train:r", tmp_path / "o") == 1
+    assert (tmp_path / "o" / "r" / "u.csv").read_bytes() == data
 
 
 def test_collect_garbage_and_drop(tmp_path: Path) -> None:
