@@ -279,3 +279,45 @@ def test_a_deadline_stops_the_study_and_a_second_invocation_finishes_it(
         assert (tmp_path / "staged" / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
     manifest = json.loads((tmp_path / "store" / MANIFEST).read_text())
     assert manifest["study"]["complete"] is True and len(manifest["invocations"]) == 2
+
+
+@pytest.mark.slow  # a training cut back and resumed through the store (about 1 min on 2 cores)
+def test_a_stopped_training_is_stored_whole_and_resumes_on_another_folder(local_sweep: Path, tmp_path: Path) -> None:
+    """A training stopped after a checkpoint is stored with that checkpoint whole and the policies of the ones
+    before; a sweep on an empty folder resumes it from the store and ends with the uninterrupted run's files."""
+    from rpt_cli import store as studystore
+    from rpt_cli.sweep import expand, local_runner
+
+    cfg, out = _copy_study(local_sweep, tmp_path, "cut")
+    sweep = expand(cfg, workers=2)
+    job = next(j for j in sweep.jobs if j.id == "train:ippo_seed0")
+    run = out / "ippo_seed0"
+    code = local_runner([*job.argv, "--force", "--resumable-checkpoints", "all"], tmp_path / "t.log", Path.cwd())
+    assert code == 0, (tmp_path / "t.log").read_text()
+    # As a deadline leaves it: stopped after its first checkpoint.
+    for ckpt in sorted((run / "checkpoints").glob("step_*"))[1:]:
+        shutil.rmtree(ckpt)
+    shutil.rmtree(run / "learners")
+    for name in ("DONE", "summary.json"):
+        (run / name).unlink()
+    shutil.rmtree(run / "eval", ignore_errors=True)  # --force cleared it
+    vault = Store.open(tmp_path / "store")
+    specs = studystore.job_specs(sweep)
+    for j in sweep.jobs:
+        if j.id in ("train:ddqn_seed100", "eval:ddqn_seed100"):
+            studystore.store_job(vault, sweep, j, specs)
+    stored = studystore.store_job(vault, sweep, job, specs, partial=True)
+    assert stored is not None and stored.status == "partial"
+    latest = sorted((run / "checkpoints").glob("step_*"))[-1].name
+    assert f"ippo_seed0/checkpoints/{latest}/loop_state.pkl" in stored.files
+    assert not any("/learners/" in rel for rel in stored.files)
+
+    shutil.rmtree(out)
+    lines: list[str] = []
+    again = run_sweep(cfg, workers=2, store=tmp_path / "store", echo=lines.append)
+    assert f"store: train:ippo_seed0: resuming from its stored checkpoint {latest}" in lines
+    assert again.complete and "train --resume" in (out / "logs" / "train_ippo_seed0.log").read_text()
+    for rel in SAME_RESULT_FILES:
+        if not rel.startswith("report/"):
+            assert (out / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
+    assert json.loads((tmp_path / "store" / MANIFEST).read_text())["jobs"]["train:ippo_seed0"]["status"] == "done"
