@@ -60,8 +60,8 @@ bench: bench-env bench-train bench-eval ## Every benchmark
 fuzz: $(STAMP) ## Random fuzzing of every preset and both action modes (~1 min): exceptions, NaN, bad actions
 	$(BIN)/python experiments/fuzz_env.py --strict
 
-reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds (hours on 2 cores; resumable) -> experiments/results/reproduce
-	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-4 --workers 2 --out runs/reproduce --report experiments/results/reproduce
+reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds, staged in the committed store (STOP_AFTER=2h40m: a deadline) -> experiments/results/reproduce
+	$(BIN)/rpt sweep experiments/paper.toml --scale 0.1 --seeds 0-4 --workers 2 --out runs/reproduce --report experiments/results/reproduce --store experiments/store/reproduce $(if $(STOP_AFTER),--stop-after $(STOP_AFTER))
 
 study-speaker-listener: $(STAMP) ## The protocol on mpe2's speaker-listener, 5 seeds (about an hour on 2 cores; resumable) -> experiments/results/speaker_listener
 	$(BIN)/rpt sweep experiments/speaker_listener.toml --workers 2
