@@ -7,6 +7,7 @@ per step for all copies), and :class:`ParallelVecEnv` over N instances of any Pe
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -190,7 +191,35 @@ def load_factory(spec: str) -> Callable[[], Any]:
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise RptError(f"module '{mod_name}' has no callable '{attr}' for --env")
-    return factory
+    return functools.partial(_parallel_env, factory, spec)
+
+
+def _parallel_env(factory: Callable[[], Any], spec: str) -> Any:
+    """What an --env factory makes, as a PettingZoo ParallelEnv: an AEC env is converted with PettingZoo's own
+    ``aec_to_parallel`` where its metadata says it may be (``is_parallelizable``); anything else, or a factory
+    that fails, is refused in one line."""
+    from pettingzoo.utils.env import AECEnv, ParallelEnv
+
+    try:
+        env = factory()
+    except Exception as exc:
+        raise RptError(f"--env {spec}: the factory failed: {type(exc).__name__}: {exc}") from None
+    if isinstance(env, ParallelEnv) or (
+        not isinstance(env, AECEnv) and all(hasattr(env, a) for a in ("possible_agents", "reset", "step"))
+        and callable(getattr(env, "observation_space", None))
+    ):  # fmt: skip
+        return env
+    if isinstance(env, AECEnv):
+        if not env.metadata.get("is_parallelizable", False):
+            parallel = spec.rpartition(":")[0] + ":parallel_env"
+            kind = type(env.unwrapped).__name__
+            raise RptError(f"--env {spec} makes an AEC env ({kind}) whose metadata does not allow it to be stepped "
+                           f"in parallel; pass the module's parallel env factory (e.g. {parallel})")  # fmt: skip
+        from pettingzoo.utils.conversions import aec_to_parallel
+
+        return aec_to_parallel(env)
+    raise RptError(f"--env {spec} returned a {type(env).__name__}, not a PettingZoo env; the factory must return a "
+                   "ParallelEnv (e.g. a module's parallel_env)")  # fmt: skip
 
 
 class ParallelVecEnv:

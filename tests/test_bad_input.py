@@ -23,6 +23,21 @@ from rpt_cli.learners.base import META_ENTRY
 from rpt_cli.train import run
 
 # (id, command line with {tmp} and run-folder fields, files to create first {name: text}, expected stderr (regex), exit code)
+#: An AEC env whose metadata forbids parallel stepping, and a factory that raises.
+AEC_ENV = """
+from mpe2 import simple_spread_v4
+
+
+def make():
+    env = simple_spread_v4.env()
+    env.unwrapped.metadata = {**env.unwrapped.metadata, "is_parallelizable": False}
+    return env
+
+
+def boom():
+    raise ValueError("no such map")
+"""
+
 CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("unknown method", "train --method ipo --out {tmp}/o", {}, r"unknown method 'ipo'; did you mean 'ippo'\?", 2),
     ("unknown scripted policy", "train --method scripted:gredy --out {tmp}/o", {},
@@ -49,6 +64,15 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("unknown option", "train --methd ippo", {}, r"No such option: --methd", 2),
     ("--env without module:factory", "train --env nomodule --out {tmp}/o", {}, r"--env must look like 'module:factory'", 2),
     ("--env module missing", "train --env no_such_mod:make --out {tmp}/o", {}, r"cannot import module 'no_such_mod'", 2),
+    # A factory that makes no env, an AEC env that may not be stepped in parallel, a factory that raises: one line,
+    # and no run folder left behind for a retry to call unfinished.
+    ("--env factory makes no env", "train --env os:getcwd --timesteps 10 --out {tmp}/o", {},
+     r"^error: --env os:getcwd returned a str, not a PettingZoo env; the factory must return a ParallelEnv", 2),
+    ("--env AEC env not parallelizable", "train --env {tmp}/aec.py:make --timesteps 10 --out {tmp}/o",
+     {"aec.py": AEC_ENV}, r"makes an AEC env \(raw_env\) whose metadata does not allow it to be stepped in "
+     r"parallel; pass the module's parallel env factory \(e.g. \S+/aec.py:parallel_env\)$", 2),
+    ("--env factory raises", "train --env {tmp}/aec.py:boom --timesteps 10 --out {tmp}/o", {"aec.py": AEC_ENV},
+     r"--env \S+/aec.py:boom: the factory failed: ValueError: no such map$", 2),
     ("--out is a file", "train --timesteps 10 --out {tmp}/afile", {"afile": "x"}, r"exists and is not a folder", 2),
     ("--out cannot be created", "train --timesteps 10 --out /proc/rpt-test/run", {}, r"cannot create run folder", 2),
     ("--out holds a finished run", "train --timesteps 10 --out {done}", {}, r"already holds a finished run.*--force", 2),

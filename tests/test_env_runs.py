@@ -139,3 +139,20 @@ def test_commands_by_hand_on_env_runs(sweep: Path, tmp_path: Path, capsys: pytes
 def test_sweep_on_mpe2_speaker_listener(tmp_path: Path) -> None:
     out = _sweep(tmp_path, MPE, 500, 250)
     _check_sweep(out, ["speaker_0", "listener_0"])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mpe2") is None, reason="mpe2 is not installed")
+def test_an_aec_env_factory_is_converted_to_parallel(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``module:env`` (the AEC factory, easy to type for ``parallel_env``) trains through PettingZoo's own
+    aec_to_parallel where the env allows it, with the episodes of the parallel factory."""
+    runs = {}
+    for factory in ("env", "parallel_env"):
+        out = tmp_path / factory
+        code, _, err = rpt_in_process(capsys, "train", "--env", f"mpe2.simple_spread_v4:{factory}", "--timesteps",
+                                      "150", "--num-envs", "2", "--eval-every", "0", "--no-progress", "--out",
+                                      str(out))  # fmt: skip
+        assert code == 0, err
+        runs[factory] = out
+    a = pd.read_csv(runs["env"] / "episodes.csv")
+    b = pd.read_csv(runs["parallel_env"] / "episodes.csv")
+    assert len(a) > 0 and a["team_return"].tolist() == b["team_return"].tolist()
