@@ -52,6 +52,26 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+#: Flag pairs where the last one given would silently win: both given is refused instead.
+OPPOSITE_FLAGS = (
+    ("--deterministic", "--stochastic"),
+    ("--partner-deterministic", "--partner-stochastic"),
+    ("--diagnostics", "--no-diagnostics"),
+    ("--tensorboard", "--no-tensorboard"),
+    ("--progress", "--no-progress"),
+    ("--baselines", "--no-baselines"),
+)
+
+
+def refuse_opposite_flags(args: list[str]) -> None:
+    """Refuse a command line that gives both flags of a pair (``--deterministic --stochastic``): which one was meant
+    is not for rpt to guess."""
+    given = set(args[: args.index("--")] if "--" in args else args)
+    for a, b in OPPOSITE_FLAGS:
+        if a in given and b in given:
+            raise RptError(f"{a} and {b} contradict each other; pass one of them")
+
+
 @app.callback()
 def _root(
     debug: Annotated[bool, typer.Option("--debug", help="Show full tracebacks on errors.")] = False,
@@ -197,7 +217,13 @@ def train(
         if force:
             raise RptError("--resume continues a run and --force replaces it; pass one of them")
         refuse_live_run(out)  # before its config is read: a live run's files are still being written
-        result = run(load_run_config(out), progress=progress, allow_changed_env=allow_changed_env)
+        cfg = load_run_config(out)
+        from rpt_cli.runfolder import RunFolder
+
+        if not RunFolder(out).finished and not RunFolder(out).checkpoint_names():
+            raise RptError(f"{out} has no checkpoint to resume from (it stopped before its first); start it over with: "
+                           f"rpt train --config {RunFolder(out).config} --out {out} --force")  # fmt: skip
+        result = run(cfg, progress=progress, allow_changed_env=allow_changed_env)
         typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
         return
     cfg = load_train_config(
@@ -602,6 +628,7 @@ def _usage_error(exc: BaseException) -> str | None:
 def main() -> None:
     """Console entry point: project and usage errors as one line on stderr, exit code 2."""
     try:
+        refuse_opposite_flags(sys.argv[1:])
         code = app(standalone_mode=False)
     except (RptError, ValueError) as exc:
         # ValueError: validation errors from the env and configs (ScenarioError is one).

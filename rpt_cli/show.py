@@ -50,6 +50,44 @@ class RunSummary:
     move against each other (:func:`rpt_cli.sides.opposed_roles`); empty for a cooperative game."""
     recent_opponent_return: float | None = None
     """With ``--team``: the opponents' mean return over the same episodes as ``recent_return``."""
+    damaged: list[str] = field(default_factory=list)
+    """What is wrong with a final learner zip (``learners/X.zip: member policy.pth is cut short``), if anything."""
+
+
+def damaged_learners(folder: RunFolder) -> list[str]:
+    """What a look at the final learner zips finds wrong, without loading them (no torch): a file that is no
+    zip, a member that fails its CRC, a JSON member that does not parse, a torch member that is no whole archive,
+    a state pickle cut short."""
+    import io
+    import zipfile
+
+    out: list[str] = []
+    for path in sorted(folder.learners.glob("*.zip")) if folder.learners.is_dir() else []:
+        where = f"{folder.learners.name}/{path.name}"
+        try:
+            with zipfile.ZipFile(path) as z:
+                bad = z.testzip()
+                if bad is not None:
+                    out.append(f"{where}: member {bad} fails its CRC")
+                    continue
+                for name in z.namelist():
+                    raw = z.read(name)
+                    if name in ("data", "rpt_learner.json", "rpt_normalizer.json"):
+                        try:
+                            json.loads(raw)
+                        except ValueError:
+                            out.append(f"{where}: member {name} is not whole JSON")
+                            break
+                    elif name.endswith(".pth"):
+                        if not zipfile.is_zipfile(io.BytesIO(raw)):
+                            out.append(f"{where}: member {name} is cut short")
+                            break
+                    elif name.endswith(".pkl") and not raw.endswith(b"."):
+                        out.append(f"{where}: member {name} is cut short")
+                        break
+        except (zipfile.BadZipFile, OSError):
+            out.append(f"{where} is not a zip file")
+    return out
 
 
 def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:
@@ -134,6 +172,7 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
         game=game,
         seed=int(train.get("seed", 0)),
         finished=folder.finished,
+        damaged=damaged_learners(folder) if folder.finished else [],
         env_steps=env_steps,
         budget=budget,
         episodes=episodes,
@@ -209,7 +248,7 @@ def _next_command(s: RunSummary) -> str:
         if s.last_checkpoint is not None:
             steps = checkpoint_steps(s.last_checkpoint)
             return f"rpt train --resume --out {run}   (from {s.last_checkpoint}, {steps:,} env steps)"
-        return f"rpt train --resume --out {run}   (no checkpoint yet: it starts again from step 0)"
+        return f"rpt train --config {run / 'config.toml'} --out {run} --force   (no checkpoint yet: start it over)"
     conditions = {e.get("condition") for e in s.evaluations if e.get("kind") == "rpt-eval"}
     if "selfplay" not in conditions:
         return f"rpt eval {run}"
@@ -221,6 +260,8 @@ def _next_command(s: RunSummary) -> str:
 def render_summary(s: RunSummary) -> str:
     """The summary as the lines ``rpt show`` prints."""
     state = "finished" if s.finished else "unfinished"
+    if s.damaged:
+        state = f"finished, but damaged ({s.damaged[0]}{'; ...' if len(s.damaged) > 1 else ''}): retrain it"
     lines = [
         f"{s.path}: {s.method} on {s.game}, seed {s.seed}, {state}",
         f"  budget      {s.env_steps:,} of {s.budget:,} env steps ({100 * s.env_steps / max(s.budget, 1):.0f} %), "

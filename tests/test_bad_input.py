@@ -66,6 +66,13 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
     ("--env module missing", "train --env no_such_mod:make --out {tmp}/o", {}, r"cannot import module 'no_such_mod'", 2),
     # A factory that makes no env, an AEC env that may not be stepped in parallel, a factory that raises: one line,
     # and no run folder left behind for a retry to call unfinished.
+    ("--deterministic and --stochastic", "eval {done} --deterministic --stochastic", {},
+     r"^error: --deterministic and --stochastic contradict each other; pass one of them$", 2),
+    ("--diagnostics and --no-diagnostics", "train --diagnostics --no-diagnostics --timesteps 10 --out {tmp}/o", {},
+     r"--diagnostics and --no-diagnostics contradict each other; pass one of them$", 2),
+    ("resume: no checkpoint yet", "train --resume --out {nockpt}", {},
+     r"nockpt has no checkpoint to resume from \(it stopped before its first\); start it over with: rpt train "
+     r"--config \S+/nockpt/config.toml --out \S+/nockpt --force$", 2),
     ("--env factory makes no env", "train --env os:getcwd --timesteps 10 --out {tmp}/o", {},
      r"^error: --env os:getcwd returned a str, not a PettingZoo env; the factory must return a ParallelEnv", 2),
     ("--env AEC env not parallelizable", "train --env {tmp}/aec.py:make --timesteps 10 --out {tmp}/o",
@@ -233,6 +240,13 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Path
         else:
             _rewrite_member(latest, member, _cut)
     # A run another process is training in: an unfinished run (seed 7) whose lock is held.
+    # An unfinished run that stopped before its first checkpoint: nothing to resume from.
+    nockpt = root / "nockpt"
+    shutil.copytree(done, nockpt)
+    for name in ("DONE", "summary.json"):
+        (nockpt / name).unlink()
+    for sub in ("learners", "checkpoints"):
+        shutil.rmtree(nockpt / sub)
     live = root / "live"
     shutil.copytree(corrupt, live)
     cfg = live / "config.toml"
@@ -244,7 +258,15 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Path
                                  "scenario": "simple_fleet_1q1o"}), progress=False)  # fmt: skip
     damaged = {p.name: p for p in root.iterdir() if p.name.startswith(("bad", "ckpt"))}
     with held:
-        yield {"done": done, "corrupt": corrupt, "badzip": badzip, "other": other, "live": live, **damaged}
+        yield {
+            "done": done,
+            "corrupt": corrupt,
+            "badzip": badzip,
+            "other": other,
+            "live": live,
+            "nockpt": nockpt,
+            **damaged,
+        }
 
 
 def _cut(raw: bytes) -> bytes:
@@ -342,3 +364,18 @@ def test_every_number_field_refuses_a_bool(value: str, tmp_path: Path) -> None:
 def test_a_train_config_built_in_python_refuses_a_bool(name: str) -> None:
     with pytest.raises(RptError, match=rf"^{name} must be .*, got True$"):
         TrainConfig(**{name: True})
+
+
+@pytest.mark.parametrize(("name", "what"), [("badzip", "learners/ppo_drone_0.zip is not a zip file"),
+                                            ("badpth", "learners/ppo_drone_0.zip: member policy.pth is cut short"),
+                                            ("baddata", "learners/ppo_drone_0.zip: member data is not whole JSON"),
+                                            ("badstate", "learners/ppo_drone_0.zip: member rpt_state.pkl is cut short")])  # fmt: skip
+def test_show_names_a_damaged_learner_zip(
+    name: str, what: str, folders: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A finished run with a damaged final policy is not called finished and nothing else (without loading it)."""
+    code, out, _ = rpt_in_process(capsys, "show", str(folders[name]))
+    assert code == 0
+    assert out.splitlines()[0].endswith(f", finished, but damaged ({what}): retrain it"), out
+    code, out, _ = rpt_in_process(capsys, "show", str(folders["done"]))
+    assert out.splitlines()[0].endswith(", finished")
