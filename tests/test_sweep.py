@@ -232,7 +232,7 @@ def test_interrupted_training_is_resumed(local_sweep: Path, tmp_path: Path) -> N
     for name in ("DONE", "summary.json"):
         (run / name).unlink()
     shutil.rmtree(run / "learners")
-    shutil.rmtree(run / "eval")
+    shutil.rmtree(run / "eval", ignore_errors=True)  # --force cleared it
     for ckpt in sorted((run / "checkpoints").glob("step_*"))[1:]:
         shutil.rmtree(ckpt)
     sweep = run_sweep(cfg, workers=2, echo=lambda _: None)
