@@ -505,7 +505,7 @@ def plot_bars(
         for x, m, lo, hi in zip(xs, mean, low, high, strict=True):
             up = m >= 0
             y = max(m, hi) if up else min(m, lo)
-            tops.extend([y, m])
+            tops.extend([y, m, lo, hi])  # the whole interval in view, the side away from the value included
             ax.annotate(
                 _fmt_value(m),
                 (x, y),
@@ -522,7 +522,6 @@ def plot_bars(
     pad = 0.16 if rotate else 0.09
     ax.set_ylim(lo_y - (span * pad if lo_y < 0 else 0.0), hi_y + (span * pad if hi_y > 0 else span * 0.02))
     ax.axhline(0.0, color="0.3", linewidth=0.8, zorder=2.5)
-    _condition_ticks(fig, ax, [str(c) for c in conditions])
     ax.set_xlim(-0.55, len(conditions) - 0.45)
     _style_axes(ax, grid_axis="y")
     ax.set_ylabel(ylabel)
@@ -531,6 +530,9 @@ def plot_bars(
     if handles:
         fig.legend(handles, names, loc="outside right upper", fontsize=LEGEND_FONTSIZE, frameon=False)
     _draw_note(fig, lines)
+    # The tick labels last, on the figure as laid out with its legend and note: a wide legend (the scripted
+    # teams' names) narrows the axes, and labels chosen before it overlapped.
+    _condition_ticks(fig, ax, [str(c) for c in conditions])
     return _save(fig, out)
 
 

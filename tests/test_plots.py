@@ -263,17 +263,25 @@ def test_bars_missing_ci_and_duplicates(tmp_path: Path) -> None:
         plot_bars(pd.concat([table, table.iloc[:1]]), tmp_path / "dup.png", title="t")
 
 
-def _slot_table(partners: list[str], slots: list[str]) -> pd.DataFrame:
+#: The labels of the report's bars: three methods, or one method beside the scripted teams (the README quickstart).
+METHODS = (("ippo", 12.3, "method"), ("shared-ppo", 8.1, "method"), ("rpt", 15.0, "method"))
+QUICKSTART = (("ippo", -12.3, "method"), ("scripted:random", -18.1, "baseline"),
+              ("scripted:brake-circle", 30.0, "baseline"), ("scripted:greedy", 55.5, "baseline"))  # fmt: skip
+
+
+def _slot_table(partners: list[str], slots: list[str], labels: tuple[tuple[str, float, str], ...] = METHODS
+                ) -> pd.DataFrame:  # fmt: skip
     """The table of ``bars_zsc_slots_<mode>.png``: a condition per partner and swapped slot, as rpt report names it."""
     rows = []
     for partner in partners:
         for slot in slots:
-            for label, mean in (("ippo", 12.3), ("shared-ppo", 8.1), ("rpt", 15.0)):
+            for label, mean, kind in labels:
                 rows.append({"label": label, "condition": f"{partner}: {slot} swapped", "mean": mean,
-                             "ci_low": mean - 2.0, "ci_high": mean + 2.0, "kind": "method"})  # fmt: skip
+                             "ci_low": mean - 2.0, "ci_high": mean + 2.0, "kind": kind})  # fmt: skip
     return pd.DataFrame(rows)
 
 
+@pytest.mark.parametrize("labels", [METHODS, QUICKSTART], ids=["3 methods", "ippo and 3 scripted"])
 @pytest.mark.parametrize(
     ("partners", "slots"),
     [
@@ -282,20 +290,24 @@ def _slot_table(partners: list[str], slots: list[str]) -> pd.DataFrame:
         (["ddqn_seed100", "scripted:greedy"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
         (["ddqn", "scripted:greedy", "scripted:brake-circle"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
         (["ddqn", "scripted:greedy", "scripted:brake-circle"], [f"drone_{i}" for i in range(5)] + ["observer_0"]),
+        # The report's own condition names (rpt report: "ZSC (<partner>, all slots)").
+        (["ZSC (ddqn_seed100, all slots)"], ["drone_0", "drone_1", "observer_0", "observer_1"]),
     ],
 )
 def test_slot_tick_labels_do_not_overlap(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, partners: list[str], slots: list[str]
-) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, partners: list[str], slots: list[str],
+    labels: tuple[tuple[str, float, str], ...],
+) -> None:  # fmt: skip
     """The bars of ZSC by swapped slot: no two tick labels share a pixel (they read "drone_0 swappedrone_1
     swapped" when each was wrapped to a width it did not fit, or tilted so that their boxes crossed)."""
     figures = _capture_figures(monkeypatch)
-    _check_png(plot_bars(_slot_table(partners, slots), tmp_path / "slots.png", title="ZSC by swapped slot"))
+    table = _slot_table(partners, slots, labels)
+    _check_png(plot_bars(table, tmp_path / "slots.png", title="ZSC by swapped slot"))
     (fig,) = figures
     renderer = fig.canvas.get_renderer()
     ticks = [t for t in fig.axes[0].get_xticklabels() if t.get_text()]
     assert len(ticks) == len(partners) * len(slots)
-    assert {t.get_text().replace("\n", " ") for t in ticks} == set(_slot_table(partners, slots)["condition"])
+    assert {t.get_text().replace("\n", " ") for t in ticks} == set(table["condition"])
     boxes = sorted((t.get_window_extent(renderer) for t in ticks), key=lambda b: b.x0)
     for left, right in itertools.pairwise(boxes):
         assert left.x1 < right.x0, (left, right)
@@ -391,3 +403,15 @@ def test_diagnostic_bins_against_hand_computed_values() -> None:
     got = diagnostic_bins(gap, "v", bins=3)  # bins of width 5.5 / 3: the points fall in the first and the last
     np.testing.assert_allclose(got["mean"], [0.0, 2.0, 4.0])
     assert got["se"].isna().all() and list(got["seeds"]) == [1, 1, 1]
+
+
+def test_bars_show_the_whole_interval(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A mean above 0 with an interval reaching below it (two simple_adversary runs: ci_low -12.1 to -19.4): the
+    axis holds the interval's low end, not only the bar (it used to start at 0)."""
+    figures = _capture_figures(monkeypatch)
+    table = pd.DataFrame([{"label": "ippo", "condition": "self-play", "mean": 3.5, "ci_low": -19.4, "ci_high": 26.4},
+                          {"label": "rpt", "condition": "self-play", "mean": -2.0, "ci_low": -4.0,
+                           "ci_high": 41.0}])  # fmt: skip
+    plot_bars(table, tmp_path / "b.png", title="t")
+    low, high = figures[0].axes[0].get_ylim()
+    assert low <= -19.4 and high >= 41.0
