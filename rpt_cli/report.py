@@ -199,9 +199,12 @@ class Condition:
     def name(self) -> str:
         if self.kind == "selfplay":
             return "self-play"
+        # A run that names its team (--team) swaps its team's slots only: "all team slots", never "all slots".
+        team = any(info.team_roles for c in self.parts for info, _, _ in c.runs)
+        slots = f"{self.slots} team slots" if team and self.slots == "all" else f"{self.slots} slots"
         if self.pooled:
-            return f"ZSC ({self.partner}, {len(self.members)} partners pooled, {self.slots} slots)"
-        return f"ZSC ({self.partner_name or self.partner}, {self.slots} slots)"
+            return f"ZSC ({self.partner}, {len(self.members)} partners pooled, {slots})"
+        return f"ZSC ({self.partner_name or self.partner}, {slots})"
 
     @property
     def mode(self) -> str:
@@ -905,7 +908,11 @@ def build_report(
         # Which revision made the runs, their evaluations and this report (make check-results reads it).
         write_provenance(stage, [i.path for i in infos], evaluations=[crossplay] if crossplay is not None else [])
         bar.advance()
-    lines = [f"report of {len(infos)} runs, {len(conditions)} conditions -> {out}"]
+
+    def count(n: int, word: str) -> str:
+        return f"{n} {word}{'' if n == 1 else 's'}"
+
+    lines = [f"report of {count(len(infos), 'run')}, {count(len(conditions), 'condition')} -> {out}"]
     for _, r in results[results["swapped_slot"] == "any"].iterrows():
         ci = "—" if np.isnan(r["ci_low"]) else f"[{r['ci_low']:.2f}, {r['ci_high']:.2f}]"  # one episode: no CI
         lines.append(f"  {r['condition']:<28} {r['mode']:<13} {r['label']:<22} {r['mean']:8.2f} "

@@ -114,7 +114,9 @@ class Opposition:
     """One-sided p-value of ``r < 0`` (Fisher's z)."""
 
     def text(self) -> str:
-        return f"{self.first} and {self.second} (r = {self.r:.2f} over {self.episodes} episodes, p = {self.p:.1g})"
+        # A p-value below the normal tail's floating-point reach is said as a bound, never "p = 0".
+        p = f"p = {self.p:.1g}" if self.p >= 1e-15 else "p < 1e-15"
+        return f"{self.first} and {self.second} (r = {self.r:.2f} over {self.episodes} episodes, {p})"
 
 
 #: The fewest episodes :func:`opposed_roles` judges from, and the one-sided level at which it names a pair.

@@ -21,7 +21,7 @@ from conftest import rpt_in_process
 
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import crossplay_pair, load_team, scripted_team, selfplay, zsc
-from rpt_cli.sides import MIN_EPISODES, check_team_roles, opposed_roles
+from rpt_cli.sides import MIN_EPISODES, Opposition, check_team_roles, opposed_roles
 from rpt_cli.vecenv import scenario_env
 
 GAME = f"{Path(__file__).parent / 'zero_sum_env.py'}:make"
@@ -170,9 +170,15 @@ def test_cli_team_bad_input_and_report(
         code, out, err = rpt_in_process(capsys, "eval", str(runs[name]), "--episodes", "20")
         assert code == 0, err
         assert "opponents' return" in out  # the printed table has the opponents' row
-    code, out, err = rpt_in_process(capsys, "report", str(runs["team0"]), str(runs["team1"]), "--no-baselines",
+    team0 = tmp_path / "team0"
+    shutil.copytree(runs["team0"], team0)
+    code, _, err = rpt_in_process(capsys, "zsc", str(team0), "--partner", "scripted:random", "--episodes", "5")
+    assert code == 0, err
+    code, out, err = rpt_in_process(capsys, "report", str(team0), str(runs["team1"]), "--no-baselines",
                                     "--out", str(tmp_path / "rep"))  # fmt: skip
     assert code == 0, err
+    # ZSC of a team run swaps the team's slots alone, and says so.
+    assert "ZSC (scripted:random, all team slots)" in out and "all slots" not in out
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## Team and opponents" in md and "Team: hero (opponents: villain" in md
     header = next(line for line in md.splitlines() if "opponent_return" in line and line.startswith("|"))
@@ -189,5 +195,11 @@ def test_cli_team_bad_input_and_report(
     code, out, err = rpt_in_process(capsys, "report", str(plain), "--no-baselines", "--out", str(tmp_path / "r3"))
     assert code == 0, err
     assert "episodes 1" in out and "nan" not in out  # the printed summary says "—", as crossplay does
+    assert out.startswith("report of 1 run, 1 condition -> ")
     md = (tmp_path / "r3" / "report.md").read_text()
     assert "## Sides" in md and "- plain: hero and villain (r = -1.00" in md
+
+
+def test_a_vanishing_p_value_is_a_bound_not_zero() -> None:
+    assert Opposition("hero", "villain", -1.0, 100, 0.0).text().endswith("(r = -1.00 over 100 episodes, p < 1e-15)")
+    assert Opposition("hero", "villain", -0.57, 100, 8e-11).text().endswith("p = 8e-11)")
