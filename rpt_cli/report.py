@@ -692,6 +692,8 @@ def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.
             continue
         row: dict[str, Any] = {"condition": cond.name, "mode": cond.mode, "partner": cond.partner_name or cond.partner,
                                "partner_run": cond.partner_run or ""}  # fmt: skip
+        row.update(partner_self_play=np.nan, partner_self_play_ci_low=np.nan, partner_self_play_ci_high=np.nan,
+                   partner_episodes=np.nan)  # fmt: skip
         if cond.partner_run:
             path = RunFolder(cond.partner_run).eval_file(eval_stem("selfplay", cond.deterministic))
             if path.is_file():
@@ -699,6 +701,15 @@ def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.
                 lo, hi = t_interval(x) if x.size > 1 else (np.nan, np.nan)
                 row.update(partner_self_play=float(x.mean()), partner_self_play_ci_low=lo,
                            partner_self_play_ci_high=hi, partner_episodes=int(x.size))  # fmt: skip
+        elif not results.empty and str(cond.partner).startswith("scripted:"):
+            # A scripted partner's self-play is its baseline row (the scripted team on the same episodes).
+            base = results[(results["condition"] == "self-play") & (results["label"] == cond.partner)
+                           & (results["mode"] == cond.mode) & (results["swapped_slot"] == "any")]  # fmt: skip
+            if not base.empty:
+                b = base.iloc[0]
+                row.update(partner_self_play=float(b["mean"]), partner_self_play_ci_low=float(b["ci_low"]),
+                           partner_self_play_ci_high=float(b["ci_high"]),
+                           partner_episodes=int(b["episodes"]))  # fmt: skip
         if not results.empty:
             sel = results[(results["condition"] == cond.name) & (results["mode"] == cond.mode)
                           & (results["swapped_slot"] == "any")]  # fmt: skip
@@ -1333,9 +1344,15 @@ def _markdown(
     ]
     if partners is not None and not partners.empty:
         parts += ["## Partners", "",
-                  "Each ZSC partner's own self-play (its run's evaluation, t interval over its episodes: that one "
-                  "policy) beside every label's mean ZSC return with it.", "",
+                  "Each ZSC partner's own self-play (a trained partner: its run's evaluation; a scripted one: its "
+                  "baseline row; t interval over the episodes: that one policy) beside every label's mean ZSC return "
+                  "with it.", "",
                   markdown_table(partners.drop(columns=["partner_run"], errors="ignore")), ""]  # fmt: skip
+        blank = partners[partners["partner_self_play"].isna()] if "partner_self_play" in partners else partners
+        for _, r in blank.iterrows():
+            how = (f"`rpt eval {r['partner_run']}` (the partner run has no self-play evaluation)" if r["partner_run"]
+                   else "the report's scripted baselines (rpt report without --no-baselines)")  # fmt: skip
+            parts += [f"- {r['partner']}: no self-play to show; it comes from {how}.", ""]
     for cond in conditions:
         seed, episodes, uniform = _common_episodes(cond)
         sel = results[(results["condition"] == cond.name) & (results["mode"] == cond.mode)]

@@ -340,6 +340,25 @@ def test_partner_table_prints_each_partners_self_play(tmp_path: Path) -> None:
     assert pd.isna(table.loc["ddqn_seed101", "partner_self_play"])  # no evaluation in that folder
 
 
+def test_a_scripted_partners_self_play_is_its_baseline_row() -> None:
+    from rpt_cli.report import Condition
+
+    cond = Condition("zsc", "scripted:greedy", "all", False, partner_name="scripted:greedy")
+    results = pd.DataFrame([
+        {"condition": "self-play", "mode": "stochastic", "swapped_slot": "any", "label": "scripted:greedy",
+         "mean": 55.5, "ci_low": 50.1, "ci_high": 60.9, "episodes": 200},
+        {"condition": cond.name, "mode": "stochastic", "swapped_slot": "any", "label": "ippo", "mean": 40.0,
+         "ci_low": 30.0, "ci_high": 50.0, "episodes": 200},
+    ])  # fmt: skip
+    row = partner_table([cond], results).iloc[0]
+    assert (row["partner_self_play"], row["partner_self_play_ci_low"], row["partner_self_play_ci_high"]) == (
+        55.5, 50.1, 60.9)  # fmt: skip
+    assert row["partner_episodes"] == 200 and row["zsc ippo"] == 40.0
+    # Without baselines the cell stays blank, and the report says where it would come from.
+    blank = partner_table([cond], results.iloc[1:]).iloc[0]
+    assert pd.isna(blank["partner_self_play"])
+
+
 def test_crossplay_seed_table(tmp_path: Path) -> None:
     """Cross-play between seeds per method from a cross-play folder: from the matrix alone the seed jackknife
     (these episodes), from the per-episode cells the seeds x episodes estimate; partners as a group of their own;
