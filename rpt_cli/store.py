@@ -774,6 +774,17 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
         if any(d not in store.jobs for d in job.deps):
             continue  # stored once what it read is (every dependency precedes it)
         store_job(store, sweep, job, specs, echo=echo)
+    # The seconds an out folder's sweep.json counted for a job over its invocations (a study begun without the
+    # store, or stopped before its store held the job): a stored job keeps the larger count, so the study's cost
+    # survives both ways of going on.
+    try:
+        record = json.loads((sweep.out / "sweep.json").read_text())
+        counted = {str(j["id"]): float(j.get("seconds_total", 0.0) or 0.0) for j in record.get("jobs", [])}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        counted = {}
+    for job_id, entry in store.jobs.items():
+        if counted.get(job_id, 0.0) > entry.seconds:
+            entry.seconds = counted[job_id]
     repacked = store.repack()
     if repacked:
         echo(f"store: {repacked} files kept in a smaller encoding")
