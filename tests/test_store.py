@@ -321,3 +321,17 @@ def test_a_stopped_training_is_stored_whole_and_resumes_on_another_folder(local_
         if not rel.startswith("report/"):
             assert (out / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
     assert json.loads((tmp_path / "store" / MANIFEST).read_text())["jobs"]["train:ippo_seed0"]["status"] == "done"
+
+
+def test_a_stored_job_keeps_the_seconds_its_sweep_record_counted(local_sweep: Path, tmp_path: Path) -> None:
+    from rpt_cli import store as studystore
+    from rpt_cli.sweep import expand
+
+    cfg, out = _copy_study(local_sweep, tmp_path, "secs")
+    sweep = expand(cfg, workers=2)
+    vault = Store.open(tmp_path / "store")
+    studystore.reconcile(vault, sweep, studystore.job_specs(sweep), rerun_changed=False, echo=quiet)
+    # An earlier invocation on this folder timed the partner's training over two attempts: 1,000 s in all.
+    (out / "sweep.json").write_text(json.dumps({"jobs": [{"id": "train:ddqn_seed100", "seconds_total": 1000.0}]}))
+    studystore.reconcile(vault, sweep, studystore.job_specs(sweep), rerun_changed=False, echo=quiet)
+    assert Store.open(tmp_path / "store").jobs["train:ddqn_seed100"].seconds == 1000.0
