@@ -217,13 +217,7 @@ def train(
         if force:
             raise RptError("--resume continues a run and --force replaces it; pass one of them")
         refuse_live_run(out)  # before its config is read: a live run's files are still being written
-        cfg = load_run_config(out)
-        from rpt_cli.runfolder import RunFolder
-
-        if not RunFolder(out).finished and not RunFolder(out).checkpoint_names():
-            raise RptError(f"{out} has no checkpoint to resume from (it stopped before its first); start it over with: "
-                           f"rpt train --config {RunFolder(out).config} --out {out} --force")  # fmt: skip
-        result = run(cfg, progress=progress, allow_changed_env=allow_changed_env)
+        result = run(load_run_config(out), progress=progress, allow_changed_env=allow_changed_env)
         typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
         return
     cfg = load_train_config(

@@ -436,6 +436,10 @@ def run(
         from rpt_cli.evaluate import check_env_fingerprint
 
         check_env_fingerprint(out, env_spec(cfg), allow_changed_env, doing="resume")
+        if not RunFolder(out).checkpoint_names():
+            # It would start over and overwrite what the stopped run wrote: the user says so with --force.
+            raise RptError(f"{out} has no checkpoint to resume from (it stopped before its first); start it over "
+                           f"with: rpt train --config {RunFolder(out).config} --out {out} --force")  # fmt: skip
     elif RunFolder(out).holds_run and not cfg.force:
         refuse_existing_run(out)  # before the lock and the team are made: a quick answer
     with RunLock(out):

@@ -52,11 +52,12 @@ def horizons(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     root = tmp_path_factory.mktemp("horizon")
     out = {}
     # Budgets for 5 updates of IPPO's and shared PPO's learners and about 6 of each RPT PPO/A2C member.
-    # RPT's run checkpoints once, near its end, for the resume test below.
+    # RPT's run checkpoints once, near its end, for the resume test below (its checkpoint keeps the resume state,
+    # which a finished run keeps in none by default).
     for method, steps in (("ippo", 2560), ("shared-ppo", 2560), ("rpt", 6000)):
         cfg = load_train_config(None, {"method": method, "timesteps": steps, "out": root / method, "eval_every": 0,
                                        "checkpoint_every": RPT_CHECKPOINT if method == "rpt" else 0,
-                                       "learner_processes": 0})  # fmt: skip
+                                       "learner_processes": 0, "resumable_checkpoints": "all"})  # fmt: skip
         run(cfg, progress=False)
         out[method] = {**json.loads((root / method / "summary.json").read_text()), "_folder": root / method}
     return out

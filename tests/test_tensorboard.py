@@ -24,8 +24,18 @@ def train(root: Path, name: str) -> Path:
     config = root / "small.toml"
     config.write_text(SMALL)
     out = root / name
-    overrides = {"method": "rpt", "timesteps": 450, "num_envs": 4, "eval_every": 500, "eval_episodes": 3,
-                 "checkpoint_every": 600, "learner_processes": 0, "tensorboard": True, "out": out}  # fmt: skip
+    overrides = {
+        "method": "rpt",
+        "timesteps": 450,
+        "num_envs": 4,
+        "eval_every": 500,
+        "eval_episodes": 3,
+        "checkpoint_every": 600,
+        "learner_processes": 0,
+        "tensorboard": True,
+        "out": out,
+        "resumable_checkpoints": "all",
+    }  # fmt: skip  (the resume test cuts the finished run back)
     run(load_train_config(config, overrides), progress=False)
     return out
 

@@ -22,6 +22,7 @@ from rpt_cli.train import evaluation_steps, run
 CONFIG = """
 [train]
 checkpoint_every = 400
+resumable_checkpoints = "all"
 num_envs = 4
 eval_every = 400
 eval_episodes = 2
