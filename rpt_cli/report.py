@@ -1239,7 +1239,7 @@ def run_revisions(run: Path) -> list[tuple[str | None, bool | None]]:
 def run_code_markdown(infos: Sequence[RunInfo]) -> str:
     """The report's "Code revisions" section: which revision trained each run. Runs trained by code that differs
     (rpt_cli.store.run_code_fingerprint: the tree of provenance.RUN_PATHS) are combined only where a committed
-    same-bits record (python -m rpt_cli.samebits, experiments/results/same_bits/) shows the revisions train equal
+    same-bits record (python -m rpt_cli.samebits, experiments/same_bits/) shows the revisions train equal
     bits; else the report is refused in one line."""
     from rpt_cli.provenance import ROOT
     from rpt_cli.samebits import RECORDS, equal_code_groups, load_records
@@ -1270,7 +1270,7 @@ def run_code_markdown(infos: Sequence[RunInfo]) -> str:
     lines = ["", "## Code revisions", ""]
     if len(set(fps)) > 1:
         lines.append("The runs were trained by revisions whose run code differs; committed same-bits records "
-                     "(experiments/results/same_bits/) show they train equal bits, so they are combined.")  # fmt: skip
+                     "(experiments/same_bits/) show they train equal bits, so they are combined.")  # fmt: skip
         lines.append("")
     lines += ["| run | trained at | continued at | evaluated at |", "|---|---|---|---|"]
     for path, revs in by_run.items():

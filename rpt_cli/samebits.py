@@ -4,7 +4,7 @@ A study staged over several machines (the study store, ``rpt sweep --store``) ca
 revisions of the code. Those runs are combined in one report only where this check, run on both revisions and
 committed, shows that they train the same bits::
 
-    python -m rpt_cli.samebits REV_A REV_B [--out experiments/results/same_bits] [--keep DIR]
+    python -m rpt_cli.samebits REV_A REV_B [--out experiments/same_bits] [--keep DIR]
 
 Each revision is checked out into a temporary git worktree, and the same short runs are trained in each with that
 revision's own code (``python -m rpt_cli.cli train`` run in the worktree): IPPO, RPT (every member of its pool
@@ -45,7 +45,7 @@ from typing import Any
 from rpt_cli.errors import RptError
 
 #: Where the committed records live, relative to the repository root.
-RECORDS = Path("experiments/results/same_bits")
+RECORDS = Path("experiments/same_bits")
 
 #: Small learners and DQN thresholds: every member of RPT and the DDQN partner update within seconds.
 CONFIG = """
