@@ -164,7 +164,7 @@ def run_crossplay(
     episodes_df = pd.concat(frames, ignore_index=True).rename(columns={"swapped_slot": "slot"})
     cells = []
     for (host_label, guest_label, slot), group in episodes_df.groupby(["host", "guest", "slot"], sort=False):
-        s = summarize([group["team_return"].to_numpy()])
+        s = summarize([group["team_return"].to_numpy()], n_boot=2000)
         cells.append({"host": host_label, "guest": guest_label, "slot": slot, "episodes": s.episodes, "mean": s.mean,
                       "std": s.std, "se": s.se, "ci_low": s.ci_low, "ci_high": s.ci_high})  # fmt: skip
     cells_df = pd.DataFrame(cells)

@@ -557,7 +557,7 @@ def curve_row(
     """One point of an evaluation-over-training curve."""
     from rpt_cli.stats import summarize
 
-    s = summarize([df["team_return"].to_numpy()])
+    s = summarize([df["team_return"].to_numpy()], n_boot=2000)
     return [
         env_steps, team.target_agent_steps, condition, partner, len(df), seed, det,
         round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4), round(s.ci_high, 4),

@@ -574,13 +574,15 @@ class Summary:
         return asdict(self)
 
 
-def summarize(groups: Sequence[ArrayLike], confidence: float = 0.95) -> Summary:
+def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0) -> Summary:
     """Summarise one method's episode scores, grouped by seed.
 
     Parameters
     ----------
     groups : sequence of array_like
         One 1-D sample of episode scores per seed (run).
+    n_boot, seed
+        Unused: kept so that callers written for the episode bootstrap a single seed once had still run.
     confidence : float
         Coverage of the interval.
 

@@ -260,7 +260,7 @@ def test_summarize_single_episode() -> None:
 
 
 def test_summarize_as_dict() -> None:
-    d = summarize([[1, 2, 3], [4, 5, 6]]).as_dict()
+    d = summarize([[1, 2, 3], [4, 5, 6]], n_boot=200).as_dict()
     assert list(d) == [
         "seeds",
         "episodes",
