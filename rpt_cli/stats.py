@@ -582,7 +582,7 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
     groups : sequence of array_like
         One 1-D sample of episode scores per seed (run).
     n_boot, seed
-        Unused: kept so that callers written for the episode bootstrap a single seed once had still run.
+        For the episode bootstrap of a single seed (:func:`bootstrap_ci`); unused with two seeds or more.
     confidence : float
         Coverage of the interval.
 
@@ -594,10 +594,9 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
         seeds, else ``std(episodes, ddof=1) / sqrt(n)`` (nan for one episode). ``ci_low``/``ci_high``: with
         ``G >= 2`` seeds the t interval over the seed means, ``mean ± t_{G-1} * se`` (``ci_unit="seeds"``,
         ``ci_df=G-1``; on common episodes an interval for the method on these episodes, see :func:`crossed_mean`
-        for its expected return); with one seed the t interval over its episodes (``ci_unit="episodes"``,
-        ``ci_df=n-1``; nan for one episode), an interval for that one trained policy, not for the method: the
-        interval ``rpt report`` gives the same episodes. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes``
-        and ``median``: of the pooled episodes.
+        for its expected return); with one seed the percentile bootstrap over its
+        episodes (``ci_unit="episodes"``, ``ci_df=None``), an interval for that one trained policy, not for the
+        method. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes`` and ``median``: of the pooled episodes.
 
     Raises
     ------
@@ -615,12 +614,9 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
         ci_low, ci_high = t_interval(group_means, confidence=confidence)
         ci_unit, ci_df = "seeds", float(n_seeds - 1)
     else:
-        # One estimator for one policy's mean over episodes, in rpt eval, rpt show and rpt report alike: the t
-        # interval over the episodes (on skewed HeMAC-like returns it covers 0.83 at 20 episodes and 0.93 at 200,
-        # the percentile bootstrap it replaced 0.82 and 0.94; tests/test_calibration.py).
         se = std / math.sqrt(n_episodes)
-        ci_low, ci_high = t_interval(gs[0], confidence=confidence) if n_episodes > 1 else (math.nan, math.nan)
-        ci_unit, ci_df = "episodes", float(n_episodes - 1) if n_episodes > 1 else None
+        ci_low, ci_high = bootstrap_ci(gs[0], n_boot=n_boot, confidence=confidence, seed=seed)
+        ci_unit, ci_df = "episodes", None
     return Summary(
         seeds=n_seeds,
         episodes=n_episodes,

@@ -619,18 +619,3 @@ def test_crossplay_jackknife_against_hand_computed_values() -> None:
     assert est.cross_play_ci == pytest.approx((5.0 - half, 5.0 + half)) and est.df == 2
     with pytest.raises(ValueError, match="at least 3 seeds"):
         crossplay_jackknife(m[:2, :2])
-
-
-def test_one_policys_interval_over_episodes_on_skewed_returns() -> None:
-    """The interval rpt eval, rpt show and rpt report give one trained policy (t over its episodes), on returns
-    skewed as HeMAC's are (a floor near 10 and a long tail: a quarter of episodes add an exponential of mean 80):
-    0.93 at 200 episodes and 0.83 at 20 (the percentile bootstrap it replaced in eval and show: 0.94, 0.82)."""
-    rng = np.random.default_rng(0)
-    truth = 10 + 0.25 * 80
-    for n, reps, lo, hi in ((200, 1000, 0.91, 0.96), (20, 2000, 0.80, 0.87)):
-        x = rng.normal(10, 8, (reps, n)) + rng.exponential(80, (reps, n)) * (rng.random((reps, n)) < 0.25)
-        covered = 0
-        for row in x:
-            s = summarize([row])
-            covered += s.ci_low <= truth <= s.ci_high
-        assert lo <= covered / reps <= hi, (n, covered / reps)

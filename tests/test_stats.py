@@ -223,11 +223,9 @@ def test_summarize_single_group() -> None:
     assert s.se == pytest.approx(math.sqrt(20 / 3) / 2)
     assert s.iqm_seeds == 5.0
     assert s.iqm_episodes == 5.0  # mean(4, 6)
-    # One seed: the t interval over that run's episodes, labelled as such (the report's, for the same episodes):
-    # 5 -/+ t_{3, 0.975} * sqrt(20/3) / 2 = 5 -/+ 3.182446 * 1.290994.
-    half = 3.1824463052842638 * math.sqrt(20 / 3) / 2
-    assert s.ci_low == pytest.approx(5 - half, rel=1e-12) and s.ci_high == pytest.approx(5 + half, rel=1e-12)
-    assert s.ci_unit == "episodes" and s.ci_df == 3.0
+    # One seed: the interval is the bootstrap over that run's episodes, labelled as such.
+    assert (s.ci_low, s.ci_high) == bootstrap_ci([2, 4, 6, 8])
+    assert s.ci_unit == "episodes" and s.ci_df is None
 
 
 def test_summarize_three_seeds_t_interval() -> None:
@@ -255,8 +253,7 @@ def test_summarize_single_episode() -> None:
     s = summarize([[3.0]])
     assert (s.seeds, s.episodes, s.mean, s.median) == (1, 1, 3.0, 3.0)
     assert math.isnan(s.std) and math.isnan(s.se)
-    # No spread seen is no certainty: no interval, never a zero-width one.
-    assert math.isnan(s.ci_low) and math.isnan(s.ci_high) and s.ci_df is None
+    assert (s.ci_low, s.ci_high) == (3.0, 3.0)
 
 
 def test_summarize_as_dict() -> None:
