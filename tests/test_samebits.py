@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import zipfile
 from pathlib import Path
 
@@ -69,25 +68,28 @@ def test_equal_code_groups_join_chains_of_records() -> None:
     assert equal_code_groups(["A", "A"], []) == [{"A"}]
 
 
-def _known(rev: str) -> bool:
-    from rpt_cli.provenance import ROOT
+def test_run_code_fingerprint_reads_the_run_code_of_a_revision() -> None:
+    """The tree of provenance.RUN_PATHS at a revision: the same for one revision asked twice, none for an unknown
+    one. HEAD is in every clone, shallow ones too."""
+    fp = run_code_fingerprint("HEAD")
+    assert fp is not None and len(fp) == 64 and run_code_fingerprint("HEAD") == fp
+    assert run_code_fingerprint("0" * 40) is None
 
-    res = subprocess.run(["git", "cat-file", "-e", f"{rev}^{{commit}}"], cwd=ROOT, capture_output=True, check=False)
-    return res.returncode == 0 and run_code_fingerprint(rev) is not None
 
-
-# Two revisions whose run code differs (the study store's commit changed what a checkpoint keeps).
-OLD, NEW = "25991f28844f02ffab8f64af55888119dc402401", "a77e53ed3f78e30a2802a8411de666474355be81"
+# Two revisions whose run code differs. Their fingerprints are given (what run_code_fingerprint reads from git for
+# real revisions), so the test holds in any clone, however much history it has.
+OLD, NEW = "1" * 40, "2" * 40
+FINGERPRINTS = {OLD: "run-code-old", NEW: "run-code-new"}
 
 
 def test_the_report_refuses_runs_of_differing_code_without_a_record(
     local_sweep: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import rpt_cli.samebits
+    import rpt_cli.store
     from rpt_cli.report import build_report
 
-    if not (_known(OLD) and _known(NEW)):
-        pytest.skip("this clone holds no history of the two revisions")
+    monkeypatch.setattr(rpt_cli.store, "run_code_fingerprint", FINGERPRINTS.get)
     runs = []
     for name, rev in (("ippo_seed0", OLD), ("ddqn_seed100", NEW)):
         shutil.copytree(local_sweep / name, tmp_path / "runs" / name)
@@ -106,14 +108,14 @@ def test_the_report_refuses_runs_of_differing_code_without_a_record(
                         f"{OLD[:12]} {NEW[:12]} and commit its record, or retrain")  # fmt: skip
     assert not (tmp_path / "report").exists()
     # With a record that shows equal bits, the runs are combined and the report says which code made each.
-    (records / "x.json").write_text(json.dumps({"run_code_a": run_code_fingerprint(OLD),
-                                                "run_code_b": run_code_fingerprint(NEW), "equal": True}))  # fmt: skip
+    (records / "x.json").write_text(json.dumps({"run_code_a": FINGERPRINTS[OLD], "run_code_b": FINGERPRINTS[NEW],
+                                                "equal": True}))  # fmt: skip
     build_report(runs, tmp_path / "report", baselines=False)
     md = (tmp_path / "report" / "report.md").read_text()
     assert "## Code revisions" in md and "committed same-bits records" in md
     assert f"| ippo_seed0 | {OLD[:12]} | — |" in md and f"| ddqn_seed100 | {NEW[:12]} | — |" in md
     # A record that shows different bits joins nothing.
-    (records / "x.json").write_text(json.dumps({"run_code_a": run_code_fingerprint(OLD),
-                                                "run_code_b": run_code_fingerprint(NEW), "equal": False}))  # fmt: skip
+    (records / "x.json").write_text(json.dumps({"run_code_a": FINGERPRINTS[OLD], "run_code_b": FINGERPRINTS[NEW],
+                                                "equal": False}))  # fmt: skip
     with pytest.raises(RptError, match="no committed same-bits record shows equal bits"):
         build_report(runs, tmp_path / "again", baselines=False)
