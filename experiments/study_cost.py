@@ -18,13 +18,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-
-def job_kind(job_id: str) -> str:
-    """``train:rpt_seed3`` -> ``train rpt``; ``zsc-curve:ippo_seed0`` -> ``zsc-curve``; ``report`` -> ``report``."""
-    step, _, run = job_id.partition(":")
-    if step == "train":
-        return f"train {run.rsplit('_seed', 1)[0]}"
-    return step
+from rpt_cli.store import job_kind
 
 
 def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:

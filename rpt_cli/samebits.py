@@ -179,13 +179,14 @@ def compare_zip(a: Path, b: Path) -> tuple[list[str], list[str]]:
                     layout.append(f"{STATE_ENTRY} {key} in one only")
                 elif not _equal(va, vb):
                     bits.append(f"{STATE_ENTRY} {key} differs")
-        elif name in ("system_info.txt", "_stable_baselines3_version", "rpt_learner.json"):
-            if name == "rpt_learner.json":
-                ja, jb = json.loads(ma[name]), json.loads(mb[name])
-                ja.pop("policy_only", None)
-                jb.pop("policy_only", None)
-                if ja != jb:
-                    bits.append(f"{name} differs")
+        elif name in ("system_info.txt", "_stable_baselines3_version"):
+            continue  # the machine and SB3's version string: where it ran, not what it trained
+        elif name == "rpt_learner.json":
+            ja, jb = json.loads(ma[name]), json.loads(mb[name])
+            if {k: v for k, v in ja.items() if k != "policy_only"} != {
+                k: v for k, v in jb.items() if k != "policy_only"
+            }:
+                bits.append(f"{name} differs")
         elif ma[name] != mb[name]:
             bits.append(f"{name} differs")
     return bits, layout

@@ -58,36 +58,45 @@ def damaged_learners(folder: RunFolder) -> list[str]:
     """What a look at the final learner zips finds wrong, without loading them (no torch): a file that is no
     zip, a member that fails its CRC, a JSON member that does not parse, a torch member that is no whole archive,
     a state pickle cut short."""
-    import io
     import zipfile
 
     out: list[str] = []
     for path in sorted(folder.learners.glob("*.zip")) if folder.learners.is_dir() else []:
         where = f"{folder.learners.name}/{path.name}"
         try:
-            with zipfile.ZipFile(path) as z:
-                bad = z.testzip()
-                if bad is not None:
-                    out.append(f"{where}: member {bad} fails its CRC")
-                    continue
-                for name in z.namelist():
-                    raw = z.read(name)
-                    if name in ("data", "rpt_learner.json", "rpt_normalizer.json"):
-                        try:
-                            json.loads(raw)
-                        except ValueError:
-                            out.append(f"{where}: member {name} is not whole JSON")
-                            break
-                    elif name.endswith(".pth"):
-                        if not zipfile.is_zipfile(io.BytesIO(raw)):
-                            out.append(f"{where}: member {name} is cut short")
-                            break
-                    elif name.endswith(".pkl") and not raw.endswith(b"."):
-                        out.append(f"{where}: member {name} is cut short")
-                        break
+            z = zipfile.ZipFile(path)
         except (zipfile.BadZipFile, OSError):
             out.append(f"{where} is not a zip file")
+            continue
+        with z:
+            for name in z.namelist():
+                try:
+                    raw = z.read(name)  # checks the member's CRC
+                except (zipfile.BadZipFile, OSError):
+                    problem: str | None = "fails its CRC"
+                else:
+                    problem = _member_problem(name, raw)
+                if problem is not None:
+                    out.append(f"{where}: member {name} {problem}")
+                    break
     return out
+
+
+def _member_problem(name: str, raw: bytes) -> str | None:
+    """What is wrong with one member of a learner zip, from its bytes alone (see :func:`damaged_learners`)."""
+    import io
+    import zipfile
+
+    if name in ("data", "rpt_learner.json", "rpt_normalizer.json"):
+        try:
+            json.loads(raw)
+        except ValueError:
+            return "is not whole JSON"
+    elif name.endswith(".pth") and not zipfile.is_zipfile(io.BytesIO(raw)):
+        return "is cut short"
+    elif name.endswith(".pkl") and not raw.endswith(b"."):
+        return "is cut short"
+    return None
 
 
 def _tail_rows(path: Path, n: int) -> tuple[list[str], list[list[str]], int]:

@@ -54,15 +54,12 @@ from rpt_cli.errors import RptError
 from rpt_cli.runfolder import (
     CHECKPOINTS,
     CONFIG,
-    DONE,
     EVAL_DIR,
     EXPORT_DIR,
     LEARNERS,
     LOCK,
     LOOP_STATE,
-    TEAM,
     TENSORBOARD,
-    VERSIONS,
     RunFolder,
 )
 
@@ -294,7 +291,7 @@ class Store:
         self.jobs[job_id] = job
         self.write_manifest()
         if old is not None:
-            self._remove_blobs({r: e for r, e in old.files.items() if self.blob(r, e) not in self._blobs_in_use()})
+            self._release(old.files)
         return job
 
     def drop(self, job_id: str) -> None:
@@ -302,8 +299,12 @@ class Store:
         old = self.jobs.pop(job_id, None)
         self.write_manifest()
         if old is not None:
-            in_use = self._blobs_in_use()
-            self._remove_blobs({r: e for r, e in old.files.items() if self.blob(r, e) not in in_use})
+            self._release(old.files)
+
+    def _release(self, files: Mapping[str, Mapping[str, Any]]) -> None:
+        """Remove the blobs of ``files`` that no entry of the manifest names any more."""
+        in_use = self._blobs_in_use()
+        self._remove_blobs({r: e for r, e in files.items() if self.blob(r, e) not in in_use})
 
     def forget_files(self, job_id: str, keep: Callable[[str], bool]) -> int:
         """Drop the files of a stored job for which ``keep(rel)`` is False; how many went."""
@@ -508,12 +509,16 @@ def is_checkpoint_file(rel: str) -> bool:
 
 
 def code_of_run(run: Path) -> dict[str, Any]:
-    """The revision a training recorded (versions.json), with the fingerprint of its run code."""
+    """The revision a training recorded (versions.json), with the fingerprint of its run code, and the revisions
+    that resumed it (``resumed``, as versions.json records each resume)."""
     try:
         versions = json.loads(RunFolder(run).versions.read_text())
     except (OSError, ValueError):
         versions = {}
-    return with_fingerprint({"revision": versions.get("git_revision"), "dirty": versions.get("git_dirty")})
+    code = with_fingerprint({"revision": versions.get("git_revision"), "dirty": versions.get("git_dirty")})
+    if versions.get("resumed"):
+        code["resumed"] = versions["resumed"]
+    return code
 
 
 def code_of_sidecar(path: Path) -> dict[str, Any]:
@@ -562,10 +567,6 @@ def read_config_text(run: Path) -> str | None:
         return (run / CONFIG).read_text()
     except OSError:
         return None
-
-
-def finished_run(run: Path) -> bool:
-    return (run / DONE).is_file() and (run / TEAM).is_file() and (run / VERSIONS).is_file()
 
 
 def remove_tree(path: Path) -> None:
@@ -665,18 +666,8 @@ def store_job(store: Store, sweep: Any, job: Any, specs: Mapping[str, dict[str, 
             return None  # stopped before its first checkpoint: nothing to resume from
         pending_curves = any(j.id not in store.jobs for j in _curve_jobs(sweep, run))
         files = training_files(out, run, finished=not partial, checkpoints=pending_curves or partial)
-        previous = store.jobs.get(job.id)
-        code = code_of_run(run)
-        if previous is not None and previous.status == "partial" and previous.code.get("continued") is not None:
-            code["continued"] = previous.code["continued"]
-        if previous is not None and previous.status == "partial":
-            from rpt_cli.provenance import code_revision
-
-            here = code_revision()
-            code["continued"] = [*code.get("continued", []), {"revision": here["git_revision"],
-                                                               "dirty": here["git_dirty"]}]  # fmt: skip
         stored = store.put(job.id, out, files, status="partial" if partial else "done", spec=specs[job.id],
-                           code=code, seconds=seconds)  # fmt: skip
+                           code=code_of_run(run), seconds=seconds)  # fmt: skip
     else:
         paths = _local_outputs(sweep, job)
         sidecar = next((p for p in paths if p.suffix == ".json"), None)
@@ -839,10 +830,12 @@ def model_seconds(job: Any, sweep: Any) -> float:
         return PROCESS_SECONDS + steps * rate
     episodes = int(_flag(job.argv, "--episodes", "50") or 50)
     if job.id.startswith("zsc-curve:"):
-        steps = int(_flag(sweep.jobs[0].argv, "--timesteps", "0") or 0)
-        every = int(_flag(sweep.jobs[0].argv, "--checkpoint-every", "0") or 0)
-        method = job.id.split(":")[1].rsplit("_seed", 1)[0]
-        points = (steps * (3 if method == "rpt" else 1)) // every if every else 1
+        # One point per checkpoint of the run's own training (RPT: pool size x the env steps).
+        train = next(j for j in sweep.jobs if j.id == f"train:{job.id.split(':')[1]}")
+        steps = int(_flag(train.argv, "--timesteps", "0") or 0)
+        every = int(_flag(train.argv, "--checkpoint-every", "0") or 0)
+        pool = 3 if _flag(train.argv, "--method") == "rpt" else 1
+        points = steps * pool // every if every else 1
         return PROCESS_SECONDS + CURVE_SECONDS_PER_EPISODE * episodes * max(points, 1)
     if job.id.startswith("crossplay"):
         part = _flag(job.argv, "--part")

@@ -627,6 +627,11 @@ class RayBackend:
                 self.ray.wait(running, num_returns=len(running), timeout=grace)
 
 
+def _finished(job: Job) -> bool:
+    """Done in this invocation, or complete before it."""
+    return job.status == "done" or job.status.startswith("skipped (complete)")
+
+
 def _argv_for_attempt(job: Job) -> list[str]:
     """Training jobs resume from their last checkpoint once a previous attempt made one."""
     if job.run is not None and RunFolder(job.run).config.is_file():
@@ -667,8 +672,7 @@ def execute(
     t0 = time.perf_counter()
     total = len(sweep.jobs)
 
-    def finished(j: Job) -> bool:
-        return j.status == "done" or j.status.startswith("skipped (complete)")
+    finished = _finished
 
     def ended() -> int:
         return sum(j.status not in ("pending", "running") for j in sweep.jobs)
@@ -974,7 +978,7 @@ def run_sweep(
         if left and stop_after is not None:
             # Stopped at the deadline: the study goes on in the next invocation (from the store, if there is one).
             jobs.advance()
-            n_done = sum(j.status == "done" or j.status.startswith("skipped (complete)") for j in sweep.jobs)
+            n_done = sum(map(_finished, sweep.jobs))
             hours = sum(estimate(j) for j in left) / 3600
             study = {"complete": False, "jobs_done": n_done, "jobs": len(sweep.jobs),
                      "core_hours_left": round(hours, 2), "jobs_left": [j.id for j in left]}  # fmt: skip
@@ -1017,7 +1021,7 @@ def run_sweep(
             write_atomic(sweep.report_dir / "sweep.json", json.dumps(in_report, indent=2) + "\n")
         failed = [j for j in sweep.jobs if j.status in ("failed", "blocked")]
         if vault is not None:
-            n_done = sum(j.status == "done" or j.status.startswith("skipped (complete)") for j in sweep.jobs)
+            n_done = sum(map(_finished, sweep.jobs))
             standing = {"complete": not failed, "jobs_done": n_done, "jobs": len(sweep.jobs),
                         "core_hours_left": 0.0, "jobs_left": [j.id for j in failed]}  # fmt: skip
             _record_invocation(vault, sweep, standing, started, wall, command)

@@ -834,18 +834,18 @@ class OffPolicyLearner(Learner):
     def _restore_extra_state(self, state: LearnerState) -> None:
         buf = self._buffer
         replay = state["replay"]
-        if replay is None:  # a policy-only zip: no replay buffer was kept (the buffer stays empty)
-            replay = {name: getattr(buf, name) for name in _REPLAY_FIELDS} | {"pos": 0, "full": False}
-        for name in _REPLAY_FIELDS:
-            saved = np.asarray(replay[name])
-            if saved.shape != getattr(buf, name).shape:
-                raise RptError(
-                    f"{self._describe()}: saved replay field {name!r} has shape {saved.shape}, this learner's "
-                    f"buffer has {getattr(buf, name).shape} (different buffer_size or spaces)"
-                )
-            getattr(buf, name)[...] = saved
-        buf.pos = int(replay["pos"])
-        buf.full = bool(replay["full"])
+        # A policy-only zip kept no replay buffer: the fresh learner's empty one stays.
+        if replay is not None:
+            for name in _REPLAY_FIELDS:
+                saved = np.asarray(replay[name])
+                if saved.shape != getattr(buf, name).shape:
+                    raise RptError(
+                        f"{self._describe()}: saved replay field {name!r} has shape {saved.shape}, this learner's "
+                        f"buffer has {getattr(buf, name).shape} (different buffer_size or spaces)"
+                    )
+                getattr(buf, name)[...] = saved
+            buf.pos = int(replay["pos"])
+            buf.full = bool(replay["full"])
         self._explore_rng.bit_generator.state = copy.deepcopy(state["explore_rng"])
         self._eval_explore_rng.bit_generator.state = copy.deepcopy(state["eval_explore_rng"])
         self._sb3_space.np_random.bit_generator.state = copy.deepcopy(state["sb3_space_rng"])
