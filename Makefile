@@ -66,8 +66,9 @@ reproduce: $(STAMP) ## The study at a tenth of the paper's budgets, 5 seeds, sta
 study-speaker-listener: $(STAMP) ## The protocol on mpe2's speaker-listener, 5 seeds (about an hour on 2 cores; resumable) -> experiments/results/speaker_listener
 	$(BIN)/rpt sweep experiments/speaker_listener.toml --workers 2
 
-study-conventions: $(STAMP) ## The positive control: the lever game, where ZSC must fail, 5 seeds (about 22 min on 2 quiet cores, estimated; resumable) -> experiments/results/conventions
+study-conventions: $(STAMP) ## The positive controls, where ZSC must fail: the lever game and the Lewis game, 5 seeds each (about 30 min on 2 quiet cores; resumable) -> experiments/results/conventions, experiments/results/lewis
 	$(BIN)/rpt sweep experiments/conventions.toml --workers 2
+	$(BIN)/rpt sweep experiments/lewis.toml --workers 2
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report

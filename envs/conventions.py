@@ -50,6 +50,9 @@ episode end        after two steps, by termination
 Any of the 3! bijections from states to tokens (with the receiver's inverse) pays 1.0; which one is the team's
 convention. A random receiver (or sender) earns 1/3.
 
+Both declare ``metadata["return_bounds"] = (0.0, 1.0)``, the range of one player's episode return: rpt's
+intervals are clipped to it, and a sample with no variance gets an exact bounded interval instead of none.
+
 Version history: v0, first version.
 """
 
@@ -132,7 +135,7 @@ class _TwoPlayerGame(ParallelEnv):
 class LeverGame(_TwoPlayerGame):
     """The lever game (Hu et al. 2020): see the module docstring."""
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "lever_game_v0", "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"name": "lever_game_v0", "render_modes": [], "return_bounds": (0.0, 1.0)}
 
     def __init__(self) -> None:
         super().__init__()
@@ -156,7 +159,7 @@ class LeverGame(_TwoPlayerGame):
 class LewisGame(_TwoPlayerGame):
     """The Lewis signalling game in two simultaneous steps: see the module docstring."""
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "lewis_game_v0", "render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"name": "lewis_game_v0", "render_modes": [], "return_bounds": (0.0, 1.0)}
 
     def __init__(self) -> None:
         super().__init__()

@@ -265,25 +265,25 @@ def _num(value: float) -> str:
     return "—" if value != value else f"{value:.2f}"
 
 
-def _print_summary(title: str, df: Any, path: Path, by_slot: bool = False) -> None:
+def _print_summary(title: str, path: Path, by_slot: bool = False) -> None:
+    """The evaluation's summary as its sidecar records it (the numbers rpt show and rpt report read too)."""
+    import json
+
     from rich.console import Console
     from rich.table import Table
 
-    from rpt_cli.stats import summarize
-
+    meta = json.loads(path.with_suffix(".json").read_text())
     table = Table(title=title, title_justify="left")
     for col in ("", "episodes", "mean", "std", "SE", "95% CI"):
         table.add_column(col, justify="right" if col else "left")
-    groups = [("all episodes", df)]
+    rows = [("all episodes", meta["summary"])]
     if by_slot:
-        groups += [(f"{slot} swapped", g) for slot, g in df.groupby("swapped_slot")]
-    rows = [(name, g["team_return"]) for name, g in groups]
-    if "opponent_return" in df.columns:  # --team named the team: the opponents' return, apart
-        rows.append(("opponents' return", df["opponent_return"]))
-    for name, values in rows:
-        s = summarize([values.to_numpy()])
-        table.add_row(name, str(s.episodes), _num(s.mean), _num(s.std), _num(s.se),
-                      f"[{_num(s.ci_low)}, {_num(s.ci_high)}]")  # fmt: skip
+        rows += [(f"{slot} swapped", s) for slot, s in meta.get("per_slot", {}).items()]
+    if "opponent_summary" in meta:  # --team named the team: the opponents' return, apart
+        rows.append(("opponents' return", meta["opponent_summary"]))
+    for name, s in rows:
+        table.add_row(name, str(s["episodes"]), _num(s["mean"]), _num(s["std"]), _num(s["se"]),
+                      f"[{_num(s['ci_low'])}, {_num(s['ci_high'])}]")  # fmt: skip
     Console().print(table)
     typer.echo(f"wrote {path} (+ .json)")
 
@@ -318,7 +318,7 @@ def _show(result: Any) -> None:
     if result.curve:
         _print_curve(result.title, result.df, result.path)
     else:
-        _print_summary(result.title, result.df, result.path, by_slot=result.by_slot)
+        _print_summary(result.title, result.path, by_slot=result.by_slot)
 
 
 RunArg = Annotated[Path, typer.Argument(help="Run folder written by rpt train.")]
@@ -584,12 +584,14 @@ def sweep(
     from rpt_cli.store import parse_duration
     from rpt_cli.sweep import parse_seeds, run_sweep
 
+    if config.is_dir():
+        raise RptError(f"{config} is a folder; pass the protocol file, a TOML file with a [sweep] table")
     if not config.is_file():
         raise RptError(f"config file {config} does not exist")
     with shown(progress):
         result = run_sweep(
             config,
-            seeds=parse_seeds(seeds) if seeds else None,
+            seeds=parse_seeds(seeds) if seeds is not None else None,
             scale=scale,
             backend=backend,
             address=address,

@@ -110,7 +110,7 @@ def run_crossplay(
     from rpt_cli.stats import summarize
 
     if len(runs) < 2:
-        raise RptError("cross-play needs at least two run folders")
+        raise RptError(f"cross-play needs at least two run folders, got {len(runs)}; list every run of the matrix")
     if len({Path(r).resolve() for r in runs}) < len(runs):
         raise RptError("a run folder is listed twice")
     teams = [load_team(Path(r), allow_changed_env=allow_changed_env) for r in runs]
@@ -162,9 +162,10 @@ def run_crossplay(
     with task("cross-play", sum(label not in played for label in labels) * len(teams), "pairs") as pairs:
         frames = [played[label] if label in played else host_rows(h, pairs) for h, label in enumerate(labels)]
     episodes_df = pd.concat(frames, ignore_index=True).rename(columns={"swapped_slot": "slot"})
+    bounds = teams[0].env.team_return_bounds(teams[0].team_roles)
     cells = []
     for (host_label, guest_label, slot), group in episodes_df.groupby(["host", "guest", "slot"], sort=False):
-        s = summarize([group["team_return"].to_numpy()], n_boot=2000)
+        s = summarize([group["team_return"].to_numpy()], bounds=bounds)
         cells.append({"host": host_label, "guest": guest_label, "slot": slot, "episodes": s.episodes, "mean": s.mean,
                       "std": s.std, "se": s.se, "ci_low": s.ci_low, "ci_high": s.ci_high})  # fmt: skip
     cells_df = pd.DataFrame(cells)

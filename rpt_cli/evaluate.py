@@ -343,10 +343,13 @@ def resolve_partner(
         )
     folder = RunFolder(partner_run)
     if not folder.team.is_file() and not folder.config.is_file():
-        raise RptError(
-            f"partner run {partner_run} does not exist; make it with: "
-            f"{train_command(method, team, partner_seed, partner_run)}"
-        )
+        make = train_command(method, team, partner_seed, partner_run)
+        if Path(partner_run).is_file():
+            raise RptError(f"partner run {partner_run} is a file, not a run folder; pass a folder rpt train wrote")
+        if Path(partner_run).exists():
+            raise RptError(f"partner run {partner_run} is not a run folder (no {folder.team.name}); pass a folder "
+                           f"rpt train wrote, or make it with: {make}")  # fmt: skip
+        raise RptError(f"partner run {partner_run} does not exist; make it with: {make}")
     if not folder.team.is_file() or not folder.finished:
         raise RptError(
             f"partner run {partner_run} is unfinished (no {folder.done.name} file: still training, or stopped); wait "
@@ -557,7 +560,7 @@ def curve_row(
     """One point of an evaluation-over-training curve."""
     from rpt_cli.stats import summarize
 
-    s = summarize([df["team_return"].to_numpy()], n_boot=2000)
+    s = summarize([df["team_return"].to_numpy()], bounds=team.env.team_return_bounds(team.team_roles))
     return [
         env_steps, team.target_agent_steps, condition, partner, len(df), seed, det,
         round(s.mean, 4), round(s.std, 4), round(s.se, 4), round(s.ci_low, 4), round(s.ci_high, 4),
@@ -784,11 +787,17 @@ def default_eval_path(
 
 def refuse_overwrite(paths: Sequence[Path], force: bool) -> None:
     """Refuse to replace existing result files unless ``force``; check the folder is writable."""
+    for p in paths:
+        if p.is_dir():
+            raise RptError(f"{p} is a folder, not a file rpt can write; choose another --out")
     existing = [p for p in paths if p.exists()]
     if existing and not force:
         raise RptError(f"{existing[0]} already exists; pass --force to replace it or --out to write elsewhere")
     for p in paths:
         folder = p.parent
+        blocked = next((q for q in (folder, *folder.parents) if q.exists()), None)
+        if blocked is not None and not blocked.is_dir():
+            raise RptError(f"cannot create {folder}: {blocked} is a file, not a folder; choose another --out")
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -840,7 +849,8 @@ def eval_meta(
     episode's result depends on that (:func:`batching`)."""
     from rpt_cli.stats import summarize
 
-    summary = summarize([df["team_return"].to_numpy()]).as_dict()
+    bounds = team.env.team_return_bounds(team.team_roles)
+    summary = summarize([df["team_return"].to_numpy()], bounds=bounds).as_dict()
     meta: dict[str, Any] = {
         "kind": "rpt-eval",
         "condition": condition,
@@ -878,10 +888,12 @@ def eval_meta(
     }
     if team.team_roles:
         meta["team_roles"] = list(team.team_roles)
-        meta["opponent_summary"] = summarize([df["opponent_return"].to_numpy()]).as_dict()
+        opponent_bounds = team.env.team_return_bounds(team.team_roles, opponents=True)
+        meta["opponent_summary"] = summarize([df["opponent_return"].to_numpy()], bounds=opponent_bounds).as_dict()
     if condition == "zsc":
         meta["per_slot"] = {
-            slot: summarize([g["team_return"].to_numpy()]).as_dict() for slot, g in df.groupby("swapped_slot")
+            slot: summarize([g["team_return"].to_numpy()], bounds=bounds).as_dict()
+            for slot, g in df.groupby("swapped_slot")
         }
     return meta
 

@@ -91,7 +91,7 @@ from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec
 
 if TYPE_CHECKING:
-    from rpt_cli.stats import CrossedEstimate
+    from rpt_cli.stats import Bounds, CrossedEstimate
 
 FloatArray = NDArray[np.float64]
 
@@ -492,19 +492,45 @@ def _unit(arrays: Sequence[FloatArray]) -> str:
     return " x ".join(names)
 
 
-def _estimate(values: FloatArray, confidence: float = 0.95) -> CrossedEstimate | None:
+def _estimate(values: FloatArray, bounds: Bounds | None = None, confidence: float = 0.95) -> CrossedEstimate | None:
     from rpt_cli.stats import crossed_mean
 
     try:
-        return crossed_mean(values, FACTORS, confidence=confidence)
+        return crossed_mean(values, FACTORS, confidence=confidence, bounds=bounds)
     except ValueError:
         return None
 
 
+def team_bounds(infos: Sequence[RunInfo]) -> Bounds | None:
+    """The bounds of the runs' team return where their env declares one player's (``metadata["return_bounds"]``):
+    every interval is clipped to them, and a sample with no variance gets the bounded interval (rpt_cli.stats)."""
+    return infos[0].env.team_return_bounds(infos[0].team_roles) if infos else None
+
+
+def _check_bounds_hold(conditions: Sequence[Condition], bounds: Bounds | None) -> None:
+    """Refuse, in one line, runs whose team returns leave the bounds their env declares."""
+    if bounds is None:
+        return
+    for cond in conditions:
+        for part in cond.parts:
+            for info, df, _ in part.runs:
+                lo, hi = float(df["team_return"].min()), float(df["team_return"].max())
+                if lo < bounds[0] - 1e-9 or hi > bounds[1] + 1e-9:
+                    raise RptError(
+                        f"{info.path}: team returns run from {lo:g} to {hi:g}, outside the bounds its env declares "
+                        f"({bounds[0]:g} to {bounds[1]:g}: metadata['return_bounds'] times the team's slots); fix the "
+                        "env's metadata"
+                    )
+
+
 def build_tables(
-    conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]
+    conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]], bounds: Bounds | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The results table and the comparisons table."""
+    """The results table and the comparisons table. ``bounds``: the team return's (:func:`team_bounds`).
+
+    The interval for the method's expected return (seeds, partners and episodes random) is never narrower than the
+    one for these episodes (seeds random): where the crossed estimate comes out narrower (a variance component
+    truncated at 0, or more df), it is widened to hold the other, since a broader target cannot be known better."""
     from rpt_cli.stats import holm, summarize, t_interval
 
     rows: list[dict[str, Any]] = []
@@ -522,8 +548,8 @@ def build_tables(
                 if got is None:
                     continue
                 ((_, arr),), _ = got
-                s = summarize([a.ravel() for a in arr])
-                est = _estimate(arr)
+                s = summarize([a.ravel() for a in arr], bounds=bounds)
+                est = _estimate(arr, bounds)
                 one = arr.shape[0] == 1
                 row = {"condition": cond.name, "mode": cond.mode, "swapped_slot": slot, "label": label,
                        "kind": kinds[label], **s.as_dict(), "partners": arr.shape[1]}  # fmt: skip
@@ -534,8 +560,10 @@ def build_tables(
                     else (ESTIMAND_POOLED if cond.pooled else ESTIMAND_METHOD),
                 )  # fmt: skip
                 if not one:
-                    lo, hi = t_interval(arr.mean(axis=(1, 2)))
+                    lo, hi = t_interval(arr.mean(axis=(1, 2)), bounds=bounds)
                     row.update(ci_low_these_episodes=lo, ci_high_these_episodes=hi)
+                    if np.isfinite(lo) and np.isfinite(row["ci_low"]):
+                        row.update(ci_low=min(row["ci_low"], lo), ci_high=max(row["ci_high"], hi))
                 eval_seeds = sorted({int(d["episode_seed"].min()) for per in cells[label].values()
                                      for d in per.values()})  # fmt: skip
                 row["first_episode_seed"] = eval_seeds[0] if len(eval_seeds) == 1 else "mixed"
@@ -544,7 +572,8 @@ def build_tables(
         for a, b in itertools.combinations(labels, 2):
             if kinds[a] == "baseline" and kinds[b] == "baseline":
                 continue
-            row = {"condition": cond.name, "mode": cond.mode, "a": a, "b": b, **_compare(cells[a], cells[b], kinds)}
+            compared = _compare(cells[a], cells[b], kinds, bounds)
+            row = {"condition": cond.name, "mode": cond.mode, "a": a, "b": b, **compared}
             cond_comps.append(row)
         adjusted = holm([r["p"] for r in cond_comps]) if cond_comps else np.array([])
         for r, p_adj in zip(cond_comps, adjusted, strict=True):
@@ -560,7 +589,10 @@ def build_tables(
 
 
 def _compare(
-    cells_a: dict[int, dict[str, pd.DataFrame]], cells_b: dict[int, dict[str, pd.DataFrame]], kinds: dict[str, str]
+    cells_a: dict[int, dict[str, pd.DataFrame]],
+    cells_b: dict[int, dict[str, pd.DataFrame]],
+    kinds: dict[str, str],
+    bounds: Bounds | None = None,
 ) -> dict[str, Any]:
     """One comparison of a against b (diff = a - b) on the episodes (and partners) both share.
 
@@ -577,7 +609,7 @@ def _compare(
         return {"unit": "none", "test": "not testable: no episode (or partner) in common", "p": np.nan}
     ((seeds_a, xa), (seeds_b, xb)), episodes = got
     try:
-        est = crossed_difference(xa, xb, FACTORS)
+        est = crossed_difference(xa, xb, FACTORS, bounds=bounds)
     except ValueError as exc:
         return {"unit": "none", "test": f"not testable: {exc}", "p": np.nan}
     na, nb = len(seeds_a), len(seeds_b)
@@ -605,7 +637,9 @@ def _compare(
     return row
 
 
-def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]]) -> pd.DataFrame:
+def zsc_gaps(
+    conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.DataFrame]], bounds: Bounds | None = None
+) -> pd.DataFrame:
     """Per ZSC condition and method (or baseline): ZSC minus self-play of the same policies on the same episodes.
 
     ``zsc_minus_self`` is what swapping the partner into one slot costs a team (negative) or gives it. Episode j
@@ -615,7 +649,7 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
     episodes; with one seed (and for the scripted teams) it is over that policy's episodes. Holm's correction runs
     over the rows of each ZSC condition.
     """
-    from rpt_cli.stats import holm
+    from rpt_cli.stats import difference_bounds, holm
 
     selfplay_of = {c.mode: c for c in conditions if c.kind == "selfplay"}
     rows: list[dict[str, Any]] = []
@@ -642,7 +676,7 @@ def zsc_gaps(conditions: Sequence[Condition], baselines: dict[int, dict[str, pd.
             ((zseeds, z), (sseeds, s)), episodes = got
             s = s[[sseeds.index(k) for k in zseeds]]
             gaps = z - s
-            est = _estimate(gaps)
+            est = _estimate(gaps, difference_bounds(bounds))
             row.update({"seeds": len(zseeds), "partners": z.shape[1], "episodes": episodes,
                         "self_play": float(s.mean()), "zsc": float(z.mean()), "zsc_minus_self": float(gaps.mean()),
                         "seed_gaps": " ".join(f"{g:.2f}" for g in gaps.mean(axis=(1, 2))),
@@ -680,7 +714,7 @@ def _verdict(r: dict[str, Any]) -> str:
     return f"{better} higher (p_holm={p:.3g}{unit})"
 
 
-def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.DataFrame:
+def partner_table(conditions: Sequence[Condition], results: pd.DataFrame, bounds: Bounds | None = None) -> pd.DataFrame:
     """Per ZSC partner (each trained partner run and each scripted partner) and mode: the partner's own self-play
     (from the partner run's ``eval/``: its mean over episodes with a t interval over them, an interval for that
     one policy) beside every label's mean ZSC return with it, so a reader sees whether a partner is competent."""
@@ -698,7 +732,7 @@ def partner_table(conditions: Sequence[Condition], results: pd.DataFrame) -> pd.
             path = RunFolder(cond.partner_run).eval_file(eval_stem("selfplay", cond.deterministic))
             if path.is_file():
                 x = _read_eval(path)[0]["team_return"].to_numpy(float)
-                lo, hi = t_interval(x) if x.size > 1 else (np.nan, np.nan)
+                lo, hi = t_interval(x, bounds=bounds) if x.size > 1 else (np.nan, np.nan)
                 row.update(partner_self_play=float(x.mean()), partner_self_play_ci_low=lo,
                            partner_self_play_ci_high=hi, partner_episodes=int(x.size))  # fmt: skip
         elif not results.empty and str(cond.partner).startswith("scripted:"):
@@ -810,11 +844,15 @@ def build_report(
         raise RptError(
             f"none of the {len(infos)} runs has evaluations in eval/; run rpt eval RUN and rpt zsc RUN first"
         )
+    bounds = team_bounds(infos)
+    _check_bounds_hold(conditions, bounds)
     modes = sorted({c.mode for c in conditions})
     diagnostics = diagnostic_rows(infos)
     curves = training_curves(infos)
     points = eval_points(infos)
-    seeds_table = crossplay_seed_table(crossplay, xp_meta) if crossplay is not None and xp_meta is not None else None
+    seeds_table = (
+        crossplay_seed_table(crossplay, xp_meta, bounds) if crossplay is not None and xp_meta is not None else None
+    )
     planned = [out / f for f in REPORT_FILES] + [out / f"bars_{m}.png" for m in modes]
     planned += [out / f"diagnostics_{label_for(label)}.png" for label in diagnostics]
     if crossplay is not None:
@@ -832,9 +870,9 @@ def build_report(
                     each.advance()
             bar.advance()
         bar.describe("report: tables and tests")
-        results, comps = build_tables(conditions, base)
-        gaps = zsc_gaps(conditions, base)
-        partners = partner_table(conditions, results)
+        results, comps = build_tables(conditions, base, bounds)
+        gaps = zsc_gaps(conditions, base, bounds)
+        partners = partner_table(conditions, results, bounds)
         bar.advance()
         bar.describe("report: plots")
         if not partners.empty:
@@ -893,7 +931,7 @@ def build_report(
 
         bar.advance()
         bar.describe("report: files")
-        md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners)
+        md = _markdown(conditions, results, comps, caveat_runs, plots, command, gaps, partners, bounds)
         md += _sides_markdown(infos, conditions, window)
         md += code_md
         if crossplay is not None and xp_meta is not None and xp_md is not None and seeds_table is not None:
@@ -910,6 +948,7 @@ def build_report(
             "evaluations": [relative_path(m["_path"], out) for c in conditions if not c.pooled for _, _, m in c.runs],
             "baselines": baselines,
             "window": window,
+            "return_bounds": list(bounds) if bounds is not None else None,
             "crossplay": relative_path(crossplay, out) if crossplay is not None else None,
             "command": command,
             # git_dirty as provenance.json's report_dirty: the code a report runs differs from HEAD.
@@ -1046,7 +1085,7 @@ def _crossplay_cells(episodes: pd.DataFrame, labels: Sequence[str]) -> FloatArra
     return np.array([[per[(g, h)].loc[common].to_numpy(float) for h in labels] for g in labels])
 
 
-def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
+def crossplay_seed_table(folder: Path, meta: dict[str, Any], bounds: Bounds | None = None) -> pd.DataFrame:
     """Per method (and the partner runs as a group of their own): self-play, cross-play between its seeds and
     ``cross_minus_self``, cross-play minus self-play. From the per-episode cells (``crossplay_episodes.csv``) the
     intervals are ``rpt_cli.stats.crossplay_estimate``'s: a jackknife over seeds plus the episodes' shared
@@ -1082,11 +1121,11 @@ def crossplay_seed_table(folder: Path, meta: dict[str, Any]) -> pd.DataFrame:
         row: dict[str, Any] = {"method": method, "kind": kind, "seeds": len(mine)}
         cells = _crossplay_cells(episodes, mine) if episodes is not None and len(mine) >= 3 else None
         if cells is not None:
-            e = crossplay_estimate(cells)
+            e = crossplay_estimate(cells, bounds=bounds)
             row.update(unit="seeds x episodes", estimand="the method's expected self-play, cross-play between its "
                        "seeds and their difference (seeds and episodes random)")  # fmt: skip
         elif len(mine) >= 3:
-            e = crossplay_jackknife(m)
+            e = crossplay_jackknife(m, bounds=bounds)
             row.update(unit="seeds (jackknife)", estimand="self-play, cross-play and their difference on these "
                        "episodes (seeds random, episodes fixed)")  # fmt: skip
         else:
@@ -1314,6 +1353,22 @@ def _sides_markdown(infos: Sequence[RunInfo], conditions: Sequence[Condition], w
     return "\n".join([*parts, ""]) + "\n"
 
 
+def _bounds_note(bounds: Bounds | None) -> str:
+    """How the report's intervals treat the team return's bounds, and a sample that shows no variance."""
+    if bounds is None:
+        return (
+            "The env declares no return bounds: where every value an interval rests on is the same (no "
+            "variance seen, which is not certainty), no interval or test can be given and the cells are blank."
+        )
+    return (
+        f"The env declares the team return's bounds, {bounds[0]:g} to {bounds[1]:g} (a gap or difference "
+        f"{bounds[0] - bounds[1]:g} to {bounds[1] - bounds[0]:g}): every interval is clipped to them, and where "
+        "every value an interval rests on is the same (no variance seen, which is not certainty) the interval "
+        "is the exact bounded one over the independent draws the data hold (one per seed, or per disjoint pair "
+        "of seeds in cross-play; docs: evaluation), with its exact test."
+    )
+
+
 def _markdown(
     conditions: Sequence[Condition],
     results: pd.DataFrame,
@@ -1323,6 +1378,7 @@ def _markdown(
     command: str | None,
     gaps: pd.DataFrame | None = None,
     partners: pd.DataFrame | None = None,
+    bounds: Bounds | None = None,
 ) -> str:
     parts = ["# rpt report", ""]
     if command:
@@ -1340,6 +1396,8 @@ def _markdown(
         "over episodes (unit episodes). Each row states its unit, estimand, n (seeds), Satterthwaite df and mde, "
         "the smallest true difference the test would detect with 80 % probability at alpha 0.05 (two-sided, "
         "before Holm). Holm's correction runs over each condition's rows.",
+        "",
+        _bounds_note(bounds),
         "",
     ]
     if partners is not None and not partners.empty:

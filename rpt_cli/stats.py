@@ -121,6 +121,18 @@ Cross-play with episodes (:func:`crossplay_estimate`; the method's expected cros
     that shared effect's variance plus again the cells' episode noise averaged over the cells, counted twice:
     the sum is conservative. The df: as for the crossed interval (Satterthwaite of the two terms, ``n - 1`` and
     ``E - 1`` df, scaled by ``DF_QUANTILE``).
+No variance seen (a constant sample; the bounded interval)
+    Where every value an interval rests on is the same ``v``, a t interval has zero width, which would claim
+    certainty from a finite sample. rpt gives no interval then (nan bounds, no test), unless the values are known
+    to lie in ``bounds = (lo, hi)`` (an env's declared return bounds). Then it takes ``m`` independent draws of
+    the estimand's random experiment that the data hold: one cell per level of every random factor, no two
+    sharing a level (``m`` is the smallest random factor's size; for cross-play, where a cell holds two seeds of
+    the same method, ``floor(n / 2)`` disjoint pairs, capped by the episodes). All ``m`` equal ``v`` has
+    probability ``(1 - q)^m`` at most when a draw differs from ``v`` with probability ``q``, so ``q <= q_up = 1 -
+    ((1 - confidence) / 2)^(1 / m)``, and a mean in ``[lo, hi]`` lies in ``[v - (v - lo) q_up, v + (hi - v)
+    q_up]``: exact and distribution-free, conservative. Its test of ``mean == 0`` has ``p = 2 ((hi - 0) / (hi -
+    v))^m`` for ``v < 0`` (``((0 - lo) / (v - lo))^m`` for ``v > 0``), capped at 1. With bounds, every other
+    interval is clipped to them too.
 Holm-Bonferroni
     Step-down correction for a family of ``m`` tests: with the p-values sorted ascending, ``p_(i) * (m - i)`` for
     ``i = 0 .. m - 1``, made monotone by a running maximum and capped at 1.
@@ -165,6 +177,7 @@ _st: Any = _LazyScipyStats()
 
 __all__ = [
     "DF_QUANTILE",
+    "Bounds",
     "CrossedEstimate",
     "CrossedMoments",
     "CrossplayEstimate",
@@ -174,12 +187,16 @@ __all__ = [
     "UnpairedResult",
     "WelchResult",
     "bootstrap_ci",
+    "bounded_constant_interval",
+    "bounded_constant_p",
+    "check_bounds",
     "cohens_label",
     "crossed_difference",
     "crossed_mean",
     "crossed_moments",
     "crossplay_estimate",
     "crossplay_jackknife",
+    "difference_bounds",
     "hierarchical_bootstrap_ci",
     "holm",
     "iqm",
@@ -419,7 +436,84 @@ def _t_bounds(mean: float, se: float, df: float, confidence: float) -> tuple[flo
     return mean - half, mean + half
 
 
-def t_interval(x: ArrayLike, confidence: float = 0.95) -> tuple[float, float]:
+Bounds = tuple[float, float]
+"""``(lo, hi)``: the values an interval's data can take (an env's declared return bounds)."""
+
+
+def check_bounds(bounds: Sequence[float] | None) -> Bounds | None:
+    """``bounds`` as two finite floats ``lo < hi`` (None stays None); anything else is a ``ValueError``."""
+    if bounds is None:
+        return None
+    try:
+        lo, hi = (float(b) for b in bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"bounds must be two numbers (lo, hi), got {bounds!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"bounds must be finite with lo < hi, got {bounds!r}")
+    return lo, hi
+
+
+def difference_bounds(bounds: Bounds | None) -> Bounds | None:
+    """The bounds of ``a - b`` for ``a`` and ``b`` in ``bounds``: ``(lo - hi, hi - lo)``."""
+    return None if bounds is None else (bounds[0] - bounds[1], bounds[1] - bounds[0])
+
+
+def _check_within(x: FloatArray, bounds: Bounds | None, name: str) -> None:
+    if bounds is not None and (float(x.min()) < bounds[0] or float(x.max()) > bounds[1]):
+        raise ValueError(
+            f"{name} run from {float(x.min())!r} to {float(x.max())!r}, outside the declared bounds {bounds!r}"
+        )
+
+
+def bounded_constant_interval(value: float, draws: int, bounds: Sequence[float], confidence: float = 0.95) -> Bounds:
+    """Exact interval for the mean of a variable known to lie in ``bounds`` when ``draws`` independent draws of it
+    all equal ``value`` (module doc, "No variance seen").
+
+    Returns
+    -------
+    (float, float)
+        ``(value - (value - lo) q, value + (hi - value) q)`` with ``q = 1 - ((1 - confidence) / 2)^(1 / draws)``,
+        the largest probability of a draw other than ``value`` that the data leave plausible at each end.
+
+    Raises
+    ------
+    ValueError
+        If ``draws < 1``, the bounds are not ``lo < hi`` or do not hold ``value``, or ``confidence`` is out of range.
+    """
+    lo, hi = check_bounds(bounds)  # type: ignore[misc]
+    _check_confidence(confidence)
+    if int(draws) != draws or draws < 1:
+        raise ValueError(f"draws must be an integer >= 1, got {draws!r}")
+    if not lo <= value <= hi:
+        raise ValueError(f"value {value!r} lies outside the bounds {(lo, hi)!r}")
+    q = 1.0 - ((1.0 - confidence) / 2.0) ** (1.0 / draws)
+    return value - (value - lo) * q, value + (hi - value) * q
+
+
+def bounded_constant_p(value: float, draws: int, bounds: Sequence[float], null: float = 0.0) -> float:
+    """Two-sided p of ``mean == null`` when ``draws`` independent draws in ``bounds`` all equal ``value``: twice the
+    largest probability of that outcome under the null, ``((hi - null) / (hi - value))^draws`` for ``value < null``
+    (``((null - lo) / (value - lo))^draws`` above it), capped at 1; 1 at ``value == null``, 0 for a null outside
+    the bounds. It rejects at level ``alpha`` exactly when :func:`bounded_constant_interval` at ``1 - alpha``
+    excludes the null."""
+    lo, hi = check_bounds(bounds)  # type: ignore[misc]
+    if value == null:
+        return 1.0
+    if not lo <= null <= hi:
+        return 0.0
+    tail = ((hi - null) / (hi - value)) ** draws if value < null else ((null - lo) / (value - lo)) ** draws
+    return float(min(1.0, 2.0 * tail))
+
+
+def _clip(ci: tuple[float, float], bounds: Bounds | None) -> tuple[float, float]:
+    """An interval cut to ``bounds`` (nan ends stay nan)."""
+    if bounds is None:
+        return ci
+    lo, hi = ci
+    return (max(lo, bounds[0]) if math.isfinite(lo) else lo, min(hi, bounds[1]) if math.isfinite(hi) else hi)
+
+
+def t_interval(x: ArrayLike, confidence: float = 0.95, bounds: Sequence[float] | None = None) -> tuple[float, float]:
     """Student t confidence interval of the mean of a 1-D sample (df ``n - 1``).
 
     Parameters
@@ -428,25 +522,33 @@ def t_interval(x: ArrayLike, confidence: float = 0.95) -> tuple[float, float]:
         1-D sample, e.g. one mean score per seed.
     confidence : float
         Coverage level in (0, 1).
+    bounds : (float, float), optional
+        The values ``x`` can take: the interval is clipped to them, and a constant sample gets the bounded interval.
 
     Returns
     -------
     (float, float)
-        ``mean(x) ± t_{(1 + confidence) / 2, n - 1} * std(x, ddof=1) / sqrt(n)``; exactly ``(c, c)`` for a constant
-        sample.
+        ``mean(x) ± t_{(1 + confidence) / 2, n - 1} * std(x, ddof=1) / sqrt(n)``, clipped to ``bounds``. A constant
+        sample shows no variance, which is not certainty: it gets :func:`bounded_constant_interval` over its ``n``
+        values where ``bounds`` are given, else ``(nan, nan)`` (no interval can be given).
 
     Raises
     ------
     ValueError
-        If ``x`` has fewer than 2 values or is not finite, or ``confidence`` is out of range.
+        If ``x`` has fewer than 2 values or is not finite, lies outside ``bounds``, or ``confidence`` is out of
+        range.
     """
     arr = _as_sample(x)
     _check_confidence(confidence)
+    box = check_bounds(bounds)
     if arr.size < 2:
         raise ValueError(f"a t interval needs at least 2 values, got {arr.size}")
+    _check_within(arr, box, "the values")
     if _is_constant(arr):
-        return float(arr[0]), float(arr[0])
-    return _t_bounds(float(arr.mean()), _std1(arr) / math.sqrt(arr.size), arr.size - 1.0, confidence)
+        if box is None:
+            return math.nan, math.nan
+        return bounded_constant_interval(float(arr[0]), arr.size, box, confidence)
+    return _clip(_t_bounds(float(arr.mean()), _std1(arr) / math.sqrt(arr.size), arr.size - 1.0, confidence), box)
 
 
 def _two_sided_t_power(noncentrality: float, df: float, t_crit: float) -> float:
@@ -565,26 +667,28 @@ class Summary:
     iqm_episodes: float
     median: float
     ci_unit: str
-    """``"seeds"`` (t interval over seed means) or ``"episodes"`` (one seed: bootstrap over its episodes)."""
+    """``"seeds"`` (t interval over seed means) or ``"episodes"`` (one seed: t interval over its episodes)."""
     ci_df: float | None
-    """Degrees of freedom of the t interval (``seeds - 1``); None for the episode bootstrap (JSON null)."""
+    """Degrees of freedom of the t interval (``seeds - 1`` or ``episodes - 1``); None for one episode (JSON
+    null)."""
 
     def as_dict(self) -> dict[str, float | int | str | None]:
         """Fields as a plain ``dict`` (e.g. one row of a report table)."""
         return asdict(self)
 
 
-def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: float = 0.95, seed: int = 0) -> Summary:
+def summarize(groups: Sequence[ArrayLike], confidence: float = 0.95, bounds: Sequence[float] | None = None) -> Summary:
     """Summarise one method's episode scores, grouped by seed.
 
     Parameters
     ----------
     groups : sequence of array_like
         One 1-D sample of episode scores per seed (run).
-    n_boot, seed
-        For the episode bootstrap of a single seed (:func:`bootstrap_ci`); unused with two seeds or more.
     confidence : float
         Coverage of the interval.
+    bounds : (float, float), optional
+        The values a score can take (the env's declared return bounds): the interval is clipped to them, and a
+        sample with no variance gets the bounded interval (:func:`t_interval`); without them it gets none (nan).
 
     Returns
     -------
@@ -594,9 +698,10 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
         seeds, else ``std(episodes, ddof=1) / sqrt(n)`` (nan for one episode). ``ci_low``/``ci_high``: with
         ``G >= 2`` seeds the t interval over the seed means, ``mean ± t_{G-1} * se`` (``ci_unit="seeds"``,
         ``ci_df=G-1``; on common episodes an interval for the method on these episodes, see :func:`crossed_mean`
-        for its expected return); with one seed the percentile bootstrap over its
-        episodes (``ci_unit="episodes"``, ``ci_df=None``), an interval for that one trained policy, not for the
-        method. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes`` and ``median``: of the pooled episodes.
+        for its expected return); with one seed the t interval over its episodes (``ci_unit="episodes"``,
+        ``ci_df=n-1``; nan for one episode), an interval for that one trained policy, not for the method: the
+        interval ``rpt report`` gives the same episodes. ``iqm_seeds``: IQM of the seed means. ``iqm_episodes``
+        and ``median``: of the pooled episodes.
 
     Raises
     ------
@@ -611,12 +716,17 @@ def summarize(groups: Sequence[ArrayLike], n_boot: int = 10_000, confidence: flo
     ci_df: float | None
     if n_seeds > 1:
         se = _std1(group_means) / math.sqrt(n_seeds)
-        ci_low, ci_high = t_interval(group_means, confidence=confidence)
+        ci_low, ci_high = t_interval(group_means, confidence=confidence, bounds=bounds)
         ci_unit, ci_df = "seeds", float(n_seeds - 1)
     else:
+        # One estimator for one policy's mean over episodes, in rpt eval, rpt show and rpt report alike: the t
+        # interval over the episodes (on skewed HeMAC-like returns it covers 0.83 at 20 episodes and 0.93 at 200,
+        # the percentile bootstrap it replaced 0.82 and 0.94; tests/test_calibration.py).
         se = std / math.sqrt(n_episodes)
-        ci_low, ci_high = bootstrap_ci(gs[0], n_boot=n_boot, confidence=confidence, seed=seed)
-        ci_unit, ci_df = "episodes", None
+        ci_low, ci_high = (
+            t_interval(gs[0], confidence=confidence, bounds=bounds) if n_episodes > 1 else (math.nan, math.nan)
+        )
+        ci_unit, ci_df = "episodes", float(n_episodes - 1) if n_episodes > 1 else None
     return Summary(
         seeds=n_seeds,
         episodes=n_episodes,
@@ -1188,6 +1298,11 @@ class CrossedEstimate:
     """What the interval covers, in one line."""
     positive_only: bool = False
     """True when the unbiased variance was not positive and ``se`` comes from its positive terms (conservative)."""
+    no_variance: bool = False
+    """True when every value was the same: the interval is the bounded one (module doc, "No variance seen") over
+    ``draws`` independent draws, or nan without bounds; ``t`` and ``mde`` are nan."""
+    draws: int = 0
+    """Independent draws the bounded interval rests on (0 unless ``no_variance``)."""
 
     def as_dict(self) -> dict[str, float | str | bool]:
         """Fields as a flat ``dict`` (one CSV row): ``factors`` and ``sizes`` joined with ``" x "``."""
@@ -1211,21 +1326,36 @@ def _estimand(what: str, names: Sequence[str], sizes: Sequence[int]) -> str:
 
 
 def _crossed_estimate(
-    z: FloatArray, names: tuple[str, ...], what: str, confidence: float, alpha: float, power: float
+    z: FloatArray,
+    names: tuple[str, ...],
+    what: str,
+    confidence: float,
+    alpha: float,
+    power: float,
+    bounds: Bounds | None = None,
 ) -> CrossedEstimate:
     _check_confidence(confidence)
     if all(s < 2 for s in z.shape):
         raise ValueError(f"every factor of {names!r} has one level (sizes {z.shape}): there is no variance to estimate")
+    _check_within(z, bounds, "the values")
     moments = _crossed_moments(z, 0)
     mean, var, df = float(moments.mean), float(moments.var), float(moments.df)
     se = math.sqrt(var)
+    draws = 0
     if se == 0.0:
-        t = 0.0 if mean == 0.0 else math.copysign(math.inf, mean)
-        p = 1.0 if mean == 0.0 else 0.0
+        # No variance seen: the bounded interval over one cell per level of every random factor, or none.
+        draws = min(s for s in z.shape if s >= 2)
+        t = mde = math.nan
+        if bounds is None:
+            p, (ci_low, ci_high) = math.nan, (math.nan, math.nan)
+        else:
+            p = bounded_constant_p(mean, draws, bounds)
+            ci_low, ci_high = bounded_constant_interval(mean, draws, bounds, confidence)
     else:
         t = mean / se
         p = float(min(1.0, 2.0 * _st.t.sf(abs(t), df)))
-    ci_low, ci_high = _t_bounds(mean, se, df, confidence)
+        ci_low, ci_high = _clip(_t_bounds(mean, se, df, confidence), bounds)
+        mde = min_detectable_difference(se, df, alpha, power)
     return CrossedEstimate(
         mean=mean,
         se=se,
@@ -1234,16 +1364,23 @@ def _crossed_estimate(
         ci_high=ci_high,
         t=t,
         p=p,
-        mde=min_detectable_difference(se, df, alpha, power),
+        mde=mde,
         factors=names,
         sizes=tuple(int(s) for s in z.shape),
         estimand=_estimand(what, names, z.shape),
         positive_only=bool(moments.positive_only),
+        no_variance=se == 0.0,
+        draws=draws,
     )
 
 
 def crossed_mean(
-    values: ArrayLike, factors: Sequence[str], confidence: float = 0.95, alpha: float = 0.05, power: float = 0.8
+    values: ArrayLike,
+    factors: Sequence[str],
+    confidence: float = 0.95,
+    alpha: float = 0.05,
+    power: float = 0.8,
+    bounds: Sequence[float] | None = None,
 ) -> CrossedEstimate:
     """Grand mean of a balanced array of crossed random factors, with an interval for its expectation.
 
@@ -1259,6 +1396,10 @@ def crossed_mean(
         Coverage of the interval ``mean ± t_{df} * se``.
     alpha, power
         For the minimum detectable difference (:func:`min_detectable_difference`).
+    bounds : (float, float), optional
+        The values a cell can take (e.g. an env's declared return bounds; for a gap of two returns,
+        :func:`difference_bounds`): the interval is clipped to them, and an array with no variance gets the bounded
+        interval.
 
     Returns
     -------
@@ -1269,18 +1410,20 @@ def crossed_mean(
         method's expected return over seeds and episodes, not its mean on these episodes. With one factor this is
         exactly the one-sample t (:func:`t_interval`). Should the unbiased variance come out not positive (possible
         when the interaction mean squares exceed the main effects', rare in practice), ``se`` uses only its
-        positive terms, an overestimate, and ``positive_only`` is set. A constant array gives ``se = 0``, the
-        interval ``(mean, mean)``, ``df`` nan, ``t = 0, p = 1`` at 0 and ``t = ±inf, p = 0`` elsewhere.
+        positive terms, an overestimate, and ``positive_only`` is set. A constant array shows no variance, which is
+        not certainty (``no_variance``): ``se = 0``, ``df``, ``t`` and ``mde`` nan, and with ``bounds`` the bounded
+        interval over one cell per level of every random factor (``draws``, the smallest random factor's size) and
+        its exact p (module doc, "No variance seen"); without bounds no interval and no test (nan).
 
     Raises
     ------
     ValueError
-        If the values are empty, ragged or not finite, the factors do not name the axes one to one, or no factor has
-        2 levels or more.
+        If the values are empty, ragged, not finite or outside ``bounds``, the factors do not name the axes one to
+        one, or no factor has 2 levels or more.
     """
     z = _as_array(values, "values")
     names = _check_factors(z, factors, "values")
-    return _crossed_estimate(z, names, "expected value", confidence, alpha, power)
+    return _crossed_estimate(z, names, "expected value", confidence, alpha, power, check_bounds(bounds))
 
 
 def crossed_difference(
@@ -1290,6 +1433,7 @@ def crossed_difference(
     confidence: float = 0.95,
     alpha: float = 0.05,
     power: float = 0.8,
+    bounds: Sequence[float] | None = None,
 ) -> CrossedEstimate:
     """Difference of two independently trained sides' grand means on shared factors, with an interval for its
     expectation.
@@ -1304,6 +1448,8 @@ def crossed_difference(
         One name per axis of ``a``; ``factors[0]`` names the seed axis, e.g. ``("seed", "episode")``.
     confidence, alpha, power
         As in :func:`crossed_mean`.
+    bounds : (float, float), optional
+        The values a cell of ``a`` or ``b`` can take; the difference is bounded by :func:`difference_bounds`.
 
     Returns
     -------
@@ -1328,10 +1474,13 @@ def crossed_difference(
             f"a and b must share every axis but the seeds: shapes {xa.shape} and {xb.shape} differ past axis 0 "
             "(use the episodes and partners common to both sides)"
         )
+    box = check_bounds(bounds)
+    _check_within(xa, box, "a")
+    _check_within(xb, box, "b")
     z = xa[:, None, ...] - xb[None, :, ...]
     seed = names[0]
     z_names = (f"{seed}_a", f"{seed}_b", *names[1:])
-    return _crossed_estimate(z, z_names, "expected difference a - b", confidence, alpha, power)
+    return _crossed_estimate(z, z_names, "expected difference a - b", confidence, alpha, power, difference_bounds(box))
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -1364,6 +1513,29 @@ class CrossplayEstimate:
     self_play_df: float = math.nan
     cross_play_df: float = math.nan
     gap_df: float = math.nan
+    no_variance: tuple[str, ...] = ()
+    """Which of ``"self_play"``, ``"cross_play"`` and ``"gap"`` showed no variance: their intervals are the bounded
+    ones (module doc, "No variance seen"), or nan without bounds."""
+
+
+def _pair_interval(
+    value: float, se: float, df: float, constant: bool, draws: int, bounds: Bounds | None, confidence: float
+) -> tuple[float, float]:
+    """A cross-play quantity's interval: the t interval clipped to ``bounds``; for a quantity whose every cell is
+    the same, the bounded interval over ``draws`` disjoint seed pairs, or nan without bounds (as where the SE is 0
+    without every cell being the same)."""
+    if constant and bounds is not None:
+        return bounded_constant_interval(value, draws, bounds, confidence)
+    if se == 0.0:
+        return math.nan, math.nan
+    return _clip(_t_bounds(value, se, df, confidence), bounds)
+
+
+def _constant_parts(x: FloatArray) -> tuple[bool, bool]:
+    """Whether the diagonal and the off-diagonal cells of a cross-play array (``(n, n, ...)``) are each constant."""
+    n = x.shape[0]
+    off = ~np.eye(n, dtype=bool)
+    return _is_constant(x[np.arange(n), np.arange(n)].ravel()), _is_constant(x[off].ravel())
 
 
 def _cross_and_gap(m: FloatArray) -> tuple[float, float]:
@@ -1391,37 +1563,52 @@ def _jackknife_se(m: FloatArray) -> FloatArray:
     return np.sqrt((n - 1) / n * ((loo - loo.mean(axis=0)) ** 2).sum(axis=0))
 
 
-def crossplay_jackknife(matrix: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
+def crossplay_jackknife(
+    matrix: ArrayLike, confidence: float = 0.95, bounds: Sequence[float] | None = None
+) -> CrossplayEstimate:
     """Self-play (t interval over the diagonal), cross-play and the gap (seed-level jackknife intervals) of an
     ``n x n`` cross-play matrix of ``n >= 3`` seeds of one method; rows and columns in the same seed order.
 
     The cells are means over episodes every cell shares, so the intervals cover self-play and cross-play on those
-    episodes; :func:`crossplay_estimate` takes the per-episode cells and covers the method's expectation."""
+    episodes; :func:`crossplay_estimate` takes the per-episode cells and covers the method's expectation. With
+    ``bounds`` (the values a cell can take) every interval is clipped to them; a quantity whose cells are all the
+    same gets the bounded interval (``n`` seeds for self-play, ``n // 2`` disjoint pairs for cross-play and the
+    gap), and nan without bounds (module doc, "No variance seen")."""
     m = np.asarray(matrix, dtype=float)
     if m.ndim != 2:
         raise ValueError(f"a cross-play matrix must be square, got shape {m.shape}")
     n = _check_crossplay_square(m, "cross-play matrix")
     _check_confidence(confidence)
+    box = check_bounds(bounds)
+    _check_within(m, box, "the cross-play cells")
     cross, gap = _cross_and_gap(m)
     se = _jackknife_se(m)
     df = float(n - 1)
     diag = np.diag(m)
+    self_constant, cross_constant = _constant_parts(m)
+    gap_box = difference_bounds(box)
     return CrossplayEstimate(
         seeds=n,
         df=df,
         self_play=float(diag.mean()),
-        self_play_ci=t_interval(diag, confidence),
+        self_play_ci=t_interval(diag, confidence, box),
         cross_play=cross,
         cross_play_se=float(se[0]),
-        cross_play_ci=_t_bounds(cross, float(se[0]), df, confidence),
+        cross_play_ci=_pair_interval(cross, float(se[0]), df, cross_constant, n // 2, box, confidence),
         gap=gap,
         gap_se=float(se[1]),
-        gap_ci=_t_bounds(gap, float(se[1]), df, confidence),
+        gap_ci=_pair_interval(gap, float(se[1]), df, self_constant and cross_constant, n // 2, gap_box, confidence),
         self_play_se=_std1(diag) / math.sqrt(n),
         self_play_df=df,
         cross_play_df=df,
         gap_df=df,
+        no_variance=_no_variance(self_constant, cross_constant),
     )
+
+
+def _no_variance(self_constant: bool, cross_constant: bool) -> tuple[str, ...]:
+    flags = (("self_play", self_constant), ("cross_play", cross_constant), ("gap", self_constant and cross_constant))
+    return tuple(name for name, flag in flags if flag)
 
 
 def _jackknife_plus_episodes(jack_se: float, per_episode: FloatArray, n_seeds: int) -> tuple[float, float]:
@@ -1439,7 +1626,9 @@ def _jackknife_plus_episodes(jack_se: float, per_episode: FloatArray, n_seeds: i
     return math.sqrt(total), float(df)
 
 
-def crossplay_estimate(cells: ArrayLike, confidence: float = 0.95) -> CrossplayEstimate:
+def crossplay_estimate(
+    cells: ArrayLike, confidence: float = 0.95, bounds: Sequence[float] | None = None
+) -> CrossplayEstimate:
     """Self-play, cross-play and their gap from per-episode cross-play returns on common episodes, with intervals
     for the method's expectation over seeds and episodes.
 
@@ -1451,6 +1640,10 @@ def crossplay_estimate(cells: ArrayLike, confidence: float = 0.95) -> CrossplayE
         ``E >= 2``.
     confidence : float
         Coverage of the three intervals.
+    bounds : (float, float), optional
+        The values a cell can take (an env's declared return bounds): every interval is clipped to them, and a
+        quantity whose cells are all the same gets the bounded interval (``min(n, E)`` draws for self-play,
+        ``min(n // 2, E)`` disjoint seed pairs for cross-play and the gap; nan without bounds).
 
     Returns
     -------
@@ -1473,6 +1666,8 @@ def crossplay_estimate(cells: ArrayLike, confidence: float = 0.95) -> CrossplayE
     if n_ep < 2:
         raise ValueError(f"the episode term needs at least 2 episodes per cell, got {n_ep}")
     _check_confidence(confidence)
+    box = check_bounds(bounds)
+    _check_within(x, box, "the cross-play cells")
     m = x.mean(axis=2)
     cross, gap = _cross_and_gap(m)
     jack = _jackknife_se(m)
@@ -1484,23 +1679,28 @@ def crossplay_estimate(cells: ArrayLike, confidence: float = 0.95) -> CrossplayE
     gap_se, gap_df = _jackknife_plus_episodes(float(jack[1]), gap_e, n)
     self_moments = _crossed_moments(diag, 0)
     self_play, self_se, self_df = float(self_moments.mean), math.sqrt(float(self_moments.var)), float(self_moments.df)
+    self_constant, cross_constant = _constant_parts(x)
+    pairs = min(n // 2, n_ep)
     dfs = [d for d in (self_df, cross_df, gap_df) if math.isfinite(d)]
     return CrossplayEstimate(
         seeds=n,
         df=min(dfs) if dfs else math.nan,
         self_play=self_play,
-        self_play_ci=_t_bounds(self_play, self_se, self_df, confidence),
+        self_play_ci=_pair_interval(self_play, self_se, self_df, self_constant, min(n, n_ep), box, confidence),
         cross_play=cross,
         cross_play_se=cross_se,
-        cross_play_ci=_t_bounds(cross, cross_se, cross_df, confidence),
+        cross_play_ci=_pair_interval(cross, cross_se, cross_df, cross_constant, pairs, box, confidence),
         gap=gap,
         gap_se=gap_se,
-        gap_ci=_t_bounds(gap, gap_se, gap_df, confidence),
+        gap_ci=_pair_interval(
+            gap, gap_se, gap_df, self_constant and cross_constant, pairs, difference_bounds(box), confidence
+        ),
         episodes=n_ep,
         self_play_se=self_se,
         self_play_df=self_df,
         cross_play_df=cross_df,
         gap_df=gap_df,
+        no_variance=_no_variance(self_constant, cross_constant),
     )
 
 

@@ -43,7 +43,9 @@ import json
 import lzma
 import os
 import shutil
+import statistics
 import subprocess
+import time
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -74,6 +76,16 @@ UNCOMPARED_TRAIN_KEYS = ("out", "force", "learner_processes")
 #: Top-level entries of a run folder that a store never keeps: evaluations are jobs of their own, exports and
 #: TensorBoard logs are made on demand, and the lock belongs to a live process.
 NOT_STORED = (EVAL_DIR, EXPORT_DIR, TENSORBOARD, LOCK, CHECKPOINTS)
+
+
+def check_store_path(root: Path) -> None:
+    """Refuse a ``--store`` that cannot be a store folder: a file, or a folder under a file."""
+    for path in (root, *root.parents):
+        if path.exists():
+            if not path.is_dir():
+                where = "" if path == root else f" ({path} is a file)"
+                raise RptError(f"--store {root} is not a folder{where}; name a study store folder, new or existing")
+            return
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -201,6 +213,7 @@ class Store:
     def open(cls, root: Path, *, create: bool = True) -> Store:
         """The store at ``root``; a new, empty one when the folder does not exist or is empty (``create``)."""
         root = Path(root)
+        check_store_path(root)
         manifest = root / MANIFEST
         if not manifest.is_file():
             if root.is_dir() and any(root.iterdir()):
@@ -799,7 +812,8 @@ def _clear_local(job: Any) -> None:
 #: core of an AMD EPYC at HeMAC's 0.1-scale study (experiments/results/reproduce/sweep.json at 58d4c0f: DDQN
 #: 2,079 s, RPT 2,033 s, IPPO 240 s, shared PPO 241 s for 300k steps per policy; evaluations 6 s for 200
 #: episodes, a curve 23 s for 12 checkpoints x 50 episodes, a cross-play part 212 s for 128 pairs x 50 episodes).
-#: Machines differ up to 4x: the sweep rescales it by what it measures (:func:`estimate_seconds`).
+#: Machines differ up to 4x: the sweep rescales it by what it measures (:func:`estimate_seconds`), ``rpt train``
+#: by a probe (:func:`machine_factor`).
 TRAIN_SECONDS_PER_STEP = {"ddqn": 6.9e-3, "dqn": 6.9e-3, "rpt": 6.8e-3, "ippo": 0.80e-3, "shared-ppo": 0.80e-3,
                           "a2c": 0.70e-3}  # fmt: skip
 SCRIPTED_SECONDS_PER_STEP = 0.2e-3
@@ -808,6 +822,50 @@ CURVE_SECONDS_PER_EPISODE = 0.038
 CROSSPLAY_SECONDS_PER_EPISODE = 0.033
 PROCESS_SECONDS = 4.0
 """A job's process start (imports, loading the runs)."""
+#: Agent slots of the game the cost model was measured on (HeMAC simple_fleet_2q2o: 2 drones, 2 observers).
+MODEL_SLOTS = 4
+
+#: The machine probe that rescales the cost model where no job has been timed yet (``rpt train``'s estimate): one
+#: 64 x 256 x 256 float32 product (a [256, 256] layer at batch 64, the size that bounds every gradient step of the
+#: paper's networks), the median of PROBE_PRODUCTS after PROBE_WARMUP, on the torch threads set at the time. The
+#: cost model's machine takes 103-105 µs (docs/performance.md; make bench-train prints it first), about 26 ms for
+#: the whole probe.
+PROBE_REFERENCE_SECONDS = 104e-6
+PROBE_WARMUP = 50
+PROBE_PRODUCTS = 200
+
+
+def train_seconds(method: str, timesteps: float, slots: int = MODEL_SLOTS, eval_episodes: int = 0) -> float:
+    """What the cost model says a training of ``timesteps`` steps per policy takes on its machine, without the
+    process start: :data:`TRAIN_SECONDS_PER_STEP` for a game of :data:`MODEL_SLOTS` slots, in proportion to the
+    slots (each acts and records every env step), and ``eval_episodes`` periodic evaluation episodes at
+    :data:`EVAL_SECONDS_PER_EPISODE`. The rates hold a protocol run's evaluations already: counted again, they add
+    under 1 % at its full budgets, and they are most of a run of a few thousand steps."""
+    rate = SCRIPTED_SECONDS_PER_STEP if method.startswith("scripted") else TRAIN_SECONDS_PER_STEP.get(method, 1e-3)
+    return (timesteps * rate + eval_episodes * EVAL_SECONDS_PER_EPISODE) * slots / MODEL_SLOTS
+
+
+def probe_seconds(timer: Callable[[], float] = time.perf_counter) -> float:
+    """The seconds of one probe product here (:data:`PROBE_REFERENCE_SECONDS`), as ``timer`` measures it. Its
+    inputs are constants: the probe draws from no random generator, so a training it runs in trains the same bits."""
+    import torch
+
+    a, b = torch.full((64, 256), 0.5), torch.full((256, 256), 0.5)
+    for _ in range(PROBE_WARMUP):
+        torch.mm(a, b)
+    times = []
+    for _ in range(PROBE_PRODUCTS):
+        start = timer()
+        torch.mm(a, b)
+        times.append(timer() - start)
+    return statistics.median(times)
+
+
+def machine_factor(timer: Callable[[], float] = time.perf_counter) -> float:
+    """How many times longer than the cost model's machine this one takes: the probe's time here over its time
+    there. A median of short products, it measures the speed of a core (as other work sharing the caches leaves it),
+    not how much of one this process will get: the cost model's jobs had a core each."""
+    return probe_seconds(timer) / PROBE_REFERENCE_SECONDS
 
 
 def job_kind(job_id: str) -> str:
@@ -826,8 +884,7 @@ def model_seconds(job: Any, sweep: Any) -> float:
     if job.id.startswith("train:"):
         method = str(_flag(job.argv, "--method", "ippo"))
         steps = int(_flag(job.argv, "--timesteps", "0") or 0)
-        rate = SCRIPTED_SECONDS_PER_STEP if method.startswith("scripted") else TRAIN_SECONDS_PER_STEP.get(method, 1e-3)
-        return PROCESS_SECONDS + steps * rate
+        return PROCESS_SECONDS + train_seconds(method, steps)
     episodes = int(_flag(job.argv, "--episodes", "50") or 50)
     if job.id.startswith("zsc-curve:"):
         # One point per checkpoint of the run's own training (RPT: pool size x the env steps).
@@ -873,6 +930,17 @@ def estimate_seconds(job: Any, sweep: Any, measured: Mapping[str, list[tuple[flo
     else:
         factor = 1.0
     return model * factor * remaining_fraction(job)
+
+
+def format_duration(seconds: float) -> str:
+    """``42 s``, ``55 min``, ``5.7 h``, ``3.1 days``: a duration as an estimate says it (whole seconds, at least 1)."""
+    if seconds < 60:
+        return f"{max(1, round(seconds))} s"
+    if seconds < 90 * 60:
+        return f"{round(seconds / 60)} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
 
 
 def parse_duration(text: str) -> float:

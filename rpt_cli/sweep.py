@@ -885,12 +885,14 @@ def run_sweep(
     from rpt_cli import store as studystore
 
     echo = lifted(echo)
-    n_workers = workers or min(2, os.cpu_count() or 1)
+    n_workers = workers if workers is not None else min(2, os.cpu_count() or 1)
     sweep = expand(config, seeds, scale, n_workers, out, report, truncate_schedules)
     check_existing_runs(sweep)
     check_report_folder(sweep)
     if stop_after is not None and stop_after < 0:
         raise RptError(f"--stop-after must be a duration of 0 or more, got {stop_after:g} s")
+    if store is not None:
+        studystore.check_store_path(store)
     if dry_run:
         for job in sweep.jobs:
             state = "complete" if job.complete() else "to run"

@@ -47,6 +47,7 @@ from rpt_cli.sides import check_team_roles
 from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
 from rpt_cli.sinks import UPDATE_COLUMNS_DOC as UPDATE_COLUMNS_DOC
 from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, ResumePlan, Sink, TensorBoardSink, UpdatesCsv, resume_plan
+from rpt_cli.store import format_duration, machine_factor, train_seconds
 from rpt_cli.tblog import require_tensorboard
 from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
 from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory, scenario_env, scenario_factory
@@ -409,6 +410,34 @@ def idle_learner_warnings(cfg: TrainConfig, team: Team, budget: int) -> list[str
     return lines
 
 
+def budget_line(cfg: TrainConfig, team: Team, env_steps: int, factor: float | None) -> str:
+    """The line rpt train prints before its first step: the budget, the env steps left of it when a run resumes
+    from ``env_steps``, and an estimate of the time they take on this machine: the cost model
+    (:func:`rpt_cli.store.train_seconds`, measured on one machine) times ``factor``, how many times longer this
+    machine takes (:func:`rpt_cli.store.machine_factor`); None (a GPU run: the model and the probe are CPU's): no
+    estimate. The model is of HeMAC with the paper's networks, learners in the training process and a core to
+    itself: other games, networks and loads take other times."""
+    budget = cfg.timesteps * pool_size(team)
+    n = len(team.members)
+    policies = f"{n} polic{'y' if n == 1 else 'ies'}"
+    line = f"budget: {cfg.timesteps:,} steps per policy ({cfg.method}, {policies}: {budget:,} env steps)"
+    left = max(budget - env_steps, 0)
+    if env_steps:
+        line += f", {left:,} left"
+    if factor is None:
+        return f"{line}; no time estimate for a GPU run (the cost model is measured on CPU)"
+    episodes = 0
+    if cfg.eval_every:
+        # The evaluations still to make: the periodic ones after env_steps (a new run's first at step 0), and the
+        # final one unless the last periodic one falls on the budget.
+        steps = evaluation_steps(cfg.eval_every, cfg.num_envs, budget)
+        first = env_steps + 1 if env_steps else 0
+        due = sum(s >= first for s in steps) + (steps[-1] < budget)
+        episodes = due * cfg.eval_episodes * (2 if cfg.eval_partner else 1)
+    seconds = factor * train_seconds(cfg.method, cfg.timesteps * left / budget, len(team.slots), episodes)
+    return f"{line}; about {format_duration(seconds)} on this machine (estimate)"
+
+
 def recorded_config(cfg: TrainConfig) -> TrainConfig:
     """The config as a run records it in config.toml: a factory-made scenario as its --env factory, the env copies
     derived from the horizon, and the roles --team names checked and in the game's order."""
@@ -506,6 +535,8 @@ def _train(
         for m in team.trained_members:
             m.policy.enable_diagnostics()
     budget = cfg.timesteps * pool_size(team)
+    # After every refusal, before the first step: what the run will do, and about how long it takes here.
+    print(budget_line(cfg, team, loop.env_steps, None if device != "cpu" else machine_factor()), file=sys.stderr)
     if cfg.resume:
         # Recorded once the checkpoint has loaded and the files it continues are checked: a refused resume leaves
         # the folder as it was.

@@ -360,6 +360,24 @@ def _scalar(a: npt.NDArray[Any]) -> Any:
     return int(arr) if arr.ndim == 0 and arr.dtype.kind in "iu" else arr
 
 
+def declared_return_bounds(env: Any, spec: str) -> tuple[float, float] | None:
+    """``metadata["return_bounds"]`` of an --env game: ``(lo, hi)``, every agent's episode return lies in it. A
+    declaration that is not two finite numbers ``lo < hi`` is refused in one line."""
+    metadata = getattr(getattr(env, "unwrapped", env), "metadata", None) or {}
+    raw = metadata.get("return_bounds") if isinstance(metadata, dict) else None
+    if raw is None:
+        return None
+    from rpt_cli.stats import check_bounds
+
+    try:
+        return check_bounds(raw)
+    except ValueError:
+        raise RptError(
+            f"--env {spec}: metadata['return_bounds'] = {raw!r} is invalid; declare two finite numbers (lo, hi) with "
+            "lo < hi, the bounds of one agent's episode return"
+        ) from None
+
+
 class EnvSpec:
     """What a run plays: a HeMAC scenario (with the overrides it was made with) or a PettingZoo ParallelEnv
     factory given as ``--env module:factory``. Two specs are equal when they make the same game: the same scenario
@@ -377,6 +395,7 @@ class EnvSpec:
         self.factory = factory
         self.overrides = dict(overrides or {})
         self._probe: tuple[list[str], list[spaces.Space[Any]], list[spaces.Space[Any]]] | None = None
+        self._bounds: tuple[float, float] | None = None
 
     @property
     def is_hemac(self) -> bool:
@@ -402,6 +421,7 @@ class EnvSpec:
             else:
                 env = load_factory(str(self.factory))()
                 agents = list(env.possible_agents)
+                self._bounds = declared_return_bounds(env, str(self.factory))
                 self._probe = (
                     agents,
                     [env.observation_space(a) for a in agents],
@@ -415,6 +435,25 @@ class EnvSpec:
     @property
     def slots(self) -> list[str]:
         return list(self._spaces()[0])
+
+    @property
+    def return_bounds(self) -> tuple[float, float] | None:
+        """The bounds of one agent's episode return that the env declares (``metadata["return_bounds"]``), or None
+        (HeMAC declares none): a report clips its intervals to them and can bound a sample that shows no variance."""
+        self._spaces()
+        return self._bounds
+
+    def team_return_bounds(self, team: Sequence[str] = (), opponents: bool = False) -> tuple[float, float] | None:
+        """The bounds of an episode's team return (the sum over the team's slots; every slot without ``--team``
+        roles), or of the opponents' return with ``opponents``: :attr:`return_bounds` times the slots summed."""
+        bounds = self.return_bounds
+        if bounds is None:
+            return None
+        from rpt_cli.sides import opponent_slots, team_slots
+
+        slots = self.slots
+        n = len(opponent_slots(slots, team) if opponents else team_slots(slots, team))
+        return (n * bounds[0], n * bounds[1]) if n else None
 
     @property
     def observation_spaces(self) -> list[spaces.Space[Any]]:

@@ -201,6 +201,43 @@ CASES: list[tuple[str, str, dict[str, str], str, int]] = [
      r"output folder \S+/nope does not exist; create it or choose another --out$", 2),
     ("sweep: [sweep] bool = 1", "sweep {tmp}/c.toml --out {tmp}/s", {"c.toml": "[sweep]\ncrossplay = 1\n"},
      r"\[sweep\] crossplay must be true or false, got 1$", 2),
+    ("sweep: --stop-after not a duration", "sweep experiments/paper.toml --stop-after soon --dry-run", {},
+     r"^error: --stop-after 'soon' is not a duration like 2h30m, 90m, 45s or 1.5h$", 2),
+    ("sweep: --seeds not numbers", "sweep experiments/paper.toml --seeds x --dry-run", {},
+     r"^error: --seeds 'x' is not a seed list like 0-4 or 0,2,7$", 2),
+    # An empty --seeds was the protocol's seeds, --workers 0 the default count: neither is what was typed.
+    ("sweep: empty --seeds", "sweep experiments/paper.toml --seeds= --dry-run", {},
+     r"^error: --seeds '' is not a seed list like 0-4 or 0,2,7$", 2),
+    ("sweep: --workers 0", "sweep experiments/paper.toml --workers 0 --dry-run", {},
+     r"^error: --workers must be at least 1, got 0$", 2),
+    ("sweep: --scale 0", "sweep experiments/paper.toml --scale 0 --dry-run", {}, r"^error: --scale must be in \(0, 100\]", 2),
+    ("sweep: missing protocol file", "sweep {tmp}/nope.toml", {}, r"^error: config file \S+/nope.toml does not exist$", 2),
+    ("sweep: the protocol is a folder", "sweep {tmp}", {},
+     r"^error: \S+ is a folder; pass the protocol file, a TOML file with a \[sweep\] table$", 2),
+    # Refused before a dry run too (it was an OSError in one line, exit 1, once the jobs were expanded).
+    ("sweep: --store is a file", "sweep experiments/paper.toml --store {tmp}/afile --dry-run", {"afile": "x"},
+     r"^error: --store \S+/afile is not a folder; name a study store folder, new or existing$", 2),
+    ("sweep: --store under a file", "sweep experiments/paper.toml --store {tmp}/afile/store --dry-run", {"afile": "x"},
+     r"^error: --store \S+/afile/store is not a folder \(\S+/afile is a file\)", 2),
+    ("report: a folder with no runs", "report {tmp} --out {tmp}/r", {}, r"is not a run folder \(no team.json\); make one", 2),
+    # It said "does not exist" of a folder or file that exists.
+    ("zsc: partner run not a run folder", "zsc {done} --partner-run {tmp}", {},
+     r"^error: partner run \S+ is not a run folder \(no team.json\); pass a folder rpt train wrote, or make it with: "
+     r"rpt train --method ddqn ", 2),
+    ("zsc: partner run a file", "zsc {done} --partner-run {tmp}/afile", {"afile": "x"},
+     r"^error: partner run \S+/afile is a file, not a run folder; pass a folder rpt train wrote$", 2),
+    ("eval: --episodes 0", "eval {done} --episodes 0", {}, r"Invalid value for '--episodes': .*greater than or equal to 1", 2),
+    # A folder as the CSV to write: "already exists; pass --force", and with --force "Is a directory" after playing.
+    ("eval: --out is a folder", "eval {done} --out {tmp} --force", {},
+     r"^error: \S+ is a folder, not a file rpt can write; choose another --out$", 2),
+    ("eval: --out under a file", "eval {done} --out {tmp}/afile/e.csv", {"afile": "x"},
+     r"^error: cannot create \S+/afile: \S+/afile is a file, not a folder; choose another --out$", 2),
+    ("crossplay: one run", "crossplay {done} --out {tmp}/c", {},
+     r"^error: cross-play needs at least two run folders, got 1; list every run of the matrix$", 2),
+    ("crossplay: bad --part", "crossplay {done} {other} --part 3/2 --out {tmp}/c", {}, r"--part must be I/N with 1 <= I <= N", 2),
+    ("train: unknown --device", "train --device tpu --timesteps 10 --out {tmp}/o", {},
+     r"^error: device must be auto, cpu or cuda, got 'tpu'$", 2),
+    ("show: missing run", "show {tmp}/nope", {}, r"^error: no run folder at \S+/nope; make one with: rpt train --out ", 2),
 ]  # fmt: skip
 
 

@@ -351,7 +351,8 @@ def test_convention_game_zsc_gap_is_detected() -> None:
     # partner interaction, which the unbiased inclusion-exclusion sum estimates as a small difference of large
     # terms. 5 seeds x 3 partners, 4,000 studies: the interval of ZSC minus self-play excludes 0 in 0.971 of them
     # with the components truncated at 0 (the default), 0.772 with the unbiased sum. Coverage of E[ZSC] = 2/9 is
-    # 0.82: in about a sixth of the studies no seed meets its lever, the data have no variance and no interval.
+    # 0.82 with a zero width where no seed meets its lever (about a sixth of the studies); the bounded interval
+    # covers it (test_lever_game_intervals_cover_where_no_variance_is_seen).
     rng = np.random.default_rng(29)
     reps = 4000
     seeds, partners = rng.integers(9, size=(reps, 5)), rng.integers(9, size=(reps, 3))
@@ -364,6 +365,52 @@ def test_convention_game_zsc_gap_is_detected() -> None:
         shown[truncate] = float((upper < 0).mean())
     print(f"lever-game ZSC gap, 5 seeds x 3 partners: shown {shown[True]:.3f} (unbiased sum {shown[False]:.3f})")
     assert shown[True] >= 0.95 and shown[False] < 0.85, shown
+
+
+@pytest.mark.parametrize("seeds", [3, 5])
+def test_lever_game_intervals_cover_where_no_variance_is_seen(seeds: int) -> None:
+    # The lever game, as the conventions study plays it (bounds 0..2 declared by the env, 10 common episodes here,
+    # every cell deterministic): each seed and each of 3 partners settles on one of nine equal levers; a pair
+    # scores 2 where they agree. E[ZSC] = 2/9, E[gap] = 2/9 - 2; cross-play between seeds likewise. Where no seed
+    # meets a partner (or no two seeds agree) the data show no variance: a zero-width interval there covered the
+    # pooled ZSC in 0.81 of studies at 5 seeds and 0.65 at 3, cross-play in 0.75 at 5. The bounded interval (one
+    # draw per seed and partner, or per disjoint pair of seeds) covers them; the price is power where nothing
+    # varied (a gap over 3 draws has p = 0.25). 2,000 studies: 5 seeds: pooled ZSC and its gap covered 1.000 (a
+    # zero width 0.817), the gap shown (excludes 0) in 0.783, no variance in 0.183; cross-play and its gap covered
+    # 0.999 (zero width 0.733), the gap shown in 0.643, no variance in 0.268. 3 seeds: 1.000 (zero width 0.661),
+    # shown 0.519, no variance 0.339; cross-play 1.000 (zero width 0.314), never shown (one disjoint pair).
+    rng = np.random.default_rng(31_000 + seeds)
+    reps, n_ep, truth = 2000, 10, 2.0 / 9.0
+    zsc_hits = gap_hits = shown = flat = old_hits = 0
+    x_hits = xgap_hits = x_shown = x_flat = x_old = 0
+    for _ in range(reps):
+        s, p = rng.integers(9, size=seeds), rng.integers(9, size=3)
+        z = np.repeat((2.0 * (s[:, None] == p[None, :]))[:, :, None], n_ep, axis=2)
+        e = crossed_mean(z, ("seed", "partner", "episode"), bounds=(0.0, 2.0))
+        g = crossed_mean(z - 2.0, ("seed", "partner", "episode"), bounds=(-2.0, 2.0))
+        zsc_hits += e.ci_low <= truth <= e.ci_high
+        gap_hits += g.ci_low <= truth - 2.0 <= g.ci_high
+        shown += g.ci_high < 0.0
+        flat += e.no_variance
+        old_hits += not e.no_variance and e.ci_low <= truth <= e.ci_high  # zero width: never the truth
+        cells = np.repeat((2.0 * (s[:, None] == s[None, :]))[:, :, None], n_ep, axis=2)
+        c = crossplay_estimate(cells, bounds=(0.0, 2.0))
+        x_hits += c.cross_play_ci[0] <= truth <= c.cross_play_ci[1]
+        xgap_hits += c.gap_ci[0] <= truth - 2.0 <= c.gap_ci[1]
+        x_shown += c.gap_ci[1] < 0.0
+        x_flat += "gap" in c.no_variance
+        x_old += "gap" not in c.no_variance and c.cross_play_ci[0] <= truth <= c.cross_play_ci[1]
+    zsc, gap, flat_share = zsc_hits / reps, gap_hits / reps, flat / reps
+    cross, xgap, x_flat_share = x_hits / reps, xgap_hits / reps, x_flat / reps
+    message = (f"pooled ZSC covered {zsc:.3f} (zero width where flat: {old_hits / reps:.3f}), gap {gap:.3f}, gap "
+               f"excludes 0 {shown / reps:.3f}, no variance {flat_share:.3f}; cross-play covered {cross:.3f} (zero "
+               f"width: {x_old / reps:.3f}), its gap {xgap:.3f}, excludes 0 {x_shown / reps:.3f}, no variance "
+               f"{x_flat_share:.3f}")  # fmt: skip
+    print(f"lever game, {seeds} seeds x 3 partners: {message}")
+    assert min(zsc, gap, cross, xgap) >= 0.95, message
+    assert old_hits / reps < 0.9 and flat_share > 0.1, message  # the case is real: a zero width would undercover
+    if seeds == 5:
+        assert shown / reps > 0.7, message  # the pooled gap is still shown in most studies
 
 
 @pytest.mark.parametrize("seeds", [3, 5])
@@ -619,3 +666,18 @@ def test_crossplay_jackknife_against_hand_computed_values() -> None:
     assert est.cross_play_ci == pytest.approx((5.0 - half, 5.0 + half)) and est.df == 2
     with pytest.raises(ValueError, match="at least 3 seeds"):
         crossplay_jackknife(m[:2, :2])
+
+
+def test_one_policys_interval_over_episodes_on_skewed_returns() -> None:
+    """The interval rpt eval, rpt show and rpt report give one trained policy (t over its episodes), on returns
+    skewed as HeMAC's are (a floor near 10 and a long tail: a quarter of episodes add an exponential of mean 80):
+    0.93 at 200 episodes and 0.83 at 20 (the percentile bootstrap it replaced in eval and show: 0.94, 0.82)."""
+    rng = np.random.default_rng(0)
+    truth = 10 + 0.25 * 80
+    for n, reps, lo, hi in ((200, 1000, 0.91, 0.96), (20, 2000, 0.80, 0.87)):
+        x = rng.normal(10, 8, (reps, n)) + rng.exponential(80, (reps, n)) * (rng.random((reps, n)) < 0.25)
+        covered = 0
+        for row in x:
+            s = summarize([row])
+            covered += s.ci_low <= truth <= s.ci_high
+        assert lo <= covered / reps <= hi, (n, covered / reps)

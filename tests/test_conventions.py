@@ -176,3 +176,41 @@ def test_rpt_train_refuses_an_unknown_scenario_in_one_line(tmp_path: Path, capsy
 def test_rpt_render_refuses_the_games_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = rpt_in_process(capsys, "render", "--scenario", "lever_game", "--out", str(tmp_path / "a.gif"))
     assert code != 0 and err.strip().count("\n") == 0 and "cannot be rendered" in err
+
+
+def _lever_choices_script():  # type: ignore[no-untyped-def]
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "lever_choices.py"
+    spec = importlib.util.spec_from_file_location("rpt_experiments_lever_choices", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_agreement_bound_by_hand() -> None:
+    # Five runs on five different levers: with nine equally likely levers that happens with probability
+    # 1 * 8/9 * 7/9 * 6/9 * 5/9 = 0.256; it falls to 5 % (one-sided) where P(two agree) = a solves
+    # (1 - a)(1 - 2a)(1 - 3a)(1 - 4a) = 0.05: a = 0.1913 (at 0.19: 0.81 * 0.62 * 0.43 * 0.24 = 0.0518).
+    lc = _lever_choices_script()
+    assert lc.all_distinct_probability(5, 1 / 9) == pytest.approx(15120 / 59049)
+    bound = lc.agreement_bound(5)
+    assert bound == pytest.approx(0.19127, abs=1e-4)
+    assert lc.all_distinct_probability(5, bound) == pytest.approx(0.05)
+    assert lc.agreement_bound(2) == pytest.approx(0.95)  # two different levers: 1 - a >= 0.05
+    assert lc.agreement_bound(1) == 1.0
+
+
+def test_the_games_declare_their_return_bounds() -> None:
+    from rpt_cli.vecenv import EnvSpec, declared_return_bounds
+
+    for factory in ("envs.conventions:lever_game", "envs.conventions:lewis_game"):
+        spec = EnvSpec(factory=factory)
+        assert spec.return_bounds == (0.0, 1.0)
+        assert spec.team_return_bounds() == (0.0, 2.0)  # two players, each 0..1
+        assert spec.team_return_bounds(("left",) if "lever" in factory else ("sender",)) == (0.0, 1.0)
+    game = LeverGame()
+    game.metadata = {**game.metadata, "return_bounds": (1.0, 0.0)}
+    with pytest.raises(RptError, match=r"metadata\['return_bounds'\] = \(1.0, 0.0\) is invalid; declare two finite"):
+        declared_return_bounds(game, "my:env")

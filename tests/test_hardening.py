@@ -69,7 +69,9 @@ def test_signal_checkpoints_and_resume_is_exact(sig: int, request: pytest.Fixtur
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     word = "interrupted" if sig == signal.SIGINT else "terminated"
-    assert err.startswith(f"{word} at env step") and "rpt train --resume --out" in err and "Traceback" not in err
+    budget, stopped = err.splitlines()  # the budget said before the first step, then why it stopped
+    assert budget.startswith("budget: ") and stopped.startswith(f"{word} at env step"), err
+    assert "rpt train --resume --out" in stopped and "Traceback" not in err
     assert not (out / "DONE").exists() and list((out / "checkpoints").glob("step_*"))
     if sig != signal.SIGINT:
         return
@@ -179,7 +181,8 @@ def test_full_disk_is_one_line(tmp_path: Path) -> None:
     r = rpt("train", "--timesteps", "400", "--num-envs", "4", "--checkpoint-every", "200", "--learner-processes", "0",
             "--out", str(out), "--no-progress", preexec_fn=limit)  # fmt: skip
     assert r.returncode == 1, r.stderr
-    assert r.stderr.startswith("error: no space to write") and r.stderr.count("\n") == 1, r.stderr
+    budget, error = r.stderr.splitlines()  # the budget said before the first step, then the one-line error
+    assert budget.startswith("budget: ") and error.startswith("error: no space to write"), r.stderr
     assert "Traceback" not in r.stderr
     # Nothing half-written passes for a checkpoint.
     assert not [p for p in (out / "checkpoints").glob("step_*") if (p / "loop_state.pkl").exists()]

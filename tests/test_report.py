@@ -94,14 +94,17 @@ def test_aggregation_and_intervals_against_hand_computed_values() -> None:
     se, df = math.sqrt(15.5 / 6), satterthwaite((1, 13.5, 1), (1, 2.0, 2))
     assert df < 240.25 / 184.25
     assert r.loc["ippo", "se"] == pytest.approx(se) and r.loc["ippo", "ci_df"] == pytest.approx(df)
-    half = stats.t.ppf(0.975, df) * se
-    assert (r.loc["ippo", "ci_low"], r.loc["ippo", "ci_high"]) == pytest.approx((3.5 - half, 3.5 + half))
+    crossed_half = stats.t.ppf(0.975, df) * se
     assert (r.loc["ippo", "ci_unit"], r.loc["ippo", "ci_estimand"]) == ("seeds x episodes", ESTIMAND_METHOD)
-    # Beside it, the interval for these episodes: t over the seed means 3.5 +- t(1) * 1.5.
+    # Beside it, the interval for these episodes: t over the seed means 3.5 +- t(1) * 1.5 = 3.5 +- 19.06. The
+    # crossed one, 3.5 +- t(df) * se, is narrower here (df 1.2 > 1): an interval for the broader target may not be,
+    # so ci_low/ci_high are widened to hold the one for these episodes.
     half = stats.t.ppf(0.975, 1) * 1.5
+    assert crossed_half < half
     assert (r.loc["ippo", "ci_low_these_episodes"], r.loc["ippo", "ci_high_these_episodes"]) == pytest.approx(
         (3.5 - half, 3.5 + half)
     )
+    assert (r.loc["ippo", "ci_low"], r.loc["ippo", "ci_high"]) == pytest.approx((3.5 - half, 3.5 + half))
     # rpt: one seed -> that policy over its episodes: sd 1, se 1 / sqrt(3), t with 2 df.
     assert r.loc["rpt", "mean"] == pytest.approx(1.0) and r.loc["rpt", "se"] == pytest.approx(1 / math.sqrt(3))
     assert (r.loc["rpt", "ci_unit"], r.loc["rpt", "ci_estimand"], r.loc["rpt", "ci_df"]) == (
@@ -136,6 +139,24 @@ def test_aggregation_and_intervals_against_hand_computed_values() -> None:
     assert comps["p_holm"].to_numpy()[order[0]] == pytest.approx(min(1.0, 3 * p[order[0]]))
     assert (comps["p_holm"] >= comps["p"] - 1e-12).all()
     assert all(v in ("no significant difference", "not testable") or "higher" in v for v in comps["verdict"])
+
+
+def test_declared_bounds_clip_intervals_and_bound_a_sample_with_no_variance() -> None:
+    # Five IPPO seeds that all score 2 of a 0..2 game: no interval without bounds (not a zero-width one); with
+    # them the bounded one over 5 draws, q = 1 - 0.025 ** 0.2 = 0.521824: [2 - 2q, 2] = [0.956, 2.000].
+    runs = [("ippo", k, frame([2.0] * 6)) for k in range(5)]
+    runs += [("rpt", k, frame([1.8 if k == 0 else 2.0] * 6)) for k in range(5)]
+    results, comps = build_tables([condition("selfplay", runs)], {})
+    r = results.set_index("label")
+    assert r.loc["ippo", "mean"] == 2.0 and pd.isna(r.loc["ippo", "ci_low"]) and pd.isna(r.loc["ippo", "ci_high"])
+    results, comps = build_tables([condition("selfplay", runs)], {}, bounds=(0.0, 2.0))
+    r = results.set_index("label")
+    assert (r.loc["ippo", "ci_low"], r.loc["ippo", "ci_high"]) == pytest.approx((0.956352, 2.0), rel=1e-6)
+    # RPT varies (seed 0 at 1.8): its t interval [1.85, 2.07] is clipped at the game's maximum.
+    assert r.loc["rpt", "ci_high"] == 2.0 and r.loc["rpt", "ci_low"] == pytest.approx(1.96 - 2.776445 * 0.04)
+    # The difference of the two: bounded by -2..2, an ordinary interval (RPT varies).
+    c = comps.set_index(["a", "b"]).loc[("ippo", "rpt")]
+    assert c["diff"] == pytest.approx(0.04) and -2.0 <= c["ci_low"] < 0.04 < c["ci_high"] <= 2.0
 
 
 def test_crossed_interval_against_the_textbook_sums_with_a_residual() -> None:

@@ -233,7 +233,7 @@ def test_an_evaluation_imports_no_scipy_stats() -> None:
         "import sys, numpy as np\n"
         "import rpt_cli.evaluate\n"
         "from rpt_cli.stats import summarize, welch_test\n"
-        "s = summarize([np.arange(30.0)], n_boot=200)\n"
+        "s = summarize([np.arange(30.0)])\n"
         "print('scipy.stats' in sys.modules, s.ci_low < s.mean < s.ci_high)\n"
         "welch_test(np.arange(5.0), np.arange(6.0) + 1)\n"
         "print('scipy.stats' in sys.modules)\n"

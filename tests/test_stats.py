@@ -223,9 +223,11 @@ def test_summarize_single_group() -> None:
     assert s.se == pytest.approx(math.sqrt(20 / 3) / 2)
     assert s.iqm_seeds == 5.0
     assert s.iqm_episodes == 5.0  # mean(4, 6)
-    # One seed: the interval is the bootstrap over that run's episodes, labelled as such.
-    assert (s.ci_low, s.ci_high) == bootstrap_ci([2, 4, 6, 8])
-    assert s.ci_unit == "episodes" and s.ci_df is None
+    # One seed: the t interval over that run's episodes, labelled as such (the report's, for the same episodes):
+    # 5 -/+ t_{3, 0.975} * sqrt(20/3) / 2 = 5 -/+ 3.182446 * 1.290994.
+    half = 3.1824463052842638 * math.sqrt(20 / 3) / 2
+    assert s.ci_low == pytest.approx(5 - half, rel=1e-12) and s.ci_high == pytest.approx(5 + half, rel=1e-12)
+    assert s.ci_unit == "episodes" and s.ci_df == 3.0
 
 
 def test_summarize_three_seeds_t_interval() -> None:
@@ -235,9 +237,12 @@ def test_summarize_three_seeds_t_interval() -> None:
     assert s.se == pytest.approx(se)
     assert (s.ci_low, s.ci_high) == pytest.approx((3 - 4.302653 * se, 3 + 4.302653 * se), rel=1e-6)
     assert s.ci_df == 2.0
-    # identical seed means: a zero-width interval, exactly
+    # identical seed means: no variance seen, which is not certainty: no interval without bounds, the bounded one
+    # with them (2 draws: q = 1 - 0.025 ** 0.5 = 0.841886)
     c = summarize([[1.0, 3.0], [2.0, 2.0]])
-    assert (c.ci_low, c.ci_high) == (2.0, 2.0)
+    assert math.isnan(c.ci_low) and math.isnan(c.ci_high)
+    c = summarize([[1.0, 3.0], [2.0, 2.0]], bounds=(0.0, 4.0))
+    assert (c.ci_low, c.ci_high) == pytest.approx((2.0 - 2.0 * 0.841886, 2.0 + 2.0 * 0.841886), rel=1e-6)
 
 
 def test_summarize_weights_seeds_equally() -> None:
@@ -253,11 +258,12 @@ def test_summarize_single_episode() -> None:
     s = summarize([[3.0]])
     assert (s.seeds, s.episodes, s.mean, s.median) == (1, 1, 3.0, 3.0)
     assert math.isnan(s.std) and math.isnan(s.se)
-    assert (s.ci_low, s.ci_high) == (3.0, 3.0)
+    # No spread seen is no certainty: no interval, never a zero-width one.
+    assert math.isnan(s.ci_low) and math.isnan(s.ci_high) and s.ci_df is None
 
 
 def test_summarize_as_dict() -> None:
-    d = summarize([[1, 2, 3], [4, 5, 6]], n_boot=200).as_dict()
+    d = summarize([[1, 2, 3], [4, 5, 6]]).as_dict()
     assert list(d) == [
         "seeds",
         "episodes",
@@ -512,7 +518,15 @@ def test_t_interval_by_hand() -> None:
     assert t_interval([2.0, 5.0]) == pytest.approx((3.5 - 19.059307, 3.5 + 19.059307), rel=1e-6)
     # 99 %: t(0.995, 1) = 63.656741
     assert t_interval([2.0, 5.0], confidence=0.99) == pytest.approx((3.5 - 95.485112, 3.5 + 95.485112), rel=1e-6)
-    assert t_interval([0.3, 0.3, 0.3]) == (0.3, 0.3)
+    # A constant sample: no interval without bounds; with bounds (0, 1) and 3 draws, q = 1 - 0.025 ** (1 / 3) =
+    # 0.707598: (0.3 - 0.3 q, 0.3 + 0.7 q)
+    lo, hi = t_interval([0.3, 0.3, 0.3])
+    assert math.isnan(lo) and math.isnan(hi)
+    assert t_interval([0.3, 0.3, 0.3], bounds=(0.0, 1.0)) == pytest.approx((0.087721, 0.795319), rel=1e-5)
+    # Clipped to the bounds: [1.8, 2, 2, 2, 2] has mean 1.96, se 0.04, t(0.975, 4) = 2.776445
+    assert t_interval([1.8, 2.0, 2.0, 2.0, 2.0], bounds=(0.0, 2.0)) == pytest.approx((1.96 - 0.111058, 2.0))
+    with pytest.raises(ValueError, match="outside the declared bounds"):
+        t_interval([0.5, 3.0], bounds=(0.0, 2.0))
     with pytest.raises(ValueError, match="at least 2"):
         t_interval([1.0])
     with pytest.raises(ValueError, match="confidence"):
@@ -732,17 +746,63 @@ def test_crossed_truncates_negative_components_when_interactions_dominate() -> N
 
 
 def test_crossed_constant_arrays() -> None:
+    # No variance seen: no interval and no test without bounds (never a zero-width interval, never p = 0).
     est = S.crossed_mean(np.full((3, 4), 0.1), ("seed", "episode"))
-    assert (est.se, est.ci_low, est.ci_high, est.t, est.p, est.mde) == (0.0, 0.1, 0.1, math.inf, 0.0, 0.0)
-    assert math.isnan(est.df)
+    assert est.se == 0.0 and est.no_variance and est.draws == 3
+    assert all(math.isnan(v) for v in (est.df, est.ci_low, est.ci_high, est.t, est.p, est.mde))
+    # With bounds (0, 1): 3 draws (one cell per seed, no two sharing an episode), q = 0.707598; a mean of 0 would
+    # make every value 0, so p = 0 is exact here.
+    est = S.crossed_mean(np.full((3, 4), 0.1), ("seed", "episode"), bounds=(0.0, 1.0))
+    assert (est.ci_low, est.ci_high) == pytest.approx((0.1 - 0.1 * 0.707598, 0.1 + 0.9 * 0.707598), rel=1e-5)
+    assert est.p == 0.0
     est = S.crossed_difference(np.ones((2, 5)), np.ones((3, 5)), ("seed", "episode"))
-    assert (est.mean, est.se, est.t, est.p) == (0.0, 0.0, 0.0, 1.0)
+    assert (est.mean, est.se, est.draws) == (0.0, 0.0, 2) and math.isnan(est.p)
+    est = S.crossed_difference(np.ones((2, 5)), np.ones((3, 5)), ("seed", "episode"), bounds=(0.0, 2.0))
+    assert est.p == 1.0 and est.ci_low == pytest.approx(-1.0 * 2 * 0.841886, rel=1e-5)
+
+
+def test_bounded_constant_interval_by_hand() -> None:
+    # 5 draws at the top of [0, 2]: q = 1 - 0.025 ** 0.2 = 0.521824
+    assert S.bounded_constant_interval(2.0, 5, (0.0, 2.0)) == pytest.approx((0.956352, 2.0), rel=1e-6)
+    # a gap of -2 on [-2, 2] over 3 draws: p = 2 (2 / 4) ** 3 = 0.25, and the 95 % interval holds 0 (p > 0.05)
+    assert S.bounded_constant_p(-2.0, 3, (-2.0, 2.0)) == 0.25
+    lo, hi = S.bounded_constant_interval(-2.0, 3, (-2.0, 2.0))
+    assert lo == -2.0 and hi == pytest.approx(-2.0 + 4.0 * (1.0 - 0.025 ** (1 / 3)))
+    # p and the interval agree: the interval at 1 - p has 0 at its end
+    p = S.bounded_constant_p(-2.0, 8, (-2.0, 2.0))
+    assert S.bounded_constant_interval(-2.0, 8, (-2.0, 2.0), confidence=1.0 - p)[1] == pytest.approx(0.0, abs=1e-12)
+    assert S.bounded_constant_p(0.5, 4, (0.0, 1.0), null=0.5) == 1.0
+    with pytest.raises(ValueError, match="outside the bounds"):
+        S.bounded_constant_interval(3.0, 2, (0.0, 2.0))
+    with pytest.raises(ValueError, match="lo < hi"):
+        S.bounded_constant_interval(1.0, 2, (2.0, 0.0))
+
+
+def test_crossplay_without_variance_gets_the_bounded_interval() -> None:
+    # The lever game's 5 IPPO seeds: self-play 2 on the diagonal, no two seeds agree (0 elsewhere). Without bounds:
+    # no interval; with (0, 2): self-play over 5 seeds, cross-play and the gap over 5 // 2 = 2 disjoint pairs
+    # (q = 1 - 0.025 ** 0.5 = 0.841886).
+    m = np.where(np.eye(5, dtype=bool), 2.0, 0.0)
+    for e in (S.crossplay_jackknife(m), S.crossplay_estimate(np.repeat(m[:, :, None], 4, axis=2))):
+        assert all(math.isnan(v) for v in (*e.self_play_ci, *e.cross_play_ci, *e.gap_ci))
+        assert e.no_variance == ("self_play", "cross_play", "gap")
+    for e in (
+        S.crossplay_jackknife(m, bounds=(0, 2)),
+        S.crossplay_estimate(np.repeat(m[:, :, None], 8, 2), bounds=(0, 2)),
+    ):
+        assert e.self_play_ci == pytest.approx((0.956352, 2.0), rel=1e-6)
+        assert e.cross_play_ci == pytest.approx((0.0, 2.0 * 0.841886), rel=1e-6)
+        assert e.gap_ci == pytest.approx((-2.0, -2.0 + 4.0 * 0.841886), rel=1e-6)
+    # One pair agrees: an ordinary interval, clipped to the bounds.
+    m[0, 1] = m[1, 0] = 2.0
+    e = S.crossplay_jackknife(m, bounds=(0, 2))
+    assert e.no_variance == ("self_play",) and e.cross_play_ci[0] == 0.0 and e.cross_play_ci[1] < 2.0
 
 
 def test_crossed_as_dict_is_flat() -> None:
     row = S.crossed_mean([[1.0, 2.0, 4.0], [3.0, 5.0, 9.0]], ("seed", "episode")).as_dict()
     assert row["factors"] == "seed x episode" and row["sizes"] == "2 x 3" and row["mean"] == 4.0
-    assert all(isinstance(v, (float, str, bool)) for v in row.values())
+    assert all(isinstance(v, (float, int, str, bool)) for v in row.values())
 
 
 def test_crossed_moments_batch_matches_one_study_at_a_time() -> None:

@@ -131,7 +131,8 @@ def test_rows_after_the_checkpoint_are_dropped_and_the_run_ends_as_an_uninterrup
     damage(out)
     code, _, err = resume(capsys, out)
     assert code == 0, err
-    notes = err.splitlines()
+    budget, *notes = err.splitlines()
+    assert budget.startswith("budget: ") and ", 400 left; " in budget, err
     assert all(line.startswith(f"resume from {CHECKPOINT}: ") for line in notes), err
     for words in said:
         assert any(words in line for line in notes), (words, err)
@@ -229,9 +230,13 @@ def test_the_periodic_evaluations_the_checkpoint_counts(ref: Path) -> None:
 
 def ddqn_train(capsys: pytest.CaptureFixture[str], out: Path, method: str, timesteps: int,
                config: Path | None = None) -> tuple[int, str, str]:  # fmt: skip
+    """rpt train's exit code, stdout, and what stderr says after its first line, the budget (checked there)."""
     args = ["train", "--method", method, "--timesteps", str(timesteps), "--num-envs", "2", "--eval-every", "0",
             "--learner-processes", "0", "--no-progress", "--out", str(out)]  # fmt: skip
-    return rpt_in_process(capsys, *args, *(["--config", str(config)] if config else []))
+    code, out_text, err = rpt_in_process(capsys, *args, *(["--config", str(config)] if config else []))
+    budget, _, rest = err.partition("\n")
+    assert budget.startswith(f"budget: {timesteps:,} steps per policy ({method}, "), err
+    return code, out_text, rest
 
 
 def test_a_learner_that_never_reaches_learning_starts_is_named_on_stderr(

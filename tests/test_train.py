@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, cast
 
 import pandas as pd
 import pytest
@@ -13,9 +17,19 @@ import stable_baselines3 as sb3
 import torch
 from conftest import rpt_in_process
 
-from rpt_cli.config import load_train_config
+from rpt_cli.config import TrainConfig, load_train_config
 from rpt_cli.errors import RptError
-from rpt_cli.train import run
+from rpt_cli.rollout import RolloutLoop
+from rpt_cli.store import (
+    PROBE_PRODUCTS,
+    PROBE_REFERENCE_SECONDS,
+    PROBE_WARMUP,
+    format_duration,
+    machine_factor,
+    train_seconds,
+)
+from rpt_cli.team import Team
+from rpt_cli.train import budget_line, run
 
 
 def train(tmp_path: Path, method: str, timesteps: int = 1500, seed: int = 0, name: str | None = None, **kw):  # type: ignore[no-untyped-def]
@@ -166,3 +180,114 @@ def test_periodic_evaluation_errors(tmp_path: Path) -> None:
               eval_partner="scripted:greedy")  # fmt: skip
     with pytest.raises(RptError, match="eval_episodes must be a positive integer"):
         train(tmp_path, "ippo", timesteps=100, name="bad", eval_episodes=0)
+
+
+#: The line rpt train prints before its first step (rpt_cli.train.budget_line).
+BUDGET_LINE = re.compile(
+    r"^budget: (?P<per_policy>[\d,]+) steps per policy \((?P<method>\S+), (?P<policies>\d+) policies: "
+    r"(?P<env_steps>[\d,]+) env steps\)(?:, (?P<left>[\d,]+) left)?; about (?P<time>\d+(?:\.\d)?) "
+    r"(?P<unit>s|min|h|days) on this machine \(estimate\)$"
+)
+
+
+def said_before_the_first_step(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> list[str]:
+    """What stderr held when the first rollout step began (training's or an evaluation's), once a run has made one."""
+    said: list[str] = []
+    step = RolloutLoop.step
+
+    def first(self: RolloutLoop) -> Any:
+        if not said:
+            said.append(capsys.readouterr().err)
+        return step(self)
+
+    monkeypatch.setattr(RolloutLoop, "step", first)
+    return said
+
+
+def test_rpt_train_states_its_budget_and_an_estimate_before_the_first_step(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    said = said_before_the_first_step(monkeypatch, capsys)
+    code, _, err = rpt_in_process(capsys, "train", "--method", "rpt", "--timesteps", "100", "--num-envs", "4",
+                                  "--eval-every", "0", "--learner-processes", "0", "--no-progress",
+                                  "--out", str(tmp_path / "rpt"))  # fmt: skip
+    assert code == 0, err
+    assert err == "", err  # all was said before the first step
+    lines = said[0].splitlines()
+    m = BUDGET_LINE.match(lines[0])
+    assert m is not None, lines[0]
+    # RPT: three members per slot, so the env steps are 3 x the steps per policy; nothing left over as in a resume.
+    assert (m["per_policy"], m["method"], m["policies"], m["env_steps"], m["left"]) == ("100", "rpt", "12", "300", None)
+    assert float(m["time"]) > 0
+    # The warning the budget leads to still follows it, and nothing else is said.
+    assert len(lines) == 2 and lines[1].startswith("warning: dqn learners "), lines
+
+
+def test_a_resumed_run_states_the_env_steps_left(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "run"
+    args = ["--timesteps", "400", "--num-envs", "4", "--checkpoint-every", "200", "--eval-every", "0",
+            "--learner-processes", "0", "--no-progress"]  # fmt: skip
+    code, _, err = rpt_in_process(capsys, "train", *args, "--resumable-checkpoints", "all", "--out", str(out))
+    assert code == 0, err
+    m = BUDGET_LINE.match(err.splitlines()[0])
+    assert m is not None and (m["per_policy"], m["policies"], m["env_steps"], m["left"]) == ("400", "4", "400", None)
+    # Cut back to its checkpoint at env step 200, as a run killed after it.
+    for name in ("DONE", "summary.json"):
+        (out / name).unlink()
+    shutil.rmtree(out / "learners")
+    shutil.rmtree(out / "checkpoints" / "step_0000000400")
+    said = said_before_the_first_step(monkeypatch, capsys)
+    code, _, err = rpt_in_process(capsys, "train", "--resume", "--out", str(out), "--no-progress")
+    assert code == 0, err
+    first, *notes = said[0].splitlines()
+    m = BUDGET_LINE.match(first)
+    assert m is not None and (m["per_policy"], m["env_steps"], m["left"]) == ("400", "400", "200"), said
+    assert float(m["time"]) > 0
+    assert notes and all(note.startswith("resume from step_0000000200: ") for note in notes), notes
+
+
+def test_the_probe_is_the_median_product_after_the_warm_up_on_a_patched_timer() -> None:
+    # The timer each timed product reads at its start and its end: 10 products interrupted (1,000 reference
+    # products each), then 1, 2 and 9 in turn. The median is 2 whatever the interruptions; the warm-up reads none.
+    took = iter([1000.0] * 10 + [1.0, 2.0, 9.0] * PROBE_PRODUCTS)
+    now = 0.0
+    reads = 0
+
+    def timer() -> float:
+        nonlocal now, reads
+        now += next(took) * PROBE_REFERENCE_SECONDS if reads % 2 else 0.25  # a product, or the gap before one
+        reads += 1
+        return now
+
+    assert machine_factor(timer) == pytest.approx(2.0, rel=1e-9)
+    assert reads == 2 * PROBE_PRODUCTS and PROBE_WARMUP > 0
+
+
+def test_the_estimate_is_the_cost_model_times_the_probe() -> None:
+    # RPT, 300k steps per policy on 8 copies: 900k env steps, an evaluation of 50 episodes every 25k of them (37,
+    # the last on the budget: no extra final one). The cost model: 300,000 x 6.8 ms + 37 x 50 x 30 ms = 2,095.5 s;
+    # on a machine twice as slow, 4,191 s.
+    cfg = TrainConfig(method="rpt", timesteps=300_000, num_envs=8, eval_every=25_000, eval_episodes=50)
+    team = cast(Team, SimpleNamespace(members=[None] * 12, pools=[[0, 1, 2]] * 4, slots=["a", "b", "c", "d"]))
+    assert budget_line(cfg, team, 0, 2.0) == (
+        "budget: 300,000 steps per policy (rpt, 12 policies: 900,000 env steps); about 70 min on this machine "
+        "(estimate)"
+    )
+    # Resumed at 450k: half the steps (1,020 s) and the 18 evaluations after it (27 s), times 2: 2,094 s.
+    assert budget_line(cfg, team, 450_000, 2.0).endswith("900,000 env steps), 450,000 left; about 35 min on this "
+                                                         "machine (estimate)")  # fmt: skip
+    # A game of two slots costs half; no estimate on a GPU.
+    two = cast(Team, SimpleNamespace(members=[None] * 6, pools=[[0, 1, 2]] * 2, slots=["a", "b"]))
+    assert budget_line(cfg, two, 0, 2.0).endswith("about 35 min on this machine (estimate)")
+    assert budget_line(cfg, team, 0, None).endswith(
+        "; no time estimate for a GPU run (the cost model is measured on CPU)"
+    )
+    assert train_seconds("rpt", 300_000, 4, 37 * 50) == pytest.approx(2095.5)
+
+
+@pytest.mark.parametrize(("seconds", "said"), [(0.2, "1 s"), (59.4, "59 s"), (60, "1 min"), (5399, "90 min"),
+                                               (5400, "1.5 h"), (2 * 86400, "2.0 days")])  # fmt: skip
+def test_format_duration(seconds: float, said: str) -> None:
+    assert format_duration(seconds) == said

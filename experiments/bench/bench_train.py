@@ -66,18 +66,14 @@ def cpu_model() -> str:
 def cpu_line() -> str:
     """What the figures' machine is, for comparing them with another's: the CPU, the vector instructions torch
     uses there, and one 64 x 256 x 256 float32 product on one thread (the size of a [256, 256] layer at batch 64;
-    median of 200 after a warm-up), which bounds every gradient step of the paper's networks."""
+    median of 200 after a warm-up), which bounds every gradient step of the paper's networks: the probe that
+    ``rpt train`` rescales its time estimate by (rpt_cli.store.probe_seconds)."""
     import torch
 
+    from rpt_cli.store import probe_seconds
+
     torch.set_num_threads(1)
-    a, b = torch.randn(64, 256), torch.randn(256, 256)
-    times = []
-    for i in range(250):
-        start = time.perf_counter()
-        torch.mm(a, b)
-        if i >= 50:
-            times.append(time.perf_counter() - start)
-    product = f"a 64x256x256 product {np.median(times) * 1e6:.0f} µs"
+    product = f"a 64x256x256 product {probe_seconds() * 1e6:.0f} µs"
     return f"CPU {cpu_model()}, torch {torch.__version__} ({torch.backends.cpu.get_cpu_capability()}): {product}"
 
 
