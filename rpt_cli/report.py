@@ -1408,7 +1408,8 @@ def _markdown(
                   markdown_table(partners.drop(columns=["partner_run"], errors="ignore")), ""]  # fmt: skip
         blank = partners[partners["partner_self_play"].isna()] if "partner_self_play" in partners else partners
         for _, r in blank.iterrows():
-            how = (f"`rpt eval {r['partner_run']}` (the partner run has no self-play evaluation)" if r["partner_run"]
+            how = (f"`rpt eval` of the partner run, `{r['partner_run']}` from this report's folder (it has no "
+                   "self-play evaluation)" if r["partner_run"]
                    else "the report's scripted baselines (rpt report without --no-baselines)")  # fmt: skip
             parts += [f"- {r['partner']}: no self-play to show; it comes from {how}.", ""]
     for cond in conditions:
