@@ -335,11 +335,16 @@ def _short(steps: int) -> str:
     return str(steps)
 
 
-def _partner_identity(meta: dict[str, Any]) -> tuple[str | None, str | None]:
+def _partner_identity(meta: dict[str, Any], report_runs: dict[str, str]) -> tuple[str | None, str | None]:
     """(partner name, partner run folder) of a ZSC evaluation's sidecar; older sidecars name no partner run
-    folder name, which is then read from the folder."""
+    folder name, which is then read from the folder. A sidecar names the partner run where it was evaluated (an
+    absolute path on that machine); where that is not one of the report's runs but exactly one of them has its
+    folder name (``report_runs``: name -> resolved path, names that occur once), the partner is that run: a study
+    restored from its store on another machine, or played from another checkout, reports the same."""
     run = meta.get("partner_run")
     resolved = str(Path(run).resolve()) if run else None
+    if run and resolved not in report_runs.values() and Path(run).name in report_runs:
+        resolved = report_runs[Path(run).name]
     name = meta.get("partner_name") or (Path(run).name if run else meta.get("partner"))
     return (str(name) if name is not None else None), resolved
 
@@ -348,10 +353,12 @@ def collect_conditions(infos: Sequence[RunInfo]) -> list[Condition]:
     """Self-play and one ZSC condition per partner (run or scripted team), slots and mode; then, for every partner
     method with two or more partner runs in the same slots and mode, their pooled condition after them."""
     conditions: dict[tuple[Any, ...], Condition] = {}
+    names = Counter(info.path.name for info in infos)
+    report_runs = {info.path.name: str(info.path.resolve()) for info in infos if names[info.path.name] == 1}
     for info in infos:
         for df, meta, path in info.evals:
             kind = str(meta["condition"])
-            name, run = _partner_identity(meta) if kind == "zsc" else (None, None)
+            name, run = _partner_identity(meta, report_runs) if kind == "zsc" else (None, None)
             key = (kind, meta.get("partner"), name, meta.get("slots"), bool(meta["deterministic"]))
             cond = conditions.setdefault(
                 key, Condition(kind, meta.get("partner"), meta.get("slots"), key[4], partner_name=name, partner_run=run)
@@ -399,7 +406,7 @@ def _baseline_frames(
     if cond.kind == "zsc":
         meta = next(m for _, _, m in cond.runs if int(m["seed"]) == seed and int(m["episodes"]) == episodes)
         if meta.get("partner_run"):
-            partner_path = Path(meta["partner_run"])
+            partner_path = Path(cond.partner_run or meta["partner_run"])  # the report's own partner run
             if not partner_path.is_dir():
                 return out
             partner = load_team(partner_path, allow_changed_env=allow_changed_env)

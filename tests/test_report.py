@@ -341,6 +341,21 @@ def test_collect_conditions_keys_by_partner_run_and_pools(tmp_path: Path) -> Non
                      "ZSC (ddqn, 2 partners pooled, all slots)", "ZSC (scripted:greedy, all slots)"]  # fmt: skip
 
 
+def test_a_partner_evaluated_elsewhere_is_the_reports_run_of_its_name(tmp_path: Path) -> None:
+    # The sidecars name the partner where the evaluation ran (/elsewhere/...: another machine, or a checkout the
+    # study ran from); the report's own run of that folder name is the partner, so a study restored from its
+    # store reports the same wherever it lies.
+    a = info("ippo", 0)
+    partner = RunInfo(tmp_path / "ddqn_seed100", "ddqn", 100, SCENARIO, {"timesteps": 10}, {})
+    meta = {"condition": "zsc", "partner": "ddqn", "partner_run": "/elsewhere/runs/ddqn_seed100", "slots": "all",
+            "deterministic": False, "seed": 0, "episodes": 2}  # fmt: skip
+    a.evals.append((frame([1, 2]), meta, tmp_path / "z.csv"))
+    (cond,) = collect_conditions([a, partner])
+    assert cond.partner_run == str((tmp_path / "ddqn_seed100").resolve())
+    (cond,) = collect_conditions([a])  # without that run in the report: the sidecar's path, as it was
+    assert cond.partner_run == str(Path("/elsewhere/runs/ddqn_seed100").resolve())
+
+
 def test_partner_table_prints_each_partners_self_play(tmp_path: Path) -> None:
     from rpt_cli.evaluate import write_eval
 
