@@ -64,11 +64,13 @@ PROVENANCE = "provenance.json"
 #: ``experiments/results/<name>`` as cited in a README (backticks, links or plain text).
 CITED = re.compile(r"experiments/results/([A-Za-z0-9_.-]+)")
 #: A dated citation: the folder, then ``(runs at <sha>)`` (after an optional ``/``, backtick or link target), or
-#: ``(runs at <sha>, report at <sha>)`` for a folder whose report, too, is kept as an older revision made it.
+#: ``(runs at <sha>, report at <sha>)`` for a folder whose report, too, is kept as an older revision made it. A
+#: study whose runs several revisions made names them all: ``(runs at <sha>, <sha> and <sha>, report at <sha>)``.
 DATED = re.compile(
     r"experiments/results/([A-Za-z0-9_.-]+?)\.?(?:/[^\s`()\[\]]*)?`?(?:\]\([^)]*\))?\)?\s*"
-    r"\(runs at ([0-9a-f]{7,40})(?:, report at ([0-9a-f]{7,40}))?\)"
+    r"\(runs at ([0-9a-f]{7,40}(?:(?:,\s*|\s+and\s+)[0-9a-f]{7,40})*)(?:, report at ([0-9a-f]{7,40}))?\)"
 )
+SHA = re.compile(r"[0-9a-f]{7,40}")
 RUNS_FIX = "regenerate the folder (make reproduce)"
 REPORT_FIX = "rerun rpt report"
 
@@ -187,6 +189,18 @@ def same_run_code(root: Path, revisions: Sequence[str]) -> str | None:
     return newest[0]
 
 
+def same_bits_recorded(root: Path, revisions: Sequence[str]) -> bool:
+    """Whether committed same-bits records (``python -m rpt_cli.samebits``, experiments/same_bits/) join the run
+    code of every one of ``revisions``: runs of those revisions train equal bits, though their code differs."""
+    from rpt_cli.samebits import RECORDS, equal_code_groups, load_records
+    from rpt_cli.store import run_code_fingerprint
+
+    fingerprints = [run_code_fingerprint(rev, Path(root)) for rev in revisions]
+    if any(fp is None for fp in fingerprints):
+        return False
+    return len(equal_code_groups([str(fp) for fp in fingerprints], load_records(Path(root, RECORDS)))) == 1
+
+
 def _descends(root: Path, rev: str, ancestor: str) -> bool:
     return _git(root, "merge-base", "--is-ancestor", ancestor, rev).returncode == 0
 
@@ -275,7 +289,7 @@ def _citations_with_reports(
             rel_here = f"experiments/results/{match.group(1).rstrip('.')}"
             hits = [(rev, rep) for start, end, rev, rep in spans if start <= match.start() < end]
             if hits:
-                dated.setdefault(rel_here, set()).update(rev for rev, _ in hits)
+                dated.setdefault(rel_here, set()).update(sha for rev, _ in hits for sha in SHA.findall(rev))
                 for _, rep in hits:
                     if rep:
                         reports.setdefault(rel_here, set()).add(rep)
@@ -347,7 +361,8 @@ def check_folder(root: Path, rel: str, dated: Sequence[str] = (), report_dated: 
         )
     unknown = [rev for rev in revisions if not _known(root, rev)]
     shared = same_run_code(root, revisions) if len(revisions) > 1 and not unknown else None
-    if len(revisions) > 1 and shared is None and not unknown:
+    joined = len(revisions) > 1 and shared is None and not unknown and same_bits_recorded(root, revisions)
+    if len(revisions) > 1 and shared is None and not unknown and not joined:
         by_rev = {rev: [what for what, r, _ in records if r == rev] for rev in revisions}
         listed = "; ".join(f"{rev[:12]}: {', '.join(whats)}" for rev, whats in by_rev.items())
         problems.append(f"{rel}: runs made at different revisions of the run code ({listed}); {RUNS_FIX}")

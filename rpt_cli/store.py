@@ -551,13 +551,13 @@ def with_fingerprint(code: dict[str, Any]) -> dict[str, Any]:
     return {**code, "run_code": fp}
 
 
-def run_code_fingerprint(revision: str) -> str | None:
-    """sha256 of ``git ls-tree -r <revision> -- RUN_PATHS`` (every blob of the run code and its path), or None
-    where git or the revision is missing."""
+def run_code_fingerprint(revision: str, root: Path | None = None) -> str | None:
+    """sha256 of ``git ls-tree -r <revision> -- RUN_PATHS`` (every blob of the run code and its path) in the
+    repository at ``root`` (this checkout's by default), or None where git or the revision is missing."""
     from rpt_cli.provenance import ROOT, RUN_PATHS
 
     try:
-        res = subprocess.run(["git", "ls-tree", "-r", revision], capture_output=True, cwd=ROOT, timeout=30,
+        res = subprocess.run(["git", "ls-tree", "-r", revision], capture_output=True, cwd=root or ROOT, timeout=30,
                              check=False)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return None

@@ -160,6 +160,28 @@ def test_runs_at_two_revisions_of_different_run_code_fail(repo: Path) -> None:
     assert provenance.same_run_code(repo, [new]) == new
 
 
+def test_runs_of_different_run_code_joined_by_a_same_bits_record_pass_when_dated(repo: Path) -> None:
+    """A study staged over revisions whose run code differs, where a committed same-bits record shows they train
+    equal bits: every revision is named in one dated citation ('runs at A and B'); without the record it fails."""
+    from rpt_cli.samebits import RECORDS
+    from rpt_cli.store import run_code_fingerprint
+
+    old = git(repo, "rev-parse", "HEAD~1")
+    new = commit(repo, {"rpt_cli/train.py": "STEPS = 2  # same bits, other text\n"}, "reword training")
+    runs = make_runs(repo, old, names=("a_seed0",)) + make_runs(repo, new, names=("b_seed0",))
+    write_provenance(repo / FOLDER, runs, root=repo)
+    report = json.loads((repo / FOLDER / "provenance.json").read_text())["report_revision"][:7]
+    cite = f"Study: `{FOLDER}/` (runs at {old[:7]} and {new[:7]}, report at {report}).\n"
+    commit(repo, {"README.md": cite}, "cite the study")
+    assert any("different revisions of the run code" in p for p in check_results(repo))
+    record = {"run_code_a": run_code_fingerprint(old, repo), "run_code_b": run_code_fingerprint(new, repo),
+              "equal": True}  # fmt: skip
+    commit(repo, {f"{RECORDS}/{old[:12]}-{new[:12]}.json": json.dumps(record)}, "same-bits record")
+    assert check_results(repo) == []
+    commit(repo, {"README.md": f"Study: `{FOLDER}/` (runs at {new[:7]}, report at {report}).\n"}, "one revision")
+    assert any(f"runs were made at {old[:12]}" in p for p in check_results(repo))
+
+
 IMPORTS_RENDER = (
     r"^\s*(from rpt_cli\.render import|from rpt_cli import render|import rpt_cli\.render|from \.render import"
     r"|from \. import render)"
