@@ -1,9 +1,12 @@
 """What a sweep cost: seconds per job kind, the wall time, and how busy the workers kept the cores.
 
-Usage: python experiments/study_cost.py runs/reproduce/sweep.json [--cores 2] [--markdown]
+Usage: python experiments/study_cost.py runs/reproduce/sweep.json [--cores 2]
+       python experiments/study_cost.py experiments/store/reproduce/store.json
 
 Reads the ``sweep.json`` that ``rpt sweep`` writes (each job's seconds summed over every invocation that ran it,
-and every invocation's wall time). Each job is one single-threaded ``rpt`` process, so the sum of job seconds is
+and every invocation's wall time), or a study store's ``store.json`` (each stored job's seconds, and the wall
+time of every invocation that staged the study: what a study run over several machines cost). Each job is one
+single-threaded ``rpt`` process, so the sum of job seconds is
 the core time the study used while its jobs ran; ``busy`` is that sum over (cores x wall). Where more jobs ran
 side by side than there are cores, the sum counts waiting as work: pass ``--cores`` as the machine's count and
 read ``busy`` above 1 as oversubscription.
@@ -21,7 +24,20 @@ from typing import Any
 from rpt_cli.store import job_kind
 
 
+def from_store(manifest: dict[str, Any]) -> dict[str, Any]:
+    """A study store's manifest in a sweep record's terms: its jobs with their seconds and status, and the wall
+    time summed over the invocations that staged it."""
+    jobs = [{"id": job_id, "status": "done" if entry.get("status") == "done" else "not done",
+             "seconds": entry.get("seconds", 0.0)} for job_id, entry in manifest.get("jobs", {}).items()]  # fmt: skip
+    invocations = manifest.get("invocations", [])
+    workers = sorted({inv.get("workers") for inv in invocations if inv.get("workers")})
+    return {"jobs": jobs, "wall_seconds_total": sum(float(inv.get("wall_seconds") or 0.0) for inv in invocations),
+            "workers": "/".join(map(str, workers)) or None, "scale": None}  # fmt: skip
+
+
 def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:
+    if isinstance(record.get("jobs"), dict):  # a study store's store.json
+        record = from_store(record)
     kinds: dict[str, list[float]] = defaultdict(list)
     for job in record.get("jobs", []):
         seconds = float(job.get("seconds_total", job.get("seconds", 0.0)) or 0.0)
@@ -45,7 +61,7 @@ def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("record", type=Path, help="a sweep.json")
+    ap.add_argument("record", type=Path, help="a sweep.json, or a study store's store.json")
     ap.add_argument("--cores", type=int, default=2, help="cores of the machine the sweep ran on (default 2)")
     args = ap.parse_args(argv)
     try:

@@ -411,7 +411,8 @@ def check_results(repo_root: Path = ROOT, readmes: Sequence[str | Path] = ("READ
 
 def _summary(root: Path, rel: str, dated: dict[str, set[str]]) -> str:
     meta = _read_json(Path(root, rel, PROVENANCE)) or {}
-    runs = str(meta.get("runs_revision"))[:7]
+    revisions = [meta["runs_revision"]] if meta.get("runs_revision") else meta.get("runs_revisions") or [None]
+    runs = " and ".join(str(rev)[:7] for rev in revisions)
     status = f"runs {runs}, dated" if rel in dated else f"runs {runs}"
     return f"{rel} ({status}, report {str(meta.get('report_revision'))[:7]})"
 

@@ -702,8 +702,9 @@ def store_job(store: Store, sweep: Any, job: Any, specs: Mapping[str, dict[str, 
             if all(j.id in store.jobs for j in _curve_jobs(sweep, runs[0])):
                 store.forget_files(train_id, lambda rel: not is_checkpoint_file(rel))
     if job.id == "crossplay":
+        # The parts' files go once the whole matrix is stored; their entries stay, with the seconds they took.
         for part in [j for j in sweep.jobs if j.id.startswith("crossplay-part:") and j.id in store.jobs]:
-            store.drop(part.id)
+            store.forget_files(part.id, lambda rel: False)
     return stored
 
 

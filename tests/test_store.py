@@ -174,9 +174,11 @@ def test_a_stored_study_restores_on_a_fresh_folder_and_trains_nothing(local_swee
     assert all(j.attempts == 0 for j in first.jobs)
     manifest = json.loads((tmp_path / "store" / MANIFEST).read_text())
     jobs = manifest["jobs"]
-    # Every job but the cross-play parts, which the whole matrix makes moot.
+    # Every job; the cross-play parts keep no files (the whole matrix makes them moot), only what they cost.
     assert {j["status"] for j in jobs.values()} == {"done"}
-    assert set(jobs) == {j.id for j in first.jobs if not j.id.startswith("crossplay-part:")}
+    assert set(jobs) <= {j.id for j in first.jobs}
+    assert {j.id for j in first.jobs if not j.id.startswith("crossplay-part:")} <= set(jobs)
+    assert all(not jobs[j]["files"] for j in jobs if j.startswith("crossplay-part:"))
     assert manifest["study"]["complete"] is True
     train = jobs["train:ippo_seed0"]
     # Final policies without optimiser state or replay buffer; no checkpoint once the run's curves are stored.
