@@ -33,8 +33,17 @@ from rpt_cli.runfolder import RunFolder
 
 #: The repository root (this package's parent).
 ROOT = Path(__file__).resolve().parent.parent
-#: Paths whose uncommitted changes make a revision an incomplete description of the code that ran.
-CODE_PATHS = ("rpt_cli", "envs", "experiments")
+#: Paths whose uncommitted changes make a revision an incomplete description of the code that ran: the code and
+#: the protocols, not what studies write (a report, the study store, same-bits records), which a study in progress
+#: changes between its own jobs.
+CODE_PATHS = (
+    "rpt_cli",
+    "envs",
+    "experiments",
+    ":(exclude)experiments/results",
+    ":(exclude)experiments/store",
+    ":(exclude)experiments/same_bits",
+)
 
 #: Modules that only turn finished runs into tables, statistics and figures. A change to them stales a report
 #: (rerun ``rpt report``) but not the runs under it, which took hours; so they are watched on their own.

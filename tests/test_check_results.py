@@ -300,3 +300,15 @@ def test_dated_report_holds_the_report_to_its_revision(repo: Path) -> None:
     _cite(repo, f"Old study: `{FOLDER}/` (runs at {runs}, report at {later}).\n")
     problems = check_results(repo)
     assert len(problems) == 1 and f"cited as 'report at {later}'" in problems[0]
+
+
+def test_what_studies_write_does_not_make_the_code_dirty(repo: Path) -> None:
+    """A study in progress rewrites its results folder, its store and same-bits records between its own jobs
+    (make study-conventions writes the lever game's report before the Lewis game trains): the code that runs is
+    still the revision's. A changed protocol or module is not."""
+    for rel in (f"{FOLDER}/results.csv", "experiments/store/s/store.json", "experiments/same_bits/a-b.json"):
+        commit(repo, {rel: "x\n"}, f"track {rel}")
+        (repo / rel).write_text("changed\n")
+    assert provenance.code_revision(repo)["git_dirty"] is False
+    (repo / "experiments/paper.toml").write_text("timesteps = 7\n")
+    assert provenance.code_revision(repo)["git_dirty"] is True
