@@ -515,14 +515,17 @@ def team_bounds(infos: Sequence[RunInfo]) -> Bounds | None:
 
 
 def _check_bounds_hold(conditions: Sequence[Condition], bounds: Bounds | None) -> None:
-    """Refuse, in one line, runs whose team returns leave the bounds their env declares."""
+    """Refuse, in one line, runs whose team returns leave the bounds their env declares (beyond round-off:
+    ``rpt_cli.stats.leaves_bounds``, the test every interval applies)."""
+    from rpt_cli.stats import leaves_bounds
+
     if bounds is None:
         return
     for cond in conditions:
         for part in cond.parts:
             for info, df, _ in part.runs:
                 lo, hi = float(df["team_return"].min()), float(df["team_return"].max())
-                if lo < bounds[0] - 1e-9 or hi > bounds[1] + 1e-9:
+                if leaves_bounds(lo, hi, bounds):
                     raise RptError(
                         f"{info.path}: team returns run from {lo:g} to {hi:g}, outside the bounds its env declares "
                         f"({bounds[0]:g} to {bounds[1]:g}: metadata['return_bounds'] times the team's slots); fix the "

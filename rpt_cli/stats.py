@@ -176,6 +176,7 @@ class _LazyScipyStats:
 _st: Any = _LazyScipyStats()
 
 __all__ = [
+    "BOUNDS_TOLERANCE",
     "DF_QUANTILE",
     "Bounds",
     "CrossedEstimate",
@@ -200,6 +201,7 @@ __all__ = [
     "hierarchical_bootstrap_ci",
     "holm",
     "iqm",
+    "leaves_bounds",
     "min_detectable_difference",
     "paired_comparison",
     "seed_comparison",
@@ -458,8 +460,19 @@ def difference_bounds(bounds: Bounds | None) -> Bounds | None:
     return None if bounds is None else (bounds[0] - bounds[1], bounds[1] - bounds[0])
 
 
+#: How far, as a share of the bounds' span, a value may pass declared bounds and still count as inside them: a
+#: return summed over steps in floating point can land a few ulps past its bound.
+BOUNDS_TOLERANCE = 1e-9
+
+
+def leaves_bounds(low: float, high: float, bounds: Bounds) -> bool:
+    """Whether values from ``low`` to ``high`` pass ``bounds`` by more than :data:`BOUNDS_TOLERANCE`."""
+    slack = BOUNDS_TOLERANCE * (bounds[1] - bounds[0])
+    return low < bounds[0] - slack or high > bounds[1] + slack
+
+
 def _check_within(x: FloatArray, bounds: Bounds | None, name: str) -> None:
-    if bounds is not None and (float(x.min()) < bounds[0] or float(x.max()) > bounds[1]):
+    if bounds is not None and leaves_bounds(float(x.min()), float(x.max()), bounds):
         raise ValueError(
             f"{name} run from {float(x.min())!r} to {float(x.max())!r}, outside the declared bounds {bounds!r}"
         )
@@ -484,8 +497,9 @@ def bounded_constant_interval(value: float, draws: int, bounds: Sequence[float],
     _check_confidence(confidence)
     if int(draws) != draws or draws < 1:
         raise ValueError(f"draws must be an integer >= 1, got {draws!r}")
-    if not lo <= value <= hi:
+    if leaves_bounds(value, value, (lo, hi)):
         raise ValueError(f"value {value!r} lies outside the bounds {(lo, hi)!r}")
+    value = min(max(value, lo), hi)  # a round-off past a bound is the bound
     q = 1.0 - ((1.0 - confidence) / 2.0) ** (1.0 / draws)
     return value - (value - lo) * q, value + (hi - value) * q
 

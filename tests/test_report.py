@@ -159,6 +159,14 @@ def test_declared_bounds_clip_intervals_and_bound_a_sample_with_no_variance() ->
     assert c["diff"] == pytest.approx(0.04) and -2.0 <= c["ci_low"] < 0.04 < c["ci_high"] <= 2.0
 
 
+def test_runs_whose_returns_leave_the_declared_bounds_are_refused() -> None:
+    from rpt_cli.report import _check_bounds_hold
+
+    _check_bounds_hold([condition("selfplay", [("ippo", 0, frame([0.0, 2.0 + 4e-16]))])], (0.0, 2.0))  # round-off
+    with pytest.raises(RptError, match=r"team returns run from 0 to 3, outside the bounds its env declares \(0 to 2"):
+        _check_bounds_hold([condition("selfplay", [("ippo", 0, frame([0.0, 3.0]))])], (0.0, 2.0))
+
+
 def test_crossed_interval_against_the_textbook_sums_with_a_residual() -> None:
     # Three seeds on episode seeds 0..3; the baseline was played on 1..4: the common episodes are 1, 2, 3.
     base = frame([0, 0, 0, 0]).assign(episode_seed=[1, 2, 3, 4], team_return=[5.0, 1.0, 3.0, 100.0])

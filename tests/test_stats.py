@@ -527,6 +527,13 @@ def test_t_interval_by_hand() -> None:
     assert t_interval([1.8, 2.0, 2.0, 2.0, 2.0], bounds=(0.0, 2.0)) == pytest.approx((1.96 - 0.111058, 2.0))
     with pytest.raises(ValueError, match="outside the declared bounds"):
         t_interval([0.5, 3.0], bounds=(0.0, 2.0))
+    # A return summed in floating point may pass its bound by round-off (0.1 + 0.2 + ... ): still inside, and the
+    # bounded interval ends at the bound; 1e-6 of the span past it is outside.
+    ulp_past = 2.0 + 4e-16
+    assert t_interval([ulp_past] * 3, bounds=(0.0, 2.0))[1] == 2.0
+    assert S.crossed_mean(np.full((3, 2), ulp_past), ("seed", "episode"), bounds=(0.0, 2.0)).ci_high == 2.0
+    with pytest.raises(ValueError, match="outside the declared bounds"):
+        t_interval([2.0 + 2e-6] * 3, bounds=(0.0, 2.0))
     with pytest.raises(ValueError, match="at least 2"):
         t_interval([1.0])
     with pytest.raises(ValueError, match="confidence"):
