@@ -2,17 +2,19 @@
 that several modules share, below).
 
 ``SMALL`` is the learner config of runs whose every RPT member must update; ``rpt_in_process`` runs the console
-entry point in the test's process. The sweep helpers serve tests/test_sweep.py and tests/test_ray_cluster.py: the
-tiny protocol, the local backend's sweep that the other backends are compared with (made once per session), and
-that comparison.
+entry point in the test's process; ``load_script`` imports a script of experiments/ or docs/ (not packages) by
+path. The sweep helpers serve tests/test_sweep.py and tests/test_ray_cluster.py: the tiny protocol, the local
+backend's sweep that the other backends are compared with (made once per session), and that comparison.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -78,6 +80,17 @@ SAME_RESULT_FILES = (
     "report/results.csv",
     "report/comparisons.csv",
 )
+
+
+def load_script(path: Path, name: str) -> ModuleType:
+    """The Python file at ``path`` imported as module ``name`` (registered in ``sys.modules``, as dataclasses and
+    pickling need)."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def rpt_in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:

@@ -7,10 +7,11 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
-from conftest import rpt_in_process
+from conftest import load_script, rpt_in_process
 from pettingzoo.test import parallel_api_test
 
 from envs.conventions import LeverGame, LewisGame, lever_game, lewis_game
@@ -178,15 +179,8 @@ def test_rpt_render_refuses_the_games_in_one_line(tmp_path: Path, capsys: pytest
     assert code != 0 and err.strip().count("\n") == 0 and "cannot be rendered" in err
 
 
-def _lever_choices_script():  # type: ignore[no-untyped-def]
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / "lever_choices.py"
-    spec = importlib.util.spec_from_file_location("rpt_experiments_lever_choices", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def _lever_choices_script() -> ModuleType:
+    return load_script(Path(__file__).resolve().parents[1] / "experiments" / "lever_choices.py", "lever_choices")
 
 
 def test_agreement_bound_by_hand() -> None:

@@ -5,7 +5,6 @@ something. The long default fuzz of one preset is marked slow."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from functools import cache
 from pathlib import Path
@@ -14,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 from envs.hemac import PRESETS, HeMACCore, HeMACParallelEnv
 
@@ -21,12 +21,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "fuzz_env.py"
 
 
 def _load() -> ModuleType:
-    # experiments/ is not a package: load the script by path.
-    spec = importlib.util.spec_from_file_location("rpt_experiments_fuzz_env", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT, "rpt_experiments_fuzz_env")
 
 
 fz = _load()

@@ -10,7 +10,6 @@ source text is stripped, so a bracketed word that rich swallows fails the test.
 from __future__ import annotations
 
 import html
-import importlib.util
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 import pytest
 import typer
+from conftest import load_script
 from typer.testing import CliRunner
 
 from rpt_cli.cli import app
@@ -107,11 +107,7 @@ def test_page_tables_keep_four_cells_per_row() -> None:
 
 
 def _hooks() -> Any:
-    spec = importlib.util.spec_from_file_location("docs_hooks", DOCS / "hooks.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(DOCS / "hooks.py", "docs_hooks")
 
 
 def test_the_mkdocs_hook_fills_the_commands_page_only() -> None:

@@ -3,25 +3,20 @@ hand-computed values, and the script on a small speaker-listener run (mpe2, wher
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import load_script
 
 SCRIPT = Path(__file__).resolve().parent.parent / "experiments" / "speaker_messages.py"
 
 
-def load_script():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("speaker_messages", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["speaker_messages"] = module
-    spec.loader.exec_module(module)
-    return module
+def speaker_messages() -> ModuleType:
+    return load_script(SCRIPT, "speaker_messages")
 
 
 def information(module, p: np.ndarray) -> float:  # type: ignore[no-untyped-def]
@@ -29,7 +24,7 @@ def information(module, p: np.ndarray) -> float:  # type: ignore[no-untyped-def]
 
 
 def test_information_against_hand_computed_values() -> None:
-    m = load_script()
+    m = speaker_messages()
     assert information(m, np.full((3, 3), 1 / 3)) == pytest.approx(0.0, abs=1e-12)  # babble
     assert information(m, np.eye(3)) == pytest.approx(math.log2(3))  # a word per goal
     # Word 1 for goals 0 and 1, word 2 for goal 2: H(2/3, 1/3) = 0.9183 bits.
@@ -46,7 +41,7 @@ def test_script_on_a_small_speaker_listener_run(tmp_path: Path) -> None:
     run(load_train_config(None, {"env": "mpe2.simple_speaker_listener_v4:parallel_env", "timesteps": 600,
                                  "num_envs": 4, "eval_every": 0, "out": out}), progress=False)  # fmt: skip
     csv = tmp_path / "messages.csv"
-    assert load_script().main([str(out), "--out", str(csv)]) == 0
+    assert speaker_messages().main([str(out), "--out", str(csv)]) == 0
     (row,) = pd.read_csv(csv).to_dict("records")
     assert row["method"] == "ippo" and row["speaker"] == "ppo_speaker_0"
     assert 0.0 <= row["information_bits"] <= math.log2(3) + 1e-9

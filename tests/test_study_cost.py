@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
-spec = importlib.util.spec_from_file_location("study_cost", Path(__file__).parents[1] / "experiments/study_cost.py")
-assert spec is not None and spec.loader is not None
-study_cost = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(study_cost)
+study_cost = load_script(Path(__file__).parents[1] / "experiments/study_cost.py", "study_cost")
 
 RECORD = {
     "scale": 0.1,
