@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet $(TORCH)
 	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs]'
 	@# The C++ gradient steps, built once into the cache (without a C++ compiler the Python path runs).
-	-$(BIN)/python -c "from rpt_cli.learners import native; native.main()"
+	-$(BIN)/python -c "from rpt_cli.learners.backend import native; native.main()"
 	@touch $(STAMP)
 
 install: $(STAMP) ## Create .venv and install rpt with its dev and docs tools

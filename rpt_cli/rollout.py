@@ -357,7 +357,7 @@ class RolloutLoop:
         beside it (B7: sisl multiwalker's episode 2 returned -292.7856 among 3 episodes, -292.7244 alone).
 
         A row of a batched forward pass need not come out the same bits whatever the number of rows (the BLAS
-        picks its kernel by the row count; ``rpt_cli.learners.densegrad.rows_independent``). So the rows go in
+        picks its kernel by the row count; ``rpt_cli.learners.backend.densegrad.rows_independent``). So the rows go in
         blocks of exactly :data:`BLOCK_ROWS` (the last one padded with copies of its last row), where
         :func:`blocks_independent` measured that this policy gives a row the same bits at every place of a block
         and beside any other rows; else one row at a time, the batch of one being a function of its row alone."""

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from rpt_cli.learners import native
+from rpt_cli.learners.backend import native
 
 HAVE_COMPILER = shutil.which("c++") is not None or shutil.which("g++") is not None
 

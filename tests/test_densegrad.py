@@ -1,5 +1,5 @@
-"""The C++ gradient steps (``rpt_cli.learners.native``, on the chains of ``rpt_cli.learners.densegrad``) leave the
-same bits as autograd on ``rpt_cli.learners.losses``.
+"""The C++ gradient steps (``rpt_cli.learners.backend.native``, on the chains of
+``rpt_cli.learners.backend.densegrad``) leave the same bits as autograd on ``rpt_cli.learners.losses``.
 
 Each test trains two copies of one network on the same batches for many steps, one with the C++ steps and one
 through autograd (the dense chains switched off), and compares every parameter and optimiser state as raw bits
@@ -24,11 +24,11 @@ from rpt_cli.learners import (
     DQNConfig,
     OffPolicyLearner,
     PPOConfig,
-    densegrad,
     make_learner,
     offpolicy,
     onpolicy,
 )
+from rpt_cli.learners.backend import densegrad
 
 
 @pytest.fixture

@@ -40,7 +40,8 @@ def test_wheel_installs_into_a_fresh_venv_and_trains_from_elsewhere(tmp_path: Pa
                            capture_output=True, text=True, cwd=elsewhere, env=env, check=True).stdout  # fmt: skip
     assert str(ROOT) not in where and str(venv) in where
     # The C++ gradient steps' source ships too: the installed copy builds them on first use.
-    shipped = subprocess.run([str(py), "-c", "from rpt_cli.learners import native; print(native.SOURCE.is_file())"],
+    probe = "from rpt_cli.learners.backend import native; print(native.SOURCE.is_file())"
+    shipped = subprocess.run([str(py), "-c", probe],
                              capture_output=True, text=True, cwd=elsewhere, env=env, check=True).stdout  # fmt: skip
     assert shipped.strip() == "True"
     rpt = venv / "bin" / "rpt"

@@ -15,7 +15,8 @@ import pytest
 import torch
 from native_steps import cpp_steps
 
-from rpt_cli.learners import PPOConfig, compute_rotation_gae, kernels, losses, onpolicy
+from rpt_cli.learners import PPOConfig, compute_rotation_gae, losses, onpolicy
+from rpt_cli.learners.backend import kernels
 
 
 def _same(a: torch.Tensor, b: torch.Tensor) -> bool:

@@ -21,8 +21,9 @@ import pytest
 import torch
 from native_steps import cpp_steps
 
-from rpt_cli.learners import DQNConfig, make_learner, native
+from rpt_cli.learners import DQNConfig, make_learner
 from rpt_cli.learners import losses as losses_module
+from rpt_cli.learners.backend import native
 from rpt_cli.learners.hparams import default_config
 
 OBS = gym.spaces.Box(-5.0, 5.0, (7,), np.float32)

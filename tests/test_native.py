@@ -1,5 +1,6 @@
-"""The C++ gradient steps (``rpt_cli.learners.native``): built where a compiler is, used by training, cached, and
-off (with one warning, autograd on ``losses.py`` running) where they cannot be built or ``RPT_NATIVE=0`` says so.
+"""The C++ gradient steps (``rpt_cli.learners.backend.native``): built where a compiler is, used by training,
+cached, and off (with one warning, autograd on ``losses.py`` running) where they cannot be built or ``RPT_NATIVE=0``
+says so.
 
 That they give autograd's bits is held in ``tests/test_densegrad.py`` (every dense update against autograd's
 steps on ``losses.py``) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
@@ -18,7 +19,8 @@ import pytest
 import torch
 from native_steps import cpp_steps
 
-from rpt_cli.learners import DQNConfig, PPOConfig, make_learner, native
+from rpt_cli.learners import DQNConfig, PPOConfig, make_learner
+from rpt_cli.learners.backend import native
 
 
 def test_the_extension_is_built_and_cached_where_a_compiler_is() -> None:

@@ -1,6 +1,6 @@
 """A process's start: torch's compiler stack stays unimported through rpt's training, saving, loading and acting
-(``rpt_cli.learners.startup``), the fused Adam state rpt starts itself is the one ``Adam.step`` starts, and SB3's
-own ``train()`` steps through rpt's fused call without a trace left on the optimiser."""
+(``rpt_cli.learners.backend.startup``), the fused Adam state rpt starts itself is the one ``Adam.step`` starts,
+and SB3's own ``train()`` steps through rpt's fused call without a trace left on the optimiser."""
 
 from __future__ import annotations
 
@@ -155,7 +155,7 @@ def test_the_deferred_methods_hand_over_to_torch_once_dynamo_is_imported() -> No
         import sys
         import torch
         import rpt_cli.learners
-        from rpt_cli.learners import startup
+        from rpt_cli.learners.backend import startup
         deferred = {
             name for name, attr in vars(torch.optim.Optimizer).items()
             if hasattr(getattr(attr, "__wrapped__", None), startup._CACHE)

@@ -89,7 +89,8 @@ def _ppo_variant(cpp: bool, diagnostics: bool = False, sb3: bool = False) -> Cal
     on ``losses.py`` (the path an edited loss takes), or ``sb3``: SB3's own ``PPO.train()`` (``fast_update`` off)."""
     import dataclasses
 
-    from rpt_cli.learners import PPOConfig, make_learner, native
+    from rpt_cli.learners import PPOConfig, make_learner
+    from rpt_cli.learners.backend import native
 
     obs_space, act_space = _spaces()
     cfg = dataclasses.replace(PPOConfig(), fast_update=not sb3)
@@ -181,7 +182,8 @@ def ppo_learner_with_rollout(cfg: Any = None) -> tuple[Any, Callable[[], None]]:
 def _dqn_variant(double: bool, cpp: bool, diagnostics: bool = False, rows: int = 4) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step): the C++ steps (``cpp``)
     or autograd's steps one by one on ``losses.py`` (the path an edited target or loss takes)."""
-    from rpt_cli.learners import DQNConfig, native
+    from rpt_cli.learners import DQNConfig
+    from rpt_cli.learners.backend import native
 
     cfg = DQNConfig(double=double, learning_starts=10_000, random_steps=0)
     learner, feed = filled_dqn_learner(cfg, rows)

@@ -2,7 +2,7 @@
 
 Usage: python experiments/bench/native_ab.py --base REV [--rounds 30] [--block 50]
 
-REV's ``rpt_cli/learners/csrc/dense_steps.cpp`` (``git show``) is built into the extension cache if it is not
+REV's ``rpt_cli/learners/backend/csrc/dense_steps.cpp`` (``git show``) is built into the extension cache if it is not
 there yet (about a minute), and both builds are loaded into this process. The learners are ``bench_train.py``'s
 (a drone's spaces, the paper's configs, one torch thread). Each round times, with each build in turn:
 
@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def base_module(rev: str) -> Any:
     """REV's build of the C++ steps, from the cache or built into it."""
-    from rpt_cli.learners import native
+    from rpt_cli.learners.backend import native
 
     rel = native.SOURCE.relative_to(ROOT).as_posix()
     shown = subprocess.run(["git", "show", f"{rev}:{rel}"], cwd=ROOT, capture_output=True, check=False)
@@ -91,7 +91,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.rounds < 1 or args.block < 1:
         raise SystemExit("native_ab: --rounds and --block must be >= 1")
-    from rpt_cli.learners import native
+    from rpt_cli.learners.backend import native
 
     torch.set_num_threads(1)
     this = native.module()

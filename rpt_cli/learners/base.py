@@ -52,7 +52,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, native, startup
+from rpt_cli.learners.backend import densegrad, native, startup
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
 from rpt_cli.runfolder import DAMAGED_CHECKPOINT_HINT, checkpoint_holding
 

@@ -9,7 +9,7 @@ here, or a function put in their place (``losses.ppo_loss = my_loss``), is what 
 The arithmetic is SB3's, op for op and in SB3's order (``PPO.train()``, ``A2C.train()``, ``DQN.train()`` and its
 ``Categorical``): autograd differentiates these ops, so the same ops recorded in the same order give SB3's bits.
 
-rpt's C++ gradient steps (:mod:`rpt_cli.learners.native`) do the PPO and DQN updates faster with these same
+rpt's C++ gradient steps (:mod:`rpt_cli.learners.backend.native`) do the PPO and DQN updates faster with these same
 formulas written in C++. They run only while the functions here are the ones they were written for (the source
 fingerprints in ``native.WRITTEN_FOR``); once a function differs, that algorithm trains through autograd on
 the function as it is now, with one warning. ``docs/changing-a-learner.md`` works an example.

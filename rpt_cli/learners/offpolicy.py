@@ -31,7 +31,8 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, losses, native
+from rpt_cli.learners import losses
+from rpt_cli.learners.backend import densegrad, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,

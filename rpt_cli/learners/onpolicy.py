@@ -43,7 +43,8 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import densegrad, kernels, losses, native
+from rpt_cli.learners import losses
+from rpt_cli.learners.backend import densegrad, kernels, native
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
