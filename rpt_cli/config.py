@@ -60,6 +60,11 @@ class TrainConfig:
     """Worker processes hosting the learners (0: all in this process; -1: auto, 2 when the run is long enough
     to repay their start-up, 200,000 env steps, and the machine has 2 cores or more). Updates that fall due
     together then run side by side; results are identical either way."""
+    fast_path: str = "auto"
+    """The learners' C++ gradient steps (PPO, DQN, DDQN): ``auto`` takes them for a learner once they have shown,
+    at its first update that they could take, that they give the bits of the update written in Python, on the code
+    as it is (an edited update trains through autograd, with a warning); ``off`` trains every update through
+    autograd (the same results, slower)."""
     diagnostics: bool = True
     """Write updates.csv: one row per learner update (losses, entropy, KL, explained variance, gradient norm,
     learning rate, horizon; DQN: TD loss, Q and target means, ε, replay size). Computed from values the update
@@ -122,6 +127,8 @@ class TrainConfig:
         if isinstance(self.team, str) or not all(isinstance(r, str) for r in self.team):
             raise RptError(f"team must be a list of role names, got {self.team!r}")
         object.__setattr__(self, "team", tuple(self.team))
+        if self.fast_path not in FAST_PATHS:
+            raise RptError(f"fast_path must be auto or off, got {self.fast_path!r}")
         if self.resumable_checkpoints not in RESUMABLE_CHECKPOINTS:
             raise RptError(f"resumable_checkpoints must be latest or all, got {self.resumable_checkpoints!r}")
         ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
@@ -129,6 +136,8 @@ class TrainConfig:
             raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
 
 
+#: TrainConfig.fast_path's choices (rpt_cli.learners.backend.proof.MODES).
+FAST_PATHS = ("auto", "off")
 #: TrainConfig.resumable_checkpoints' choices.
 RESUMABLE_CHECKPOINTS = ("latest", "all")
 
@@ -500,6 +509,8 @@ def config_to_toml(cfg: TrainConfig) -> str:
             continue  # a run without --team writes no team: its config.toml is the one rpt always wrote
         if f.name == "resumable_checkpoints" and cfg.resumable_checkpoints == "latest":
             continue  # nor one with the default: what trains is the same, only what its checkpoints keep differs
+        if f.name == "fast_path" and cfg.fast_path == "auto":
+            continue  # nor the default fast path: the same bits either way, only the speed differs
         lines.append(f"{f.name} = {toml_literal(getattr(cfg, f.name))}")
     if cfg.scenario_overrides:
         lines.append("\n[scenario]")

@@ -39,6 +39,8 @@ class RunSummary:
     learners: list[dict[str, Any]] = field(default_factory=list)
     timesteps: int = 0
     """Env steps in which each trained policy acts ([train] timesteps)."""
+    fast_path: str = "auto"
+    """[train] fast_path: whether the learners could take the C++ steps."""
     schedule_scale: float = 1.0
     """The factor the run's DQN-family schedules were multiplied by (1.0: as the config files give them)."""
     schedules: dict[str, dict[str, int]] = field(default_factory=dict)
@@ -191,6 +193,7 @@ def summarize_run(run: Path, recent: int = 100) -> RunSummary:
     )
     out.sides, out.recent_opponent_return = sides, opponent_mean
     out.timesteps = int(train.get("timesteps", 0))
+    out.fast_path = str(train.get("fast_path", "auto"))
     out.schedule_scale = float(train.get("schedule_scale", 1.0))
     for algo in sorted({str(m.get("algo")) for m in team.get("members", [])} & set(SCHEDULE_SECTIONS)):
         table = doc.get(algo, {})
@@ -276,6 +279,12 @@ def render_summary(s: RunSummary) -> str:
         f"  budget      {s.env_steps:,} of {s.budget:,} env steps ({100 * s.env_steps / max(s.budget, 1):.0f} %), "
         f"{s.episodes:,} episodes",
         f"  checkpoint  {s.last_checkpoint or 'none'}",
+        f"  fast path   {s.fast_path}"
+        + (
+            " (C++ steps where they proved bit-equal to autograd on the code as it is)"
+            if s.fast_path == "auto"
+            else " (every update through autograd)"
+        ),
     ]
     if s.recent_return is not None:
         lines.append(f"  return      {s.recent_return:.2f} (mean team return of the last {s.recent_episodes} episodes)")

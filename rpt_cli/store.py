@@ -70,9 +70,10 @@ STORE_FORMAT = 1
 #: CSV files at least this big are kept compressed (the episode and update logs of long runs: :func:`encode`).
 GZIP_MIN_BYTES = 64 * 1024
 #: Keys of a run's config.toml [train] table that do not change what a run trains: where its files go, whether
-#: an old folder was replaced, and how many worker processes held its learners (bit-equal either way,
-#: tests/test_remote_learners.py). A stored run is reused whatever they were.
-UNCOMPARED_TRAIN_KEYS = ("out", "force", "learner_processes")
+#: an old folder was replaced, how many worker processes held its learners (bit-equal either way,
+#: tests/test_remote_learners.py) and whether the C++ steps ran (bit-equal, tests/test_fast_path.py). A stored run is
+#: reused whatever they were.
+UNCOMPARED_TRAIN_KEYS = ("out", "force", "learner_processes", "fast_path")
 #: Top-level entries of a run folder that a store never keeps: evaluations are jobs of their own, exports and
 #: TensorBoard logs are made on demand, and the lock belongs to a live process.
 NOT_STORED = (EVAL_DIR, EXPORT_DIR, TENSORBOARD, LOCK, CHECKPOINTS)

@@ -37,6 +37,7 @@ import torch
 from rpt_cli.config import TrainConfig, check_eval_partner, config_to_toml, refuse_live_run
 from rpt_cli.errors import RptError, TrainingInterrupted
 from rpt_cli.evaluate import checkpoint_names
+from rpt_cli.learners.backend import proof
 from rpt_cli.learners.hparams import DQNConfig, default_config
 from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import RolloutLoop
@@ -479,6 +480,7 @@ def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainR
     # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads). Set before any learner
     # exists: the orthogonal weight initialisation's last bits depend on the thread count.
     torch.set_num_threads(cfg.torch_threads)
+    proof.set_mode(cfg.fast_path)
     env, spec = make_vec_env(cfg)
     device = resolve_device(cfg.device)
     processes = cfg.learner_processes
@@ -488,7 +490,7 @@ def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainR
     if processes:
         from rpt_cli.learners.remote import LearnerPool
 
-        with LearnerPool(processes, cfg.torch_threads) as pool:
+        with LearnerPool(processes, cfg.torch_threads, cfg.fast_path) as pool:
             return _train(cfg, env, spec, device, command, progress, pool)
     return _train(cfg, env, spec, device, command, progress, None)
 

@@ -5,6 +5,7 @@ hyperparameters (``hparams``); ``Learner.load(path)`` restores one saved with ``
 """
 
 from rpt_cli.learners import losses
+from rpt_cli.learners.backend import proof
 from rpt_cli.learners.base import (
     ALGO_NAMES,
     SB3_PRIVATE_FIELDS,
@@ -22,6 +23,9 @@ from rpt_cli.learners.hparams import A2CConfig, DQNConfig, PPOConfig, default_co
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
 from rpt_cli.learners.offpolicy import DoubleDQN, OffPolicyLearner, dqn_gradient_step, epsilon_at
 from rpt_cli.learners.onpolicy import GaeResult, OnPolicyLearner, compute_rotation_gae, stream_successors
+
+# The learners' code as imported: what a replacement at run time is told apart from (worker processes see only this).
+proof.record_imports()
 
 __all__ = [
     "ALGO_NAMES",

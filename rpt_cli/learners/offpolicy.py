@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -32,7 +32,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners import losses
-from rpt_cli.learners.backend import densegrad, native
+from rpt_cli.learners.backend import densegrad, native, proof
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -439,6 +439,7 @@ class OffPolicyLearner(Learner):
         self._n_gradient_steps = 0
         self._n_target_updates = 0
         self._native_plan: _NativePlan | None = None
+        self._fast_path = proof.FastPath("dqn")
 
     @classmethod
     def _algo_for(cls, config: Any) -> AlgoName:
@@ -567,9 +568,14 @@ class OffPolicyLearner(Learner):
         chains = _q_chains(self._policy)
         n_steps_due = len(rounds) * cfg.gradient_steps
         segments = update_segments(blends, rounds, cfg.gradient_steps)
-        step_losses = self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None
-        if step_losses is None:
-            step_losses = self._stepwise_update(segments, probes=probes)
+        step_losses = proof.choose(
+            self._fast_path,
+            self,
+            self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None,
+            lambda: self._stepwise_update(segments, probes=probes),
+            lambda: self._training_state(probes),
+            lambda saved: self._restore_training_state(saved, probes),
+        )
         n_rounds = len(rounds)
         n_steps = len(step_losses)
         self._n_gradient_steps += n_steps
@@ -723,7 +729,7 @@ class OffPolicyLearner(Learner):
 
     def _native_update(
         self, chains: _QChains, n_steps: int, segments: list[tuple[bool, int]], probes: list[StepProbe] | None
-    ) -> list[float] | None:
+    ) -> Callable[[], list[float]] | None:
         """:meth:`_stepwise_update`'s values in two calls into the C++ steps (:mod:`native`): the replay rows with
         their TD coefficients (``replay_rows``: :func:`sample_block`'s rows, drawn here from the same numpy state,
         and ``(1 - done) * gamma``), then the whole update (``dqn_update``: :func:`losses.dqn_target` or
@@ -733,13 +739,26 @@ class OffPolicyLearner(Learner):
         parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain fused
         one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due. The arguments that
         do not change between updates come from :meth:`_plan`, read once."""
-        ext = native.fast_path("dqn")
+        ext = native.module()
         buffer = self._buffer
         if ext is None or n_steps == 0 or not chains.paired or not _flat_replay(buffer):
             return None
         plan = self._plan(chains, buffer)
         if plan is None:
             return None
+        return lambda: self._native_steps(ext, chains, plan, n_steps, segments, probes)
+
+    def _native_steps(
+        self,
+        ext: Any,
+        chains: _QChains,
+        plan: _NativePlan,
+        n_steps: int,
+        segments: list[tuple[bool, int]],
+        probes: list[StepProbe] | None,
+    ) -> list[float]:
+        """The C++ update that :meth:`_native_update` hands out."""
+        buffer = self._buffer
         cfg = self._config
         size = cfg.batch_size
         upper = buffer.buffer_size if buffer.full else buffer.pos
@@ -761,6 +780,22 @@ class OffPolicyLearner(Learner):
         if probes is not None:
             probes.extend(map(StepProbe, stepped, fitted, norms))
         return cast(list[float], values.tolist())
+
+    def _training_state(self, probes: list[StepProbe] | None) -> proof.State:
+        """What an update changes (:func:`proof.choose` saves, restores and compares it): the Q-networks and the
+        optimiser, the generators' states, the blend counter and the probes the update appended."""
+        state = proof.module_state(self._policy, self._policy.optimizer)
+        state["generators"] = self._rng.get_state()
+        state["target updates"] = self._n_target_updates
+        state["probes"] = list(probes) if probes is not None else None
+        return state
+
+    def _restore_training_state(self, saved: proof.State, probes: list[StepProbe] | None) -> None:
+        proof.restore_module_state(self._policy, self._policy.optimizer, saved)
+        self._rng.set_state(saved["generators"])
+        self._n_target_updates = int(saved["target updates"])
+        if probes is not None:
+            probes[:] = saved["probes"]
 
     def _weights_to_check(self) -> list[torch.Tensor]:
         # The online net's: the target net only ever takes blends of online weights that passed this check

@@ -28,7 +28,7 @@ the whole rollout (:func:`standardize_over_rollout`) before it is cut into minib
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
@@ -44,7 +44,7 @@ from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners import losses
-from rpt_cli.learners.backend import densegrad, kernels, native
+from rpt_cli.learners.backend import densegrad, kernels, native, proof
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -486,6 +486,7 @@ class OnPolicyLearner(Learner):
         # so far, the horizon of a stream played throughout.
         self._window = 0
         self._horizon_log: list[tuple[int, int, int]] = []  # per update: (window, distinct streams, transitions)
+        self._fast_path = proof.FastPath("ppo")
 
     @classmethod
     def _algo_for(cls, config: Any) -> AlgoName:
@@ -876,9 +877,9 @@ class OnPolicyLearner(Learner):
 
         Mirrors ``PPO.train()`` for constant schedules, no value clipping and no target KL: the minibatch orders
         are the per-epoch permutations ``RolloutBuffer.get`` would draw (drawn beforehand, in ``orders``), the
-        loss, its gradient by autograd, the gradient-norm clip and the policy's Adam step. A discrete policy of
-        plain MLPs takes the C++ steps (:mod:`native`) while the loss is the one they implement
-        (``native.fast_path``); ``tests/test_learner_fast_update.py`` holds both bit-equal to ``PPO.train()``.
+        loss, its gradient by autograd, the gradient-norm clip and the policy's Adam step (:meth:`_ppo_epochs`). A
+        discrete policy of plain MLPs takes the C++ steps (:meth:`_cpp_epochs`) where :func:`proof.choose` finds
+        they give those bits; ``tests/test_learner_fast_update.py`` holds both bit-equal to ``PPO.train()``.
         """
         policy = self._policy
         dev = self._device
@@ -893,45 +894,17 @@ class OnPolicyLearner(Learner):
         old_log_prob = torch.as_tensor(batch.log_probs.reshape(n), device=dev)
         advantages_all = torch.as_tensor(gae.advantages.reshape(n), device=dev)
         returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
-        clip = cfg.clip_range
         diagnostics = self._diagnostics
         sums = torch.zeros(6 if diagnostics else 5, device=dev)
-        metric_rows: list[torch.Tensor] = []
-        norms: list[torch.Tensor] = []
         fields = (obs, actions, old_log_prob, advantages_all, returns_all)
-        chains = _actor_critic_chains(policy) if discrete else None
-        fits = chains is not None and _fits_kernels(obs, old_log_prob, advantages_all, returns_all, actions=actions)
-        ext = native.fast_path("ppo") if fits else None
-        # After a fresh optimiser's first step Adam has the state the C++ steps take.
-        adam = fused_adam_state(policy.optimizer) if ext is not None else None
-        if ext is not None and chains is not None and adam is not None:
-            # Each epoch's rows gathered once, its minibatches taken as slices where every slice starts 64-byte
-            # aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers).
-            by_epoch = cfg.batch_size % 16 == 0
-            perms = [torch.as_tensor(order, device=dev) for order in orders]
-            terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
-            with torch.no_grad():
-                metric_rows = _metric_rows(terms, clip)
-        else:
-            # SB3's modules run in training mode, as PPO.train() runs them (and back to evaluation mode after).
-            policy.set_training_mode(True)
-            for order in orders:
-                for start in range(0, n, cfg.batch_size):
-                    idx = torch.as_tensor(order[start : start + cfg.batch_size], device=dev)
-                    out = self._minibatch_loss(obs[idx], actions[idx], old_log_prob[idx], advantages_all[idx],
-                                               returns_all[idx], cfg, discrete)  # fmt: skip
-                    clear_grads(policy.optimizer)
-                    out.loss.backward()
-                    # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
-                    grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-                    optimizer_step(policy.optimizer)
-                    with torch.no_grad():
-                        parts = (out.policy_loss, out.value_loss, out.entropy_loss)
-                        approx_kl = torch.mean((torch.exp(out.log_ratio) - 1) - out.log_ratio)
-                        clip_fraction = torch.mean((torch.abs(out.ratio - 1) > clip).float())
-                        metric_rows.append(torch.stack([*parts, approx_kl, clip_fraction]))
-                    norms.append(grad_norm.detach())
-            policy.set_training_mode(False)
+        metric_rows, norms = proof.choose(
+            self._fast_path,
+            self,
+            self._cpp_epochs(fields, orders, cfg) if discrete else None,
+            lambda: self._ppo_epochs(fields, orders, cfg, discrete),
+            lambda: proof.module_state(policy, policy.optimizer),
+            lambda saved: proof.restore_module_state(policy, policy.optimizer, saved),
+        )
         with torch.no_grad():
             # Summed minibatch by minibatch, as PPO.train()'s figures are gathered.
             for metrics, grad_norm in zip(metric_rows, norms, strict=True):
@@ -951,6 +924,67 @@ class OnPolicyLearner(Learner):
         if diagnostics:
             stats["grad_norm"] = means[5]
         return stats
+
+    def _ppo_epochs(
+        self, fields: Sequence[torch.Tensor], orders: list[npt.NDArray[np.int64]], cfg: PPOConfig, discrete: bool
+    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """PPO's epochs through autograd: per epoch, per minibatch of its order, the loss
+        (:meth:`_minibatch_loss`), its gradient, the gradient-norm clip and the optimiser's step. Returns each
+        minibatch's logged figures (policy, value and entropy losses, approximate KL, clip fraction) and gradient
+        norm before clipping, in order. The C++ steps stand in for this method and all it calls
+        (:mod:`backend.proof` decides when)."""
+        policy = self._policy
+        obs, actions, old_log_prob, advantages, returns = fields
+        n = obs.shape[0]
+        metric_rows: list[torch.Tensor] = []
+        norms: list[torch.Tensor] = []
+        # SB3's modules run in training mode, as PPO.train() runs them (and back to evaluation mode after).
+        policy.set_training_mode(True)
+        for order in orders:
+            for start in range(0, n, cfg.batch_size):
+                idx = torch.as_tensor(order[start : start + cfg.batch_size], device=obs.device)
+                out = self._minibatch_loss(obs[idx], actions[idx], old_log_prob[idx], advantages[idx], returns[idx],
+                                           cfg, discrete)  # fmt: skip
+                clear_grads(policy.optimizer)
+                out.loss.backward()
+                # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
+                grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+                optimizer_step(policy.optimizer)
+                with torch.no_grad():
+                    parts = (out.policy_loss, out.value_loss, out.entropy_loss)
+                    approx_kl = torch.mean((torch.exp(out.log_ratio) - 1) - out.log_ratio)
+                    clip_fraction = torch.mean((torch.abs(out.ratio - 1) > cfg.clip_range).float())
+                    metric_rows.append(torch.stack([*parts, approx_kl, clip_fraction]))
+                norms.append(grad_norm.detach())
+        policy.set_training_mode(False)
+        return metric_rows, norms
+
+    def _cpp_epochs(
+        self, fields: Sequence[torch.Tensor], orders: list[npt.NDArray[np.int64]], cfg: PPOConfig
+    ) -> Callable[[], tuple[list[torch.Tensor], list[torch.Tensor]]] | None:
+        """:meth:`_ppo_epochs` by the C++ steps, as a call to make, or None where they cannot take it: no C++ steps,
+        a policy that is not plain MLPs on a flat observation, tensors of other types, an Adam that is not a plain
+        fused one with its state (a fresh optimiser has none before its first step)."""
+        policy = self._policy
+        obs, actions, old_log_prob, advantages, returns = fields
+        chains = _actor_critic_chains(policy)
+        if chains is None or not _fits_kernels(obs, old_log_prob, advantages, returns, actions=actions):
+            return None
+        ext = native.module()
+        adam = fused_adam_state(policy.optimizer) if ext is not None else None
+        if ext is None or adam is None:
+            return None
+
+        def run() -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+            # Each epoch's rows gathered once, its minibatches taken as slices where every slice starts 64-byte
+            # aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers).
+            by_epoch = cfg.batch_size % 16 == 0
+            perms = [torch.as_tensor(order, device=obs.device) for order in orders]
+            terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
+            with torch.no_grad():
+                return _metric_rows(terms, cfg.clip_range), norms
+
+        return run
 
     def _minibatch_loss(
         self,

@@ -25,12 +25,14 @@ import numpy as np
 from rpt_cli.errors import RptError
 
 
-def _worker(conn: Connection, torch_threads: int) -> None:
+def _worker(conn: Connection, torch_threads: int, fast_path: str) -> None:
     import torch
 
+    from rpt_cli.learners.backend import proof
     from rpt_cli.learners.base import Learner
     from rpt_cli.learners.hparams import make_learner
 
+    proof.set_mode(fast_path)
     # Ctrl-C and a scheduler's SIGTERM go to the whole process group; the training process handles them (it
     # checkpoints through these workers, then closes the pool). A worker whose parent is gone exits on EOF.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -71,16 +73,36 @@ def _worker(conn: Connection, torch_threads: int) -> None:
             conn.send(("err", message))
 
 
+def refuse_replaced(algo: str) -> None:
+    """Refuse, in one line, a learner of ``algo`` in a worker process when a function or constant of its update was
+    replaced at run time in this process: the worker imports rpt's files afresh and would train without it."""
+    from rpt_cli.learners.backend import proof
+    from rpt_cli.learners.base import learner_type
+
+    if algo not in ("ppo", "dqn", "ddqn"):
+        return
+    cls = learner_type(algo)
+    replaced = proof.replaced_at_run_time(cls.__new__(cls), "ppo" if algo == "ppo" else "dqn")
+    if replaced:
+        raise RptError(
+            f"{', '.join(replaced)} replaced at run time would not reach the learner processes, which import rpt's "
+            "files afresh: edit the file instead, or train in one process (--learner-processes 0)"
+        )
+
+
 class LearnerPool:
     """Worker processes hosting learners, assigned round-robin."""
 
-    def __init__(self, processes: int, torch_threads: int = 1) -> None:
+    def __init__(self, processes: int, torch_threads: int = 1, fast_path: str | None = None) -> None:
+        from rpt_cli.learners.backend import proof
+
+        fast_path = fast_path or proof.mode()
         ctx = mp.get_context("spawn")
         self._conns: list[Connection] = []
         self._procs = []
         for _ in range(processes):
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, torch_threads), daemon=True)
+            proc = ctx.Process(target=_worker, args=(child, torch_threads, fast_path), daemon=True)
             proc.start()
             child.close()
             self._conns.append(parent)
@@ -95,6 +117,7 @@ class LearnerPool:
         return conn, self._keys
 
     def make(self, *args: Any, **kwargs: Any) -> RemoteLearner:
+        refuse_replaced(str(args[0]) if args else str(kwargs.get("algo")))
         conn, key = self._assign()
         learner = RemoteLearner(conn, key)
         learner._call("make", *args, **kwargs)
@@ -106,6 +129,7 @@ class LearnerPool:
         learner = RemoteLearner(conn, key)
         learner._call("load", str(path), device=device)
         learner._fetch_static()
+        refuse_replaced(learner.algo)
         return learner
 
     def close(self) -> None:

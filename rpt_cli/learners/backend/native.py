@@ -5,8 +5,8 @@ make the aten calls autograd's backward of those losses and of SB3's MLPs makes,
 (PPO's loss head, the DQN step's MSE head, Adam's step counters) do only float32 operations whose result IEEE 754
 fixes, in the kernels' order, compiled without fast-math or contraction; so they give autograd's bits
 (``tests/test_densegrad.py``, ``tests/test_kernels.py``). What they save is the interpreter between those calls.
-:func:`fast_path` hands them out only while the functions of :mod:`losses` they carry are the code they were
-written for (:data:`WRITTEN_FOR`); an edited loss trains through autograd, so an edit is always what trains.
+A learner takes them only where :mod:`proof` finds that they give, on the code as it is, the bits of the Python
+update they stand in for; anywhere else it trains through autograd, so an edit is always what trains.
 
 The extension is compiled once per source, torch and Python version by torch's ``cpp_extension`` (a C++
 compiler and ``ninja``, a dependency of rpt), in a private temporary folder, then moved into the cache
@@ -18,16 +18,13 @@ builds it (:func:`main`). Where it cannot be built (no compiler), or with
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import importlib.machinery
 import importlib.util
-import inspect
 import os
 import shutil
 import sys
 import tempfile
-import textwrap
 import warnings
 from pathlib import Path
 from types import ModuleType
@@ -128,75 +125,6 @@ def load(source: Path | None = None) -> ModuleType:
 def activation_codes(activations: tuple[str | None, ...]) -> list[int]:
     """A chain's activations as the C++ side's codes."""
     return [ACTIVATION_CODES[a] for a in activations]
-
-
-FAST_LOSSES = {"ppo": ("categorical", "ppo_loss"), "dqn": ("dqn_target", "double_dqn_target", "q_loss")}
-"""Per algorithm with C++ steps, the functions of :mod:`losses` whose formulas those steps carry."""
-
-WRITTEN_FOR = {
-    "categorical": "98d62c96cdff242022937f5e3de8c9cbb82e6f98adcb1cc7487b9c02df9b2853",
-    "ppo_loss": "36d50ad10b614f6cb0c94cefacdc5d32184f33a6f9a0fa71a29ffd0a91151932",
-    "dqn_target": "253b2e77807a8a595c7f3d0fc1d12fb347a32c8f4383aa6afca63fdd543e3dc6",
-    "double_dqn_target": "abe653441328f5ff30dbc4398640015c2ed1bf456c36b2dd3aa6628eed731b8a",
-    "q_loss": "a5067229e29ebca265e8f3caf60f084decbf193e678c8a5cf1b8f87e8c6610b4",
-}
-"""The source fingerprint (:func:`fingerprint`) of each of those functions as the C++ steps implement it. An edit to
-one of them turns its algorithm's C++ steps off; ``tests/test_losses.py`` holds these to the sources, so that a
-change to a loss in rpt itself comes with the same change to ``csrc/dense_steps.cpp`` and a new fingerprint."""
-
-_FINGERPRINTS: dict[int, tuple[object, str | None]] = {}
-_WARNED: set[tuple[str, tuple[str, ...]]] = set()
-
-
-def fingerprint(fn: object) -> str | None:
-    """The SHA-256 of a function's code as Python parses it, its docstring, comments and layout left out (None
-    where Python cannot find its source: a function made by ``exec`` or typed in an interactive session), once
-    per function object."""
-    known = _FINGERPRINTS.get(id(fn))
-    if known is not None and known[0] is fn:
-        return known[1]
-    digest: str | None = None
-    try:
-        tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))  # type: ignore[arg-type]
-    except (OSError, TypeError, SyntaxError):
-        tree = None
-    if tree is not None and tree.body and isinstance(tree.body[0], ast.FunctionDef | ast.AsyncFunctionDef):
-        node = tree.body[0]
-        if node.body and isinstance(node.body[0], ast.Expr) and isinstance(node.body[0].value, ast.Constant):
-            node.body = node.body[1:] or [ast.Pass()]
-        digest = hashlib.sha256(ast.unparse(node).encode()).hexdigest()
-    _FINGERPRINTS[id(fn)] = (fn, digest)
-    return digest
-
-
-def changed_losses(algo: str) -> list[str]:
-    """The functions of :mod:`losses` behind ``algo``'s C++ steps that are no longer what those steps implement."""
-    from rpt_cli.learners import losses
-
-    return [name for name in FAST_LOSSES[algo] if fingerprint(getattr(losses, name)) != WRITTEN_FOR[name]]
-
-
-def fast_path(algo: str) -> Any:
-    """The C++ steps for ``algo`` (``"ppo"`` or ``"dqn"``, which covers double DQN), or None: where they are off
-    or cannot be built, and where a function of :mod:`losses` they carry has changed (edited, or replaced at run
-    time). Then the update runs through autograd on :mod:`losses` as it is, and one warning says so."""
-    ext = module()
-    if ext is None:
-        return None
-    changed = changed_losses(algo)
-    if not changed:
-        return ext
-    key = (algo, tuple(changed))
-    if key not in _WARNED:
-        _WARNED.add(key)
-        names = ", ".join(f"rpt_cli/learners/losses.py:{name}" for name in changed)
-        warnings.warn(
-            f"rpt: {names} differs from what the C++ {algo.upper()} steps implement; {algo.upper()} updates run "
-            "through autograd on the loss as it is now (slower; see docs/changing-a-learner.md)",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-    return None
 
 
 def main() -> None:
