@@ -14,6 +14,7 @@ from typing import Any
 from envs.hemac.config import ScenarioConfig
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, FieldError, PPOConfig
+from rpt_cli.rules import NONE, Rule, Rules, complaint, fits, refusal, words
 from rpt_cli.runfolder import RunFolder, parse_run_name, run_name
 from rpt_cli.vecenv import resolve_env
 
@@ -103,15 +104,9 @@ class TrainConfig:
     """Scenario field values from the [scenario] table (e.g. drone_discrete_actions = false)."""
 
     def __post_init__(self) -> None:
-        for name, (low, high, rule) in TRAIN_INTS.items():
-            value = getattr(self, name)
-            if not is_int(value) or value < low or (high is not None and value > high):
-                raise RptError(f"{name} must be {rule}, got {value!r}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise RptError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        for name in ("diagnostics", "tensorboard", "eval_deterministic"):
-            if not isinstance(getattr(self, name), bool):
-                raise RptError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        found = refusal(self, TRAIN_FIELDS)
+        if found is not None:
+            raise RptError(f"{found.field} must be {found.wanted}, got {found.value!r}")
         if self.eval_partner is not None and not isinstance(self.eval_partner, str):
             raise RptError(f"eval_partner must be a run folder or scripted:NAME, got {self.eval_partner!r}")
         if self.env is not None:
@@ -122,44 +117,50 @@ class TrainConfig:
         if isinstance(self.team, str) or not all(isinstance(r, str) for r in self.team):
             raise RptError(f"team must be a list of role names, got {self.team!r}")
         object.__setattr__(self, "team", tuple(self.team))
-        if self.resumable_checkpoints not in RESUMABLE_CHECKPOINTS:
-            raise RptError(f"resumable_checkpoints must be latest or all, got {self.resumable_checkpoints!r}")
-        ok = isinstance(self.schedule_scale, int | float) and not isinstance(self.schedule_scale, bool)
-        if not ok or not 0 < self.schedule_scale <= 100:
-            raise RptError(f"schedule_scale must be a number in (0, 100], got {self.schedule_scale!r}")
 
 
 #: TrainConfig.resumable_checkpoints' choices.
 RESUMABLE_CHECKPOINTS = ("latest", "all")
+_POSITIVE = Rule(low=1, says="a positive integer")
+_NON_NEGATIVE = Rule(low=0, says="a non-negative integer")
+_TRUE_OR_FALSE = Rule(says="true or false")
 
-
-def is_int(value: Any) -> bool:
-    """An integer that is not a bool: TOML's ``true`` arrives as Python's True, and bool is a subclass of int."""
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-#: [train]'s integer fields: (smallest, largest or None, the rule as error messages state it).
-TRAIN_INTS: dict[str, tuple[int, int | None, str]] = {
-    "timesteps": (1, None, "a positive integer"),
-    "horizon": (0, None, "a non-negative integer"),
-    "num_envs": (1, 4096, "an integer in 1..4096"),
-    "seed": (0, None, "a non-negative integer"),
-    "torch_threads": (1, 256, "an integer in 1..256"),
-    "learner_processes": (-1, 64, "-1 (auto) or an integer in 0..64"),
-    "checkpoint_every": (0, None, "a non-negative integer"),
-    "eval_every": (0, None, "a non-negative integer"),
-    "eval_episodes": (1, None, "a positive integer"),
-    "eval_seed": (0, None, "a non-negative integer"),
+#: [train]'s integer fields and their rules, which a config file's refusals state too (see ``check_types``).
+TRAIN_RULES: dict[str, Rule] = {
+    "timesteps": _POSITIVE,
+    "horizon": _NON_NEGATIVE,
+    "num_envs": Rule(low=1, high=4096),
+    "seed": _NON_NEGATIVE,
+    "torch_threads": Rule(low=1, high=256),
+    "learner_processes": Rule(low=-1, high=64, says="-1 (auto) or an integer in 0..64"),
+    "checkpoint_every": _NON_NEGATIVE,
+    "eval_every": _NON_NEGATIVE,
+    "eval_episodes": _POSITIVE,
+    "eval_seed": _NON_NEGATIVE,
 }
-TRAIN_RULES = {name: rule for name, (_, _, rule) in TRAIN_INTS.items()}
-#: [eval]'s integer fields and their rules (``EvalSettings`` checks the ranges).
-EVAL_INTS: dict[str, str] = {
-    "episodes": "a positive integer",
-    "seed": "a non-negative integer",
-    "partner_seed": "a non-negative integer",
-    "num_envs": "a positive integer",
-    "torch_threads": "an integer in 1..256",
+#: The TrainConfig fields the rules check (``env``, ``team`` and ``eval_partner`` have checks of their own), with
+#: the words of its refusals: "timesteps must be a positive integer, got 0".
+TRAIN_FIELDS = Rules(
+    {
+        **TRAIN_RULES,
+        "device": Rule(choices=("auto", "cpu", "cuda"), says="auto, cpu or cuda"),
+        "diagnostics": _TRUE_OR_FALSE,
+        "tensorboard": _TRUE_OR_FALSE,
+        "eval_deterministic": _TRUE_OR_FALSE,
+        "resumable_checkpoints": Rule(choices=RESUMABLE_CHECKPOINTS, says="latest or all"),
+        "schedule_scale": Rule(low=0, high=100, low_open=True),
+    },
+    every_field=False,
+)
+#: [eval]'s integer fields and their rules (``EvalSettings`` checks them).
+EVAL_INTS: dict[str, Rule] = {
+    "episodes": _POSITIVE,
+    "seed": _NON_NEGATIVE,
+    "partner_seed": _NON_NEGATIVE,
+    "num_envs": _POSITIVE,
+    "torch_threads": Rule(low=1, high=256),
 }
+_EVAL_FIELDS = Rules(EVAL_INTS, every_field=False)
 
 
 def toml_literal(value: Any) -> str:
@@ -175,39 +176,14 @@ def toml_literal(value: Any) -> str:
     return repr(value)
 
 
-def _fits(value: Any, hint: Any) -> bool:
-    """Whether a TOML value has the type of a field annotated ``hint`` (an int passes for a float; None is written
-    :data:`NONE`). What this does not know (tables, literals) passes: the config's own checks refuse it."""
-    if hint is type(None):
-        return value is None or value == NONE
-    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-        return any(_fits(value, h) for h in typing.get_args(hint))
-    if hint is bool:
-        return isinstance(value, bool)
-    if hint is int:
-        return is_int(value)
-    if hint is float:
-        return isinstance(value, int | float) and not isinstance(value, bool)
-    if hint in (str, Path):
-        return isinstance(value, str)
-    if typing.get_origin(hint) is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, list | tuple):
-            return False
-        if len(args) == 2 and args[1] is Ellipsis:
-            return all(_fits(v, args[0]) for v in value)
-        return len(value) == len(args) and all(_fits(v, h) for v, h in zip(value, args, strict=True))
-    return True
-
-
-def _wanted(hint: Any, rule: str | None) -> str:
-    """What ``_fits`` asks of a field, as an error message says it ("a positive integer", "true or false")."""
+def _wanted(hint: Any, rule: Rule | None) -> str:
+    """What ``fits`` asks of a TOML value, as an error message says it ("a positive integer", "true or false")."""
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
         return " or ".join(_wanted(h, rule) for h in typing.get_args(hint))
     if typing.get_origin(hint) is tuple:
         return f"a list shaped like {_shape(hint)}"
-    words = {type(None): f'"{NONE}"', bool: "true or false", float: "a number", str: "a string", Path: "a path"}
-    return (rule or "an integer") if hint is int else words.get(hint, "another value")
+    kinds = {type(None): f'"{NONE}"', bool: "true or false", float: "a number", str: "a string", Path: "a path"}
+    return words(int, rule or Rule()) if hint is int else kinds.get(hint, "another value")
 
 
 def _shape(hint: Any) -> str:
@@ -219,14 +195,14 @@ def _shape(hint: Any) -> str:
     return {int: "1", float: "1.0", bool: "true", str: '"text"'}.get(hint, "...")
 
 
-def check_types(cls: type, table: dict[str, Any], where: str, rules: dict[str, str] | None = None) -> None:
+def check_types(cls: type, table: dict[str, Any], where: str, rules: dict[str, Rule] | None = None) -> None:
     """Refuse a TOML value of the wrong type for its field of ``cls`` in one line (``where`` names the file and the
     table): above all ``true``/``false`` for a number, which Python would take as 1/0 (bool is an int); a whole
-    number for a float is fine. ``rules`` states the rule of an integer field (default: "an integer"). Keys that
-    are not fields of ``cls`` are left to the caller's own refusal (with its suggestion)."""
+    number for a float is fine. ``rules`` gives the words of an integer field's rule (default: "an integer"). Keys
+    that are not fields of ``cls`` are left to the caller's own refusal (with its suggestion)."""
     hints = typing.get_type_hints(cls)
     for key, value in table.items():
-        if key in hints and not _fits(value, hints[key]):
+        if key in hints and not fits(value, hints[key], toml=True):
             wanted = _wanted(hints[key], (rules or {}).get(key))
             raise RptError(f"{where} {key} = {toml_literal(value)} is invalid: use {wanted}")
 
@@ -239,9 +215,7 @@ _TRAIN_KEYS = {f.name for f in dataclasses.fields(TrainConfig)} - {
     "scenario_overrides",
 }
 #: [train] keys whose field may be None (``env``, ``eval_partner``).
-_OPTIONAL_TRAIN_KEYS = {k for k, hint in typing.get_type_hints(TrainConfig).items() if _fits(None, hint)}
-#: How a None value is written in a run's config.toml (TOML has no null).
-NONE = "none"
+_OPTIONAL_TRAIN_KEYS = {k for k, hint in typing.get_type_hints(TrainConfig).items() if fits(None, hint, toml=True)}
 #: [train] keys that a run's config.toml records but only the command line sets (``--out``, ``--force``,
 #: ``--resume``): a ``--config`` file's are ignored, so that a run's own config.toml reproduces the run elsewhere.
 COMMAND_LINE_KEYS = ("out", "force", "resume")
@@ -374,8 +348,9 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
         # The files' schedules (already scaled by the factor a file records, e.g. a run's config.toml) are
         # multiplied by the command line's factor; the record is the product of both.
         factor = given["schedule_scale"]
-        if isinstance(factor, bool) or not isinstance(factor, int | float) or not 0 < factor <= 100:
-            raise RptError(f"--schedule-scale must be a number in (0, 100], got {factor!r}")
+        scale = TRAIN_FIELDS.fields["schedule_scale"]
+        if complaint(factor, float, scale) is not None:
+            raise RptError(f"--schedule-scale must be {words(float, scale)}, got {factor!r}")
         hparams = scale_schedules(hparams, float(factor))
         given["schedule_scale"] = float(train.get("schedule_scale", 1.0)) * float(factor)
     if "num_envs" in given and "horizon" not in given:
@@ -531,20 +506,9 @@ class EvalSettings:
     job per core, where two threads per job made an evaluation five times slower than one."""
 
     def __post_init__(self) -> None:
-        if (
-            isinstance(self.torch_threads, bool)
-            or not isinstance(self.torch_threads, int)
-            or not (1 <= self.torch_threads <= 256)
-        ):
-            raise RptError(f"[eval] torch_threads must be an integer in 1..256, got {self.torch_threads!r}")
-        for name in ("episodes", "num_envs"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise RptError(f"[eval] {name} must be a positive integer, got {value!r}")
-        for name in ("seed", "partner_seed"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise RptError(f"[eval] {name} must be a non-negative integer, got {value!r}")
+        found = refusal(self, _EVAL_FIELDS)
+        if found is not None:
+            raise RptError(f"[eval] {found.field} must be {found.wanted}, got {found.value!r}")
 
 
 def load_eval_settings(path: Path | None = None, **options: Any) -> EvalSettings:

@@ -23,7 +23,7 @@ standardised with a running standard scaler.
 from __future__ import annotations
 
 import dataclasses
-import math
+import typing
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -32,13 +32,16 @@ from gymnasium import spaces
 
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.base import ALGO_NAMES, Learner, learner_type
+from rpt_cli.rules import FieldError as FieldError  # refused configs raise it; callers catch it from here
+from rpt_cli.rules import NotAbove, NotBoth, Rule, Rules, check
 
 EpsilonSchedule = Literal["exponential", "linear"]
 LossName = Literal["mse", "huber"]
 ExplorationMode = Literal["rpt", "sb3"]
 AdamImpl = Literal["fused", "foreach", "for-loop"]
 
-ADAM_IMPLS: tuple[str, ...] = ("fused", "foreach", "for-loop")
+#: AdamImpl's choices.
+ADAM_IMPLS: tuple[str, ...] = typing.get_args(AdamImpl)
 
 
 def adam_kwargs(impl: str) -> dict[str, bool]:
@@ -50,67 +53,93 @@ def adam_kwargs(impl: str) -> dict[str, bool]:
     return {}
 
 
-class FieldError(RptError):
-    """A learner config field refused: ``PPOConfig.n_epochs=0 is invalid: use an integer >= 1`` from Python; a
-    config file's loader says it in the file's own terms (its name, the section, the TOML value)."""
+# The learner configs' rules beyond their annotations (rpt_cli/rules.py checks them; flags and Literal choices need
+# none). Bounds are written as the messages say them: 0.0, 1.0, inf.
+_ABOVE_ZERO = Rule(low=0.0, low_open=True, high_open=True)
+_ZERO_OR_MORE = Rule(low=0.0, high_open=True)
+_ZERO_TO_ONE = Rule(low=0.0, high=1.0)
+_ABOVE_ZERO_TO_ONE = Rule(low=0.0, high=1.0, low_open=True)
+_LAYER_WIDTHS = Rule(low=1, says="a tuple of layer widths, e.g. (256, 256)", each="layer width")
 
-    def __init__(self, cls: type, field: str, value: Any, rule: str) -> None:
-        super().__init__(f"{cls.__name__}.{field}={value!r} is invalid: {rule}")
-        self.field, self.value, self.rule = field, value, rule
-
-
-def _bad(cls: type, field: str, value: Any, rule: str) -> RptError:
-    return FieldError(cls, field, value, rule)
-
-
-def _check_positive_int(cfg: Any, field: str, minimum: int = 1) -> None:
-    value = getattr(cfg, field)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise _bad(type(cfg), field, value, f"use an integer >= {minimum}")
-
-
-def _check_real(cfg: Any, field: str, low: float, high: float, low_open: bool, high_open: bool) -> None:
-    value = getattr(cfg, field)
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if ok:
-        ok = (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
-    if not ok:
-        interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
-        raise _bad(type(cfg), field, value, f"use a number in {interval}")
-
-
-def _check_net_arch(cfg: Any) -> None:
-    arch = cfg.net_arch
-    if not isinstance(arch, tuple) or not all(isinstance(w, int) and not isinstance(w, bool) for w in arch):
-        raise _bad(type(cfg), "net_arch", arch, "use a tuple of layer widths, e.g. (256, 256)")
-    if any(w < 1 for w in arch):
-        raise _bad(type(cfg), "net_arch", arch, "every layer width must be >= 1")
-
-
-def _check_bool(cfg: Any, field: str) -> None:
-    if not isinstance(getattr(cfg, field), bool):
-        raise _bad(type(cfg), field, getattr(cfg, field), "use True or False")
-
-
-def _check_choice(cfg: Any, field: str, choices: tuple[str, ...]) -> None:
-    if getattr(cfg, field) not in choices:
-        raise _bad(type(cfg), field, getattr(cfg, field), f"use one of {', '.join(map(repr, choices))}")
-
-
-INF = math.inf
-
-
-def _check_on_policy(cfg: Any) -> None:
-    """The fields PPOConfig and A2CConfig share."""
-    _check_real(cfg, "learning_rate", 0.0, INF, True, True)
-    _check_real(cfg, "gamma", 0.0, 1.0, True, False)
-    _check_real(cfg, "gae_lambda", 0.0, 1.0, False, False)
-    _check_real(cfg, "ent_coef", 0.0, INF, False, True)
-    _check_real(cfg, "vf_coef", 0.0, INF, False, True)
-    _check_real(cfg, "max_grad_norm", 0.0, INF, True, True)
-    _check_bool(cfg, "normalize_advantage")
-    _check_bool(cfg, "normalize_obs")
-    _check_net_arch(cfg)
+#: The rules PPOConfig and A2CConfig share.
+_ON_POLICY: dict[str, Rule] = {
+    "learning_rate": _ABOVE_ZERO,
+    "gamma": _ABOVE_ZERO_TO_ONE,
+    "gae_lambda": _ZERO_TO_ONE,
+    "ent_coef": _ZERO_OR_MORE,
+    "vf_coef": _ZERO_OR_MORE,
+    "max_grad_norm": _ABOVE_ZERO,
+    "net_arch": _LAYER_WIDTHS,
+}
+#: PPOConfig's: a standard deviation needs two samples, so advantages standardised per minibatch need minibatches
+#: of two.
+PPO_RULES = Rules(
+    {
+        **_ON_POLICY,
+        "n_steps": Rule(low=2),
+        "batch_size": Rule(low=1, low_while=("normalize_advantage", 2)),
+        "n_epochs": Rule(low=1),
+        "clip_range": _ABOVE_ZERO,
+    },
+    (
+        NotAbove(
+            "batch_size",
+            "n_steps",
+            "a minibatch cannot exceed the rollout (n_steps={n_steps}); use batch_size <= n_steps",
+        ),
+    ),
+)
+#: A2CConfig's: advantages standardised over the rollout need two samples, and a rollout holds at least n_steps
+#: transitions.
+A2C_RULES = Rules(
+    {
+        **_ON_POLICY,
+        "n_steps": Rule(low=1, low_while=("normalize_advantage_over_rollout", 2)),
+        "minibatch_size": Rule(low=1),
+        "rms_prop_eps": _ABOVE_ZERO,
+    },
+    (
+        NotAbove(
+            "minibatch_size",
+            "n_steps",
+            "a minibatch cannot exceed the rollout (n_steps={n_steps}); use minibatch_size <= n_steps or None for one "
+            "full-batch step",
+        ),
+        NotBoth(
+            "normalize_advantage",
+            "normalize_advantage_over_rollout",
+            "pick one normalisation: normalize_advantage_over_rollout=True (the paper's framework) already "
+            "standardises the advantages; set normalize_advantage=False, or normalize_advantage_over_rollout=False "
+            "for SB3's per-step normalisation",
+        ),
+    ),
+)
+#: DQNConfig's.
+DQN_RULES = Rules(
+    {
+        "learning_rate": _ABOVE_ZERO,
+        "gamma": _ABOVE_ZERO_TO_ONE,
+        "net_arch": _LAYER_WIDTHS,
+        "buffer_size": Rule(low=1),
+        "random_steps": Rule(low=0),
+        "learning_starts": Rule(low=0),
+        "epsilon_initial": _ZERO_TO_ONE,
+        "epsilon_timesteps": Rule(low=1),
+        "epsilon_final": _ZERO_TO_ONE,
+        "batch_size": Rule(low=1),
+        "update_interval": Rule(low=1),
+        "gradient_steps": Rule(low=1),
+        "target_update_interval": Rule(low=1),
+        "tau": _ABOVE_ZERO_TO_ONE,
+        "max_grad_norm": _ABOVE_ZERO,
+    },
+    (
+        NotAbove("epsilon_final", "epsilon_initial", "must not exceed epsilon_initial={epsilon_initial}"),
+        NotAbove(
+            "batch_size", "buffer_size", "a minibatch cannot exceed the replay capacity (buffer_size={buffer_size})"
+        ),
+    ),
+)
 
 
 @dataclass(frozen=True)
@@ -152,20 +181,7 @@ class PPOConfig:
     rule; the rounding differs in the last bits, so runs with different kernels drift apart slowly."""
 
     def __post_init__(self) -> None:
-        _check_positive_int(self, "n_steps", 2)
-        _check_positive_int(self, "batch_size", 2 if self.normalize_advantage else 1)
-        if self.batch_size > self.n_steps:
-            raise _bad(
-                PPOConfig,
-                "batch_size",
-                self.batch_size,
-                f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use batch_size <= n_steps",
-            )
-        _check_positive_int(self, "n_epochs")
-        _check_real(self, "clip_range", 0.0, INF, True, True)
-        _check_bool(self, "fast_update")
-        _check_choice(self, "adam_impl", ADAM_IMPLS)
-        _check_on_policy(self)
+        check(self, PPO_RULES)
 
 
 @dataclass(frozen=True)
@@ -218,32 +234,7 @@ class A2CConfig:
     model gets).  Same update rule; the rounding differs in the last bits, so runs drift apart slowly."""
 
     def __post_init__(self) -> None:
-        _check_bool(self, "normalize_advantage_over_rollout")
-        # A standard deviation needs two samples; a rollout holds at least n_steps transitions.
-        _check_positive_int(self, "n_steps", 2 if self.normalize_advantage_over_rollout else 1)
-        if self.minibatch_size is not None:
-            _check_positive_int(self, "minibatch_size", 1)
-            if self.minibatch_size > self.n_steps:
-                raise _bad(
-                    A2CConfig,
-                    "minibatch_size",
-                    self.minibatch_size,
-                    f"a minibatch cannot exceed the rollout (n_steps={self.n_steps}); use minibatch_size "
-                    "<= n_steps or None for one full-batch step",
-                )
-        _check_real(self, "rms_prop_eps", 0.0, INF, True, True)
-        _check_bool(self, "use_rms_prop")
-        _check_choice(self, "adam_impl", ADAM_IMPLS)
-        _check_on_policy(self)
-        if self.normalize_advantage and self.normalize_advantage_over_rollout:
-            raise _bad(
-                A2CConfig,
-                "normalize_advantage",
-                self.normalize_advantage,
-                "pick one normalisation: normalize_advantage_over_rollout=True (the paper's framework) already "
-                "standardises the advantages; set normalize_advantage=False, or "
-                "normalize_advantage_over_rollout=False for SB3's per-step normalisation",
-            )
+        check(self, A2C_RULES)
 
 
 @dataclass(frozen=True)
@@ -308,42 +299,7 @@ class DQNConfig:
     rule; the rounding differs in the last bits, so runs with different kernels drift apart slowly."""
 
     def __post_init__(self) -> None:
-        _check_real(self, "learning_rate", 0.0, INF, True, True)
-        _check_real(self, "gamma", 0.0, 1.0, True, False)
-        _check_net_arch(self)
-        _check_positive_int(self, "buffer_size")
-        _check_positive_int(self, "random_steps", 0)
-        _check_positive_int(self, "learning_starts", 0)
-        _check_real(self, "epsilon_initial", 0.0, 1.0, False, False)
-        _check_real(self, "epsilon_final", 0.0, 1.0, False, False)
-        if self.epsilon_final > self.epsilon_initial:
-            raise _bad(
-                DQNConfig,
-                "epsilon_final",
-                self.epsilon_final,
-                f"must not exceed epsilon_initial={self.epsilon_initial}",
-            )
-        _check_positive_int(self, "epsilon_timesteps")
-        _check_choice(self, "epsilon_schedule", ("exponential", "linear"))
-        _check_positive_int(self, "batch_size")
-        if self.batch_size > self.buffer_size:
-            raise _bad(
-                DQNConfig,
-                "batch_size",
-                self.batch_size,
-                f"a minibatch cannot exceed the replay capacity (buffer_size={self.buffer_size})",
-            )
-        _check_positive_int(self, "update_interval")
-        _check_positive_int(self, "gradient_steps")
-        _check_positive_int(self, "target_update_interval")
-        _check_real(self, "tau", 0.0, 1.0, True, False)
-        _check_choice(self, "loss", ("mse", "huber"))
-        if self.max_grad_norm is not None:
-            _check_real(self, "max_grad_norm", 0.0, INF, True, True)
-        _check_bool(self, "double")
-        _check_choice(self, "exploration_mode", ("rpt", "sb3"))
-        _check_bool(self, "normalize_obs")
-        _check_choice(self, "adam_impl", ADAM_IMPLS)
+        check(self, DQN_RULES)
 
 
 def default_config(algo: str) -> PPOConfig | A2CConfig | DQNConfig:
