@@ -21,8 +21,9 @@ from stable_baselines3 import A2C
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners import A2CConfig, Learner, PPOConfig, make_learner
+from rpt_cli.learners.a2c import standardize_over_rollout
 from rpt_cli.learners.base import META_ENTRY
-from rpt_cli.learners.onpolicy import OnPolicyLearner, standardize_over_rollout
+from rpt_cli.learners.onpolicy import OnPolicyLearner
 
 OBS = gym.spaces.Box(-3.0, 3.0, (4,), np.float32)
 DISCRETE = gym.spaces.Discrete(3)

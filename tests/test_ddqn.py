@@ -15,13 +15,13 @@ from stable_baselines3.common.logger import Logger
 from rpt_cli.learners import (
     DoubleDQN,
     DQNConfig,
-    OffPolicyLearner,
+    DQNLearner,
+    dqn,
     dqn_gradient_step,
     epsilon_at,
-    losses,
     make_learner,
 )
-from rpt_cli.learners.offpolicy import due_counts, mean_of, sample_batches, update_segments
+from rpt_cli.learners.dqn import due_counts, mean_of, sample_batches, update_segments
 
 
 def _linear(weight: list[list[float]], bias: list[float]) -> torch.nn.Linear:
@@ -49,8 +49,8 @@ def test_double_target_on_hand_computed_batch() -> None:
     dones = torch.tensor([[0.0], [1.0], [0.0]])
     with torch.no_grad():
         q_online, q_target = online(next_obs), target(next_obs)
-    double = losses.double_dqn_target(q_online, q_target, rewards, dones, 0.5)
-    vanilla = losses.dqn_target(q_target, rewards, dones, 0.5)
+    double = dqn.double_dqn_target(q_online, q_target, rewards, dones, 0.5)
+    vanilla = dqn.dqn_target(q_target, rewards, dones, 0.5)
     torch.testing.assert_close(double, torch.tensor([[1.25], [-1.0], [0.25]]), rtol=0, atol=0)
     torch.testing.assert_close(vanilla, torch.tensor([[2.0], [-1.0], [0.25]]), rtol=0, atol=0)
 
@@ -165,7 +165,7 @@ def test_many_rows_per_update_train_as_one_sample_call_per_step() -> None:
             learner.act(obs, ids)
             learner.record(rew, nxt, term, np.zeros(6, bool))
         fast.maybe_update()
-        assert isinstance(slow, OffPolicyLearner)
+        assert isinstance(slow, DQNLearner)
         # By hand, what maybe_update did before batched sampling: blends and steps interleaved by count.
         low = max(slow._steps_processed, cfg.learning_starts)
         now = slow.agent_steps
@@ -201,7 +201,7 @@ def test_epsilon_schedules() -> None:
     assert [epsilon_at(t, **lin) for t in (0, 150, 300, 1_000)] == pytest.approx([1.0, 0.525, 0.05, 0.05])
 
 
-def _greedy_one_learner(random_steps: int, learning_starts: int, **extra: object) -> OffPolicyLearner:
+def _greedy_one_learner(random_steps: int, learning_starts: int, **extra: object) -> DQNLearner:
     cfg = DQNConfig(
         random_steps=random_steps,
         learning_starts=learning_starts,
@@ -217,7 +217,7 @@ def _greedy_one_learner(random_steps: int, learning_starts: int, **extra: object
     learner = make_learner(
         "dqn", gym.spaces.Box(-1.0, 1.0, (2,), np.float32), gym.spaces.Discrete(3), seed=4, config=cfg
     )
-    assert isinstance(learner, OffPolicyLearner)
+    assert isinstance(learner, DQNLearner)
     # net_arch=() makes the Q-network one Linear layer: bias it so the greedy action is always 1.
     layer = learner.model.policy.q_net.q_net[0]
     with torch.no_grad():

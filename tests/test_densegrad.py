@@ -22,13 +22,13 @@ from stable_baselines3.common.utils import polyak_update
 from rpt_cli.errors import RptError
 from rpt_cli.learners import (
     DQNConfig,
-    OffPolicyLearner,
+    DQNLearner,
     PPOConfig,
+    dqn,
     make_learner,
-    offpolicy,
     onpolicy,
 )
-from rpt_cli.learners.backend import densegrad
+from rpt_cli.learners.backend import densegrad, dqn_steps, ppo_steps
 
 
 @pytest.fixture
@@ -104,14 +104,15 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
         learner = make_learner("ppo", gym.spaces.Box(-9.0, 9.0, (7,), np.float32), gym.spaces.Discrete(5), seed=5,
                                config=cfg)  # fmt: skip
         learner.enable_diagnostics(True)
-        assert (onpolicy._actor_critic_chains(learner.model.policy) is not None) is True
+        assert (ppo_steps._actor_critic_chains(learner.model.policy) is not None) is True
         rng = np.random.default_rng(1)
         stats = []
         with monkeypatch.context() as m:
             if not dense:
                 m.setattr(onpolicy, "_actor_critic_chains", lambda policy: None)
+                m.setattr(ppo_steps, "_actor_critic_chains", lambda policy: None)
             elif stacked_metrics is not None:
-                m.setattr(onpolicy, "_stacked_metrics_exact", lambda *args: stacked_metrics)
+                m.setattr(ppo_steps, "_stacked_metrics_exact", lambda *args: stacked_metrics)
             for _ in range(130):
                 obs = rng.normal(size=(1, 7)).astype(np.float32) * 3
                 learner.act(obs, np.zeros(1, np.int64))
@@ -129,20 +130,20 @@ def test_ppo_dense_minibatches_equal_autograd_bit_for_bit(
 def test_stacked_ppo_metrics_fall_back_where_they_lose_bits(monkeypatch: pytest.MonkeyPatch) -> None:
     """A stand-in for the stacked metrics that is off in the last bits is found out by the probe, which leaves
     torch's and numpy's generators alone and runs once per key; the metrics then come one minibatch at a time."""
-    real = onpolicy._ppo_metrics_stacked
-    monkeypatch.setattr(onpolicy, "_METRIC_ROWS", {})
-    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", lambda terms, clip: real(terms, clip) * (1 + 2**-20))
+    real = ppo_steps._ppo_metrics_stacked
+    monkeypatch.setattr(ppo_steps, "_METRIC_ROWS", {})
+    monkeypatch.setattr(ppo_steps, "_ppo_metrics_stacked", lambda terms, clip: real(terms, clip) * (1 + 2**-20))
     torch_state, numpy_state = torch.get_rng_state(), np.random.get_state(legacy=True)  # noqa: NPY002
-    assert onpolicy._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
+    assert ppo_steps._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
     assert torch.equal(torch.get_rng_state(), torch_state)
     after = np.random.get_state(legacy=True)  # noqa: NPY002
     assert np.array_equal(after[1], numpy_state[1]) and after[2:] == numpy_state[2:]
-    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", lambda *args: pytest.fail("probed twice"))
-    assert onpolicy._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
+    monkeypatch.setattr(ppo_steps, "_ppo_metrics_stacked", lambda *args: pytest.fail("probed twice"))
+    assert ppo_steps._stacked_metrics_exact(6, 3, torch.float32, torch.device("cpu"), 0.2) is False
     # With the real function restored, the probe passes on this machine's kernels or falls back: either way the
     # rows are each minibatch's own metrics.
-    monkeypatch.setattr(onpolicy, "_ppo_metrics_stacked", real)
-    monkeypatch.setattr(onpolicy, "_METRIC_ROWS", {})
+    monkeypatch.setattr(ppo_steps, "_ppo_metrics_stacked", real)
+    monkeypatch.setattr(ppo_steps, "_METRIC_ROWS", {})
     gen = torch.Generator().manual_seed(3)
     terms = []
     for _ in range(5):
@@ -152,9 +153,9 @@ def test_stacked_ppo_metrics_fall_back_where_they_lose_bits(monkeypatch: pytest.
         fields = {"clamped": logits, "probs": logits.exp(), "unclipped": adv * ratio,
                   "clipped": adv * ratio.clamp(0.8, 1.2), "returns": torch.randn(6, generator=gen),
                   "values": torch.randn(6, generator=gen), "log_ratio": ratio.log(), "ratio": ratio}  # fmt: skip
-        terms.append(onpolicy._PPOTerms(**{f: fields.get(f, torch.zeros(0)) for f in onpolicy._PPOTerms._fields}))
-    rows = onpolicy._metric_rows(terms, 0.2)
-    assert all(densegrad.same_bits(r, onpolicy._ppo_metrics(t, 0.2)) for r, t in zip(rows, terms, strict=True))
+        terms.append(ppo_steps._PPOTerms(**{f: fields.get(f, torch.zeros(0)) for f in ppo_steps._PPOTerms._fields}))
+    rows = ppo_steps._metric_rows(terms, 0.2)
+    assert all(densegrad.same_bits(r, ppo_steps._ppo_metrics(t, 0.2)) for r, t in zip(rows, terms, strict=True))
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
@@ -198,7 +199,7 @@ def _drive_dqn(
     rounds: int,
     independent: bool | None = None,
     diagnostics: bool = False,
-) -> OffPolicyLearner:
+) -> DQNLearner:
     """A DQN-family learner on a 6-dimensional Box with 3 actions, fed ``rows`` transitions per act/record and
     updated after each, ``rounds`` times; ``dense`` False switches the dense path off (autograd's steps, one by
     one), ``independent`` forces :func:`densegrad.rows_independent`'s answer."""
@@ -208,7 +209,7 @@ def _drive_dqn(
     rng = np.random.default_rng(2)
     with monkeypatch.context() as m:
         if not dense:
-            m.setattr(offpolicy, "_q_chains", lambda policy: None)
+            m.setattr(dqn, "_q_chains", lambda policy: None)
         elif independent is not None:
             m.setattr(densegrad, "rows_independent", lambda chain, n: independent)
         for _ in range(rounds):
@@ -216,7 +217,7 @@ def _drive_dqn(
             learner.act(obs, np.arange(rows))
             learner.record(rng.normal(size=rows), obs + 0.1, rng.random(rows) < 0.1, np.zeros(rows, bool))
             learner.maybe_update()
-    assert isinstance(learner, OffPolicyLearner)
+    assert isinstance(learner, DQNLearner)
     return learner
 
 
@@ -321,23 +322,23 @@ def test_a_hook_on_any_module_keeps_the_modules_and_autograd() -> None:
     space = gym.spaces.Box(-5.0, 5.0, (4,), np.float32)
     dqn = make_learner("dqn", space, gym.spaces.Discrete(2), seed=0, config=DQNConfig(net_arch=(8,)))
     ppo = make_learner("ppo", space, gym.spaces.Discrete(2), seed=0, config=PPOConfig(net_arch=(8,)))
-    assert offpolicy._q_chains(dqn.model.policy) is not None
-    assert onpolicy._actor_critic_chains(ppo.model.policy) is not None
+    assert dqn_steps._q_chains(dqn.model.policy) is not None
+    assert ppo_steps._actor_critic_chains(ppo.model.policy) is not None
     calls: list[int] = []
     hooks = [
         dqn.model.policy.q_net.register_forward_hook(lambda m, a, o: calls.append(1)),
         ppo.model.policy.action_net.register_forward_hook(lambda m, a, o: calls.append(2)),
     ]
-    assert offpolicy._q_chains(dqn.model.policy) is None
-    assert onpolicy._actor_critic_chains(ppo.model.policy) is None
+    assert dqn_steps._q_chains(dqn.model.policy) is None
+    assert ppo_steps._actor_critic_chains(ppo.model.policy) is None
     ppo.act(np.zeros((3, 4), np.float32), np.arange(3))
     assert calls == [2]
     for hook in hooks:
         hook.remove()
-    assert offpolicy._q_chains(dqn.model.policy) is not None
+    assert dqn_steps._q_chains(dqn.model.policy) is not None
     handle = torch.nn.modules.module.register_module_forward_hook(lambda m, a, o: None)
     try:
-        assert onpolicy._actor_critic_chains(ppo.model.policy) is None
+        assert ppo_steps._actor_critic_chains(ppo.model.policy) is None
     finally:
         handle.remove()
-    assert onpolicy._actor_critic_chains(ppo.model.policy) is not None
+    assert ppo_steps._actor_critic_chains(ppo.model.policy) is not None

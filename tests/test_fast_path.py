@@ -26,8 +26,8 @@ import torch
 from native_steps import cpp_steps
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import DQNConfig, PPOConfig, losses, make_learner
-from rpt_cli.learners.backend import native, proof
+from rpt_cli.learners import DQNConfig, PPOConfig, dqn, make_learner, ppo
+from rpt_cli.learners.backend import native, ppo_steps, proof
 
 ROOT = Path(__file__).resolve().parents[1]
 OBS = gym.spaces.Box(-5.0, 5.0, (7,), np.float32)
@@ -74,31 +74,31 @@ print(json.dumps({"digest": digest.hexdigest(), "cpp_calls": calls[0],
 
 # Per edit: the algorithm it trains, the file, the text replaced and its replacement, as a researcher writes it.
 EDITS: dict[str, tuple[str, str, str, str]] = {
-    "advantage epsilon": ("ppo", "losses.py", "ADVANTAGE_STD_EPS = 1e-8", "ADVANTAGE_STD_EPS = 1e-1"),
+    "advantage epsilon": ("ppo", "ppo.py", "ADVANTAGE_STD_EPS = 1e-8", "ADVANTAGE_STD_EPS = 1e-1"),
     "DQN loss scaled": (
         "dqn",
-        "offpolicy.py",
-        "value = losses.q_loss(current, target, loss)",
-        "value = losses.q_loss(current, target, loss) * (1 + 1e-3)",
+        "dqn.py",
+        "value = q_loss(current, target, loss)",
+        "value = q_loss(current, target, loss) * (1 + 1e-3)",
     ),
     "auxiliary PPO loss": (
         "ppo",
-        "onpolicy.py",
-        "        return losses.ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, "
+        "ppo.py",
+        "        return ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, "
         "returns, cfg)\n",
-        "        out = losses.ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, "
+        "        out = ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, "
         "returns, cfg)\n        return out._replace(loss=out.loss + 1e-3 * raw.pow(2).mean())\n",
     ),
     "KL early stopping": (
         "ppo",
-        "onpolicy.py",
+        "ppo.py",
         "            for start in range(0, n, cfg.batch_size):\n",
         "            for start in range(0, n, cfg.batch_size):\n"
         "                if metric_rows and float(metric_rows[-1][3]) > 2e-6:\n                    break\n",
     ),
     "gradient-clip norm": (
         "ppo",
-        "onpolicy.py",
+        "ppo.py",
         "torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)\n                optimizer_step",
         "torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.05)\n                optimizer_step",
     ),
@@ -196,7 +196,8 @@ def test_a_loss_replaced_at_run_time_trains(algo: str, monkeypatch: pytest.Monke
     replacement with the C++ steps off), with one warning naming it."""
     cpp_steps()
     name = "ppo_loss" if algo == "ppo" else "q_loss"
-    original = getattr(losses, name)
+    module = ppo if algo == "ppo" else dqn
+    original = getattr(module, name)
 
     def scaled(*args: Any, **kwargs: Any) -> Any:
         out = original(*args, **kwargs)
@@ -207,7 +208,7 @@ def test_a_loss_replaced_at_run_time_trains(algo: str, monkeypatch: pytest.Monke
         with monkeypatch.context() as m:
             m.setattr(proof, "_WARNED", set())
             if replace:
-                m.setattr(losses, name, scaled)
+                m.setattr(module, name, scaled)
             proof.set_mode(mode)
             try:
                 with warnings.catch_warnings(record=True) as said:
@@ -220,7 +221,7 @@ def test_a_loss_replaced_at_run_time_trains(algo: str, monkeypatch: pytest.Monke
         messages = [str(w.message) for w in said if issubclass(w.category, RuntimeWarning)]
         assert len(messages) == (label == "edited"), messages
         if label == "edited":
-            assert f"rpt_cli.learners.losses.{name}" in messages[0]
+            assert f"rpt_cli.learners.{module.__name__.split('.')[-1]}.{name}" in messages[0]
         else:
             assert learner._fast_path.proven is (True if mode == "auto" else None)
     assert _same(runs["edited"], runs["autograd"]) and not _same(runs["edited"], runs["plain"])
@@ -248,17 +249,17 @@ def test_a_cpp_step_that_differs_is_caught_by_the_proof(monkeypatch: pytest.Monk
     with one warning naming the learner and the first tensor that differs."""
     cpp_steps()
     learner = _small("ppo")
-    real = type(learner)._cpp_epochs
+    real = ppo_steps.epochs
 
-    def off_by_an_ulp(self: Any, *args: Any) -> Any:
-        run = real(self, *args)
+    def off_by_an_ulp(policy: Any, *args: Any) -> Any:
+        run = real(policy, *args)
         if run is None:
             return None
 
         def wrong() -> Any:
             rows, norms = run()
             with torch.no_grad():
-                weight = next(self.model.policy.parameters())
+                weight = next(policy.parameters())
                 weight[0, 0] = torch.nextafter(weight[0, 0], torch.tensor(np.inf))
             return rows, norms
 
@@ -266,7 +267,7 @@ def test_a_cpp_step_that_differs_is_caught_by_the_proof(monkeypatch: pytest.Monk
 
     monkeypatch.setattr(proof, "_WARNED", set())
     monkeypatch.setattr(proof, "written_for", lambda: {"ppo": proof.update_code(learner, "ppo")})
-    monkeypatch.setattr(type(learner), "_cpp_epochs", off_by_an_ulp)
+    monkeypatch.setattr(ppo_steps, "epochs", off_by_an_ulp)
     with pytest.warns(RuntimeWarning, match=r"ppo learner: the C\+\+ PPO steps and autograd differ .*parameter"):
         _feed(learner, np.random.default_rng(0), 4)
     assert learner._fast_path.proven is False
@@ -285,13 +286,13 @@ def test_the_fingerprints_are_those_of_the_code() -> None:
     layout are not the code."""
     for algo in ("ppo", "dqn"):
         assert proof.update_code(_small(algo), algo) == proof.written_for()[algo]
-    fn = losses.q_loss
+    fn = dqn.q_loss
     import inspect
     import textwrap
 
     source = textwrap.dedent(inspect.getsource(fn))
     reformatted = source.replace('"""', '"""Another docstring. ', 1).replace("    return", "    # a note\n    return")
-    namespace = dict(vars(losses))
+    namespace = dict(vars(dqn))
     path = Path(native.cache_dir().parent / "reformatted_q_loss.py")
     try:
         path.write_text(reformatted)
@@ -307,18 +308,18 @@ def test_a_loss_replaced_at_run_time_is_refused_where_workers_would_train() -> N
     from rpt_cli.learners.remote import LearnerPool, refuse_replaced
 
     refuse_replaced("ppo")  # nothing replaced: no word
-    original = losses.ppo_loss
+    original = ppo.ppo_loss
     try:
-        losses.ppo_loss = lambda *a, **k: original(*a, **k)
+        ppo.ppo_loss = lambda *a, **k: original(*a, **k)
         with pytest.raises(RptError) as info:
             refuse_replaced("ppo")
         refuse_replaced("dqn")  # DQN's update reads no PPO loss
         with LearnerPool(1) as pool, pytest.raises(RptError):
             pool.make("ppo", OBS, ACTIONS, seed=0)
     finally:
-        losses.ppo_loss = original
+        ppo.ppo_loss = original
     message = str(info.value)
-    assert "\n" not in message and "rpt_cli.learners.losses.ppo_loss" in message and "--learner-processes 0" in message
+    assert "\n" not in message and "rpt_cli.learners.ppo.ppo_loss" in message and "--learner-processes 0" in message
 
 
 def _small_config(tmp_path: Path) -> Path:
@@ -335,15 +336,15 @@ def test_rpt_train_refuses_a_replaced_loss_with_learner_processes(
     """The same refusal from the command line, in one line with a non-zero exit, and no run folder written."""
     from conftest import rpt_in_process
 
-    original = losses.ppo_loss
+    original = ppo.ppo_loss
     out = tmp_path / "run"
     try:
-        losses.ppo_loss = lambda *a, **k: original(*a, **k)
+        ppo.ppo_loss = lambda *a, **k: original(*a, **k)
         args = ["--method", "ippo", "--timesteps", "256", "--num-envs", "2", "--config", str(_small_config(tmp_path))]
         code, _, err = rpt_in_process(capsys, "train", *args, "--learner-processes", "1", "--out", str(out),
                                       "--no-progress")  # fmt: skip
     finally:
-        losses.ppo_loss = original
+        ppo.ppo_loss = original
     assert code != 0 and "replaced at run time" in err and len(err.strip().splitlines()) == 1, err
     assert not (out / "config.toml").exists()
 

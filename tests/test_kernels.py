@@ -1,4 +1,4 @@
-"""The C++ steps' PPO head (``ppo_head``) gives the bits of autograd on ``losses.categorical`` and ``losses.ppo_loss``,
+"""The C++ steps' PPO head (``ppo_head``) gives the bits of autograd on ``ppo.categorical`` and ``ppo.ppo_loss``,
 and the compiled GAE recursion gives the hand-written one's.
 
 The head is compared, output by output and bit for bit (``-0.0`` told from ``0.0``), with autograd's gradient of
@@ -15,8 +15,8 @@ import pytest
 import torch
 from native_steps import cpp_steps
 
-from rpt_cli.learners import PPOConfig, compute_rotation_gae, losses, onpolicy
-from rpt_cli.learners.backend import kernels
+from rpt_cli.learners import PPOConfig, compute_rotation_gae, ppo
+from rpt_cli.learners.backend import kernels, ppo_steps
 
 
 def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -54,13 +54,13 @@ def _cpp_head(
     advantages: torch.Tensor,
     returns: torch.Tensor,
     cfg: PPOConfig,
-) -> tuple[onpolicy._PPOTerms, torch.Tensor]:
-    """The C++ head on its own (the C++ update runs it inside each minibatch), as ``onpolicy._PPOTerms``."""
+) -> tuple[ppo_steps._PPOTerms, torch.Tensor]:
+    """The C++ head on its own (the C++ update runs it inside each minibatch), as ``ppo_steps._PPOTerms``."""
     lse, logits, log_prob, clamped, probs, normalized, log_ratio, ratio, unclipped, clipped, grad_raw = (
         cpp_steps().ppo_head(raw, actions, old_log_prob, advantages, cfg.normalize_advantage, cfg.clip_range,
                              cfg.ent_coef)
     )  # fmt: skip
-    terms = onpolicy._PPOTerms(
+    terms = ppo_steps._PPOTerms(
         lse, logits, actions.unsqueeze(-1), log_prob, clamped, probs, value_out.flatten(), returns, normalized,
         log_ratio, ratio, unclipped, clipped,
     )  # fmt: skip
@@ -75,32 +75,32 @@ def _autograd_head(
     advantages: torch.Tensor,
     returns: torch.Tensor,
     cfg: PPOConfig,
-) -> tuple[onpolicy._PPOTerms, torch.Tensor]:
-    """The loss of ``losses`` on leaf logits and values, its gradient at the logits by autograd."""
+) -> tuple[ppo_steps._PPOTerms, torch.Tensor]:
+    """The loss of ``ppo`` on leaf logits and values, its gradient at the logits by autograd."""
     raw = raw.detach().requires_grad_()
     value_out = value_out.detach().requires_grad_()
     with torch.enable_grad():
-        dist = losses.categorical(raw, actions)
-        out = losses.ppo_loss(dist.log_prob, dist.entropy, value_out.flatten(), old_log_prob, advantages, returns, cfg)
+        dist = ppo.categorical(raw, actions)
+        out = ppo.ppo_loss(dist.log_prob, dist.entropy, value_out.flatten(), old_log_prob, advantages, returns, cfg)
         (grad_raw,) = torch.autograd.grad(out.loss, [raw])
-    terms = onpolicy._PPOTerms(
+    terms = ppo_steps._PPOTerms(
         dist.lse, dist.logits, dist.action_index, dist.log_prob, dist.clamped, dist.probs, value_out.flatten(),
         returns, out.advantages, out.log_ratio, out.ratio, out.unclipped, out.clipped,
     )  # fmt: skip
-    return onpolicy._PPOTerms(*(t.detach() for t in terms)), grad_raw
+    return ppo_steps._PPOTerms(*(t.detach() for t in terms)), grad_raw
 
 
 @pytest.mark.parametrize("cfg", [PPOConfig(), PPOConfig(clip_range=0.1, ent_coef=0.0, normalize_advantage=False)])
 def test_the_cpp_ppo_head_gives_autograds_bits(cfg: PPOConfig) -> None:
     cpp_steps()
     gen = torch.Generator().manual_seed(11)
-    fields = onpolicy._PPOTerms._fields
+    fields = ppo_steps._PPOTerms._fields
     fused_head = _cpp_head
     for trial in range(400):
         n = (64, 20, 1, 2, 7)[trial % 5]
         inputs = _minibatch(gen, n, (5, 3, 1)[trial % 3], trial % 4)
         raw, values, actions, old, advantages, returns = inputs
-        assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
+        assert ppo_steps._fits_kernels(raw, values, old, advantages, returns, actions=actions)
         with torch.no_grad():
             t_fused, g_fused = fused_head(*inputs, cfg)
             t_torch, g_torch = _autograd_head(*inputs, cfg)
@@ -128,10 +128,10 @@ def test_the_cases_the_head_branches_on_are_reached() -> None:
 
 def test_the_cpp_steps_take_only_plain_tensors() -> None:
     raw, values, actions, old, advantages, returns = _minibatch(torch.Generator().manual_seed(2), 8, 5, 0)
-    assert onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions)
-    assert not onpolicy._fits_kernels(raw.t().contiguous().t(), values, old, advantages, returns, actions=actions)
-    assert not onpolicy._fits_kernels(raw.double(), values, old, advantages, returns, actions=actions)
-    assert not onpolicy._fits_kernels(raw, values, old, advantages, returns, actions=actions.int())
+    assert ppo_steps._fits_kernels(raw, values, old, advantages, returns, actions=actions)
+    assert not ppo_steps._fits_kernels(raw.t().contiguous().t(), values, old, advantages, returns, actions=actions)
+    assert not ppo_steps._fits_kernels(raw.double(), values, old, advantages, returns, actions=actions)
+    assert not ppo_steps._fits_kernels(raw, values, old, advantages, returns, actions=actions.int())
 
 
 def test_an_action_out_of_range_is_refused_not_read() -> None:

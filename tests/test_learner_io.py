@@ -278,7 +278,7 @@ def _adam_pair(**kwargs: Any) -> tuple[torch.nn.Module, torch.optim.Adam, torch.
 def test_optimizer_step_is_bit_equal_to_adam_step(kwargs: dict[str, Any]) -> None:
     """The direct fused-kernel call (and the fallback for other kernels) leaves parameters, moments and step
     counters exactly where ``Adam.step`` does, over many steps, and a saved state reloads into either path."""
-    from rpt_cli.learners.base import clear_grads, optimizer_step
+    from rpt_cli.learners.backend.adam import clear_grads, optimizer_step
 
     net, opt, twin, twin_opt = _adam_pair(**kwargs)
     gen = torch.Generator().manual_seed(1)

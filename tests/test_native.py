@@ -141,9 +141,10 @@ def _filled_buffer(full: bool) -> Any:
 @pytest.mark.parametrize("full", [False, True])
 @pytest.mark.parametrize(("n_batches", "batch_size"), [(1, 1), (3, 13), (4, 64)])
 def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: int, batch_size: int) -> None:
-    """The C++ gather of the DQN update's replay rows against ``offpolicy.sample_block`` (numpy's gathers) and the
+    """The C++ gather of the DQN update's replay rows against ``dqn.sample_block`` (numpy's gathers) and the
     Python update's ``(1 - done) * gamma``: the same dtypes, shapes and bits, from the same draws."""
-    from rpt_cli.learners.offpolicy import replay_tensors, sample_block
+    from rpt_cli.learners.backend.dqn_steps import replay_tensors
+    from rpt_cli.learners.dqn import sample_block
 
     ext = cpp_steps()
     buffer = _filled_buffer(full)
@@ -163,7 +164,7 @@ def test_replay_rows_are_sample_blocks_rows_bit_for_bit(full: bool, n_batches: i
 
 def test_a_replay_row_out_of_range_raises_a_python_error() -> None:
     ext = cpp_steps()
-    from rpt_cli.learners.offpolicy import replay_tensors
+    from rpt_cli.learners.backend.dqn_steps import replay_tensors
 
     buffer = _filled_buffer(full=True)
     for row in (50, -1):
@@ -190,7 +191,7 @@ def _dqn_pair() -> tuple[Any, Any, Any]:
 
 
 def test_the_cpp_updates_arguments_are_read_again_when_their_sources_change() -> None:
-    """The C++ update's unchanging arguments are read once (``OffPolicyLearner._plan``) and again where what they
+    """The C++ update's unchanging arguments are read once (``DQNLearner._plan``) and again where what they
     were read from changed: an optimiser reloaded from its own state dict (new moment tensors), torch's thread
     count. The reloaded learner ends with the weights and Adam state of its twin that was never reloaded."""
     cpp_steps()

@@ -11,7 +11,7 @@ import pytest
 from rpt_cli.errors import RptError
 from rpt_cli.learners import (
     DQNConfig,
-    OffPolicyLearner,
+    DQNLearner,
     OnPolicyLearner,
     PPOConfig,
     RunningStandardScaler,
@@ -105,7 +105,7 @@ def test_replay_buffer_stores_normalised_obs_and_next_obs() -> None:
     space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
     cfg = DQNConfig(buffer_size=16, batch_size=2, net_arch=(8,), random_steps=0, learning_starts=100)
     learner = make_learner("dqn", space, gym.spaces.Discrete(3), seed=0, config=cfg)
-    assert isinstance(learner, OffPolicyLearner)
+    assert isinstance(learner, DQNLearner)
     reference = RunningStandardScaler((2,))
     obs = np.array([[1.0, 2.0], [3.0, -4.0], [2.0, 2.0]], np.float32)
     nxt = np.array([[0.0, 1.0], [9.0, 9.0], [2.0, 3.0]], np.float32)

@@ -12,7 +12,7 @@ import textwrap
 import pytest
 import torch
 
-from rpt_cli.learners.base import direct_optimizer_steps, fused_adam_state, optimizer_step
+from rpt_cli.learners.backend.adam import direct_optimizer_steps, fused_adam_state, optimizer_step
 
 # Every algorithm trains past its first updates, is saved, loaded, and acts; an A2C and a PPO on SB3's own
 # train(), and a PPO with torch's default Adam, whose step() imports the compiler stack (as it must).

@@ -45,14 +45,13 @@ from typing import Any, ClassVar, Literal, NamedTuple, TypeVar, cast
 import numpy as np
 import numpy.typing as npt
 import torch
-import torch.optim.optimizer as _torch_optimizer
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners.backend import densegrad, native, startup
+from rpt_cli.learners.backend import native, proof, startup
 from rpt_cli.learners.normalizer import RunningStandardScaler, ScalerState
 from rpt_cli.runfolder import DAMAGED_CHECKPOINT_HINT, checkpoint_holding
 
@@ -209,13 +208,6 @@ def build_sb3_algorithm(
     return model
 
 
-def clear_grads(optimizer: torch.optim.Optimizer) -> None:
-    """``optimizer.zero_grad()`` (``set_to_none=True``, torch's default) without its per-call profiler record."""
-    for group in optimizer.param_groups:
-        for param in group["params"]:
-            param.grad = None
-
-
 def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
     """Whether every element of the tensors is finite. A tensor's sum is NaN or inf whenever one of its elements
     is, and finite whenever all are, unless it overflows: so one sum per tensor decides, and only a sum that is not
@@ -234,146 +226,6 @@ def all_finite(tensors: Sequence[torch.Tensor]) -> bool:
             return True
         flat = torch.cat([t.reshape(-1) for t in tensors])
         return bool(torch.isfinite(torch.stack(torch.aminmax(flat))).all())
-
-
-class FusedAdamState(NamedTuple):
-    """What ``Adam.step`` hands ``torch._fused_adam_`` for a plain fused Adam (:func:`fused_adam_state`)."""
-
-    params: list[torch.Tensor]
-    exp_avgs: list[torch.Tensor]
-    exp_avg_sqs: list[torch.Tensor]
-    steps: list[torch.Tensor]
-    lr: float
-    beta1: float
-    beta2: float
-    eps: float
-
-
-def plain_fused_group(optimizer: torch.optim.Optimizer) -> dict[str, Any] | None:
-    """The one param group of a plain fused ``torch.optim.Adam`` (one group, no hooks, no amsgrad, maximize,
-    weight decay or capturable), else None."""
-    if type(optimizer) is not torch.optim.Adam or len(optimizer.param_groups) != 1:
-        return None
-    group = optimizer.param_groups[0]
-    plain = group.get("fused") and not (
-        group["amsgrad"]
-        or group["maximize"]
-        or group["capturable"]
-        or group["differentiable"]
-        or group.get("decoupled_weight_decay")
-        or group["weight_decay"]
-        or optimizer._optimizer_step_pre_hooks
-        or optimizer._optimizer_step_post_hooks
-        or _torch_optimizer._global_optimizer_pre_hooks
-        or _torch_optimizer._global_optimizer_post_hooks
-    )
-    return group if plain else None
-
-
-def fused_adam_state(optimizer: torch.optim.Optimizer) -> FusedAdamState | None:
-    """The fused kernel's arguments, for a plain fused ``torch.optim.Adam`` (:func:`plain_fused_group`) whose
-    parameters all have a state (it has stepped once, or :func:`optimizer_step` started it); else None."""
-    group = plain_fused_group(optimizer)
-    if group is None:
-        return None
-    params = group["params"]
-    state = optimizer.state
-    if not all(p in state for p in params):
-        return None
-    states = [state[p] for p in params]
-    return FusedAdamState(
-        params,
-        [st["exp_avg"] for st in states],
-        [st["exp_avg_sq"] for st in states],
-        [st["step"] for st in states],
-        group["lr"],
-        group["betas"][0],
-        group["betas"][1],
-        group["eps"],
-    )
-
-
-def _start_fused_adam_state(optimizer: torch.optim.Optimizer) -> bool:
-    """A plain fused Adam's state, made as its first ``step()`` makes it (``Adam._init_group``): per parameter,
-    in the group's order, a float32 zero step counter on the parameter's device and zero moments shaped like it.
-    Only where no parameter has a state yet and each has a dense gradient, on real floating-point CPU tensors
-    (what torch's fused CPU kernel takes); elsewhere ``step()`` does it (and raises where it must).
-    ``tests/test_startup.py`` holds the state and the steps after it equal to ``step()``'s. Whether it started it."""
-    group = plain_fused_group(optimizer)
-    if group is None:
-        return False
-    params, state = group["params"], optimizer.state
-    if not params or any(p in state for p in params):
-        return False
-    if not all(
-        p.grad is not None
-        and not p.grad.is_sparse
-        and p.device.type == "cpu"
-        and torch.is_floating_point(p)
-        and not torch.is_complex(p)
-        for p in params
-    ):
-        return False
-    for p in params:
-        state[p] = {
-            "step": torch.zeros((), dtype=torch.float32, device=p.device),
-            "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
-            "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
-        }
-    return True
-
-
-def optimizer_step(optimizer: torch.optim.Optimizer) -> None:
-    """``optimizer.step()``; for a fused Adam, the fused kernel called directly, bit-equal and cheaper.
-
-    ``Optimizer.step`` spends about as long in Python (hooks, profiler records, per-parameter state checks) as
-    the fused kernel takes on a [256, 256] actor-critic, and its first call imports torch's compiler stack
-    (:mod:`startup`). For a plain fused Adam (:func:`fused_adam_state`) whose parameters all have a gradient,
-    this makes the two calls ``Adam.step`` ends in: the step counters' increment and ``torch._fused_adam_``, after
-    starting the state as the first ``Adam.step`` does (:func:`_start_fused_adam_state`). Anything else goes
-    through ``optimizer.step()``.  ``tests/test_learner_io.py`` and ``tests/test_startup.py`` hold it bit-equal.
-    """
-    adam = fused_adam_state(optimizer)
-    if adam is None and _start_fused_adam_state(optimizer):
-        adam = fused_adam_state(optimizer)
-    grads = [] if adam is None else [p.grad for p in adam.params]
-    if adam is None or not all(g is not None for g in grads):
-        # The class's step: inside direct_optimizer_steps, the instance's own is this function.
-        type(optimizer).step(optimizer)
-        return
-    # Under no_grad already (the C++ steps' callers): not entered twice.
-    with torch.no_grad() if torch.is_grad_enabled() else contextlib.nullcontext():
-        # Adam's ``_foreach_add_(steps, 1)``: a tensor 1 adds the same integer-valued float to each counter,
-        # without converting the Python 1 once per parameter.
-        torch._foreach_add_(adam.steps, [densegrad.constant(1.0, adam.steps[0])] * len(adam.steps))
-        torch._fused_adam_(
-            adam.params,
-            cast(list[torch.Tensor], grads),
-            adam.exp_avgs,
-            adam.exp_avg_sqs,
-            [],
-            adam.steps,
-            amsgrad=False,
-            lr=adam.lr,
-            beta1=adam.beta1,
-            beta2=adam.beta2,
-            weight_decay=0.0,
-            eps=adam.eps,
-            maximize=False,
-            grad_scale=None,
-            found_inf=None,
-        )
-
-
-@contextlib.contextmanager
-def direct_optimizer_steps(optimizer: torch.optim.Optimizer) -> Iterator[None]:
-    """While the body runs, ``optimizer.step()`` is :func:`optimizer_step` (the same bits): for SB3's own
-    ``train()``, which calls ``self.policy.optimizer.step()``. An attribute of the instance, removed after."""
-    optimizer.step = lambda: optimizer_step(optimizer)  # type: ignore[method-assign,assignment]
-    try:
-        yield
-    finally:
-        del optimizer.step
 
 
 @contextlib.contextmanager
@@ -601,6 +453,8 @@ class Learner(abc.ABC):
         # take them. Not part of the saved state (a resumed run asks again).
         self._diagnostics = False
         self._records: list[UpdateRecord] = []
+        # Whether this learner's updates take the C++ steps, where its algorithm has them (backend/proof.py).
+        self._fast_path = proof.FastPath(self._algo)
         with self._rng.active():
             self._model = self._build_model()
 

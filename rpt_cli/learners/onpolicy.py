@@ -1,4 +1,4 @@
-"""PPO and A2C members with rotation-correct GAE, trained on the losses of :mod:`losses`.
+"""What PPO and A2C share: their transitions collected over rotating streams and rotation-correct GAE.
 
 Data arrive as rows of many streams (one per env copy × agent slot), only for the episodes this member
 plays.  The learner keeps its own buffer of transitions in insertion order with their stream ids and,
@@ -17,25 +17,20 @@ stream along that stream's transitions in the rollout; a segment ends
 * at the update cut — the stream's last transition is bootstrapped from V(next observation) computed with
   the pre-update value net.
 
-Streams never leak into each other.  The result fills an SB3 ``RolloutBuffer`` (``n_envs=1``, one row per
-transition, insertion order); the update takes its minibatches as SB3's ``train()`` would and optimises
-:func:`losses.ppo_loss` or :func:`losses.a2c_loss` (SB3's arithmetic, op for op).
-
-A2C follows the paper's framework (skrl's A2C) by default: Adam, and the advantages standardised once over
-the whole rollout (:func:`standardize_over_rollout`) before it is cut into minibatches — see
-``OnPolicyLearner``.
+Streams never leak into each other.  The update (:mod:`ppo`, :mod:`a2c`) takes the rollout and its GAE, and its
+minibatches as SB3's ``train()`` would (an SB3 ``RolloutBuffer``, ``n_envs=1``, one row per transition, insertion
+order, where it runs through SB3's own code).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any, ClassVar, NamedTuple, cast
+from collections.abc import Callable
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import numpy.typing as npt
 import torch
 from gymnasium import spaces
-from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
@@ -43,12 +38,11 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import losses
-from rpt_cli.learners.backend import densegrad, kernels, native, proof
+from rpt_cli.learners.backend import densegrad, kernels
+from rpt_cli.learners.backend.adam import direct_optimizer_steps
+from rpt_cli.learners.backend.ppo_steps import _actor_critic_chains
 from rpt_cli.learners.base import (
     ActionRows,
-    AlgoName,
-    FusedAdamState,
     Learner,
     LearnerState,
     StreamIds,
@@ -56,14 +50,8 @@ from rpt_cli.learners.base import (
     UpdateStats,
     build_sb3_algorithm,
     captured_grad_norms,
-    clear_grads,
-    direct_optimizer_steps,
-    fused_adam_state,
-    optimizer_step,
-    read_logger,
-    register_learner,
 )
-from rpt_cli.learners.hparams import A2CConfig, PPOConfig, adam_kwargs, config_from_dict
+from rpt_cli.learners.hparams import A2CConfig, PPOConfig, adam_kwargs
 
 Float32Array = npt.NDArray[np.float32]
 
@@ -136,9 +124,6 @@ def compute_rotation_gae(
     return GaeResult(advantages, advantages + val)
 
 
-ADVANTAGE_STD_EPS = losses.ADVANTAGE_STD_EPS
-
-
 def categorical_forward(
     policy: ActorCriticPolicy, obs: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -185,239 +170,6 @@ def categorical_actions(policy: ActorCriticPolicy, obs: torch.Tensor, determinis
     return torch.multinomial(probs, 1, True).T.reshape(-1)
 
 
-def standardize_over_rollout(advantages: npt.ArrayLike) -> Float32Array:
-    """Advantages standardised over the whole rollout as skrl's A2C does: ``(A - mean(A)) / (std(A) + 1e-8)``.
-
-    ``std`` is torch's default, the unbiased (n-1) estimate, as in skrl's A2C and in SB3's per-step
-    normalisation; float32 torch arithmetic on the CPU.  The returns (value targets) are not touched: skrl
-    takes them from the raw advantages.  Needs at least two advantages.
-    """
-    adv = torch.as_tensor(np.asarray(advantages, dtype=np.float32))
-    if adv.ndim != 1 or adv.shape[0] < 2:
-        raise RptError(f"standardize_over_rollout needs a 1-D array of at least 2 advantages; got shape {adv.shape}")
-    return ((adv - adv.mean()) / (adv.std() + ADVANTAGE_STD_EPS)).numpy()
-
-
-class _ActorCriticChains(NamedTuple):
-    actor: densegrad.DenseChain
-    """The policy MLP and ``action_net``: observation to raw logits."""
-    critic: densegrad.DenseChain
-    """The value MLP and ``value_net``: observation to value."""
-    params: list[torch.Tensor]
-    """``policy.parameters()``: the optimiser's order, and the order the gradient norm is taken in."""
-    slots: list[tuple[int, int]]
-    """Per entry of ``params``: (0 actor / 1 critic, index among that chain's parameters)."""
-    modules: tuple[torch.nn.Module, ...]
-    """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
-    actor_codes: list[int]
-    """The actor's activations as the C++ steps' codes (:mod:`native`)."""
-    critic_codes: list[int]
-    """The critic's."""
-    actor_params: list[torch.Tensor]
-    """``actor.parameters()``, for the C++ steps."""
-    critic_params: list[torch.Tensor]
-    """``critic.parameters()``."""
-    slot_chains: list[int]
-    """``slots``' first members, for the C++ steps."""
-    slot_indices: list[int]
-    """``slots``' second members."""
-
-
-def _actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None:
-    """The actor and critic as dense chains (:mod:`densegrad`), or None where autograd must run (another
-    extractor or layer type, a Box action's ``log_std``, an optimiser over other parameters)."""
-    return densegrad.cached_chains(policy, lambda: _build_actor_critic_chains(policy))
-
-
-def _build_actor_critic_chains(policy: ActorCriticPolicy) -> _ActorCriticChains | None:
-    extractors = [policy.features_extractor, policy.pi_features_extractor, policy.vf_features_extractor]
-    if not all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
-        return None
-    mlp = policy.mlp_extractor
-    actor = densegrad.dense_chain(mlp.policy_net, policy.action_net)
-    critic = densegrad.dense_chain(mlp.value_net, policy.value_net)
-    params: list[torch.Tensor] = list(policy.parameters())
-    groups = policy.optimizer.param_groups
-    if actor is None or critic is None or len(groups) != 1:
-        return None
-    if [id(p) for p in groups[0]["params"]] != [id(p) for p in params]:
-        return None
-    where = {id(p): (0, i) for i, p in enumerate(actor.parameters())}
-    where.update({id(p): (1, i) for i, p in enumerate(critic.parameters())})
-    if len(where) != len(params) or not all(id(p) in where for p in params):
-        return None
-    slots = [where[id(p)] for p in params]
-    return _ActorCriticChains(
-        actor,
-        critic,
-        params,
-        slots,
-        tuple(policy.modules()),
-        native.activation_codes(actor.activations),
-        native.activation_codes(critic.activations),
-        actor.parameters(),
-        critic.parameters(),
-        [chain for chain, _ in slots],
-        [index for _, index in slots],
-    )
-
-
-def _fits_kernels(*floats: torch.Tensor, actions: torch.Tensor) -> bool:
-    """Whether the compiled loops (the C++ steps) take these: contiguous CPU tensors, float32
-    ones and int64 actions."""
-    return all(
-        x.device.type == "cpu" and x.is_contiguous() and x.dtype == dtype
-        for x, dtype in [*((f, torch.float32) for f in floats), (actions, torch.int64)]
-    )
-
-
-def cpp_epochs(
-    ext: Any,
-    chains: _ActorCriticChains,
-    cfg: PPOConfig,
-    adam: FusedAdamState,
-    fields: Sequence[torch.Tensor],
-    orders: Sequence[torch.Tensor],
-    by_epoch: bool,
-) -> tuple[list[_PPOTerms], list[torch.Tensor]]:
-    """A dense PPO update's epochs in one call into the C++ steps (:mod:`native`): per order (an int64 permutation
-    of the rows of ``fields``: observations, actions, old log-probabilities, advantages, returns) its minibatches,
-    sliced from the epoch's rows gathered once (``by_epoch``) or gathered one by one, each as
-    autograd on :func:`losses.ppo_loss` would make it. Returns each minibatch's terms and gradient norm, in order."""
-    obs = fields[0]
-    per_minibatch, norms = ext.ppo_update(
-        chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, list(fields), list(orders),
-        cfg.batch_size, by_epoch, cfg.normalize_advantage, cfg.clip_range, cfg.ent_coef,
-        densegrad.constant(cfg.vf_coef, obs), chains.slot_chains, chains.slot_indices, chains.params,
-        cfg.max_grad_norm, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, densegrad.constant(1.0, obs), adam.lr,
-        adam.beta1, adam.beta2, adam.eps,
-    )  # fmt: skip
-    return list(map(_PPOTerms._make, per_minibatch)), norms
-
-
-class _PPOTerms(NamedTuple):
-    """A minibatch's forward terms of PPO's clipped loss, as the C++ steps return them."""
-
-    lse: torch.Tensor
-    logits: torch.Tensor
-    action_index: torch.Tensor
-    log_prob: torch.Tensor
-    clamped: torch.Tensor
-    probs: torch.Tensor
-    values: torch.Tensor
-    returns: torch.Tensor
-    advantages: torch.Tensor
-    log_ratio: torch.Tensor
-    ratio: torch.Tensor
-    unclipped: torch.Tensor
-    clipped: torch.Tensor
-
-
-_Losses = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
-"""A minibatch's policy, value and entropy losses."""
-
-
-def _logged_losses(t: _PPOTerms) -> _Losses:
-    """The policy, value and entropy losses of a C++ minibatch's terms, for the log (the C++ steps return the terms,
-    not the losses): :func:`losses.ppo_loss`'s parts, from the same terms, with the same kernels."""
-    entropy = -(t.clamped * t.probs).sum(-1)
-    policy_loss = -torch.min(t.unclipped, t.clipped).mean()
-    value_loss = torch._C._nn.mse_loss(t.returns, t.values, densegrad.MEAN)  # type: ignore[arg-type]
-    return policy_loss, value_loss, -torch.mean(entropy)
-
-
-def _ppo_metrics(t: _PPOTerms, clip: float, losses: _Losses | None = None) -> torch.Tensor:
-    """The five per-minibatch figures ``PPO.train()`` logs, in one tensor: the three losses (``losses`` where the
-    caller has them), approximate KL, clip fraction. Call under ``torch.no_grad()``."""
-    approx_kl = torch.mean((torch.exp(t.log_ratio) - 1) - t.log_ratio)
-    clip_fraction = torch.mean((torch.abs(t.ratio - 1) > clip).float())
-    return torch.stack([*(losses or _logged_losses(t)), approx_kl, clip_fraction])
-
-
-MAX_METRIC_BLOCKS = 64
-"""The most minibatches whose metrics :func:`_metric_rows` takes in one pass."""
-
-_METRIC_ROWS: dict[tuple[Any, ...], bool] = {}
-
-
-def _ppo_metrics_stacked(terms: list[_PPOTerms], clip: float) -> torch.Tensor:
-    """:func:`_ppo_metrics` of minibatches of one size as the rows of one (len(terms), 5) tensor: each figure's
-    elementwise ops over all of them at once, then a row mean (for the entropy first a row sum) per minibatch."""
-    clamped = torch.stack([t.clamped for t in terms])
-    probs = torch.stack([t.probs for t in terms])
-    unclipped = torch.stack([t.unclipped for t in terms])
-    clipped = torch.stack([t.clipped for t in terms])
-    returns = torch.stack([t.returns for t in terms])
-    values = torch.stack([t.values for t in terms])
-    log_ratio = torch.stack([t.log_ratio for t in terms])
-    ratio = torch.stack([t.ratio for t in terms])
-    entropy = -(clamped * probs).sum(-1)
-    policy_loss = -torch.min(unclipped, clipped).mean(1)
-    value_loss = torch._C._nn.mse_loss(returns, values, densegrad.NONE).mean(1)  # type: ignore[arg-type]
-    entropy_loss = -entropy.mean(1)
-    approx_kl = ((torch.exp(log_ratio) - 1) - log_ratio).mean(1)
-    clip_fraction = (torch.abs(ratio - 1) > clip).float().mean(1)
-    return torch.stack([policy_loss, value_loss, entropy_loss, approx_kl, clip_fraction], dim=1)
-
-
-def _metric_rows(terms: list[_PPOTerms], clip: float) -> list[torch.Tensor]:
-    """:func:`_ppo_metrics` of each minibatch, in order: those of one size with the same bits in passes over up
-    to :data:`MAX_METRIC_BLOCKS` of them (:func:`_ppo_metrics_stacked`) where :func:`_stacked_metrics_exact`
-    finds that it gives them, the others one by one. The metrics are logged, never differentiated, so an update
-    takes them after its last minibatch."""
-    out: list[torch.Tensor | None] = [None] * len(terms)
-    by_size: dict[tuple[int, ...], list[int]] = {}
-    for i, t in enumerate(terms):
-        by_size.setdefault(tuple(t.probs.shape), []).append(i)
-    for shape, where in by_size.items():
-        first = terms[where[0]].probs
-        if len(where) > 1 and len(shape) == 2 and _stacked_metrics_exact(*shape, first.dtype, first.device, clip):
-            for start in range(0, len(where), MAX_METRIC_BLOCKS):
-                chunk = where[start : start + MAX_METRIC_BLOCKS]
-                for i, row in zip(chunk, _ppo_metrics_stacked([terms[i] for i in chunk], clip).unbind(0), strict=True):
-                    out[i] = row
-        else:
-            for i in where:
-                out[i] = _ppo_metrics(terms[i], clip)
-    return cast(list[torch.Tensor], out)
-
-
-def _stacked_metrics_exact(rows: int, n_actions: int, dtype: torch.dtype, device: torch.device, clip: float) -> bool:
-    """Whether :func:`_ppo_metrics_stacked` gives every one of 1 to :data:`MAX_METRIC_BLOCKS` minibatches of
-    ``rows`` rows the bits :func:`_ppo_metrics` gives it alone. A row's reductions need not be ordered as a whole
-    tensor's; the order depends on the sizes, not on the values, so this is measured once per size, dtype, device,
-    clip range and thread count, on random terms, one minibatch of zeros among them
-    (:func:`densegrad.measured_once`)."""
-
-    def check(gen: torch.Generator) -> bool:
-        def draw(*shape: int) -> torch.Tensor:
-            return torch.randn((MAX_METRIC_BLOCKS, *shape), generator=gen, dtype=dtype, device=device)
-
-        logits = torch.log_softmax(draw(rows, n_actions) * 3, dim=-1)
-        log_ratio = draw(rows) * clip
-        advantages = draw(rows)
-        ratio = torch.exp(log_ratio)
-        fields = {
-            "clamped": logits, "probs": logits.exp(), "unclipped": advantages * ratio,
-            "clipped": advantages * torch.clamp(ratio, 1 - clip, 1 + clip), "returns": draw(rows),
-            "values": draw(rows), "log_ratio": log_ratio, "ratio": ratio,
-        }  # fmt: skip
-        for tensor in fields.values():
-            tensor[-1] = 0.0
-        blank = torch.zeros(0, dtype=dtype, device=device)
-        terms = [
-            _PPOTerms(**{f: fields[f][j] if f in fields else blank for f in _PPOTerms._fields})
-            for j in range(MAX_METRIC_BLOCKS)
-        ]
-        alone = torch.stack([_ppo_metrics(t, clip) for t in terms])
-        return all(
-            densegrad.same_bits(_ppo_metrics_stacked(terms[:blocks], clip), alone[:blocks])
-            for blocks in range(1, MAX_METRIC_BLOCKS + 1)
-        )
-
-    return densegrad.measured_once(_METRIC_ROWS, (rows, n_actions, dtype, device, clip), device, check)
-
-
 class _PendingAct(NamedTuple):
     stream_ids: StreamIds
     obs: Float32Array  # normalised rows as fed to the net
@@ -442,24 +194,11 @@ class _Chunk(NamedTuple):
 _CHUNK_FIELDS = _Chunk._fields
 
 
-@register_learner("ppo", "a2c")
 class OnPolicyLearner(Learner):
-    """PPO or A2C member (picked by the config type) over rotating, multi-stream data.
+    """A PPO or A2C member over rotating, multi-stream data: acting, recording, the rollout cut at ``n_steps`` and
+    its GAE. The subclasses (:class:`rpt_cli.learners.ppo.PPOLearner`, :class:`rpt_cli.learners.a2c.A2CLearner`)
+    train on it (:meth:`_train_on`)."""
 
-    A2C with ``minibatch_size=m``: at each update the rollout is shuffled once (learner's numpy state) and
-    one A2C step (:meth:`_a2c_step`, ``A2C.train()``'s single gradient step on whatever the rollout buffer
-    holds) is taken per consecutive slice of ``m`` samples, each slice in a fresh ``RolloutBuffer``: one pass over the
-    rollout in ``ceil(n/m)`` steps.  ``minibatch_size=None`` is SB3's single full-batch step.
-
-    A2C's ``normalize_advantage_over_rollout`` (the default, skrl's A2C): with minibatches the advantages are
-    standardised over the whole rollout here, before the slicing, and the slices reach SB3 with its own
-    normalisation off (SB3's ``normalize_advantage`` would standardise each slice separately).  With
-    ``minibatch_size=None`` the one step's batch *is* the rollout, so SB3's own normalisation is the same
-    standardisation and is used (bit-equal to SB3's ``A2C.learn(normalize_advantage=True)``, tested).  The
-    optimiser is Adam unless ``use_rms_prop``: the SB3 policy's default Adam (ε = 1e-5), as for PPO.
-    """
-
-    config_types: ClassVar[tuple[type, ...]] = (PPOConfig, A2CConfig)
     _model: OnPolicyAlgorithm
     _config: PPOConfig | A2CConfig
 
@@ -486,27 +225,13 @@ class OnPolicyLearner(Learner):
         # so far, the horizon of a stream played throughout.
         self._window = 0
         self._horizon_log: list[tuple[int, int, int]] = []  # per update: (window, distinct streams, transitions)
-        self._fast_path = proof.FastPath("ppo")
-
-    @classmethod
-    def _algo_for(cls, config: Any) -> AlgoName:
-        return "ppo" if isinstance(config, PPOConfig) else "a2c"
-
-    @classmethod
-    def _config_from_dict(cls, algo: str, data: dict[str, Any]) -> Any:
-        # Learners saved before adam_impl existed trained with torch's default kernel: keep their rounding.
-        data = {"adam_impl": "for-loop", **data}
-        if algo == "ppo":
-            return config_from_dict(PPOConfig, data)
-        # A2C saved before normalize_advantage_over_rollout existed trained without it: keep its behaviour.
-        return config_from_dict(A2CConfig, {"normalize_advantage_over_rollout": False, **data})
 
     def _build_model(self) -> BaseAlgorithm:
         cfg = self._config
         arch = list(cfg.net_arch)
         policy_kwargs: dict[str, Any] = {"net_arch": {"pi": arch, "vf": list(arch)}}
         kernel = adam_kwargs(cfg.adam_impl)
-        if kernel and not (isinstance(cfg, A2CConfig) and cfg.use_rms_prop):
+        if kernel and not getattr(cfg, "use_rms_prop", False):
             # An ActorCriticPolicy gives its Adam eps=1e-5 only when no optimizer_kwargs are passed: keep it.
             policy_kwargs["optimizer_kwargs"] = {"eps": 1e-5, **kernel}
         common: dict[str, Any] = {
@@ -521,23 +246,20 @@ class OnPolicyLearner(Learner):
             # net_arch in dict form = separate policy and value MLPs of these widths
             "policy_kwargs": policy_kwargs,
         }
-        if isinstance(cfg, PPOConfig):
-            extra = {"batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs, "clip_range": cfg.clip_range}
-            return build_sb3_algorithm(PPO, self._observation_space, self._action_space, self._device, common | extra)
-        extra = {
-            "use_rms_prop": cfg.use_rms_prop,
-            "rms_prop_eps": cfg.rms_prop_eps,
-            # Full batch: SB3's per-step normalisation is over the rollout.  Minibatches: _train standardises.
-            "normalize_advantage": cfg.normalize_advantage
-            or (cfg.normalize_advantage_over_rollout and cfg.minibatch_size is None),
-        }
-        return build_sb3_algorithm(A2C, self._observation_space, self._action_space, self._device, common | extra)
+        algo_cls, extra = self._sb3_algorithm()
+        return build_sb3_algorithm(algo_cls, self._observation_space, self._action_space, self._device, common | extra)
 
-    # ------------------------------------------------------------------ loop interface
+    def _sb3_algorithm(self) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
+        """The SB3 class this learner wraps and its hyperparameters beyond those PPO and A2C share."""
+        raise NotImplementedError
+
+    def _train_on(self, batch: _Chunk, gae: GaeResult) -> UpdateStats:
+        """One update on the rollout ``batch`` and its GAE; returns its figures."""
+        raise NotImplementedError
 
     @property
     def model(self) -> OnPolicyAlgorithm:
-        """The wrapped SB3 PPO/A2C object."""
+        """The wrapped SB3 PPO or A2C object."""
         return self._model
 
     @property
@@ -609,25 +331,9 @@ class OnPolicyLearner(Learner):
 
     def _update(self, env_steps: int | None) -> UpdateStats:
         """One update on the first ``n_steps`` held transitions (:meth:`_take_rollout`)."""
-        cfg = self._config
         batch, gae = self._take_rollout()
         n = batch.stream_ids.shape[0]
-        if isinstance(cfg, PPOConfig) and cfg.fast_update:
-            # The same draws RolloutBuffer.get makes in PPO.train(), one permutation per epoch, from the learner's
-            # numpy state without swapping it into numpy's global generator (``own_numpy``).
-            numpy_rng = self._rng.own_numpy()
-            orders = [numpy_rng.permutation(n) for _ in range(cfg.n_epochs)]
-            stats = self._ppo_update(batch, gae, cfg, orders)
-        else:
-            with (
-                self._rng.active(torch_rng=True, numpy_rng=True),
-                captured_grad_norms(self._diagnostics) as norms,
-                direct_optimizer_steps(self._policy.optimizer),
-            ):
-                stats = self._train(batch, gae)
-            if norms:
-                stats.update(grad_norm=float(torch.stack(norms).mean()), n_gradient_steps=float(len(norms)))
-            self._policy.set_training_mode(False)
+        stats = self._train_on(batch, gae)
         self._n_updates += 1
         stats.update(n_samples=float(n), agent_steps=float(self._agent_steps), n_updates=float(self._n_updates))
         self._check_finite(stats)
@@ -737,8 +443,6 @@ class OnPolicyLearner(Learner):
         out = self._env_actions(actions.reshape((-1, *self._action_shape)).cpu().numpy())
         return out[0] if single else out
 
-    # ------------------------------------------------------------------ internals
-
     def _env_actions(self, actions: npt.NDArray[Any]) -> ActionRows:
         if self._discrete:
             return actions.copy()
@@ -805,214 +509,19 @@ class OnPolicyLearner(Learner):
         buffer.full = True
         return buffer
 
-    def _train(self, batch: _Chunk, gae: GaeResult) -> UpdateStats:
-        """An update through SB3's rollout buffer: A2C's steps (:meth:`_a2c_step`), or for PPO with
-        ``fast_update`` off SB3's own ``PPO.train()``, the reference rpt's PPO update is tested against."""
-        model = self._model
-        # Private SB3 field (see SB3_PRIVATE_FIELDS): constant schedules are evaluated at progress 1.0.
-        model._current_progress_remaining = 1.0
-        cfg = self._config
-        if isinstance(cfg, PPOConfig):
-            model.rollout_buffer = self._rollout_buffer(batch, gae, None)
-            model.train()
-            return read_logger(model)
-        if cfg.minibatch_size is None:
-            # One full-batch step: SB3's own normalisation (normalize_advantage) is then over the rollout.
-            model.rollout_buffer = self._rollout_buffer(batch, gae, None)
-            return self._a2c_step(cfg, normalize=bool(cast(A2C, model).normalize_advantage))
-        n = batch.stream_ids.shape[0]
-        if cfg.normalize_advantage_over_rollout:
-            gae = GaeResult(standardize_over_rollout(gae.advantages), gae.returns)
-        # Numpy's global generator holds the learner's state here (inside its RNG context).
-        order = np.random.permutation(n)  # noqa: NPY002
-        collected: list[UpdateStats] = []
-        for start in range(0, n, cfg.minibatch_size):
-            model.rollout_buffer = self._rollout_buffer(batch, gae, order[start : start + cfg.minibatch_size])
-            collected.append(self._a2c_step(cfg, normalize=cfg.normalize_advantage))
-        stats = {key: float(np.mean([s[key] for s in collected])) for key in collected[0]}
-        stats["n_gradient_steps"] = float(len(collected))
+    def _through_sb3(self, train: Callable[[], UpdateStats]) -> UpdateStats:
+        """``train()``, an update through SB3's own code, with this learner's generators swapped in, its optimiser's
+        steps by ``optimizer_step`` (the same bits) and, with diagnostics, the gradient norms SB3 drops captured."""
+        with (
+            self._rng.active(torch_rng=True, numpy_rng=True),
+            captured_grad_norms(self._diagnostics) as norms,
+            direct_optimizer_steps(self._policy.optimizer),
+        ):
+            stats = train()
+        if norms:
+            stats.update(grad_norm=float(torch.stack(norms).mean()), n_gradient_steps=float(len(norms)))
+        self._policy.set_training_mode(False)
         return stats
-
-    def _a2c_step(self, cfg: A2CConfig, *, normalize: bool) -> UpdateStats:
-        """One A2C gradient step on the model's rollout buffer, as ``A2C.train()`` makes it, with the loss of
-        :func:`losses.a2c_loss`: the buffer's one full batch (``get`` draws its order from numpy's global
-        generator), SB3's distribution (``evaluate_actions``), autograd, the norm clip and the optimiser's step.
-        Returns the figures ``A2C.train()`` logs."""
-        model, policy = self._model, self._policy
-        policy.set_training_mode(True)
-        lr = float(policy.optimizer.param_groups[0]["lr"])
-        for data in model.rollout_buffer.get(batch_size=None):
-            actions = data.actions
-            if isinstance(self._action_space, spaces.Discrete):
-                actions = actions.long().flatten()
-            values, log_prob, entropy = policy.evaluate_actions(data.observations, actions)
-            out = losses.a2c_loss(
-                log_prob, entropy, values.flatten(), data.advantages, data.returns, cfg, normalize_advantage=normalize
-            )
-            policy.optimizer.zero_grad()
-            out.loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-            policy.optimizer.step()
-        buffer = model.rollout_buffer
-        # Private SB3 field (see SB3_PRIVATE_FIELDS): A2C.train() counts its steps here.
-        model._n_updates += 1
-        stats = {
-            "learning_rate": lr,
-            "n_updates": float(model._n_updates),
-            "explained_variance": float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())),
-            "entropy_loss": float(out.entropy_loss.item()),
-            "policy_loss": float(out.policy_loss.item()),
-            "value_loss": float(out.value_loss.item()),
-        }
-        log_std = getattr(policy, "log_std", None)
-        if isinstance(log_std, torch.Tensor):
-            stats["std"] = float(torch.exp(log_std).mean().item())
-        return stats
-
-    def _ppo_update(
-        self, batch: _Chunk, gae: GaeResult, cfg: PPOConfig, orders: list[npt.NDArray[np.int64]]
-    ) -> UpdateStats:
-        """PPO's clipped update with the loss of :func:`losses.ppo_loss` (SB3's arithmetic, op for op) and SB3's
-        minibatching, without SB3's per-minibatch overhead (buffer sample conversion, per-step logging syncs).
-
-        Mirrors ``PPO.train()`` for constant schedules, no value clipping and no target KL: the minibatch orders
-        are the per-epoch permutations ``RolloutBuffer.get`` would draw (drawn beforehand, in ``orders``), the
-        loss, its gradient by autograd, the gradient-norm clip and the policy's Adam step (:meth:`_ppo_epochs`). A
-        discrete policy of plain MLPs takes the C++ steps (:meth:`_cpp_epochs`) where :func:`proof.choose` finds
-        they give those bits; ``tests/test_learner_fast_update.py`` holds both bit-equal to ``PPO.train()``.
-        """
-        policy = self._policy
-        dev = self._device
-        n = batch.stream_ids.shape[0]
-        discrete = isinstance(self._action_space, spaces.Discrete)
-        obs = torch.as_tensor(batch.obs, device=dev)
-        # RolloutBuffer stores actions as float32; PPO.train() casts discrete ones back with .long().
-        flat_actions = batch.actions.reshape(n, *(self._action_space.shape or ())).astype(np.float32)
-        actions = torch.as_tensor(flat_actions, device=dev)
-        if discrete:
-            actions = actions.long()
-        old_log_prob = torch.as_tensor(batch.log_probs.reshape(n), device=dev)
-        advantages_all = torch.as_tensor(gae.advantages.reshape(n), device=dev)
-        returns_all = torch.as_tensor(gae.returns.reshape(n), device=dev)
-        diagnostics = self._diagnostics
-        sums = torch.zeros(6 if diagnostics else 5, device=dev)
-        fields = (obs, actions, old_log_prob, advantages_all, returns_all)
-        metric_rows, norms = proof.choose(
-            self._fast_path,
-            self,
-            self._cpp_epochs(fields, orders, cfg) if discrete else None,
-            lambda: self._ppo_epochs(fields, orders, cfg, discrete),
-            lambda: proof.module_state(policy, policy.optimizer),
-            lambda saved: proof.restore_module_state(policy, policy.optimizer, saved),
-        )
-        with torch.no_grad():
-            # Summed minibatch by minibatch, as PPO.train()'s figures are gathered.
-            for metrics, grad_norm in zip(metric_rows, norms, strict=True):
-                sums += torch.cat([metrics, grad_norm.view(1)]) if diagnostics else metrics
-        steps = len(metric_rows)
-        # Private SB3 field (see SB3_PRIVATE_FIELDS): PPO.train() counts epochs here.
-        self._model._n_updates += cfg.n_epochs
-        means = (sums / steps).tolist()
-        stats = {
-            "policy_gradient_loss": means[0],
-            "value_loss": means[1],
-            "entropy_loss": means[2],
-            "approx_kl": means[3],
-            "clip_fraction": means[4],
-            "n_gradient_steps": float(steps),
-        }
-        if diagnostics:
-            stats["grad_norm"] = means[5]
-        return stats
-
-    def _ppo_epochs(
-        self, fields: Sequence[torch.Tensor], orders: list[npt.NDArray[np.int64]], cfg: PPOConfig, discrete: bool
-    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """PPO's epochs through autograd: per epoch, per minibatch of its order, the loss
-        (:meth:`_minibatch_loss`), its gradient, the gradient-norm clip and the optimiser's step. Returns each
-        minibatch's logged figures (policy, value and entropy losses, approximate KL, clip fraction) and gradient
-        norm before clipping, in order. The C++ steps stand in for this method and all it calls
-        (:mod:`backend.proof` decides when)."""
-        policy = self._policy
-        obs, actions, old_log_prob, advantages, returns = fields
-        n = obs.shape[0]
-        metric_rows: list[torch.Tensor] = []
-        norms: list[torch.Tensor] = []
-        # SB3's modules run in training mode, as PPO.train() runs them (and back to evaluation mode after).
-        policy.set_training_mode(True)
-        for order in orders:
-            for start in range(0, n, cfg.batch_size):
-                idx = torch.as_tensor(order[start : start + cfg.batch_size], device=obs.device)
-                out = self._minibatch_loss(obs[idx], actions[idx], old_log_prob[idx], advantages[idx], returns[idx],
-                                           cfg, discrete)  # fmt: skip
-                clear_grads(policy.optimizer)
-                out.loss.backward()
-                # The norm before clipping: kept (in the diagnostics) rather than dropped, as PPO.train() does.
-                grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-                optimizer_step(policy.optimizer)
-                with torch.no_grad():
-                    parts = (out.policy_loss, out.value_loss, out.entropy_loss)
-                    approx_kl = torch.mean((torch.exp(out.log_ratio) - 1) - out.log_ratio)
-                    clip_fraction = torch.mean((torch.abs(out.ratio - 1) > cfg.clip_range).float())
-                    metric_rows.append(torch.stack([*parts, approx_kl, clip_fraction]))
-                norms.append(grad_norm.detach())
-        policy.set_training_mode(False)
-        return metric_rows, norms
-
-    def _cpp_epochs(
-        self, fields: Sequence[torch.Tensor], orders: list[npt.NDArray[np.int64]], cfg: PPOConfig
-    ) -> Callable[[], tuple[list[torch.Tensor], list[torch.Tensor]]] | None:
-        """:meth:`_ppo_epochs` by the C++ steps, as a call to make, or None where they cannot take it: no C++ steps,
-        a policy that is not plain MLPs on a flat observation, tensors of other types, an Adam that is not a plain
-        fused one with its state (a fresh optimiser has none before its first step)."""
-        policy = self._policy
-        obs, actions, old_log_prob, advantages, returns = fields
-        chains = _actor_critic_chains(policy)
-        if chains is None or not _fits_kernels(obs, old_log_prob, advantages, returns, actions=actions):
-            return None
-        ext = native.module()
-        adam = fused_adam_state(policy.optimizer) if ext is not None else None
-        if ext is None or adam is None:
-            return None
-
-        def run() -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-            # Each epoch's rows gathered once, its minibatches taken as slices where every slice starts 64-byte
-            # aligned, as a fresh tensor does (minibatches of a multiple of 16 rows of 4- or 8-byte numbers).
-            by_epoch = cfg.batch_size % 16 == 0
-            perms = [torch.as_tensor(order, device=obs.device) for order in orders]
-            terms, norms = cpp_epochs(ext, chains, cfg, adam, fields, perms, by_epoch)
-            with torch.no_grad():
-                return _metric_rows(terms, cfg.clip_range), norms
-
-        return run
-
-    def _minibatch_loss(
-        self,
-        obs: torch.Tensor,
-        actions: torch.Tensor,
-        old_log_prob: torch.Tensor,
-        advantages: torch.Tensor,
-        returns: torch.Tensor,
-        cfg: PPOConfig,
-        discrete: bool,
-    ) -> losses.PPOLoss:
-        """One minibatch's loss (:func:`losses.ppo_loss`) through SB3's modules, recorded for autograd: a discrete
-        policy's terms by :func:`losses.categorical` from its raw logits, any other by SB3's distribution
-        (``evaluate_actions``)."""
-        policy = self._policy
-        if not discrete:
-            values, log_prob, entropy = policy.evaluate_actions(obs, actions)
-            return losses.ppo_loss(log_prob, entropy, values.flatten(), old_log_prob, advantages, returns, cfg)
-        features = policy.extract_features(obs)
-        # As ActorCriticPolicy.evaluate_actions: one shared extractor, or one per network.
-        pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
-        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-        raw, values = policy.action_net(latent_pi), policy.value_net(latent_vf)
-        dist = losses.categorical(raw, actions)
-        return losses.ppo_loss(dist.log_prob, dist.entropy, values.flatten(), old_log_prob, advantages, returns, cfg)
-
-    # ------------------------------------------------------------------ state
 
     def _has_pending_act(self) -> bool:
         return self._pending is not None

@@ -326,7 +326,7 @@ class FastPath:
     """Per learner: whether its updates take the C++ steps (:func:`choose` decides)."""
 
     def __init__(self, algo: str) -> None:
-        self.algo = algo
+        self.algo = "dqn" if algo == "ddqn" else algo  # double DQN is a flag of DQN's update
         self.proven: bool | None = None
         """None until this process's proof has run for this learner; then whether the C++ steps passed it."""
         self.code = _CodeCheck()

@@ -1,7 +1,14 @@
-"""DQN and Double DQN members: SB3's Q-networks, replay buffer and optimiser, rpt's own update step.
+"""DQN (Mnih et al., 2015) and double DQN (van Hasselt et al., 2016): SB3's Q-networks, replay buffer and optimiser,
+rpt's own update.
 
-The gradient step (:func:`dqn_gradient_step`) is ours, with the TD targets and loss of :mod:`losses`, so the
-loss (MSE/Huber), gradient clipping and the double-Q target are options; with ``double=False, loss="huber",
+Read in order: the TD targets (:func:`dqn_target`, :func:`double_dqn_target`) and the loss (:func:`q_loss`), one
+gradient step on them (:func:`dqn_gradient_step`), then :class:`DQNLearner`, whose update
+(:meth:`~DQNLearner.maybe_update`) runs the gradient steps and target blends that fall due
+(:meth:`~DQNLearner._stepwise_update`, :meth:`~DQNLearner._blend_target`). That is the whole of what trains: edit
+it here, or put a function in place of one, and it is what trains; the C++ steps (``backend/``) run the same update
+faster only where they prove, on this code as it is, to give its bits (:mod:`rpt_cli.learners.backend.proof`).
+
+The loss (MSE/Huber), gradient clipping and the double-Q target are options; with ``double=False, loss="huber",
 max_grad_norm=10`` it performs exactly the operations of SB3's ``DQN.train()``.  :class:`DoubleDQN` is an SB3
 ``DQN`` subclass whose ``train()`` uses the double-Q target, so a DDQN checkpoint is an ordinary SB3 DQN zip
 (``stable_baselines3.DQN.load``).
@@ -16,12 +23,13 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any, ClassVar, NamedTuple, cast
 
 import numpy as np
 import numpy.typing as npt
 import torch
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -31,8 +39,9 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.dqn.policies import DQNPolicy
 
 from rpt_cli.errors import RptError
-from rpt_cli.learners import losses
-from rpt_cli.learners.backend import densegrad, native, proof
+from rpt_cli.learners.backend import densegrad, dqn_steps, proof
+from rpt_cli.learners.backend.adam import clear_grads, optimizer_step
+from rpt_cli.learners.backend.dqn_steps import _q_chains
 from rpt_cli.learners.base import (
     ActionRows,
     AlgoName,
@@ -41,11 +50,7 @@ from rpt_cli.learners.base import (
     UpdateRecord,
     UpdateStats,
     build_sb3_algorithm,
-    clear_grads,
     derived_seed,
-    fused_adam_state,
-    optimizer_step,
-    plain_fused_group,
     register_learner,
 )
 from rpt_cli.learners.hparams import DQNConfig, EpsilonSchedule, LossName, adam_kwargs, config_from_dict
@@ -64,6 +69,34 @@ def epsilon_at(
     if schedule == "exponential":
         return final + (initial - final) * math.exp(-step / timesteps)
     return initial + min(step / timesteps, 1.0) * (final - initial)
+
+
+def dqn_target(
+    next_q_target: torch.Tensor, rewards: torch.Tensor, dones: torch.Tensor, discounts: torch.Tensor | float
+) -> torch.Tensor:
+    """DQN's one-step TD target ``r + (1 - done) γ max_a Q_target(s', a)``, (n, 1), from the target net's Q values
+    of the next observations (n, A)."""
+    next_q = next_q_target.max(dim=1).values.reshape(-1, 1)
+    return rewards + (1 - dones) * discounts * next_q
+
+
+def double_dqn_target(
+    next_q_online: torch.Tensor,
+    next_q_target: torch.Tensor,
+    rewards: torch.Tensor,
+    dones: torch.Tensor,
+    discounts: torch.Tensor | float,
+) -> torch.Tensor:
+    """Double DQN's TD target: the next action picked by the online net, scored by the target net,
+    ``r + (1 - done) γ Q_target(s', argmax_a Q_online(s', a))``, (n, 1)."""
+    greedy = next_q_online.argmax(dim=1, keepdim=True)
+    next_q = next_q_target.gather(1, greedy)
+    return rewards + (1 - dones) * discounts * next_q
+
+
+def q_loss(current: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    """The regression of the replayed actions' Q values on their TD targets: Huber (SB3's DQN) or MSE."""
+    return F.smooth_l1_loss(current, target) if kind == "huber" else F.mse_loss(current, target)
 
 
 def dqn_gradient_step(
@@ -88,11 +121,11 @@ def dqn_gradient_step(
         next_q_target = policy.q_net_target(batch.next_observations)
         if double:
             next_q_online = policy.q_net(batch.next_observations)
-            target = losses.double_dqn_target(next_q_online, next_q_target, batch.rewards, batch.dones, discounts)
+            target = double_dqn_target(next_q_online, next_q_target, batch.rewards, batch.dones, discounts)
         else:
-            target = losses.dqn_target(next_q_target, batch.rewards, batch.dones, discounts)
+            target = dqn_target(next_q_target, batch.rewards, batch.dones, discounts)
     current = torch.gather(policy.q_net(batch.observations), dim=1, index=batch.actions.long())
-    value = losses.q_loss(current, target, loss)
+    value = q_loss(current, target, loss)
     clear_grads(policy.optimizer)
     value.backward()
     norm: torch.Tensor | None = None
@@ -108,122 +141,6 @@ def dqn_gradient_step(
         diagnostics.append(StepProbe(current.detach(), target, norm))
     optimizer_step(policy.optimizer)
     return float(value.item())
-
-
-class _QChains(NamedTuple):
-    q_net: torch.nn.Module
-    q_net_target: torch.nn.Module
-    online: densegrad.DenseChain
-    target: densegrad.DenseChain
-    params: list[torch.Tensor]
-    modules: tuple[torch.nn.Module, ...]
-    """All of the policy's modules, watched for hooks (``densegrad.observed``)."""
-    codes: list[int]
-    """The online chain's activations as the C++ steps' codes (:mod:`native`)."""
-    target_codes: list[int]
-    """The target chain's."""
-    target_params: list[torch.Tensor]
-    """The target chain's parameters (``DenseChain.parameters``), listed once."""
-    paired: bool
-    """Whether the online and target parameters pair up in shape and dtype, so that a target blend is two foreach
-    calls (:meth:`OffPolicyLearner._blend_target`; dense chains have no running statistics to copy)."""
-
-
-class _NativePlan(NamedTuple):
-    """What the C++ update takes that stays the same from one update to the next (:meth:`OffPolicyLearner._plan`):
-    read once, and used while the objects it was read from are the ones the learner holds."""
-
-    chains: _QChains
-    group: dict[str, Any]
-    """The fused Adam's param group (its learning rate and betas are read from it at every update)."""
-    state: object
-    """The optimiser's state mapping the Adam lists were read from (``load_state_dict`` puts a new one)."""
-    exp_avgs: list[torch.Tensor]
-    exp_avg_sqs: list[torch.Tensor]
-    steps: list[torch.Tensor]
-    buffer: ReplayBuffer
-    arrays: tuple[npt.NDArray[Any], ...]
-    """The buffer's arrays (:func:`replay_arrays`) that ``tensors`` view."""
-    tensors: list[torch.Tensor]
-    threads: int
-    """torch's thread count, which the two measured answers below hold for."""
-    independent: bool
-    stacked: int
-    row_means: bool
-    one: torch.Tensor
-
-
-def _q_chains(policy: DQNPolicy) -> _QChains | None:
-    """The online and target Q-networks as dense chains (:mod:`densegrad`), or None where autograd must run:
-    another network shape, a features extractor that is not the identity, an optimiser over other parameters."""
-    q_net, q_net_target = policy.q_net, policy.q_net_target
-    return densegrad.cached_chains(
-        policy, lambda: _build_q_chains(policy), lambda c: c.q_net is q_net and c.q_net_target is q_net_target
-    )
-
-
-def _build_q_chains(policy: DQNPolicy) -> _QChains | None:
-    q_net, q_net_target = policy.q_net, policy.q_net_target
-    extractors = (q_net.features_extractor, q_net_target.features_extractor)
-    if not all(densegrad.flat_features(e, policy.observation_space) for e in extractors):
-        return None
-    online, target = densegrad.dense_chain(q_net.q_net), densegrad.dense_chain(q_net_target.q_net)
-    groups = policy.optimizer.param_groups
-    if online is None or target is None or len(groups) != 1:
-        return None
-    if [id(p) for p in groups[0]["params"]] != [id(p) for p in online.parameters()]:
-        return None
-    return _QChains(
-        q_net,
-        q_net_target,
-        online,
-        target,
-        list(groups[0]["params"]),
-        tuple(policy.modules()),
-        native.activation_codes(online.activations),
-        native.activation_codes(target.activations),
-        target.parameters(),
-        len(online.layers) == len(target.layers)
-        and all(
-            p.shape == q.shape and p.dtype == q.dtype
-            for p, q in zip(online.parameters(), target.parameters(), strict=True)
-        ),
-    )
-
-
-def _loss_kernel(loss: LossName, current: torch.Tensor, target: torch.Tensor, reduction: int) -> torch.Tensor:
-    """``F.smooth_l1_loss`` / ``F.mse_loss`` (``reduction``: torch's enum) by their kernels, without the Python
-    checks (same shapes here)."""
-    if loss == "huber":
-        return torch._C._nn.smooth_l1_loss(current, target, reduction, 1.0)  # type: ignore[arg-type]
-    return torch._C._nn.mse_loss(current, target, reduction)  # type: ignore[arg-type]
-
-
-MAX_LOSS_BLOCKS = 64
-"""The most minibatches whose loss values the C++ update takes in one pass."""
-
-_LOSS_MEANS: dict[tuple[Any, ...], bool] = {}
-
-
-def _row_means_exact(loss: LossName, rows: int, dtype: torch.dtype, device: torch.device) -> bool:
-    """Whether the loss kernel's elementwise values averaged per block of ``rows`` (``.view(-1, rows).mean(1)``,
-    for 1 to :data:`MAX_LOSS_BLOCKS` blocks) give each block the bits of the kernel's own mean over that block.
-    The reductions' order depends on the sizes, not on the values, so this is measured once per loss, ``rows``,
-    dtype, device and thread count (:func:`densegrad.measured_once`)."""
-
-    def check(gen: torch.Generator) -> bool:
-        shape = (MAX_LOSS_BLOCKS, rows, 1)
-        current = torch.randn(shape, generator=gen, dtype=dtype, device=device) * 4
-        target = torch.randn(shape, generator=gen, dtype=dtype, device=device)
-        pairs = zip(current, target, strict=True)
-        alone = torch.stack([_loss_kernel(loss, c, t, densegrad.MEAN) for c, t in pairs])
-        elementwise = _loss_kernel(loss, current.view(-1, 1), target.view(-1, 1), densegrad.NONE)
-        return all(
-            densegrad.same_bits(elementwise[: blocks * rows].view(blocks, rows).mean(1), alone[:blocks])
-            for blocks in range(1, MAX_LOSS_BLOCKS + 1)
-        )
-
-    return densegrad.measured_once(_LOSS_MEANS, (loss, rows, dtype, device), device, check)
 
 
 class StepProbe(NamedTuple):
@@ -281,13 +198,6 @@ def update_segments(blends: list[int], rounds: list[int], gradient_steps: int) -
     return segments
 
 
-def _stacking(chains: _QChains, size: int) -> tuple[bool, int]:
-    """Whether both chains' rows are independent at minibatches of ``size`` rows (:func:`densegrad.rows_independent`,
-    measured once and cached there), and so how many minibatches one target pass takes."""
-    independent = densegrad.rows_independent(chains.target, size) and densegrad.rows_independent(chains.online, size)
-    return independent, densegrad.MAX_STACKED if independent else 1
-
-
 def mean_of(values: list[float]) -> float:
     """``float(np.mean(values))`` without ``np.mean``'s Python layers: the same float64 sum (``np.add.reduce``, the
     reduction ``np.mean`` makes) divided by the count, so the same bits (``tests/test_ddqn.py``)."""
@@ -296,19 +206,7 @@ def mean_of(values: list[float]) -> float:
     return float(np.add.reduce(values)) / len(values)
 
 
-def replay_arrays(buffer: ReplayBuffer) -> tuple[npt.NDArray[Any], ...]:
-    """The buffer's arrays in the order the C++ ``replay_rows`` takes them: observations, actions, next
-    observations, dones, timeouts, rewards."""
-    return (buffer.observations, buffer.actions, buffer.next_observations, buffer.dones, buffer.timeouts,
-            buffer.rewards)  # fmt: skip
-
-
-def replay_tensors(buffer: ReplayBuffer) -> list[torch.Tensor]:
-    """:func:`replay_arrays` as tensors sharing their memory (``torch.from_numpy``)."""
-    return [torch.from_numpy(array) for array in replay_arrays(buffer)]
-
-
-def _flat_replay(buffer: ReplayBuffer) -> bool:
+def flat_replay(buffer: ReplayBuffer) -> bool:
     """Whether the buffer has the layout :func:`sample_block` draws from: one env column, next observations kept."""
     return buffer.n_envs == 1 and not buffer.optimize_memory_usage
 
@@ -321,7 +219,7 @@ def sample_block(
 
     The rows are drawn from ``random_state`` where given (a learner's own, ``GlobalRngStream.own_numpy``),
     else from numpy's global generator as SB3 draws them; the same state gives the same rows either way."""
-    if n_batches == 0 or not _flat_replay(buffer):
+    if n_batches == 0 or not flat_replay(buffer):
         return None
     upper = buffer.buffer_size if buffer.full else buffer.pos
     generator = np.random if random_state is None else random_state
@@ -393,7 +291,7 @@ class _PendingAct(NamedTuple):
 
 
 @register_learner("dqn", "ddqn")
-class OffPolicyLearner(Learner):
+class DQNLearner(Learner):
     """DQN/DDQN member.  Exploration, learning starts, update and target intervals count own steps."""
 
     config_types: ClassVar[tuple[type, ...]] = (DQNConfig,)
@@ -438,8 +336,7 @@ class OffPolicyLearner(Learner):
         self._steps_processed = 0  # agent_steps already handled by maybe_update()
         self._n_gradient_steps = 0
         self._n_target_updates = 0
-        self._native_plan: _NativePlan | None = None
-        self._fast_path = proof.FastPath("dqn")
+        self._native_plan: dqn_steps._NativePlan | None = None
 
     @classmethod
     def _algo_for(cls, config: Any) -> AlgoName:
@@ -571,7 +468,7 @@ class OffPolicyLearner(Learner):
         step_losses = proof.choose(
             self._fast_path,
             self,
-            self._native_update(chains, n_steps_due, segments, probes) if chains is not None else None,
+            dqn_steps.update(self, chains, n_steps_due, segments, probes) if chains is not None else None,
             lambda: self._stepwise_update(segments, probes=probes),
             lambda: self._training_state(probes),
             lambda saved: self._restore_training_state(saved, probes),
@@ -691,95 +588,6 @@ class OffPolicyLearner(Learner):
                     )
         self._policy.set_training_mode(False)
         return step_losses
-
-    def _plan(self, chains: _QChains, buffer: ReplayBuffer) -> _NativePlan | None:
-        """The update's unchanging arguments (:class:`_NativePlan`), read again where the chains, the optimiser's
-        param group or state, the buffer or its arrays, or torch's thread count are not those it was read from;
-        None where the optimiser is not a plain fused Adam with a state (checked at every update: a hook may have
-        come since)."""
-        optimizer = self._policy.optimizer
-        group = plain_fused_group(optimizer)
-        if group is None:
-            return None
-        plan = self._native_plan
-        threads = torch.get_num_threads()
-        if (
-            plan is not None
-            and plan.chains is chains
-            and plan.group is group
-            and plan.state is optimizer.state
-            and plan.buffer is buffer
-            and plan.threads == threads
-            and all(a is b for a, b in zip(plan.arrays, replay_arrays(buffer), strict=True))
-        ):
-            return plan
-        adam = fused_adam_state(optimizer)
-        if adam is None:
-            return None
-        size = self._config.batch_size
-        independent, stacked = _stacking(chains, size)
-        tensors = replay_tensors(buffer)
-        dones = tensors[3]  # replay_rows' done flags and TD coefficients have its dtype and device (float32, CPU)
-        plan = self._native_plan = _NativePlan(
-            chains, group, optimizer.state, adam.exp_avgs, adam.exp_avg_sqs, adam.steps, buffer,
-            replay_arrays(buffer), tensors, threads, independent, stacked,
-            _row_means_exact(self._config.loss, size, dones.dtype, dones.device), densegrad.constant(1.0, dones),
-        )  # fmt: skip
-        return plan
-
-    def _native_update(
-        self, chains: _QChains, n_steps: int, segments: list[tuple[bool, int]], probes: list[StepProbe] | None
-    ) -> Callable[[], list[float]] | None:
-        """:meth:`_stepwise_update`'s values in two calls into the C++ steps (:mod:`native`): the replay rows with
-        their TD coefficients (``replay_rows``: :func:`sample_block`'s rows, drawn here from the same numpy state,
-        and ``(1 - done) * gamma``), then the whole update (``dqn_update``: :func:`losses.dqn_target` or
-        :func:`losses.double_dqn_target` and :func:`losses.q_loss` in C++, the target net's passes over up to
-        ``densegrad.MAX_STACKED`` minibatches at once where the layers' rows are independent). None, with nothing
-        drawn, where they do not apply: no C++ steps or a changed loss (``native.fast_path``), target and online
-        parameters that do not pair up (a blend is then not two foreach calls), an Adam that is not a plain fused
-        one with its state, a replay layout :func:`sample_block` leaves to SB3, or no step due. The arguments that
-        do not change between updates come from :meth:`_plan`, read once."""
-        ext = native.module()
-        buffer = self._buffer
-        if ext is None or n_steps == 0 or not chains.paired or not _flat_replay(buffer):
-            return None
-        plan = self._plan(chains, buffer)
-        if plan is None:
-            return None
-        return lambda: self._native_steps(ext, chains, plan, n_steps, segments, probes)
-
-    def _native_steps(
-        self,
-        ext: Any,
-        chains: _QChains,
-        plan: _NativePlan,
-        n_steps: int,
-        segments: list[tuple[bool, int]],
-        probes: list[StepProbe] | None,
-    ) -> list[float]:
-        """The C++ update that :meth:`_native_update` hands out."""
-        buffer = self._buffer
-        cfg = self._config
-        size = cfg.batch_size
-        upper = buffer.buffer_size if buffer.full else buffer.pos
-        rows = self._rng.own_numpy().randint(0, upper, size=n_steps * size)
-        observations, actions, next_observations, _, rewards, coef = ext.replay_rows(
-            *plan.tensors, torch.from_numpy(rows.astype(np.int64, copy=False)), cfg.gamma
-        )
-        group = plan.group
-        beta1, beta2 = group["betas"]
-        blend_first = [blend for blend, _ in segments]
-        stepped, fitted, norms, values = ext.dqn_update(
-            chains.params, chains.codes, chains.target_params, chains.target_codes, observations, actions,
-            next_observations, rewards, coef, blend_first, [length for _, length in segments], size, plan.stacked,
-            cfg.double, plan.independent, cfg.loss == "huber", cfg.max_grad_norm, probes is not None, 1 - cfg.tau,
-            cfg.tau, plan.row_means, MAX_LOSS_BLOCKS, plan.exp_avgs, plan.exp_avg_sqs, plan.steps, plan.one,
-            group["lr"], beta1, beta2, group["eps"],
-        )  # fmt: skip
-        self._n_target_updates += sum(blend_first)
-        if probes is not None:
-            probes.extend(map(StepProbe, stepped, fitted, norms))
-        return cast(list[float], values.tolist())
 
     def _training_state(self, probes: list[StepProbe] | None) -> proof.State:
         """What an update changes (:func:`proof.choose` saves, restores and compares it): the Q-networks and the
