@@ -208,46 +208,52 @@ def train(
 ) -> None:
     """Train a method and write a run folder (config, command, versions, episodes.csv, updates.csv, checkpoints,
     learners)."""
-    from rpt_cli.config import load_run_config, load_train_config, refuse_live_run
+    from rpt_cli.config import check_train, load_train_config
+    from rpt_cli.runfolder import load_run_config
     from rpt_cli.train import run
 
+    # Refused here, where the input arrives, before anything is made or written: flags that do not go together, the
+    # config's files and values, then the config against the game, the run folder and the machine (check_train,
+    # which builds the game once for the whole run).
     if resume:
         if out is None:
             raise RptError("--resume needs --out DIR, the run folder to continue")
         if force:
             raise RptError("--resume continues a run and --force replaces it; pass one of them")
-        refuse_live_run(out)  # before its config is read: a live run's files are still being written
-        result = run(load_run_config(out), progress=progress, allow_changed_env=allow_changed_env)
+        cfg = load_run_config(out)  # refuses a folder another process trains in before reading its config
+    else:
+        if allow_changed_env:
+            raise RptError("--allow-changed-env is for --resume: a new run records its --env factory as it is now")
+        cfg = load_train_config(
+            config,
+            {
+                "method": method,
+                "scenario": scenario,
+                "env": env,
+                "team": tuple(team) if team else None,
+                "timesteps": timesteps,
+                "seed": seed,
+                "num_envs": num_envs,
+                "horizon": horizon,
+                "out": out,
+                "device": device,
+                "checkpoint_every": checkpoint_every,
+                "resumable_checkpoints": resumable_checkpoints,
+                "learner_processes": learner_processes,
+                "eval_every": eval_every,
+                "eval_episodes": eval_episodes,
+                "eval_partner": eval_partner,
+                "schedule_scale": schedule_scale,
+                "diagnostics": diagnostics,
+                "tensorboard": tensorboard,
+                "force": force,
+            },
+        )
+    cfg, game = check_train(cfg, allow_changed_env)
+    result = run(cfg, progress=progress, env=game)
+    if resume:
         typer.echo(f"resumed and finished: {result.env_steps:,} env steps, {result.episodes:,} episodes -> {out}")
         return
-    cfg = load_train_config(
-        config,
-        {
-            "method": method,
-            "scenario": scenario,
-            "env": env,
-            "team": tuple(team) if team else None,
-            "timesteps": timesteps,
-            "seed": seed,
-            "num_envs": num_envs,
-            "horizon": horizon,
-            "out": out,
-            "device": device,
-            "checkpoint_every": checkpoint_every,
-            "resumable_checkpoints": resumable_checkpoints,
-            "learner_processes": learner_processes,
-            "eval_every": eval_every,
-            "eval_episodes": eval_episodes,
-            "eval_partner": eval_partner,
-            "schedule_scale": schedule_scale,
-            "diagnostics": diagnostics,
-            "tensorboard": tensorboard,
-            "force": force,
-        },
-    )
-    if allow_changed_env:
-        raise RptError("--allow-changed-env is for --resume: a new run records its --env factory as it is now")
-    result = run(cfg, progress=progress)
     typer.echo(
         f"trained {cfg.method}: {result.env_steps:,} env steps, {result.episodes:,} episodes in "
         f"{result.seconds:.1f} s -> {result.out}"

@@ -14,8 +14,17 @@ from typing import Any
 from envs.hemac.config import ScenarioConfig
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners.hparams import A2CConfig, DQNConfig, FieldError, PPOConfig
-from rpt_cli.runfolder import RunFolder, parse_run_name, run_name
-from rpt_cli.vecenv import resolve_env
+from rpt_cli.runfolder import (
+    RunFolder,
+    check_target,
+    lock_holder,
+    parse_run_name,
+    refuse_live_run,
+    run_identity,
+    run_name,
+    train_command,
+)
+from rpt_cli.vecenv import EnvSpec, load_factory, resolve_env, scenario_env
 
 #: The protocol defaults, shipped inside the package (so an installed rpt finds them from any directory);
 #: ``experiments/paper.toml`` in a checkout is a link to this file.
@@ -390,108 +399,6 @@ def load_train_config(path: Path | None, overrides: dict[str, Any]) -> TrainConf
         raise RptError(f"bad train config: {exc}") from None
 
 
-def load_run_config(out: Path) -> TrainConfig:
-    """The resolved config a run folder recorded (for --resume); nothing from paper.toml or flags."""
-    path = RunFolder(out).config
-    if not path.is_file():
-        raise RptError(f"{out} holds no run to resume (no {path.name}); start one with: rpt train --out {out}")
-    doc = read_toml(path)
-    check_types(TrainConfig, doc.get("train", {}), f"{path}: [train]", TRAIN_RULES)
-    check_types(ScenarioConfig, doc.get("scenario", {}), f"{path}: [scenario]")
-    train: dict[str, Any] = {k: (None if v == NONE else v) for k, v in doc.get("train", {}).items()}
-    for key in ("out", "force", "resume"):
-        train.pop(key, None)
-    hparams = {name: _section_config(name, doc[name], str(path)) for name in ALGO_SECTIONS if name in doc}
-    try:
-        return TrainConfig(
-            **train, out=out, resume=True, hparams=hparams, scenario_overrides=dict(doc.get("scenario", {}))
-        )
-    except TypeError as exc:
-        raise RptError(f"{path}: {exc}") from None
-
-
-def lock_holder(out: Path) -> str | None:
-    """The pid of the process training in ``out`` now (it holds the run's ``flock``, see ``train.RunLock``), or
-    None. Asked with a shared lock that is let go at once, so it never stands in a trainer's way for long."""
-    import fcntl
-
-    try:
-        f = open(RunFolder(out).lock)
-    except OSError:
-        return None
-    with f:
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
-            return f.read().strip() or "?"
-        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-    return None
-
-
-def refuse_live_run(out: Path) -> None:
-    """Refuse a run folder another process is training in, before anything else is said of it (that it holds
-    an unfinished run, which --resume or --force would take): neither applies while that process runs."""
-    pid = lock_holder(out)
-    if pid is not None:
-        raise RptError(
-            f"run folder {out} is in use by another rpt process (pid {pid}), which is training there now; --resume "
-            "and --force apply only once it stops (wait for it, or stop it with Ctrl-C, which saves a checkpoint), "
-            "or choose another --out"
-        )
-
-
-def _run_identity(run: Path) -> str:
-    """``"ddqn, seed 100"``: the method and seed a run folder's config.toml records (as far as it can be read)."""
-    try:
-        train = tomllib.loads(RunFolder(run).config.read_text()).get("train", {})
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return "its config unreadable"
-    return f"{train.get('method', '?')}, seed {train.get('seed', '?')}"
-
-
-def check_eval_partner(cfg: TrainConfig) -> None:
-    """Refuse an ``eval_partner`` run folder that cannot serve yet, saying what it is and how to go on: still
-    training (wait), stopped unfinished (resume it), or missing (train it; with the method and seed its
-    ``<method>_seed<seed>`` folder name gives)."""
-    spec = cfg.eval_partner
-    if not cfg.eval_every or not spec or spec.startswith("scripted:"):
-        return
-    path = Path(spec)
-    if path.resolve() == Path(cfg.out).resolve():
-        raise RptError(
-            f"eval_partner {path} is this run's own --out; ZSC meets a partner held out from its training: give "
-            "another run folder (another seed or method) or scripted:NAME"
-        )
-    folder = RunFolder(path)
-    if folder.finished:
-        return
-    pid = lock_holder(path)
-    if pid is not None:
-        raise RptError(
-            f"eval_partner {path} is still training ({_run_identity(path)}, rpt process pid {pid}); wait for it to "
-            f"finish and run this command again (if it stops unfinished, continue it first with: rpt train --resume "
-            f"--out {path})"
-        )
-    if folder.config.is_file():
-        raise RptError(
-            f"eval_partner {path} is an unfinished run ({_run_identity(path)}; no {folder.done.name} file); continue "
-            f"it with: rpt train --resume --out {path}, then run this command again"
-        )
-    method, seed = parse_run_name(path.name)
-    if not folder.path.exists() and seed.isdigit():
-        from rpt_cli.team import check_method
-
-        try:
-            check_method(method)
-        except RptError:
-            return  # not a name rpt gave: the trainer's own refusal says what to do
-        game = f"--env {cfg.env}" if cfg.env else f"--scenario {cfg.scenario}"
-        raise RptError(
-            f"eval_partner {path} does not exist; train it first: rpt train --method {method} {game} --seed {seed} "
-            f"--out {path}"
-        )
-
-
 def config_to_toml(cfg: TrainConfig) -> str:
     """The resolved config as TOML text (written into the run folder)."""
     lines = ["[train]"]
@@ -563,3 +470,142 @@ def load_eval_settings(path: Path | None = None, **options: Any) -> EvalSettings
         return EvalSettings(**values)
     except TypeError as exc:
         raise RptError(f"bad [eval] table: {exc}") from None
+
+
+# ---------------------------------------------------------------- a train command's input, checked where it arrives
+
+
+def env_spec(cfg: TrainConfig) -> EnvSpec:
+    """The game of a config: its --env factory, or what its scenario name makes (a HeMAC preset with overrides,
+    or a factory-made game such as ``lever_game``: ``rpt_cli.vecenv.scenario_env``)."""
+    if cfg.env:
+        load_factory(cfg.env)  # a bad --env is refused before anything is made
+        return EnvSpec(factory=cfg.env)
+    return scenario_env(cfg.scenario, cfg.scenario_overrides)
+
+
+def resolve_scenario(cfg: TrainConfig, env: EnvSpec) -> TrainConfig:
+    """The config with a factory-made scenario (``--scenario lever_game``; ``env`` is its game) written as its
+    ``--env`` factory, so that the run folder's config.toml names the factory and every command that loads the
+    run plays that game."""
+    if cfg.env or env.factory is None:
+        return cfg
+    return dataclasses.replace(cfg, env=env.factory)
+
+
+def resolve_copies(cfg: TrainConfig, env: EnvSpec) -> TrainConfig:
+    """The config with ``num_envs`` derived from ``horizon`` (when set) for its method and its game ``env``."""
+    if not cfg.horizon:
+        return cfg
+    from rpt_cli.team import copies_for_horizon
+
+    algo = "a2c" if cfg.method == "a2c" else "ppo"
+    n_steps = int(getattr(cfg.hparams.get(algo), "n_steps", 512))
+    copies = copies_for_horizon(cfg.method, env.slots, n_steps, cfg.horizon)
+    return dataclasses.replace(cfg, num_envs=copies)
+
+
+def recorded_config(cfg: TrainConfig, env: EnvSpec | None = None) -> TrainConfig:
+    """The config as a run records it in config.toml: a factory-made scenario as its --env factory, the env copies
+    derived from the horizon, and the roles --team names checked and in the game's order. ``env``: the config's
+    game, when it is built already (:func:`env_spec`)."""
+    from rpt_cli.sides import check_team_roles
+
+    env = env_spec(cfg) if env is None else env
+    cfg = resolve_copies(resolve_scenario(cfg, env), env)
+    if cfg.team:
+        cfg = dataclasses.replace(cfg, team=check_team_roles(cfg.team, env.slots))
+    return cfg
+
+
+def resolve_device(device: str) -> str:
+    """The torch device of ``--device``: ``auto`` is cuda where torch sees a CUDA device, else cpu; cuda where it
+    sees none is refused."""
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RptError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto")
+    return device
+
+
+def check_eval_partner(cfg: TrainConfig, env: EnvSpec) -> None:
+    """Refuse an ``eval_partner`` that cannot serve the periodic evaluations of a run on ``env``, saying what it is
+    and how to go on: a scripted policy rpt lacks or one not for this game; a run folder that is this run's own
+    ``out``, still training (wait), stopped unfinished (resume it), missing (train it; with the method and seed its
+    ``<method>_seed<seed>`` folder name gives) or no finished run at all. A finished run is loaded with the team,
+    which checks that it plays the same game."""
+    from rpt_cli.team import check_method, check_scripted
+
+    spec = cfg.eval_partner
+    if not cfg.eval_every or not spec:
+        return
+    if spec.startswith("scripted:"):
+        check_method(spec)
+        check_scripted(spec.split(":", 1)[1], env.scenario)
+        return
+    path = Path(spec)
+    if path.resolve() == Path(cfg.out).resolve():
+        raise RptError(
+            f"eval_partner {path} is this run's own --out; ZSC meets a partner held out from its training: give "
+            "another run folder (another seed or method) or scripted:NAME"
+        )
+    folder = RunFolder(path)
+    if folder.finished:
+        return
+    pid = lock_holder(path)
+    if pid is not None:
+        raise RptError(
+            f"eval_partner {path} is still training ({run_identity(path)}, rpt process pid {pid}); wait for it to "
+            f"finish and run this command again (if it stops unfinished, continue it first with: rpt train --resume "
+            f"--out {path})"
+        )
+    if folder.config.is_file():
+        raise RptError(
+            f"eval_partner {path} is an unfinished run ({run_identity(path)}; no {folder.done.name} file); continue "
+            f"it with: rpt train --resume --out {path}, then run this command again"
+        )
+    method, seed = parse_run_name(path.name)
+    if not folder.path.exists() and seed.isdigit():
+        try:
+            check_method(method)
+        except RptError:
+            method = ""  # not a name rpt gave: no method to suggest
+        if method:
+            game = f"--env {cfg.env}" if cfg.env else f"--scenario {cfg.scenario}"
+            raise RptError(
+                f"eval_partner {path} does not exist; train it first: rpt train --method {method} {game} --seed "
+                f"{seed} --out {path}"
+            )
+    make = train_command("ddqn", env, 0, path, cfg.out)
+    raise RptError(f"eval_partner {path} is not a finished run; train it first, e.g. {make}")
+
+
+def check_train(cfg: TrainConfig, allow_changed_env: bool = False) -> tuple[TrainConfig, EnvSpec]:
+    """Every refusal of a train config, each in one line, before anything is made or written (``rpt train`` calls
+    it where its input arrives; ``rpt_cli.train.run`` calls it for a config given in Python): the method; an
+    ``out`` another rpt process trains in, said before anything else of it; the game (an --env factory that does
+    not load, an unknown scenario, [scenario] overrides a factory-made game does not take, --team roles it lacks);
+    an ``eval_partner`` that cannot serve (:func:`check_eval_partner`); what ``out`` holds
+    (:func:`rpt_cli.runfolder.check_target`: a file, a finished or changed run to resume, a run to replace without
+    ``force``; ``allow_changed_env`` as there); the device; a method the game rules out (DQN-family learners on
+    continuous actions, HeMAC's scripted policies elsewhere); the tensorboard package where ``tensorboard`` asks.
+
+    Returns the config as the run records it (:func:`recorded_config`) and its game, built once here for the whole
+    command."""
+    from rpt_cli.team import check_method, check_method_game
+
+    check_method(cfg.method)
+    refuse_live_run(cfg.out)
+    env = env_spec(cfg)
+    cfg = recorded_config(cfg, env)
+    check_eval_partner(cfg, env)
+    check_target(cfg, env, allow_changed_env)
+    resolve_device(cfg.device)
+    check_method_game(cfg.method, env)
+    if cfg.tensorboard:
+        from rpt_cli.tblog import require_tensorboard
+
+        require_tensorboard()
+    return cfg, env

@@ -43,10 +43,10 @@ from rpt_cli.evaluate import (
     load_team,
     refuse_overwrite,
     selfplay,
-    write_atomic,
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.progress import Task, task
+from rpt_cli.runfolder import write_atomic
 from rpt_cli.team import Team
 
 PARTS = "parts"

@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
@@ -32,7 +31,6 @@ import numpy as np
 import pandas as pd
 from gymnasium import spaces
 
-from envs.hemac.config import ScenarioError
 from envs.hemac.scripted import SCRIPTED_POLICIES
 from rpt_cli.config import EvalSettings
 from rpt_cli.errors import RptError, did_you_mean
@@ -44,13 +42,16 @@ from rpt_cli.runfolder import (
     RunFolder,
     checkpoint_steps,
     eval_stem,
-    normalize_checkpoint,
+    resolve_checkpoint,
+    run_env,
     run_name,
+    train_command,
+    write_atomic,
 )
 from rpt_cli.seeding import SCHEME, SeedTree
 from rpt_cli.sides import roles_of, slot_choices
 from rpt_cli.team import Member, Team, build_team, check_method, role_of_plural, scripted_member
-from rpt_cli.vecenv import EnvSpec, scenario_env, slot_role
+from rpt_cli.vecenv import EnvSpec, slot_role
 
 #: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
 #: cross-play and the curves. Their ε-greedy behaviour is a training device, not the policy.
@@ -116,95 +117,10 @@ def batching(
     return max(found, key=BATCHING.index)
 
 
-#: The ``team.json`` key that holds an ``--env`` run's fingerprint (:meth:`EnvSpec.fingerprint`).
-ENV_FINGERPRINT = "env_fingerprint"
-
-
-def recorded_fingerprint(run: Path) -> dict[str, Any] | None:
-    """The env fingerprint a run recorded at training, or None (a HeMAC run, a run made before fingerprints, or
-    a damaged ``team.json``, which :func:`load_team` reports on its own)."""
-    try:
-        doc = json.loads(RunFolder(run).team.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    found = doc.get(ENV_FINGERPRINT) if isinstance(doc, dict) else None
-    return found if isinstance(found, dict) else None
-
-
-def record_env_fingerprint(run: Path, env: EnvSpec) -> None:
-    """Add the fingerprint of ``env`` (an ``--env`` game; nothing for HeMAC) to the run's ``team.json``, as
-    training records it once it has written that file. Writing it again for the same game changes nothing."""
-    fingerprint = env.fingerprint()
-    if fingerprint is None:
-        return
-    team_file = RunFolder(run).team
-    doc = json.loads(team_file.read_text())
-    doc[ENV_FINGERPRINT] = fingerprint
-    write_atomic(team_file, json.dumps(doc, indent=2) + "\n")
-
-
-def check_env_fingerprint(run: Path, env: EnvSpec, allow_changed_env: bool = False, doing: str = "evaluate") -> None:
-    """Refuse in one line to ``doing`` (evaluate, resume) ``run`` on ``env`` when its factory's source or spaces
-    changed since the run recorded them (:meth:`EnvSpec.check_fingerprint`), unless ``allow_changed_env``
-    (``--allow-changed-env``). A run without a record passes without a word."""
-    env.check_fingerprint(recorded_fingerprint(run), run, allow_changed_env, doing)
-
-
-def run_env(run: Path, allow_changed_env: bool = False) -> tuple[EnvSpec, dict[str, Any]]:
-    """The game a run folder was trained on (a HeMAC scenario with its overrides, or its --env factory) and its
-    [train] table. An --env factory edited since the run was trained is refused unless ``allow_changed_env``
-    (:func:`check_env_fingerprint`)."""
-    path = RunFolder(run).config
-    if not path.is_file():
-        raise RptError(f"{run} is not a run folder (no {path.name}); make one with: rpt train --out {run}")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise RptError(f"{path} is damaged ({exc}); retrain the run") from None
-    train = doc.get("train", {})
-    if train.get("env") not in (None, "", "none"):
-        env = EnvSpec(factory=str(train["env"]))
-        check_env_fingerprint(run, env, allow_changed_env)
-        return env, train
-    overrides = dict(doc.get("scenario", {}))
-    try:
-        return scenario_env(str(train.get("scenario", "simple_fleet_2q2o")), overrides), train
-    except (ScenarioError, RptError) as exc:
-        raise RptError(f"{path}: {exc}") from None
-
-
-def checkpoint_names(run: Path) -> list[str]:
-    """The run's complete checkpoints, oldest first (step numbers are zero-padded, so names sort by step)."""
-    return RunFolder(run).checkpoint_names()
-
-
-def resolve_checkpoint(run: Path, checkpoint: str | None) -> tuple[Path, str | None]:
-    """The folder that holds a run's policies and the checkpoint's name: ``learners/`` and None for a finished
-    run's final policies, else ``checkpoints/step_N`` (``latest``, ``step_N`` or an env-step count)."""
-    if checkpoint is None:
-        if not RunFolder(run).finished:
-            raise RptError(
-                f"{run} is an unfinished run (no DONE marker); resume it with: rpt train --resume --out {run} "
-                "(or evaluate a checkpoint with --checkpoint latest)"
-            )
-        return RunFolder(run).learners, None
-    folder = RunFolder(run).checkpoints
-    done = checkpoint_names(run)
-    if not done:
-        raise RptError(f"{run} has no complete checkpoint; train with --checkpoint-every N to make them")
-    name = done[-1] if checkpoint == "latest" else checkpoint
-    name = normalize_checkpoint(name)
-    if name not in done:
-        raise RptError(
-            f"{run} has no checkpoint '{checkpoint}'; {did_you_mean(name, done)}available: {', '.join(done)}"
-        )
-    return folder / name, name
-
-
 def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu", allow_changed_env: bool = False) -> Team:
     """The target policies of a finished run (``learners/``) or of one of its checkpoints (``latest``,
     ``step_N`` or an env-step count), as a team whose every pool is its slot's target. ``allow_changed_env``: load
-    it even when its --env factory changed since training (:func:`check_env_fingerprint`)."""
+    it even when its --env factory changed since training (:func:`rpt_cli.runfolder.check_env_fingerprint`)."""
     run = Path(run)
     if not run.is_dir():
         raise RptError(f"no run folder at {run}; make one with: rpt train --out {run}")
@@ -295,16 +211,6 @@ def check_partner(team: Team, partner: Team) -> None:
     check_spaces(partner, f"partner {partner.run or partner.label}")
 
 
-def train_command(method: str, team: Team, seed: int, out: Path) -> str:
-    """The ``rpt train`` command that makes a partner run for ``team``'s game."""
-    env: EnvSpec = team.env
-    where = f"--env {env.factory}" if env.scenario is None else f"--scenario {env.scenario.name}"
-    cmd = f"rpt train --method {method} {where} --seed {seed} --out {out}"
-    if env.overrides and team.run is not None:
-        cmd += f" --config {team.run / 'config.toml'}"
-    return cmd
-
-
 def partner_name(partner: Team) -> str:
     """What names a partner in evaluation file names and sidecars: its run folder's name (``ddqn_seed100``), or
     ``scripted:NAME``."""
@@ -343,7 +249,7 @@ def resolve_partner(
         )
     folder = RunFolder(partner_run)
     if not folder.team.is_file() and not folder.config.is_file():
-        make = train_command(method, team, partner_seed, partner_run)
+        make = train_command(method, team.env, partner_seed, partner_run, team.run)
         if Path(partner_run).is_file():
             raise RptError(f"partner run {partner_run} is a file, not a run folder; pass a folder rpt train wrote")
         if Path(partner_run).exists():
@@ -581,7 +487,7 @@ def over_training(
 ) -> pd.DataFrame:
     """Evaluate every checkpoint of a run, and its final policies when it finished, on the same episodes:
     one row per point (the columns of eval_during_training.csv)."""
-    names = checkpoint_names(run)
+    names = RunFolder(run).checkpoint_names()
     points: list[tuple[int, str | None]] = [(checkpoint_steps(n), n) for n in names]
     if RunFolder(run).finished:
         summary = json.loads(RunFolder(run).summary.read_text())
@@ -804,17 +710,6 @@ def refuse_overwrite(paths: Sequence[Path], force: bool) -> None:
             raise RptError(f"cannot create {folder}: {exc.strerror}") from None
         if not os.access(folder, os.W_OK):
             raise RptError(f"cannot write to {folder}: permission denied")
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise RptError(f"cannot write {path}: {exc.strerror}") from None
 
 
 def versions() -> dict[str, Any]:

@@ -20,10 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import resolve_checkpoint
 from rpt_cli.learners.base import Learner
 from rpt_cli.learners.sb3_native import save_sb3_native
-from rpt_cli.runfolder import EXPORT_INDEX, RunFolder
+from rpt_cli.runfolder import EXPORT_INDEX, RunFolder, resolve_checkpoint
 
 #: The SB3 class that loads an exported file of each rpt algorithm.
 SB3_CLASS = {"ppo": "PPO", "a2c": "A2C", "dqn": "DQN", "ddqn": "DQN"}

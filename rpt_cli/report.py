@@ -76,16 +76,14 @@ from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
     load_team,
     read_eval,
-    run_env,
     scripted_team,
     selfplay,
-    write_atomic,
     zsc,
 )
 from rpt_cli.evaluate import versions as package_versions
 from rpt_cli.progress import task
 from rpt_cli.provenance import REPORT_CODE_PATHS, code_revision, relative_path, write_provenance
-from rpt_cli.runfolder import RunFolder, eval_stem, label_for
+from rpt_cli.runfolder import RunFolder, eval_stem, label_for, run_env, write_atomic
 from rpt_cli.sides import Opposition, opposed_roles, sides_text
 from rpt_cli.team import Team
 from rpt_cli.vecenv import EnvSpec

@@ -608,8 +608,7 @@ _TRAIN_FLAGS: dict[str, tuple[str, Callable[[str], Any]]] = {
 def expected_train_config(config: Path, argv: list[str]) -> str:
     """The config.toml that a sweep's training job (``argv``, as :func:`rpt_cli.sweep.expand` writes it) records,
     resolved as ``rpt train`` resolves it."""
-    from rpt_cli.config import config_to_toml, load_train_config
-    from rpt_cli.train import recorded_config
+    from rpt_cli.config import config_to_toml, load_train_config, recorded_config
 
     overrides: dict[str, Any] = {}
     it = iter(argv[1:])

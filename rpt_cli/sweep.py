@@ -68,10 +68,9 @@ from rpt_cli.config import (
     scaled_count,
 )
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import checkpoint_names, write_atomic
 from rpt_cli.progress import FORCE_ENV, Task, lifted, task
 from rpt_cli.provenance import recorded_path, relative_path
-from rpt_cli.runfolder import RunFolder, eval_stem, label_for, parse_run_name, run_name
+from rpt_cli.runfolder import RunFolder, eval_stem, label_for, parse_run_name, run_name, write_atomic
 
 #: (argv, log file, working directory) -> exit code.
 Runner = Callable[[Sequence[str], Path, Path], int]
@@ -635,7 +634,7 @@ def _finished(job: Job) -> bool:
 def _argv_for_attempt(job: Job) -> list[str]:
     """Training jobs resume from their last checkpoint once a previous attempt made one."""
     if job.run is not None and RunFolder(job.run).config.is_file():
-        if checkpoint_names(job.run):
+        if RunFolder(job.run).checkpoint_names():
             return ["train", "--resume", "--out", str(job.run), "--no-progress"]
         return [*job.argv, "--force"]
     return job.argv

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +31,9 @@ from rpt_cli.seeding import member_seed, scripted_seed
 from rpt_cli.sides import opponent_slots, slot_role, team_slots
 from rpt_cli.sides import role_of_plural as role_of_plural  # re-exported
 from rpt_cli.sides import role_plural as role_plural
+
+if TYPE_CHECKING:
+    from rpt_cli.vecenv import EnvSpec
 
 METHODS: tuple[str, ...] = ("ippo", "shared-ppo", "rpt", "ddqn", "a2c", "dqn")
 RPT_POOL: tuple[str, ...] = ("ppo", "a2c", "dqn")
@@ -277,10 +280,39 @@ def scripted_member(
         index = int(slot.rsplit("_", 1)[1])
         pol: Any = make_scripted(name, role, scenario, action_space, seed=scripted_seed(seed, k), slot_index=index)
         return ScriptedMember(name, pol, observation_space, action_space, lambda s: scripted_slot_seed(s, role, index))
-    if name != "random":
-        raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
+    check_scripted(name, scenario)
     pol = RandomPolicy(action_space, scripted_seed(seed, k))
     return ScriptedMember(name, pol, observation_space, action_space, lambda s: scripted_seed(s, k))
+
+
+def check_scripted(name: str, scenario: ScenarioConfig | None) -> None:
+    """Refuse scripted policy ``name`` on a game it cannot play (``scenario`` None: not HeMAC): all but ``random``
+    are HeMAC's."""
+    if scenario is None and name != "random":
+        raise RptError(f"scripted:{name} is HeMAC-specific; use scripted:random with --env")
+
+
+def check_method_game(method: str, env: EnvSpec) -> None:
+    """Refuse ``method`` on a game its members cannot play, before any of them is made: a scripted policy but
+    ``random`` off HeMAC (:func:`check_scripted`), DQN-family learners on actions that are not Discrete
+    (:func:`check_action_spaces`)."""
+    if method.startswith("scripted:"):
+        check_scripted(method.split(":", 1)[1], env.scenario)
+    check_action_spaces(method, env.slots, env.action_spaces)
+
+
+def check_action_spaces(method: str, slots: Sequence[str], action_spaces: Sequence[spaces.Space[Any]]) -> None:
+    """Refuse ``method`` where a slot's action space is one its learners cannot act in: DQN-family learners need
+    a Discrete one."""
+    dqn = [a for a in METHOD_ALGOS.get(method, ()) if a in DQN_FAMILY]
+    for k, space in enumerate(action_spaces):
+        if dqn and not isinstance(space, spaces.Discrete):
+            what = "pools a DQN learner in every slot" if method == "rpt" else f"trains {dqn[0].upper()} learners"
+            *first, last = continuous_methods()
+            raise RptError(
+                f"method '{method}' {what}, and DQN-family learners need a Discrete action space; slot {slots[k]} "
+                f"has {space}: with continuous actions use {', '.join(first)} or {last}"
+            )
 
 
 def build_team(
@@ -298,15 +330,7 @@ def build_team(
     """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object. With a
     ``learner_pool`` (:class:`rpt_cli.learners.remote.LearnerPool`) the learners live in its worker processes."""
     check_method(method)
-    dqn = [a for a in METHOD_ALGOS.get(method, ()) if a in DQN_FAMILY]
-    for k, space in enumerate(action_spaces):
-        if dqn and not isinstance(space, spaces.Discrete):
-            what = "pools a DQN learner in every slot" if method == "rpt" else f"trains {dqn[0].upper()} learners"
-            *first, last = continuous_methods()
-            raise RptError(
-                f"method '{method}' {what}, and DQN-family learners need a Discrete action space; slot {slots[k]} "
-                f"has {space}: with continuous actions use {', '.join(first)} or {last}"
-            )
+    check_action_spaces(method, slots, action_spaces)
     members: list[Member] = []
     pools: list[list[int]] = []
     targets: list[int] = []

@@ -18,39 +18,41 @@ Run folder::
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
-import pickle
-import platform
-import shutil
 import signal
 import sys
 import time
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import torch
 
-from rpt_cli.config import TrainConfig, check_eval_partner, config_to_toml, refuse_live_run
-from rpt_cli.errors import RptError, TrainingInterrupted
-from rpt_cli.evaluate import checkpoint_names
+from rpt_cli.config import TrainConfig, check_train, config_to_toml, resolve_device
+from rpt_cli.errors import TrainingInterrupted
 from rpt_cli.learners.hparams import DQNConfig, default_config
-from rpt_cli.provenance import code_revision
 from rpt_cli.rollout import RolloutLoop
 from rpt_cli.rotation import RotationScheduler
-from rpt_cli.runfolder import DAMAGED_CHECKPOINT_HINT, RUN_OUTPUTS, RunFolder
-from rpt_cli.seeding import SCHEME, rotation_seed
-from rpt_cli.sides import check_team_roles
+from rpt_cli.runfolder import (
+    RunFolder,
+    RunLock,
+    finish_run,
+    keep_policies_only,
+    latest_checkpoint,
+    record_resume,
+    restore_checkpoint,
+    run_versions,
+    save_team,
+    start_run,
+    write_checkpoint,
+)
+from rpt_cli.seeding import rotation_seed
 from rpt_cli.sinks import UPDATE_COLUMNS as UPDATE_COLUMNS  # re-exported: tests/test_updates.py imports both
 from rpt_cli.sinks import UPDATE_COLUMNS_DOC as UPDATE_COLUMNS_DOC
 from rpt_cli.sinks import EpisodesCsv, EvalCsv, ProgressBar, ResumePlan, Sink, TensorBoardSink, UpdatesCsv, resume_plan
 from rpt_cli.store import format_duration, machine_factor, train_seconds
-from rpt_cli.tblog import require_tensorboard
-from rpt_cli.team import ScriptedMember, Team, build_team, check_method, copies_for_horizon, pool_size
-from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv, load_factory, scenario_env, scenario_factory
+from rpt_cli.team import Team, build_team, pool_size
+from rpt_cli.vecenv import EnvSpec, VecMultiAgentEnv
 
 #: How often (env steps) the learners' update records are collected into updates.csv, besides every checkpoint
 #: and the end. Records of learners in worker processes come back then, not with every update, so that updates
@@ -69,195 +71,15 @@ class TrainResult:
     seconds: float
 
 
-def env_spec(cfg: TrainConfig) -> EnvSpec:
-    """The game of a config: its --env factory, or what its scenario name makes (a HeMAC preset with overrides,
-    or a factory-made game such as ``lever_game``: ``rpt_cli.vecenv.scenario_env``)."""
-    if cfg.env:
-        load_factory(cfg.env)  # a bad --env is refused before anything is made
-        return EnvSpec(factory=cfg.env)
-    return scenario_env(cfg.scenario, cfg.scenario_overrides)
-
-
-def resolve_scenario(cfg: TrainConfig) -> TrainConfig:
-    """The config with a factory-made scenario (``--scenario lever_game``) written as its ``--env`` factory, so
-    that the run folder's config.toml names the factory and every command that loads the run plays that game."""
-    factory = None if cfg.env else scenario_factory(cfg.scenario)
-    if factory is None:
-        return cfg
-    scenario_env(cfg.scenario, cfg.scenario_overrides)  # refuses [scenario] overrides
-    return dataclasses.replace(cfg, env=factory)
-
-
-def make_vec_env(cfg: TrainConfig) -> tuple[VecMultiAgentEnv, EnvSpec]:
-    """The vectorised env of a config, and its game."""
-    spec = env_spec(cfg)
-    return spec.make(cfg.num_envs), spec
-
-
-def resolve_device(device: str) -> str:
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device == "cuda" and not torch.cuda.is_available():
-        raise RptError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto")
-    return device
-
-
-def versions(cfg: TrainConfig) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "seed": cfg.seed,
-        "seeding": SCHEME,
-    }
-    for pkg in ("rpt", "torch", "stable-baselines3", "numpy", "gymnasium", "pettingzoo", "numba"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = None
-    out.update(code_revision())
-    return out
-
-
-def record_resume(folder: RunFolder, env_steps: int) -> None:
-    """versions.json keeps, beside the revision a run started at, each revision that continued it (``resumed``:
-    the code revision, whether it was dirty, the env step it went on from): a run trained over several machines
-    and checkouts says which code made it."""
-    try:
-        doc = json.loads(folder.versions.read_text())
-    except (OSError, ValueError):
-        return  # a run from before versions.json: nothing to add to
-    rev = code_revision()
-    doc.setdefault("resumed", []).append(
-        {"git_revision": rev["git_revision"], "git_dirty": rev["git_dirty"], "env_steps": int(env_steps)}
-    )
-    tmp = folder.versions.with_name(f".{folder.versions.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    os.replace(tmp, folder.versions)
-
-
-class RunLock:
-    """One writer per run folder: an exclusive ``flock`` on ``<out>/.rpt.lock`` for the whole run. The kernel
-    drops it when the process ends, however it ends, so a killed run never leaves a stale lock."""
-
-    def __init__(self, out: Path) -> None:
-        self.out = out
-        self.created = False
-        self._file: Any = None
-
-    def __enter__(self) -> RunLock:
-        import fcntl
-
-        if self.out.exists() and not self.out.is_dir():
-            raise RptError(f"--out {self.out} exists and is not a folder")
-        if not self.out.exists():
-            try:
-                self.out.mkdir(parents=True)
-            except OSError as exc:
-                raise RptError(f"cannot create run folder {self.out}: {exc.strerror}; choose another --out") from None
-            self.created = True
-        path = RunFolder(self.out).lock
-        try:
-            self._file = open(path, "a+")
-        except OSError as exc:
-            raise RptError(f"cannot write to run folder {self.out}: {exc.strerror}; choose another --out") from None
-        try:
-            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._file.seek(0)
-            pid = self._file.read().strip() or "?"
-            self._file.close()
-            raise RptError(
-                f"run folder {self.out} is in use by another rpt process (pid {pid}); wait for it to finish or "
-                "choose another --out"
-            ) from None
-        self._file.seek(0)
-        self._file.truncate()
-        self._file.write(f"{os.getpid()}\n")
-        self._file.flush()
-        return self
-
-    def __exit__(self, exc_type: object, *rest: object) -> None:
-        if self._file is not None:
-            self._file.close()
-        # A folder this run created and left with nothing but the lock (it failed before writing) goes away.
-        if self.created and exc_type is not None:
-            lock = RunFolder(self.out).lock
-            leftovers = [p for p in self.out.iterdir() if p != lock]
-            if not leftovers:
-                lock.unlink(missing_ok=True)
-                self.out.rmdir()
-
-
-def refuse_existing_run(out: Path) -> None:
-    """An existing run folder is only replaced with force: say what it holds and how to go on."""
-    if RunFolder(out).finished:
-        raise RptError(f"{out} already holds a finished run; choose another --out or pass --force to replace it")
-    raise RptError(
-        f"{out} already holds an unfinished run; choose another --out or resume it with --resume or pass --force"
-    )
-
-
-def prepare_run_folder(out: Path, force: bool) -> None:
-    """Refuse to mix two runs: an existing run folder is only replaced with force."""
-    if out.exists() and not out.is_dir():
-        raise RptError(f"--out {out} exists and is not a folder")
-    if RunFolder(out).holds_run:
-        if not force:
-            refuse_existing_run(out)
-        for child in RUN_OUTPUTS:
-            p = out / child
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise RptError(f"cannot write to run folder {out}: {exc.strerror}") from None
-
-
-def save_team(team: Team, folder: Path, *, policy_only: bool = False) -> None:
-    """Every member into ``folder``; ``policy_only``: the learners as policy-only zips (SB3's members, no replay
-    buffer or pending transitions: a finished run's final policies)."""
-    from rpt_cli.learners.base import write_policy_zip
-
-    folder.mkdir(parents=True, exist_ok=True)
-    for m in team.members:
-        suffix = ".zip" if m.trained else ".json"
-        tmp = folder / f".{m.name}{suffix}.tmp"
-        m.policy.save(tmp)
-        # SB3's save appends .zip to names without it; find what it wrote.
-        written = tmp if tmp.exists() else tmp.with_name(tmp.name + ".zip")
-        if policy_only and m.trained:
-            write_policy_zip(written)
-        os.replace(written, folder / f"{m.name}{suffix}")
-
-
-def keep_policies_only(out: Path, *, but: str | None = None) -> None:
-    """Rewrite the learner zips of the run's checkpoints (all but ``but``, the latest) as policy-only, without the
-    optimiser state: a run keeps what resuming needs once, in its latest checkpoint, and the policies of every
-    checkpoint for its curves and for evaluating any checkpoint."""
-    from rpt_cli.learners.base import is_policy_only, write_policy_zip
-
-    folder = RunFolder(out)
-    for name in folder.checkpoint_names():
-        if name == but:
-            continue
-        for path in sorted((folder.checkpoints / name).glob("*.zip")):
-            if not is_policy_only(path):
-                write_policy_zip(path, optimizer=False)
-
-
 class TrainingEvaluator:
     """Periodic evaluation of the live target policies (self-play, and ZSC with a partner), on the same
     episode seeds every time. It reads the learners through ``predict`` with their own evaluation generators,
-    so training draws exactly what it would without it."""
+    so training draws exactly what it would without it. The partner's name and state were checked with the rest
+    of the input (``rpt_cli.config.check_eval_partner``); a partner run is loaded here, and refused if it plays
+    another game."""
 
     def __init__(self, cfg: TrainConfig, team: Team) -> None:
-        from rpt_cli.evaluate import check_partner, load_team, scripted_team, train_command
+        from rpt_cli.evaluate import check_partner, load_team, scripted_team
 
         self.cfg, self.team = cfg, team
         self.partner: Team | None = None
@@ -266,13 +88,7 @@ class TrainingEvaluator:
             if spec.startswith("scripted:"):
                 self.partner = scripted_team(spec.split(":", 1)[1], team.env)
             else:
-                path = Path(spec)
-                if not RunFolder(path).finished:
-                    raise RptError(
-                        f"eval_partner {path} is not a finished run; train it first, e.g. "
-                        f"{train_command('ddqn', team, 0, path)}"
-                    )
-                self.partner = load_team(path)
+                self.partner = load_team(Path(spec))
             check_partner(team, self.partner)
 
     @property
@@ -300,72 +116,6 @@ NEVER = sys.maxsize
 
 #: Runs at least this long (env steps) use learner processes when learner_processes is -1 (auto).
 AUTO_PROCESSES_MIN_STEPS = 200_000
-
-
-def write_checkpoint(out: Path, team: Team, loop: RolloutLoop, *, resumable: str = "latest") -> Path:
-    """checkpoints/step_<env steps>/: every member (with its optimiser, normaliser, RNG and buffers) and the
-    loop's state. Written into a temporary folder and renamed, so a checkpoint folder is always complete."""
-    final = RunFolder(out).checkpoint(loop.env_steps)
-    tmp = RunFolder(out).tmp_checkpoint(loop.env_steps)
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    save_team(team, tmp)
-    state = loop.get_state()
-    state["scripted"] = {m.name: cast(ScriptedMember, m.policy).get_state() for m in team.members if not m.trained}
-    with open(RunFolder.loop_state(tmp), "wb") as f:
-        pickle.dump(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    if resumable == "latest":
-        keep_policies_only(out, but=final.name)
-    return final
-
-
-def latest_checkpoint(out: Path) -> Path | None:
-    done = checkpoint_names(out)
-    return RunFolder(out).checkpoints / done[-1] if done else None
-
-
-def restore_checkpoint(ckpt: Path, team: Team, loop: RolloutLoop, device: str, pool: Any = None) -> None:
-    from rpt_cli.learners import Learner
-    from rpt_cli.learners.base import is_policy_only
-
-    load = Learner.load if pool is None else pool.load
-    try:
-        with open(RunFolder.loop_state(ckpt), "rb") as f:
-            state = pickle.load(f)
-        for m in team.members:
-            if m.trained:
-                path = ckpt / f"{m.name}.zip"
-                if path.is_file() and is_policy_only(path):
-                    raise RptError(
-                        f"checkpoint {ckpt} holds policies only ({path.name}): a run keeps what resuming needs in "
-                        "its latest checkpoint alone, and that one is gone; start the run over with --force"
-                    )
-                m.policy = load(path, device=device)
-            else:
-                cast(ScriptedMember, m.policy).set_state(state["scripted"][m.name])
-        loop.set_state(state)
-    except (OSError, EOFError, pickle.UnpicklingError, KeyError, ValueError) as exc:
-        raise RptError(f"checkpoint {ckpt} is damaged ({exc}); {DAMAGED_CHECKPOINT_HINT}") from None
-
-
-def env_slots(cfg: TrainConfig) -> list[str]:
-    """The agent slots of the config's env (HeMAC scenario or --env factory), without stepping it."""
-    return env_spec(cfg).slots
-
-
-def resolve_copies(cfg: TrainConfig) -> TrainConfig:
-    """The config with ``num_envs`` derived from ``horizon`` (when set) for its method and env."""
-    if not cfg.horizon:
-        return cfg
-    algo = "a2c" if cfg.method == "a2c" else "ppo"
-    n_steps = int(getattr(cfg.hparams.get(algo), "n_steps", 512))
-    copies = copies_for_horizon(cfg.method, env_slots(cfg), n_steps, cfg.horizon)
-    return dataclasses.replace(cfg, num_envs=copies)
 
 
 def evaluation_steps(every: int, copies: int, upto: int) -> list[int]:
@@ -438,48 +188,29 @@ def budget_line(cfg: TrainConfig, team: Team, env_steps: int, factor: float | No
     return f"{line}; about {format_duration(seconds)} on this machine (estimate)"
 
 
-def recorded_config(cfg: TrainConfig) -> TrainConfig:
-    """The config as a run records it in config.toml: a factory-made scenario as its --env factory, the env copies
-    derived from the horizon, and the roles --team names checked and in the game's order."""
-    cfg = resolve_copies(resolve_scenario(cfg))
-    if cfg.team:
-        cfg = dataclasses.replace(cfg, team=check_team_roles(cfg.team, env_spec(cfg).slots))
-    return cfg
-
-
 def run(
-    cfg: TrainConfig, progress: bool = True, command: str | None = None, allow_changed_env: bool = False
+    cfg: TrainConfig,
+    progress: bool = True,
+    command: str | None = None,
+    allow_changed_env: bool = False,
+    env: EnvSpec | None = None,
 ) -> TrainResult:
     """Train ``cfg.method`` and write the run folder; with ``cfg.resume``, continue it from its last
-    checkpoint so that the result is the one an uninterrupted run would have written. Refused first: an ``out``
-    another rpt process is training in, and an ``eval_partner`` run that cannot serve yet. ``allow_changed_env``:
-    resume a run whose --env factory changed since it started."""
-    check_method(cfg.method)
-    refuse_live_run(cfg.out)
-    check_eval_partner(cfg)
-    cfg = recorded_config(cfg)
-    out = cfg.out
-    if cfg.resume:
-        if RunFolder(out).finished:
-            raise RptError(f"{out} holds a finished run; nothing to resume")
-        from rpt_cli.evaluate import check_env_fingerprint
-
-        check_env_fingerprint(out, env_spec(cfg), allow_changed_env, doing="resume")
-        if not RunFolder(out).checkpoint_names():
-            # It would start over and overwrite what the stopped run wrote: the user says so with --force.
-            raise RptError(f"{out} has no checkpoint to resume from (it stopped before its first); start it over "
-                           f"with: rpt train --config {RunFolder(out).config} --out {out} --force")  # fmt: skip
-    elif RunFolder(out).holds_run and not cfg.force:
-        refuse_existing_run(out)  # before the lock and the team are made: a quick answer
-    with RunLock(out):
-        return _run_locked(cfg, progress, command)
+    checkpoint so that the result is the one an uninterrupted run would have written. ``env``: the game of a config
+    that :func:`rpt_cli.config.check_train` passed (``rpt train`` checks its input where it arrives and hands both
+    on); without it ``cfg`` is checked here first (``allow_changed_env``: resume a run whose --env factory changed
+    since it started)."""
+    if env is None:
+        cfg, env = check_train(cfg, allow_changed_env)
+    with RunLock(cfg.out):
+        return _run_locked(cfg, env, progress, command)
 
 
-def _run_locked(cfg: TrainConfig, progress: bool, command: str | None) -> TrainResult:
+def _run_locked(cfg: TrainConfig, spec: EnvSpec, progress: bool, command: str | None) -> TrainResult:
     # Small networks: one intra-op thread is fastest (see TrainConfig.torch_threads). Set before any learner
     # exists: the orthogonal weight initialisation's last bits depend on the thread count.
     torch.set_num_threads(cfg.torch_threads)
-    env, spec = make_vec_env(cfg)
+    env = spec.make(cfg.num_envs)
     device = resolve_device(cfg.device)
     processes = cfg.learner_processes
     if processes < 0:
@@ -511,17 +242,10 @@ def _train(
     )
     team.env, team.run, team.run_seed, team.team_roles = spec, out, cfg.seed, cfg.team
     evaluator = TrainingEvaluator(cfg, team) if cfg.eval_every else None
-    if cfg.tensorboard:
-        require_tensorboard()  # refused before anything is written
+    command = command or " ".join(["rpt", *sys.argv[1:]])
     if not cfg.resume:
-        prepare_run_folder(out, cfg.force)
-        folder.config.write_text(config_to_toml(cfg))
-        folder.command.write_text((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-        folder.versions.write_text(json.dumps(versions(cfg), indent=2) + "\n")
-        folder.team.write_text(json.dumps(team.describe(), indent=2) + "\n")
-        from rpt_cli.evaluate import record_env_fingerprint
-
-        record_env_fingerprint(out, spec)  # --env runs: the factory's source hash and spaces, in team.json
+        start_run(out, cfg.force, config=config_to_toml(cfg), command=command, versions=run_versions(cfg),
+                  team=team.describe(), env=spec)  # fmt: skip
 
     scheduler = RotationScheduler([len(p) for p in team.pools], seed=rotation_seed(cfg.seed))
     loop = RolloutLoop(env, team, scheduler, seed=cfg.seed, training=True)
@@ -540,9 +264,7 @@ def _train(
     if cfg.resume:
         # Recorded once the checkpoint has loaded and the files it continues are checked: a refused resume leaves
         # the folder as it was.
-        with open(folder.command, "a") as f:
-            f.write((command or " ".join(["rpt", *sys.argv[1:]])) + "\n")
-        record_resume(folder, loop.env_steps)
+        record_resume(folder, command, loop.env_steps)
     else:
         for line in idle_learner_warnings(cfg, team, budget):
             print(line, file=sys.stderr)
@@ -626,8 +348,7 @@ def _train(
     if latest_only:
         keep_policies_only(out)
     seconds = time.perf_counter() - t0
-    folder.summary.write_text(json.dumps(run_summary(cfg, team, loop, ckpt, seconds), indent=2) + "\n")
-    folder.done.write_text("")
+    finish_run(folder, run_summary(cfg, team, loop, ckpt, seconds))
     return TrainResult(out, loop.env_steps, loop.episodes, seconds)
 
 

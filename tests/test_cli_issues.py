@@ -56,7 +56,7 @@ def test_train_honours_the_files_method(
 
     seen = []
 
-    def fake_run(cfg: Any, progress: bool = True) -> object:
+    def fake_run(cfg: Any, progress: bool = True, **_: Any) -> object:
         seen.append(cfg)
         from types import SimpleNamespace
 

@@ -16,7 +16,7 @@ from pettingzoo.test import parallel_api_test
 
 from envs.conventions import LeverGame, LewisGame, lever_game, lewis_game
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import run_env
+from rpt_cli.runfolder import run_env
 from rpt_cli.vecenv import EnvSpec, ParallelVecEnv, scenario_env
 
 # ---------------------------------------------------------------- payoffs by hand

@@ -16,14 +16,13 @@ from conftest import rpt_in_process
 from envs.hemac.config import make_config
 from rpt_cli.config import load_train_config
 from rpt_cli.errors import RptError
-from rpt_cli.evaluate import (
+from rpt_cli.evaluate import load_team, selfplay
+from rpt_cli.runfolder import (
     ENV_FINGERPRINT,
     check_env_fingerprint,
-    load_team,
     record_env_fingerprint,
     recorded_fingerprint,
     run_env,
-    selfplay,
 )
 from rpt_cli.train import run
 from rpt_cli.vecenv import EnvSpec

@@ -12,7 +12,7 @@ import pytest
 from conftest import rpt_in_process
 
 from rpt_cli.config import TrainConfig
-from rpt_cli.evaluate import run_env
+from rpt_cli.runfolder import run_env
 from rpt_cli.vecenv import EnvSpec, resolve_env
 
 CONVENTION = Path(__file__).parent / "convention_env.py"

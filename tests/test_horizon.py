@@ -16,9 +16,10 @@ import pytest
 import torch
 from test_gae import _sb3_gae
 
-from rpt_cli.config import load_run_config, load_train_config
+from rpt_cli.config import load_train_config
 from rpt_cli.errors import RptError
 from rpt_cli.learners import A2CConfig, Learner, OnPolicyLearner, PPOConfig, make_learner
+from rpt_cli.runfolder import load_run_config
 from rpt_cli.team import copies_for_horizon
 from rpt_cli.train import run
 

@@ -81,7 +81,7 @@ def test_a_finished_run_keeps_policies_not_training_data(runs: tuple[Path, Path]
 
 
 def test_a_policy_only_checkpoint_is_refused_as_a_point_to_resume_from(runs: tuple[Path, Path], tmp_path: Path) -> None:
-    from rpt_cli.config import load_run_config
+    from rpt_cli.runfolder import load_run_config
 
     cut = tmp_path / "cut"
     shutil.copytree(runs[0], cut)

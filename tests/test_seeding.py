@@ -82,8 +82,8 @@ def test_evaluation_keeps_common_random_numbers() -> None:
 
 def test_versions_record_the_scheme_and_the_revision() -> None:
     from rpt_cli.config import TrainConfig
-    from rpt_cli.train import versions
+    from rpt_cli.runfolder import run_versions
 
-    v = versions(TrainConfig())
+    v = run_versions(TrainConfig())
     assert v["seeding"] == SCHEME
     assert "git_revision" in v and "git_dirty" in v

@@ -324,7 +324,7 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
     import sys
     import time
 
-    from rpt_cli.evaluate import checkpoint_names
+    from rpt_cli.runfolder import RunFolder
 
     cfg = tiny_config(tmp_path, name="term")
     out = tmp_path / "term"
@@ -350,7 +350,7 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
     seconds = {j["id"]: j["seconds_total"] for j in record["jobs"]}
     assert seconds["train:ddqn_seed100"] > 0 and seconds["train:ippo_seed0"] > 0  # their time so far is kept
     assert record["report"] == "not run (terminated)"
-    assert checkpoint_names(out / "ddqn_seed100") and checkpoint_names(out / "ippo_seed0")
+    assert RunFolder(out / "ddqn_seed100").checkpoint_names() and RunFolder(out / "ippo_seed0").checkpoint_names()
     assert not (out / "ddqn_seed100" / "DONE").exists()
     assert _processes_mentioning(str(out)) == []
 
@@ -384,7 +384,7 @@ def _train_config(argv: list[str], monkeypatch: pytest.MonkeyPatch) -> object:
 
     seen: list[object] = []
 
-    def fake_run(cfg: object, progress: bool = True) -> SimpleNamespace:
+    def fake_run(cfg: object, progress: bool = True, **_: object) -> SimpleNamespace:
         seen.append(cfg)
         return SimpleNamespace(env_steps=0, episodes=0, seconds=0.0, out=None)
 
@@ -414,7 +414,8 @@ def test_scale_scales_the_dqn_schedules(tmp_path: Path, monkeypatch: pytest.Monk
         assert (hp.random_steps, hp.learning_starts, hp.epsilon_timesteps) == (102, 1_600, 60_000), algo
         assert hp.buffer_size == 10_000 and hp.epsilon_initial == 0.7  # not schedules: unchanged
     # The run's config.toml records the factor and the schedules it trained with; a resume reads them as they are.
-    from rpt_cli.config import config_to_toml, load_run_config
+    from rpt_cli.config import config_to_toml
+    from rpt_cli.runfolder import load_run_config
 
     run = tmp_path / "run"
     run.mkdir()

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from conftest import SMALL
 
-from rpt_cli.config import load_run_config, load_train_config
+from rpt_cli.config import load_train_config
+from rpt_cli.runfolder import load_run_config
 from rpt_cli.tblog import UPDATE_TAGS
 from rpt_cli.train import run
 

@@ -26,10 +26,10 @@ from conftest import SMALL
 from typer.testing import CliRunner
 
 from rpt_cli.cli import app
-from rpt_cli.config import load_run_config, load_train_config
+from rpt_cli.config import load_train_config
 from rpt_cli.learners import A2CConfig, DQNConfig, Learner, PPOConfig, make_learner
 from rpt_cli.learners.base import UpdateRecord
-from rpt_cli.runfolder import UPDATES, UPDATES_DOC
+from rpt_cli.runfolder import UPDATES, UPDATES_DOC, load_run_config
 from rpt_cli.train import UPDATE_COLUMNS, UPDATE_COLUMNS_DOC, run
 
 OBS = gym.spaces.Box(-3.0, 3.0, (4,), np.float32)
