@@ -65,8 +65,10 @@ def test_the_quoted_warning_and_refusal_are_rpts() -> None:
     quoted = [" ".join(b.split()) for b in _blocks("text")]
     source = " ".join((ROOT / "rpt_cli" / "learners" / "backend" / "proof.py").read_text().split())
     warning = next(q for q in quoted if q.startswith("RuntimeWarning"))
-    for words in ("the PPO update's code differs from what the C++ steps were written for",
-                  "it trains through autograd on the code as it is (same results as RPT_NATIVE=0, slower)"):
+    for words in (
+        "the PPO update's code differs from what the C++ steps were written for",
+        "it trains through autograd on the code as it is (same results as RPT_NATIVE=0, slower)",
+    ):
         assert words in warning
     assert "differs from what the C++ steps were written " in source and "it trains through autograd on the " in source
     refusal = next(q for q in quoted if q.startswith("error:"))
