@@ -1,7 +1,7 @@
 """``rpt export RUN``: a run's learners as plain SB3 files that act on raw env observations.
 
 Each learner file of the run's final policies (or of one checkpoint) is rewritten with its observation
-standardiser inside the policy (``rpt_cli.learners.sb3_native``), so that::
+standardiser inside the policy (``rpt_cli.sb3_native``), so that::
 
     from stable_baselines3 import PPO
     action, _ = PPO.load("RUN/export/final/ppo_drone_0.zip").predict(raw_obs, deterministic=True)
@@ -21,8 +21,8 @@ from typing import Any
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners.base import Learner
-from rpt_cli.learners.sb3_native import save_sb3_native
 from rpt_cli.runfolder import EXPORT_INDEX, RunFolder, resolve_checkpoint
+from rpt_cli.sb3_native import save_sb3_native
 
 #: The SB3 class that loads an exported file of each rpt algorithm.
 SB3_CLASS = {"ppo": "PPO", "a2c": "A2C", "dqn": "DQN", "ddqn": "DQN"}

@@ -66,7 +66,7 @@ def check_method(method: str) -> str:
 class Policy(Protocol):
     """The contract between a team member's policy and the rollout loop, for training and evaluation alike.
     Learners (:class:`rpt_cli.learners.Learner`), learners in worker processes
-    (:class:`rpt_cli.learners.remote.RemoteLearner`) and scripted policies (:class:`ScriptedMember`) keep it.
+    (:class:`rpt_cli.learners.backend.remote.RemoteLearner`) and scripted policies (:class:`ScriptedMember`) keep it.
 
     Training calls ``act`` on the rows a member owns, then ``record`` with what followed, then ``maybe_update``
     (with the loop's env steps when the run keeps diagnostics, whose records ``take_update_records`` collects);
@@ -328,7 +328,8 @@ def build_team(
     learner_pool: Any = None,
 ) -> Team:
     """Create the members of ``method`` for these slots. ``hparams`` maps algo -> config object. With a
-    ``learner_pool`` (:class:`rpt_cli.learners.remote.LearnerPool`) the learners live in its worker processes."""
+    ``learner_pool`` (:class:`rpt_cli.learners.backend.remote.LearnerPool`) the learners live in its worker
+    processes."""
     check_method(method)
     check_action_spaces(method, slots, action_spaces)
     members: list[Member] = []

@@ -219,7 +219,7 @@ def _run_locked(cfg: TrainConfig, spec: EnvSpec, progress: bool, command: str | 
         long_run = cfg.timesteps * (3 if cfg.method == "rpt" else 1) >= AUTO_PROCESSES_MIN_STEPS
         processes = 2 if long_run and (os.cpu_count() or 1) >= 2 and device == "cpu" else 0
     if processes:
-        from rpt_cli.learners.remote import LearnerPool
+        from rpt_cli.learners.backend.remote import LearnerPool
 
         with LearnerPool(processes, cfg.torch_threads, cfg.fast_path) as pool:
             return _train(cfg, env, spec, device, command, progress, pool)

@@ -305,7 +305,7 @@ def test_the_fingerprints_are_those_of_the_code() -> None:
 def test_a_loss_replaced_at_run_time_is_refused_where_workers_would_train() -> None:
     """Worker processes import rpt's files afresh: a run that would train the replacement in this process and the
     files' loss in its workers is refused in one line, before any worker builds a learner."""
-    from rpt_cli.learners.remote import LearnerPool, refuse_replaced
+    from rpt_cli.learners.backend.remote import LearnerPool, refuse_replaced
 
     refuse_replaced("ppo")  # nothing replaced: no word
     original = ppo.ppo_loss

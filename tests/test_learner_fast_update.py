@@ -77,7 +77,7 @@ def test_categorical_forward_is_bit_equal_to_the_policys_forward(share: bool) ->
     (actions, values, log-probs) and leaves torch's generator in the same state, whatever the row count."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from rpt_cli.learners.onpolicy import categorical_forward
+    from rpt_cli.learners.backend.acting import categorical_forward
 
     torch.manual_seed(0)
     space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)
@@ -105,7 +105,7 @@ def test_categorical_actions_are_bit_equal_to_get_distribution(share: bool, dete
     from torch's generator as it does."""
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from rpt_cli.learners.onpolicy import categorical_actions
+    from rpt_cli.learners.backend.acting import categorical_actions
 
     torch.manual_seed(0)
     space = gym.spaces.Box(-10.0, 10.0, (5,), np.float32)

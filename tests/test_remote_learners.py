@@ -10,7 +10,7 @@ import torch
 from rpt_cli.config import load_train_config
 from rpt_cli.errors import RptError
 from rpt_cli.learners import Learner
-from rpt_cli.learners.remote import LearnerPool
+from rpt_cli.learners.backend.remote import LearnerPool
 from rpt_cli.train import run
 
 

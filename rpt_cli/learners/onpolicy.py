@@ -34,11 +34,12 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import explained_variance
 
 from rpt_cli.errors import RptError
 from rpt_cli.learners.backend import densegrad, kernels
+from rpt_cli.learners.backend.acting import categorical_actions, categorical_forward
 from rpt_cli.learners.backend.adam import direct_optimizer_steps
 from rpt_cli.learners.backend.ppo_steps import _actor_critic_chains
 from rpt_cli.learners.base import (
@@ -122,52 +123,6 @@ def compute_rotation_gae(
     advantages = np.empty(n, dtype=np.float32)
     kernels.gae_recursion(delta, carry, succ, advantages)
     return GaeResult(advantages, advantages + val)
-
-
-def categorical_forward(
-    policy: ActorCriticPolicy, obs: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``policy(obs)`` (sampled actions, values, log-probabilities) for a Discrete action space, op for op.
-
-    SB3's forward builds a ``torch.distributions.Categorical`` per call, validating its arguments; this runs
-    the same arithmetic without the objects: logits normalised by ``logsumexp``, probabilities by softmax, one
-    ``torch.multinomial`` draw per row from torch's global generator (as ``Categorical.sample``), log-probs
-    gathered from the normalised logits.  ``tests/test_learner_fast_update.py`` holds it bit-equal, RNG included.
-    """
-    chains = _actor_critic_chains(policy)
-    if chains is not None:
-        # The same layers' kernels (nn.Linear on a 2-D batch is addmm; nn.Tanh is tanh), without module calls.
-        values = densegrad.output(chains.critic, obs)
-        raw = densegrad.output(chains.actor, obs)
-    else:
-        features = policy.extract_features(obs)
-        pi_features, vf_features = features if isinstance(features, tuple) else (features, features)
-        latent_pi = policy.mlp_extractor.forward_actor(pi_features)
-        latent_vf = policy.mlp_extractor.forward_critic(vf_features)
-        values = policy.value_net(latent_vf)
-        raw = policy.action_net(latent_pi)
-    logits = raw - raw.logsumexp(dim=-1, keepdim=True)
-    probs = torch.softmax(logits, dim=-1)
-    actions = torch.multinomial(probs, 1, True).T.reshape(-1)
-    log_prob = logits.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-    return actions, values, log_prob
-
-
-def categorical_actions(policy: ActorCriticPolicy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
-    """``policy.get_distribution(obs).get_actions(deterministic)`` for a Discrete action space, op for op: the
-    actor alone (no value net), the mode as ``argmax`` of the probabilities, a sample as one ``torch.multinomial``
-    draw per row.  Bit-equal, torch's generator included (``tests/test_learner_fast_update.py``)."""
-    chains = _actor_critic_chains(policy)
-    if chains is not None:
-        raw = densegrad.output(chains.actor, obs)
-    else:
-        features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
-        raw = policy.action_net(policy.mlp_extractor.forward_actor(features))
-    logits = raw - raw.logsumexp(dim=-1, keepdim=True)
-    probs = torch.softmax(logits, dim=-1)
-    if deterministic:
-        return torch.argmax(probs, dim=1)
-    return torch.multinomial(probs, 1, True).T.reshape(-1)
 
 
 class _PendingAct(NamedTuple):
