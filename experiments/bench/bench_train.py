@@ -9,10 +9,12 @@ Gradient steps (in this process, variants interleaved round by round, median of 
 * DQN / DDQN gradient step: ``maybe_update`` after 4 own transitions (4 copies, as at horizon 128; ``--dqn-rows``
   sets another count, 64 for a run on 64 copies), divided by its gradient steps; the replay holds 10,000
   transitions.
-* Variants: SB3's own ``PPO.train()`` (``fast_update`` off; PPO only); rpt's update through autograd on
-  ``rpt_cli/learners/losses.py``, the path a changed loss or target takes; the C++ steps (``native``, rpt's
-  default while the losses are the ones they implement); the default with the learner's diagnostics on
-  (updates.csv), what they cost per step.
+* Variants: SB3's own ``PPO.train()`` (``fast_update`` off; PPO only); rpt's update through autograd (the code
+  of ``rpt_cli/learners/ppo.py`` and ``dqn.py``, the path an edited update takes); the C++ steps (rpt's default
+  where they prove themselves, ``backend/proof.py``); the default with the learner's diagnostics on (updates.csv),
+  what they cost per step.
+* ``--only proof``: what the proof costs a learner, once per process: the update at which the C++ steps prove
+  themselves (run both ways from one state and compared), beside the C++ update after it and an autograd update.
 Env steps/s (each case in its own process, as below), for this checkout and for the ``--baseline`` revision run
 from a temporary git worktree with the same interpreter:
 
@@ -86,7 +88,7 @@ def _spaces() -> tuple[Any, Any]:
 
 def _ppo_variant(cpp: bool, diagnostics: bool = False, sb3: bool = False) -> Callable[[], float]:
     """A timer of one PPO update (per minibatch): rpt's update with the C++ steps (``cpp``), or through autograd
-    on ``losses.py`` (the path an edited loss takes), or ``sb3``: SB3's own ``PPO.train()`` (``fast_update`` off)."""
+    (the path an edited update takes), or ``sb3``: SB3's own ``PPO.train()`` (``fast_update`` off)."""
     import dataclasses
 
     from rpt_cli.learners import PPOConfig, make_learner
@@ -181,7 +183,7 @@ def ppo_learner_with_rollout(cfg: Any = None) -> tuple[Any, Callable[[], None]]:
 
 def _dqn_variant(double: bool, cpp: bool, diagnostics: bool = False, rows: int = 4) -> Callable[[], float]:
     """A timer of one ``maybe_update`` after ``rows`` own transitions (per gradient step): the C++ steps (``cpp``)
-    or autograd's steps one by one on ``losses.py`` (the path an edited target or loss takes)."""
+    or autograd's steps one by one (the path an edited update takes)."""
     from rpt_cli.learners import DQNConfig
     from rpt_cli.learners.backend import native
 
@@ -218,12 +220,12 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
     torch.set_num_threads(1)
     variants: dict[tuple[str, str], Callable[[], float]] = {}
     variants["PPO minibatch", "SB3's PPO.train() (fast_update off)"] = _ppo_variant(False, sb3=True)
-    variants["PPO minibatch", "autograd on losses.py (an edited loss)"] = _ppo_variant(False)
+    variants["PPO minibatch", "autograd (an edited update)"] = _ppo_variant(False)
     variants["PPO minibatch", "C++ steps (rpt default)"] = _ppo_variant(True)
     variants["PPO minibatch", "+ diagnostics (updates.csv)"] = _ppo_variant(True, diagnostics=True)
     per = "" if dqn_rows == 4 else f" ({dqn_rows} own transitions per update)"
     for kind, double in ((f"DQN gradient step{per}", False), (f"DDQN gradient step{per}", True)):
-        variants[kind, "autograd on losses.py (an edited loss)"] = _dqn_variant(double, False, rows=dqn_rows)
+        variants[kind, "autograd (an edited update)"] = _dqn_variant(double, False, rows=dqn_rows)
         variants[kind, "C++ steps (rpt default)"] = _dqn_variant(double, True, rows=dqn_rows)
         variants[kind, "+ diagnostics (updates.csv)"] = _dqn_variant(double, True, True, dqn_rows)
     times: dict[tuple[str, str], list[float]] = {key: [] for key in variants}
@@ -233,6 +235,45 @@ def gradient_steps(rounds: int, dqn_rows: int = 4) -> list[tuple[str, str, float
         for key, timer in variants.items():
             times[key].append(timer())
     return [(kind, name, float(np.median(t)) * 1e6) for (kind, name), t in times.items()]
+
+
+def proof_cost(rounds: int) -> list[tuple[str, str, float]]:
+    """Per learner (PPO, DQN, DDQN on a drone's spaces, the paper's configs): ms of the update at which the C++
+    steps prove themselves, of the C++ update after it, and of an autograd update (``--fast-path off``); medians
+    over ``rounds`` fresh learners, one torch thread."""
+    import torch
+
+    from rpt_cli.learners import DQNConfig, PPOConfig
+    from rpt_cli.learners.backend import proof
+
+    torch.set_num_threads(1)
+    out: list[tuple[str, str, float]] = []
+    for name in ("PPO", "DQN", "DDQN"):
+        times: dict[str, list[float]] = {"proving (C++ and autograd, compared)": [], "C++ after": [], "autograd": []}
+        for _ in range(rounds):
+            for mode in ("auto", "off"):
+                proof.set_mode(mode)
+                if name == "PPO":
+                    learner, rollout = ppo_learner_with_rollout(PPOConfig())
+                    feed = rollout
+                else:
+                    cfg = DQNConfig(double=name == "DDQN", learning_starts=10_000, random_steps=0)
+                    learner, feed = filled_dqn_learner(cfg)
+                spent = []
+                for _ in range(3):  # the first makes the optimiser's state; the second proves; the third runs
+                    feed()
+                    t0 = time.perf_counter()
+                    learner.maybe_update()
+                    spent.append((time.perf_counter() - t0) * 1e3)
+                if mode == "auto":
+                    assert learner._fast_path.proven, name
+                    times["proving (C++ and autograd, compared)"].append(spent[1])
+                    times["C++ after"].append(spent[2])
+                else:
+                    times["autograd"].append(spent[2])
+        proof.set_mode("auto")
+        out += [(name, what, float(np.median(t))) for what, t in times.items()]
+    return out
 
 
 # ------------------------------------------------------------------------------------------- env steps/s
@@ -379,7 +420,7 @@ def main() -> None:
         "--dqn-rows", type=int, default=4, help="own transitions per DQN update in the gradient-step timings"
     )
     ap.add_argument("--baseline", default=BASELINE_REV, help="revision to compare env steps/s against ('' skips)")
-    ap.add_argument("--only", choices=("gradient-steps", "env-steps"), help="run one of the two parts")
+    ap.add_argument("--only", choices=("gradient-steps", "env-steps", "proof"), help="run one part")
     ap.add_argument("--cases", default=",".join(CASES), help=f"env-steps cases, comma-separated ({','.join(CASES)})")
     ap.add_argument(
         "--diagnostics",
@@ -406,6 +447,11 @@ def main() -> None:
         f"--cases {','.join(cases)}, "
         f"--diagnostics {args.diagnostics}, --repeats {args.repeats}"
     )
+    if args.only == "proof":
+        print("\n| learner | update | ms |\n|---|---|---:|")
+        for name, what, ms in proof_cost(args.rounds):
+            print(f"| {name} | {what} | {ms:,.1f} |", flush=True)
+        return
     if args.only != "env-steps":
         print("\n| gradient step | variant | µs | vs before |\n|---|---|---:|---:|")
         before: dict[str, float] = {}
