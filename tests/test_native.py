@@ -1,9 +1,9 @@
 """The C++ gradient steps (``rpt_cli.learners.backend.native``): built where a compiler is, used by training,
-cached, and off (with one warning, autograd on ``losses.py`` running) where they cannot be built or ``RPT_NATIVE=0``
+cached, and off (with one warning, autograd on the Python update running) where they cannot be built or ``RPT_NATIVE=0``
 says so.
 
 That they give autograd's bits is held in ``tests/test_densegrad.py`` (every dense update against autograd's
-steps on ``losses.py``) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
+steps on the Python update) and ``tests/test_kernels.py`` (the PPO head, edge cases included).
 """
 
 from __future__ import annotations

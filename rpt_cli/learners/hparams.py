@@ -160,7 +160,7 @@ class PPOConfig:
     """GAE λ (paper)."""
     clip_range: float = 0.2
     """PPO ratio clip ε (paper)."""
-    fast_update: bool = True  # ours: losses.py on the same bits; False runs SB3's own PPO.train(), the reference
+    fast_update: bool = True  # ours (ppo.py), the same bits; False runs SB3's own PPO.train(), the reference
     """Run the PPO update with rpt's own minibatch loop over SB3's policy and optimiser (Discrete actions;
     bit-equal to ``PPO.train()``, tested); False calls ``PPO.train()`` itself."""
     ent_coef: float = 0.015

@@ -142,7 +142,7 @@ class PPOLearner(OnPolicyLearner):
     def _ppo_update(
         self, batch: _Chunk, gae: GaeResult, cfg: PPOConfig, orders: list[npt.NDArray[np.int64]]
     ) -> UpdateStats:
-        """PPO's clipped update with the loss of :func:`losses.ppo_loss` (SB3's arithmetic, op for op) and SB3's
+        """PPO's clipped update with the loss of :func:`ppo_loss` (SB3's arithmetic, op for op) and SB3's
         minibatching, without SB3's per-minibatch overhead (buffer sample conversion, per-step logging syncs).
 
         Mirrors ``PPO.train()`` for constant schedules, no value clipping and no target KL: the minibatch orders

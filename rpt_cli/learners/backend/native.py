@@ -1,7 +1,7 @@
 """rpt's C++ gradient steps (``csrc/dense_steps.cpp``), built on first use and cached, and when they may run.
 
-A DQN update and a PPO update's epochs are one call each. They carry the formulas of :mod:`losses` in C++ and
-make the aten calls autograd's backward of those losses and of SB3's MLPs makes, in the same order; their loops
+A DQN update and a PPO update's epochs are one call each. They carry the formulas of ``ppo.py`` and ``dqn.py`` in
+C++ and make the aten calls autograd's backward of those losses and of SB3's MLPs makes, in the same order; their loops
 (PPO's loss head, the DQN step's MSE head, Adam's step counters) do only float32 operations whose result IEEE 754
 fixes, in the kernels' order, compiled without fast-math or contraction; so they give autograd's bits
 (``tests/test_densegrad.py``, ``tests/test_kernels.py``). What they save is the interpreter between those calls.

@@ -130,7 +130,7 @@ def cpp_epochs(
     """A dense PPO update's epochs in one call into the C++ steps (:mod:`native`): per order (an int64 permutation
     of the rows of ``fields``: observations, actions, old log-probabilities, advantages, returns) its minibatches,
     sliced from the epoch's rows gathered once (``by_epoch``) or gathered one by one, each as
-    autograd on :func:`losses.ppo_loss` would make it. Returns each minibatch's terms and gradient norm, in order."""
+    autograd on ``ppo.ppo_loss`` would make it. Returns each minibatch's terms and gradient norm, in order."""
     obs = fields[0]
     per_minibatch, norms = ext.ppo_update(
         chains.actor_params, chains.actor_codes, chains.critic_params, chains.critic_codes, list(fields), list(orders),
@@ -166,7 +166,7 @@ _Losses = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
 def _logged_losses(t: _PPOTerms) -> _Losses:
     """The policy, value and entropy losses of a C++ minibatch's terms, for the log (the C++ steps return the terms,
-    not the losses): :func:`losses.ppo_loss`'s parts, from the same terms, with the same kernels."""
+    not the losses): ``ppo.ppo_loss``'s parts, from the same terms, with the same kernels."""
     entropy = -(t.clamped * t.probs).sum(-1)
     policy_loss = -torch.min(t.unclipped, t.clipped).mean()
     value_loss = torch._C._nn.mse_loss(t.returns, t.values, densegrad.MEAN)  # type: ignore[arg-type]

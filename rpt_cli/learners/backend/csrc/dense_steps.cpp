@@ -1,11 +1,13 @@
-// rpt's C++ gradient steps: a DQN/DDQN update (offpolicy.OffPolicyLearner._native_update) and a PPO update's
-// epochs (onpolicy.OnPolicyLearner._ppo_update) in one call each, and the NaN/inf weight check.
+// rpt's C++ gradient steps: a DQN/DDQN update (backend/dqn_steps.py, standing in for dqn.DQNLearner._stepwise_update)
+// and a PPO update's epochs (backend/ppo_steps.py, for ppo.PPOLearner._ppo_epochs) in one call each, and the
+// NaN/inf weight check.
 //
-// The losses they carry are those of rpt_cli/learners/losses.py, written again here: PPO's loss head
-// (losses.categorical and losses.ppo_loss, forward and backward), the TD targets (losses.dqn_target,
-// losses.double_dqn_target) and the Q loss (losses.q_loss). native.fast_path runs these steps only while those
-// functions are the code native.WRITTEN_FOR fingerprints; a changed loss trains through autograd instead. A change
-// to a loss in rpt itself changes it here too, and the fingerprints (tests/test_losses.py).
+// The arithmetic they carry is that of rpt_cli/learners/ppo.py and dqn.py, written again here: PPO's loss head
+// (ppo.categorical and ppo.ppo_loss, forward and backward), the TD targets (dqn.dqn_target, dqn.double_dqn_target)
+// and the Q loss (dqn.q_loss). backend/proof.py runs these steps only where the Python update is the code
+// backend/written_for.json fingerprints and where they give its bits at a learner's first update; an edited update
+// trains through autograd instead. A change to an update in rpt itself changes it here too, and the fingerprints
+// (tests/test_fast_path.py).
 //
 // Two kinds of work are done here. Aten calls in the order and with the arguments autograd's backward of those
 // losses and of SB3's MLPs makes (addmm's backward as mm products and a row sum, threshold_backward,
@@ -218,7 +220,7 @@ Tensor loss_kernel(bool huber, const Tensor& current, const Tensor& target, int6
 }
 
 // Each step's loss, taken after the update. row_means: one elementwise pass and one row
-// mean per up to max_blocks steps (where offpolicy._row_means_exact found they give each step the kernel's own
+// mean per up to max_blocks steps (where dqn_steps._row_means_exact found they give each step the kernel's own
 // mean); else one mean per step.
 Tensor loss_values(const TensorList& currents, const TensorList& targets, bool huber, bool row_means,
                    int64_t max_blocks) {
@@ -256,7 +258,7 @@ int64_t all_finite(const TensorList& tensors) {
   return 1;
 }
 
-// offpolicy.OffPolicyLearner._native_update: an update's target blends and gradient steps on the minibatches of
+// dqn_steps.update: an update's target blends and gradient steps on the minibatches of
 // one replay block (minibatch i is rows i * size ...). segments: per run of steps sharing one target net, whether
 // a blend comes first (blend_first) and its steps (lengths). stacked: how many minibatches one target pass takes
 // (densegrad.rows_independent); together: a double-Q step's online pass takes observations and next observations
@@ -298,7 +300,7 @@ std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>, Tensor> d
   int64_t k = 0;
   for (size_t s = 0; s < lengths.size(); ++s) {
     if (blend_first[s]) {
-      // SB3's polyak_update as two foreach calls (offpolicy._blend_target).
+      // SB3's polyak_update as two foreach calls (dqn.DQNLearner._blend_target).
       at::_foreach_mul_(target_params, keep);
       at::_foreach_add_(target_params, online, tau);
     }
@@ -345,7 +347,7 @@ std::tuple<TensorList, TensorList, std::vector<std::optional<Tensor>>, Tensor> d
   return {currents, targets, norms, loss_values(currents, targets, huber, row_means, max_loss_blocks)};
 }
 
-// offpolicy.sample_block's rows of a replay buffer, and the TD coefficient the update makes of them. The buffer's
+// dqn.sample_block's rows of a replay buffer, and the TD coefficient the update makes of them. The buffer's
 // arrays, (buffer_size, 1, ...) each, C-contiguous, come as tensors that share their memory (torch.from_numpy);
 // rows are the draws (numpy's, as SB3's sampler makes them). Returns observations, actions and next observations
 // (row r of each array, its own dtype), done = dones * (1 - timeouts), rewards, and coef = (1 - done) * gamma, the
@@ -394,7 +396,7 @@ std::tuple<Tensor, Tensor, Tensor, Tensor, Tensor, Tensor> replay_rows(
   return {obs, acts, next_obs, done, rews, coef};
 }
 
-// PPO's loss head (losses.categorical, losses.ppo_loss), from the actor's raw logits to their gradient. Its torch
+// PPO's loss head (ppo.categorical, ppo.ppo_loss), from the actor's raw logits to their gradient. Its torch
 // kernels (logsumexp, mean, std, softmax and its backward, exp, row sums) are torch's; the elementwise ops between
 // them are loops here, in float32, each line the op it stands for, with only operations whose result IEEE 754
 // fixes (+ - * /, comparisons, selections), compiled without fast-math or contraction (native.py's flags).
@@ -519,7 +521,7 @@ struct PPOSetup {
 };
 
 // One PPO minibatch: forward, the loss head, the backward, the clip and Adam. Returns the loss's
-// terms in onpolicy._PPOTerms' order (lse, logits, action_index, log_prob, clamped, probs, values, returns,
+// terms in ppo_steps._PPOTerms' order (lse, logits, action_index, log_prob, clamped, probs, values, returns,
 // advantages as normalised, log_ratio, ratio, unclipped, clipped) and the norm before clipping.
 std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, const Chain& actor_chain, const Chain& critic_chain,
                                         TensorList& params, Adam& adam, const Tensor& obs, const Tensor& actions,
@@ -542,7 +544,7 @@ std::pair<TensorList, Tensor> minibatch(const PPOSetup& ppo, const Chain& actor_
   return {terms, norm};
 }
 
-// onpolicy.OnPolicyLearner._ppo_update's epochs: per epoch's order (an int64 permutation of the
+// ppo.PPOLearner._ppo_epochs: per epoch's order (an int64 permutation of the
 // rollout's rows), its minibatches of batch_size rows, either sliced from the epoch's rows gathered once (by_epoch)
 // or gathered one by one. fields: observations, actions, old log-probabilities, advantages, returns. Returns each
 // minibatch's terms and norm (as minibatch()), in order.
