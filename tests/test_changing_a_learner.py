@@ -72,6 +72,6 @@ def test_the_quoted_warning_and_refusal_are_rpts() -> None:
         assert words in warning
     assert "differs from what the C++ steps were written " in source and "it trains through autograd on the " in source
     refusal = next(q for q in quoted if q.startswith("error:"))
-    remote = " ".join((ROOT / "rpt_cli" / "learners" / "remote.py").read_text().split())
+    remote = " ".join((ROOT / "rpt_cli" / "learners" / "backend" / "remote.py").read_text().split())
     assert "replaced at run time would not reach the learner processes, which import rpt's" in refusal
     assert "replaced at run time would not reach the learner processes, which import rpt's " in remote
