@@ -66,24 +66,8 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 PACKAGE = str(REPO / "rpt_cli") + os.sep
 
-#: Small learners, as tests/conftest.py's SMALL: the run takes seconds.
-SMALL = """
-[ppo]
-n_steps = 128
-batch_size = 32
-net_arch = [32, 32]
-
-[a2c]
-n_steps = 128
-minibatch_size = 32
-net_arch = [32, 32]
-
-[dqn]
-random_steps = 40
-learning_starts = 150
-buffer_size = 400
-net_arch = [32, 32]
-"""
+#: Small learners, the test suite's (experiments/small.toml): the run takes seconds.
+SMALL = (REPO / "experiments" / "small.toml").read_text()
 
 TRAIN = ["train", "--method", "ippo", "--timesteps", "256", "--horizon", "16", "--checkpoint-every", "128",
          "--eval-every", "128", "--eval-episodes", "2", "--resumable-checkpoints", "all", "--learner-processes", "0",

@@ -49,23 +49,7 @@ out = "{out}"
 
 #: Small learners and DQN thresholds, so that every member of RPT updates within a budget of seconds
 #: (tests/test_updates.py, tests/test_tensorboard.py).
-SMALL = """
-[ppo]
-n_steps = 128
-batch_size = 32
-net_arch = [32, 32]
-
-[a2c]
-n_steps = 128
-minibatch_size = 32
-net_arch = [32, 32]
-
-[dqn]
-random_steps = 40
-learning_starts = 150
-buffer_size = 400
-net_arch = [32, 32]
-"""
+SMALL = (Path(__file__).resolve().parents[1] / "experiments" / "small.toml").read_text()
 
 #: The result files of the tiny sweep that every backend must write byte for byte alike.
 SAME_RESULT_FILES = (
