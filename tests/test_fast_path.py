@@ -306,6 +306,7 @@ def test_a_loss_replaced_at_run_time_is_refused_where_workers_would_train() -> N
     """Worker processes import rpt's files afresh: a run that would train the replacement in this process and the
     files' loss in its workers is refused in one line, before any worker builds a learner."""
     from rpt_cli.learners.backend.remote import LearnerPool, refuse_replaced
+    from rpt_cli.learners.ppo import PPOLearner
 
     refuse_replaced("ppo")  # nothing replaced: no word
     original = ppo.ppo_loss
@@ -314,6 +315,13 @@ def test_a_loss_replaced_at_run_time_is_refused_where_workers_would_train() -> N
         with pytest.raises(RptError) as info:
             refuse_replaced("ppo")
         refuse_replaced("dqn")  # DQN's update reads no PPO loss
+        replaced_method = PPOLearner._minibatch_loss
+        PPOLearner._minibatch_loss = lambda self, *a: replaced_method(self, *a)  # type: ignore[method-assign]
+        try:
+            with pytest.raises(RptError, match=r"self\._minibatch_loss"):
+                refuse_replaced("ppo")
+        finally:
+            PPOLearner._minibatch_loss = replaced_method  # type: ignore[method-assign]
         with LearnerPool(1) as pool, pytest.raises(RptError):
             pool.make("ppo", OBS, ACTIONS, seed=0)
     finally:

@@ -407,7 +407,8 @@ def _warn_once(key: tuple[str, ...], message: str) -> None:
 # --------------------------------------------------------------------------------------- replaced at run time
 
 _IMPORTED: dict[int, dict[str, object]] = {}
-"""Per module namespace and class of rpt's learners, its bindings as imported (:func:`record_imports`)."""
+"""Per module namespace of rpt's learners (by the namespace's id) and per class (by the class's id), its bindings
+as imported (:func:`record_imports`)."""
 
 
 def record_imports() -> None:
@@ -419,7 +420,7 @@ def record_imports() -> None:
             _IMPORTED.setdefault(id(space), dict(space))
             for value in list(space.values()):
                 if isinstance(value, type) and value.__module__ == name:
-                    _IMPORTED.setdefault(id(vars(value)), dict(vars(value)))
+                    _IMPORTED.setdefault(id(value), dict(vars(value)))
 
 
 def replaced_at_run_time(learner: object, algo: str) -> list[str]:
@@ -429,9 +430,11 @@ def replaced_at_run_time(learner: object, algo: str) -> list[str]:
     override). Walks the code, so it is for a pool's start, not for every update."""
     out: set[str] = set()
     for key, (owner, name, value) in walk(learner, algo).items():
-        space = owner if isinstance(owner, dict) else vars(owner) if isinstance(owner, type) else None
-        imported = _IMPORTED.get(id(space)) if space is not None else None
-        if space is None or (imported is not None and imported.get(name) is not value):
+        if not isinstance(owner, dict | type):  # a function set on the learner itself
+            out.add(key)
+            continue
+        imported = _IMPORTED.get(id(owner))
+        if imported is not None and imported.get(name) is not value:
             out.add(key)
     return sorted(out)
 
