@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce reproduce-full study-speaker-listener study-conventions check-results docs docs-serve clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce study-full reproduce-full study-speaker-listener study-conventions check-results docs docs-serve clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -69,6 +69,9 @@ study-speaker-listener: $(STAMP) ## The protocol on mpe2's speaker-listener, 5 s
 study-conventions: $(STAMP) ## The positive controls, where ZSC must fail: the lever game and the Lewis game, 5 seeds each (about 30 min on 2 quiet cores; resumable) -> experiments/results/conventions, experiments/results/lewis
 	$(BIN)/rpt sweep experiments/conventions.toml --workers 2
 	$(BIN)/rpt sweep experiments/lewis.toml --workers 2
+
+study-full: $(STAMP) ## The paper's own design at its full budget: seed 0 of each method, one DDQN partner, staged in the committed store (STOP_AFTER=2h40m: a deadline) -> experiments/results/full
+	$(BIN)/rpt sweep experiments/full.toml --workers 2 --out runs/full --report experiments/results/full --store experiments/store/full $(if $(STOP_AFTER),--stop-after $(STOP_AFTER))
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report

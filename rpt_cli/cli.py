@@ -577,8 +577,9 @@ def sweep(
     stop_after: Annotated[
         str | None,
         typer.Option(
-            help="A deadline (2h30m, 90m, 1.5h): start no job not expected to end by then; at it, stop the running "
-            "ones (trainings checkpoint into the store) and exit 0 with the study incomplete."
+            help="A deadline (2h30m, 90m, 1.5h): start no evaluation not expected to end by then (trainings start "
+            "anyway); at it, stop the running jobs (trainings checkpoint into the store, and the next invocation "
+            "resumes them) and exit 0 with the study incomplete."
         ),
     ] = None,
     rerun_changed: Annotated[

@@ -655,10 +655,11 @@ def execute(
     """Run the sweep's jobs in dependency order; complete ones are skipped. ``jobs``: the progress display's line
     that counts the jobs ended (complete, done, failed or blocked), moved on as each ends.
 
-    ``deadline`` (a ``time.perf_counter()`` value): no job starts that ``estimate`` (seconds) does not expect to
-    end by then, and at the deadline the running jobs are stopped (trainings save a checkpoint and exit) and marked
-    ``interrupted``; jobs not started stay ``pending``. ``on_start`` is called with each job as it starts,
-    ``on_done`` with each that ends done."""
+    ``deadline`` (a ``time.perf_counter()`` value): no evaluation starts that ``estimate`` (seconds) does not expect
+    to end by then (a training starts anyway: it saves a checkpoint at the deadline and the next invocation resumes
+    it, so a training longer than one invocation still moves on), and at the deadline the running jobs are stopped
+    (trainings save a checkpoint and exit) and marked ``interrupted``; jobs not started stay ``pending``.
+    ``on_start`` is called with each job as it starts, ``on_done`` with each that ends done."""
     jobs = jobs or Task(None)
     stopping = False
     by_id = {j.id: j for j in sweep.jobs}
@@ -690,8 +691,13 @@ def execute(
             if stopping:
                 continue
             if all(finished(d) for d in deps) and len(running) < sweep.workers:
-                if deadline is not None and estimate is not None and clock() + estimate(job) > deadline:
-                    continue  # it would not end in time: a shorter job may
+                if (
+                    deadline is not None
+                    and estimate is not None
+                    and job.run is None
+                    and clock() + estimate(job) > deadline
+                ):
+                    continue  # an evaluation that would not end in time (lost at the deadline): a shorter job may
                 job.status = "running"
                 job.attempts += 1
                 job.started = time.perf_counter()
@@ -878,7 +884,7 @@ def run_sweep(
 
     ``store``: the study store (:mod:`rpt_cli.store`) the sweep restores finished and stopped jobs from and stores
     every job into as it ends; ``rerun_changed``: run again the stored jobs whose resolved config changed (else
-    they are refused). ``stop_after`` (seconds): start no job not expected to end in time, stop the running ones
+    they are refused). ``stop_after`` (seconds): start no evaluation not expected to end in time, stop the running ones
     then (trainings checkpoint, into the store), and return with the study incomplete (``sweep.json`` says how
     much is left) instead of failing."""
     from rpt_cli import store as studystore

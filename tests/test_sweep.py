@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -99,6 +100,21 @@ def fake_runner(fail: dict[str, int]):  # type: ignore[no-untyped-def]
 
     outputs: dict[str, list[Path]] = {}
     return run, calls, outputs
+
+
+def test_a_deadline_starts_trainings_too_long_for_it_but_no_such_evaluation(tmp_path: Path) -> None:
+    """A training longer than the time left still starts (it checkpoints at the deadline and resumes in the next
+    invocation); an evaluation that would not end in time does not (its work would be lost)."""
+    sweep = expand(tiny_config(tmp_path), workers=2)
+    runner, _, outputs = fake_runner({})
+    for job in sweep.jobs:
+        assert job.log is not None
+        outputs[job.log.stem] = job.outputs
+    execute(sweep, LocalBackend(2, tmp_path, runner), echo=lambda line: None, deadline=time.perf_counter() + 3600,
+            estimate=lambda job: 1e6)  # fmt: skip
+    trainings = [j for j in sweep.jobs if j.id.startswith("train:")]
+    assert trainings and all(j.status == "done" for j in trainings)
+    assert all(j.status == "pending" for j in sweep.jobs if not j.id.startswith("train:"))
 
 
 def test_failed_jobs_are_retried_then_reported(tmp_path: Path) -> None:
@@ -592,3 +608,16 @@ def test_cli_refuses_bad_partner_protocols_in_one_line(tmp_path: Path, capsys: p
     for cfg, needle in [(old, "'partner_seed' is now 'partner_seeds'"), (clash, "also a method seed")]:
         code, _, err = rpt_in_process(capsys, "sweep", str(cfg), "--dry-run")
         assert code == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_the_full_budget_study_is_the_protocol_at_its_own_size() -> None:
+    """experiments/full.toml differs from experiments/paper.toml in its [sweep] table alone: one seed, one partner,
+    its own folder; every training its runs make is the protocol's."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1] / "experiments"
+    full, paper = (tomllib.loads((root / name).read_text()) for name in ("full.toml", "paper.toml"))
+    assert {k: v for k, v in full.items() if k != "sweep"} == {k: v for k, v in paper.items() if k != "sweep"}
+    changed = {k for k in full["sweep"].keys() | paper["sweep"].keys() if full["sweep"].get(k) != paper["sweep"].get(k)}
+    assert changed == {"seeds", "partner_seeds", "out"}
+    assert full["sweep"]["seeds"] == [0] and full["sweep"]["partner_seeds"] == [100]
