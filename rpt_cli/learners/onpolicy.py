@@ -24,6 +24,7 @@ order, where it runs through SB3's own code).
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Callable
 from typing import Any, NamedTuple, cast
 
@@ -204,13 +205,13 @@ class OnPolicyLearner(Learner):
         algo_cls, extra = self._sb3_algorithm()
         return build_sb3_algorithm(algo_cls, self._observation_space, self._action_space, self._device, common | extra)
 
+    @abc.abstractmethod
     def _sb3_algorithm(self) -> tuple[type[BaseAlgorithm], dict[str, Any]]:
         """The SB3 class this learner wraps and its hyperparameters beyond those PPO and A2C share."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _train_on(self, batch: _Chunk, gae: GaeResult) -> UpdateStats:
         """One update on the rollout ``batch`` and its GAE; returns its figures."""
-        raise NotImplementedError
 
     @property
     def model(self) -> OnPolicyAlgorithm:

@@ -44,6 +44,8 @@ from typing import Any, Literal, TypeVar
 import numpy as np
 import torch
 
+from rpt_cli.learners.backend import densegrad
+
 Mode = Literal["auto", "off"]
 MODES: tuple[str, ...] = ("auto", "off")
 
@@ -302,10 +304,8 @@ def _same(a: Any, b: Any) -> bool:
             return False
         if a.shape != b.shape or a.dtype != b.dtype:
             return False
-        if a.is_floating_point():
-            width = {2: torch.int16, 4: torch.int32, 8: torch.int64}[a.element_size()]
-            return bool(torch.equal(a.detach().contiguous().view(width), b.detach().contiguous().view(width)))
-        return bool(torch.equal(a, b))
+        # Flat, so that a 0-d tensor (an optimiser's step count) has a byte view too.
+        return densegrad.same_bits(a.detach().reshape(-1).contiguous(), b.detach().reshape(-1).contiguous())
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         a, b = np.asarray(a), np.asarray(b)
         return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
@@ -358,14 +358,17 @@ def choose(
     reference's result."""
     if fast is None or _mode == "off":
         return reference()
-    describe = learner._describe()
     differs = gate.code.current(learner, gate.algo)
+    name = gate.algo.upper()
     if differs:
+        listed = ", ".join(differs[:4]) + (", ..." if len(differs) > 4 else "")
         _warn_once(
             ("code", gate.algo, *differs),
-            f"rpt: {describe}: the {gate.algo.upper()} update's code differs from what the C++ steps were written "
-            f"for ({', '.join(differs[:4])}{', ...' if len(differs) > 4 else ''}); it trains through autograd on the "
-            "code as it is (same results as RPT_NATIVE=0, slower)",
+            lambda: (
+                f"rpt: {learner._describe()}: "
+                f"the {name} update's code differs from what the C++ steps were written for ({listed}); "
+                "it trains through autograd on the code as it is (same results as RPT_NATIVE=0, slower)"
+            ),
         )
         return reference()
     if gate.proven:
@@ -376,12 +379,12 @@ def choose(
     try:
         by_fast = fast()
     except Exception as exc:  # a C++ step that cannot run here: the reference can
+        failure = f"{type(exc).__name__}: {exc}"
         restore(before)
         gate.proven = False
         _warn_once(
             ("proof", gate.algo),
-            f"rpt: {describe}: the C++ {gate.algo.upper()} steps failed ({type(exc).__name__}: {exc}); it trains "
-            "through autograd",
+            lambda: f"rpt: {learner._describe()}: the C++ {name} steps failed ({failure}); it trains through autograd",
         )
         return reference()
     after_fast = {**flatten(save(), "state"), **flatten(by_fast)}
@@ -392,16 +395,19 @@ def choose(
     if differs_at is not None:
         _warn_once(
             ("proof", gate.algo),
-            f"rpt: {describe}: the C++ {gate.algo.upper()} steps and autograd differ after one update ({differs_at} "
-            "first); it trains through autograd (same results as RPT_NATIVE=0, slower)",
+            lambda: (
+                f"rpt: {learner._describe()}: the C++ {name} steps and autograd differ after one update "
+                f"({differs_at} first); it trains through autograd (same results as RPT_NATIVE=0, slower)"
+            ),
         )
     return by_reference
 
 
-def _warn_once(key: tuple[str, ...], message: str) -> None:
+def _warn_once(key: tuple[str, ...], message: Callable[[], str]) -> None:
+    """One warning per ``key`` and process; the message is made only when it is said (not at every update)."""
     if key not in _WARNED:
         _WARNED.add(key)
-        warnings.warn(message, RuntimeWarning, stacklevel=3)
+        warnings.warn(message(), RuntimeWarning, stacklevel=3)
 
 
 # --------------------------------------------------------------------------------------- replaced at run time
