@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed
 TORCH   := torch==2.13.0
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce study-full reproduce-full study-speaker-listener study-conventions check-results docs docs-serve clean
+.PHONY: help install test test-slow lint format demo render bench bench-env bench-train bench-eval fuzz reproduce study-full study-shared-ppo reproduce-full study-speaker-listener study-conventions check-results docs docs-serve clean
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  %-12s %s\n", $$1, $$2}'
@@ -72,6 +72,9 @@ study-conventions: $(STAMP) ## The positive controls, where ZSC must fail: the l
 
 study-full: $(STAMP) ## The paper's own design at its full budget: seed 0 of each method, one DDQN partner, staged in the committed store (STOP_AFTER=2h40m: a deadline) -> experiments/results/full
 	$(BIN)/rpt sweep experiments/full.toml --workers 2 --out runs/full --report experiments/results/full --store experiments/store/full $(if $(STOP_AFTER),--stop-after $(STOP_AFTER))
+
+study-shared-ppo: $(STAMP) ## Shared PPO beside its three ablations at a tenth of the budget, 5 seeds; shared PPO's runs and the partners taken from the 0.1 study's store (STOP_AFTER: a deadline) -> experiments/results/shared_ppo
+	$(BIN)/rpt sweep experiments/shared_ppo_variants.toml --scale 0.1 --workers 2 --out runs/shared_ppo --report experiments/results/shared_ppo --store experiments/store/shared_ppo --reuse-store experiments/store/reproduce $(if $(STOP_AFTER),--stop-after $(STOP_AFTER))
 
 reproduce-full: $(STAMP) ## The study at the paper's budgets, 5 seeds (days on 2 cores; --backend ray --address for a cluster)
 	$(BIN)/rpt sweep experiments/paper.toml --seeds 0-4 --out runs/paper --report runs/paper/report

@@ -585,6 +585,13 @@ def sweep(
     rerun_changed: Annotated[
         bool, typer.Option(help="Run again the stored jobs whose resolved config changed, instead of refusing them.")
     ] = False,
+    reuse_store: Annotated[
+        Path | None,
+        typer.Option(
+            help="Another study's store: its finished jobs that this protocol would make alike (the same resolved "
+            "config) are copied into --store and skipped, instead of run again."
+        ),
+    ] = None,
     progress: ProgressOpt = True,
 ) -> None:
     """Run a study: train the partners and the methods x seeds, evaluate (self-play, ZSC with every partner, curves,
@@ -615,6 +622,7 @@ def sweep(
             store=store,
             stop_after=parse_duration(stop_after) if stop_after is not None else None,
             rerun_changed=rerun_changed,
+            reuse_store=reuse_store,
         )
     if not dry_run and result.complete:
         typer.echo(f"sweep complete: {len(result.jobs)} jobs -> {result.out}; report in {result.report_dir}")

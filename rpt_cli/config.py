@@ -38,7 +38,8 @@ class TrainConfig:
     """Everything ``rpt train`` needs; the run folder records it resolved."""
 
     method: str = "ippo"
-    """Training method: ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME."""
+    """Training method: ippo, shared-ppo, rpt, ddqn, a2c, dqn or scripted:NAME; or an ablation of shared PPO,
+    shared-ppo:one-trajectory, shared-ppo:one-network or shared-ppo:one-network-id."""
     scenario: str = "simple_fleet_2q2o"
     """HeMAC scenario preset, or lever_game / lewis_game (envs/conventions.py; ignored when ``env`` is given)."""
     env: str | None = None

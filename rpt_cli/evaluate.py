@@ -50,7 +50,15 @@ from rpt_cli.runfolder import (
 )
 from rpt_cli.seeding import SCHEME, SeedTree
 from rpt_cli.sides import roles_of, slot_choices
-from rpt_cli.team import Member, Team, build_team, check_method, role_of_plural, scripted_member
+from rpt_cli.team import (
+    Member,
+    Team,
+    build_team,
+    check_method,
+    one_network_view,
+    role_of_plural,
+    scripted_member,
+)
 from rpt_cli.vecenv import EnvSpec, slot_role
 
 #: Algorithms whose evaluation policy is the greedy one (argmax of Q) in every condition: self-play, ZSC,
@@ -164,6 +172,10 @@ def load_team(run: Path, checkpoint: str | None = None, device: str = "cpu", all
         index[name] = len(members)
         members.append(member)
     targets = [index[name] for name in names]
+    view = one_network_view(method, env.observation_spaces)
+    for m in members:
+        if m.trained:
+            m.view = view
     roles = tuple(str(r) for r in train.get("team", ()))
     team = Team(
         method, slots, members, [[t] for t in targets], targets, method, env, run, run_seed, ckpt_name, roles
@@ -187,12 +199,13 @@ def scripted_team(name: str, env: EnvSpec) -> Team:
 
 def check_spaces(team: Team, where: str) -> None:
     """Every learned target acts in its slot's spaces."""
-    obs_spaces, act_spaces = team.env.observation_spaces, team.env.action_spaces
+    obs_spaces, act_spaces = list(team.env.observation_spaces), team.env.action_spaces
     for k, slot in enumerate(team.slots):
         m = team.target(k)
         if not m.trained:
             continue
-        if m.policy.observation_space != obs_spaces[k] or m.policy.action_space != act_spaces[k]:
+        seen = obs_spaces[k] if m.view is None else m.view.space(obs_spaces)
+        if m.policy.observation_space != seen or m.policy.action_space != act_spaces[k]:
             raise RptError(
                 f"{where}: the policy for {slot} observes {m.policy.observation_space} and acts in "
                 f"{m.policy.action_space}, but {team.env.describe()} gives that slot {obs_spaces[k]} and "
@@ -330,7 +343,7 @@ def evaluation_loop(
             if id(m) not in ids:
                 m.policy.seed_eval(side_seed)
                 ids[id(m)] = len(members)
-                members.append(Member(m.name, m.algo, m.policy, m.trained))
+                members.append(Member(m.name, m.algo, m.policy, m.trained, view=m.view))
                 dets.append(action_mode(m, det) != "sampled")
             members[ids[id(m)]].slots.append(k)
             pools[k].append(ids[id(m)])

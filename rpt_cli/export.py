@@ -34,6 +34,8 @@ class ExportResult:
     files: list[dict[str, Any]]
     targets: dict[str, str]
     scripted: list[str]
+    padding: str = ""
+    """How a one-network run's policy takes observations (empty: raw, as the env gives them)."""
 
     def lines(self) -> list[str]:
         """What ``rpt export`` prints: one line per file, then the one-line recipe."""
@@ -49,6 +51,8 @@ class ExportResult:
                 f"use: from stable_baselines3 import {first['sb3_class']}; "
                 f"{first['sb3_class']}.load('{self.out / first['file']}').predict(raw_obs, deterministic=True)"
             )
+            if self.padding:
+                rows[-1] = rows[-1].replace("raw_obs", "obs") + f" ({self.padding})"
         rows.append(f"wrote {len(self.files)} SB3 files and {EXPORT_INDEX} -> {self.out}")
         return rows
 
@@ -111,6 +115,17 @@ def export_run(run: Path, checkpoint: str | None = None, out: Path | None = None
             "recipe": "stable_baselines3.<sb3_class>.load(file).predict(raw_obs, deterministic=True): the "
             "observation standardiser is inside each policy, so it takes the env's raw observations",
         }
+        method = str(team.get("method", ""))
+        if method.startswith("shared-ppo:one-network") and files:
+            # One network for every slot: it takes a slot's observation padded as training padded it.
+            with_id = method.endswith("-id")
+            width = int(Learner.load(source / files[0]["file"]).observation_space.shape[0])
+            index["input"] = {"pad_to": width - (len(slots) if with_id else 0), "slot_id": with_id, "slots": slots}
+            index["recipe"] = (
+                "stable_baselines3.<sb3_class>.load(file).predict(obs, deterministic=True), obs: the slot's raw "
+                "observation zero-padded to input.pad_to floats"
+                + (", then the slot's one-hot id in the order of input.slots" if with_id else "")
+            )
         (tmp / EXPORT_INDEX).write_text(json.dumps(index, indent=2) + "\n")
         if out.exists():
             shutil.rmtree(out)
@@ -118,4 +133,9 @@ def export_run(run: Path, checkpoint: str | None = None, out: Path | None = None
         tmp.rename(out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return ExportResult(out, files, index["targets"], scripted)
+    padding = ""
+    if "input" in index:
+        padding = f"obs: the slot's observation zero-padded to {index['input']['pad_to']} floats" + (
+            ", then its one-hot slot id" if index["input"]["slot_id"] else ""
+        )
+    return ExportResult(out, files, index["targets"], scripted, padding)

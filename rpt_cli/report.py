@@ -216,7 +216,9 @@ class Condition:
 
 def _method_key(label: str) -> tuple[int, str]:
     method = label.split("@", 1)[0]
-    return (METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER), label)
+    # An ablation (shared-ppo:VARIANT) sorts after the method it varies.
+    base = method.split(":", 1)[0] if method.startswith("shared-ppo:") else method
+    return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), label)
 
 
 #: The way on from a damaged file of a run (episodes.csv, updates.csv, eval_during_training.csv).

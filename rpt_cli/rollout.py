@@ -99,6 +99,17 @@ def blocks_independent(policy: Any, trials: int = 2) -> bool:
     return True
 
 
+def _member_rows(member: Any, parts: list[tuple[int, np.ndarray]], obs: list[np.ndarray]) -> np.ndarray:
+    """The observation rows a member takes: its parts' rows in slot order, each seen through the member's view
+    (the one-network ablations' padding) where it has one."""
+    view = member.view
+    if view is None:
+        if len(parts) == 1:
+            return obs[parts[0][0]][parts[0][1]]
+        return np.concatenate([obs[k][idx] for k, idx in parts])
+    return np.concatenate([view(k, obs[k][idx]) for k, idx in parts])
+
+
 class _PlanScheduler:
     """The plan's assignments, handed out in episode order (the loop draws for copies in increasing index)."""
 
@@ -218,14 +229,12 @@ class RolloutLoop:
     def step(self) -> list[EpisodeRecord]:
         actions = self._empty_actions()
         for mid, parts in self._groups:
-            policy = self.team.members[mid].policy
-            rows = (
-                np.concatenate([self.obs[k][idx] for k, idx in parts])
-                if len(parts) > 1
-                else self.obs[parts[0][0]][parts[0][1]]
-            )
+            member = self.team.members[mid]
+            policy = member.policy
+            rows = _member_rows(member, parts, self.obs)
             if self.training:
-                streams = np.concatenate([self._streams[idx, k] for k, idx in parts])
+                joined = member.stream_slots
+                streams = np.concatenate([self._streams[idx, k if joined is None else joined[k]] for k, idx in parts])
                 acts = policy.act(rows, streams)
             elif self._batch_free(mid, parts):
                 acts = self._predict_batch_free(mid, policy, rows)
@@ -241,10 +250,10 @@ class RolloutLoop:
             # Per-slot flags where the env has them (an agent may leave before its copy ends), else the copy's.
             st_term, st_trunc = st.slot_terminated, st.slot_truncated
             for mid, parts in self._groups:
-                policy = self.team.members[mid].policy
-                policy.record(
+                member = self.team.members[mid]
+                member.policy.record(
                     np.concatenate([st.rewards[idx, k] for k, idx in parts]),
-                    np.concatenate([st.next_obs[k][idx] for k, idx in parts]),
+                    _member_rows(member, parts, st.next_obs),
                     np.concatenate([st.terminated[idx] if st_term is None else st_term[idx, k] for k, idx in parts]),
                     np.concatenate([st.truncated[idx] if st_trunc is None else st_trunc[idx, k] for k, idx in parts]),
                 )

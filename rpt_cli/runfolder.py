@@ -39,6 +39,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
+from rpt_cli.ablations import method_of_label
 from rpt_cli.errors import RptError, did_you_mean
 
 if TYPE_CHECKING:
@@ -105,9 +106,10 @@ def run_name(method: str, seed: int) -> str:
 
 
 def parse_run_name(name: str) -> tuple[str, str]:
-    """(method, seed) of a ``<method>_seed<seed>`` folder name."""
-    method, _, seed = name.rpartition("_seed")
-    return method, seed
+    """(method, seed) of a ``<method>_seed<seed>`` folder name (an ablation's label back to its name:
+    :func:`rpt_cli.ablations.method_of_label`)."""
+    label, _, seed = name.rpartition("_seed")
+    return method_of_label(label), seed
 
 
 def label_for(spec: str) -> str:

@@ -111,6 +111,12 @@ METHOD_SECTIONS = {"ippo": ("ppo",), "shared-ppo": ("ppo",), "rpt": ("ppo", "a2c
                    "dqn": ("dqn",), "ddqn": ("ddqn",)}  # fmt: skip
 
 
+def _learned_method(method: str) -> str:
+    """The method whose learners ``method`` trains: an ablation of shared PPO (``shared-ppo:VARIANT``) trains
+    shared PPO's."""
+    return "shared-ppo" if method.startswith("shared-ppo:") else method
+
+
 def train_spec(config_text: str) -> dict[str, Any]:
     """A training job's resolved config as a store compares it: the run's config.toml, less
     :data:`UNCOMPARED_TRAIN_KEYS` and the learner sections its method does not use (a DDQN partner is not trained
@@ -121,7 +127,7 @@ def train_spec(config_text: str) -> dict[str, Any]:
 def _train_config_spec(doc: Mapping[str, Any]) -> dict[str, Any]:
     config = dict(doc)
     config["train"] = {k: v for k, v in config.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
-    method = str(config["train"].get("method", ""))
+    method = _learned_method(str(config["train"].get("method", "")))
     used = METHOD_SECTIONS.get(method, ()) if not method.startswith("scripted:") else ()
     if method in METHOD_SECTIONS or method.startswith("scripted:"):
         config = {k: v for k, v in config.items() if k in ("train", "scenario", *used)}
@@ -797,6 +803,34 @@ def reconcile(store: Store, sweep: Any, specs: Mapping[str, dict[str, Any]], *, 
     store.collect_garbage()
 
 
+def reuse_jobs(store: Store, other: Store, sweep: Any, specs: Mapping[str, dict[str, Any]],
+               echo: Callable[[str], None] = print) -> list[str]:  # fmt: skip
+    """Take into ``store`` the finished jobs of another study's store that this sweep would make alike: each job
+    the store lacks whose entry in ``other`` is done, whole, and was made with the resolved config this protocol
+    gives it (its hash; an evaluation's names its inputs' hashes, so it is taken only with what it read). Their
+    files and entries are copied as they are (code revision and seconds included); the ids taken, in job order."""
+    if other.root.resolve() == store.root.resolve():
+        raise RptError(f"--reuse-store {other.root} is the sweep's own --store; name another study's store")
+    taken: list[str] = []
+    for job in sweep.jobs:
+        entry = other.jobs.get(job.id)
+        if job.id in store.jobs or entry is None or entry.status != "done":
+            continue
+        if spec_hash(normalized(entry.spec)) != spec_hash(normalized(specs[job.id])) or other.problem(job.id):
+            continue
+        for rel, file_entry in entry.files.items():
+            blob = store.blob(rel, file_entry)
+            blob.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(other.blob(rel, file_entry), blob)
+        store.jobs[job.id] = StoredJob.from_json(entry.to_json())
+        taken.append(job.id)
+    if taken:
+        store.write_manifest()
+        echo(f"store: took {len(taken)} finished jobs from {other.root} (made with the configs this protocol gives "
+             f"them): {', '.join(taken[:4])}{' ...' if len(taken) > 4 else ''}")  # fmt: skip
+    return taken
+
+
 def _clear_local(job: Any) -> None:
     """Remove what a job left in the out folder, so it runs anew (a training's whole run folder)."""
     if job.run is not None:
@@ -842,7 +876,11 @@ def train_seconds(method: str, timesteps: float, slots: int = MODEL_SLOTS, eval_
     slots (each acts and records every env step), and ``eval_episodes`` periodic evaluation episodes at
     :data:`EVAL_SECONDS_PER_EPISODE`. The rates hold a protocol run's evaluations already: counted again, they add
     under 1 % at its full budgets, and they are most of a run of a few thousand steps."""
-    rate = SCRIPTED_SECONDS_PER_STEP if method.startswith("scripted") else TRAIN_SECONDS_PER_STEP.get(method, 1e-3)
+    rate = (
+        SCRIPTED_SECONDS_PER_STEP
+        if method.startswith("scripted")
+        else TRAIN_SECONDS_PER_STEP.get(_learned_method(method), 1e-3)
+    )
     return (timesteps * rate + eval_episodes * EVAL_SECONDS_PER_EPISODE) * slots / MODEL_SLOTS
 
 

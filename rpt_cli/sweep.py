@@ -877,6 +877,7 @@ def run_sweep(
     store: Path | None = None,
     stop_after: float | None = None,
     rerun_changed: bool = False,
+    reuse_store: Path | None = None,
 ) -> Sweep:
     """Expand, run and report a sweep; raises RptError naming the failed jobs. On the progress display of a
     command that opened one (:mod:`rpt_cli.progress`), one line counts the jobs ended, the final report as the
@@ -884,9 +885,10 @@ def run_sweep(
 
     ``store``: the study store (:mod:`rpt_cli.store`) the sweep restores finished and stopped jobs from and stores
     every job into as it ends; ``rerun_changed``: run again the stored jobs whose resolved config changed (else
-    they are refused). ``stop_after`` (seconds): start no evaluation not expected to end in time, stop the running ones
-    then (trainings checkpoint, into the store), and return with the study incomplete (``sweep.json`` says how
-    much is left) instead of failing."""
+    they are refused); ``reuse_store``: another study's store, whose finished jobs this sweep would make alike are
+    taken into ``store`` instead of run (:func:`rpt_cli.store.reuse_jobs`). ``stop_after`` (seconds): start no
+    evaluation not expected to end in time, stop the running ones then (trainings checkpoint, into the store), and
+    return with the study incomplete (``sweep.json`` says how much is left) instead of failing."""
     from rpt_cli import store as studystore
 
     echo = lifted(echo)
@@ -898,6 +900,11 @@ def run_sweep(
         raise RptError(f"--stop-after must be a duration of 0 or more, got {stop_after:g} s")
     if store is not None:
         studystore.check_store_path(store)
+    if reuse_store is not None:
+        if store is None:
+            raise RptError("--reuse-store takes finished jobs into the sweep's own store: name it with --store")
+        if not (Path(reuse_store) / studystore.MANIFEST).is_file():
+            raise RptError(f"--reuse-store {reuse_store} is not a study store (no {studystore.MANIFEST})")
     if dry_run:
         for job in sweep.jobs:
             state = "complete" if job.complete() else "to run"
@@ -910,6 +917,9 @@ def run_sweep(
         vault = studystore.Store.open(store)
         specs = studystore.job_specs(sweep)
         sweep.out.mkdir(parents=True, exist_ok=True)
+        if reuse_store is not None:
+            other = studystore.Store.open(reuse_store, create=False)
+            studystore.reuse_jobs(vault, other, sweep, specs, echo=echo)
         studystore.reconcile(vault, sweep, specs, rerun_changed=rerun_changed, echo=echo)
     # Whole jobs' (seconds, model seconds), by kind: what this machine does against the cost model.
     measured: dict[str, list[tuple[float, float]]] = {}

@@ -8,6 +8,16 @@
 | ddqn         | its own Double DQN (the held-out ZSC partner)  | that DDQN     |
 | a2c, dqn     | its own A2C / DQN                              | that learner  |
 | scripted:X   | scripted policy X (random, brake-circle, greedy) | X           |
+
+Ablations of shared PPO (named ``shared-ppo:VARIANT``; each departs from the method in one way, see
+:data:`SHARED_PPO_ABLATIONS`):
+
+| ablation                   | what is shared                                                               |
+|----------------------------|------------------------------------------------------------------------------|
+| shared-ppo:one-trajectory  | as shared-ppo, but a role's slots of one env copy form one rollout stream, in  |
+|                            | alternation (GAE runs across the two agents' steps)                          |
+| shared-ppo:one-network     | one PPO for every slot, observations zero-padded to the largest              |
+| shared-ppo:one-network-id  | as one-network, with the slot's one-hot id appended                          |
 """
 
 from __future__ import annotations
@@ -17,7 +27,7 @@ import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +35,7 @@ from gymnasium import spaces
 
 from envs.hemac.config import ScenarioConfig
 from envs.hemac.scripted import SCRIPTED_POLICIES, make_scripted, scripted_slot_seed
+from rpt_cli.ablations import SHARED_PPO_ABLATIONS, base_method
 from rpt_cli.errors import RptError, did_you_mean
 from rpt_cli.learners import Learner, make_learner
 from rpt_cli.seeding import member_seed, scripted_seed
@@ -44,6 +55,11 @@ METHOD_ALGOS: dict[str, tuple[str, ...]] = {
 DQN_FAMILY: tuple[str, ...] = ("dqn", "ddqn")
 
 
+def method_algos(method: str) -> tuple[str, ...]:
+    """The learners of a learned method or ablation (:data:`METHOD_ALGOS`); () for a scripted one."""
+    return METHOD_ALGOS.get(base_method(method), ())
+
+
 def continuous_methods() -> list[str]:
     """The methods that train on Box (continuous) actions: those without a DQN-family learner, and scripted."""
     return [m for m in METHODS if not set(METHOD_ALGOS[m]) & set(DQN_FAMILY)] + ["scripted:NAME"]
@@ -53,6 +69,12 @@ def check_method(method: str) -> str:
     """The method name, or an error with the closest match."""
     if method in METHODS:
         return method
+    if method.startswith("shared-ppo:"):
+        variant = method.split(":", 1)[1]
+        if variant in SHARED_PPO_ABLATIONS:
+            return method
+        hint = did_you_mean(variant, SHARED_PPO_ABLATIONS, prefix="shared-ppo:")
+        raise RptError(f"unknown shared-ppo ablation '{variant}'; {hint}choices: {', '.join(SHARED_PPO_ABLATIONS)}")
     if method.startswith("scripted:"):
         name = method.split(":", 1)[1]
         if name in SCRIPTED_POLICIES:
@@ -182,6 +204,40 @@ class RandomPolicy:
         return self.rng.uniform(self.space.low, self.space.high, size=(k, *self.space.shape)).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class PaddedView:
+    """How one network sees every slot (the one-network ablations): a slot's observation zero-padded to ``size``
+    floats, then, ``with_id``, the slot's one-hot id over ``n_slots``."""
+
+    size: int
+    n_slots: int
+    with_id: bool
+
+    def space(self, spaces_in: Sequence[spaces.Space[Any]]) -> spaces.Box:
+        """The observation space of the network: each slot's bounds padded with zeros, the id's in [0, 1]."""
+        lows, highs = [], []
+        for sp in spaces_in:
+            box = cast(spaces.Box, sp)
+            pad = self.size - box.shape[0]
+            lows.append(np.concatenate([box.low, np.zeros(pad, np.float32)]))
+            highs.append(np.concatenate([box.high, np.zeros(pad, np.float32)]))
+        low, high = np.minimum.reduce(lows), np.maximum.reduce(highs)
+        if self.with_id:
+            low = np.concatenate([low, np.zeros(self.n_slots, np.float32)])
+            high = np.concatenate([high, np.ones(self.n_slots, np.float32)])
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    def __call__(self, k: int, rows: np.ndarray) -> np.ndarray:
+        """Slot ``k``'s observation rows as the network sees them."""
+        rows = np.asarray(rows, np.float32)
+        width = self.size + (self.n_slots if self.with_id else 0)
+        out = np.zeros((rows.shape[0], width), np.float32)
+        out[:, : rows.shape[1]] = rows
+        if self.with_id:
+            out[:, self.size + k] = 1.0
+        return out
+
+
 @dataclass
 class Member:
     """One policy of the team: a learner or a scripted policy, with the slots it may play."""
@@ -191,6 +247,10 @@ class Member:
     policy: Policy
     trained: bool
     slots: list[int] = field(default_factory=list)
+    view: PaddedView | None = None
+    """How the member sees each slot's observations (None: as the env gives them)."""
+    stream_slots: list[int] | None = None
+    """Per env slot: the slot whose rollout stream the member's rows of that slot join (None: each its own)."""
 
 
 @dataclass
@@ -299,12 +359,42 @@ def check_method_game(method: str, env: EnvSpec) -> None:
     if method.startswith("scripted:"):
         check_scripted(method.split(":", 1)[1], env.scenario)
     check_action_spaces(method, env.slots, env.action_spaces)
+    check_one_network(method, env.slots, env.observation_spaces, env.action_spaces)
+
+
+def check_one_network(
+    method: str,
+    slots: Sequence[str],
+    observation_spaces: Sequence[spaces.Space[Any]],
+    action_spaces: Sequence[spaces.Space[Any]],
+) -> None:
+    """Refuse a one-network ablation where one network cannot play every slot: observations that are not flat
+    float boxes, or slots that act in different spaces."""
+    if not method.startswith("shared-ppo:one-network"):
+        return
+    for k, sp in enumerate(observation_spaces):
+        if not isinstance(sp, spaces.Box) or len(sp.shape) != 1:
+            raise RptError(f"{method} pads flat observations; slot {slots[k]} observes {sp}")
+    for k, sp in enumerate(action_spaces):
+        if sp != action_spaces[0]:
+            raise RptError(
+                f"{method} plays every slot with one network, so every slot must act in one space; {slots[0]} acts "
+                f"in {action_spaces[0]} and {slots[k]} in {sp}"
+            )
+
+
+def one_network_view(method: str, observation_spaces: Sequence[spaces.Space[Any]]) -> PaddedView | None:
+    """The view of a one-network ablation's network (None for any other method)."""
+    if not method.startswith("shared-ppo:one-network"):
+        return None
+    size = max(int(cast(spaces.Box, sp).shape[0]) for sp in observation_spaces)
+    return PaddedView(size, len(observation_spaces), method.endswith("-id"))
 
 
 def check_action_spaces(method: str, slots: Sequence[str], action_spaces: Sequence[spaces.Space[Any]]) -> None:
     """Refuse ``method`` where a slot's action space is one its learners cannot act in: DQN-family learners need
     a Discrete one."""
-    dqn = [a for a in METHOD_ALGOS.get(method, ()) if a in DQN_FAMILY]
+    dqn = [a for a in method_algos(method) if a in DQN_FAMILY]
     for k, space in enumerate(action_spaces):
         if dqn and not isinstance(space, spaces.Discrete):
             what = "pools a DQN learner in every slot" if method == "rpt" else f"trains {dqn[0].upper()} learners"
@@ -332,6 +422,7 @@ def build_team(
     processes."""
     check_method(method)
     check_action_spaces(method, slots, action_spaces)
+    check_one_network(method, slots, observation_spaces, action_spaces)
     members: list[Member] = []
     pools: list[list[int]] = []
     targets: list[int] = []
@@ -351,17 +442,29 @@ def build_team(
         members.append(m)
         return m
 
-    if method == "shared-ppo":
+    view = one_network_view(method, observation_spaces)
+    if view is not None:
+        shared = list(observation_spaces)
+        observation_spaces = [view.space(shared)] * len(slots)
+        learner("ppo", "ppo_all", 0).view = view
+        pools = [[0] for _ in slots]
+        targets = [0 for _ in slots]
+    elif method in ("shared-ppo", "shared-ppo:one-trajectory"):
         by_role: dict[str, int] = {}
+        first_of_role: list[int] = []
         for k, slot in enumerate(slots):
             role = slot_role(slot)
             if role not in by_role:
                 learner("ppo", f"ppo_{role}", k)
                 by_role[role] = len(members) - 1
             elif observation_spaces[k] != members[by_role[role]].policy.observation_space:
-                raise RptError(f"shared-ppo needs one observation space per role; slot {slot} differs")
+                raise RptError(f"{method} needs one observation space per role; slot {slot} differs")
+            first_of_role.append(min(j for j, s in enumerate(slots) if slot_role(s) == role))
             pools.append([by_role[role]])
             targets.append(by_role[role])
+        if method == "shared-ppo:one-trajectory":
+            for m in members:
+                m.stream_slots = first_of_role
     elif method == "rpt":
         for k, slot in enumerate(slots):
             pool = []
@@ -396,10 +499,13 @@ def build_team(
 
 
 def streams_per_copy(method: str, slots: list[str]) -> float:
-    """How many streams of one copy an on-policy target learner of ``method`` plays at a time, on average: IPPO
-    and A2C one (its slot), shared PPO the slots of its role (the largest role), RPT one slot for a third of the
-    episodes (uniform draws from a pool of three). Methods without an on-policy learner count as IPPO."""
-    if method == "shared-ppo":
+    """How many rows of one copy an on-policy target learner of ``method`` takes per loop step, on average: IPPO
+    and A2C one (its slot), shared PPO and its one-trajectory ablation the slots of its role (the largest role),
+    the one-network ablations every slot, RPT one slot for a third of the episodes (uniform draws from a pool of
+    three). Methods without an on-policy learner count as IPPO."""
+    if method.startswith("shared-ppo:one-network"):
+        return float(len(slots))
+    if base_method(method) == "shared-ppo":
         roles = [slot_role(s) for s in slots]
         return float(max(roles.count(r) for r in set(roles)))
     if method == "rpt":

@@ -337,3 +337,29 @@ def test_a_stored_job_keeps_the_seconds_its_sweep_record_counted(local_sweep: Pa
     (out / "sweep.json").write_text(json.dumps({"jobs": [{"id": "train:ddqn_seed100", "seconds_total": 1000.0}]}))
     studystore.reconcile(vault, sweep, studystore.job_specs(sweep), rerun_changed=False, echo=quiet)
     assert Store.open(tmp_path / "store").jobs["train:ddqn_seed100"].seconds == 1000.0
+
+
+def test_another_studys_finished_jobs_are_taken_not_run(local_sweep: Path, tmp_path: Path) -> None:
+    """--reuse-store: a protocol that adds a method to a stored study takes the study's jobs whose resolved config
+    it shares (the partner, the IPPO run and their evaluations) and runs only the new method's."""
+    cfg, _ = _copy_study(local_sweep, tmp_path, "base")
+    run_sweep(cfg, workers=2, store=tmp_path / "base_store", echo=quiet)
+    wider = tiny_config(tmp_path, methods=("ippo", "shared-ppo:one-network"), name="wider")
+    wider.write_text(wider.read_text().replace("crossplay = true", "crossplay = false"))
+    lines: list[str] = []
+    sweep = run_sweep(wider, workers=2, store=tmp_path / "wider_store", reuse_store=tmp_path / "base_store",
+                      echo=lines.append)  # fmt: skip
+    ran = {j.id for j in sweep.jobs if j.attempts}
+    assert ran == {j.id for j in sweep.jobs if "one-network" in j.id} and ran
+    assert any(line.startswith(f"store: took {len(sweep.jobs) - len(ran)} finished jobs from ") for line in lines)
+    for rel in ("ippo_seed0/episodes.csv", "ippo_seed0/eval/zsc_ddqn_seed100_all_stochastic.csv"):
+        assert (tmp_path / "wider" / rel).read_bytes() == (local_sweep / rel).read_bytes(), rel
+    manifest = json.loads((tmp_path / "wider_store" / MANIFEST).read_text())
+    assert manifest["study"]["complete"] is True and "train:shared-ppo-one-network_seed0" in manifest["jobs"]
+    # What cannot be reused is refused in one line, before anything runs.
+    with pytest.raises(RptError, match="name it with --store"):
+        run_sweep(wider, workers=2, reuse_store=tmp_path / "base_store", echo=quiet)
+    with pytest.raises(RptError, match="is not a study store"):
+        run_sweep(wider, workers=2, store=tmp_path / "wider_store", reuse_store=tmp_path, echo=quiet)
+    with pytest.raises(RptError, match="is the sweep's own --store"):
+        run_sweep(wider, workers=2, store=tmp_path / "wider_store", reuse_store=tmp_path / "wider_store", echo=quiet)

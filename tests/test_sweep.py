@@ -621,3 +621,18 @@ def test_the_full_budget_study_is_the_protocol_at_its_own_size() -> None:
     changed = {k for k in full["sweep"].keys() | paper["sweep"].keys() if full["sweep"].get(k) != paper["sweep"].get(k)}
     assert changed == {"seeds", "partner_seeds", "out"}
     assert full["sweep"]["seeds"] == [0] and full["sweep"]["partner_seeds"] == [100]
+
+
+def test_the_shared_ppo_study_is_the_protocol_with_its_ablations() -> None:
+    """experiments/shared_ppo_variants.toml differs from experiments/paper.toml in its [sweep] table alone: shared
+    PPO and its ablations, no cross-play, its own folder; so its shared-PPO runs and partners are the 0.1 study's."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1] / "experiments"
+    spv, paper = (tomllib.loads((root / name).read_text()) for name in ("shared_ppo_variants.toml", "paper.toml"))
+    assert {k: v for k, v in spv.items() if k != "sweep"} == {k: v for k, v in paper.items() if k != "sweep"}
+    changed = {k for k in spv["sweep"].keys() | paper["sweep"].keys() if spv["sweep"].get(k) != paper["sweep"].get(k)}
+    assert changed == {"methods", "crossplay", "out"}
+    assert spv["sweep"]["methods"][0] == "shared-ppo" and all(
+        m.startswith("shared-ppo:") for m in spv["sweep"]["methods"][1:]
+    )

@@ -639,11 +639,9 @@ class Learner(abc.ABC):
                 f"{self._describe()}: stream_ids must be {k} integers (one per observation row); "
                 f"got shape {ids.shape} dtype {ids.dtype}"
             )
-        # Always a private copy: the ids are stored until the next update.
-        ids = ids.astype(np.int64, copy=True)
-        if k > 1 and np.unique(ids).size != k:
-            raise RptError(f"{self._describe()}: stream_ids repeat within one act() call: {ids.tolist()}")
-        return ids
+        # Always a private copy: the ids are stored until the next update. An id may repeat: a stream's rows of
+        # one call are its consecutive transitions in row order (shared-ppo:one-trajectory's alternation).
+        return ids.astype(np.int64, copy=True)
 
     def _check_vector(self, values: npt.ArrayLike, k: int, dtype: type, what: str) -> npt.NDArray[Any]:
         # np.array copies, so later changes to the caller's buffers cannot reach stored data.

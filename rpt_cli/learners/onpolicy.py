@@ -5,9 +5,9 @@ plays.  The learner keeps its own buffer of transitions in insertion order with 
 once it holds ``n_steps`` transitions in total, updates on exactly the first ``n_steps`` of them (the paper's
 rollout size for every method): a member that plays a varying number of streams per loop step (RPT's) would
 otherwise overshoot by up to one step's rows.  The rows past the cut stay held, with their act-time values
-and log-probabilities as any held row, and open the next rollout: one record's rows are of distinct streams,
-so a record split by the cut leaves each of its streams either before the cut (that row is its stream's last
-in the rollout) or after it (the row opens its stream's chain in the next rollout).  GAE(λ) then runs per
+and log-probabilities as any held row, and open the next rollout: a stream's chain is its rows in insertion
+order, so the rows before the cut are a prefix of each stream's chain (its last there is its last in the
+rollout) and the rows after it continue the chain in the next rollout.  GAE(λ) then runs per
 stream along that stream's transitions in the rollout; a segment ends
 
 * at termination — next value 0;
@@ -330,9 +330,9 @@ class OnPolicyLearner(Learner):
         that acted, which for them is the one before this update (in the loop, which asks after every record,
         they are part of one record's rows, each its stream's first row of the next rollout; PPO's probability
         ratio for them starts away from 1 and is clipped as any other).  The cut needs no bookkeeping per stream:
-        a record's rows are of distinct streams (``_check_stream_ids``), so each stream's rows before the cut are
-        a prefix of its chain.  Its last row there bootstraps from V(next obs) with the pre-update value net
-        (:meth:`_advantages`), and its next row, held, opens its chain in the next rollout.
+        a stream's chain is its rows in insertion order, so each stream's rows before the cut are a prefix of it.
+        Its last row there bootstraps from V(next obs) with the pre-update value net (:meth:`_advantages`), and its
+        next row, held, opens its chain in the next rollout.
         """
         n_steps = self._config.n_steps
         taken: list[_Chunk] = []
