@@ -532,9 +532,16 @@ class LocalBackend:
     def close(self) -> None:
         self.pool.shutdown(wait=True)
 
-    def stop(self) -> None:
-        """Stop the running jobs; ``close`` then waits for them."""
+    def stop(self, grace: float = 300.0) -> None:
+        """Stop the running jobs and wait up to ``grace`` seconds for their processes to end (a training writes its
+        checkpoint first), so that what is stored next is what they left."""
         stop_jobs()
+        end = time.monotonic() + grace
+        while time.monotonic() < end:
+            with _LIVE_LOCK:
+                if all(p.poll() is not None for p in _LIVE):
+                    return
+            time.sleep(0.1)
 
 
 def _ray_job(argv: list[str], log: str, cwd: str, sys_path: list[str]) -> int:
@@ -975,13 +982,18 @@ def run_sweep(
                         job.seconds += time.perf_counter() - job.started
                         job.started = None
             how = "terminated" if isinstance(exc, SweepStopped) else "interrupted"
+            wall = time.perf_counter() - t0
             if vault is not None:
                 for job in sweep.jobs:
                     if job.status == "interrupted" and job.run is not None:
                         studystore.store_job(vault, sweep, job, specs, partial=True, echo=echo)
+                left = [j for j in sweep.jobs if not _finished(j)]
+                _record_invocation(vault, sweep, {
+                    "complete": False, "jobs_done": len(sweep.jobs) - len(left), "jobs": len(sweep.jobs),
+                    "core_hours_left": round(sum(estimate(j) for j in left) / 3600, 2),
+                    "jobs_left": [j.id for j in left]}, started, wall, command)  # fmt: skip
             record = sweep_record(sweep, read_record(sweep.out / "sweep.json"), command=command, backend=backend,
-                                  wall=time.perf_counter() - t0, started=started,
-                                  report_status=f"not run ({how})")  # fmt: skip
+                                  wall=wall, started=started, report_status=f"not run ({how})")  # fmt: skip
             write_atomic(sweep.out / "sweep.json", json.dumps(record, indent=2) + "\n")
             raise RptError(f"sweep {how}; run the same command again to resume it") from None
         finally:

@@ -334,7 +334,8 @@ def _processes_mentioning(text: str) -> list[int]:
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="watches the job processes through /proc")
 def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_record(tmp_path: Path) -> None:
     """``kill <sweep pid>`` (a scheduler's pre-emption): the sweep passes SIGTERM to its trainings, which save a
-    checkpoint and exit; sweep.json records them as interrupted; no job process outlives the sweep."""
+    checkpoint and exit; sweep.json records them as interrupted; the store holds each training's checkpoint of
+    that moment (stored once its process has ended) and the invocation; no job process outlives the sweep."""
     import signal
     import subprocess
     import sys
@@ -344,7 +345,9 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
 
     cfg = tiny_config(tmp_path, name="term")
     out = tmp_path / "term"
-    argv = [sys.executable, "-m", "rpt_cli.cli", "sweep", str(cfg), "--scale", "30", "--workers", "2"]
+    store = tmp_path / "store"
+    argv = [sys.executable, "-m", "rpt_cli.cli", "sweep", str(cfg), "--scale", "30", "--workers", "2",
+            "--store", str(store)]  # fmt: skip
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)  # fmt: skip
     try:
@@ -368,6 +371,12 @@ def test_sigterm_to_the_sweep_stops_its_jobs_at_a_checkpoint_and_keeps_the_recor
     assert record["report"] == "not run (terminated)"
     assert RunFolder(out / "ddqn_seed100").checkpoint_names() and RunFolder(out / "ippo_seed0").checkpoint_names()
     assert not (out / "ddqn_seed100" / "DONE").exists()
+    manifest = json.loads((store / "store.json").read_text())
+    for run in ("ddqn_seed100", "ippo_seed0"):
+        latest = RunFolder(out / run).checkpoint_names()[-1]
+        stored = manifest["jobs"][f"train:{run}"]
+        assert stored["status"] == "partial" and f"{run}/checkpoints/{latest}/loop_state.pkl" in stored["files"]
+    assert manifest["study"]["complete"] is False and "train:ippo_seed0" in manifest["invocations"][-1]["jobs_run"]
     assert _processes_mentioning(str(out)) == []
 
 
