@@ -410,7 +410,22 @@ def run_summary(cfg: TrainConfig, team: Team, loop: RolloutLoop, ckpt: Path | No
             if m.policy.algo in ("ppo", "a2c")
         },
         "num_envs": cfg.num_envs,
+        **peak_memory(),
     }
+
+
+def peak_memory() -> dict[str, float]:
+    """The peak resident memory of this process, and of its largest ended child process (learner processes), in
+    MiB: the last invocation's, where a run was resumed (where getrusage reports it in KiB, as on Linux)."""
+    import resource
+    import sys
+
+    scale = 1 / 1024 / 1024 if sys.platform == "darwin" else 1 / 1024  # macOS reports bytes
+    out = {"peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale, 1)}
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * scale
+    if children:
+        out["peak_rss_children_mib"] = round(children, 1)
+    return out
 
 
 class _StopSignals:

@@ -49,6 +49,8 @@ def test_methods_run_end_to_end(tmp_path: Path, method: str) -> None:
     team = json.loads((out / "team.json").read_text())
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env_steps"] >= 1500
+    # The process's peak memory, in MiB: at least what torch and the learners took (well over 50 MiB).
+    assert 50 < summary["peak_rss_mib"] < 64 * 1024
     for m in team["members"]:
         assert (out / "learners" / f"{m['name']}.zip").is_file()
     assert list((out / "checkpoints").iterdir())
