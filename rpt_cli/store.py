@@ -10,7 +10,9 @@ finished job, exactly what later jobs and the report need, small enough to commi
     DIR/<run>/...                     the files, at the paths they have in the sweep's --out folder; CSV files
                                       over 64 KiB compressed column by column with xz (``updates.csv.xzc``:
                                       a DQN's update log compresses 9.5x so, 4.8x as gzip'd rows), or gzip'd
-                                      (``.gz``) where a file does not split into columns; deterministic bytes
+                                      (``.gz``) where a file does not split into columns; deterministic bytes.
+                                      Over 4 MiB, in blocks of 100,000 rows (``updates.csv.b0000.xzc``, ...):
+                                      a log that grows between invocations adds only its new blocks to git
 
 What a job keeps:
 
@@ -245,13 +247,22 @@ class Store:
         os.replace(tmp, self.root / MANIFEST)
 
     def blob(self, rel: str, entry: Mapping[str, Any]) -> Path:
+        """The one blob of a file kept whole (:meth:`blobs` gives a blocked file's every one)."""
         encoding = _encoding(entry)
         return self.root / (rel + (SUFFIXES[encoding] if encoding else ""))
+
+    def blobs(self, rel: str, entry: Mapping[str, Any]) -> list[Path]:
+        """Every blob of a stored file: one, or a blocked CSV's blocks in order (:func:`encode_blocks`)."""
+        if _encoding(entry) == BLOCKS:
+            return [self.root / f"{rel}.b{k:04d}.xzc" for k in range(int(entry["blocks"]))]
+        return [self.blob(rel, entry)]
 
     # ------------------------------------------------------------------ checking and restoring
 
     def read(self, rel: str, entry: Mapping[str, Any]) -> bytes:
-        """A stored file's content (decompressed); OSError/ValueError when the blob is missing or damaged."""
+        """A stored file's content (decompressed); OSError/ValueError when a blob is missing or damaged."""
+        if _encoding(entry) == BLOCKS:
+            return decode_blocks([path.read_bytes() for path in self.blobs(rel, entry)])
         return decode(self.blob(rel, entry).read_bytes(), _encoding(entry))
 
     def problem(self, job_id: str) -> str | None:
@@ -296,16 +307,23 @@ class Store:
         entries: dict[str, dict[str, Any]] = {}
         for rel in sorted(files):
             data = files[rel]()
-            encoding, stored = encode(data) if rel.endswith(".csv") and len(data) >= GZIP_MIN_BYTES else (None, data)
             entry: dict[str, Any] = {"sha256": sha256_bytes(data), "bytes": len(data)}
-            if encoding is not None:
-                entry["encoding"] = encoding
-            blob = self.blob(rel, entry)
-            blob.parent.mkdir(parents=True, exist_ok=True)
-            if not (blob.is_file() and blob.read_bytes() == stored):
-                tmp = blob.with_name(f".{blob.name}.tmp")
-                tmp.write_bytes(stored)
-                os.replace(tmp, blob)
+            blocks = encode_blocks(data) if rel.endswith(".csv") and len(data) >= BLOCKS_MIN_BYTES else None
+            if blocks is not None:
+                entry.update(encoding=BLOCKS, blocks=len(blocks))
+                stored_parts = blocks
+            else:
+                packable = rel.endswith(".csv") and len(data) >= GZIP_MIN_BYTES
+                encoding, stored = encode(data) if packable else (None, data)
+                if encoding is not None:
+                    entry["encoding"] = encoding
+                stored_parts = [stored]
+            for blob, stored in zip(self.blobs(rel, entry), stored_parts, strict=True):
+                blob.parent.mkdir(parents=True, exist_ok=True)
+                if not (blob.is_file() and blob.read_bytes() == stored):
+                    tmp = blob.with_name(f".{blob.name}.tmp")
+                    tmp.write_bytes(stored)
+                    os.replace(tmp, blob)
             entries[rel] = entry
         job = StoredJob(status, spec_hash(spec), spec, entries, code, seconds)
         self.jobs[job_id] = job
@@ -324,7 +342,11 @@ class Store:
     def _release(self, files: Mapping[str, Mapping[str, Any]]) -> None:
         """Remove the blobs of ``files`` that no entry of the manifest names any more."""
         in_use = self._blobs_in_use()
-        self._remove_blobs({r: e for r, e in files.items() if self.blob(r, e) not in in_use})
+        for rel, entry in files.items():
+            for blob in self.blobs(rel, entry):
+                if blob not in in_use:
+                    blob.unlink(missing_ok=True)
+                    _prune_empty_dirs(blob.parent, self.root)
 
     def forget_files(self, job_id: str, keep: Callable[[str], bool]) -> int:
         """Drop the files of a stored job for which ``keep(rel)`` is False; how many went."""
@@ -338,12 +360,13 @@ class Store:
         return len(gone)
 
     def _blobs_in_use(self) -> set[Path]:
-        return {self.blob(r, e) for j in self.jobs.values() for r, e in j.files.items()}
+        return {b for j in self.jobs.values() for r, e in j.files.items() for b in self.blobs(r, e)}
 
     def _remove_blobs(self, files: Mapping[str, Mapping[str, Any]]) -> None:
         for rel, entry in files.items():
-            self.blob(rel, entry).unlink(missing_ok=True)
-            _prune_empty_dirs(self.blob(rel, entry).parent, self.root)
+            for blob in self.blobs(rel, entry):
+                blob.unlink(missing_ok=True)
+                _prune_empty_dirs(blob.parent, self.root)
 
     def repack(self) -> int:
         """Re-encode the stored CSV files that an earlier rpt kept gzip'd where :func:`encode` now packs them
@@ -388,8 +411,15 @@ class Store:
         return sum(p.stat().st_size for p in self.root.rglob("*") if p.is_file())
 
 
-#: The blob suffix of each encoding.
+#: The blob suffix of each encoding kept in one blob.
 SUFFIXES = {"gzip": ".gz", "xz-columns": ".xzc"}
+#: A CSV file kept as blocks of rows (:func:`encode_blocks`), each block a blob of its own.
+BLOCKS = "xz-column-blocks"
+#: CSV files at least this big are kept in blocks: the update and episode logs of runs long enough to be stored
+#: over several invocations, whose rows before a checkpoint never change.
+BLOCKS_MIN_BYTES = 4 * 1024 * 1024
+#: Data rows per block: about 1 MB compressed of a DQN's update log.
+BLOCK_ROWS = 100_000
 
 
 def _encoding(entry: Mapping[str, Any]) -> str | None:
@@ -410,6 +440,45 @@ def encode(data: bytes) -> tuple[str, bytes]:
             if decode(packed, "xz-columns") == data:
                 return "xz-columns", packed
     return "gzip", _gzip(data)
+
+
+def _header_and_rows(data: bytes) -> tuple[bytes, list[bytes]] | None:
+    """A CSV file's header line and data lines (each with its newline), where every line has the header's number
+    of fields and nothing is quoted (the files rpt writes); else None."""
+    if b'"' in data or b"\0" in data or not data.endswith(b"\n"):
+        return None
+    lines = data.splitlines(keepends=True)
+    width = lines[0].count(b",")
+    if any(line.count(b",") != width or not line.endswith(b"\n") for line in lines):
+        return None
+    return lines[0], lines[1:]
+
+
+def encode_blocks(data: bytes) -> list[bytes] | None:
+    """A long CSV file as blocks of :data:`BLOCK_ROWS` data rows, each with the header and packed as :func:`encode`
+    packs a file; None where the file does not split so. A long run's log grows only at its end, and a block
+    once full is the same bytes at every later store of the file: a study committed at every invocation adds
+    each block to the repository once."""
+    split = _header_and_rows(data)
+    if split is None or len(split[1]) <= BLOCK_ROWS:
+        return None
+    header, rows = split
+    blocks = []
+    for start in range(0, len(rows), BLOCK_ROWS):
+        encoding, packed = encode(header + b"".join(rows[start : start + BLOCK_ROWS]))
+        if encoding != "xz-columns":
+            return None
+        blocks.append(packed)
+    return blocks if decode_blocks(blocks) == data else None
+
+
+def decode_blocks(blocks: list[bytes]) -> bytes:
+    """The file back from its blocks (:func:`encode_blocks`); ValueError for a damaged one."""
+    parts = [decode(raw, "xz-columns") for raw in blocks]
+    header = parts[0].split(b"\n", 1)[0] + b"\n"
+    if any(not p.startswith(header) for p in parts):
+        raise ValueError("its blocks have different headers")
+    return parts[0] + b"".join(p[len(header) :] for p in parts[1:])
 
 
 def decode(raw: bytes, encoding: str | None) -> bytes:
@@ -819,9 +888,9 @@ def reuse_jobs(store: Store, other: Store, sweep: Any, specs: Mapping[str, dict[
         if spec_hash(normalized(entry.spec)) != spec_hash(normalized(specs[job.id])) or other.problem(job.id):
             continue
         for rel, file_entry in entry.files.items():
-            blob = store.blob(rel, file_entry)
-            blob.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(other.blob(rel, file_entry), blob)
+            for source, blob in zip(other.blobs(rel, file_entry), store.blobs(rel, file_entry), strict=True):
+                blob.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(source, blob)
         store.jobs[job.id] = StoredJob.from_json(entry.to_json())
         taken.append(job.id)
     if taken:

@@ -72,6 +72,46 @@ def test_put_restore_and_check(tmp_path: Path) -> None:
     assert store.problem("train:run") == "run/episodes.csv is missing from the store"
 
 
+def test_a_long_log_is_kept_in_blocks_that_a_later_store_leaves_alone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A CSV over BLOCKS_MIN_BYTES is kept as blocks of BLOCK_ROWS rows: the log of a run that goes on (rows only
+    added at its end) stores its full blocks as the same bytes again, so a study committed at each invocation adds
+    each block once; the file reads back whole, and a lost block is named."""
+    from rpt_cli import store as studystore
+
+    monkeypatch.setattr(studystore, "BLOCKS_MIN_BYTES", 1000)
+    monkeypatch.setattr(studystore, "BLOCK_ROWS", 100)
+    out = tmp_path / "out"
+    (out / "run").mkdir(parents=True)
+    log = out / "run" / "updates.csv"
+    rows = [f"{i},{i * 0.25},ppo\n" for i in range(250)]
+    log.write_text("step,loss,algo\n" + "".join(rows))
+    store = Store.open(tmp_path / "store")
+    files = {"run/updates.csv": lambda: log.read_bytes()}
+    store.put("train:run", out, files, status="partial", spec={"kind": "train"}, code={}, seconds=1.0)
+    entry = store.jobs["train:run"].files["run/updates.csv"]
+    assert entry["encoding"] == "xz-column-blocks" and entry["blocks"] == 3
+    blocks = [tmp_path / "store" / "run" / f"updates.csv.b{k:04d}.xzc" for k in range(3)]
+    first = [b.read_bytes() for b in blocks]
+    assert decode(first[1], "xz-columns") == ("step,loss,algo\n" + "".join(rows[100:200])).encode()
+    # The run goes on: 130 more rows. The two full blocks are the same bytes; the third grew, a fourth is new.
+    log.write_text("step,loss,algo\n" + "".join(rows) + "".join(f"{i},{i * 0.25},ppo\n" for i in range(250, 380)))
+    store.put("train:run", out, files, status="done", spec={"kind": "train"}, code={}, seconds=2.0)
+    assert store.jobs["train:run"].files["run/updates.csv"]["blocks"] == 4
+    assert [b.read_bytes() for b in blocks[:2]] == first[:2] and blocks[2].read_bytes() != first[2]
+    again = Store.open(tmp_path / "store")
+    assert again.problem("train:run") is None and again.read("run/updates.csv", again.jobs["train:run"].files[
+        "run/updates.csv"]) == log.read_bytes()  # fmt: skip
+    assert again.restore("train:run", tmp_path / "fresh") == 1
+    assert (tmp_path / "fresh" / "run" / "updates.csv").read_bytes() == log.read_bytes()
+    assert again.collect_garbage() == 0  # every block is named by the manifest
+    blocks[1].unlink()
+    assert again.problem("train:run") == "run/updates.csv is missing from the store"
+    # A file that does not split into rows of one width is kept whole (gzip'd).
+    assert studystore.encode_blocks(b"a,b\n" + b"1,2\n" * 150 + b"3\n") is None
+
+
 @pytest.mark.parametrize("text", ["a,b\n1,2\n3,4\n", 'a,b\n1,"x,y"\n', "a,b\n1\n", "a,b\n1,2", "a\n\n\n", "a,b\n,\n"])
 def test_encode_gives_the_bytes_back(text: str) -> None:
     """Columns where every line splits alike and nothing is quoted; gzip otherwise; the bytes back either way."""
