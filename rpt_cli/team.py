@@ -69,18 +69,15 @@ def check_method(method: str) -> str:
     """The method name, or an error with the closest match."""
     if method in METHODS:
         return method
-    if method.startswith("shared-ppo:"):
-        variant = method.split(":", 1)[1]
-        if variant in SHARED_PPO_ABLATIONS:
-            return method
-        hint = did_you_mean(variant, SHARED_PPO_ABLATIONS, prefix="shared-ppo:")
-        raise RptError(f"unknown shared-ppo ablation '{variant}'; {hint}choices: {', '.join(SHARED_PPO_ABLATIONS)}")
-    if method.startswith("scripted:"):
-        name = method.split(":", 1)[1]
-        if name in SCRIPTED_POLICIES:
-            return method
-        hint = did_you_mean(name, SCRIPTED_POLICIES, prefix="scripted:")
-        raise RptError(f"unknown scripted policy '{name}'; {hint}choices: {', '.join(SCRIPTED_POLICIES)}")
+    # The named families: a scripted policy, an ablation of shared PPO.
+    for family, what, names in (("scripted", "scripted policy", SCRIPTED_POLICIES),
+                                ("shared-ppo", "shared-ppo ablation", tuple(SHARED_PPO_ABLATIONS))):  # fmt: skip
+        if method.startswith(f"{family}:"):
+            name = method.split(":", 1)[1]
+            if name in names:
+                return method
+            hint = did_you_mean(name, names, prefix=f"{family}:")
+            raise RptError(f"unknown {what} '{name}'; {hint}choices: {', '.join(names)}")
     choices = [*METHODS, *(f"scripted:{s}" for s in SCRIPTED_POLICIES)]
     raise RptError(f"unknown method '{method}'; {did_you_mean(method, choices)}choices: {', '.join(choices)}")
 
