@@ -15,7 +15,7 @@ help: ## List the targets
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs]'
+	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs,overcooked]'
 	@# The C++ gradient steps, built once into the cache (without a C++ compiler the Python path runs).
 	-$(BIN)/python -c "from rpt_cli.learners.backend import native; native.main()"
 	@touch $(STAMP)
