@@ -15,7 +15,9 @@ help: ## List the targets
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet $(TORCH)
-	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs,overcooked]'
+	$(BIN)/pip install --quiet -e '.[dev,ray,mpe,tensorboard,docs]'
+	@# Overcooked-AI's game and human data, without the dependencies it declares (envs/overcooked/game.py says why).
+	$(BIN)/pip install --quiet --no-deps overcooked-ai==1.1.0
 	@# The C++ gradient steps, built once into the cache (without a C++ compiler the Python path runs).
 	-$(BIN)/python -c "from rpt_cli.learners.backend import native; native.main()"
 	@touch $(STAMP)

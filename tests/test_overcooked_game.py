@@ -68,3 +68,20 @@ def test_unknown_layouts_and_splits_are_refused_in_one_line() -> None:
         hd.games("large_room", "train")
     with pytest.raises(RptError, match=r"unknown human-data split 'dev'; choices: train, test"):
         hd.trials("dev")
+
+
+def test_the_game_is_read_without_the_packages_init_and_a_missing_package_is_named(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The package's __init__ (which imports gym to register an env) never runs; without the package, one line
+    says how to install it."""
+    import sys
+
+    from envs.overcooked import game
+
+    game.package()
+    assert "register" not in vars(sys.modules["overcooked_ai_py"])
+    monkeypatch.setattr(game.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(RptError, match=r"^Overcooked needs the overcooked-ai package; install it with: pip install "
+                       r"--no-deps overcooked-ai==1\.1\.0$"):  # fmt: skip
+        game.package.__wrapped__()

@@ -9,39 +9,40 @@ starts cooking, in the same step (its tick reads 1 after it, as the data's ``('o
 with empty hands at a pot that is not full does nothing. ``tests/test_overcooked_game.py`` replays the human
 games one step at a time from their logged states and finds every logged cooking start with it, none without.
 
-Importing the package needs two things it does not say: numpy 2 has no ``np.Inf`` (its planners read it), and
-``gym``, which its ``__init__`` imports, prints a notice on import under numpy 2 (muted here).
+The package is installed without its declared dependencies (``pip install --no-deps overcooked-ai==1.1.0``;
+``make install`` does): rpt reads only its game (``overcooked_ai_py.mdp``), which needs numpy alone. Its
+``__init__`` registers a ``gym`` env, and with ``gym`` installed Stable-Baselines3 imports it too, which prints a
+notice on stderr in every command; so :func:`package` imports the game's modules without running that
+``__init__``.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
+import importlib
+import importlib.resources
+import importlib.util
+import sys
 from collections.abc import Sequence
 from functools import cache
 from typing import Any
-
-import numpy as np
 
 from rpt_cli.errors import RptError, did_you_mean
 
 
 @cache
 def package() -> Any:
-    """The ``overcooked_ai_py.mdp.overcooked_mdp`` module, imported once with what its import needs; a missing
-    package is refused in one line naming the extra that installs it."""
-    if not hasattr(np, "Inf"):
-        np.Inf = np.inf  # type: ignore[attr-defined]  # noqa: NPY201  (gone in numpy 2; the 1.1.0 planners read it)
-    try:
-        with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
-            from overcooked_ai_py.mdp import overcooked_mdp
-    except ImportError as exc:
-        raise RptError(
-            f"Overcooked needs the overcooked-ai package ({exc}); install it with: pip install 'rpt[overcooked]'"
-        ) from None
-    return overcooked_mdp
+    """The ``overcooked_ai_py.mdp.overcooked_mdp`` module (imported once, without the package's ``__init__``: see
+    the module docstring); a missing package is refused in one line that says how to install it."""
+    spec = importlib.util.find_spec("overcooked_ai_py")
+    if spec is None or spec.submodule_search_locations is None:
+        raise RptError(f"Overcooked needs the overcooked-ai package; install it with: {INSTALL}")
+    if "overcooked_ai_py" not in sys.modules:
+        sys.modules["overcooked_ai_py"] = importlib.util.module_from_spec(spec)  # the package, its __init__ not run
+    return importlib.import_module("overcooked_ai_py.mdp.overcooked_mdp")
 
 
+#: How to install the package rpt plays Overcooked with (its declared dependencies are not needed).
+INSTALL = "pip install --no-deps overcooked-ai==1.1.0"
 #: The actions in index order: the package's ``Action.ALL_ACTIONS`` (north, south, east, west, stay, interact).
 ACTION_NAMES = ("north", "south", "east", "west", "stay", "interact")
 
@@ -64,15 +65,12 @@ def kitchen(layout: str) -> Any:
         raise RptError(
             f"unknown Overcooked layout '{layout}'; {did_you_mean(layout, names)}choices: {', '.join(names)}"
         )
-    with contextlib.redirect_stdout(io.StringIO()):
-        return mdp.OvercookedGridworld.from_layout_name(layout)
+    return mdp.OvercookedGridworld.from_layout_name(layout)
 
 
 @cache
 def layout_names() -> tuple[str, ...]:
     """Every layout the package ships, sorted."""
-    import importlib.resources
-
     package()
     folder = importlib.resources.files("overcooked_ai_py") / "data" / "layouts"
     return tuple(sorted(p.name.removesuffix(".layout") for p in folder.iterdir() if p.name.endswith(".layout")))
