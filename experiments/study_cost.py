@@ -25,14 +25,20 @@ from rpt_cli.store import job_kind
 
 
 def from_store(manifest: dict[str, Any]) -> dict[str, Any]:
-    """A study store's manifest in a sweep record's terms: its jobs with their seconds and status, and the wall
-    time summed over the invocations that staged it."""
-    jobs = [{"id": job_id, "status": "done" if entry.get("status") == "done" else "not done",
-             "seconds": entry.get("seconds", 0.0)} for job_id, entry in manifest.get("jobs", {}).items()]  # fmt: skip
+    """A study store's manifest in a sweep record's terms: the jobs its invocations ran, with their seconds and
+    status, and the wall time summed over those invocations. Jobs no invocation ran were taken from another
+    study's store (``rpt sweep --reuse-store``): their seconds were spent there, so they are counted apart
+    (``taken``), not in this study's job time."""
     invocations = manifest.get("invocations", [])
+    ran = {str(j) for inv in invocations for j in inv.get("jobs_run", [])}
+    jobs, taken = [], []
+    for job_id, entry in manifest.get("jobs", {}).items():
+        job = {"id": job_id, "status": "done" if entry.get("status") == "done" else "not done",
+               "seconds": entry.get("seconds", 0.0)}  # fmt: skip
+        (jobs if job_id in ran or not invocations else taken).append(job)
     workers = sorted({inv.get("workers") for inv in invocations if inv.get("workers")})
     return {"jobs": jobs, "wall_seconds_total": sum(float(inv.get("wall_seconds") or 0.0) for inv in invocations),
-            "workers": "/".join(map(str, workers)) or None, "scale": None}  # fmt: skip
+            "workers": "/".join(map(str, workers)) or None, "scale": None, "taken": taken}  # fmt: skip
 
 
 def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:
@@ -56,6 +62,8 @@ def summarize(record: dict[str, Any], cores: int) -> dict[str, Any]:
         "jobs_done": done,
         "jobs": len(record.get("jobs", [])),
         "scale": record.get("scale"),
+        "taken_jobs": len(record.get("taken", [])),
+        "taken_seconds": sum(float(j.get("seconds", 0.0) or 0.0) for j in record.get("taken", [])),
     }
 
 
@@ -77,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     busy = "-" if s["busy"] is None else f"{s['busy']:.1%}"
     print(f"\nwall {s['wall_seconds'] / 3600:.2f} h; job time {s['job_seconds'] / 3600:.2f} core-h; "
           f"busy {busy} of {s['cores']} cores")  # fmt: skip
+    if s["taken_jobs"]:
+        print(f"taken from another study's store, not run here: {s['taken_jobs']} jobs, "
+              f"{s['taken_seconds'] / 3600:.2f} core-h there")  # fmt: skip
     return 0
 
 

@@ -45,3 +45,26 @@ def test_cli_prints_the_table_and_refuses_a_missing_record(tmp_path: Path, capsy
     assert "| train rpt | 2 | 250 | 0.14 |" in out and "busy 75.0% of 2 cores" in out
     assert study_cost.main([str(tmp_path / "none.json")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_a_store_counts_the_jobs_its_invocations_ran_and_those_taken_apart(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A store whose study took jobs from another (rpt sweep --reuse-store): their seconds were spent there, so
+    the job time and the busy fraction are those of the jobs its own invocations ran."""
+    manifest = {
+        "jobs": {
+            "train:ddqn_seed100": {"status": "done", "seconds": 2000.0},  # taken
+            "train:shared-ppo-one-network_seed0": {"status": "done", "seconds": 300.0},
+            "eval:shared-ppo-one-network_seed0": {"status": "done", "seconds": 6.0},
+        },
+        "invocations": [{"wall_seconds": 200.0, "workers": 2,
+                         "jobs_run": ["train:shared-ppo-one-network_seed0", "eval:shared-ppo-one-network_seed0"]}],
+    }  # fmt: skip
+    s = study_cost.summarize(manifest, cores=2)
+    assert s["job_seconds"] == 306.0 and s["busy"] == pytest.approx(306 / 400)
+    assert (s["taken_jobs"], s["taken_seconds"]) == (1, 2000.0) and s["jobs"] == 2
+    path = tmp_path / "store.json"
+    path.write_text(json.dumps(manifest))
+    assert study_cost.main([str(path)]) == 0
+    assert "taken from another study's store, not run here: 1 jobs, 0.56 core-h there" in capsys.readouterr().out
