@@ -11,7 +11,8 @@ revision's own code (``python -m rpt_cli.cli train`` run in the worktree): IPPO,
 updating) and DDQN, each with checkpoints and periodic evaluation. Then every file the two revisions both wrote is
 compared:
 
-* CSV, TOML and team files: byte for byte;
+* CSV, TOML and team files: byte for byte (but the interval columns of ``eval_during_training.csv``, listed apart:
+  :data:`INTERVAL_COLUMNS`);
 * learner zips (final and every checkpoint): every tensor of SB3's ``policy.pth`` and, where both keep it, of
   ``policy.optimizer.pth``; SB3's ``data`` member with object addresses masked; and of rpt's state every entry
   both hold (RNG states, counters, the normaliser, replay buffers, pending transitions);
@@ -80,6 +81,12 @@ RUNS: dict[str, list[str]] = {
 
 #: Files whose content is not part of what was trained (where and when, the process's command and timing).
 NOT_COMPARED = {"versions.json", "command.txt", "summary.json", ".rpt.lock"}
+#: Columns of the evaluation-over-training files (eval_during_training.csv: ``evaluate.CURVE_COLUMNS``) that the
+#: statistics code makes from a point's episodes, not what was played: its interval. A revision that changed how
+#: intervals are made writes other values there from the same episodes; they are listed apart
+#: (``interval_differences``) and do not make the bits differ. The report reads these files' means alone
+#: (``plots.plot_eval_over_training``), so runs joined despite them give the same figures.
+INTERVAL_COLUMNS = ("ci_low", "ci_high")
 ADDRESS = re.compile(rb"0x[0-9a-f]+")
 
 
@@ -199,6 +206,7 @@ def compare_runs(a: Path, b: Path) -> dict[str, Any]:
     bits: list[str] = []
     layout = [f"{rel} only in one" for rel in sorted(fa ^ fb) if Path(rel).name not in NOT_COMPARED]
     compared = 0
+    intervals: list[str] = []
     for rel in sorted(fa & fb):
         if Path(rel).name in NOT_COMPARED:
             continue
@@ -218,8 +226,24 @@ def compare_runs(a: Path, b: Path) -> dict[str, Any]:
             if not _equal(pickle.loads(pa.read_bytes()), pickle.loads(pb.read_bytes())):
                 bits.append(f"{rel} differs")
         elif pa.read_bytes() != pb.read_bytes():
-            bits.append(f"{rel} differs")
-    return {"files_compared": compared, "bit_differences": bits, "layout_differences": layout, "equal": not bits}
+            if Path(rel).name == "eval_during_training.csv" and _same_but_intervals(pa, pb):
+                intervals.append(f"{rel}: {', '.join(INTERVAL_COLUMNS)} differ, every other column is the same")
+            else:
+                bits.append(f"{rel} differs")
+    return {"files_compared": compared, "bit_differences": bits, "layout_differences": layout,
+            "interval_differences": intervals, "equal": not bits}  # fmt: skip
+
+
+def _same_but_intervals(a: Path, b: Path) -> bool:
+    """Whether two CSV files have the same header and rows once :data:`INTERVAL_COLUMNS` are left out."""
+    la, lb = a.read_text().splitlines(), b.read_text().splitlines()
+    if len(la) != len(lb) or not la or la[0] != lb[0]:
+        return False
+    header = la[0].split(",")
+    keep = [i for i, name in enumerate(header) if name not in INTERVAL_COLUMNS]
+    if len(keep) == len(header):
+        return False
+    return all([r.split(",")[i] for i in keep] == [q.split(",")[i] for i in keep] for r, q in zip(la, lb, strict=True))
 
 
 def same_bits(root: Path, rev_a: str, rev_b: str, keep: Path | None = None) -> dict[str, Any]:

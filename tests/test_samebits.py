@@ -39,7 +39,8 @@ def test_compare_runs_finds_a_changed_bit_and_not_a_changed_layout(local_sweep: 
     same = tmp_path / "same"
     shutil.copytree(run, same)
     assert compare_runs(run, same) == {"files_compared": compare_runs(run, same)["files_compared"],
-                                       "bit_differences": [], "layout_differences": [], "equal": True}  # fmt: skip
+                                       "bit_differences": [], "layout_differences": [], "interval_differences": [],
+                                       "equal": True}  # fmt: skip
     # The same bits kept another way (a learner without its optimiser state) is a layout difference only.
     zp = sorted((same / "learners").glob("*.zip"))[0]
     write_policy_zip(zp, optimizer=False)
@@ -56,6 +57,32 @@ def test_compare_runs_finds_a_changed_bit_and_not_a_changed_layout(local_sweep: 
     assert not result["equal"]
     assert "episodes.csv differs" in result["bit_differences"]
     assert any(d.endswith(": policy.pth differs") for d in result["bit_differences"])
+
+
+def test_the_periodic_evaluations_intervals_are_listed_apart_from_what_was_played(
+    local_sweep: Path, tmp_path: Path
+) -> None:
+    """eval_during_training.csv made by a revision whose intervals differ (the same episodes, another interval
+    method) differs in ci_low/ci_high alone: an interval difference, the bits equal. Any other column differing
+    (a mean) is a bit difference."""
+    import pandas as pd
+
+    run = local_sweep / "ippo_seed0"
+    for name, column, equal in (("ci", "ci_high", True), ("mean", "mean", False)):
+        other = tmp_path / name
+        shutil.copytree(run, other)
+        path = other / "eval_during_training.csv"
+        df = pd.read_csv(path)
+        df[column] = df[column] + 0.5
+        df.to_csv(path, index=False)
+        result = compare_runs(run, other)
+        assert result["equal"] is equal, result
+        if equal:
+            assert result["interval_differences"] == [
+                "eval_during_training.csv: ci_low, ci_high differ, every other column is the same"
+            ]
+        else:
+            assert "eval_during_training.csv differs" in result["bit_differences"]
 
 
 def test_equal_code_groups_join_chains_of_records() -> None:
