@@ -253,8 +253,11 @@ def test_loop_contract_errors(tmp_path: Path) -> None:
         learner.record([0.0], np.zeros((1, 4)), [False], [False])
     with pytest.raises(RptError, match=r"expected \(k, 4\)"):
         learner.act(np.zeros((2, 5)), [0, 1])
-    with pytest.raises(RptError, match="repeat"):
-        learner.act(np.zeros((2, 4)), [3, 3])
+    with pytest.raises(RptError, match=r"stream_ids must be 2 integers"):
+        learner.act(np.zeros((2, 4)), [0.5, 1.5])
+    # An id may repeat in one call (a stream's consecutive transitions, as shared-ppo:one-trajectory gives them).
+    learner.act(np.zeros((2, 4)), [3, 3])
+    learner.record([0.0, 0.0], np.zeros((2, 4)), [False, False], [False, False])
     learner.act(np.zeros((2, 4)), [0, 1])
     with pytest.raises(RptError, match="twice"):
         learner.act(np.zeros((2, 4)), [0, 1])
