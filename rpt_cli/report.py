@@ -71,6 +71,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from rpt_cli.ablations import base_method
 from rpt_cli.crossplay import markdown_table
 from rpt_cli.errors import RptError
 from rpt_cli.evaluate import (
@@ -215,9 +216,8 @@ class Condition:
 
 
 def _method_key(label: str) -> tuple[int, str]:
-    method = label.split("@", 1)[0]
     # An ablation (shared-ppo:VARIANT) sorts after the method it varies.
-    base = method.split(":", 1)[0] if method.startswith("shared-ppo:") else method
+    base = base_method(label.split("@", 1)[0])
     return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), label)
 
 

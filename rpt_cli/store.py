@@ -54,6 +54,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rpt_cli.ablations import base_method
 from rpt_cli.errors import RptError
 from rpt_cli.runfolder import (
     CHECKPOINTS,
@@ -113,12 +114,6 @@ METHOD_SECTIONS = {"ippo": ("ppo",), "shared-ppo": ("ppo",), "rpt": ("ppo", "a2c
                    "dqn": ("dqn",), "ddqn": ("ddqn",)}  # fmt: skip
 
 
-def _learned_method(method: str) -> str:
-    """The method whose learners ``method`` trains: an ablation of shared PPO (``shared-ppo:VARIANT``) trains
-    shared PPO's."""
-    return "shared-ppo" if method.startswith("shared-ppo:") else method
-
-
 def train_spec(config_text: str) -> dict[str, Any]:
     """A training job's resolved config as a store compares it: the run's config.toml, less
     :data:`UNCOMPARED_TRAIN_KEYS` and the learner sections its method does not use (a DDQN partner is not trained
@@ -129,7 +124,7 @@ def train_spec(config_text: str) -> dict[str, Any]:
 def _train_config_spec(doc: Mapping[str, Any]) -> dict[str, Any]:
     config = dict(doc)
     config["train"] = {k: v for k, v in config.get("train", {}).items() if k not in UNCOMPARED_TRAIN_KEYS}
-    method = _learned_method(str(config["train"].get("method", "")))
+    method = base_method(str(config["train"].get("method", "")))
     used = METHOD_SECTIONS.get(method, ()) if not method.startswith("scripted:") else ()
     if method in METHOD_SECTIONS or method.startswith("scripted:"):
         config = {k: v for k, v in config.items() if k in ("train", "scenario", *used)}
@@ -948,7 +943,7 @@ def train_seconds(method: str, timesteps: float, slots: int = MODEL_SLOTS, eval_
     rate = (
         SCRIPTED_SECONDS_PER_STEP
         if method.startswith("scripted")
-        else TRAIN_SECONDS_PER_STEP.get(_learned_method(method), 1e-3)
+        else TRAIN_SECONDS_PER_STEP.get(base_method(method), 1e-3)
     )
     return (timesteps * rate + eval_episodes * EVAL_SECONDS_PER_EPISODE) * slots / MODEL_SLOTS
 
